@@ -1,0 +1,27 @@
+"""torch-causal-pc: tensorized probabilistic circuits with exact causal queries."""
+
+from .circuit import Circuit
+from .errors import (
+    CausalQueryError,
+    CircuitError,
+    EventError,
+    IntractableQueryError,
+    InvalidDataError,
+    InvalidParameterError,
+    ModelFileError,
+    ShapeError,
+    StructureError,
+    VariableError,
+)
+from .events import Event, union
+from .table import LeafTable
+from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, UniformLeaf, Unit
+from .variables import Continuous, Symbolic, Variable
+
+__all__ = [
+    "Circuit", "LeafTable", "Unit", "Leaf", "IntervalLeaf", "UniformLeaf", "CategoricalLeaf", "DiracLeaf",
+    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union",
+    "CircuitError", "VariableError", "ShapeError", "InvalidDataError", "InvalidParameterError", "StructureError",
+    "EventError", "IntractableQueryError", "ModelFileError", "CausalQueryError",
+]
+__version__ = "0.1.0"

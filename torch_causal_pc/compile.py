@@ -1,0 +1,193 @@
+"""Compilation of a unit DAG into its leaf table.
+
+Sums concatenate their children's components, products take the cross product, so the table is exact for
+any smooth, decomposable circuit; the expansion is refused past ``MAX_COMPONENTS``. A sum whose children have
+pairwise disjoint supports on a variable makes that variable a partition variable (a JPT's split variables),
+which gives the table its partition index.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from .errors import IntractableQueryError
+from .table import CellTable, LeafTable
+from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
+from .variables import Symbolic
+
+MAX_COMPONENTS = 1_000_000
+
+
+@dataclass
+class _Components:
+    """Components of a sub-circuit: log weights ``[n]``, leaf ids ``[n, D]`` (-1 outside the scope), and
+    per column the support hull ``[n, D, 2]`` of the sub-circuit's factors."""
+
+    log_weights: Tensor
+    leaf_ids: np.ndarray
+    hull: np.ndarray
+
+
+class _Expander:
+    def __init__(self, root: Unit) -> None:
+        self.columns = {v.name: d for d, v in enumerate(root.scope)}
+        self.leaves: list[Leaf] = []
+        self.leaf_hull: list[tuple[float, float]] = []
+        self.partition: set[int] = set()
+        self.memo: dict[int, _Components] = {}
+
+    def expand(self, unit: Unit) -> _Components:
+        if id(unit) not in self.memo:
+            if isinstance(unit, Leaf):
+                result = self._leaf(unit)
+            elif isinstance(unit, SumUnit):
+                result = self._sum(unit)
+            elif isinstance(unit, ProductUnit):
+                result = self._product(unit)
+            else:
+                raise IntractableQueryError(f"cannot compile unit of type {type(unit).__name__}")
+            self.memo[id(unit)] = result
+        return self.memo[id(unit)]
+
+    def _leaf(self, leaf: Leaf) -> _Components:
+        d = len(self.columns)
+        ids = np.full((1, d), -1, dtype=np.int64)
+        hull = np.tile(np.array([-math.inf, math.inf]), (1, d, 1))
+        col = self.columns[leaf.variable.name]
+        ids[0, col] = len(self.leaves)
+        hull[0, col] = leaf.support_hull()
+        self.leaves.append(leaf)
+        return _Components(torch.zeros(1, dtype=torch.float64), ids, hull)
+
+    def _sum(self, unit: SumUnit) -> _Components:
+        parts = [self.expand(c) for c in unit.children_units]
+        self._detect_split(parts)
+        log_w = torch.cat([p.log_weights + w.log().double() for p, w in zip(parts, unit.weights)])
+        return _Components(log_w, np.concatenate([p.leaf_ids for p in parts]), np.concatenate([p.hull for p in parts]))
+
+    def _detect_split(self, parts: list[_Components]) -> None:
+        if len(parts) < 2:
+            return
+        scope = np.nonzero(parts[0].leaf_ids[0] >= 0)[0]
+        child_hulls = np.stack([np.stack([p.hull[:, :, 0].min(0), p.hull[:, :, 1].max(0)], -1) for p in parts])
+        for col in scope:
+            lo, hi = child_hulls[:, col, 0], child_hulls[:, col, 1]
+            order = np.argsort(lo, kind="stable")
+            if np.all(lo[order][1:] >= hi[order][:-1]):
+                self.partition.add(int(col))
+
+    def _product(self, unit: ProductUnit) -> _Components:
+        result = self.expand(unit.children_units[0])
+        for child in unit.children_units[1:]:
+            other = self.expand(child)
+            n = result.log_weights.numel() * other.log_weights.numel()
+            if n > MAX_COMPONENTS:
+                raise IntractableQueryError(
+                    f"the circuit expands to more than {MAX_COMPONENTS} product components; compiled queries "
+                    "need a smaller expansion (forward() still evaluates the log-likelihood node by node)"
+                )
+            ids = np.maximum(result.leaf_ids[:, None], other.leaf_ids[None, :]).reshape(n, -1)
+            hull = np.where(result.leaf_ids[:, None, :, None] >= 0, result.hull[:, None], other.hull[None, :])
+            log_w = (result.log_weights[:, None] + other.log_weights[None, :]).reshape(-1)
+            result = _Components(log_w, ids, hull.reshape(n, -1, 2))
+        return result
+
+
+def compile_unit(root: Unit) -> LeafTable:
+    """The leaf table of ``root``."""
+    expander = _Expander(root)
+    comps = expander.expand(root)
+    variables = root.scope
+    dtype = _dtype(expander.leaves)
+    continuous = [d for d, v in enumerate(variables) if not isinstance(v, Symbolic)]
+    symbolic = [d for d, v in enumerate(variables) if isinstance(v, Symbolic)]
+    edges, cdf = _continuous_cells(expander.leaves, comps.leaf_ids[:, continuous], dtype)
+    probs = _symbolic_probs(expander.leaves, comps.leaf_ids[:, symbolic], [variables[d] for d in symbolic], dtype)
+    point, point_value = _points(expander.leaves, comps.leaf_ids[:, continuous], dtype)
+    l_ = comps.log_weights.numel()
+    bounds = torch.tensor([-math.inf, math.inf], dtype=dtype).expand(len(continuous), l_, 2)
+    buffers = [b for leaf_or_unit in _all_units(root) for b in leaf_or_unit.buffers(recurse=False)]
+    return LeafTable(
+        variables, comps.log_weights.to(dtype), CellTable(edges, cdf), bounds, probs, point, point_value,
+        tuple(sorted(expander.partition)), buffers,
+    )
+
+
+def _all_units(root: Unit) -> list[Unit]:
+    seen: dict[int, Unit] = {}
+    stack = [root]
+    while stack:
+        unit = stack.pop()
+        if id(unit) not in seen:
+            seen[id(unit)] = unit
+            stack.extend(getattr(unit, "children_units", []))
+    return list(seen.values())
+
+
+def _dtype(leaves: list[Leaf]) -> torch.dtype:
+    dtypes = {b.dtype for leaf in leaves for b in leaf.buffers(recurse=False)}
+    return torch.float64 if torch.float64 in dtypes or not dtypes else dtypes.pop()
+
+
+def _continuous_cells(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    """``[C, L, K+1]`` padded edges and cdf of every component's continuous factors."""
+    c, l_ = ids.shape[1], ids.shape[0]
+    if c == 0:
+        return torch.zeros(0, l_, 2, dtype=dtype), torch.zeros(0, l_, 2, dtype=dtype)
+    unique, inverse = np.unique(ids, return_inverse=True)
+    rows_e, rows_c = [], []
+    for leaf_id in unique.tolist():
+        leaf = leaves[leaf_id]
+        if isinstance(leaf, DiracLeaf):  # a point mass: one zero-width cell holding all mass
+            v = leaf.value.to(dtype)
+            rows_e.append(torch.stack([v, v]))
+            rows_c.append(torch.tensor([0.0, 1.0], dtype=dtype))
+        else:
+            assert isinstance(leaf, IntervalLeaf)
+            rows_e.append(leaf.edges.to(dtype))
+            rows_c.append(torch.cat([torch.zeros(1, dtype=dtype), leaf.probs.to(dtype).cumsum(0)]).clamp(max=1.0))
+    edges = _pad_repeat_last(rows_e)
+    cdf = _pad_repeat_last(rows_c)
+    cdf[:, -1] = 1.0
+    cdf[torch.arange(len(rows_c)), torch.tensor([len(r) - 1 for r in rows_c])] = 1.0
+    index = torch.from_numpy(inverse.reshape(l_, c).T.copy())
+    return edges[index], cdf[index]
+
+
+def _pad_repeat_last(rows: list[Tensor]) -> Tensor:
+    width = max(r.numel() for r in rows)
+    return torch.stack([torch.cat([r, r[-1:].expand(width - r.numel())]) for r in rows])
+
+
+def _symbolic_probs(leaves: list[Leaf], ids: np.ndarray, variables: list[Symbolic], dtype: torch.dtype) -> Tensor:
+    l_ = ids.shape[0]
+    width = max([v.size for v in variables], default=1)
+    probs = torch.zeros(len(variables), l_, width, dtype=dtype)
+    for s, var in enumerate(variables):
+        unique, inverse = np.unique(ids[:, s], return_inverse=True)
+        rows = torch.stack([_categorical(leaves[i]).probs.to(dtype) for i in unique.tolist()])
+        probs[s, :, : var.size] = rows[torch.from_numpy(inverse.reshape(-1))]
+    return probs
+
+
+def _categorical(leaf: Leaf) -> CategoricalLeaf:
+    assert isinstance(leaf, CategoricalLeaf)
+    return leaf
+
+
+def _points(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+    """Columns whose every factor is the same point mass become table-level point columns."""
+    c = ids.shape[1]
+    point = torch.zeros(c, dtype=torch.bool)
+    value = torch.zeros(c, dtype=dtype)
+    for col in range(c):
+        factors = {leaves[i] for i in np.unique(ids[:, col]).tolist()}
+        values = {float(f.value) for f in factors if isinstance(f, DiracLeaf)}
+        if len(values) == 1 and all(isinstance(f, DiracLeaf) for f in factors):
+            point[col], value[col] = True, values.pop()
+    return point, value

@@ -1,0 +1,185 @@
+"""Conditioning and marginalisation of leaf tables: reweight and truncate, never copy the cells."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import replace
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from .errors import EventError
+from .events import Event, as_event
+from .factors import continuous_log_density, continuous_mass, symbolic_mass
+from .table import CellTable, LeafTable
+from .variables import Continuous, Variable, resolve
+
+
+class ZeroProbabilityError(EventError):
+    """Conditioning on evidence of probability (or density) zero: the conditional is undefined."""
+
+
+def split_evidence(table: LeafTable, evidence: Any) -> tuple[dict[int, float], Event | None]:
+    """Point evidence on continuous variables (``{x: 0.3}``) apart from the event part (intervals, sets)."""
+    if not isinstance(evidence, Mapping):
+        return {}, as_event(table.variables, evidence)
+    points: dict[int, float] = {}
+    rest: dict[Any, Any] = {}
+    for key, value in evidence.items():
+        (d,) = resolve(table.variables, [key])
+        if isinstance(table.variables[d], Continuous) and isinstance(value, (int, float, Tensor)) and \
+                torch.as_tensor(value).dim() == 0:
+            if not math.isfinite(float(value)):
+                raise EventError(f"point evidence for {table.variables[d].name!r} is {float(value)}")
+            points[d] = float(value)
+        else:
+            rest[key] = value
+    return points, (as_event(table.variables, rest) if rest else None)
+
+
+def conditional(table: LeafTable, evidence: Any) -> tuple[LeafTable, Tensor]:
+    """``(table | evidence, p(evidence))``; point evidence makes its variables point masses and contributes
+    its density to ``p(evidence)``."""
+    points, event = split_evidence(table, evidence)
+    log_weights = table.log_weights
+    if points:
+        table, log_weights = _condition_on_points(table, points)
+    if event is not None:
+        if event.num_events != 1:
+            raise EventError("conditional() takes one event; use conditional_batch() for a batch")
+        if set(event.restricted()) & set(points):
+            raise EventError("a variable is given both as a point and as an interval")
+        table, log_weights = _condition_on_boxes(replace(table, log_weights=log_weights), event)
+    log_total = torch.logsumexp(log_weights, 0)
+    if not torch.isfinite(log_total):
+        raise ZeroProbabilityError(f"the evidence {evidence!r} has probability zero under this circuit")
+    return _with_weights(table, log_weights - log_total), log_total.exp()
+
+
+def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | None], Tensor]:
+    """One conditional per event of a batch of single-box events, computed at once; ``None`` marks events of
+    probability zero. Returns the tables and ``[E]`` event probabilities."""
+    event = as_event(table.variables, events)
+    if event.num_boxes != 1:
+        raise EventError("conditional_batch() takes single-box events; condition on unions one at a time")
+    members = {d: m[:, 0].unsqueeze(1) for d, m in event.members.items()}
+    truncated = _truncate(table, event.low[:, 0].unsqueeze(1), event.high[:, 0].unsqueeze(1), members,
+                          event.restricted())
+    log_weights, bounds, bound_cdf, probs = truncated
+    log_total = torch.logsumexp(log_weights, 1)
+    index = table.index
+    tables: list[LeafTable | None] = []
+    for i in range(event.num_events):
+        if not torch.isfinite(log_total[i]):
+            tables.append(None)
+            continue
+        child = replace(table, log_weights=log_weights[i] - log_total[i], bounds=bounds[i], probs=probs[i],
+                        shared_index=index)
+        child.__dict__["bound_cdf"] = bound_cdf[i]
+        tables.append(child)
+    return tables, log_total.exp()
+
+
+def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Tensor],
+              restricted: list[int]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Truncation of every component to a box, batched over E boxes.
+
+    Args:
+        low, high: ``[E, L or 1, D]`` box bounds per (event, component).
+        members: per symbolic column, ``[E, L or 1, V]`` value sets.
+    Returns:
+        unnormalised log weights ``[E, L]``, bounds and their cdf ``[E, C, L, 2]``, probs ``[E, S, L, V]``.
+    """
+    e, c, l_ = low.shape[0], len(table.continuous_columns), table.num_components
+    component = torch.arange(l_)
+    log_weights = table.log_weights.expand(e, l_).clone()
+    bounds = table.bounds.expand(e, c, l_, 2).clone()
+    bound_cdf = table.bound_cdf.expand(e, c, l_, 2).clone()
+    probs = table.probs.expand(e, *table.probs.shape).clone()
+    for d in restricted:
+        slot = table.slot[d]
+        if d in table.symbolic_columns:
+            mass = symbolic_mass(table, slot, component, members[d])  # [E, L]
+            kept = table.probs[slot] * members[d].to(table.dtype)
+            probs[:, slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
+                                         table.probs[slot])
+        else:
+            lo_d, hi_d = low[..., d], high[..., d]
+            mass = continuous_mass(table, slot, component, lo_d, hi_d)
+            if not bool(table.point[slot]):
+                old = table.bounds[slot]
+                lo = torch.maximum(old[:, 0], lo_d)
+                hi = torch.maximum(torch.minimum(old[:, 1], hi_d), lo)
+                bounds[:, slot] = torch.stack([lo, hi], -1)
+                bound_cdf[:, slot, :, 0] = torch.where(lo > old[:, 0], _cdf_at(table, slot, lo), table.bound_cdf[slot, :, 0])
+                bound_cdf[:, slot, :, 1] = torch.where(hi < old[:, 1], _cdf_at(table, slot, hi), table.bound_cdf[slot, :, 1])
+        log_weights = log_weights + mass.log()
+    return log_weights, bounds, bound_cdf, probs
+
+
+def _cdf_at(table: LeafTable, slot: int, t: Tensor) -> Tensor:
+    """Untruncated cdf of every component's factor ``slot`` at ``t [E, L]``."""
+    component = torch.arange(table.num_components).expand_as(t).reshape(-1)
+    column = torch.full_like(component, slot)
+    return table.cells.cdf_at(column, component, t.reshape(-1)).reshape(t.shape)
+
+
+def _condition_on_points(table: LeafTable, points: dict[int, float]) -> tuple[LeafTable, Tensor]:
+    component = torch.arange(table.num_components)
+    log_weights = table.log_weights
+    point, point_value = table.point.clone(), table.point_value.clone()
+    for d, value in points.items():
+        slot = table.slot[d]
+        log_weights = log_weights + continuous_log_density(table, slot, component, torch.tensor(value))
+        point[slot], point_value[slot] = True, value
+    return replace(table, point=point, point_value=point_value, shared_index=table.index), log_weights
+
+
+def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tensor]:
+    """Truncation to the event; a union of B boxes turns each component into B (component-major order).
+    Returns the truncated table (weights not yet normalised) and its unnormalised log weights."""
+    b, l_ = event.num_boxes, table.num_components
+    if b > 1:
+        table = _repeat_components(table, b)
+    box = torch.arange(l_ * b) % b
+    low, high = event.low[0, box].unsqueeze(0), event.high[0, box].unsqueeze(0)  # [1, L*B, D]
+    members = {d: m[0, box].unsqueeze(0) for d, m in event.members.items()}
+    log_weights, bounds, bound_cdf, probs = _truncate(table, low, high, members, event.restricted())
+    log_weights = torch.where(event.active[0, box], log_weights[0], -math.inf)
+    child = replace(table, log_weights=log_weights, bounds=bounds[0], probs=probs[0],
+                    shared_index=table.index if b == 1 else None)
+    child.__dict__["bound_cdf"] = bound_cdf[0]
+    return child, log_weights
+
+
+def _repeat_components(table: LeafTable, times: int) -> LeafTable:
+    cells = CellTable(table.cells.edges.repeat_interleave(times, 1), table.cells.cdf.repeat_interleave(times, 1))
+    return LeafTable(
+        table.variables, table.log_weights.repeat_interleave(times), cells, table.bounds.repeat_interleave(times, 1),
+        table.probs.repeat_interleave(times, 1), table.point, table.point_value, table.partition,
+    )
+
+
+def _with_weights(table: LeafTable, log_weights: Tensor) -> LeafTable:
+    child = replace(table, log_weights=log_weights, shared_index=table.__dict__.get("index", table.shared_index))
+    for name in ("bound_cdf", "log_norm"):
+        if name in table.__dict__:
+            child.__dict__[name] = table.__dict__[name]
+    return child
+
+
+def marginal(table: LeafTable, variables: Iterable[Variable | str]) -> LeafTable:
+    """The table over the given variables (kept in the circuit's column order), the others summed out."""
+    keep = sorted(set(resolve(table.variables, variables)))
+    if not keep:
+        raise EventError("marginal() needs at least one variable")
+    cont = [table.slot[d] for d in keep if d in table.continuous_columns]
+    sym = [table.slot[d] for d in keep if d in table.symbolic_columns]
+    position = {d: i for i, d in enumerate(keep)}
+    return LeafTable(
+        tuple(table.variables[d] for d in keep), table.log_weights, table.cells.select_columns(cont),
+        table.bounds[cont], table.probs[sym], table.point[cont], table.point_value[cont],
+        tuple(position[d] for d in table.partition if d in position),
+    )

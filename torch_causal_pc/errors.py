@@ -1,0 +1,43 @@
+"""Typed exceptions. Each names the variable, unit, file or row at fault."""
+
+from __future__ import annotations
+
+
+class CircuitError(ValueError):
+    """Base class of every error raised by torch_causal_pc."""
+
+
+class VariableError(CircuitError):
+    """An unknown variable, a duplicate name, or a value outside a variable's domain."""
+
+
+class ShapeError(CircuitError):
+    """A tensor of the wrong shape or dtype."""
+
+
+class InvalidDataError(CircuitError):
+    """NaN or infinite values where a finite value is required."""
+
+
+class InvalidParameterError(CircuitError):
+    """Ill-formed unit parameters: non-increasing edges, negative or all-zero weights, ..."""
+
+
+class StructureError(CircuitError):
+    """A circuit that is not smooth or not decomposable."""
+
+
+class EventError(CircuitError):
+    """An ill-formed event: low > high, an empty set, an unknown variable."""
+
+
+class IntractableQueryError(CircuitError):
+    """A query that has no exact tractable answer on this circuit (e.g. the mode of a non-deterministic sum)."""
+
+
+class ModelFileError(CircuitError):
+    """A corrupt, foreign or incompatible model file."""
+
+
+class CausalQueryError(CircuitError):
+    """An ill-posed causal query: the effect among the causes, an adjustment set containing the cause, ..."""

@@ -1,0 +1,86 @@
+"""Likelihoods and probabilities: one function, :func:`log_joint`, behind every point and event query."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from .errors import EventError, ShapeError
+from .events import Event
+from .factors import continuous_log_density, continuous_mass, symbolic_log_prob, symbolic_mass
+from .table import LeafTable
+
+MAX_TERMS = 1 << 22  # rows x components evaluated at once on the dense path
+
+
+def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None = None,
+              event: Event | None = None) -> Tensor:
+    """``[N]`` log of (density of the observed entries of ``x``) x (probability of ``event`` on the rest).
+
+    Args:
+        x: ``[N, D]`` float64 rows (validated by the caller); unobserved entries are ignored.
+        observed: ``[N, D]`` bool, the entries of ``x`` that are evidence.
+        event: N events (or one, broadcast) restricting only unobserved columns.
+    """
+    n = x.shape[0] if x is not None else event.num_events
+    if x is None:
+        x = torch.zeros(n, len(table.variables), dtype=torch.float64)
+        observed = torch.zeros_like(x, dtype=torch.bool)
+    if event is not None:
+        if event.num_events not in (1, n):
+            raise ShapeError(f"{event.num_events} events for {n} rows")
+        clash = [table.variables[d].name for d in event.restricted() if bool(observed[:, d].any())]
+        if clash:
+            raise EventError(f"variables {clash} are both observed and restricted by the event")
+    routed = table.index is not None and bool(observed[:, table.index.columns].all())
+    if routed:
+        component = table.index.lookup(x).unsqueeze(1)
+        return _log_terms(table, component, x, observed, event)
+    return _dense(table, x, observed, event)
+
+
+def _dense(table: LeafTable, x: Tensor, observed: Tensor, event: Event | None) -> Tensor:
+    component = torch.arange(table.num_components).unsqueeze(0)
+    boxes = event.num_boxes if event is not None else 1
+    step = max(1, MAX_TERMS // (table.num_components * boxes))
+    parts = []
+    for start in range(0, x.shape[0], step):
+        rows = slice(start, start + step)
+        sub_event = event if event is None or event.num_events == 1 else event[rows]
+        parts.append(_log_terms(table, component, x[rows], observed[rows], sub_event))
+    return torch.cat(parts) if parts else torch.zeros(0, dtype=table.dtype)
+
+
+def _log_terms(table: LeafTable, component: Tensor, x: Tensor, observed: Tensor, event: Event | None) -> Tensor:
+    """``component`` is ``[N, 1]`` (routed, -1 = no component) or ``[1, L]`` (all components)."""
+    missing = component < 0
+    component = component.clamp_min(0)
+    terms = table.log_weights[component].expand(x.shape[0], -1).clone()
+    for d in torch.nonzero(observed.any(0)).flatten().tolist():
+        slot, seen = table.slot[d], observed[:, d].unsqueeze(1)
+        if d in table.symbolic_columns:
+            factor = symbolic_log_prob(table, slot, component, x[:, d].unsqueeze(1))
+        else:
+            factor = continuous_log_density(table, slot, component, x[:, d].unsqueeze(1))
+        terms = terms + torch.where(seen, factor, 0.0)
+    terms = torch.where(missing, -math.inf, terms)
+    if event is None:
+        return torch.logsumexp(terms, dim=1)
+    return torch.logsumexp(terms.unsqueeze(1) + _log_event_mass(table, component, event), dim=(1, 2))
+
+
+def _log_event_mass(table: LeafTable, component: Tensor, event: Event) -> Tensor:
+    """``[N or 1, B, Lc]`` log mass of each box under each component's unobserved factors."""
+    comp = component.unsqueeze(1)  # [N or 1, 1, Lc]
+    total = torch.where(event.active, 0.0, -math.inf).to(table.dtype).unsqueeze(-1)  # [E, B, 1]
+    for d in event.restricted():
+        slot = table.slot[d]
+        if d in table.symbolic_columns:
+            mass = symbolic_mass(table, slot, comp, event.members[d].unsqueeze(2))
+        else:
+            low, high = event.low[..., d].unsqueeze(-1), event.high[..., d].unsqueeze(-1)
+            mass = continuous_mass(table, slot, comp, low, high)
+        total = total + mass.log()
+    return total

@@ -1,0 +1,174 @@
+"""The compiled form of a circuit: a leaf table, i.e. a weighted sum of L fully factorised components.
+
+Every tree-shaped circuit (every JPT) flattens exactly into one; so does any circuit whose expansion into
+product components stays small. Component ``l`` has weight ``exp(log_weights[l])`` and, per variable, one
+univariate factor:
+
+* continuous column ``c``: a piecewise-uniform density given by ``edges[c, l]`` and the cumulative masses
+  ``cdf[c, l]`` at those edges (rows padded by repeating the last edge), truncated to ``bounds[c, l]``
+  ``= [lo, hi)`` and renormalised; or, where ``point[c]``, a point mass at ``point_value[c]`` (point evidence);
+* symbolic column ``s``: ``probs[s, l]``, a distribution over the variable's codes.
+
+The cells (edges, cdf and their search structures) live in a :class:`CellTable` that conditionals share, so
+a truncation costs only new weights and bounds, never a copy of the cells.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import torch
+from torch import Tensor
+
+from .circuit import Circuit
+from .lookup import SortedRows
+from .variables import Symbolic, Variable
+
+
+class CellTable:
+    """Piecewise-uniform cells of every (continuous column, component): ``edges``, ``cdf`` ``[C, L, K+1]``."""
+
+    def __init__(self, edges: Tensor, cdf: Tensor) -> None:
+        self.edges = edges
+        self.cdf = cdf
+        self.num_columns, self.num_components, width = edges.shape
+        self.num_cells = width - 1
+
+    @cached_property
+    def edge_rows(self) -> SortedRows:
+        return SortedRows(self.edges.reshape(-1, self.num_cells + 1))
+
+    @cached_property
+    def cdf_rows(self) -> SortedRows:
+        return SortedRows(self.cdf.reshape(-1, self.num_cells + 1))
+
+    @cached_property
+    def log_cell_density(self) -> Tensor:
+        """``[C, L, K]`` log density inside each cell (-inf for empty or zero-width padding cells)."""
+        mass = self.cdf[..., 1:] - self.cdf[..., :-1]
+        width = self.edges[..., 1:] - self.edges[..., :-1]
+        positive = (mass > 0) & (width > 0)
+        density = torch.where(positive, mass / torch.where(width > 0, width, 1.0), 0.0)
+        return density.log()
+
+    def row(self, column: Tensor, component: Tensor) -> Tensor:
+        return column * self.num_components + component
+
+    def cell_of(self, column: Tensor, component: Tensor, x: Tensor) -> Tensor:
+        """Index ``[Q]`` of the cell holding ``x``: -1 left of the edges, K (or more) right of them."""
+        return self.edge_rows.count_le(self.row(column, component), x) - 1
+
+    def log_density(self, column: Tensor, component: Tensor, x: Tensor) -> Tensor:
+        """``[Q]`` untruncated log density at ``x``."""
+        cell = self.cell_of(column, component, x)
+        inside = (cell >= 0) & (cell < self.num_cells)
+        flat = self.row(column, component) * self.num_cells + cell.clamp(0, self.num_cells - 1)
+        return torch.where(inside, self.log_cell_density.reshape(-1)[flat], -math.inf)
+
+    def cdf_at(self, column: Tensor, component: Tensor, t: Tensor) -> Tensor:
+        """``[Q]`` untruncated mass below ``t``, piecewise linear in ``t``."""
+        row = self.row(column, component)
+        k = self.edge_rows.count_le(row, t).clamp(1, self.num_cells)
+        base = row * (self.num_cells + 1)
+        e0, e1 = self.edges.reshape(-1)[base + k - 1], self.edges.reshape(-1)[base + k]
+        c0, c1 = self.cdf.reshape(-1)[base + k - 1], self.cdf.reshape(-1)[base + k]
+        width = e1 - e0
+        frac = torch.where(width > 0, ((t - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
+        return c0 + frac * (c1 - c0)
+
+    def quantile(self, column: Tensor, component: Tensor, u: Tensor) -> Tensor:
+        """``[Q]`` inverse of :meth:`cdf_at` for ``u`` in ``(0, 1)``."""
+        row = self.row(column, component)
+        k = (self.cdf_rows.count_le(row, u) - 1).clamp(0, self.num_cells - 1)
+        base = row * (self.num_cells + 1)
+        e0, e1 = self.edges.reshape(-1)[base + k], self.edges.reshape(-1)[base + k + 1]
+        c0, c1 = self.cdf.reshape(-1)[base + k], self.cdf.reshape(-1)[base + k + 1]
+        mass = c1 - c0
+        frac = torch.where(mass > 0, (u - c0) / torch.where(mass > 0, mass, 1.0), 0.0)
+        return e0 + frac * (e1 - e0)
+
+    def select_columns(self, columns: list[int]) -> CellTable:
+        return CellTable(self.edges[columns], self.cdf[columns])
+
+    def hulls(self) -> Tensor:
+        """``[C, L, 2]`` smallest interval holding each factor's positive mass."""
+        mass = self.cdf[..., 1:] - self.cdf[..., :-1]
+        positive = mass > 0
+        k = self.num_cells
+        first = torch.where(positive, torch.arange(k), k).amin(-1)
+        last = torch.where(positive, torch.arange(k), -1).amax(-1)
+        lo = self.edges.gather(-1, first.clamp(max=k).unsqueeze(-1)).squeeze(-1)
+        hi = self.edges.gather(-1, (last + 1).clamp(min=0).unsqueeze(-1)).squeeze(-1)
+        return torch.stack([lo, hi], -1)
+
+
+@dataclass(eq=False)
+class LeafTable(Circuit):
+    """A circuit in leaf-table form (see the module docstring). Build one by compiling units (every unit
+    has ``.table``) or from conditioning and marginalising; all queries of :class:`Circuit` work on it."""
+
+    variables: tuple[Variable, ...]
+    log_weights: Tensor
+    cells: CellTable
+    bounds: Tensor
+    probs: Tensor
+    point: Tensor
+    point_value: Tensor
+    partition: tuple[int, ...] = ()
+    source_buffers: list[Tensor] = field(default_factory=list, repr=False)
+    shared_index: object | None = field(default=None, repr=False)
+
+    @property
+    def table(self) -> LeafTable:
+        return self
+
+    @property
+    def num_components(self) -> int:
+        return self.log_weights.numel()
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.log_weights.dtype
+
+    @cached_property
+    def continuous_columns(self) -> list[int]:
+        return [d for d, v in enumerate(self.variables) if not isinstance(v, Symbolic)]
+
+    @cached_property
+    def symbolic_columns(self) -> list[int]:
+        return [d for d, v in enumerate(self.variables) if isinstance(v, Symbolic)]
+
+    @cached_property
+    def slot(self) -> dict[int, int]:
+        """Column -> its position among the continuous (or among the symbolic) columns."""
+        slots = {d: i for i, d in enumerate(self.continuous_columns)}
+        slots.update({d: i for i, d in enumerate(self.symbolic_columns)})
+        return slots
+
+    @cached_property
+    def bound_cdf(self) -> Tensor:
+        """``[C, L, 2]`` untruncated cdf at the truncation bounds."""
+        c, l_ = self.bounds.shape[:2]
+        column = torch.arange(c).repeat_interleave(l_ * 2)
+        component = torch.arange(l_).repeat_interleave(2).repeat(c)
+        return self.cells.cdf_at(column, component, self.bounds.reshape(-1)).reshape(c, l_, 2)
+
+    @cached_property
+    def log_norm(self) -> Tensor:
+        """``[C, L]`` log of each factor's mass inside its truncation bounds."""
+        return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
+
+    @cached_property
+    def index(self):
+        """The partition index (see :mod:`torch_causal_pc.partition`), or None where there is none."""
+        if self.shared_index is not None:
+            return self.shared_index
+        from .partition import PartitionIndex
+
+        return PartitionIndex.build(self)
+
+    def __repr__(self) -> str:
+        names = ", ".join(v.name for v in self.variables)
+        return f"LeafTable(components={self.num_components}, variables=[{names}])"

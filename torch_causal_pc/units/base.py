@@ -1,0 +1,117 @@
+"""The unit base class: an ``nn.Module`` that is also a circuit."""
+
+from __future__ import annotations
+
+import itertools
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from ..circuit import Circuit
+from ..errors import InvalidParameterError
+from ..variables import Variable
+
+_epoch = itertools.count()
+_current_epoch = [next(_epoch)]
+
+
+def bump_epoch() -> None:
+    """Marks every compiled form as stale (a buffer of some unit was replaced)."""
+    _current_epoch[0] = next(_epoch)
+
+
+def current_epoch() -> int:
+    return _current_epoch[0]
+
+
+class Unit(nn.Module, Circuit):
+    """A node of a circuit. Every unit is a circuit over its scope: all queries work on any unit.
+
+    Parameters live in buffers, so ``state_dict()``, ``load_state_dict()`` and ``.to(dtype)`` work; the compiled
+    form that queries use is rebuilt when a buffer changes (in place or by assignment).
+    """
+
+    def __init__(self) -> None:
+        nn.Module.__init__(self)
+        self._compiled: tuple[Any, Any] | None = None
+
+    @property
+    def scope(self) -> tuple[Variable, ...]:
+        raise NotImplementedError
+
+    @property
+    def variables(self) -> tuple[Variable, ...]:
+        return self.scope
+
+    def forward(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
+        """Reference node-by-node log-likelihood of rows ``x [B, D]`` (D = ``len(self.variables)``); ``mask``
+        ``[B, D]`` or ``[D]`` marks entries to marginalise. Queries use the compiled form instead."""
+        from ..data import check_rows
+
+        x, mask = check_rows(self.variables, x, mask)
+        columns = {v.name: i for i, v in enumerate(self.variables)}
+        return self.log_density(x, mask, columns, {})
+
+    def log_density(self, x: Tensor, mask: Tensor, columns: dict[str, int], memo: dict[int, Tensor]) -> Tensor:
+        """Log density ``[B]`` of this unit's scope at rows ``x``; ``memo`` shares results of shared units."""
+        raise NotImplementedError
+
+    # -- compiled form ---------------------------------------------------------------------------------
+    @property
+    def table(self):
+        """The compiled leaf table (built on first use, rebuilt when any buffer changes)."""
+        from ..compile import compile_unit
+
+        if self._compiled is not None:
+            fingerprint, table = self._compiled
+            if fingerprint == self._fingerprint(table.source_buffers):
+                return table
+        table = compile_unit(self)
+        self._compiled = (self._fingerprint(table.source_buffers), table)
+        return table
+
+    def invalidate(self) -> None:
+        """Forget the compiled form (needed only after editing the structure, e.g. a child list, in place)."""
+        self._compiled = None
+
+    @staticmethod
+    def _fingerprint(buffers: list[Tensor]) -> tuple[int, ...]:
+        return (current_epoch(), *(b._version for b in buffers))
+
+    # -- keep compiled forms honest -------------------------------------------------------------------
+    def __setattr__(self, name: str, value: Any) -> None:
+        if "_buffers" in self.__dict__ and name in self._buffers:
+            bump_epoch()
+        super().__setattr__(name, value)
+
+    def register_buffer(self, name: str, tensor: Tensor | None, persistent: bool = True) -> None:
+        bump_epoch()
+        super().register_buffer(name, tensor, persistent)
+
+    def _apply(self, fn, recurse=True):  # noqa: ANN001 - nn.Module's signature
+        bump_epoch()
+        return super()._apply(fn, recurse)
+
+
+def as_float_tensor(values: Any, what: str) -> Tensor:
+    """``values`` as a floating tensor (float64 unless already floating), checked finite."""
+    tensor = values if isinstance(values, Tensor) else torch.as_tensor(values, dtype=torch.float64)
+    if not tensor.is_floating_point():
+        tensor = tensor.to(torch.float64)
+    if not torch.isfinite(tensor).all():
+        raise InvalidParameterError(f"{what} must be finite, got {tensor.tolist()}")
+    return tensor.detach().clone()
+
+
+def normalized_weights(values: Any, what: str, size: int) -> Tensor:
+    """Checks ``values`` are ``size`` non-negative numbers with a positive sum; returns them normalised."""
+    weights = as_float_tensor(values, what)
+    if weights.dim() != 1 or weights.numel() != size:
+        raise InvalidParameterError(f"{what} must have {size} entries, got shape {tuple(weights.shape)}")
+    if (weights < 0).any():
+        raise InvalidParameterError(f"{what} has negative entries: {weights.tolist()}")
+    total = weights.sum()
+    if total <= 0:
+        raise InvalidParameterError(f"{what} are all zero")
+    return weights / total

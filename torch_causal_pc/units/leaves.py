@@ -1,0 +1,136 @@
+"""Univariate leaves: piecewise-uniform densities, categoricals, and point masses."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from ..errors import InvalidParameterError, VariableError
+from ..variables import Continuous, Symbolic, Variable
+from .base import Unit, as_float_tensor, normalized_weights
+
+
+class Leaf(Unit):
+    """A unit over one variable."""
+
+    def __init__(self, variable: Variable) -> None:
+        super().__init__()
+        if not isinstance(variable, Variable):
+            raise VariableError(f"a leaf needs a Variable, got {variable!r}")
+        self.variable = variable
+
+    @property
+    def scope(self) -> tuple[Variable, ...]:
+        return (self.variable,)
+
+    def log_density(self, x: Tensor, mask: Tensor, columns: dict[str, int], memo: dict[int, Tensor]) -> Tensor:
+        col = columns[self.variable.name]
+        values = x[:, col]
+        out = self.log_density_1d(torch.where(mask[:, col], torch.zeros_like(values), values))
+        return torch.where(mask[:, col], torch.zeros_like(out), out)
+
+    def log_density_1d(self, values: Tensor) -> Tensor:
+        """Log density ``[B]`` at ``values [B]``."""
+        raise NotImplementedError
+
+    def support_hull(self) -> tuple[float, float]:
+        """Smallest ``[low, high)`` (continuous) or code range containing the support."""
+        raise NotImplementedError
+
+
+class IntervalLeaf(Leaf):
+    """Piecewise-uniform density: mass ``probs[k]`` spread evenly on ``[edges[k], edges[k+1])``.
+
+    Args:
+        variable: a continuous variable.
+        edges: ``[K+1]`` strictly increasing finite cell boundaries.
+        probs: ``[K]`` non-negative cell masses with a positive sum (normalised here).
+    """
+
+    def __init__(self, variable: Continuous, edges, probs) -> None:
+        super().__init__(variable)
+        if not isinstance(variable, Continuous):
+            raise VariableError(f"IntervalLeaf needs a continuous variable, got {variable!r}")
+        edges = as_float_tensor(edges, f"edges of {variable.name!r}")
+        if edges.dim() != 1 or edges.numel() < 2:
+            raise InvalidParameterError(f"edges of {variable.name!r} must be a 1-D tensor of >= 2 values")
+        steps = edges[1:] - edges[:-1]
+        if (steps <= 0).any():
+            k = int(torch.nonzero(steps <= 0)[0])
+            raise InvalidParameterError(
+                f"edges of {variable.name!r} must increase strictly: edges[{k}]={float(edges[k])} "
+                f">= edges[{k + 1}]={float(edges[k + 1])}"
+            )
+        self.register_buffer("edges", edges)
+        self.register_buffer("probs", normalized_weights(probs, f"probs of {variable.name!r}", edges.numel() - 1).to(edges.dtype))
+
+    @property
+    def widths(self) -> Tensor:
+        """``[K]`` cell widths."""
+        return self.edges[1:] - self.edges[:-1]
+
+    def log_density_1d(self, values: Tensor) -> Tensor:
+        cell = torch.searchsorted(self.edges, values.to(self.edges.dtype).contiguous(), right=True) - 1
+        inside = (cell >= 0) & (cell < self.probs.numel())
+        density = (self.probs / self.widths)[cell.clamp(0, self.probs.numel() - 1)]
+        return torch.where(inside, density.log(), torch.full_like(density, -math.inf))
+
+    def support_hull(self) -> tuple[float, float]:
+        positive = torch.nonzero(self.probs > 0).flatten()
+        return float(self.edges[positive[0]]), float(self.edges[positive[-1] + 1])
+
+    def extra_repr(self) -> str:
+        return f"{self.variable.name}, cells={self.probs.numel()}, [{float(self.edges[0]):.4g}, {float(self.edges[-1]):.4g})"
+
+
+class UniformLeaf(IntervalLeaf):
+    """Uniform density on ``[low, high)``."""
+
+    def __init__(self, variable: Continuous, low: float, high: float) -> None:
+        super().__init__(variable, [float(low), float(high)], [1.0])
+
+
+class CategoricalLeaf(Leaf):
+    """Distribution over a symbolic variable's values; ``probs [V]`` in the variable's value order."""
+
+    def __init__(self, variable: Symbolic, probs) -> None:
+        super().__init__(variable)
+        if not isinstance(variable, Symbolic):
+            raise VariableError(f"CategoricalLeaf needs a symbolic variable, got {variable!r}")
+        self.register_buffer("probs", normalized_weights(probs, f"probs of {variable.name!r}", variable.size))
+
+    def log_density_1d(self, values: Tensor) -> Tensor:
+        codes = values.long().clamp(0, self.variable.size - 1)
+        return self.probs[codes].log()
+
+    def support_hull(self) -> tuple[float, float]:
+        positive = torch.nonzero(self.probs > 0).flatten()
+        return float(positive[0]), float(positive[-1] + 1)
+
+    def extra_repr(self) -> str:
+        pairs = ", ".join(f"{v}={p:.3g}" for v, p in zip(self.variable.values, self.probs.tolist()))
+        return f"{self.variable.name}: {pairs}"
+
+
+class DiracLeaf(Leaf):
+    """A point mass at ``value`` (what point evidence leaves of a continuous variable). Its "density" is taken
+    with respect to the counting measure: log 1 = 0 at the point, -inf elsewhere."""
+
+    def __init__(self, variable: Continuous, value: float) -> None:
+        super().__init__(variable)
+        if not isinstance(variable, Continuous):
+            raise VariableError(f"DiracLeaf needs a continuous variable, got {variable!r}")
+        self.register_buffer("value", as_float_tensor(float(value), f"value of {variable.name!r}"))
+
+    def log_density_1d(self, values: Tensor) -> Tensor:
+        hit = values.to(self.value.dtype) == self.value
+        return torch.where(hit, 0.0, -math.inf).to(self.value.dtype)
+
+    def support_hull(self) -> tuple[float, float]:
+        v = float(self.value)
+        return v, math.nextafter(v, math.inf)
+
+    def extra_repr(self) -> str:
+        return f"{self.variable.name} = {float(self.value):.6g}"
