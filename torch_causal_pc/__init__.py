@@ -14,13 +14,15 @@ from .errors import (
     VariableError,
 )
 from .events import Event, union
+from .io import load, save
+from .mode import Mode
 from .table import LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, UniformLeaf, Unit
 from .variables import Continuous, Symbolic, Variable
 
 __all__ = [
     "Circuit", "LeafTable", "Unit", "Leaf", "IntervalLeaf", "UniformLeaf", "CategoricalLeaf", "DiracLeaf",
-    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union",
+    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union", "Mode", "save", "load",
     "CircuitError", "VariableError", "ShapeError", "InvalidDataError", "InvalidParameterError", "StructureError",
     "EventError", "IntractableQueryError", "ModelFileError", "CausalQueryError",
 ]

@@ -150,11 +150,10 @@ def _continuous_cells(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -
         else:
             assert isinstance(leaf, IntervalLeaf)
             rows_e.append(leaf.edges.to(dtype))
-            rows_c.append(torch.cat([torch.zeros(1, dtype=dtype), leaf.probs.to(dtype).cumsum(0)]).clamp(max=1.0))
+            cum = leaf.probs.to(dtype).cumsum(0)
+            rows_c.append(torch.cat([torch.zeros(1, dtype=dtype), cum / cum[-1]]))  # exactly 1 at the end, flat on empty cells
     edges = _pad_repeat_last(rows_e)
     cdf = _pad_repeat_last(rows_c)
-    cdf[:, -1] = 1.0
-    cdf[torch.arange(len(rows_c)), torch.tensor([len(r) - 1 for r in rows_c])] = 1.0
     index = torch.from_numpy(inverse.reshape(l_, c).T.copy())
     return edges[index], cdf[index]
 

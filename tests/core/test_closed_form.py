@@ -1,0 +1,83 @@
+"""Queries on a two-leaf tree, checked against answers computed by hand."""
+
+import math
+
+import pytest
+import torch
+
+from torch_causal_pc import IntractableQueryError, SumUnit, UniformLeaf, union
+
+from .circuits import ARM, X, Y, two_leaf_tree
+
+
+@pytest.fixture
+def tree():
+    return two_leaf_tree()
+
+
+def test_log_likelihood_by_hand(tree):
+    rows = torch.tensor([[0.25, 1.0, 0], [1.75, 0.5, 1], [3.0, 0.5, 1]], dtype=torch.float64)
+    expected = [0.4 * 0.6 * 0.5 * 0.2, 0.6 * 1.4 * 0.5 * 0.8, 0.0]
+    assert torch.allclose(tree.log_likelihood(rows).exp(), torch.tensor(expected, dtype=torch.float64), atol=1e-12)
+    assert torch.allclose(tree(rows).exp(), torch.tensor(expected, dtype=torch.float64), atol=1e-12)
+
+
+def test_marginalising_with_a_mask(tree):
+    rows = torch.tensor([[0.25, 7.0, 0]], dtype=torch.float64)
+    got = tree.log_likelihood(rows, mask=torch.tensor([False, True, True])).exp()
+    assert float(got) == pytest.approx(0.4 * 0.6)
+
+
+def test_probabilities_by_hand(tree):
+    got = tree.probability([{X: (0, 0.5)}, {"arm": {"left"}}, {Y: (0, 1), X: (0.25, 1.25)}])
+    expected = [0.4 * 0.3, 0.2, 0.5 * (0.4 * 0.85 + 0.6 * 0.15)]
+    assert torch.allclose(got, torch.tensor(expected, dtype=torch.float64), atol=1e-12)
+    assert float(tree.probability(union({X: (0, 0.5)}, {X: (1.5, 2)}))) == pytest.approx(0.12 + 0.42)
+
+
+def test_interval_conditional(tree):
+    cond, p = tree.conditional({X: (0.25, 1.25)})
+    assert float(p) == pytest.approx(0.43)
+    assert float(cond.probability({X: (0.25, 0.5)})) == pytest.approx(0.4 * 0.15 / 0.43)
+    assert float(cond.probability({X: (1.25, 9)})) == 0.0
+    row = torch.tensor([[1.1, 1.0, 1]], dtype=torch.float64)
+    assert float(cond.log_likelihood(row).exp()) == pytest.approx(0.6 * 0.6 * 0.5 * 0.8 / 0.43)
+
+
+def test_point_evidence(tree):
+    cond, density = tree.conditional({X: 0.3})
+    assert float(density) == pytest.approx(0.4 * 0.6)
+    samples = cond.sample(50, torch.Generator().manual_seed(1))
+    assert torch.all(samples[:, 0] == 0.3)
+    assert cond.expectation()["x"] == pytest.approx(0.3)
+    cond, p = tree.conditional({"arm": "left", X: (0, 1)})
+    assert float(p) == pytest.approx(0.4 * 0.2)
+
+
+def test_mode_by_hand(tree):
+    mode = tree.mode()
+    assert mode.boxes() == [{"x": (1.5, 2.0), "y": (0.0, 2.0), "arm": {"right"}}]
+    assert mode.log_density == pytest.approx(math.log(0.6 * 1.4 * 0.5 * 0.8))
+
+
+def test_moments_by_hand(tree):
+    # x = 0.4 * mixture(0.3 U(0,.5), 0.7 U(.5,1)) + 0.6 * shifted by 1
+    m0 = 0.3 * 0.25 + 0.7 * 0.75
+    second0 = 0.3 * (0.25**2 + 0.5**2 / 12) + 0.7 * (0.75**2 + 0.5**2 / 12)
+    mean = m0 + 0.6
+    second = 0.4 * second0 + 0.6 * (second0 + 2 * m0 + 1)
+    assert tree.expectation()["x"] == pytest.approx(mean)
+    assert tree.variance()["x"] == pytest.approx(second - mean**2)
+    assert tree.variance()["y"] == pytest.approx(4 / 12)
+
+
+def test_mode_of_overlapping_mixture_is_refused():
+    mixture = SumUnit([UniformLeaf(X, 0, 2), UniformLeaf(X, 1, 3)], [0.5, 0.5])
+    with pytest.raises(IntractableQueryError, match="components 0 and 1"):
+        mixture.mode()
+
+
+def test_tree_gets_a_partition_index(tree):
+    assert tree.table.partition == (0,)
+    assert tree.table.index is not None
+    assert ARM in tree.variables

@@ -1,0 +1,148 @@
+"""Saving and loading circuits: one safetensors file, structure as JSON metadata, no pickle, no code.
+
+A unit DAG keeps its sharing (a unit used twice is stored once); a leaf table is stored as its tensors.
+Loading rebuilds everything through the ordinary constructors, so a tampered file fails their checks.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from .circuit import Circuit
+from .errors import CircuitError, ModelFileError
+from .table import CellTable, LeafTable
+from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, ProductUnit, SumUnit, Unit
+from .variables import Continuous, Symbolic, Variable
+
+FORMAT = "torch-causal-pc"
+VERSION = 1
+_LEAF_BUFFERS = {IntervalLeaf: ("edges", "probs"), CategoricalLeaf: ("probs",), DiracLeaf: ("value",)}
+_TABLE_TENSORS = ("log_weights", "bounds", "probs", "point", "point_value")
+
+
+def save(circuit: Circuit, path: str | Path) -> None:
+    """Writes ``circuit`` (a unit or a leaf table) to ``path``."""
+    tensors: dict[str, torch.Tensor] = {}
+    variables = [_variable_record(v) for v in circuit.variables]
+    if isinstance(circuit, Unit):
+        structure: dict[str, Any] = {"kind": "units", "variables": variables, "nodes": _unit_records(circuit, tensors)}
+    elif isinstance(circuit, LeafTable):
+        for name in _TABLE_TENSORS:
+            tensors[name] = getattr(circuit, name)
+        tensors["edges"], tensors["cdf"] = circuit.cells.edges, circuit.cells.cdf
+        structure = {"kind": "table", "variables": variables, "partition": list(circuit.partition)}
+    else:
+        raise ModelFileError(f"cannot save a {type(circuit).__name__}")
+    metadata = {"format": FORMAT, "version": str(VERSION), "structure": json.dumps(structure)}
+    save_file({k: v.detach().contiguous().clone() for k, v in tensors.items()}, str(path), metadata=metadata)
+
+
+def load(path: str | Path) -> Circuit:
+    """Reads a circuit written by :func:`save`; a corrupt or foreign file raises :class:`ModelFileError`."""
+    path = Path(path)
+    try:
+        tensors = load_file(str(path))
+        with open(path, "rb") as handle:
+            header_size = int.from_bytes(handle.read(8), "little")
+            header = json.loads(handle.read(header_size))
+    except (OSError, SafetensorError, ValueError) as exc:
+        raise ModelFileError(f"{path}: not a readable safetensors file ({exc})") from exc
+    metadata = header.get("__metadata__") or {}
+    if metadata.get("format") != FORMAT:
+        raise ModelFileError(f"{path}: not a {FORMAT} model file")
+    if metadata.get("version") != str(VERSION):
+        raise ModelFileError(f"{path}: format version {metadata.get('version')!r}, this library reads {VERSION}")
+    try:
+        structure = json.loads(metadata["structure"])
+        variables = {r["name"]: _variable_from_record(r) for r in structure["variables"]}
+        if structure["kind"] == "units":
+            return _units_from_records(structure["nodes"], variables, tensors)
+        if structure["kind"] == "table":
+            return _table_from_tensors(structure, variables, tensors)
+        raise ModelFileError(f"{path}: unknown circuit kind {structure['kind']!r}")
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError, IndexError, RuntimeError, CircuitError) as exc:
+        raise ModelFileError(f"{path}: corrupt model structure ({type(exc).__name__}: {exc})") from exc
+
+
+def _variable_record(var: Variable) -> dict[str, Any]:
+    if isinstance(var, Symbolic):
+        return {"name": var.name, "kind": "symbolic", "values": list(var.values)}
+    return {"name": var.name, "kind": "continuous"}
+
+
+def _variable_from_record(record: dict[str, Any]) -> Variable:
+    if record["kind"] == "symbolic":
+        return Symbolic(record["name"], tuple(record["values"]))
+    if record["kind"] == "continuous":
+        return Continuous(record["name"])
+    raise ValueError(f"unknown variable kind {record['kind']!r}")
+
+
+def _unit_records(root: Unit, tensors: dict[str, torch.Tensor]) -> list[dict[str, Any]]:
+    """Nodes in children-first order; each names its children by position in the list."""
+    records: list[dict[str, Any]] = []
+    position: dict[int, int] = {}
+
+    def visit(unit: Unit) -> int:
+        if id(unit) in position:
+            return position[id(unit)]
+        leaf_type = next((cls for cls in _LEAF_BUFFERS if isinstance(unit, cls)), None)  # UniformLeaf -> IntervalLeaf
+        record: dict[str, Any] = {"type": (leaf_type or type(unit)).__name__}
+        if isinstance(unit, (SumUnit, ProductUnit)):
+            record["children"] = [visit(c) for c in unit.children_units]
+        else:
+            record["variable"] = unit.variable.name
+        for name, buffer in unit.named_buffers(recurse=False):
+            key = f"n{len(records)}.{name}"
+            tensors[key] = buffer
+            record.setdefault("tensors", {})[name] = key
+        position[id(unit)] = len(records)
+        records.append(record)
+        return position[id(unit)]
+
+    visit(root)
+    return records
+
+
+def _units_from_records(records: list[dict[str, Any]], variables: dict[str, Variable],
+                        tensors: dict[str, torch.Tensor]) -> Unit:
+    built: list[Unit] = []
+    leaf_types = {cls.__name__: cls for cls in _LEAF_BUFFERS}
+    for record in records:
+        stored = {name: tensors[key] for name, key in record.get("tensors", {}).items()}
+        kind = record["type"]
+        if kind == "SumUnit":
+            unit: Unit = SumUnit([built[i] for i in record["children"]], stored["weights"])
+        elif kind == "ProductUnit":
+            unit = ProductUnit([built[i] for i in record["children"]])
+        elif kind in leaf_types:
+            cls = leaf_types[kind]
+            args = [stored[name] for name in _LEAF_BUFFERS[cls]]
+            unit = cls(variables[record["variable"]], *args)
+        else:
+            raise ModelFileError(f"unknown unit type {kind!r}")
+        built.append(unit)
+    if not built:
+        raise ModelFileError("the file holds no units")
+    return built[-1]
+
+
+def _table_from_tensors(structure: dict[str, Any], variables: dict[str, Variable],
+                        tensors: dict[str, torch.Tensor]) -> LeafTable:
+    ordered = tuple(variables[r["name"]] for r in structure["variables"])
+    n_cont = sum(not v.is_symbolic for v in ordered)
+    n_comp = tensors["log_weights"].numel()
+    if tensors["edges"].shape[:2] != (n_cont, n_comp) or tensors["bounds"].shape != (n_cont, n_comp, 2):
+        raise ModelFileError("table tensors do not match its variables and components")
+    return LeafTable(
+        ordered, tensors["log_weights"], CellTable(tensors["edges"], tensors["cdf"]), tensors["bounds"],
+        tensors["probs"], tensors["point"].bool(), tensors["point_value"], tuple(structure["partition"]),
+    )
