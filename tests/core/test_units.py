@@ -1,0 +1,61 @@
+"""Units behave as nn.Modules: state_dict, dtype moves, and a compiled form that follows the buffers."""
+
+import torch
+
+from torch_causal_pc import LeafTable, load
+
+from .circuits import X, two_leaf_tree
+
+ROWS = torch.tensor([[0.25, 1.0, 0], [1.75, 0.5, 1]], dtype=torch.float64)
+
+
+def test_state_dict_round_trip():
+    a, b = two_leaf_tree(), two_leaf_tree()
+    with torch.no_grad():
+        a.weights.copy_(torch.tensor([0.9, 0.1], dtype=torch.float64))
+    b.load_state_dict(a.state_dict())
+    assert torch.allclose(a.log_likelihood(ROWS), b.log_likelihood(ROWS))
+
+
+def test_compiled_form_follows_in_place_and_assigned_buffers():
+    tree = two_leaf_tree()
+    before = tree.log_likelihood(ROWS)
+    with torch.no_grad():
+        tree.weights.copy_(torch.tensor([0.5, 0.5], dtype=torch.float64))
+    after = tree.log_likelihood(ROWS)
+    assert not torch.allclose(before, after)
+    assert torch.allclose(after, tree(ROWS))
+    tree.weights = torch.tensor([0.4, 0.6], dtype=torch.float64)
+    assert torch.allclose(tree.log_likelihood(ROWS), before)
+
+
+def test_dtype_moves():
+    tree = two_leaf_tree().to(torch.float32)
+    assert tree.table.dtype == torch.float32
+    assert torch.allclose(tree.log_likelihood(ROWS).double(), two_leaf_tree().log_likelihood(ROWS), atol=1e-5)
+
+
+def test_save_load_exact_for_units_and_tables(tmp_path):
+    tree = two_leaf_tree()
+    tree.save(tmp_path / "tree.safetensors")
+    loaded = load(tmp_path / "tree.safetensors")
+    assert torch.equal(loaded.log_likelihood(ROWS), tree.log_likelihood(ROWS))
+    cond, _ = tree.conditional({X: (0.25, 1.25)})
+    cond.save(tmp_path / "cond.safetensors")
+    table = load(tmp_path / "cond.safetensors")
+    assert isinstance(table, LeafTable)
+    assert torch.equal(table.log_likelihood(ROWS), cond.log_likelihood(ROWS))
+    assert table.mode().boxes() == cond.mode().boxes()
+
+
+def test_shared_units_stay_shared(tmp_path):
+    from torch_causal_pc import CategoricalLeaf, ProductUnit, SumUnit, UniformLeaf
+
+    from .circuits import ARM
+
+    shared = CategoricalLeaf(ARM, [0.3, 0.7])
+    dag = SumUnit([ProductUnit([UniformLeaf(X, 0, 1), shared]), ProductUnit([UniformLeaf(X, 1, 2), shared])], [1, 1])
+    dag.save(tmp_path / "dag.safetensors")
+    loaded = load(tmp_path / "dag.safetensors")
+    a, b = (p.children_units[1] for p in loaded.children_units)
+    assert a is b
