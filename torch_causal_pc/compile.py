@@ -16,6 +16,7 @@ import torch
 from torch import Tensor
 
 from .errors import IntractableQueryError
+from .routing import RouteNode, RoutingTree
 from .table import CellTable, LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
 from .variables import Symbolic
@@ -39,6 +40,7 @@ class _Expander:
         self.leaves: list[Leaf] = []
         self.leaf_hull: list[tuple[float, float]] = []
         self.partition: set[int] = set()
+        self.splits: dict[int, tuple[int, np.ndarray]] = {}  # id(sum) -> (split column, child hulls [K, 2])
         self.memo: dict[int, _Components] = {}
 
     def expand(self, unit: Unit) -> _Components:
@@ -66,11 +68,11 @@ class _Expander:
 
     def _sum(self, unit: SumUnit) -> _Components:
         parts = [self.expand(c) for c in unit.children_units]
-        self._detect_split(parts)
+        self._detect_split(unit, parts)
         log_w = torch.cat([p.log_weights + w.log().double() for p, w in zip(parts, unit.weights)])
         return _Components(log_w, np.concatenate([p.leaf_ids for p in parts]), np.concatenate([p.hull for p in parts]))
 
-    def _detect_split(self, parts: list[_Components]) -> None:
+    def _detect_split(self, unit: SumUnit, parts: list[_Components]) -> None:
         if len(parts) < 2:
             return
         scope = np.nonzero(parts[0].leaf_ids[0] >= 0)[0]
@@ -80,6 +82,27 @@ class _Expander:
             order = np.argsort(lo, kind="stable")
             if np.all(lo[order][1:] >= hi[order][:-1]):
                 self.partition.add(int(col))
+                self.splits.setdefault(id(unit), (int(col), child_hulls[:, col]))
+
+    def route(self, unit: Unit, offset: int, symbolic: set[int]) -> RouteNode | int | None:
+        """The split tree below ``unit`` with its components numbered from ``offset``; None if some part of
+        it holds several components that no split separates."""
+        size = self.memo[id(unit)].log_weights.numel()
+        if size == 1:
+            return offset
+        if id(unit) not in self.splits:
+            return None
+        col, hulls = self.splits[id(unit)]
+        children, start = [], offset
+        for child in unit.children_units:
+            children.append(self.route(child, start, symbolic))
+            start += self.memo[id(child)].log_weights.numel()
+        if any(c is None for c in children):
+            return None
+        order = np.argsort(hulls[:, 0], kind="stable")
+        codes = [list(range(int(hulls[k, 0]), int(hulls[k, 1]))) for k in order]
+        return RouteNode(col, col in symbolic, [float(hulls[k, 0]) for k in order], codes,
+                         [children[k] for k in order])
 
     def _product(self, unit: ProductUnit) -> _Components:
         result = self.expand(unit.children_units[0])
@@ -109,12 +132,15 @@ def compile_unit(root: Unit) -> LeafTable:
     edges, cdf = _continuous_cells(expander.leaves, comps.leaf_ids[:, continuous], dtype)
     probs = _symbolic_probs(expander.leaves, comps.leaf_ids[:, symbolic], [variables[d] for d in symbolic], dtype)
     point, point_value = _points(expander.leaves, comps.leaf_ids[:, continuous], dtype)
+    route = expander.route(root, 0, set(symbolic))
+    codes = max([v.size for v in variables if isinstance(v, Symbolic)], default=1)
+    routing = RoutingTree(route, codes) if route is not None and not isinstance(route, int) else None
     l_ = comps.log_weights.numel()
     bounds = torch.tensor([-math.inf, math.inf], dtype=dtype).expand(len(continuous), l_, 2)
     buffers = [b for leaf_or_unit in _all_units(root) for b in leaf_or_unit.buffers(recurse=False)]
     return LeafTable(
         variables, comps.log_weights.to(dtype), CellTable(edges, cdf), bounds, probs, point, point_value,
-        tuple(sorted(expander.partition)), buffers,
+        tuple(sorted(expander.partition)), buffers, routing,
     )
 
 

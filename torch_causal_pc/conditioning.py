@@ -69,14 +69,14 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | N
                           event.restricted())
     log_weights, bounds, bound_cdf, probs = truncated
     log_total = torch.logsumexp(log_weights, 1)
-    index = table.index
+    routing = table.routing
     tables: list[LeafTable | None] = []
     for i in range(event.num_events):
         if not torch.isfinite(log_total[i]):
             tables.append(None)
             continue
         child = replace(table, log_weights=log_weights[i] - log_total[i], bounds=bounds[i], probs=probs[i],
-                        shared_index=index)
+                        routing=routing)
         child.__dict__["bound_cdf"] = bound_cdf[i]
         tables.append(child)
     return tables, log_total.exp()
@@ -93,7 +93,9 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
         unnormalised log weights ``[E, L]``, bounds and their cdf ``[E, C, L, 2]``, probs ``[E, S, L, V]``.
     """
     e, c, l_ = low.shape[0], len(table.continuous_columns), table.num_components
-    component = torch.arange(l_)
+    component = None if low.shape[1] == 1 else torch.arange(l_)
+    if component is None:  # one box per event, for all components: the dense grid path
+        low, high, members = low[:, 0], high[:, 0], {d: m[:, 0] for d, m in members.items()}
     log_weights = table.log_weights.expand(e, l_).clone()
     bounds = table.bounds.expand(e, c, l_, 2).clone()
     bound_cdf = table.bound_cdf.expand(e, c, l_, 2).clone()
@@ -102,12 +104,15 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
         slot = table.slot[d]
         if d in table.symbolic_columns:
             mass = symbolic_mass(table, slot, component, members[d])  # [E, L]
-            kept = table.probs[slot] * members[d].to(table.dtype)
+            member = members[d].unsqueeze(1) if component is None else members[d]
+            kept = table.probs[slot] * member.to(table.dtype)
             probs[:, slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
                                          table.probs[slot])
         else:
             lo_d, hi_d = low[..., d], high[..., d]
             mass = continuous_mass(table, slot, component, lo_d, hi_d)
+            if component is None:
+                lo_d, hi_d = lo_d.unsqueeze(1), hi_d.unsqueeze(1)
             if not bool(table.point[slot]):
                 old = table.bounds[slot]
                 lo = torch.maximum(old[:, 0], lo_d)
@@ -134,7 +139,7 @@ def _condition_on_points(table: LeafTable, points: dict[int, float]) -> tuple[Le
         slot = table.slot[d]
         log_weights = log_weights + continuous_log_density(table, slot, component, torch.tensor(value))
         point[slot], point_value[slot] = True, value
-    return replace(table, point=point, point_value=point_value, shared_index=table.index), log_weights
+    return replace(table, point=point, point_value=point_value, routing=table.routing), log_weights
 
 
 def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tensor]:
@@ -149,7 +154,7 @@ def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tens
     log_weights, bounds, bound_cdf, probs = _truncate(table, low, high, members, event.restricted())
     log_weights = torch.where(event.active[0, box], log_weights[0], -math.inf)
     child = replace(table, log_weights=log_weights, bounds=bounds[0], probs=probs[0],
-                    shared_index=table.index if b == 1 else None)
+                    routing=table.routing if b == 1 else None)
     child.__dict__["bound_cdf"] = bound_cdf[0]
     return child, log_weights
 
@@ -163,7 +168,7 @@ def _repeat_components(table: LeafTable, times: int) -> LeafTable:
 
 
 def _with_weights(table: LeafTable, log_weights: Tensor) -> LeafTable:
-    child = replace(table, log_weights=log_weights, shared_index=table.__dict__.get("index", table.shared_index))
+    child = replace(table, log_weights=log_weights, routing=table.routing)
     for name in ("bound_cdf", "log_norm"):
         if name in table.__dict__:
             child.__dict__[name] = table.__dict__[name]

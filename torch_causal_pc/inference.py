@@ -34,53 +34,55 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
         clash = [table.variables[d].name for d in event.restricted() if bool(observed[:, d].any())]
         if clash:
             raise EventError(f"variables {clash} are both observed and restricted by the event")
-    routed = table.index is not None and bool(observed[:, table.index.columns].all())
+    routed = table.routing is not None and bool(observed[:, table.routing.columns].all())
     if routed:
-        component = table.index.lookup(x).unsqueeze(1)
+        component = table.routing.lookup(x).unsqueeze(1)
         return _log_terms(table, component, x, observed, event)
     return _dense(table, x, observed, event)
 
 
 def _dense(table: LeafTable, x: Tensor, observed: Tensor, event: Event | None) -> Tensor:
-    component = torch.arange(table.num_components).unsqueeze(0)
     boxes = event.num_boxes if event is not None else 1
     step = max(1, MAX_TERMS // (table.num_components * boxes))
     parts = []
     for start in range(0, x.shape[0], step):
         rows = slice(start, start + step)
         sub_event = event if event is None or event.num_events == 1 else event[rows]
-        parts.append(_log_terms(table, component, x[rows], observed[rows], sub_event))
+        parts.append(_log_terms(table, None, x[rows], observed[rows], sub_event))
     return torch.cat(parts) if parts else torch.zeros(0, dtype=table.dtype)
 
 
-def _log_terms(table: LeafTable, component: Tensor, x: Tensor, observed: Tensor, event: Event | None) -> Tensor:
-    """``component`` is ``[N, 1]`` (routed, -1 = no component) or ``[1, L]`` (all components)."""
-    missing = component < 0
-    component = component.clamp_min(0)
-    terms = table.log_weights[component].expand(x.shape[0], -1).clone()
+def _log_terms(table: LeafTable, component: Tensor | None, x: Tensor, observed: Tensor,
+               event: Event | None) -> Tensor:
+    """``component`` is ``[N, 1]`` (routed) or None (all components)."""
+    weights = table.log_weights if component is None else table.log_weights[component]
+    terms = weights.expand(x.shape[0], -1)
     for d in torch.nonzero(observed.any(0)).flatten().tolist():
         slot, seen = table.slot[d], observed[:, d].unsqueeze(1)
+        value = x[:, d] if component is None else x[:, d].unsqueeze(1)
         if d in table.symbolic_columns:
-            factor = symbolic_log_prob(table, slot, component, x[:, d].unsqueeze(1))
+            factor = symbolic_log_prob(table, slot, component, value)
         else:
-            factor = continuous_log_density(table, slot, component, x[:, d].unsqueeze(1))
+            factor = continuous_log_density(table, slot, component, value)
         terms = terms + torch.where(seen, factor, 0.0)
-    terms = torch.where(missing, -math.inf, terms)
     if event is None:
         return torch.logsumexp(terms, dim=1)
     return torch.logsumexp(terms.unsqueeze(1) + _log_event_mass(table, component, event), dim=(1, 2))
 
 
-def _log_event_mass(table: LeafTable, component: Tensor, event: Event) -> Tensor:
+def _log_event_mass(table: LeafTable, component: Tensor | None, event: Event) -> Tensor:
     """``[N or 1, B, Lc]`` log mass of each box under each component's unobserved factors."""
-    comp = component.unsqueeze(1)  # [N or 1, 1, Lc]
+    comp = None if component is None else component.unsqueeze(1)  # [N, 1, 1]
     total = torch.where(event.active, 0.0, -math.inf).to(table.dtype).unsqueeze(-1)  # [E, B, 1]
     for d in event.restricted():
         slot = table.slot[d]
         if d in table.symbolic_columns:
-            mass = symbolic_mass(table, slot, comp, event.members[d].unsqueeze(2))
+            members = event.members[d] if comp is None else event.members[d].unsqueeze(2)
+            mass = symbolic_mass(table, slot, comp, members)
         else:
-            low, high = event.low[..., d].unsqueeze(-1), event.high[..., d].unsqueeze(-1)
+            low, high = event.low[..., d], event.high[..., d]
+            if comp is not None:
+                low, high = low.unsqueeze(-1), high.unsqueeze(-1)
             mass = continuous_mass(table, slot, comp, low, high)
         total = total + mass.log()
     return total

@@ -85,7 +85,7 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 def _require_determinism(table: LeafTable) -> None:
     alive = torch.nonzero(torch.isfinite(table.log_weights)).flatten()
-    if alive.numel() <= 1 or table.index is not None:
+    if alive.numel() <= 1 or table.routing is not None:
         return
     overlap = torch.ones(alive.numel(), alive.numel(), dtype=torch.bool)
     if table.continuous_columns:

@@ -24,7 +24,36 @@ from torch import Tensor
 
 from .circuit import Circuit
 from .lookup import SortedRows
+from .routing import RoutingTree
 from .variables import Symbolic, Variable
+
+
+GRID_BUDGET = 1 << 21  # entries of one column's dense grid (lines x components)
+
+
+class ColumnGrid:
+    """One continuous column on the union of all components' edges: ``cdf [G, L]`` of every component at
+    every line and its ``slope [G, L]`` (the density) up to the next line. Every component's cdf is linear
+    between two lines, so one ``searchsorted`` per query value serves all L components."""
+
+    def __init__(self, lines: Tensor, cdf: Tensor, slope: Tensor) -> None:
+        self.lines, self.cdf, self.slope = lines, cdf, slope
+
+    def _locate(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        t = t.clamp(self.lines[0], self.lines[-1])
+        g = (torch.searchsorted(self.lines, t.contiguous(), right=True) - 1).clamp(0, self.lines.numel() - 1)
+        return g, t
+
+    def cdf_at(self, t: Tensor) -> Tensor:
+        """``[..., L]`` every component's cdf at ``t [...]``."""
+        g, t = self._locate(t)
+        return self.cdf[g] + (t - self.lines[g]).unsqueeze(-1) * self.slope[g]
+
+    def log_density_at(self, x: Tensor) -> Tensor:
+        """``[..., L]`` every component's log density at ``x [...]``."""
+        g, _ = self._locate(x)
+        outside = (x < self.lines[0]) | (x >= self.lines[-1])
+        return torch.where(outside.unsqueeze(-1), -math.inf, self.slope[g].log())
 
 
 class CellTable:
@@ -52,6 +81,23 @@ class CellTable:
         positive = (mass > 0) & (width > 0)
         density = torch.where(positive, mass / torch.where(width > 0, width, 1.0), 0.0)
         return density.log()
+
+    def grid(self, column: int) -> ColumnGrid | None:
+        """The dense grid of ``column`` (built on first use), or None where it would exceed GRID_BUDGET."""
+        grids = self.__dict__.setdefault("_grids", {})
+        if column not in grids:
+            lines = torch.unique(self.edges[column])
+            if lines.numel() * self.num_components > GRID_BUDGET:
+                grids[column] = None
+            else:
+                n, comps = lines.numel(), torch.arange(self.num_components)
+                rows = torch.full((n * self.num_components,), column)
+                cdf = self.cdf_at(rows, comps.repeat(n), lines.repeat_interleave(self.num_components))
+                cdf = cdf.reshape(n, self.num_components)
+                width = (lines[1:] - lines[:-1]).unsqueeze(1)
+                slope = torch.cat([(cdf[1:] - cdf[:-1]).clamp_min(0) / width, torch.zeros_like(cdf[:1])])
+                grids[column] = ColumnGrid(lines, cdf, slope)
+        return grids[column]
 
     def row(self, column: Tensor, component: Tensor) -> Tensor:
         return column * self.num_components + component
@@ -118,7 +164,7 @@ class LeafTable(Circuit):
     point_value: Tensor
     partition: tuple[int, ...] = ()
     source_buffers: list[Tensor] = field(default_factory=list, repr=False)
-    shared_index: object | None = field(default=None, repr=False)
+    routing: RoutingTree | None = field(default=None, repr=False)
 
     @property
     def table(self) -> LeafTable:
@@ -160,14 +206,6 @@ class LeafTable(Circuit):
         """``[C, L]`` log of each factor's mass inside its truncation bounds."""
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
 
-    @cached_property
-    def index(self):
-        """The partition index (see :mod:`torch_causal_pc.partition`), or None where there is none."""
-        if self.shared_index is not None:
-            return self.shared_index
-        from .partition import PartitionIndex
-
-        return PartitionIndex.build(self)
 
     def __repr__(self) -> str:
         names = ", ".join(v.name for v in self.variables)

@@ -79,5 +79,5 @@ def test_mode_of_overlapping_mixture_is_refused():
 
 def test_tree_gets_a_partition_index(tree):
     assert tree.table.partition == (0,)
-    assert tree.table.index is not None
+    assert tree.table.routing is not None
     assert ARM in tree.variables

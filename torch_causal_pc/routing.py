@@ -1,0 +1,90 @@
+"""Routing: for tree-shaped deterministic circuits (every JPT), the path of a point down the split sums,
+so a point query evaluates one component per row instead of all L of them.
+
+The tree is stored as flat arrays and walked level by level with batched gathers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass
+class RouteNode:
+    """A split sum during construction: its column, child lower bounds (continuous) or code -> child maps
+    (symbolic), and children (RouteNode or a component index)."""
+
+    column: int
+    symbolic: bool
+    lows: list[float]
+    codes: list[list[int]]
+    children: list[RouteNode | int]
+
+
+class RoutingTree:
+    """Flat arrays of the split tree. Nodes ``0..N-1`` are splits; ``N + l`` is the terminal of component l."""
+
+    def __init__(self, root: RouteNode | int, num_codes: int) -> None:
+        nodes: list[RouteNode] = []
+        self._number(root, nodes)
+        n = len(nodes)
+        width = max((len(node.children) for node in nodes), default=1)
+        self.num_splits = n
+        self.column = torch.zeros(max(n, 1), dtype=torch.long)
+        self.symbolic = torch.zeros(max(n, 1), dtype=torch.bool)
+        self.thresholds = torch.full((max(n, 1), max(width - 1, 1)), math.inf, dtype=torch.float64)
+        self.lut = torch.zeros(max(n, 1), max(num_codes, 1), dtype=torch.long)
+        self.child = torch.zeros(max(n, 1), width, dtype=torch.long)
+        self.depth = self._fill(root, nodes)
+        self.columns = sorted({node.column for node in nodes})
+        self.root = self._id(root, nodes)
+
+    def _number(self, node: RouteNode | int, nodes: list[RouteNode]) -> None:
+        if isinstance(node, RouteNode):
+            nodes.append(node)
+            for child in node.children:
+                self._number(child, nodes)
+
+    def _id(self, node: RouteNode | int, nodes: list[RouteNode]) -> int:
+        if isinstance(node, RouteNode):
+            return next(i for i, other in enumerate(nodes) if other is node)
+        return len(nodes) + node
+
+    def _fill(self, root: RouteNode | int, nodes: list[RouteNode]) -> int:
+        ids = {id(node): i for i, node in enumerate(nodes)}
+        depth = 0
+        stack = [(root, 0)]
+        while stack:
+            node, level = stack.pop()
+            if not isinstance(node, RouteNode):
+                depth = max(depth, level)
+                continue
+            i = ids[id(node)]
+            self.column[i], self.symbolic[i] = node.column, node.symbolic
+            for k, child in enumerate(node.children):
+                self.child[i, k] = ids[id(child)] if isinstance(child, RouteNode) else len(nodes) + child
+                stack.append((child, level + 1))
+            if node.symbolic:
+                for k, codes in enumerate(node.codes):
+                    self.lut[i, codes] = k
+            else:
+                self.thresholds[i, : len(node.lows) - 1] = torch.tensor(node.lows[1:], dtype=torch.float64)
+        return depth
+
+    def lookup(self, x: Tensor) -> Tensor:
+        """``[B]`` the one component whose support can hold each row of ``x [B, D]``."""
+        current = torch.full((x.shape[0],), self.root, dtype=torch.long)
+        rows = torch.arange(x.shape[0])
+        for _ in range(self.depth):
+            at_split = current < self.num_splits
+            node = current.clamp(max=self.num_splits - 1)
+            value = x[rows, self.column[node]]
+            position = (value.unsqueeze(1) >= self.thresholds[node]).sum(1)
+            codes = value.long().clamp(0, self.lut.shape[1] - 1)
+            position = torch.where(self.symbolic[node], self.lut[node, codes], position)
+            current = torch.where(at_split, self.child[node, position], current)
+        return current - self.num_splits
