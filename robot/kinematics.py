@@ -1,0 +1,195 @@
+"""Batched PR2 kinematics (float64): world-frame link poses, side-grasp poses and arm inverse kinematics.
+
+The base pose is ``(x, y, yaw)`` of ``base_footprint`` on the floor (z = 0). All functions take batches:
+``q`` is ``[B, n_joints]`` ordered as ``model.joint_names``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from pytorch_kinematics.transforms.rotation_conversions import matrix_to_axis_angle
+
+from robot.errors import RobotModelError
+from robot.model import RobotModel
+
+DTYPE = torch.float64
+
+
+def check_batch(name: str, value: torch.Tensor, trailing: tuple[int, ...],
+                batch: int | None = None) -> torch.Tensor:
+    """``value`` as float64 with shape [B, *trailing] (B = ``batch`` when given), else a RobotModelError."""
+    value = torch.as_tensor(value, dtype=DTYPE)
+    if value.dim() != 1 + len(trailing) or tuple(value.shape[1:]) != trailing or (
+            batch is not None and value.shape[0] != batch):
+        want = f"[{batch if batch is not None else 'B'}, {', '.join(map(str, trailing))}]".replace(", ]", "]")
+        raise RobotModelError(f"{name} must have shape {want}, got {list(value.shape)}")
+    if not torch.isfinite(value).all():
+        raise RobotModelError(f"{name} contains non-finite values")
+    return value
+
+
+def base_transform(base: torch.Tensor) -> torch.Tensor:
+    """[B, 3] (x, y, yaw) -> [B, 4, 4] world pose of base_footprint."""
+    base = check_batch("base", base, (3,))
+    out = torch.zeros(base.shape[0], 4, 4, dtype=DTYPE)
+    cos, sin = torch.cos(base[:, 2]), torch.sin(base[:, 2])
+    out[:, 0, 0], out[:, 0, 1], out[:, 1, 0], out[:, 1, 1] = cos, -sin, sin, cos
+    out[:, 0, 3], out[:, 1, 3] = base[:, 0], base[:, 1]
+    out[:, 2, 2] = out[:, 3, 3] = 1.0
+    return out
+
+
+def pose_frames(model: RobotModel) -> list[str]:
+    """The frames ``link_poses`` reports: every link with collision shapes, then the tool frames."""
+    tools = [f for f in model.tool_frames.values() if f not in model.collision_shapes]
+    return [*model.collision_shapes, *tools]
+
+
+def link_poses(model: RobotModel, q: torch.Tensor, base: torch.Tensor,
+               frames: list[str] | None = None) -> dict[str, torch.Tensor]:
+    """World poses [B, 4, 4] of ``frames`` (default: ``pose_frames(model)``); q [B, n_joints], base [B, 3]."""
+    q = check_batch("q", q, (model.n_joints,))
+    world_base = base_transform(check_batch("base", base, (3,), q.shape[0]))
+    frames = pose_frames(model) if frames is None else frames
+    unknown = [f for f in frames if f not in model.chain.frame_to_idx]
+    if unknown:
+        raise RobotModelError(f"frames {unknown} are not frames of {model.urdf_path}")
+    indices = torch.tensor([model.chain.frame_to_idx[f] for f in frames])
+    local = model.chain.forward_kinematics_tensor(q)[indices]  # [F, B, 4, 4] relative to the root link
+    world = world_base.unsqueeze(0) @ local
+    return dict(zip(frames, world.unbind(0), strict=True))
+
+
+def side_grasp_pose(object_xyz: torch.Tensor, approach_yaw: torch.Tensor) -> torch.Tensor:
+    """[B, 3], [B] -> [B, 4, 4] tool-frame pose for a side grasp: the tool frame sits at ``object_xyz`` with
+    its x axis (the approach direction) horizontal at heading ``approach_yaw`` and its z axis vertical, so the
+    fingers close horizontally around the object."""
+    object_xyz = check_batch("object_xyz", object_xyz, (3,))
+    yaw = torch.as_tensor(approach_yaw, dtype=DTYPE)
+    if yaw.shape != (object_xyz.shape[0],):
+        raise RobotModelError(f"approach_yaw must have shape [{object_xyz.shape[0]}], got {list(yaw.shape)}")
+    out = base_transform(torch.stack([object_xyz[:, 0], object_xyz[:, 1], yaw], dim=1))
+    out[:, 2, 3] = object_xyz[:, 2]
+    return out
+
+
+def approach_yaw_towards(base: torch.Tensor, object_xyz: torch.Tensor) -> torch.Tensor:
+    """[B, 3], [B, 3] -> [B] heading of the horizontal line from the base origin to the object."""
+    base = check_batch("base", base, (3,))
+    object_xyz = check_batch("object_xyz", object_xyz, (3,), base.shape[0])
+    delta = object_xyz[:, :2] - base[:, :2]
+    return torch.atan2(delta[:, 1], delta[:, 0])
+
+
+# ------------------------------------------------------------------------------------------- arm IK
+@dataclass(frozen=True)
+class IKResult:
+    """``q`` [B, n_joints] full configurations (arm solved, other joints from q_start), ``success`` [B] bool,
+    ``position_error`` [B] metres and ``orientation_error`` [B] radians of the returned ``q``."""
+
+    q: torch.Tensor
+    success: torch.Tensor
+    position_error: torch.Tensor
+    orientation_error: torch.Tensor
+
+
+def rigid_inverse(transform: torch.Tensor) -> torch.Tensor:
+    """[..., 4, 4] rigid transforms -> their inverses."""
+    out = torch.zeros_like(transform)
+    rot_t = transform[..., :3, :3].transpose(-1, -2)
+    out[..., :3, :3] = rot_t
+    out[..., :3, 3] = -(rot_t @ transform[..., :3, 3:4]).squeeze(-1)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def pose_error(current: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """[N, 4, 4] x2 -> [N, 6]: position difference and rotation vector taking ``current`` to ``target``."""
+    rotation = matrix_to_axis_angle(target[:, :3, :3] @ current[:, :3, :3].transpose(1, 2))
+    return torch.cat([target[:, :3, 3] - current[:, :3, 3], rotation], dim=1)
+
+
+def _seed_configurations(limits: torch.Tensor, first: torch.Tensor, num_seeds: int,
+                         seed: int) -> torch.Tensor:
+    """[B, 7] first seeds (clamped into limits) + uniform random ones -> [B, M, 7]."""
+    generator = torch.Generator().manual_seed(seed)
+    uniform = torch.rand(first.shape[0], num_seeds - 1, limits.shape[0], generator=generator, dtype=DTYPE)
+    random = limits[:, 0] + uniform * (limits[:, 1] - limits[:, 0])
+    first = torch.clamp(first, limits[:, 0], limits[:, 1]).unsqueeze(1)
+    return torch.cat([first, random], dim=1)
+
+
+def _dls_step(jacobian: torch.Tensor, error: torch.Tensor, max_step: float) -> torch.Tensor:
+    """Damped least squares: [N, 6, 7], [N, 6] -> [N, 7] joint step, capped at ``max_step`` (rad or m)."""
+    damping = 1e-4 + 1e-2 * (error * error).sum(1)
+    gram = jacobian @ jacobian.transpose(1, 2) + damping[:, None, None] * torch.eye(6, dtype=DTYPE)
+    step = (jacobian.transpose(1, 2) @ torch.linalg.solve(gram, error.unsqueeze(-1))).squeeze(-1)
+    scale = torch.clamp(max_step / step.abs().amax(1).clamp_min(1e-12), max=1.0)
+    return step * scale.unsqueeze(1)
+
+
+def _project(q: torch.Tensor, limits: torch.Tensor, continuous: torch.Tensor) -> torch.Tensor:
+    """Wrap continuous joints into [-pi, pi), clamp the others into their limits."""
+    wrapped = torch.remainder(q + math.pi, 2 * math.pi) - math.pi
+    return torch.clamp(torch.where(continuous, wrapped, q), limits[:, 0], limits[:, 1])
+
+
+def _pick_seed(q: torch.Tensor, reference: torch.Tensor, ok: torch.Tensor, badness: torch.Tensor,
+               continuous: torch.Tensor) -> torch.Tensor:
+    """Per target the index of the successful seed closest to ``reference`` [B, 7], else the least bad."""
+    delta = q - reference.unsqueeze(1)
+    delta = torch.where(continuous, torch.remainder(delta + math.pi, 2 * math.pi) - math.pi, delta)
+    distance = delta.norm(dim=2)
+    return torch.where(ok.any(1), torch.where(ok, distance, math.inf).argmin(1), badness.argmin(1))
+
+
+def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.Tensor,
+                 q_start: torch.Tensor | None = None, *, seed: int = 0, position_tolerance: float = 0.01,
+                 orientation_tolerance: float = 0.1, num_seeds: int = 8, max_iterations: int = 80,
+                 max_step: float = 0.4) -> IKResult:
+    """Tool-frame IK for one arm: world targets [B, 4, 4] with the base at ``base`` [B, 3].
+
+    Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
+    default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
+    all batched; every iterate is projected into the joint limits. A target succeeds when some seed reaches
+    both tolerances; among those the one closest to the start configuration is returned. Deterministic for
+    a given seed.
+    """
+    target = check_batch("target", target, (4, 4))
+    batch = target.shape[0]
+    base = check_batch("base", base, (3,), batch)
+    if q_start is None:
+        q_start = model.default_configuration().expand(batch, -1)
+    q_start = check_batch("q_start", q_start, (model.n_joints,), batch)
+    if num_seeds < 1:
+        raise RobotModelError(f"num_seeds must be at least 1, got {num_seeds}")
+    indices = model.arm_indices(arm)
+    chain = model.arm_chain(arm)
+    limits = model.joint_limits[indices]
+    continuous = torch.tensor([model.joint_types[model.joint_names[i]] == "continuous" for i in indices])
+
+    torso = link_poses(model, q_start, base, frames=[chain.root_link])[chain.root_link]  # arm chain root
+    local_target = (rigid_inverse(torso) @ target).repeat_interleave(num_seeds, dim=0)
+    q = _seed_configurations(limits, q_start[:, indices], num_seeds, seed).reshape(-1, len(indices))
+    goal = torch.tensor([position_tolerance, orientation_tolerance], dtype=DTYPE) / 10
+    for _ in range(max_iterations):
+        jacobian, tool = chain.serial.jacobian_tensor(q, ret_eef_pose=True)
+        error = pose_error(tool, local_target)
+        tight = (error[:, :3].norm(dim=1) <= goal[0]) & (error[:, 3:].norm(dim=1) <= goal[1])
+        if tight.reshape(batch, num_seeds).any(1).all():
+            break
+        q = _project(q + _dls_step(jacobian, error, max_step), limits, continuous)
+    error = pose_error(chain.serial.jacobian_tensor(q, ret_eef_pose=True)[1], local_target)
+    position_error = error[:, :3].norm(dim=1).reshape(batch, num_seeds)
+    orientation_error = error[:, 3:].norm(dim=1).reshape(batch, num_seeds)
+    ok = (position_error <= position_tolerance) & (orientation_error <= orientation_tolerance)
+    badness = position_error / position_tolerance + orientation_error / orientation_tolerance
+    q = q.reshape(batch, num_seeds, -1)
+    best = _pick_seed(q, q_start[:, indices], ok, badness, continuous)
+    rows = torch.arange(batch)
+    q_full = q_start.clone()
+    q_full[:, indices] = q[rows, best]
+    return IKResult(q_full, ok[rows, best], position_error[rows, best], orientation_error[rows, best])
