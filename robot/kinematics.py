@@ -146,6 +146,13 @@ def _pick_seed(q: torch.Tensor, reference: torch.Tensor, ok: torch.Tensor, badne
     return torch.where(ok.any(1), torch.where(ok, distance, math.inf).argmin(1), badness.argmin(1))
 
 
+def _errors(kinematics, q: torch.Tensor, target: torch.Tensor):
+    """-> jacobian [N, 6, 7], pose error [N, 6], position error [N], orientation error [N]."""
+    pose, jacobian = kinematics.forward(q)
+    error = pose_error(pose, target)
+    return jacobian, error, error[:, :3].norm(dim=1), error[:, 3:].norm(dim=1)
+
+
 def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.Tensor,
                  q_start: torch.Tensor | None = None, *, seed: int = 0, position_tolerance: float = 0.01,
                  orientation_tolerance: float = 0.1, num_seeds: int = 8, max_iterations: int = 80,
@@ -154,9 +161,10 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
 
     Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
     default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
-    all batched; every iterate is projected into the joint limits. A target succeeds when some seed reaches
-    both tolerances; among those the one closest to the start configuration is returned. Deterministic for
-    a given seed.
+    all batched; every iterate is projected into the joint limits. A target is finished as soon as one of
+    its seeds is within a tenth of both tolerances (its rows then leave the batch). A target succeeds when a
+    seed meets both tolerances; among those the one closest to the start configuration is returned.
+    Deterministic for a given seed.
     """
     target = check_batch("target", target, (4, 4))
     batch = target.shape[0]
@@ -171,20 +179,25 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     limits = model.joint_limits[indices]
     continuous = torch.tensor([model.joint_types[model.joint_names[i]] == "continuous" for i in indices])
 
-    torso = link_poses(model, q_start, base, frames=[chain.root_link])[chain.root_link]  # arm chain root
+    mount = q_start[:, [model.joint_index(n) for n in chain.mount_joints]]
+    torso = base_transform(base) @ chain.mount.forward(mount)[0]  # world pose of the arm chain's root
     local_target = (rigid_inverse(torso) @ target).repeat_interleave(num_seeds, dim=0)
     q = _seed_configurations(limits, q_start[:, indices], num_seeds, seed).reshape(-1, len(indices))
-    goal = torch.tensor([position_tolerance, orientation_tolerance], dtype=DTYPE) / 10
-    for _ in range(max_iterations):
-        jacobian, tool = chain.serial.jacobian_tensor(q, ret_eef_pose=True)
-        error = pose_error(tool, local_target)
-        tight = (error[:, :3].norm(dim=1) <= goal[0]) & (error[:, 3:].norm(dim=1) <= goal[1])
-        if tight.reshape(batch, num_seeds).any(1).all():
+    position_error = torch.empty(q.shape[0], dtype=DTYPE)
+    orientation_error = torch.empty(q.shape[0], dtype=DTYPE)
+    active = torch.arange(q.shape[0])  # rows still iterating
+    position_goal, orientation_goal = position_tolerance / 10, orientation_tolerance / 10
+    for iteration in range(max_iterations + 1):
+        jacobian, error, position_error[active], orientation_error[active] = _errors(
+            chain.kinematics, q[active], local_target[active])
+        tight = (position_error <= position_goal) & (orientation_error <= orientation_goal)
+        done = tight.reshape(batch, num_seeds).any(1).repeat_interleave(num_seeds)[active]
+        if iteration == max_iterations or done.all():
             break
-        q = _project(q + _dls_step(jacobian, error, max_step), limits, continuous)
-    error = pose_error(chain.serial.jacobian_tensor(q, ret_eef_pose=True)[1], local_target)
-    position_error = error[:, :3].norm(dim=1).reshape(batch, num_seeds)
-    orientation_error = error[:, 3:].norm(dim=1).reshape(batch, num_seeds)
+        jacobian, error, active = jacobian[~done], error[~done], active[~done]
+        q[active] = _project(q[active] + _dls_step(jacobian, error, max_step), limits, continuous)
+    position_error = position_error.reshape(batch, num_seeds)
+    orientation_error = orientation_error.reshape(batch, num_seeds)
     ok = (position_error <= position_tolerance) & (orientation_error <= orientation_tolerance)
     badness = position_error / position_tolerance + orientation_error / orientation_tolerance
     q = q.reshape(batch, num_seeds, -1)
@@ -193,3 +206,42 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     q_full = q_start.clone()
     q_full[:, indices] = q[rows, best]
     return IKResult(q_full, ok[rows, best], position_error[rows, best], orientation_error[rows, best])
+
+
+@dataclass(frozen=True)
+class SideGraspIK:
+    """``ik`` for the chosen grasp of each object; ``approach_yaw`` [B] the heading of the chosen approach."""
+
+    ik: IKResult
+    approach_yaw: torch.Tensor
+
+
+def solve_side_grasp_ik(model: RobotModel, arm: str, object_xyz: torch.Tensor, base: torch.Tensor,
+                        q_start: torch.Tensor | None = None, *,
+                        yaw_offsets: tuple[float, ...] = (0.0, 0.3, -0.3, 0.6, -0.6), seed: int = 0,
+                        **ik_options) -> SideGraspIK:
+    """Side grasps of objects at ``object_xyz`` [B, 3] with yaw freedom: the approach heading is the
+    base->object direction plus the first of ``yaw_offsets`` (radians, tried in order, each only for the
+    objects still unsolved) for which ``solve_arm_ik`` succeeds. Unsolved objects report the first offset."""
+    object_xyz = check_batch("object_xyz", object_xyz, (3,))
+    base = check_batch("base", base, (3,), object_xyz.shape[0])
+    if q_start is None:
+        q_start = model.default_configuration().expand(object_xyz.shape[0], -1)
+    heading = approach_yaw_towards(base, object_xyz)
+    result, yaw = None, heading + yaw_offsets[0]
+    todo = torch.arange(object_xyz.shape[0])
+    for round_, offset in enumerate(yaw_offsets):
+        target = side_grasp_pose(object_xyz[todo], heading[todo] + offset)
+        attempt = solve_arm_ik(model, arm, target, base[todo], q_start[todo], seed=seed + round_,
+                               **ik_options)
+        if result is None:
+            result = attempt
+        else:
+            solved = todo[attempt.success]
+            for field_name in ("q", "success", "position_error", "orientation_error"):
+                getattr(result, field_name)[solved] = getattr(attempt, field_name)[attempt.success]
+            yaw[solved] = heading[solved] + offset
+        todo = todo[~attempt.success]
+        if todo.numel() == 0:
+            break
+    return SideGraspIK(result, yaw)

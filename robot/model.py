@@ -17,6 +17,7 @@ import pytorch_kinematics as pk
 import torch
 
 from robot.errors import MalformedURDFError, RobotModelError
+from robot.serial_kinematics import SerialKinematics
 from robot.urdf_cleanup import CleanURDF, clean_urdf, origin_matrix
 
 BUNDLED_URDF = Path(__file__).resolve().parent / "assets" / "pr2.urdf"
@@ -54,6 +55,9 @@ class ArmChain:
     serial: pk.SerialChain
     root_link: str
     tool_frame: str
+    kinematics: SerialKinematics  # fast FK + Jacobian of ``serial``
+    mount: SerialKinematics  # the robot's root link -> ``root_link`` (through the torso lift)
+    mount_joints: list[str]
 
 
 @dataclass
@@ -91,11 +95,14 @@ class RobotModel:
         """The arm's serial chain (built once, cached)."""
         if arm not in self._arm_chains:
             root_link = self.joint_parents[self.arm_joints[arm][0]]
-            serial = pk.SerialChain(self.chain, self.tool_frames[arm], root_link).to(dtype=torch.float64)
+            serial = pk.SerialChain(self.chain, self.tool_frames[arm], root_link, dtype=torch.float64)
             if list(serial.get_joint_parameter_names()) != self.arm_joints[arm]:
                 raise RobotModelError(f"{self.urdf_path}: the {arm} arm chain's joints are "
                                       f"{serial.get_joint_parameter_names()}, not {self.arm_joints[arm]}")
-            self._arm_chains[arm] = ArmChain(serial, root_link, self.tool_frames[arm])
+            mount = pk.SerialChain(self.chain, root_link, dtype=torch.float64)
+            self._arm_chains[arm] = ArmChain(
+                serial, root_link, self.tool_frames[arm], SerialKinematics.from_serial_chain(serial),
+                SerialKinematics.from_serial_chain(mount), list(mount.get_joint_parameter_names()))
         return self._arm_chains[arm]
 
     def default_configuration(self) -> torch.Tensor:
