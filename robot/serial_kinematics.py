@@ -39,8 +39,8 @@ def _rotate_about(rotation: torch.Tensor, skew: torch.Tensor, angle: torch.Tenso
 @dataclass(frozen=True)
 class SerialKinematics:
     """``offsets[i]`` [4, 4]: fixed transform from joint i-1's moving frame to joint i's frame
-    (``offsets[n]``: to the end frame); ``axes[i]`` [3]: joint i's unit axis in its frame; ``prismatic[i]``: slides, else
-    revolves."""
+    (``offsets[n]``: to the end frame); ``axes[i]`` [3]: joint i's unit axis in its frame;
+    ``prismatic[i]``: joint i slides along its axis, else it revolves about it."""
 
     offsets: torch.Tensor  # [n + 1, 4, 4]
     axes: torch.Tensor  # [n, 3]
