@@ -16,6 +16,7 @@ from robot.errors import RobotModelError
 from robot.model import RobotModel
 
 DTYPE = torch.float64
+STALL_ITERATIONS, STALL_RATIO = 10, 0.9  # an IK seed stops when 10 iterations shrink its error by < 10%
 
 
 def check_batch(name: str, value: torch.Tensor, trailing: tuple[int, ...],
@@ -155,15 +156,17 @@ def _errors(kinematics, q: torch.Tensor, target: torch.Tensor):
 
 def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.Tensor,
                  q_start: torch.Tensor | None = None, *, seed: int = 0, position_tolerance: float = 0.01,
-                 orientation_tolerance: float = 0.1, num_seeds: int = 8, max_iterations: int = 80,
+                 orientation_tolerance: float = 0.1, num_seeds: int = 8, max_iterations: int = 60,
                  max_step: float = 0.4) -> IKResult:
     """Tool-frame IK for one arm: world targets [B, 4, 4] with the base at ``base`` [B, 3].
 
     Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
     default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
     all batched; every iterate is projected into the joint limits. A target is finished as soon as one of
-    its seeds is within a tenth of both tolerances (its rows then leave the batch). A target succeeds when a
-    seed meets both tolerances; among those the one closest to the start configuration is returned.
+    its seeds is within a tenth of both tolerances (its rows then leave the batch); a seed also leaves when
+    its error did not shrink by STALL_RATIO over STALL_ITERATIONS iterations (stuck at a limit or a local
+    minimum: what keeps unreachable targets cheap). A target succeeds when a seed meets both tolerances;
+    among those the one closest to the start configuration is returned.
     Deterministic for a given seed.
     """
     target = check_batch("target", target, (4, 4))
@@ -187,11 +190,17 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     orientation_error = torch.empty(q.shape[0], dtype=DTYPE)
     active = torch.arange(q.shape[0])  # rows still iterating
     position_goal, orientation_goal = position_tolerance / 10, orientation_tolerance / 10
+    checkpoint = torch.full((q.shape[0],), math.inf, dtype=DTYPE)  # badness at the last progress check
     for iteration in range(max_iterations + 1):
         jacobian, error, position_error[active], orientation_error[active] = _errors(
             chain.kinematics, q[active], local_target[active])
         tight = (position_error <= position_goal) & (orientation_error <= orientation_goal)
         done = tight.reshape(batch, num_seeds).any(1).repeat_interleave(num_seeds)[active]
+        if iteration % STALL_ITERATIONS == 0:
+            badness = (position_error[active] / position_tolerance
+                       + orientation_error[active] / orientation_tolerance)
+            done |= badness > STALL_RATIO * checkpoint[active]
+            checkpoint[active] = badness
         if iteration == max_iterations or done.all():
             break
         jacobian, error, active = jacobian[~done], error[~done], active[~done]
