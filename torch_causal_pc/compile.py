@@ -78,11 +78,28 @@ class _Expander:
         scope = np.nonzero(parts[0].leaf_ids[0] >= 0)[0]
         child_hulls = np.stack([np.stack([p.hull[:, :, 0].min(0), p.hull[:, :, 1].max(0)], -1) for p in parts])
         for col in scope:
-            lo, hi = child_hulls[:, col, 0], child_hulls[:, col, 1]
-            order = np.argsort(lo, kind="stable")
-            if np.all(lo[order][1:] >= hi[order][:-1]):
+            codes = self._symbolic_supports(parts, int(col))
+            if codes is not None:  # symbolic: disjoint value sets, contiguous or not ({b} vs {a, c})
+                split = all(len(set(a) & set(b)) == 0 for i, a in enumerate(codes) for b in codes[i + 1 :])
+            else:
+                lo, hi = child_hulls[:, col, 0], child_hulls[:, col, 1]
+                order = np.argsort(lo, kind="stable")
+                split = bool(np.all(lo[order][1:] >= hi[order][:-1]))
+            if split:
                 self.partition.add(int(col))
-                self.splits.setdefault(id(unit), (int(col), child_hulls[:, col]))
+                self.splits.setdefault(id(unit), (int(col), child_hulls[:, col], codes))
+
+    def _symbolic_supports(self, parts: list[_Components], col: int) -> list[list[int]] | None:
+        """Per child, the codes of positive mass in column ``col``; None for a continuous column."""
+        leaf = self.leaves[int(parts[0].leaf_ids[0, col])]
+        if not isinstance(leaf, CategoricalLeaf):
+            return None
+        supports = []
+        for part in parts:
+            ids = np.unique(part.leaf_ids[:, col])
+            positive = np.stack([self.leaves[i].probs.numpy() > 0 for i in ids.tolist()]).any(0)
+            supports.append(np.nonzero(positive)[0].tolist())
+        return supports
 
     def route(self, unit: Unit, offset: int, symbolic: set[int]) -> RouteNode | int | None:
         """The split tree below ``unit`` with its components numbered from ``offset``; None if some part of
@@ -92,7 +109,7 @@ class _Expander:
             return offset
         if id(unit) not in self.splits:
             return None
-        col, hulls = self.splits[id(unit)]
+        col, hulls, child_codes = self.splits[id(unit)]
         children, start = [], offset
         for child in unit.children_units:
             children.append(self.route(child, start, symbolic))
@@ -100,7 +117,7 @@ class _Expander:
         if any(c is None for c in children):
             return None
         order = np.argsort(hulls[:, 0], kind="stable")
-        codes = [list(range(int(hulls[k, 0]), int(hulls[k, 1]))) for k in order]
+        codes = [child_codes[k] for k in order] if child_codes is not None else [[] for _ in order]
         return RouteNode(col, col in symbolic, [float(hulls[k, 0]) for k in order], codes,
                          [children[k] for k in order])
 
