@@ -86,21 +86,21 @@ QUICK = Plan(
 )
 
 
-def median_ms(
-    fn: Callable[[], object], repeats: int, budget_s: float = math.inf
-) -> tuple[float, list[float]]:
-    """Median wall time of ``fn`` in ms after one warm-up call; calls slower than ``budget_s / repeats`` are
-    repeated fewer times (at least once) so that a slow query does not take minutes."""
+def median_ms(fn: Callable[[], object], repeats: int, budget_s: float = math.inf) -> dict[str, object]:
+    """Median wall and process-CPU time of ``fn`` in ms after one warm-up call; calls slower than
+    ``budget_s / repeats`` are repeated fewer times (at least once) so that a slow query does not take
+    minutes. On a loaded machine the CPU time (of one thread) is the steadier figure."""
     start = time.perf_counter()
     fn()
     warm = time.perf_counter() - start
     repeats = max(1, min(repeats, int(budget_s / max(warm, 1e-9))))
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        times.append((time.perf_counter() - start) * 1e3)
-    return statistics.median(times), times
+        cpu.append((time.process_time() - start_cpu) * 1e3)
+        wall.append((time.perf_counter() - start) * 1e3)
+    return {"wall_ms": statistics.median(wall), "cpu_ms": statistics.median(cpu), "times_ms": wall}
 
 
 # -- our engine ---------------------------------------------------------------------------------------------
@@ -134,8 +134,7 @@ def time_ours(circuit, x, low, high, plan: Plan, threads: int, prefix: dict[str,
     torch.set_num_threads(threads)
     results = {}
     for name, (fn, measured, total) in our_queries(circuit, x, low, high, plan.sizes, prefix).items():
-        med, times = median_ms(fn, plan.repeats, plan.budget_s)
-        results[name] = {"ms": med * total / measured, "measured": measured, "of": total, "times_ms": times}
+        results[name] = _scaled(median_ms(fn, plan.repeats, plan.budget_s), measured, total)
     return results
 
 
@@ -166,9 +165,15 @@ def peer_queries(
 def time_peer(peer, x, low, high, plan: Plan) -> dict[str, dict]:
     results = {}
     for name, (fn, measured, total) in peer_queries(peer, x, low, high, plan.sizes, plan.peer_prefix).items():
-        med, times = median_ms(fn, 3, plan.budget_s)
-        results[name] = {"ms": med * total / measured, "measured": measured, "of": total, "times_ms": times}
+        results[name] = _scaled(median_ms(fn, 3, plan.budget_s), measured, total)
     return results
+
+
+def _scaled(timing: dict, measured: int, total: int) -> dict:
+    """A timing of ``measured`` items, extrapolated to ``total``: ``ms`` (wall) and ``cpu_ms``."""
+    factor = total / measured
+    return {"ms": timing["wall_ms"] * factor, "cpu_ms": timing["cpu_ms"] * factor, "measured": measured,
+            "of": total, "times_ms": timing["times_ms"]}
 
 
 def check_agreement(circuit, peer, x: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, float]:
