@@ -105,7 +105,8 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
         if d in table.symbolic_columns:
             mass = symbolic_mass(table, slot, component, members[d])  # [E, L]
             member = members[d].unsqueeze(1) if component is None else members[d]
-            kept = table.probs[slot] * member.to(table.dtype)
+            padding = table.probs.shape[-1] - member.shape[-1]  # probs are padded to the widest variable
+            kept = table.probs[slot] * torch.nn.functional.pad(member, (0, padding)).to(table.dtype)
             probs[:, slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
                                          table.probs[slot])
         else:

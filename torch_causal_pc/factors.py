@@ -84,5 +84,6 @@ def symbolic_mass(table: LeafTable, slot: int, component: Tensor | None, members
     """Mass of a value set ``members [..., V]`` (bool) under symbolic factor ``slot`` of ``component``."""
     if component is None:
         return members.to(table.dtype) @ table.probs[slot, :, : members.shape[-1]].T  # [..., L]
-    probs = table.probs[slot][component]  # [..., V]
-    return (probs * members[..., : probs.shape[-1]].to(probs.dtype)).sum(-1)
+    values = members.shape[-1]  # the variable's size; probs are zero-padded to the widest symbolic variable
+    probs = table.probs[slot, :, :values][component]  # [..., V]
+    return (probs * members.to(probs.dtype)).sum(-1)
