@@ -13,7 +13,7 @@ from torch import Tensor
 from .errors import EventError
 from .events import Event, as_event
 from .factors import continuous_log_density, continuous_mass, symbolic_mass
-from .table import CellTable, LeafTable
+from .table import CellTable, ColumnGrid, LeafTable
 from .variables import Continuous, Variable, resolve
 
 
@@ -69,14 +69,13 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | N
                           event.restricted())
     log_weights, bounds, bound_cdf, probs = truncated
     log_total = torch.logsumexp(log_weights, 1)
-    routing = table.routing
+    normalised = log_weights - log_total.unsqueeze(1)
     tables: list[LeafTable | None] = []
-    for i in range(event.num_events):
-        if not torch.isfinite(log_total[i]):
+    for i, possible in enumerate(torch.isfinite(log_total).tolist()):  # only views of the batch per event
+        if not possible:
             tables.append(None)
             continue
-        child = replace(table, log_weights=log_weights[i] - log_total[i], bounds=bounds[i], probs=probs[i],
-                        routing=routing)
+        child = replace(table, log_weights=normalised[i], bounds=bounds[i], probs=probs[i], routing=table.routing)
         child.__dict__["bound_cdf"] = bound_cdf[i]
         tables.append(child)
     return tables, log_total.exp()
@@ -109,6 +108,8 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
             kept = table.probs[slot] * torch.nn.functional.pad(member, (0, padding)).to(table.dtype)
             probs[:, slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
                                          table.probs[slot])
+        elif component is None and not bool(table.point[slot]) and (grid := table.cells.grid(slot)) is not None:
+            mass = _truncate_on_grid(table, slot, grid, low[:, d], high[:, d], bounds, bound_cdf)
         else:
             lo_d, hi_d = low[..., d], high[..., d]
             mass = continuous_mass(table, slot, component, lo_d, hi_d)
@@ -123,6 +124,26 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
                 bound_cdf[:, slot, :, 1] = torch.where(hi < old[:, 1], _cdf_at(table, slot, hi), table.bound_cdf[slot, :, 1])
         log_weights = log_weights + mass.log()
     return log_weights, bounds, bound_cdf, probs
+
+
+def _truncate_on_grid(table: LeafTable, slot: int, grid: ColumnGrid, low: Tensor, high: Tensor, bounds: Tensor,
+                      bound_cdf: Tensor) -> Tensor:
+    """Truncates factor ``slot`` of every component to ``[low, high)`` (``[E]`` each) on the column's dense
+    grid: one search per event bound, no per-(event, component) search. Writes ``bounds`` and ``bound_cdf``
+    ``[E, C, L, 2]`` in place; returns the ``[E, L]`` mass of the box under each (renormalised) factor.
+
+    The cdf is monotone, so the cdf at a clipped bound is the clipped cdf: with ``Fa, Fb`` the cdf at the old
+    bounds, the new lower bound max(a, low) has cdf max(Fa, F(low)) and the new upper one has
+    max(min(Fb, F(high)), that)."""
+    old, old_cdf = table.bounds[slot], table.bound_cdf[slot]
+    lo = torch.maximum(old[:, 0], low.unsqueeze(1))
+    hi = torch.maximum(torch.minimum(old[:, 1], high.unsqueeze(1)), lo)
+    cdf_lo = torch.maximum(grid.cdf_at(low), old_cdf[:, 0])
+    cdf_hi = torch.maximum(torch.minimum(grid.cdf_at(high), old_cdf[:, 1]), cdf_lo)
+    bounds[:, slot, :, 0], bounds[:, slot, :, 1] = lo, hi
+    bound_cdf[:, slot, :, 0], bound_cdf[:, slot, :, 1] = cdf_lo, cdf_hi
+    norm = table.log_norm[slot].exp()
+    return torch.where(norm > 0, (cdf_hi - cdf_lo) / torch.where(norm > 0, norm, 1.0), 0.0).clamp(0, 1)
 
 
 def _cdf_at(table: LeafTable, slot: int, t: Tensor) -> Tensor:
