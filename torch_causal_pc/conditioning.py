@@ -71,12 +71,14 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | N
     log_total = torch.logsumexp(log_weights, 1)
     normalised = log_weights - log_total.unsqueeze(1)
     tables: list[LeafTable | None] = []
-    for i, possible in enumerate(torch.isfinite(log_total).tolist()):  # only views of the batch per event
+    rows = zip(torch.isfinite(log_total).tolist(), normalised.unbind(0), bounds.unbind(0), bound_cdf.unbind(0),
+               probs.unbind(0))
+    for possible, weights, bounds_i, cdf_i, probs_i in rows:  # only views of the batch per event
         if not possible:
             tables.append(None)
             continue
-        child = replace(table, log_weights=normalised[i], bounds=bounds[i], probs=probs[i], routing=table.routing)
-        child.__dict__["bound_cdf"] = bound_cdf[i]
+        child = replace(table, log_weights=weights, bounds=bounds_i, probs=probs_i, routing=table.routing)
+        child.__dict__["bound_cdf"] = cdf_i
         tables.append(child)
     return tables, log_total.exp()
 
@@ -95,10 +97,11 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
     component = None if low.shape[1] == 1 else torch.arange(l_)
     if component is None:  # one box per event, for all components: the dense grid path
         low, high, members = low[:, 0], high[:, 0], {d: m[:, 0] for d, m in members.items()}
-    log_weights = table.log_weights.expand(e, l_).clone()
-    bounds = table.bounds.expand(e, c, l_, 2).clone()
-    bound_cdf = table.bound_cdf.expand(e, c, l_, 2).clone()
-    probs = table.probs.expand(e, *table.probs.shape).clone()
+    log_weights = table.log_weights.expand(e, l_)
+    # per column [E, L, ...]: views of the table's own tensors until a restriction replaces them
+    bounds = list(table.bounds.expand(e, c, l_, 2).unbind(1))
+    bound_cdf = list(table.bound_cdf.expand(e, c, l_, 2).unbind(1))
+    probs = list(table.probs.expand(e, *table.probs.shape).unbind(1))
     for d in restricted:
         slot = table.slot[d]
         if d in table.symbolic_columns:
@@ -106,10 +109,10 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
             member = members[d].unsqueeze(1) if component is None else members[d]
             padding = table.probs.shape[-1] - member.shape[-1]  # probs are padded to the widest variable
             kept = table.probs[slot] * torch.nn.functional.pad(member, (0, padding)).to(table.dtype)
-            probs[:, slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
-                                         table.probs[slot])
+            probs[slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
+                                      table.probs[slot])
         elif component is None and not bool(table.point[slot]) and (grid := table.cells.grid(slot)) is not None:
-            mass = _truncate_on_grid(table, slot, grid, low[:, d], high[:, d], bounds, bound_cdf)
+            mass, bounds[slot], bound_cdf[slot] = _truncate_on_grid(table, slot, grid, low[:, d], high[:, d])
         else:
             lo_d, hi_d = low[..., d], high[..., d]
             mass = continuous_mass(table, slot, component, lo_d, hi_d)
@@ -119,18 +122,26 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
                 old = table.bounds[slot]
                 lo = torch.maximum(old[:, 0], lo_d)
                 hi = torch.maximum(torch.minimum(old[:, 1], hi_d), lo)
-                bounds[:, slot] = torch.stack([lo, hi], -1)
-                bound_cdf[:, slot, :, 0] = torch.where(lo > old[:, 0], _cdf_at(table, slot, lo), table.bound_cdf[slot, :, 0])
-                bound_cdf[:, slot, :, 1] = torch.where(hi < old[:, 1], _cdf_at(table, slot, hi), table.bound_cdf[slot, :, 1])
+                bounds[slot] = torch.stack([lo, hi], -1)
+                bound_cdf[slot] = torch.stack([
+                    torch.where(lo > old[:, 0], _cdf_at(table, slot, lo), table.bound_cdf[slot, :, 0]),
+                    torch.where(hi < old[:, 1], _cdf_at(table, slot, hi), table.bound_cdf[slot, :, 1]),
+                ], -1)
         log_weights = log_weights + mass.log()
-    return log_weights, bounds, bound_cdf, probs
+    return log_weights, _stack(bounds, table.bounds, e), _stack(bound_cdf, table.bound_cdf, e), \
+        _stack(probs, table.probs, e)
 
 
-def _truncate_on_grid(table: LeafTable, slot: int, grid: ColumnGrid, low: Tensor, high: Tensor, bounds: Tensor,
-                      bound_cdf: Tensor) -> Tensor:
+def _stack(columns: list[Tensor], whole: Tensor, e: int) -> Tensor:
+    """``[E, C, ...]`` from per-column ``[E, ...]`` tensors (a view of ``whole`` where none was replaced)."""
+    return torch.stack(columns, 1) if columns else whole.expand(e, *whole.shape)
+
+
+def _truncate_on_grid(table: LeafTable, slot: int, grid: ColumnGrid, low: Tensor,
+                      high: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     """Truncates factor ``slot`` of every component to ``[low, high)`` (``[E]`` each) on the column's dense
-    grid: one search per event bound, no per-(event, component) search. Writes ``bounds`` and ``bound_cdf``
-    ``[E, C, L, 2]`` in place; returns the ``[E, L]`` mass of the box under each (renormalised) factor.
+    grid: one search per event bound, no per-(event, component) search. Returns the ``[E, L]`` mass of the
+    box under each (renormalised) factor, and the new bounds and their cdf ``[E, L, 2]``.
 
     The cdf is monotone, so the cdf at a clipped bound is the clipped cdf: with ``Fa, Fb`` the cdf at the old
     bounds, the new lower bound max(a, low) has cdf max(Fa, F(low)) and the new upper one has
@@ -140,10 +151,9 @@ def _truncate_on_grid(table: LeafTable, slot: int, grid: ColumnGrid, low: Tensor
     hi = torch.maximum(torch.minimum(old[:, 1], high.unsqueeze(1)), lo)
     cdf_lo = torch.maximum(grid.cdf_at(low), old_cdf[:, 0])
     cdf_hi = torch.maximum(torch.minimum(grid.cdf_at(high), old_cdf[:, 1]), cdf_lo)
-    bounds[:, slot, :, 0], bounds[:, slot, :, 1] = lo, hi
-    bound_cdf[:, slot, :, 0], bound_cdf[:, slot, :, 1] = cdf_lo, cdf_hi
     norm = table.log_norm[slot].exp()
-    return torch.where(norm > 0, (cdf_hi - cdf_lo) / torch.where(norm > 0, norm, 1.0), 0.0).clamp(0, 1)
+    mass = torch.where(norm > 0, (cdf_hi - cdf_lo) / torch.where(norm > 0, norm, 1.0), 0.0).clamp(0, 1)
+    return mass, torch.stack([lo, hi], -1), torch.stack([cdf_lo, cdf_hi], -1)
 
 
 def _cdf_at(table: LeafTable, slot: int, t: Tensor) -> Tensor:
