@@ -202,6 +202,12 @@ class LeafTable(Circuit):
         return self.cells.cdf_at(column, component, self.bounds.reshape(-1)).reshape(c, l_, 2)
 
     @cached_property
+    def untruncated(self) -> list[bool]:
+        """Per continuous column: True where no factor is truncated (bounds are the whole line)."""
+        whole = (self.bounds[..., 0] == -math.inf) & (self.bounds[..., 1] == math.inf)
+        return whole.all(1).tolist()
+
+    @cached_property
     def log_norm(self) -> Tensor:
         """``[C, L]`` log of each factor's mass inside its truncation bounds."""
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
