@@ -67,7 +67,46 @@ def _log_terms(table: LeafTable, component: Tensor | None, x: Tensor, observed: 
         terms = terms + torch.where(seen, factor, 0.0)
     if event is None:
         return torch.logsumexp(terms, dim=1)
+    if component is None:
+        return _log_dense_event(table, terms, event)
     return torch.logsumexp(terms.unsqueeze(1) + _log_event_mass(table, component, event), dim=(1, 2))
+
+
+def _log_dense_event(table: LeafTable, terms: Tensor, event: Event) -> Tensor:
+    """``[N]`` log sum over boxes and components of exp(terms) x box mass, all components at once.
+
+    The masses of a box's factors are multiplied in linear space (one log per row, not one per column and
+    component), and a column enters only the boxes that restrict it. Rows whose linear sum is 0 (no mass, or
+    an underflow of tiny masses) are redone in log space, so nothing is lost.
+    """
+    mass = _event_mass(table, event)  # [E, B, L]
+    top = terms.max(1, keepdim=True).values
+    scale = torch.where(torch.isfinite(top), (terms - top).exp(), 0.0)  # [N, L]
+    total = torch.where(event.active, (mass * scale.unsqueeze(1)).sum(-1), 0.0).sum(1)  # [N]
+    result = total.log() + top.squeeze(1)
+    redo = torch.nonzero((total == 0) & torch.isfinite(top.squeeze(1))).flatten()
+    if redo.numel():
+        sub = event if event.num_events == 1 else event[redo]
+        log_mass = _log_event_mass(table, None, sub)
+        result[redo] = torch.logsumexp(terms[redo].unsqueeze(1) + log_mass, dim=(1, 2))
+    return result
+
+
+def _event_mass(table: LeafTable, event: Event) -> Tensor:
+    """``[E, B, L]`` product of each box's masses under every component's factors."""
+    mass = torch.ones(event.num_events * event.num_boxes, table.num_components, dtype=table.dtype)
+    for d in event.restricted():
+        slot = table.slot[d]
+        if d in table.symbolic_columns:
+            members = event.members[d].reshape(mass.shape[0], -1)
+            boxes = torch.nonzero(~members.all(-1)).flatten()
+            factor = symbolic_mass(table, slot, None, members[boxes])
+        else:
+            low, high = event.low[..., d].reshape(-1), event.high[..., d].reshape(-1)
+            boxes = torch.nonzero(torch.isfinite(low) | torch.isfinite(high)).flatten()
+            factor = continuous_mass(table, slot, None, low[boxes], high[boxes])
+        mass.index_copy_(0, boxes, mass.index_select(0, boxes) * factor)
+    return mass.reshape(*event.low.shape[:2], -1)
 
 
 def _log_event_mass(table: LeafTable, component: Tensor | None, event: Event) -> Tensor:
