@@ -30,6 +30,8 @@ def continuous_log_density(table: LeafTable, slot: int, component: Tensor | None
     """Log density of continuous factor ``slot`` of ``component`` at ``x`` (truncated, renormalised)."""
     x = x.to(table.dtype)
     if not bool(table.point[slot]) and component is None and (grid := table.cells.grid(slot)) is not None:
+        if table.untruncated[slot]:
+            return grid.log_density_at(x)
         lo, hi, norm = table.bounds[slot, :, 0], table.bounds[slot, :, 1], table.log_norm[slot]
         inside = (x.unsqueeze(-1) >= lo) & (x.unsqueeze(-1) < hi) & torch.isfinite(norm)
         return torch.where(inside, grid.log_density_at(x) - norm, -math.inf)
@@ -41,6 +43,8 @@ def continuous_log_density(table: LeafTable, slot: int, component: Tensor | None
     shape, (component, x) = _flat(component, x)
     column = torch.full_like(component, slot)
     density = table.cells.log_density(column, component, x)
+    if table.untruncated[slot]:  # bounds are the whole line and every norm is 1
+        return density.reshape(shape)
     lo, hi = table.bounds[slot, component, 0], table.bounds[slot, component, 1]
     norm = table.log_norm[slot, component]
     inside = (x >= lo) & (x < hi) & torch.isfinite(norm)
