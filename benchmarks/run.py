@@ -93,7 +93,8 @@ def median_ms(fn: Callable[[], object], repeats: int, budget_s: float = math.inf
     start = time.perf_counter()
     fn()
     warm = time.perf_counter() - start
-    repeats = max(1, min(repeats, int(budget_s / max(warm, 1e-9))))
+    if math.isfinite(budget_s):
+        repeats = max(1, min(repeats, int(budget_s / max(warm, 1e-9))))
     wall, cpu = [], []
     for _ in range(repeats):
         start, start_cpu = time.perf_counter(), time.process_time()
