@@ -1,11 +1,11 @@
-"""JPT-shaped benchmark circuits: a tree of binary SumUnits whose children have disjoint supports on the split
-variable, with one ProductUnit of univariate leaves per tree leaf.
+"""JPT-shaped benchmark circuits: a tree of binary SumUnits whose children have disjoint supports on the
+split variable, with one ProductUnit of univariate leaves per tree leaf.
 
 The tree is grown top-down over a box: each split picks a variable and cuts the box in two (a threshold on a
-continuous variable, a partition of the remaining values of a symbolic one); each tree leaf is a ProductUnit of
-an :class:`IntervalLeaf` (several random cells, quantile-histogram-like) per continuous variable, confined to the
-leaf's box, and a :class:`CategoricalLeaf` per symbolic variable, zero outside the box's value set. That is the
-shape a JPT learner produces, so every split variable becomes a partition variable of the compiled table.
+continuous variable, a partition of the remaining values of a symbolic one); each tree leaf is a ProductUnit
+of an IntervalLeaf (several random cells, like a quantile histogram) per continuous variable, confined to the
+leaf's box, and a CategoricalLeaf per symbolic variable, zero outside the box's value set. That is the shape
+a JPT learner produces, so every split variable becomes a partition variable of the compiled table.
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ def jpt_variables(spec: ModelSpec) -> tuple[Variable, ...]:
 
 
 def jpt_circuit(spec: ModelSpec) -> Unit:
-    """The circuit of ``spec``: ``spec.num_leaves`` tree leaves (ProductUnits), ``num_leaves - 1`` SumUnits."""
+    """The circuit of ``spec``: ``num_leaves`` ProductUnits under ``num_leaves - 1`` binary SumUnits."""
     if spec.num_leaves < 1:
         raise ValueError(f"a JPT needs at least one leaf, got {spec.num_leaves}")
     variables = jpt_variables(spec)
@@ -128,7 +128,7 @@ def _leaf(
 
 
 def random_boxes(spec: ModelSpec, num: int, seed: int, restrict: int = 2) -> tuple[np.ndarray, np.ndarray]:
-    """``[num, D]`` low/high bounds of random boxes restricting ``restrict`` continuous variables each (the others
+    """``[num, D]`` low/high bounds of random boxes restricting ``restrict`` continuous variables each (others
     unbounded), for interval probability and conditional queries."""
     rng = np.random.default_rng(seed)
     d = spec.num_continuous + len(spec.symbolic_sizes)

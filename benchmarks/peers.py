@@ -1,4 +1,4 @@
-"""Adapters that rebuild one of our tree-shaped circuits, exactly, in each peer library and answer the benchmark
+"""Adapters that rebuild one of our tree-shaped circuits, exactly, in each peer library and answer the bench
 queries there.
 
 * probabilistic-model 26.7.0 (``probabilistic_model``, ``random_events``): the circuit is copied node by node.
@@ -41,7 +41,7 @@ def available() -> dict[str, str | None]:
 # -- support of a sub-circuit, needed to recover the decision tree ------------------------------------------
 @dataclass
 class _Support:
-    """Per variable name: ``(low, high)`` hull (continuous) or the set of codes of positive mass (symbolic)."""
+    """Per variable name: ``(low, high)`` hull (continuous) or the codes of positive mass (symbolic)."""
 
     parts: dict[str, Any] = field(default_factory=dict)
 
@@ -111,11 +111,12 @@ def _codes(var: Symbolic, low: float, high: float) -> range:
 class ProbabilisticModelPeer:
     """Our circuit as a ``probabilistic_model`` rx ProbabilisticCircuit.
 
-    ``flat=True`` (the default) lays a tree of SumUnits out as one root SumUnit over the ProductUnit leaves, each
-    weighted by the product of the weights on its path: the same distribution, in the layout probabilistic-model's
-    own JPT learner produces. ``flat=False`` copies the tree as is; probabilistic-model 26.7.0 then answers
-    likelihoods, probabilities and the mode right, but its truncation (``truncated``) returns wrong conditionals
-    once SumUnits nest two deep (see benchmarks/results/core.md), so the benchmark uses the flat layout.
+    ``flat=True`` (the default) lays a tree of SumUnits out as one root SumUnit over the ProductUnit leaves,
+    each weighted by the product of the weights on its path: the same distribution, in the layout
+    probabilistic-model's own JPT learner produces. ``flat=False`` copies the tree as is; probabilistic-model
+    26.7.0 then answers likelihoods, probabilities and the mode right, but its truncation (``truncated``)
+    returns wrong conditionals once SumUnits nest two deep (see benchmarks/results/core.md), so the benchmark
+    uses the flat layout.
     """
 
     name = "probabilistic-model"
@@ -151,7 +152,8 @@ class ProbabilisticModelPeer:
             unit, log_w = stack.pop()
             if isinstance(unit, SumUnit):
                 stack.extend(
-                    (c, log_w + math.log(w)) for c, w in zip(unit.children_units, unit.weights.tolist())
+                    (c, log_w + math.log(w))
+                    for c, w in zip(unit.children_units, unit.weights.tolist(), strict=True)
                 )
             else:
                 node.add_subcircuit(self._convert(unit, memo), log_w)
@@ -172,7 +174,7 @@ class ProbabilisticModelPeer:
         pc = self.model
         if isinstance(unit, SumUnit):
             node = PMSum(probabilistic_circuit=pc)
-            for child, w in zip(unit.children_units, unit.weights.tolist()):
+            for child, w in zip(unit.children_units, unit.weights.tolist(), strict=True):
                 node.add_subcircuit(self._convert(child, memo), math.log(w))
         elif isinstance(unit, ProductUnit):
             node = PMProduct(probabilistic_circuit=pc)
@@ -195,7 +197,7 @@ class ProbabilisticModelPeer:
                 node = uniforms[0]
             else:
                 node = PMSum(probabilistic_circuit=pc)
-                for k, uniform in zip(cells, uniforms):
+                for k, uniform in zip(cells, uniforms, strict=True):
                     node.add_subcircuit(uniform, math.log(probs[k]))
         elif isinstance(unit, CategoricalLeaf):
             var = self.pm_variables[unit.variable.name]
@@ -364,7 +366,7 @@ class PyJPTPeer:
                 "child_idx": child_idx,
             }
         )
-        for k, (child, w) in enumerate(zip(unit.children_units, unit.weights.tolist())):
+        for k, (child, w) in enumerate(zip(unit.children_units, unit.weights.tolist(), strict=True)):
             self._visit(child, idx, k, prior * w)
 
     # queries ----------------------------------------------------------------------------------------------
@@ -384,7 +386,8 @@ class PyJPTPeer:
     def log_likelihood(self, x: np.ndarray) -> np.ndarray:
         """pyjpt's batched ``JPT.likelihood``. NB: it returns the density *within the row's leaf*, without the
         leaf's prior (see ``jpt.inference.likelihood.single_likelihood``); add :meth:`leaf_log_prior` for the
-        joint density. (``JPT.pdf``, which has the prior, fails on symbolic variables: it looks codes up as labels.)"""
+        joint density. (``JPT.pdf``, which has the prior, fails on symbolic variables: it looks codes up as
+        labels.)"""
         import multiprocessing.shared_memory  # noqa: F401 - pyjpt uses mp.shared_memory without importing it
 
         import pandas as pd
@@ -407,7 +410,7 @@ class PyJPTPeer:
             values = ValueAssignment(
                 [
                     (v, v.assignment2set(int(r) if isinstance(s, Symbolic) else float(r)))
-                    for v, s, r in zip(self.jpt_variables, self.variables, row)
+                    for v, s, r in zip(self.jpt_variables, self.variables, row, strict=True)
                 ],
                 self.jpt_variables,
             )

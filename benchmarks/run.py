@@ -173,8 +173,13 @@ def time_peer(peer, x, low, high, plan: Plan) -> dict[str, dict]:
 def _scaled(timing: dict, measured: int, total: int) -> dict:
     """A timing of ``measured`` items, extrapolated to ``total``: ``ms`` (wall) and ``cpu_ms``."""
     factor = total / measured
-    return {"ms": timing["wall_ms"] * factor, "cpu_ms": timing["cpu_ms"] * factor, "measured": measured,
-            "of": total, "times_ms": timing["times_ms"]}
+    return {
+        "ms": timing["wall_ms"] * factor,
+        "cpu_ms": timing["cpu_ms"] * factor,
+        "measured": measured,
+        "of": total,
+        "times_ms": timing["times_ms"],
+    }
 
 
 def check_agreement(circuit, peer, x: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict[str, float]:
