@@ -21,6 +21,7 @@ import math
 import os
 import platform
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -251,6 +252,16 @@ def machine_info() -> dict[str, object]:
         "load_average_start": os.getloadavg(),
     }
     try:
+        info["commit"] = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).resolve().parent,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        info["commit"] = "unknown"
+    try:
         import importlib.metadata as md
 
         info["peers"] = {p: md.version(p) for p in ("probabilistic-model", "pyjpt", "random-events")}
@@ -269,8 +280,8 @@ def bench_model(
     compiled = time.perf_counter()
     print(
         f"\n== {spec.name}: {table.num_components} components over {len(circuit.variables)} variables "
-        f"(build {built - start:.2f} s, compile {compiled - built:.2f} s, partition index "
-        f"{'yes' if table.index is not None else 'NO'})",
+        f"(build {built - start:.2f} s, compile {compiled - built:.2f} s, routing tree "
+        f"{'yes' if table.routing is not None else 'NO'})",
         flush=True,
     )
     x = circuit.sample(plan.sizes.rows, generator=torch.Generator().manual_seed(spec.seed + 1))
@@ -281,7 +292,7 @@ def bench_model(
         "components": table.num_components,
         "build_s": built - start,
         "compile_s": compiled - built,
-        "partition_index": table.index is not None,
+        "routing_tree": table.routing is not None,
         "ours": {},
         "peers": {},
     }
@@ -305,27 +316,31 @@ def bench_model(
                 f"   {cls.name}: converted in {entry['convert_s']:.2f} s; agreement {entry['agreement']}",
                 flush=True,
             )
-    print_model_table(result, threads)
+    print_model_table(result, threads, with_targets=plan.sizes == Sizes())
     return result
 
 
-def print_model_table(result: dict, threads: tuple[int, ...]) -> None:
+def print_model_table(result: dict, threads: tuple[int, ...], with_targets: bool) -> None:
+    """Markdown table: our wall time per thread count (and CPU time on the first), the peers' wall times and
+    the ratios peer / ours (wall, first thread count)."""
     peers = [p for p, e in result["peers"].items() if "queries" in e]
-    head = ["query", "target"] + [f"ours {t}T" for t in threads]
-    head += [f"{p}" for p in peers] + [f"{p}/ours1T" for p in peers]
+    first = f"{threads[0]}_threads"
+    head = ["query", "target"] + [f"ours {t}T" for t in threads] + [f"ours {threads[0]}T cpu"]
+    head += list(peers) + [f"{p} / ours" for p in peers]
     print("| " + " | ".join(head) + " |")
     print("|" + "---|" * len(head))
     for name, target in TARGETS_MS.items():
         ours = [result["ours"][f"{t}_threads"][name] for t in threads]
-        cells = [name, f"{target:g} ms" if result["leaves"] <= 100 else "-"] + [_cell(q) for q in ours]
+        shown = f"{target:g} ms" if with_targets and result["leaves"] <= 100 else "-"
+        cells = [name, shown] + [_cell(q) for q in ours] + [_cell(result["ours"][first][name], "cpu_ms")]
         cells += [_cell(result["peers"][p]["queries"][name]) for p in peers]
         cells += [_ratio(result["peers"][p]["queries"][name]["ms"] / ours[0]["ms"]) for p in peers]
         print("| " + " | ".join(cells) + " |")
 
 
-def _cell(query: dict) -> str:
+def _cell(query: dict, key: str = "ms") -> str:
     """A time; ``*`` marks a total extrapolated from a prefix of the batch."""
-    ms = query["ms"]
+    ms = query[key]
     text = f"{ms:.3g} ms" if ms < 1e4 else f"{ms / 1e3:.3g} s"
     return text if query["measured"] == query["of"] else f"{text}*"
 
