@@ -63,7 +63,7 @@ class Plan:
     repeats: int
     budget_s: float  # a query slower than this per call is repeated less (down to one timed call)
     peer_leaves: tuple[int, ...]  # model sizes on which the peers run
-    peer_prefix: dict[str, int]  # per query, how many items a peer is timed on (at most)
+    peer_prefix: dict[int, dict[str, int]]  # per model size, per query: items a peer is timed on (at most)
     our_prefix: dict[int, dict[str, int]]  # per model size, per query: items we are timed on (default: all)
 
 
@@ -73,7 +73,7 @@ FULL = Plan(
     7,
     3.0,
     (80, 1_000),
-    {"conditional_batch": 20, "probability": 200},
+    {80: {"conditional_batch": 20, "probability": 200}, 1_000: {"conditional_batch": 5, "probability": 50}},
     {10_000: {"conditional_batch": 100, "probability": 1_000}},
 )
 QUICK = Plan(
@@ -82,7 +82,7 @@ QUICK = Plan(
     3,
     1.0,
     (80,),
-    {"conditional_batch": 5, "probability": 50},
+    {80: {"conditional_batch": 5, "probability": 50}},
     {},
 )
 
@@ -164,10 +164,16 @@ def peer_queries(
     }
 
 
-def time_peer(peer, x, low, high, plan: Plan) -> dict[str, dict]:
+def time_peer(peer, x, low, high, plan: Plan, leaves: int) -> dict[str, dict]:
+    """Times each query; a query the peer fails on is recorded with its error (and left out of the table)."""
     results = {}
-    for name, (fn, measured, total) in peer_queries(peer, x, low, high, plan.sizes, plan.peer_prefix).items():
-        results[name] = _scaled(median_ms(fn, 3, plan.budget_s), measured, total)
+    prefix = plan.peer_prefix[leaves]
+    for name, (fn, measured, total) in peer_queries(peer, x, low, high, plan.sizes, prefix).items():
+        try:
+            results[name] = _scaled(median_ms(fn, 3, plan.budget_s), measured, total)
+        except Exception as exc:  # noqa: BLE001 - a peer's own failure is a result to report, not a crash
+            results[name] = {"failed": f"{type(exc).__name__}: {exc}"}
+            print(f"   {peer.name} failed on {name}: {results[name]['failed']}", flush=True)
     return results
 
 
@@ -309,8 +315,11 @@ def bench_model(
             t0 = time.perf_counter()
             peer = cls(circuit)
             entry = {"convert_s": time.perf_counter() - t0, "exact_conversion": cls.exact}
-            entry["agreement"] = check_agreement(circuit, peer, x.numpy(), low_np, high_np)
-            entry["queries"] = time_peer(peer, x.numpy(), low_np, high_np, plan)
+            try:
+                entry["agreement"] = check_agreement(circuit, peer, x.numpy(), low_np, high_np)
+            except Exception as exc:  # noqa: BLE001 - reported, not hidden
+                entry["agreement"] = {"failed": f"{type(exc).__name__}: {exc}"}
+            entry["queries"] = time_peer(peer, x.numpy(), low_np, high_np, plan, spec.num_leaves)
             result["peers"][cls.name] = entry
             print(
                 f"   {cls.name}: converted in {entry['convert_s']:.2f} s; agreement {entry['agreement']}",
@@ -334,18 +343,23 @@ def print_model_table(result: dict, threads: tuple[int, ...], with_targets: bool
         shown = f"{target:g} ms" if with_targets and result["leaves"] <= 100 else "-"
         cells = [name, shown] + [_cell(q) for q in ours] + [_cell(result["ours"][first][name], "cpu_ms")]
         cells += [_cell(result["peers"][p]["queries"][name]) for p in peers]
-        cells += [_ratio(result["peers"][p]["queries"][name]["ms"] / ours[0]["ms"]) for p in peers]
+        cells += [_ratio(result["peers"][p]["queries"][name], ours[0]) for p in peers]
         print("| " + " | ".join(cells) + " |")
 
 
 def _cell(query: dict, key: str = "ms") -> str:
     """A time; ``*`` marks a total extrapolated from a prefix of the batch."""
+    if "failed" in query:
+        return "failed"
     ms = query[key]
     text = f"{ms:.3g} ms" if ms < 1e4 else f"{ms / 1e3:.3g} s"
     return text if query["measured"] == query["of"] else f"{text}*"
 
 
-def _ratio(value: float) -> str:
+def _ratio(peer: dict, ours: dict) -> str:
+    if "failed" in peer:
+        return "-"
+    value = peer["ms"] / ours["ms"]
     return f"{value:.2g}x" if value < 10 else f"{value:,.0f}x"
 
 
@@ -367,24 +381,22 @@ def main(argv: list[str] | None = None) -> int:
             "quick": args.quick,
             "sizes": plan.sizes.__dict__,
             "repeats": plan.repeats,
-            "peer_prefix": plan.peer_prefix,
+            "peer_prefix": {str(k): v for k, v in plan.peer_prefix.items()},
         },
         "targets_ms": TARGETS_MS,
         "models": [],
     }
     for spec in plan.models:
         report["models"].append(bench_model(spec, plan, peers_ok, threads))
-    report["machine"]["load_average_end"] = os.getloadavg()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(report, indent=1, default=_json_default))
+        _write(args.out, report)  # after every model, so that a long run leaves its results behind
     print(f"\nwrote {args.out}")
     return 0
 
 
-def _json_default(value: object) -> object:
-    if isinstance(value, float) and not math.isfinite(value):
-        return str(value)
-    return str(value)
+def _write(path: Path, report: dict) -> None:
+    report["machine"]["load_average_end"] = os.getloadavg()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(report, indent=1, default=str))
 
 
 if __name__ == "__main__":
