@@ -260,10 +260,18 @@ def _numeric_json(leaf: IntervalLeaf) -> dict[str, Any]:
     cdf[-1] = 1.0
     intervals = [_interval(-math.inf, edges[0], _OPEN, _OPEN)]
     functions: list[dict[str, Any]] = [{"type": "constant", "value": 0.0}]
+    previous_end = 0.0
     for k, p in enumerate(probs):
         slope = p / (edges[k + 1] - edges[k])
+        intercept = float(cdf[k]) - slope * edges[k]
+        # pyjpt stores a piece as slope * x + intercept and, on loading, replaces a piece that starts more
+        # than 1e-12 below the previous piece's end by a constant (QuantileDistribution._assert_consistency);
+        # with steep pieces the rounding of slope * x + intercept exceeds that: lift the piece to meet
+        while slope * edges[k] + intercept < previous_end:
+            intercept = np.nextafter(intercept, math.inf) + (previous_end - (slope * edges[k] + intercept))
+        previous_end = slope * edges[k + 1] + intercept
         intervals.append(_interval(edges[k], edges[k + 1], _CLOSED, _OPEN))
-        functions.append({"type": "linear", "slope": slope, "intercept": float(cdf[k]) - slope * edges[k]})
+        functions.append({"type": "linear", "slope": slope, "intercept": float(intercept)})
     intervals.append(_interval(edges[-1], math.inf, _CLOSED, _OPEN))
     functions.append({"type": "constant", "value": 1.0})
     return {
