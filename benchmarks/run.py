@@ -369,7 +369,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "core.json")
     parser.add_argument("--no-peers", action="store_true", help="time our engine only")
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
+    parser.add_argument("--tables-from", type=Path, help="print the tables of a results JSON and exit")
     args = parser.parse_args(argv)
+    if args.tables_from:
+        report = json.loads(args.tables_from.read_text())
+        threads = tuple(int(k.split("_")[0]) for k in report["models"][0]["ours"])
+        full = report["plan"]["sizes"] == Sizes().__dict__
+        for result in report["models"]:
+            print(f"\n{result['leaves']} leaves:\n")
+            print_model_table(result, threads, with_targets=full)
+        return 0
     plan = QUICK if args.quick else FULL
     threads = tuple(int(t) for t in args.threads.split(","))
     peers_ok = (
