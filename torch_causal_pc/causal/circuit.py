@@ -1,0 +1,227 @@
+"""CausalCircuit: a core circuit with declared causes and effect, and its exact causal queries."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from ..circuit import Circuit
+from ..errors import CausalQueryError
+from ..table import LeafTable
+from ..units import SumUnit, Unit
+from ..variables import Variable, resolve
+from .atoms import Atoms, atoms_of
+from .backdoor import BackdoorAdjustment
+from .diagnosis import diagnose
+from .diagnosis_result import FailureDiagnosisResult
+from .inputs import as_plans, as_values, effect_masses
+from .interventional import interventional_circuit
+from .ranking import ate_norm
+from .support import joint_overlap
+from .verification import SupportDeterminismVerificationResult, verify_table, verify_units
+from .vtree import MdVtree
+
+
+class CausalCircuit:
+    """Causal queries on ``circuit`` (any core circuit: units or a leaf table).
+
+    Args:
+        circuit: the joint distribution over causes, effect and possibly other variables.
+        causes: the cause variables (or names); continuous or symbolic.
+        effect: the effect variable (or name).
+        effect_event: the default effect event of :meth:`rank_causes`, :meth:`diagnose` and the default
+            md-vtree, e.g. ``{effect: (tau, math.inf)}``.
+
+    The default adjustment set of cause X is the other causes: valid (backdoor criterion) when no cause is
+    a descendant of another and the causes together block every backdoor path, as for plan parameters
+    drawn jointly by a planner. Pass ``adjustment`` explicitly otherwise (e.g. ``[]`` for a randomised X).
+    """
+
+    def __init__(self, circuit: Circuit, causes: Sequence[Variable | str], effect: Variable | str,
+                 effect_event: Any = None) -> None:
+        if not isinstance(circuit, Circuit):
+            raise CausalQueryError(f"CausalCircuit wraps a circuit, got {type(circuit).__name__}")
+        causes = list(causes) if not isinstance(causes, (str, Variable)) else [causes]
+        if not causes:
+            raise CausalQueryError("a CausalCircuit needs at least one cause")
+        self.circuit = circuit
+        variables = circuit.variables
+        self._cause_columns = tuple(resolve(variables, causes))
+        if len(set(self._cause_columns)) != len(self._cause_columns):
+            raise CausalQueryError(f"a cause is listed twice: {[variables[d].name for d in self._cause_columns]}")
+        (self._effect_column,) = resolve(variables, [effect])
+        if self._effect_column in self._cause_columns:
+            raise CausalQueryError(f"the effect {variables[self._effect_column].name!r} is among the causes")
+        self.causes: tuple[Variable, ...] = tuple(variables[d] for d in self._cause_columns)
+        self.effect: Variable = variables[self._effect_column]
+        self._table: LeafTable | None = None
+        self.effect_event = effect_event
+        if effect_event is not None:
+            self.effect_masses(effect_event)
+        self._vtree: MdVtree | None = None
+
+    # -- compiled state (rebuilt if the circuit's parameters change) -----------------------------------
+    @property
+    def table(self) -> LeafTable:
+        table = self.circuit.table
+        if table is not self._table:
+            self._table, self._atoms, self._backdoors = table, {}, {}
+        return table
+
+    def column(self, variable: Variable | str) -> int:
+        return resolve(self.circuit.variables, [variable])[0]
+
+    def atoms(self, column: int) -> Atoms:
+        table = self.table
+        if column not in self._atoms:
+            self._atoms[column] = atoms_of(table, column)
+        return self._atoms[column]
+
+    def effect_masses(self, effect_event: Any = None) -> Tensor:
+        """``[L]`` P(effect event) under each component of the circuit."""
+        event = self.effect_event if effect_event is None else effect_event
+        if event is None:
+            raise CausalQueryError("give an effect event, e.g. {effect: (tau, math.inf)}")
+        return effect_masses(self.table, self._effect_column, event)
+
+    def adjustment_columns(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None) -> tuple[int, ...]:
+        """The validated adjustment set of ``cause`` (default: the other causes) as columns."""
+        x = self._cause(cause)
+        if adjustment is None:
+            return tuple(d for d in self._cause_columns if d != x)
+        if isinstance(adjustment, (str, Variable)):
+            adjustment = [adjustment]
+        columns = tuple(resolve(self.circuit.variables, adjustment))
+        names = self.circuit.variables
+        if x in columns:
+            raise CausalQueryError(f"the adjustment set contains the cause {names[x].name!r} itself")
+        if self._effect_column in columns:
+            raise CausalQueryError(f"the adjustment set contains the effect {self.effect.name!r}")
+        if len(set(columns)) != len(columns):
+            raise CausalQueryError(f"the adjustment set lists a variable twice: {[names[d].name for d in columns]}")
+        return columns
+
+    def backdoor(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None = None,
+                 given: Sequence[int] = ()) -> BackdoorAdjustment:
+        """The (cached) backdoor adjustment of ``cause`` with evidence on the ``given`` adjustment columns."""
+        x, z = self._cause(cause), self.adjustment_columns(cause, adjustment)
+        self.table  # noqa: B018 - refresh the caches
+        key = (x, z, tuple(sorted(given)))
+        if key not in self._backdoors:
+            latent = [d for d in z if d not in set(given)]
+            self._backdoors[key] = BackdoorAdjustment(self.table, self.atoms(x), [self.atoms(d) for d in z], latent)
+        return self._backdoors[key]
+
+    def _cause(self, cause: Variable | str) -> int:
+        (x,) = resolve(self.circuit.variables, [cause])
+        if x not in self._cause_columns:
+            raise CausalQueryError(f"{self.circuit.variables[x].name!r} is not a cause; the causes are "
+                                   f"{[c.name for c in self.causes]}")
+        return x
+
+    # -- queries ---------------------------------------------------------------------------------------
+    def interventional_probability(self, effect_event: Any, do: Mapping[Variable | str, Any],
+                                   adjustment: Sequence[Variable | str] | None = None,
+                                   given: Mapping[Variable | str, Any] | None = None) -> Tensor:
+        """``[N]`` P(effect_event | do(cause = v)[, given]) for N values v at once (exact).
+
+        Args:
+            do: ``{cause: value or values}`` (one cause; symbolic values as names or codes).
+            adjustment: the adjustment set Z (default: the other causes).
+            given: observed values ``{z: value or [N] values}`` of variables of Z (the c-specific effect
+                P(E | do(x), z)); the rest of Z is adjusted for.
+        Returns NaN where the value lies outside the cause's support.
+        """
+        if not isinstance(do, Mapping) or len(do) != 1:
+            raise CausalQueryError("do= takes exactly one cause: {cause: value or values}")
+        ((cause, values),) = do.items()
+        x = self._cause(cause)
+        values = as_values(self.circuit.variables[x], values, what="do value")
+        z = self.adjustment_columns(cause, adjustment)
+        given_values = self._given(given or {}, z, values.numel())
+        backdoor = self.backdoor(cause, adjustment, tuple(given_values))
+        return backdoor.probability(self.effect_masses(effect_event), values, given_values)
+
+    def _given(self, given: Mapping[Variable | str, Any], z: tuple[int, ...], n: int) -> dict[int, Tensor]:
+        out = {}
+        for key, value in given.items():
+            (d,) = resolve(self.circuit.variables, [key])
+            if d not in z:
+                raise CausalQueryError(f"given {self.circuit.variables[d].name!r} is not in the adjustment set "
+                                       f"{[self.circuit.variables[c].name for c in z]}")
+            tensor = as_values(self.circuit.variables[d], value, what="given value")
+            if tensor.numel() not in (1, n):
+                raise CausalQueryError(f"given {self.circuit.variables[d].name!r} has {tensor.numel()} values "
+                                       f"for {n} do values")
+            out[d] = tensor
+        return out
+
+    def interventional(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None = None) -> SumUnit:
+        """The circuit over (cause, effect) of p(cause) p(effect | do(cause)): a SumUnit over the cause's cells
+        R_k, each a ProductUnit of p(cause | R_k) and p(effect | do(cause in R_k))."""
+        return interventional_circuit(self.table, self.backdoor(cause, adjustment), self._effect_column)
+
+    def positivity(self, cause: Variable | str, values: Any,
+                   adjustment: Sequence[Variable | str] | None = None) -> Tensor:
+        """``[N]`` the probability of the adjustment values at which P(effect | do(cause = v), z) is defined;
+        1 means positivity holds at v and the answer is exact (see docs/causal.md)."""
+        x = self._cause(cause)
+        values = as_values(self.circuit.variables[x], values, what="value")
+        return self.backdoor(cause, adjustment).coverage(values)
+
+    def rank_causes(self, effect_event: Any = None) -> list[tuple[Variable, float]]:
+        """``[(cause, ATE_norm)]``, highest first (see :mod:`torch_causal_pc.causal.ranking`)."""
+        h = self.effect_masses(effect_event)
+        weights = self.table.log_weights.exp()
+        scores = []
+        for cause in self.causes:
+            profile, _ = self.backdoor(cause).atom_profile(h)
+            scores.append((cause, ate_norm(profile, weights @ self.atoms(self.column(cause)).mass)))
+        order = sorted(range(len(scores)), key=lambda i: -scores[i][1])
+        return [scores[i] for i in order]
+
+    @property
+    def mdvtree(self) -> MdVtree:
+        """The md-vtree over the causes: by default ordered by :meth:`rank_causes` on ``effect_event``
+        (the declared cause order when there is none). Assign an :meth:`MdVtree.from_order` to change it."""
+        if self._vtree is None:
+            order = [c for c, _ in self.rank_causes()] if self.effect_event is not None else self.causes
+            self._vtree = MdVtree.from_order(order)
+        return self._vtree
+
+    @mdvtree.setter
+    def mdvtree(self, vtree: MdVtree) -> None:
+        if set(vtree.variables) != {c.name for c in self.causes}:
+            raise CausalQueryError(f"the md-vtree covers {list(vtree.variables)}, the causes are "
+                                   f"{[c.name for c in self.causes]}")
+        self._vtree = vtree
+
+    def verify(self) -> SupportDeterminismVerificationResult:
+        """Checks marginal determinism on the causes (see :mod:`.verification`); never raises on failure."""
+        if isinstance(self.circuit, Unit):
+            return verify_units(self.circuit, self.causes, self.effect, self.mdvtree, self.table)
+        overlap = joint_overlap([self.atoms(d) for d in self._cause_columns]).numpy()
+        return verify_table(self.table, self.causes, self.effect, self.mdvtree, overlap)
+
+    def diagnose(self, plans: Any, effect_event: Any = None,
+                 eps: Mapping[str, float] | None = None) -> FailureDiagnosisResult:
+        """Diagnosis of one plan (a dict ``{cause: value}``) or a batch (list of dicts, DataFrame, or a
+        ``[B, C]`` tensor in ``causes`` order). ``eps`` overrides rho's half-width per cause name."""
+        rows = as_plans(self.causes, plans)
+        event = self.effect_event if effect_event is None else effect_event
+        return diagnose(self, rows, self.effect_masses(event), _describe(event), eps)
+
+    def __repr__(self) -> str:
+        return f"CausalCircuit(causes={[c.name for c in self.causes]}, effect={self.effect.name!r})"
+
+
+def _describe(event: Any) -> str:
+    if isinstance(event, Mapping):
+        return ", ".join(f"{k.name if isinstance(k, Variable) else k} in {v}" for k, v in event.items())
+    return repr(event)
+
+
+

@@ -1,0 +1,80 @@
+"""CausalSamplingCorrection: the next attempt after a rejected plan.
+
+The primary cause is drawn uniformly from [v* - delta, v* + delta] (v* the centre of the recommended leaf
+cell, delta its width), cut to the range the circuit supports for that cause; every other variable is
+drawn from the circuit's conditional p(x_-i | x_i = v*), so the planner's learned correlations survive.
+One-shot and non-chaining: it corrects one diagnosed plan and is not itself diagnosed or corrected again.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from ..circuit import Circuit
+from ..errors import CausalQueryError
+from ..table import LeafTable
+from ..variables import Symbolic, resolve
+from .diagnosis_result import FailureDiagnosisResult
+
+
+class CausalSamplingCorrection:
+    """Sampler of corrected plans for one diagnosed plan.
+
+    Args:
+        diagnosis: a single-plan :class:`FailureDiagnosisResult` (index a batch: ``diagnosis[b]``).
+        circuit: the planner's circuit (a core circuit or the :class:`CausalCircuit` that diagnosed).
+    Attributes:
+        cause: the primary cause; ``center`` v*; ``window`` the (low, high) the cause is drawn from
+            (low = high = the value's code for a symbolic cause); ``variables`` the columns of samples.
+    """
+
+    def __init__(self, diagnosis: FailureDiagnosisResult, circuit) -> None:  # noqa: ANN001 - Circuit-like
+        if len(diagnosis) != 1:
+            raise CausalQueryError(f"a correction is for one plan; this diagnosis holds {len(diagnosis)} "
+                                   "(index it: diagnosis[b])")
+        if diagnosis.out_of_support:
+            raise CausalQueryError("the plan is out of support (rho = 0 for every cause): the circuit has no "
+                                   "data near it, so there is no correction to propose")
+        base = getattr(circuit, "circuit", circuit)
+        if not isinstance(base, Circuit):
+            raise CausalQueryError(f"a correction needs a circuit, got {type(circuit).__name__}")
+        self.cause = diagnosis.primary_cause
+        (self.column,) = resolve(base.variables, [self.cause])
+        low, high = (float(t) for t in diagnosis.recommended_bounds[0, diagnosis.primary_index[0]])
+        if math.isnan(low):
+            raise CausalQueryError(f"no recommended region for {self.cause.name!r}: its success probability "
+                                   "is nowhere defined")
+        self.variables = base.variables
+        if isinstance(self.cause, Symbolic):
+            self.center = low
+            self.window = (low, low)
+            evidence = {self.cause: {self.cause.values[int(low)]}}
+        else:
+            self.center = (low + high) / 2
+            delta = high - low
+            support = _support_range(base.table, self.column)
+            self.window = (max(self.center - delta, support[0]), min(self.center + delta, support[1]))
+            evidence = {self.cause: self.center}
+        self.conditional, _ = base.conditional(evidence)
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
+        """``[n, D]`` corrected plans over ``variables`` (all the circuit's columns, symbolic as codes)."""
+        rows = self.conditional.sample(n, generator)
+        low, high = self.window
+        if high > low:
+            u = torch.rand(n, generator=generator, dtype=torch.float64)
+            rows[:, self.column] = low + u * (high - low)
+        return rows
+
+
+def _support_range(table: LeafTable, column: int) -> tuple[float, float]:
+    """The smallest interval holding the positive mass of ``column`` under the circuit."""
+    slot = table.slot[column]
+    hull = table.cells.hulls()[slot]
+    alive = torch.isfinite(table.log_weights)
+    low = torch.maximum(hull[:, 0], table.bounds[slot, :, 0])[alive].min()
+    high = torch.minimum(hull[:, 1], table.bounds[slot, :, 1])[alive].max()
+    return float(low), float(high)

@@ -1,0 +1,198 @@
+"""FailureDiagnosisResult: what diagnose() found for a batch of rejected plans, as tensors, a readable
+operator report and JSON."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from ..variables import Symbolic, Variable
+from .profile import Profile
+
+
+@dataclass(frozen=True, eq=False)
+class FailureDiagnosisResult:
+    """Diagnosis of B plans over C causes (causes in ``causes`` order).
+
+    Attributes:
+        plans: ``[B, C]`` the diagnosed plans (symbolic causes as codes).
+        primary_index: ``[B]`` index of each plan's primary cause.
+        probabilities: ``[B, C]`` pi_i at the observed value of cause i (NaN: undefined, no support).
+        rho: ``[B, C]`` population mass of cause i in [x_i - eps_i, x_i + eps_i] (P(x_i) if symbolic).
+        eps: ``[C]`` the half-widths used for rho.
+        rest_in_support: ``[B, C]`` False where the rest of the plan has zero density, so pi_i is the
+            population-level interventional probability.
+        recommended_bounds: ``[B, C, 2]`` the leaf cell [low, high) of cause i with the highest pi_i
+            (a code range [c, c+1) for a symbolic cause; NaN if pi_i is nowhere defined).
+        recommended_probabilities: ``[B, C]`` pi_i on that cell.
+        plan_probability: ``[B]`` P(E | plan) (NaN where the plan has zero density).
+        profile: per cause name, its :class:`Profile` (the pi_i curves).
+    """
+
+    causes: tuple[Variable, ...]
+    effect_event: str
+    plans: Tensor
+    primary_index: Tensor
+    probabilities: Tensor
+    rho: Tensor
+    eps: Tensor
+    rest_in_support: Tensor
+    recommended_bounds: Tensor
+    recommended_probabilities: Tensor
+    plan_probability: Tensor
+    profile: dict[str, Profile]
+
+    def __len__(self) -> int:
+        return self.plans.shape[0]
+
+    def __getitem__(self, plan: int) -> FailureDiagnosisResult:
+        """The diagnosis of plan ``plan`` alone."""
+        if not -len(self) <= plan < len(self):
+            raise IndexError(f"plan {plan} of a diagnosis of {len(self)} plans")
+        sl = slice(plan % len(self), plan % len(self) + 1)
+        return FailureDiagnosisResult(
+            self.causes, self.effect_event, self.plans[sl], self.primary_index[sl], self.probabilities[sl],
+            self.rho[sl], self.eps, self.rest_in_support[sl], self.recommended_bounds[sl],
+            self.recommended_probabilities[sl], self.plan_probability[sl],
+            {k: p[plan % len(self)] for k, p in self.profile.items()},
+        )
+
+    @property
+    def out_of_support_mask(self) -> Tensor:
+        """``[B]`` True where rho_i = 0 for every cause."""
+        return (self.rho == 0).all(1)
+
+    # -- single-plan view ------------------------------------------------------------------------------
+    def _single(self) -> None:
+        if len(self) != 1:
+            raise ValueError(f"this diagnosis holds {len(self)} plans; index it first (diagnosis[b])")
+
+    @property
+    def primary_cause(self) -> Variable:
+        self._single()
+        return self.causes[int(self.primary_index[0])]
+
+    @property
+    def observed_value(self) -> float | str:
+        """The primary cause's value in the plan (a value name if symbolic)."""
+        self._single()
+        return self._value(int(self.primary_index[0]), float(self.plans[0, self.primary_index[0]]))
+
+    @property
+    def observed_probability(self) -> float:
+        """pi of the primary cause at its observed value (NaN: undefined)."""
+        self._single()
+        return float(self.probabilities[0, self.primary_index[0]])
+
+    @property
+    def recommended_region(self) -> dict[str, Any] | None:
+        """``{cause: (low, high)}`` or ``{cause: {value}}`` for the primary cause; None if undefined."""
+        self._single()
+        return self.region(int(self.primary_index[0]))
+
+    @property
+    def recommended_probability(self) -> float:
+        self._single()
+        return float(self.recommended_probabilities[0, self.primary_index[0]])
+
+    @property
+    def out_of_support(self) -> bool:
+        self._single()
+        return bool(self.out_of_support_mask[0])
+
+    def region(self, cause: int, plan: int = 0) -> dict[str, Any] | None:
+        low, high = (float(t) for t in self.recommended_bounds[plan, cause])
+        if math.isnan(low):
+            return None
+        var = self.causes[cause]
+        if isinstance(var, Symbolic):
+            return {var.name: {var.values[int(low)]}}
+        return {var.name: (low, high)}
+
+    def _value(self, cause: int, value: float) -> float | str:
+        var = self.causes[cause]
+        return var.values[int(value)] if isinstance(var, Symbolic) else value
+
+    # -- reports ---------------------------------------------------------------------------------------
+    def plan_dict(self, plan: int = 0, include_profiles: bool = True) -> dict[str, Any]:
+        """Plan ``plan``'s diagnosis as JSON-ready data (NaN as None)."""
+        primary = int(self.primary_index[plan])
+        per_cause = []
+        for i, var in enumerate(self.causes):
+            region = self.region(i, plan)
+            per_cause.append({
+                "cause": var.name,
+                "observed_value": self._value(i, float(self.plans[plan, i])),
+                "probability": _num(self.probabilities[plan, i]),
+                "rho": _num(self.rho[plan, i]), "eps": _num(self.eps[i]),
+                "rest_in_support": bool(self.rest_in_support[plan, i]),
+                "recommended_region": None if region is None else {k: sorted(v) if isinstance(v, set) else list(v)
+                                                                   for k, v in region.items()},
+                "recommended_probability": _num(self.recommended_probabilities[plan, i]),
+                **({"profile": self.profile[var.name].to_dict(plan)} if include_profiles else {}),
+            })
+        return {
+            "effect_event": self.effect_event, "plan_probability": _num(self.plan_probability[plan]),
+            "primary_cause": self.causes[primary].name, "out_of_support": bool(self.out_of_support_mask[plan]),
+            "causes": per_cause,
+        }
+
+    def to_dict(self, include_profiles: bool = True) -> dict[str, Any]:
+        """JSON-ready: ``{"effect_event", "plans": [one dict per plan]}``."""
+        return {"effect_event": self.effect_event,
+                "plans": [self.plan_dict(b, include_profiles) for b in range(len(self))]}
+
+    def __str__(self) -> str:
+        if len(self) != 1:
+            lines = [f"Failure diagnosis of {len(self)} plans for {self.effect_event}"]
+            for b in range(min(len(self), 10)):
+                lines.append(f"  plan {b}: primary cause {self.causes[int(self.primary_index[b])].name}, "
+                             f"P(success | plan) = {_fmt(self.plan_probability[b])}"
+                             + (", OUT OF SUPPORT" if bool(self.out_of_support_mask[b]) else ""))
+            return "\n".join(lines + ([f"  ... {len(self) - 10} more"] if len(self) > 10 else []))
+        return self._report()
+
+    def _report(self) -> str:
+        d = self.plan_dict(0, include_profiles=False)
+        lines = [f"Failure diagnosis for {self.effect_event}",
+                 f"  P(success | plan)      {_fmt(self.plan_probability[0])}",
+                 f"  primary cause          {d['primary_cause']}"
+                 + ("   (plan OUT OF SUPPORT: no correction)" if d["out_of_support"] else ""),
+                 f"  observed value         {_show(self.observed_value)}",
+                 f"  P(success | do(obs))   {_fmt(self.observed_probability)}",
+                 f"  recommended region     {self._region_text(int(self.primary_index[0]))}",
+                 f"  P(success | do(rec))   {_fmt(self.recommended_probability)}",
+                 "",
+                 f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<26}{'pi(best)':>9}"]
+        for i, c in enumerate(d["causes"]):
+            mark = " <- PRIMARY" if i == int(self.primary_index[0]) else ""
+            note = "" if c["rest_in_support"] else " (rest out of support: population level)"
+            lines.append(f"  {c['cause']:<24}{_show(c['observed_value']):>12}{_fmt(self.probabilities[0, i]):>10}"
+                         f"{_fmt(self.rho[0, i]):>10}  {self._region_text(i):<26}"
+                         f"{_fmt(self.recommended_probabilities[0, i]):>9}{mark}{note}")
+        return "\n".join(lines)
+
+    def _region_text(self, cause: int) -> str:
+        region = self.region(cause)
+        if region is None:
+            return "none (no support)"
+        (value,) = region.values()
+        return "{" + ", ".join(sorted(value)) + "}" if isinstance(value, set) else f"[{value[0]:.4g}, {value[1]:.4g})"
+
+
+def _num(t: Tensor | float) -> float | None:
+    value = float(t)
+    return None if math.isnan(value) else value
+
+
+def _fmt(t: Tensor | float) -> str:
+    value = float(t)
+    return "undef." if math.isnan(value) else f"{value:.4f}"
+
+
+def _show(value: float | str) -> str:
+    return value if isinstance(value, str) else f"{value:.4g}"

@@ -1,0 +1,110 @@
+"""Validation of user input to causal queries: values of one variable, plans (rows of cause values), and
+effect events."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..errors import CausalQueryError, InvalidDataError, ShapeError, VariableError
+from ..events import as_event
+from ..factors import continuous_mass, symbolic_mass
+from ..table import LeafTable
+from ..variables import Symbolic, Variable
+
+
+def as_values(variable: Variable, values: Any, what: str = "value") -> Tensor:
+    """``[N]`` float64 values of ``variable`` (symbolic ones as codes; names or codes accepted)."""
+    if isinstance(variable, Symbolic):
+        items = [values] if isinstance(values, (str, int, float)) else list(_flat(values))
+        codes = []
+        for item in items:
+            if isinstance(item, float) and math.isnan(item):
+                raise InvalidDataError(f"{what} of {variable.name!r} is NaN")
+            codes.append(variable.encode(item if isinstance(item, str) else _exact_int(item, variable)))
+        return torch.tensor(codes, dtype=torch.float64)
+    tensor = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+    bad = ~torch.isfinite(tensor)
+    if bad.any():
+        i = int(torch.nonzero(bad)[0])
+        raise InvalidDataError(f"{what} {i} of {variable.name!r} is {float(tensor[i])}; a finite number is required")
+    return tensor
+
+
+def _flat(values: Any) -> list:
+    if isinstance(values, Tensor):
+        return values.reshape(-1).tolist()
+    if isinstance(values, np.ndarray):
+        return values.reshape(-1).tolist()
+    return list(values)
+
+
+def _exact_int(item: Any, variable: Symbolic) -> int:
+    value = float(item)
+    if value != round(value):
+        raise VariableError(f"{item!r} is not a code of {variable.name!r} (codes 0..{variable.size - 1})")
+    return int(value)
+
+
+def as_plans(causes: Sequence[Variable], plans: Any) -> Tensor:
+    """``[B, C]`` float64 plans in ``causes`` order from a dict (one plan), a list of dicts, a pandas
+    DataFrame, or a ``[C]`` / ``[B, C]`` tensor or array (symbolic causes as codes)."""
+    if isinstance(plans, Mapping):
+        plans = [plans]
+    if hasattr(plans, "to_dict") and hasattr(plans, "columns"):  # a pandas DataFrame
+        plans = plans.to_dict("records")
+    if isinstance(plans, list) and plans and isinstance(plans[0], Mapping):
+        return torch.stack([_plan_from_dict(causes, p, row) for row, p in enumerate(plans)])
+    tensor = torch.as_tensor(np.asarray(plans, dtype=np.float64) if not isinstance(plans, Tensor) else plans)
+    tensor = tensor.to(torch.float64)
+    if tensor.dim() == 1:
+        tensor = tensor.unsqueeze(0)
+    if tensor.dim() != 2 or tensor.shape[1] != len(causes):
+        raise ShapeError(f"plans must be [B, {len(causes)}] (columns {[c.name for c in causes]}), "
+                         f"got {tuple(tensor.shape)}")
+    for c, cause in enumerate(causes):
+        column = tensor[:, c]
+        bad = ~torch.isfinite(column)
+        if bad.any():
+            raise InvalidDataError(f"plan {int(torch.nonzero(bad)[0])}: {cause.name!r} is {float(column[bad][0])}")
+        if isinstance(cause, Symbolic):
+            wrong = (column != column.round()) | (column < 0) | (column >= cause.size)
+            if wrong.any():
+                row = int(torch.nonzero(wrong)[0])
+                raise VariableError(f"plan {row}: {float(column[row])} is not a code of {cause.name!r} "
+                                    f"(values {list(cause.values)})")
+    return tensor
+
+
+def _plan_from_dict(causes: Sequence[Variable], plan: Mapping, row: int) -> Tensor:
+    by_name = {(k.name if isinstance(k, Variable) else k): v for k, v in plan.items()}
+    missing = [c.name for c in causes if c.name not in by_name]
+    if missing:
+        raise VariableError(f"plan {row} lacks the causes {missing}")
+    return torch.cat([as_values(c, by_name[c.name], what=f"plan {row}:") for c in causes])
+
+
+def effect_masses(table: LeafTable, effect: int, event: Any) -> Tensor:
+    """``[L]`` probability of ``event`` under each component's effect factor; the event may restrict only
+    the effect variable."""
+    if isinstance(event, Mapping) and not event:
+        raise CausalQueryError("the effect event is empty; give e.g. {effect: (tau, inf)}")
+    parsed = as_event(table.variables, event)
+    if parsed.num_events != 1:
+        raise CausalQueryError("give one effect event (a box dict or a union), not a batch")
+    others = [table.variables[d].name for d in parsed.restricted() if d != effect]
+    if others:
+        raise CausalQueryError(f"the effect event may restrict only the effect {table.variables[effect].name!r}, "
+                               f"not {others}")
+    slot, component = table.slot[effect], torch.arange(table.num_components).unsqueeze(0)
+    if effect in table.symbolic_columns:
+        mass = symbolic_mass(table, slot, component, parsed.members[effect][0].unsqueeze(1))
+    else:
+        low, high = parsed.low[0, :, effect].unsqueeze(1), parsed.high[0, :, effect].unsqueeze(1)
+        mass = continuous_mass(table, slot, component, low, high)
+    return (mass * parsed.active[0].unsqueeze(1)).sum(0).clamp(0, 1)
