@@ -9,7 +9,7 @@ import torch
 from torch import Tensor
 
 from ..circuit import Circuit
-from ..errors import CausalQueryError
+from ..errors import CausalQueryError, IntractableQueryError
 from ..table import LeafTable
 from ..units import SumUnit, Unit
 from ..variables import Variable, resolve
@@ -186,9 +186,15 @@ class CausalCircuit:
     @property
     def mdvtree(self) -> MdVtree:
         """The md-vtree over the causes: by default ordered by :meth:`rank_causes` on ``effect_event``
-        (the declared cause order when there is none). Assign an :meth:`MdVtree.from_order` to change it."""
+        (the declared cause order when there is no effect event, or when the circuit is not deterministic
+        enough to rank). Assign an :meth:`MdVtree.from_order` to change it."""
         if self._vtree is None:
-            order = [c for c, _ in self.rank_causes()] if self.effect_event is not None else self.causes
+            order = self.causes
+            if self.effect_event is not None:
+                try:
+                    order = [c for c, _ in self.rank_causes()]
+                except IntractableQueryError:
+                    pass
             self._vtree = MdVtree.from_order(order)
         return self._vtree
 

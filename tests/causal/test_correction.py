@@ -1,0 +1,60 @@
+"""CausalSamplingCorrection: window of the primary cause, the rest from p(x_-i | x_i = v*)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torch_causal_pc import CausalQueryError
+from torch_causal_pc.causal import CausalSamplingCorrection
+
+
+def test_continuous_primary_cause(confounded):
+    cc, joint, _ = confounded
+    d = cc.diagnose({"x": 0.25, "z1": 1.5})
+    correction = CausalSamplingCorrection(d, cc)
+    assert correction.cause.name == "x" and correction.center == 0.75 and correction.window == (0.25, 1.25)
+    rows = correction.sample(20000, torch.Generator().manual_seed(3))
+    names = [v.name for v in correction.variables]
+    x, z = rows[:, names.index("x")], rows[:, names.index("z1")]
+    assert bool(((x >= 0.25) & (x < 1.25)).all())
+    assert abs(float(x.mean()) - 0.75) < 0.01
+    p_z0 = joint[0, 0] / joint[0].sum()  # p(z1 in [0, 1) | x = 0.75)
+    assert abs(float((z < 1).double().mean()) - p_z0) < 4 * (p_z0 * (1 - p_z0) / 20000) ** 0.5
+    again = CausalSamplingCorrection(d, cc.circuit).sample(20000, torch.Generator().manual_seed(3))
+    assert torch.equal(again, rows)
+
+
+def test_window_is_cut_to_the_cause_range(confounded):
+    cc, _, _ = confounded
+    d = cc.diagnose({"x": 1.75, "z1": 0.5}, eps={"x": 0.01, "z1": 10.0})  # x primary: rho_x smaller
+    correction = CausalSamplingCorrection(d, cc)
+    assert correction.cause.name == "x"
+    # the best x cell given z1 = 0.5 is x0's dense cell [0.5, 1): window [0.25, 1.25]
+    assert correction.window == (0.25, 1.25)
+    d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 10.0, "z1": 0.01})  # z1 primary, best cell [0, 1)
+    correction = CausalSamplingCorrection(d, cc)
+    assert correction.cause.name == "z1" and correction.window == (0.0, 1.5)
+
+
+def test_symbolic_primary_cause(arm_model):
+    cc, m = arm_model
+    d = cc.diagnose({"arm": "left", "w": 1.5})
+    correction = CausalSamplingCorrection(d, cc)
+    rows = correction.sample(20000, torch.Generator().manual_seed(0))
+    names = [v.name for v in correction.variables]
+    assert bool((rows[:, names.index("arm")] == 1).all())
+    p_right = [m["pw"][w] * (1 - m["p_left"][w]) for w in range(2)]
+    p_w0 = p_right[0] / sum(p_right)
+    share = float((rows[:, names.index("w")] < 1).double().mean())
+    assert abs(share - p_w0) < 4 * (p_w0 * (1 - p_w0) / 20000) ** 0.5
+
+
+def test_refuses_out_of_support_and_batches(confounded):
+    cc, _, _ = confounded
+    with pytest.raises(CausalQueryError, match="out of support"):
+        CausalSamplingCorrection(cc.diagnose({"x": 9.0, "z1": 9.0}), cc)
+    with pytest.raises(CausalQueryError, match="one plan"):
+        CausalSamplingCorrection(cc.diagnose([{"x": 0.2, "z1": 0.2}, {"x": 1.2, "z1": 0.2}]), cc)
+    with pytest.raises(CausalQueryError, match="needs a circuit"):
+        CausalSamplingCorrection(cc.diagnose({"x": 0.2, "z1": 0.2}), object())

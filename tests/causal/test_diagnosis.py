@@ -1,0 +1,111 @@
+"""diagnose(): pi curves, primary cause, recommended cell, rho, fallbacks, batch, reports."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+from conftest import as_tensor
+
+
+def test_single_plan_closed_form(confounded):
+    cc, joint, success = confounded
+    d = cc.diagnose({"x": 0.25, "z1": 1.5})
+    px, pz = joint.sum(1), joint.sum(0)
+    assert len(d) == 1
+    assert d.plan_probability.item() == pytest.approx(success[0, 1], abs=1e-12)
+    # pi_x(v) = P(y >= 1 | x = v, z1 = 1.5): a step over x's atoms [0, .5, 1, 1.5, 2]
+    prof = d.profile["x"]
+    assert torch.equal(prof.edges, as_tensor([0, 0.5, 1, 1.5, 2]))
+    assert torch.allclose(prof.values[0], as_tensor([success[0, 1]] * 2 + [success[1, 1]] * 2), atol=1e-12)
+    assert torch.allclose(d.profile["z1"].values[0], as_tensor(success[0]), atol=1e-12)
+    assert torch.allclose(prof.at([0.1, 1.7, 3.0]), as_tensor([success[0, 1], success[1, 1], math.nan]),
+                          atol=1e-12, equal_nan=True)
+    v, pi = prof.grid()
+    assert v.tolist() == [0, 0.5, 0.5, 1, 1, 1.5, 1.5, 2] and pi.numel() == 8
+    # both causes have the same pi at the observed value, P(y >= 1 | plan); rho breaks the tie
+    assert torch.allclose(d.probabilities[0], as_tensor([success[0, 1]] * 2), atol=1e-12)
+    assert d.eps.tolist() == [0.25, 0.5]
+    assert torch.allclose(d.rho[0], as_tensor([0.3 * px[0], pz[1]]), atol=1e-12)
+    assert d.primary_cause.name == "x"
+    assert d.observed_value == 0.25
+    assert d.observed_probability == pytest.approx(success[0, 1], abs=1e-12)
+    # best x cell: the x0 cells both give .6; the denser leaf cell [0.5, 1) wins
+    assert d.recommended_region == {"x": (0.5, 1.0)}
+    assert d.recommended_probability == pytest.approx(success[0, 1], abs=1e-12)
+    assert d.region(1) == {"z1": (0.0, 1.0)}
+    assert d.recommended_probabilities[0, 1].item() == pytest.approx(success[0, 0], abs=1e-12)
+    assert not d.out_of_support and d.rest_in_support.all()
+
+
+def test_rest_out_of_support_falls_back_to_the_population_level(confounded):
+    cc, joint, success = confounded
+    d = cc.diagnose({"x": 5.0, "z1": 0.5})
+    px = joint.sum(1)
+    assert d.rest_in_support[0].tolist() == [True, False]
+    assert math.isnan(d.probabilities[0, 0])  # x = 5 has no support given z1 = 0.5
+    assert d.probabilities[0, 1].item() == pytest.approx((px * success[:, 0]).sum(), abs=1e-12)
+    assert torch.allclose(d.profile["z1"].values[0], as_tensor((px[:, None] * success).sum(0)), atol=1e-12)
+    assert d.profile["z1"].population.tolist() == [True]
+    assert d.primary_cause.name == "x" and d.rho[0, 0] == 0 and not d.out_of_support
+    assert "population level" in str(d)
+
+
+def test_out_of_support_plan(confounded):
+    cc, _, _ = confounded
+    d = cc.diagnose({"x": 5.0, "z1": -3.0})
+    assert d.out_of_support
+    assert math.isnan(d.plan_probability.item())
+    assert d.primary_cause.name == cc.mdvtree.order[0]
+    assert "OUT OF SUPPORT" in str(d)
+
+
+def test_symbolic_cause_is_diagnosable(arm_model):
+    cc, m = arm_model
+    d = cc.diagnose({"arm": "left", "w": 1.5})
+    assert d.primary_cause.name == "arm"
+    assert d.observed_value == "left"
+    assert d.observed_probability == pytest.approx(m["s"][0][1], abs=1e-12)
+    assert d.recommended_region == {"arm": {"right"}}
+    assert d.recommended_probability == pytest.approx(m["s"][1][1], abs=1e-12)
+    p_left = sum(m["pw"][w] * m["p_left"][w] for w in range(2))
+    assert d.rho[0, 0].item() == pytest.approx(p_left, abs=1e-12)
+    assert torch.allclose(d.profile["arm"].values[0], as_tensor([m["s"][0][1], m["s"][1][1]]), atol=1e-12)
+    assert d.profile["arm"].at(["right"]).item() == pytest.approx(m["s"][1][1], abs=1e-12)
+
+
+def test_batch_equals_single_plans(confounded):
+    cc, _, _ = confounded
+    rng = np.random.default_rng(1)
+    plans = torch.as_tensor(rng.uniform(-0.5, 2.5, size=(40, 2)))
+    batch = cc.diagnose(plans)
+    assert len(batch) == 40
+    for b in range(0, 40, 7):
+        single = cc.diagnose(plans[b])
+        one = batch[b]
+        for name in ("probabilities", "rho", "recommended_bounds", "recommended_probabilities", "plan_probability"):
+            assert torch.allclose(getattr(one, name), getattr(single, name), equal_nan=True, atol=1e-12), name
+        assert one.primary_cause == single.primary_cause
+        assert one.to_dict() == single.to_dict()
+
+
+def test_reports(confounded):
+    cc, _, _ = confounded
+    d = cc.diagnose([{"x": 0.25, "z1": 1.5}, {"x": 1.2, "z1": 0.5}])
+    with pytest.raises(ValueError, match="index it first"):
+        d.primary_cause
+    data = json.loads(json.dumps(d.to_dict()))
+    assert [p["primary_cause"] for p in data["plans"]] == [d[0].primary_cause.name, d[1].primary_cause.name]
+    assert data["plans"][0]["causes"][0]["profile"]["edges"] == [0, 0.5, 1, 1.5, 2]
+    text = str(d[0])
+    assert "PRIMARY" in text and "recommended region" in text
+    assert "2 plans" in str(d)
+
+
+def test_custom_eps(confounded):
+    cc, joint, _ = confounded
+    d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 0.05})
+    assert d.rho[0, 0].item() == pytest.approx(0.1 * 0.3 / 0.5 * joint.sum(1)[0], abs=1e-12)
