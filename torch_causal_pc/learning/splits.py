@@ -1,0 +1,321 @@
+"""Greedy C4.5-style tree growth, one tree level at a time, vectorised over nodes and split candidates.
+
+Impurity: a numeric target's impurity is its variance, a symbolic target's is its Gini index, which is the
+summed variance of the value indicators. Both are written as sums of squared deviations (SSE) of "target
+columns" (a numeric target is one column, a symbolic one its one-hot columns), so one code path scores both.
+A split's score is the mean over targets of the *relative* impurity reduction
+``(SSE_parent - SSE_left - SSE_right) / SSE_parent`` (0 for a target that is constant in the node).
+
+Candidates: for a continuous feature every boundary between two distinct sorted values of the node (scored all
+at once from segmented cumulative sums over the rows sorted by (node, value)); for a symbolic feature every
+binary partition of its value set when it has at most ``EXHAUSTIVE_VALUES`` values, else every one-vs-rest
+partition (scored from per-(node, value) sums). A node splits on the best candidate whose two sides both hold
+at least ``min_samples_leaf`` rows, if its score exceeds ``min_impurity_improvement`` and ``max_depth`` allows.
+Ties go to the lowest feature index, then the smallest threshold (or first partition): growth is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+EXHAUSTIVE_VALUES = 8
+
+
+@dataclass
+class SplitRule:
+    """Settings of :func:`grow_tree` (``min_samples_leaf`` already resolved to a row count)."""
+
+    min_samples_leaf: int
+    min_impurity_improvement: float
+    max_depth: int | None
+
+
+@dataclass
+class Tree:
+    """A grown tree; nodes are numbered breadth first, the root is 0.
+
+    ``left[i]``/``right[i]`` are child ids (-1 for a leaf); a split sends a row left when
+    ``x[feature] < threshold`` (continuous) or ``x[feature] in left_codes`` (symbolic). ``leaf_of_row [N]``
+    gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each leaf, and
+    ``leaf_low``/``leaf_high`` ``[L, D]`` each leaf's partition cell on the continuous features.
+    """
+
+    left: list[int]
+    right: list[int]
+    feature: list[int]
+    threshold: list[float]
+    left_codes: list[tuple[int, ...] | None]
+    count: list[int]
+    leaf_of_row: Tensor
+    leaf_node: list[int]
+    leaf_low: Tensor
+    leaf_high: Tensor
+
+
+def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
+    """``(y [N, Q], groups [Q, G])``: target columns (numeric ones centred, symbolic ones one-hot) and the
+    0/1 matrix mapping each column to its target. ``sizes[d]`` is 0 for a continuous column, else its values."""
+    columns, owner = [], []
+    for g, col in enumerate(targets):
+        if sizes[col]:
+            columns.append(torch.nn.functional.one_hot(x[:, col].long(), sizes[col]).to(x.dtype))
+            owner += [g] * sizes[col]
+        else:
+            columns.append((x[:, col] - x[:, col].mean()).unsqueeze(1))
+            owner.append(g)
+    groups = torch.nn.functional.one_hot(torch.tensor(owner), len(targets)).to(x.dtype)
+    return torch.cat(columns, 1), groups
+
+
+def grow_tree(
+    x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule,
+    root_low: Tensor, root_high: Tensor,
+) -> Tree:
+    """Grows the tree on rows ``x [N, D]`` (float64, symbolic columns as codes).
+
+    ``features``/``targets``: column ids; ``sizes[d]``: 0 for continuous columns, else the number of values;
+    ``root_low``/``root_high`` ``[D]``: the root's partition cell on the continuous features.
+    """
+    return _Grower(x, sizes, features, targets, rule).grow(root_low, root_high)
+
+
+class _Grower:
+    def __init__(self, x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule) -> None:
+        self.x, self.sizes, self.rule = x, sizes, rule
+        self.features = features
+        self.continuous = [f for f in features if not sizes[f]]
+        self.y, self.groups = target_columns(x, targets, sizes)
+        self.left: list[int] = []
+        self.right: list[int] = []
+        self.feature: list[int] = []
+        self.threshold: list[float] = []
+        self.left_codes: list[tuple[int, ...] | None] = []
+        self.count: list[int] = []
+
+    def grow(self, root_low: Tensor, root_high: Tensor) -> Tree:
+        n, d = self.x.shape
+        rows = torch.arange(n)
+        # active rows sorted by (node, value), one order per continuous feature
+        orders = torch.stack([torch.sort(self.x[:, f], stable=True).indices for f in self.continuous]) \
+            if self.continuous else torch.empty(0, n, dtype=torch.long)
+        node_of_row = torch.zeros(n, dtype=torch.long)
+        ids = torch.zeros(1, dtype=torch.long)
+        low, high = root_low.unsqueeze(0).clone(), root_high.unsqueeze(0).clone()
+        self._new_nodes(1, torch.tensor([n]))
+        leaf_of_row = torch.full((n,), -1, dtype=torch.long)
+        leaf_node: list[int] = []
+        leaf_low, leaf_high = [], []
+        depth = 0
+        while ids.numel():
+            counts = torch.bincount(node_of_row[rows], minlength=ids.numel())
+            if self.rule.max_depth is not None and depth >= self.rule.max_depth:
+                score = torch.full((ids.numel(),), -math.inf, dtype=self.x.dtype)
+                best = None
+            else:
+                score, best = self._best_splits(rows, node_of_row, counts, orders)
+            splits = score > self.rule.min_impurity_improvement
+            # nodes that stop become leaves
+            stop = torch.nonzero(~splits).flatten()
+            leaf_index = torch.full((ids.numel(),), -1, dtype=torch.long)
+            leaf_index[stop] = len(leaf_node) + torch.arange(stop.numel())
+            stopped = rows[~splits[node_of_row[rows]]]
+            leaf_of_row[stopped] = leaf_index[node_of_row[stopped]]
+            leaf_node += ids[stop].tolist()
+            leaf_low.append(low[stop])
+            leaf_high.append(high[stop])
+            if not splits.any():
+                break
+            go_left = self._route(rows, node_of_row, best)
+            parents = torch.nonzero(splits).flatten()
+            rank = torch.full((ids.numel(),), -1, dtype=torch.long)
+            rank[parents] = torch.arange(parents.numel())
+            keep = splits[node_of_row[rows]]
+            child = 2 * rank[node_of_row[rows]] + (~go_left).long()
+            child_counts = torch.bincount(child[keep], minlength=2 * parents.numel())
+            first_child = len(self.count)
+            self._record_splits(ids[parents], parents, best, first_child)
+            self._new_nodes(2 * parents.numel(), child_counts)
+            low, high = self._child_cells(low, high, parents, best)
+            node_of_row[rows[keep]] = child[keep]
+            orders = self._reorder(orders, node_of_row, splits, rows, keep)
+            rows = rows[keep]
+            ids = first_child + torch.arange(2 * parents.numel())
+            depth += 1
+        return Tree(
+            self.left, self.right, self.feature, self.threshold, self.left_codes, self.count, leaf_of_row,
+            leaf_node, torch.cat(leaf_low), torch.cat(leaf_high),
+        )
+
+    # -- bookkeeping ---------------------------------------------------------------------------------
+    def _new_nodes(self, k: int, counts: Tensor) -> None:
+        self.left += [-1] * k
+        self.right += [-1] * k
+        self.feature += [-1] * k
+        self.threshold += [math.nan] * k
+        self.left_codes += [None] * k
+        self.count += counts.tolist()
+
+    def _record_splits(self, node_ids: Tensor, parents: Tensor, best: dict, first_child: int) -> None:
+        for j, (node, local) in enumerate(zip(node_ids.tolist(), parents.tolist())):
+            self.left[node], self.right[node] = first_child + 2 * j, first_child + 2 * j + 1
+            f = int(best["feature"][local])
+            self.feature[node] = f
+            if self.sizes[f]:
+                self.left_codes[node] = tuple(torch.nonzero(best["left_mask"][local, : self.sizes[f]]).flatten().tolist())
+            else:
+                self.threshold[node] = float(best["threshold"][local])
+
+    def _child_cells(self, low: Tensor, high: Tensor, parents: Tensor, best: dict) -> tuple[Tensor, Tensor]:
+        low = low[parents].repeat_interleave(2, 0)
+        high = high[parents].repeat_interleave(2, 0)
+        feature = best["feature"][parents]
+        numeric = torch.tensor([not self.sizes[f] for f in feature.tolist()], dtype=torch.bool)
+        k = torch.nonzero(numeric).flatten()
+        threshold = best["threshold"][parents][k]
+        high[2 * k, feature[k]] = threshold
+        low[2 * k + 1, feature[k]] = threshold
+        return low, high
+
+    def _reorder(self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor) -> Tensor:
+        """Drops rows of nodes that stopped and re-sorts by child, keeping the value order inside each child."""
+        if not orders.numel():
+            return orders
+        alive = torch.zeros(self.x.shape[0], dtype=torch.bool)
+        alive[rows[keep]] = True
+        kept = orders[alive[orders]].reshape(orders.shape[0], -1)
+        child = node_of_row[kept]
+        return kept.gather(1, torch.sort(child, dim=1, stable=True).indices)
+
+    # -- split search --------------------------------------------------------------------------------
+    def _best_splits(self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor) -> tuple[Tensor, dict]:
+        """Best score ``[A]`` per active node and the winning split's feature/threshold/left_mask."""
+        a = counts.numel()
+        z = self._centred(rows, node_of_row, counts)
+        vmax = max([self.sizes[f] for f in self.features], default=1)
+        scores, thresholds, masks = [], [], []
+        for f in self.features:
+            if self.sizes[f]:
+                s, mask = self._symbolic(f, rows, node_of_row, counts, z)
+                scores.append(s)
+                thresholds.append(torch.full((a,), math.nan, dtype=self.x.dtype))
+                masks.append(torch.nn.functional.pad(mask, (0, vmax - mask.shape[1])))
+            else:
+                s, t = self._continuous(f, orders[self.continuous.index(f)], node_of_row, counts, z)
+                scores.append(s)
+                thresholds.append(t)
+                masks.append(torch.zeros(a, vmax, dtype=torch.bool))
+        stacked = torch.stack(scores)
+        which = stacked.argmax(0)  # first maximum: the lowest feature index wins ties
+        local = torch.arange(a)
+        score = stacked[which, local]
+        best = {
+            "feature": torch.tensor(self.features)[which],
+            "threshold": torch.stack(thresholds)[which, local],
+            "left_mask": torch.stack(masks)[which, local],
+        }
+        return score, best
+
+    def _centred(self, rows: Tensor, node_of_row: Tensor, counts: Tensor) -> Tensor:
+        """Target columns ``[N, Q]`` minus their node mean (exactly 0 where constant in the node)."""
+        nodes = node_of_row[rows]
+        y = self.y[rows]
+        q = y.shape[1]
+        a = counts.numel()
+        mean = torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, y) / counts.unsqueeze(1)
+        index = nodes.unsqueeze(1).expand(-1, q)
+        hi = torch.full((a, q), -math.inf, dtype=y.dtype).scatter_reduce(0, index, y, "amax")
+        lo = torch.full((a, q), math.inf, dtype=y.dtype).scatter_reduce(0, index, y, "amin")
+        centred = torch.where((hi == lo)[nodes], 0.0, y - mean[nodes])
+        z = torch.zeros_like(self.y)
+        z[rows] = centred
+        return z
+
+    def _relative_gain(self, sse_parent: Tensor, sse_left: Tensor, sse_right: Tensor) -> Tensor:
+        """Mean over targets of the relative SSE reduction; inputs ``[..., Q]``, output ``[...]``."""
+        parent, left, right = sse_parent @ self.groups, sse_left @ self.groups, sse_right @ self.groups
+        positive = parent > 0
+        gain = torch.where(positive, (parent - left - right) / torch.where(positive, parent, 1.0), 0.0)
+        return gain.mean(-1)
+
+    def _continuous(self, f: int, order: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
+        m = order.numel()
+        nodes = node_of_row[order]
+        zs = z[order]
+        values = self.x[order, f]
+        starts = torch.cumsum(counts, 0) - counts
+        zero = torch.zeros(1, zs.shape[1], dtype=zs.dtype)
+        c1 = torch.cat([zero, zs.cumsum(0)])
+        c2 = torch.cat([zero, (zs * zs).cumsum(0)])
+        base = starts[nodes]
+        end = (starts + counts)[nodes]
+        s1, s2 = c1[1:] - c1[base], c2[1:] - c2[base]
+        t1, t2 = c1[end] - c1[base], c2[end] - c2[base]
+        n_left = (torch.arange(m) - base + 1).to(zs.dtype)
+        n_right = counts[nodes].to(zs.dtype) - n_left
+        sse_left = (s2 - s1 * s1 / n_left.unsqueeze(1)).clamp_min(0)
+        sse_right = ((t2 - s2) - (t1 - s1) ** 2 / n_right.clamp_min(1).unsqueeze(1)).clamp_min(0)
+        sse_parent = (t2 - t1 * t1 / counts[nodes].to(zs.dtype).unsqueeze(1)).clamp_min(0)
+        gain = self._relative_gain(sse_parent, sse_left, sse_right)
+        nxt = torch.cat([values[1:], values[-1:]])
+        msl = self.rule.min_samples_leaf
+        valid = (n_left >= msl) & (n_right >= msl) & (values < nxt)
+        gain = torch.where(valid, gain, -math.inf)
+        a = counts.numel()
+        best = torch.full((a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, nodes, gain, "amax")
+        position = torch.where(gain == best[nodes], torch.arange(m), m)
+        first = torch.full((a,), m, dtype=torch.long).scatter_reduce(0, nodes, position, "amin").clamp(max=m - 2)
+        lo, hi = values[first], values[(first + 1).clamp(max=m - 1)]
+        mid = (lo + hi) / 2
+        threshold = torch.where(mid > lo, mid, hi)
+        return best, threshold
+
+    def _symbolic(self, f: int, rows: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
+        v = self.sizes[f]
+        a = counts.numel()
+        zr = z[rows]
+        key = node_of_row[rows] * v + self.x[rows, f].long()
+        q = zr.shape[1]
+        n_value = torch.zeros(a * v, dtype=zr.dtype).index_add_(0, key, torch.ones_like(key, dtype=zr.dtype)).reshape(a, v)
+        s1 = torch.zeros(a * v, q, dtype=zr.dtype).index_add_(0, key, zr).reshape(a, v, q)
+        s2 = torch.zeros(a * v, q, dtype=zr.dtype).index_add_(0, key, zr * zr).reshape(a, v, q)
+        subsets = left_subsets(v).to(zr.dtype)  # [P, V]
+        n_left = n_value @ subsets.T  # [A, P]
+        n_right = counts.to(zr.dtype).unsqueeze(1) - n_left
+        l1 = torch.einsum("avq,pv->apq", s1, subsets)
+        l2 = torch.einsum("avq,pv->apq", s2, subsets)
+        t1, t2 = s1.sum(1, keepdim=True), s2.sum(1, keepdim=True)
+        sse_left = (l2 - l1 * l1 / n_left.clamp_min(1).unsqueeze(2)).clamp_min(0)
+        sse_right = ((t2 - l2) - (t1 - l1) ** 2 / n_right.clamp_min(1).unsqueeze(2)).clamp_min(0)
+        sse_parent = (t2 - t1 * t1 / counts.to(zr.dtype).view(a, 1, 1)).clamp_min(0)
+        gain = self._relative_gain(sse_parent.expand_as(sse_left), sse_left, sse_right)
+        msl = self.rule.min_samples_leaf
+        gain = torch.where((n_left >= msl) & (n_right >= msl), gain, -math.inf)
+        if not gain.shape[1]:  # a one-valued variable cannot split
+            return torch.full((a,), -math.inf, dtype=zr.dtype), torch.zeros(a, v, dtype=torch.bool)
+        which = gain.argmax(1)
+        best = gain[torch.arange(a), which]
+        # values absent from the node go right: the recorded left set holds only values seen there
+        return best, subsets.bool()[which] & (n_value > 0)
+
+    def _route(self, rows: Tensor, node_of_row: Tensor, best: dict) -> Tensor:
+        """``[M]`` True where an active row goes to the left child of its node's split."""
+        nodes = node_of_row[rows]
+        feature = best["feature"][nodes]
+        value = self.x[rows, feature]
+        symbolic = torch.tensor([bool(self.sizes[f]) for f in range(len(self.sizes))])[feature]
+        codes = torch.where(symbolic, value, 0.0).long()
+        by_set = best["left_mask"][nodes, codes] if best["left_mask"].shape[1] else torch.zeros_like(symbolic)
+        return torch.where(symbolic, by_set, value < best["threshold"][nodes])
+
+
+def left_subsets(v: int) -> Tensor:
+    """``[P, V]`` bool rows: the candidate left sides of a split on a ``v``-valued variable. Every binary
+    partition once (the last value always goes right) up to ``EXHAUSTIVE_VALUES`` values, else one-vs-rest."""
+    if v > EXHAUSTIVE_VALUES:
+        return torch.eye(v, dtype=torch.bool)
+    bits = torch.arange(1, 2 ** (v - 1)).unsqueeze(1)
+    return torch.cat([(bits >> torch.arange(v - 1)) & 1 == 1, torch.zeros(bits.shape[0], 1, dtype=torch.bool)], 1)
