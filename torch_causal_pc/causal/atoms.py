@@ -16,7 +16,6 @@ import torch
 from torch import Tensor
 
 from ..errors import CausalQueryError
-from ..factors import continuous_mass
 from ..table import LeafTable
 from ..variables import Symbolic, Variable
 
@@ -65,15 +64,24 @@ class Atoms:
         """``[N]`` atom holding each value (codes for symbolic variables), -1 outside every atom."""
         values = values.to(self.edges.dtype).contiguous()
         if self.symbolic:
-            return values.long()
+            codes = values.long()
+            return torch.where((codes >= 0) & (codes < self.num_atoms), codes, -1)
         atom = torch.searchsorted(self.edges, values, right=True) - 1
         return torch.where((atom >= 0) & (atom < self.num_atoms), atom, -1)
 
+    @cached_property
+    def _log_density_rows(self) -> Tensor:
+        """``[J+1, L]`` row 0: -inf (outside every atom), row j+1: log density on atom j."""
+        rows = self.density.T.log()
+        return torch.cat([torch.full_like(rows[:1], -math.inf), rows]).contiguous()
+
+    def log_density_at(self, values: Tensor) -> Tensor:
+        """``[N, L]`` exact log density of every component's factor at each value (-inf outside its support)."""
+        return self._log_density_rows[self.locate(values) + 1]
+
     def density_at(self, values: Tensor) -> Tensor:
         """``[N, L]`` exact density of every component's factor at each value (0 outside its support)."""
-        atom = self.locate(values)
-        dens = self.density[:, atom.clamp_min(0)].T
-        return torch.where((atom >= 0).unsqueeze(1), dens, 0.0)
+        return self.log_density_at(values).exp()
 
 
 def atoms_of(table: LeafTable, column: int) -> Atoms:
@@ -94,6 +102,43 @@ def atoms_of(table: LeafTable, column: int) -> Atoms:
     edges = torch.unique(candidates[(candidates >= low) & (candidates <= high)])
     if edges.numel() < 2 or not math.isfinite(float(low)):
         raise CausalQueryError(f"{variable.name!r} has no support of positive width in this circuit")
-    component = torch.arange(table.num_components).unsqueeze(1)
-    mass = continuous_mass(table, slot, component, edges[:-1].unsqueeze(0), edges[1:].unsqueeze(0))
-    return Atoms(variable, column, edges, mass)
+    return Atoms(variable, column, edges, _atom_masses(table, slot, edges))
+
+
+def _atom_masses(table: LeafTable, slot: int, edges: Tensor) -> Tensor:
+    """``[L, J]`` mass of each atom under each component's truncated factor: its cdf, piecewise linear in
+    the cell edges, evaluated at every atom edge in one batched ``searchsorted``."""
+    cell_edges, cdf = table.cells.edges[slot], table.cells.cdf[slot]  # [L, K+1]
+    low, high = table.bounds[slot, :, :1], table.bounds[slot, :, 1:]
+    t = torch.minimum(torch.maximum(edges.expand(cell_edges.shape[0], -1), low), high).contiguous()
+    k = (torch.searchsorted(cell_edges.contiguous(), t, right=True)).clamp(1, cell_edges.shape[1] - 1)
+    e0, e1 = cell_edges.gather(1, k - 1), cell_edges.gather(1, k)
+    c0, c1 = cdf.gather(1, k - 1), cdf.gather(1, k)
+    width = e1 - e0
+    frac = torch.where(width > 0, ((t - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
+    at = c0 + frac * (c1 - c0)  # [L, J+1] untruncated cdf at the clipped atom edges
+    norm = table.log_norm[slot].exp().unsqueeze(1)
+    mass = (at[:, 1:] - at[:, :-1]).clamp_min(0)
+    return torch.where(norm > 0, mass / torch.where(norm > 0, norm, 1.0), 0.0)
+
+
+def leaf_cells(table: LeafTable, column: int) -> tuple[Tensor, Tensor]:
+    """``([L, K], [L, K, 2])`` density and bounds [low, high) of every component's cells on ``column``
+    (truncated to the component's bounds; density 0 for empty cells). A symbolic column's cells are its values
+    (bounds [code, code + 1), density = probability)."""
+    variable, slot = table.variables[column], table.slot[column]
+    if isinstance(variable, Symbolic):
+        probs = table.probs[slot, :, : variable.size]
+        codes = torch.arange(variable.size, dtype=table.dtype)
+        return probs, torch.stack([codes, codes + 1], -1).expand(*probs.shape, 2)
+    edges = table.cells.edges[slot]
+    low = torch.maximum(edges[:, :-1], table.bounds[slot, :, :1])
+    high = torch.maximum(torch.minimum(edges[:, 1:], table.bounds[slot, :, 1:]), low)
+    component = torch.arange(table.num_components).unsqueeze(1).expand_as(low).reshape(-1)
+    column_ids = torch.full_like(component, slot)
+    cdf = table.cells.cdf_at(column_ids.repeat(2), component.repeat(2), torch.cat([low.reshape(-1), high.reshape(-1)]))
+    mass = (cdf[component.numel():] - cdf[: component.numel()]).reshape(low.shape).clamp_min(0)
+    width, norm = high - low, table.log_norm[slot].exp().unsqueeze(1)
+    positive = (width > 0) & (norm > 0) & (mass > 0)
+    density = torch.where(positive, mass / torch.where(positive, width * norm, 1.0), 0.0)
+    return density, torch.stack([low, high], -1)

@@ -55,19 +55,22 @@ class BackdoorAdjustment:
         cause: atoms of the cause column.
         adjustment: atoms of the adjustment columns (empty: no adjustment, the observational conditional).
         latent: the adjustment columns that are *not* observed (Z'); the others are given as evidence.
+        groups: the components' groups on {cause} + adjustment, already checked to be deterministic (computed
+            and checked here when None and needed).
     """
 
-    def __init__(self, table: LeafTable, cause: Atoms, adjustment: Sequence[Atoms], latent: Sequence[int]) -> None:
+    def __init__(self, table: LeafTable, cause: Atoms, adjustment: Sequence[Atoms], latent: Sequence[int],
+                 groups: Tensor | None = None) -> None:
         self.table = table
         self.cause = cause
         self.adjustment = tuple(adjustment)
         self.latent = tuple(a for a in self.adjustment if a.column in set(latent))
         self.observed = tuple(a for a in self.adjustment if a.column not in set(latent))
         self.log_weights = table.log_weights
-        if self.latent:
-            columns = [cause.column, *(a.column for a in self.adjustment)]
-            self.groups = factor_groups(table, columns)
-            require_group_determinism(table, [cause, *self.adjustment], self.groups)
+        if self.latent and groups is None:
+            groups = factor_groups(table, [cause.column, *(a.column for a in self.adjustment)])
+            require_group_determinism(table, [cause, *self.adjustment], groups)
+        self.groups = groups
 
     @property
     def exact_for_any_circuit(self) -> bool:
@@ -93,7 +96,7 @@ class BackdoorAdjustment:
         """``[N, L]`` log prod over observed adjustment columns of g_l(w_n)."""
         total = torch.zeros(n, self.table.num_components, dtype=self.table.dtype)
         for a in self.observed:
-            total = total + a.density_at(given[a.column].expand(n)).log()
+            total = total + a.log_density_at(given[a.column].expand(n))
         return total
 
     def coefficients(self, values: Tensor, given: Mapping[int, Tensor] | None = None) -> Tensor:
@@ -102,7 +105,7 @@ class BackdoorAdjustment:
         n = values.numel()
         log_evidence = self._log_evidence(given or {}, n)
         if not self.latent:
-            return _normalised_exp(self.log_weights + self.cause.density_at(values).log() + log_evidence)
+            return _normalised_exp(self.log_weights + self.cause.log_density_at(values) + log_evidence)
         u = _normalised_exp(self.log_weights + log_evidence)  # [N, L] posterior-proportional weights of m
         total = u.sum(-1, keepdim=True)
         covered = (u @ self._latent_mass) / torch.where(total > 0, total, 1.0)

@@ -13,14 +13,14 @@ from ..errors import CausalQueryError, IntractableQueryError
 from ..table import LeafTable
 from ..units import SumUnit, Unit
 from ..variables import Variable, resolve
-from .atoms import Atoms, atoms_of
+from .atoms import Atoms, atoms_of, leaf_cells
 from .backdoor import BackdoorAdjustment
 from .diagnosis import diagnose
 from .diagnosis_result import FailureDiagnosisResult
 from .inputs import as_plans, as_values, effect_masses
 from .interventional import interventional_circuit
 from .ranking import ate_norm
-from .support import joint_overlap
+from .support import factor_groups, joint_overlap, require_group_determinism
 from .verification import SupportDeterminismVerificationResult, verify_table, verify_units
 from .vtree import MdVtree
 
@@ -66,9 +66,13 @@ class CausalCircuit:
     # -- compiled state (rebuilt if the circuit's parameters change) -----------------------------------
     @property
     def table(self) -> LeafTable:
+        """The compiled leaf table the queries use (re-read from the circuit at every public query)."""
+        return self._table if self._table is not None else self._refresh()
+
+    def _refresh(self) -> LeafTable:
         table = self.circuit.table
         if table is not self._table:
-            self._table, self._atoms, self._backdoors = table, {}, {}
+            self._table, self._atoms, self._backdoors, self._cache = table, {}, {}, {}
         return table
 
     def column(self, variable: Variable | str) -> int:
@@ -79,6 +83,29 @@ class CausalCircuit:
         if column not in self._atoms:
             self._atoms[column] = atoms_of(table, column)
         return self._atoms[column]
+
+    @property
+    def cause_groups(self) -> Tensor | None:
+        """``[L]`` groups of components with identical cause factors if the circuit is marginal-deterministic
+        on the causes (groups pairwise disjoint jointly on them), else None."""
+        table = self.table
+        if "groups" not in self._cache:
+            groups = factor_groups(table, self._cause_columns)
+            try:
+                require_group_determinism(table, [self.atoms(d) for d in self._cause_columns], groups)
+            except IntractableQueryError as error:
+                groups, self._cache["groups_error"] = None, str(error)
+            self._cache["groups"] = groups
+        return self._cache["groups"]
+
+    def leaf_cells(self, column: int) -> tuple[Tensor, Tensor]:
+        """``([L, K], [L, K, 2])`` density and bounds [low, high) of every component's cells on ``column``
+        (truncation applied; density 0 for empty cells); a symbolic column's cells are its values."""
+        table = self.table
+        key = ("cells", column)
+        if key not in self._cache:
+            self._cache[key] = leaf_cells(table, column)
+        return self._cache[key]
 
     def effect_masses(self, effect_event: Any = None) -> Tensor:
         """``[L]`` P(effect event) under each component of the circuit."""
@@ -108,11 +135,16 @@ class CausalCircuit:
                  given: Sequence[int] = ()) -> BackdoorAdjustment:
         """The (cached) backdoor adjustment of ``cause`` with evidence on the ``given`` adjustment columns."""
         x, z = self._cause(cause), self.adjustment_columns(cause, adjustment)
-        self.table  # noqa: B018 - refresh the caches
         key = (x, z, tuple(sorted(given)))
         if key not in self._backdoors:
             latent = [d for d in z if d not in set(given)]
-            self._backdoors[key] = BackdoorAdjustment(self.table, self.atoms(x), [self.atoms(d) for d in z], latent)
+            groups = None
+            if latent and {x, *z} == set(self._cause_columns):
+                groups = self.cause_groups
+                if groups is None:
+                    raise IntractableQueryError(self._cache["groups_error"])
+            self._backdoors[key] = BackdoorAdjustment(self.table, self.atoms(x), [self.atoms(d) for d in z], latent,
+                                                      groups)
         return self._backdoors[key]
 
     def _cause(self, cause: Variable | str) -> int:
@@ -135,6 +167,7 @@ class CausalCircuit:
                 P(E | do(x), z)); the rest of Z is adjusted for.
         Returns NaN where the value lies outside the cause's support.
         """
+        self._refresh()
         if not isinstance(do, Mapping) or len(do) != 1:
             raise CausalQueryError("do= takes exactly one cause: {cause: value or values}")
         ((cause, values),) = do.items()
@@ -162,18 +195,21 @@ class CausalCircuit:
     def interventional(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None = None) -> SumUnit:
         """The circuit over (cause, effect) of p(cause) p(effect | do(cause)): a SumUnit over the cause's cells
         R_k, each a ProductUnit of p(cause | R_k) and p(effect | do(cause in R_k))."""
+        self._refresh()
         return interventional_circuit(self.table, self.backdoor(cause, adjustment), self._effect_column)
 
     def positivity(self, cause: Variable | str, values: Any,
                    adjustment: Sequence[Variable | str] | None = None) -> Tensor:
         """``[N]`` the probability of the adjustment values at which P(effect | do(cause = v), z) is defined;
         1 means positivity holds at v and the answer is exact (see docs/causal.md)."""
+        self._refresh()
         x = self._cause(cause)
         values = as_values(self.circuit.variables[x], values, what="value")
         return self.backdoor(cause, adjustment).coverage(values)
 
     def rank_causes(self, effect_event: Any = None) -> list[tuple[Variable, float]]:
         """``[(cause, ATE_norm)]``, highest first (see :mod:`torch_causal_pc.causal.ranking`)."""
+        self._refresh()
         h = self.effect_masses(effect_event)
         weights = self.table.log_weights.exp()
         scores = []
@@ -207,6 +243,7 @@ class CausalCircuit:
 
     def verify(self) -> SupportDeterminismVerificationResult:
         """Checks marginal determinism on the causes (see :mod:`.verification`); never raises on failure."""
+        self._refresh()
         if isinstance(self.circuit, Unit):
             return verify_units(self.circuit, self.causes, self.effect, self.mdvtree, self.table)
         overlap = joint_overlap([self.atoms(d) for d in self._cause_columns]).numpy()
@@ -216,6 +253,7 @@ class CausalCircuit:
                  eps: Mapping[str, float] | None = None) -> FailureDiagnosisResult:
         """Diagnosis of one plan (a dict ``{cause: value}``) or a batch (list of dicts, DataFrame, or a
         ``[B, C]`` tensor in ``causes`` order). ``eps`` overrides rho's half-width per cause name."""
+        self._refresh()
         rows = as_plans(self.causes, plans)
         event = self.effect_event if effect_event is None else effect_event
         return diagnose(self, rows, self.effect_masses(event), _describe(event), eps)

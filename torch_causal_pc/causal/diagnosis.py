@@ -5,6 +5,11 @@ criterion (the other causes block every backdoor path) equals the conditional P(
 exact ratio ``sum_l a_l f_l(v) h_l / sum_l a_l f_l(v)`` with a_l = w_l prod_{j != i} f_lj(x_hat_j), for any
 circuit. Where x_hat_-i has zero density (the rest of the plan is out of support) the curve falls back to
 the population-level P(E | do(x_i = v)) (backdoor adjustment over the other causes).
+
+The recommended cell of x_i is the leaf cell with the highest pi_i, ties broken by the plan density. On a
+circuit that is marginal-deterministic on the causes, the components active given x_hat_-i have disjoint
+x_i supports, so pi_i is the effect probability h_l of one component per cell and the search costs O(B L);
+otherwise every atom is scored.
 """
 
 from __future__ import annotations
@@ -19,12 +24,13 @@ from torch import Tensor
 from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
-from .profile import Profile
+from .profile import Profile, ratio_profile
 
 if TYPE_CHECKING:
     from .circuit import CausalCircuit
 
-TIE = 1e-12  # pi values within this are equal when choosing the recommended atom
+TIE = 1e-12  # pi values within this are equal when choosing the recommended cell
+CHUNK = 256  # plans scored at once on the atom-by-atom path
 
 
 def leaf_precision(cc: CausalCircuit, atoms: Atoms) -> float:
@@ -32,11 +38,10 @@ def leaf_precision(cc: CausalCircuit, atoms: Atoms) -> float:
     the default eps of rho, so that [x - eps, x + eps] spans about one leaf cell."""
     if atoms.symbolic:
         return 0.0
-    table, slot = cc.table, cc.table.slot[atoms.column]
-    widths = table.cells.edges[slot, :, 1:] - table.cells.edges[slot, :, :-1]
-    mass = table.cells.cdf[slot, :, 1:] - table.cells.cdf[slot, :, :-1]
-    alive = torch.isfinite(table.log_weights).unsqueeze(1)
-    return float(widths[(mass > 0) & (widths > 0) & alive].median()) / 2
+    density, bounds = cc.leaf_cells(atoms.column)
+    widths = bounds[..., 1] - bounds[..., 0]
+    alive = torch.isfinite(cc.table.log_weights).unsqueeze(1)
+    return float(widths[(density > 0) & alive].median()) / 2
 
 
 def _marginal_mass_around(atoms: Atoms, weights: Tensor, x: Tensor, eps: float) -> Tensor:
@@ -54,26 +59,58 @@ def _marginal_mass_around(atoms: Atoms, weights: Tensor, x: Tensor, eps: float) 
     return (at(x + eps) - at(x - eps)).clamp_min(0)
 
 
-def _best_atom(pi: Tensor, density: Tensor) -> tuple[Tensor, Tensor]:
-    """``[B]`` the atom of highest pi (ties broken by the plan density) and whether any atom is defined."""
+def _best_by_atoms(cc: CausalCircuit, atoms: Atoms, pi: Tensor, density: Tensor,
+                   weights: Tensor) -> tuple[Tensor, Tensor]:
+    """``([B, 2], [B])`` the leaf cell holding the atom of highest pi (ties: highest density), and its pi.
+    ``weights [B, L]`` pick the component whose cell it is (the heaviest at that atom)."""
     score = torch.nan_to_num(pi, nan=-math.inf)
     best = score.amax(1, keepdim=True)
-    candidate = score >= best - TIE
-    atom = torch.where(candidate, density, -math.inf).argmax(1)
-    return atom, torch.isfinite(best.squeeze(1))
-
-
-def _cell_bounds(cc: CausalCircuit, atoms: Atoms, component: Tensor, atom: Tensor) -> Tensor:
-    """``[B, 2]`` the leaf cell of ``component``'s factor on the cause that holds ``atom``."""
+    atom = torch.where(score >= best - TIE, density, -math.inf).argmax(1)
+    component = (weights * atoms.density[:, atom].T).argmax(1)
+    cell_density, cell_bounds = cc.leaf_cells(atoms.column)
     if atoms.symbolic:
-        return torch.stack([atom, atom + 1], 1).to(atoms.edges.dtype)
-    table, slot = cc.table, cc.table.slot[atoms.column]
-    mid = ((atoms.edges[atom] + atoms.edges[atom + 1]) / 2).unsqueeze(1)
-    rows = table.cells.edges[slot, component]  # [B, K+1]
-    k = (torch.searchsorted(rows.contiguous(), mid.contiguous(), right=True) - 1).clamp(0, rows.shape[1] - 2)
-    low, high = rows.gather(1, k), rows.gather(1, k + 1)
-    bounds = table.bounds[slot, component]
-    return torch.cat([torch.maximum(low, bounds[:, :1]), torch.minimum(high, bounds[:, 1:])], 1)
+        cell = atom
+    else:
+        inside = (cell_bounds[component, :, 0] <= atoms.edges[atom].unsqueeze(1)) & \
+                 (atoms.edges[atom + 1].unsqueeze(1) <= cell_bounds[component, :, 1])
+        cell = (inside & (cell_density[component] > 0)).to(torch.int8).argmax(1)
+    bounds = cell_bounds[component, cell]
+    defined = torch.isfinite(best.squeeze(1))
+    value = pi.gather(1, atom.unsqueeze(1)).squeeze(1)
+    return torch.where(defined.unsqueeze(1), bounds, math.nan), torch.where(defined, value, math.nan)
+
+
+def _best_deterministic(cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor,
+                        groups: Tensor) -> tuple[Tensor, Tensor]:
+    """As :func:`_best_by_atoms` for a circuit marginal-deterministic on the causes, in O(B L)."""
+    if int(groups.max()) + 1 == groups.numel():
+        pi = h.expand_as(rest)
+    else:  # components with identical cause factors share one pi: their weighted effect probability
+        g = int(groups.max()) + 1
+        num = torch.zeros(rest.shape[0], g, dtype=rest.dtype).index_add_(1, groups, rest * h)
+        den = torch.zeros(rest.shape[0], g, dtype=rest.dtype).index_add_(1, groups, rest)
+        pi = (num / torch.where(den > 0, den, 1.0))[:, groups]
+    cell_density, cell_bounds = cc.leaf_cells(atoms.column)
+    top_density, top_cell = cell_density.max(1)  # [L] each component's densest cell
+    score = torch.where(rest > 0, pi, -math.inf)
+    best = score.amax(1, keepdim=True)
+    component = torch.where(score >= best - TIE, rest * top_density, -math.inf).argmax(1)
+    defined = torch.isfinite(best.squeeze(1))
+    bounds = cell_bounds[component, top_cell[component]]
+    value = pi.gather(1, component.unsqueeze(1)).squeeze(1)
+    return torch.where(defined.unsqueeze(1), bounds, math.nan), torch.where(defined, value, math.nan)
+
+
+def _recommend(cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+    groups = cc.cause_groups
+    if groups is not None:
+        return _best_deterministic(cc, atoms, rest, h, groups)
+    parts = []
+    for start in range(0, rest.shape[0], CHUNK):
+        chunk = rest[start : start + CHUNK]
+        pi, den = ratio_profile(chunk, atoms, h)
+        parts.append(_best_by_atoms(cc, atoms, pi, den, chunk))
+    return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
 
 
 def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
@@ -81,46 +118,42 @@ def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
     """Diagnosis of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``."""
     b, causes = plans.shape[0], cc.causes
     atoms = [cc.atoms(cc.column(c)) for c in causes]
-    weights = cc.table.log_weights.exp()
-    log_f = [a.density_at(plans[:, i]).log() for i, a in enumerate(atoms)]  # each [B, L]
-    log_all = cc.table.log_weights + torch.stack(log_f).sum(0)
-    full = _normalised_exp(log_all)
+    log_weights = cc.table.log_weights
+    weights = log_weights.exp()
+    log_f = [a.log_density_at(plans[:, i]) for i, a in enumerate(atoms)]  # each [B, L]
+    full = _normalised_exp(log_weights + torch.stack(log_f).sum(0))
     total = full.sum(1)
     plan_probability = torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
     eps_values = [(eps or {}).get(c.name, leaf_precision(cc, a)) for c, a in zip(causes, atoms)]
 
-    observed, rho, rest_ok = (torch.empty(b, len(causes), dtype=h.dtype) for _ in range(3))
+    observed, rho, best_pi = (torch.empty(b, len(causes), dtype=h.dtype) for _ in range(3))
+    rest_ok = torch.empty(b, len(causes), dtype=torch.bool)
     bounds = torch.empty(b, len(causes), 2, dtype=h.dtype)
-    best_pi = torch.empty(b, len(causes), dtype=h.dtype)
     profiles: dict[str, Profile] = {}
     for i, (cause, a) in enumerate(zip(causes, atoms)):
-        rest = _normalised_exp(cc.table.log_weights + sum(f for j, f in enumerate(log_f) if j != i))
+        rest = _normalised_exp(log_weights + sum(f for j, f in enumerate(log_f) if j != i))
         in_support = rest.sum(1) > 0
-        num, den = rest @ (a.density * h.unsqueeze(1)), rest @ a.density  # [B, J]
-        pi = torch.where(den > 0, num / torch.where(den > 0, den, 1.0), math.nan)
-        component_weight = rest
+        cell, value = _recommend(cc, a, rest, h)
+        observed[:, i] = plan_probability
+        population = None
         if not bool(in_support.all()):
             population, _ = cc.backdoor(cause).atom_profile(h)
-            pi = torch.where(in_support.unsqueeze(1), pi, population)
-            den = torch.where(in_support.unsqueeze(1), den, weights @ a.density)
-            component_weight = torch.where(in_support.unsqueeze(1), rest, weights)
-        at_observed = a.locate(plans[:, i])
-        population_observed = pi.gather(1, at_observed.clamp_min(0).unsqueeze(1)).squeeze(1)
-        population_observed = torch.where(at_observed >= 0, population_observed, math.nan)
-        observed[:, i] = torch.where(in_support, plan_probability, population_observed)
-        atom, defined = _best_atom(pi, den)
-        component = (component_weight * a.density[:, atom].T).argmax(1)
-        cell = _cell_bounds(cc, a, component, atom)
-        bounds[:, i] = torch.where(defined.unsqueeze(1), cell, math.nan)
-        best_pi[:, i] = torch.where(defined, pi.gather(1, atom.unsqueeze(1)).squeeze(1), math.nan)
+            pop_cell, pop_value = _best_by_atoms(cc, a, population.unsqueeze(0), (weights @ a.density).unsqueeze(0),
+                                                 weights.unsqueeze(0))
+            cell = torch.where(in_support.unsqueeze(1), cell, pop_cell)
+            value = torch.where(in_support, value, pop_value)
+            atom = a.locate(plans[:, i])
+            at_observed = torch.where(atom >= 0, population[atom.clamp_min(0)], math.nan)
+            observed[:, i] = torch.where(in_support, plan_probability, at_observed)
+        bounds[:, i], best_pi[:, i] = cell, value
         rho[:, i] = _marginal_mass_around(a, weights, plans[:, i], eps_values[i])
-        rest_ok[:, i] = in_support.to(h.dtype)
-        profiles[cause.name] = Profile(cause, a.edges, pi, ~in_support)
+        rest_ok[:, i] = in_support
+        profiles[cause.name] = Profile(a, rest, h, population, ~in_support)
 
     primary = _primary(observed, rho, [cc.mdvtree.order.index(c.name) for c in causes])
     return FailureDiagnosisResult(
         causes=causes, effect_event=event, plans=plans, primary_index=primary, probabilities=observed, rho=rho,
-        eps=torch.tensor(eps_values, dtype=h.dtype), rest_in_support=rest_ok.bool(), recommended_bounds=bounds,
+        eps=torch.tensor(eps_values, dtype=h.dtype), rest_in_support=rest_ok, recommended_bounds=bounds,
         recommended_probabilities=best_pi, plan_probability=plan_probability, profile=profiles,
     )
 

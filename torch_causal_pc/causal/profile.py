@@ -1,36 +1,63 @@
 """The interventional success curve of one cause: pi(v) = P(E | do(cause = v), rest of the plan), an exact
-step function over the cause's atoms."""
+step function over the cause's atoms, evaluated lazily (a batch of plans stores only its [B, L] weights)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 from torch import Tensor
 
 from ..variables import Symbolic, Variable
+from .atoms import Atoms
+
+
+def ratio_profile(rest: Tensor, atoms: Atoms, h: Tensor) -> tuple[Tensor, Tensor]:
+    """``([B, J], [B, J])``: pi on each atom given component weights ``rest [B, L]`` (NaN where no component
+    covers the atom) and the plan density on each atom (up to a per-row constant)."""
+    num, den = rest @ (atoms.density * h.unsqueeze(1)), rest @ atoms.density
+    return torch.where(den > 0, num / torch.where(den > 0, den, 1.0), math.nan), den
 
 
 @dataclass(frozen=True, eq=False)
 class Profile:
-    """pi(v) of ``variable`` for B plans.
+    """pi(v) of a cause for B plans.
 
     Attributes:
-        edges: ``[J+1]`` atom edges (codes 0..V for a symbolic cause); pi is constant on each atom.
-        values: ``[B, J]`` pi on each atom; NaN where the model has no support (undefined).
-        population: ``[B]`` bool, True where the rest of the plan lies outside the support and the curve is
-            the population-level P(E | do(cause = v)) instead.
+        atoms: the cause's atoms; ``edges`` ``[J+1]`` (codes 0..V for a symbolic cause).
+        rest: ``[B, L]`` each plan's component weights given the rest of the plan (scaled per row).
+        h: ``[L]`` each component's probability of the effect event.
+        population_values: ``[J]`` the population-level P(E | do(cause in atom)), used where ``population``.
+        population: ``[B]`` True where the rest of the plan lies outside the support.
     """
 
-    variable: Variable
-    edges: Tensor
-    values: Tensor
+    atoms: Atoms
+    rest: Tensor
+    h: Tensor
+    population_values: Tensor | None
     population: Tensor
+
+    @property
+    def variable(self) -> Variable:
+        return self.atoms.variable
+
+    @property
+    def edges(self) -> Tensor:
+        return self.atoms.edges
+
+    @cached_property
+    def values(self) -> Tensor:
+        """``[B, J]`` pi on each atom; NaN where the model has no support there (undefined)."""
+        pi, _ = ratio_profile(self.rest, self.atoms, self.h)
+        if self.population_values is not None:
+            pi = torch.where(self.population.unsqueeze(1), self.population_values, pi)
+        return pi
 
     def __getitem__(self, plan: int) -> Profile:
         sl = slice(plan, plan + 1)
-        return Profile(self.variable, self.edges, self.values[sl], self.population[sl])
+        return Profile(self.atoms, self.rest[sl], self.h, self.population_values, self.population[sl])
 
     def at(self, v, plan: int = 0) -> Tensor:
         """``[N]`` pi at values ``v`` (codes or names for a symbolic cause) for plan ``plan``."""
@@ -38,22 +65,21 @@ class Profile:
             items = [v] if isinstance(v, (str, int)) else list(v)
             atom = torch.tensor([self.variable.encode(i) for i in items])
         else:
-            values = torch.as_tensor(v, dtype=self.edges.dtype).reshape(-1)
-            atom = torch.searchsorted(self.edges, values, right=True) - 1
-        inside = (atom >= 0) & (atom < self.values.shape[1])
-        return torch.where(inside, self.values[plan, atom.clamp(0, self.values.shape[1] - 1)], math.nan)
+            atom = self.atoms.locate(torch.as_tensor(v, dtype=self.edges.dtype).reshape(-1))
+        values = self[plan].values[0]
+        return torch.where(atom >= 0, values[atom.clamp_min(0)], math.nan)
 
     def grid(self, plan: int = 0) -> tuple[Tensor, Tensor]:
         """Points ``(v, pi)`` that draw the step function exactly (each atom's left and right edge); for a
         symbolic cause, ``(codes, pi)`` one per value (names in ``variable.values``)."""
-        values = self.values[plan]
+        values = self[plan].values[0]
         if isinstance(self.variable, Symbolic):
             return torch.arange(values.numel(), dtype=self.edges.dtype), values
         v = torch.stack([self.edges[:-1], self.edges[1:]], 1).reshape(-1)
         return v, values.repeat_interleave(2)
 
     def to_dict(self, plan: int = 0) -> dict:
-        values = [None if math.isnan(p) else p for p in self.values[plan].tolist()]
+        values = [None if math.isnan(p) else p for p in self[plan].values[0].tolist()]
         out = {"variable": self.variable.name, "population_level": bool(self.population[plan]), "pi": values}
         if isinstance(self.variable, Symbolic):
             out["values"] = list(self.variable.values)
