@@ -109,3 +109,33 @@ def test_custom_eps(confounded):
     cc, joint, _ = confounded
     d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 0.05})
     assert d.rho[0, 0].item() == pytest.approx(0.1 * 0.3 / 0.5 * joint.sum(1)[0], abs=1e-12)
+
+
+def test_deterministic_fast_path_equals_the_atom_by_atom_path(confounded):
+    cc, _, _ = confounded
+    rng = np.random.default_rng(2)
+    plans = torch.as_tensor(rng.uniform(-0.2, 2.2, size=(60, 2)))
+    assert cc.cause_groups is not None
+    fast = cc.diagnose(plans)
+    cc._cache["groups"] = None  # force the path that scores every atom
+    slow = cc.diagnose(plans)
+    for name in ("recommended_bounds", "recommended_probabilities", "probabilities", "primary_index"):
+        assert torch.allclose(getattr(fast, name).double(), getattr(slow, name).double(), equal_nan=True, atol=1e-12)
+
+
+def test_non_deterministic_circuit_diagnosis_is_exact():
+    from conftest import Y, effect_leaf
+
+    from torch_causal_pc import Continuous, ProductUnit, SumUnit, UniformLeaf
+    from torch_causal_pc.causal import CausalCircuit
+
+    x, z = Continuous("x"), Continuous("z")
+    a = ProductUnit([UniformLeaf(x, 0, 1), UniformLeaf(z, 0, 2), effect_leaf(0.9)])
+    b = ProductUnit([UniformLeaf(x, 0, 2), UniformLeaf(z, 1, 2), effect_leaf(0.2)])
+    cc = CausalCircuit(SumUnit([a, b], [0.5, 0.5]), [x, z], Y, effect_event={Y: (1.0, math.inf)})
+    assert cc.cause_groups is None
+    d = cc.diagnose({"x": 0.5, "z": 1.5})
+    # densities at (v, 1.5): a .5*1*.5, b .5*.5*1 for v < 1; only b for v >= 1
+    assert torch.allclose(d.profile["x"].values[0], as_tensor([0.55, 0.2]), atol=1e-12)
+    assert d.region(0) == {"x": (0.0, 1.0)} and d.recommended_probabilities[0, 0].item() == pytest.approx(0.55)
+    assert d.plan_probability.item() == pytest.approx(0.55, abs=1e-12)
