@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Hashable, Mapping, Sequence
 from typing import Any
 
 import torch
@@ -98,21 +98,24 @@ class CausalCircuit:
             self._cache["groups"] = groups
         return self._cache["groups"]
 
+    def cached(self, key: Hashable, compute: Callable[[], Any]) -> Any:
+        """``compute()``, memoised for the current compiled table."""
+        self.table  # noqa: B018 - make sure the caches belong to the table
+        if key not in self._cache:
+            self._cache[key] = compute()
+        return self._cache[key]
+
     def leaf_cells(self, column: int) -> tuple[Tensor, Tensor]:
         """``([L, K], [L, K, 2])`` density and bounds [low, high) of every component's cells on ``column``
         (truncation applied; density 0 for empty cells); a symbolic column's cells are its values."""
-        table = self.table
-        key = ("cells", column)
-        if key not in self._cache:
-            self._cache[key] = leaf_cells(table, column)
-        return self._cache[key]
+        return self.cached(("cells", column), lambda: leaf_cells(self.table, column))
 
     def effect_masses(self, effect_event: Any = None) -> Tensor:
         """``[L]`` P(effect event) under each component of the circuit."""
         event = self.effect_event if effect_event is None else effect_event
         if event is None:
             raise CausalQueryError("give an effect event, e.g. {effect: (tau, math.inf)}")
-        return effect_masses(self.table, self._effect_column, event)
+        return self.cached(("effect", repr(event)), lambda: effect_masses(self.table, self._effect_column, event))
 
     def adjustment_columns(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None) -> tuple[int, ...]:
         """The validated adjustment set of ``cause`` (default: the other causes) as columns."""

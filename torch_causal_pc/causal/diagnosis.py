@@ -44,12 +44,11 @@ def leaf_precision(cc: CausalCircuit, atoms: Atoms) -> float:
     return float(widths[(density > 0) & alive].median()) / 2
 
 
-def _marginal_mass_around(atoms: Atoms, weights: Tensor, x: Tensor, eps: float) -> Tensor:
-    """``[B]`` P(x_i in [x - eps, x + eps]) under the cause's population marginal (P(x_i = x) if symbolic)."""
-    mass = weights @ atoms.mass  # [J]
+def _marginal_mass_around(atoms: Atoms, cdf: Tensor, x: Tensor, eps: float) -> Tensor:
+    """``[B]`` P(x_i in [x - eps, x + eps]) under the cause's population marginal, whose cdf at the atom edges
+    is ``cdf [J+1]`` (P(x_i = x) for a symbolic cause)."""
     if atoms.symbolic:
-        return mass[x.long()]
-    cdf = torch.cat([mass.new_zeros(1), mass.cumsum(0)])
+        return cdf[x.long() + 1] - cdf[x.long()]
 
     def at(t: Tensor) -> Tensor:
         k = (torch.searchsorted(atoms.edges, t.contiguous(), right=True) - 1).clamp(0, atoms.num_atoms - 1)
@@ -124,7 +123,8 @@ def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
     full = _normalised_exp(log_weights + torch.stack(log_f).sum(0))
     total = full.sum(1)
     plan_probability = torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
-    eps_values = [(eps or {}).get(c.name, leaf_precision(cc, a)) for c, a in zip(causes, atoms)]
+    eps_values = [(eps or {}).get(c.name, cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a)))
+                  for c, a in zip(causes, atoms)]
 
     observed, rho, best_pi = (torch.empty(b, len(causes), dtype=h.dtype) for _ in range(3))
     rest_ok = torch.empty(b, len(causes), dtype=torch.bool)
@@ -146,7 +146,8 @@ def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
             at_observed = torch.where(atom >= 0, population[atom.clamp_min(0)], math.nan)
             observed[:, i] = torch.where(in_support, plan_probability, at_observed)
         bounds[:, i], best_pi[:, i] = cell, value
-        rho[:, i] = _marginal_mass_around(a, weights, plans[:, i], eps_values[i])
+        cdf = cc.cached(("cdf", a.column), lambda a=a: torch.cat([weights.new_zeros(1), (weights @ a.mass).cumsum(0)]))
+        rho[:, i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
         rest_ok[:, i] = in_support
         profiles[cause.name] = Profile(a, rest, h, population, ~in_support)
 

@@ -103,7 +103,9 @@ def effect_masses(table: LeafTable, effect: int, event: Any) -> Tensor:
                                f"not {others}")
     slot, component = table.slot[effect], torch.arange(table.num_components).unsqueeze(0)
     if effect in table.symbolic_columns:
-        mass = symbolic_mass(table, slot, component, parsed.members[effect][0].unsqueeze(1))
+        members = parsed.members[effect][0]  # [boxes, V], padded to the table's widest symbolic variable
+        members = torch.nn.functional.pad(members, (0, table.probs.shape[-1] - members.shape[-1]))
+        mass = symbolic_mass(table, slot, component, members.unsqueeze(1))
     else:
         low, high = parsed.low[0, :, effect].unsqueeze(1), parsed.high[0, :, effect].unsqueeze(1)
         mass = continuous_mass(table, slot, component, low, high)
