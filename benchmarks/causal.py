@@ -37,8 +37,16 @@ def robot_like_data(n: int, seed: int = 0) -> pd.DataFrame:
     pick_y = 0.5 * pick_x + rng.normal(0.0, 1.0, n)
     place_x, place_y = rng.normal(0.0, 1.0, n), rng.normal(0.0, 1.0, n) - 0.4 * arm
     z = 0.5 * pick_x - 0.3 * pick_y + 0.8 * arm + 0.2 * place_x * place_y + rng.normal(0.0, 0.5, n)
-    return pd.DataFrame({"pick_approach_x": pick_x, "pick_approach_y": pick_y, "place_approach_x": place_x,
-                         "place_approach_y": place_y, "arm": np.where(arm == 1, "RIGHT", "LEFT"), EFFECT: z})
+    return pd.DataFrame(
+        {
+            "pick_approach_x": pick_x,
+            "pick_approach_y": pick_y,
+            "place_approach_x": place_x,
+            "place_approach_y": place_y,
+            "arm": np.where(arm == 1, "RIGHT", "LEFT"),
+            EFFECT: z,
+        }
+    )
 
 
 def timed(fn, repeats: int) -> dict[str, float]:
@@ -69,13 +77,16 @@ def ours(circuit, plans: torch.Tensor) -> dict[str, dict[str, float]]:
         "verify (first call, incl. ranking for the md-vtree)": {"ms": cold(cc.verify)},
         "verify": timed(cc.verify, 10),
         "interventional_probability, 10,000 values (first call)": {
-            "ms": cold(lambda: fresh().interventional_probability(EVENT, do={CAUSES[0]: values}))},
+            "ms": cold(lambda: fresh().interventional_probability(EVENT, do={CAUSES[0]: values}))
+        },
         "interventional_probability, 10,000 values": timed(
-            lambda: cc.interventional_probability(EVENT, do={CAUSES[0]: values}), 20),
+            lambda: cc.interventional_probability(EVENT, do={CAUSES[0]: values}), 20
+        ),
         "diagnose, 1 plan": timed(lambda: cc.diagnose(plans[:1]), 30),
         "diagnose, 1,000 plans": timed(lambda: cc.diagnose(plans), 10),
         "diagnose, 1 plan, + its 5 profiles": timed(
-            lambda: [p.values for p in cc.diagnose(plans[:1]).profile.values()], 30),
+            lambda: [p.values for p in cc.diagnose(plans[:1]).profile.values()], 30
+        ),
         "rank_causes": timed(cc.rank_causes, 5),
         "interventional(circuit) for one cause": timed(lambda: cc.interventional(CAUSES[0]), 3),
     }
@@ -89,12 +100,15 @@ def _peer_worker(circuit_table, queue) -> None:  # noqa: ANN001 - runs in a chil
         CausalCircuit as PmCausalCircuit,
     )
     from probabilistic_model.probabilistic_circuit.causal.causal_circuit import MarginalDeterminismTreeNode
-    from probabilistic_model.probabilistic_circuit.causal.exceptions import SupportDeterminismVerificationResult
+    from probabilistic_model.probabilistic_circuit.causal.exceptions import (
+        SupportDeterminismVerificationResult,
+    )
 
     pc, v = to_pm(circuit_table)
     causes = [v[n] for n in CAUSES]
     pm = PmCausalCircuit.from_probabilistic_circuit(
-        pc, MarginalDeterminismTreeNode.from_causal_graph(causes, [v[EFFECT]]), causes, [v[EFFECT]])
+        pc, MarginalDeterminismTreeNode.from_causal_graph(causes, [v[EFFECT]]), causes, [v[EFFECT]]
+    )
 
     def verify():
         try:
@@ -114,8 +128,13 @@ def _peer_worker(circuit_table, queue) -> None:  # noqa: ANN001 - runs in a chil
     queue.put(("diagnose_failure, 1 plan, no adjustment set", 1000 * (time.perf_counter() - start), ""))
     start = time.perf_counter()
     pm.backdoor_adjustment(causes[0], v[EFFECT], causes[1:4])
-    queue.put(("backdoor_adjustment, adjusting for the other continuous causes",
-               1000 * (time.perf_counter() - start), ""))
+    queue.put(
+        (
+            "backdoor_adjustment, adjusting for the other continuous causes",
+            1000 * (time.perf_counter() - start),
+            "",
+        )
+    )
 
 
 def peer(table) -> dict[str, dict]:
@@ -125,9 +144,12 @@ def peer(table) -> dict[str, dict]:
     process = ctx.Process(target=_peer_worker, args=(table, queue))
     process.start()
     out: dict[str, dict] = {}
-    names = ["verify_support_determinism", "backdoor_adjustment, no adjustment set",
-             "diagnose_failure, 1 plan, no adjustment set",
-             "backdoor_adjustment, adjusting for the other continuous causes"]
+    names = [
+        "verify_support_determinism",
+        "backdoor_adjustment, no adjustment set",
+        "diagnose_failure, 1 plan, no adjustment set",
+        "backdoor_adjustment, adjusting for the other continuous causes",
+    ]
     for name in names:
         try:
             got, ms, note = queue.get(timeout=PEER_TIMEOUT_S)
@@ -147,26 +169,42 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     data = robot_like_data(1700)
-    report = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(), "torch_threads": args.threads,
-                          "load_average_at_start": os.getloadavg()[0], "torch": torch.__version__},
-              "models": {}}
+    report = {
+        "machine": {
+            "platform": platform.platform(),
+            "cpus": os.cpu_count(),
+            "torch_threads": args.threads,
+            "load_average_at_start": os.getloadavg()[0],
+            "torch": torch.__version__,
+        },
+        "models": {},
+    }
     for precision in (0.1, 0.01):
         circuit = fit_jpt(data, features=CAUSES, min_samples_leaf=25, precision=precision)
         cc = CausalCircuit(circuit, CAUSES, EFFECT, effect_event=EVENT)
         names = [v.name for v in circuit.variables]
         plans = circuit.sample(1000, torch.Generator().manual_seed(1))[:, [names.index(c) for c in CAUSES]]
         atoms = {c: cc.atoms(cc.column(c)).num_atoms for c in CAUSES}
-        entry = {"leaves": circuit.table.num_components, "atoms_per_cause": atoms,
-                 "certificate_passed": cc.verify().passed, "torch_causal_pc": ours(circuit, plans)}
+        entry = {
+            "leaves": circuit.table.num_components,
+            "atoms_per_cause": atoms,
+            "certificate_passed": cc.verify().passed,
+            "torch_causal_pc": ours(circuit, plans),
+        }
         if not args.skip_peer and precision == 0.1:
             entry["probabilistic_model_26.7.0"] = peer(circuit.table)
         report["models"][f"JPT min_samples_leaf=25 precision={precision}"] = entry
-        print(f"\nJPT precision={precision}: {entry['leaves']} leaves, atoms per cause {atoms}, "
-              f"certificate passed: {entry['certificate_passed']}")
+        print(
+            f"\nJPT precision={precision}: {entry['leaves']} leaves, atoms per cause {atoms}, "
+            f"certificate passed: {entry['certificate_passed']}"
+        )
         for lib in ("torch_causal_pc", "probabilistic_model_26.7.0"):
             for name, t in entry.get(lib, {}).items():
-                shown = (f"min {t['min_ms']:8.2f} ms  median {t['median_ms']:8.2f} ms" if "min_ms" in t else
-                         (f"{t['ms']:8.2f} ms" if t["ms"] is not None else t["note"]))
+                shown = (
+                    f"min {t['min_ms']:8.2f} ms  median {t['median_ms']:8.2f} ms"
+                    if "min_ms" in t
+                    else (f"{t['ms']:8.2f} ms" if t["ms"] is not None else t["note"])
+                )
                 print(f"  {lib:<28}{name:<62}{shown}  {t.get('note', '') if t.get('ms') else ''}")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "causal.json").write_text(json.dumps(report, indent=2))

@@ -68,11 +68,13 @@ def flaw_1_same_value_for_different_interventions() -> dict:
     interventional = pm.backdoor_adjustment(v["x"], v["y"], [v["z"]])
     theirs = []
     for lo in (0, 1):
+
         def p(y_low, lo=lo):
             event = SimpleEvent.from_data({v["x"]: closed_open(lo, lo + 1), v["y"]: closed_open(y_low, 2)})
             return interventional.probability(event.as_composite_set())
+
         theirs.append(float(p(1.0) / p(0.0)))
-    assert max(abs(a - b) for a, b in zip(ours, truth)) < 1e-12
+    assert max(abs(a - b) for a, b in zip(ours, truth, strict=False)) < 1e-12
     assert abs(theirs[0] - theirs[1]) < 1e-9 and abs(theirs[0] - truth[0]) > 0.2
     return {"truth": truth, "torch_causal_pc": ours, "probabilistic_model": theirs}
 
@@ -83,17 +85,25 @@ def flaw_2_determinism_checked_per_variable() -> dict:
     jointly_deterministic = grid(JOINT, SUCCESS_TABLE)
     pm_a, _ = pm_causal(jointly_deterministic)
     ours_a = CausalCircuit(jointly_deterministic, [X, Z], Y).verify()
-    split_on_effect = SumUnit([
-        ProductUnit([UniformLeaf(X, 0, 2), UniformLeaf(Z, 0, 2), UniformLeaf(Y, 0, 1)]),
-        ProductUnit([UniformLeaf(X, 0, 2), UniformLeaf(Z, 0, 2), UniformLeaf(Y, 1, 2)]),
-    ], [0.5, 0.5])
+    split_on_effect = SumUnit(
+        [
+            ProductUnit([UniformLeaf(X, 0, 2), UniformLeaf(Z, 0, 2), UniformLeaf(Y, 0, 1)]),
+            ProductUnit([UniformLeaf(X, 0, 2), UniformLeaf(Z, 0, 2), UniformLeaf(Y, 1, 2)]),
+        ],
+        [0.5, 0.5],
+    )
     pm_b, _ = pm_causal(split_on_effect)
     ours_b = CausalCircuit(split_on_effect, [X, Z], Y).verify()
     assert ours_a.passed and not pm_passes(pm_a)
     assert not ours_b.passed and pm_passes(pm_b)
-    return {"deterministic grid": {"torch_causal_pc": ours_a.passed, "probabilistic_model": pm_passes(pm_a)},
-            "split on the effect": {"torch_causal_pc": ours_b.passed, "probabilistic_model": pm_passes(pm_b),
-                                    "our violation": str(ours_b.violations[0])}}
+    return {
+        "deterministic grid": {"torch_causal_pc": ours_a.passed, "probabilistic_model": pm_passes(pm_a)},
+        "split on the effect": {
+            "torch_causal_pc": ours_b.passed,
+            "probabilistic_model": pm_passes(pm_b),
+            "our violation": str(ours_b.violations[0]),
+        },
+    }
 
 
 def flaw_3_diagnosis_ignores_the_effect() -> dict:
@@ -104,10 +114,14 @@ def flaw_3_diagnosis_ignores_the_effect() -> dict:
     for name, table in (("x harmful", SUCCESS_TABLE), ("x helpful", SUCCESS_TABLE[::-1].copy())):
         circuit = grid(JOINT, table)
         pm, v = pm_causal(circuit)
-        theirs = pm.diagnose_failure({v["x"]: plan["x"], v["z"]: plan["z"]}, v["y"], adjustment_variables=[v["z"]])
+        theirs = pm.diagnose_failure(
+            {v["x"]: plan["x"], v["z"]: plan["z"]}, v["y"], adjustment_variables=[v["z"]]
+        )
         ours = CausalCircuit(circuit, [X, Z], Y, effect_event=SUCCESS).diagnose(plan)
         out[name] = {
-            "probabilistic_model": {k.name: r["interventional_probability"] for k, r in theirs.all_variable_results.items()},
+            "probabilistic_model": {
+                k.name: r["interventional_probability"] for k, r in theirs.all_variable_results.items()
+            },
             "torch_causal_pc": {c.name: float(ours.probabilities[0, i]) for i, c in enumerate(ours.causes)},
         }
     assert out["x harmful"]["probabilistic_model"] == out["x helpful"]["probabilistic_model"]
@@ -116,8 +130,11 @@ def flaw_3_diagnosis_ignores_the_effect() -> dict:
 
 
 def main() -> None:
-    for check in (flaw_1_same_value_for_different_interventions, flaw_2_determinism_checked_per_variable,
-                  flaw_3_diagnosis_ignores_the_effect):
+    for check in (
+        flaw_1_same_value_for_different_interventions,
+        flaw_2_determinism_checked_per_variable,
+        flaw_3_diagnosis_ignores_the_effect,
+    ):
         print(f"{check.__name__}: SHOWN\n  {check()}")
 
 

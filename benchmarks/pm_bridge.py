@@ -53,17 +53,22 @@ def _factor(pc: ProbabilisticCircuit, table: LeafTable, d: int, l: int, pm_var):
     var = table.variables[d]
     if isinstance(var, Symbolic):
         probs = table.probs[slot, l, : var.size].tolist()
-        by_name = dict(zip(var.values, probs))
+        by_name = dict(zip(var.values, probs, strict=False))
         mapping = {hash(el): by_name[str(el.element)] for el in pm_var.domain.simple_sets}
         return leaf(SymbolicDistribution(variable=pm_var, probabilities=MissingDict(float, mapping)), pc)
     edges, cdf = table.cells.edges[slot, l].tolist(), table.cells.cdf[slot, l].tolist()
-    cells = [(edges[k], edges[k + 1], cdf[k + 1] - cdf[k]) for k in range(len(edges) - 1)
-             if edges[k + 1] > edges[k] and cdf[k + 1] > cdf[k]]
-    leaves = [leaf(UniformDistribution(variable=pm_var, interval=closed_open(a, b).simple_sets[0]), pc)
-              for a, b, _ in cells]
+    cells = [
+        (edges[k], edges[k + 1], cdf[k + 1] - cdf[k])
+        for k in range(len(edges) - 1)
+        if edges[k + 1] > edges[k] and cdf[k + 1] > cdf[k]
+    ]
+    leaves = [
+        leaf(UniformDistribution(variable=pm_var, interval=closed_open(a, b).simple_sets[0]), pc)
+        for a, b, _ in cells
+    ]
     if len(leaves) == 1:
         return leaves[0]
     mixture = SumUnit(probabilistic_circuit=pc)
-    for unit, (_, _, mass) in zip(leaves, cells):
+    for unit, (_, _, mass) in zip(leaves, cells, strict=False):
         mixture.add_subcircuit(unit, math.log(mass))
     return mixture

@@ -29,8 +29,13 @@ def main() -> None:
     z = rng.normal(0, 1, n)
     x = 0.6 * z + rng.normal(0, 0.8, n)
     y = x + z + rng.normal(0, 0.5, n)
-    circuit = fit_jpt(pd.DataFrame({"x": x, "z": z, "y": y}), features=["x", "z"], targets=["y"],
-                      min_samples_leaf=40, precision=0.1)
+    circuit = fit_jpt(
+        pd.DataFrame({"x": x, "z": z, "y": y}),
+        features=["x", "z"],
+        targets=["y"],
+        min_samples_leaf=40,
+        precision=0.1,
+    )
     cc = CausalCircuit(circuit, ["x", "z"], "y", effect_event=SUCCESS)
     print(f"JPT: {circuit.table.num_components} leaves\n")
 
@@ -39,11 +44,18 @@ def main() -> None:
     observational = norm.cdf(1.6 * xs / math.sqrt(0.89))  # y | x ~ N(1.6 x, 0.64 + 0.25)
     learned_obs = cc.interventional_probability(SUCCESS, do={"x": xs}, adjustment=[]).numpy()
     learned_do = cc.interventional_probability(SUCCESS, do={"x": xs}).numpy()
-    print(f"{'x':>6} {'truth do(x)':>12} {'P(y>=0|x)':>10} {'JPT P(.|x)':>11} {'JPT do(x)':>10} {'positivity':>11}")
-    for row in zip(xs, truth, observational, learned_obs, learned_do, cc.positivity("x", xs).numpy()):
+    print(
+        f"{'x':>6} {'truth do(x)':>12} {'P(y>=0|x)':>10} {'JPT P(.|x)':>11} {'JPT do(x)':>10} "
+        f"{'positivity':>11}"
+    )
+    for row in zip(
+        xs, truth, observational, learned_obs, learned_do, cc.positivity("x", xs).numpy(), strict=False
+    ):
         print(f"{row[0]:6.2f} {row[1]:12.3f} {row[2]:10.3f} {row[3]:11.3f} {row[4]:10.3f} {row[5]:11.3f}")
-    print(f"mean |error|: interventional {np.abs(learned_do - truth).mean():.3f}, "
-          f"observational {np.abs(observational - truth).mean():.3f}\n")
+    print(
+        f"mean |error|: interventional {np.abs(learned_do - truth).mean():.3f}, "
+        f"observational {np.abs(observational - truth).mean():.3f}\n"
+    )
 
     print(cc.verify(), "\n")
     print("ranking (ATE_norm):", [(v.name, round(s, 3)) for v, s in cc.rank_causes()])
@@ -53,8 +65,10 @@ def main() -> None:
     print(diagnosis, "\n")
     correction = CausalSamplingCorrection(diagnosis, cc)
     rows = correction.sample(5, torch.Generator().manual_seed(0))
-    print(f"next attempts ({[v.name for v in correction.variables]}), {correction.cause.name} drawn from "
-          f"[{correction.window[0]:.3f}, {correction.window[1]:.3f}):")
+    print(
+        f"next attempts ({[v.name for v in correction.variables]}), {correction.cause.name} drawn from "
+        f"[{correction.window[0]:.3f}, {correction.window[1]:.3f}):"
+    )
     print(rows.numpy().round(3))
     success = cc.diagnose(rows[:, [0, 1]]).plan_probability
     print("P(success | corrected plan):", success.numpy().round(3))

@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 import torch
 
-from torch_causal_pc import CategoricalLeaf, Continuous, IntervalLeaf, ProductUnit, SumUnit, Symbolic, UniformLeaf
+from torch_causal_pc import (
+    CategoricalLeaf,
+    Continuous,
+    IntervalLeaf,
+    ProductUnit,
+    SumUnit,
+    Symbolic,
+    UniformLeaf,
+)
 from torch_causal_pc.causal import CausalCircuit
 
 Y = Continuous("y")
@@ -29,7 +37,7 @@ def grid_circuit(joint: np.ndarray, success: np.ndarray, names=("x", "z1", "z2")
     children, weights = [], []
     for cell in itertools.product(*(range(n) for n in joint.shape)):
         leaves = [IntervalLeaf(variables[0], [cell[0], cell[0] + 0.5, cell[0] + 1], [0.3, 0.7])]
-        leaves += [UniformLeaf(v, c, c + 1) for v, c in zip(variables[1:], cell[1:])]
+        leaves += [UniformLeaf(v, c, c + 1) for v, c in zip(variables[1:], cell[1:], strict=False)]
         children.append(ProductUnit([*leaves, effect_leaf(float(success[cell]))]))
         weights.append(float(joint[cell]))
     return SumUnit(children, weights), variables
@@ -53,8 +61,11 @@ def arm_model():
     children, weights = [], []
     for wi in range(2):
         for a in range(2):
-            children.append(ProductUnit([UniformLeaf(W, wi, wi + 1), CategoricalLeaf(ARM, [1 - a, a]),
-                                         effect_leaf(s[a][wi])]))
+            children.append(
+                ProductUnit(
+                    [UniformLeaf(W, wi, wi + 1), CategoricalLeaf(ARM, [1 - a, a]), effect_leaf(s[a][wi])]
+                )
+            )
             weights.append(pw[wi] * (p_left[wi] if a == 0 else 1 - p_left[wi]))
     circuit = SumUnit(children, weights)
     return CausalCircuit(circuit, [ARM, W], Y, effect_event=SUCCESS), {"pw": pw, "p_left": p_left, "s": s}

@@ -45,7 +45,9 @@ def test_symbolic_cause(arm_model):
     truth = [sum(m["pw"][w] * m["s"][a][w] for w in range(2)) for a in range(2)]
     got = cc.interventional_probability(SUCCESS, do={"arm": ["left", "right", 0]})
     assert torch.allclose(got, as_tensor([truth[0], truth[1], truth[0]]), atol=1e-12, rtol=0)
-    joint = [[m["pw"][w] * (m["p_left"][w] if a == 0 else 1 - m["p_left"][w]) for w in range(2)] for a in range(2)]
+    joint = [
+        [m["pw"][w] * (m["p_left"][w] if a == 0 else 1 - m["p_left"][w]) for w in range(2)] for a in range(2)
+    ]
     observed = [sum(joint[a][w] * m["s"][a][w] for w in range(2)) / sum(joint[a]) for a in range(2)]
     plain = cc.interventional_probability(SUCCESS, do={"arm": ["left", "right"]}, adjustment=[])
     assert torch.allclose(plain, as_tensor(observed), atol=1e-12, rtol=0)
@@ -150,8 +152,13 @@ def test_effect_event_union_and_symbolic_effect():
     from torch_causal_pc import CategoricalLeaf, Symbolic, union
 
     x, outcome = Continuous("x"), Symbolic("outcome", ["ok", "spill", "drop"])
-    circuit = SumUnit([ProductUnit([UniformLeaf(x, 0, 1), CategoricalLeaf(outcome, [0.5, 0.3, 0.2])]),
-                       ProductUnit([UniformLeaf(x, 1, 2), CategoricalLeaf(outcome, [0.1, 0.1, 0.8])])], [0.5, 0.5])
+    circuit = SumUnit(
+        [
+            ProductUnit([UniformLeaf(x, 0, 1), CategoricalLeaf(outcome, [0.5, 0.3, 0.2])]),
+            ProductUnit([UniformLeaf(x, 1, 2), CategoricalLeaf(outcome, [0.1, 0.1, 0.8])]),
+        ],
+        [0.5, 0.5],
+    )
     cc = CausalCircuit(circuit, [x], outcome)
     got = cc.interventional_probability({outcome: {"ok", "spill"}}, do={x: [0.5, 1.5]})
     assert torch.allclose(got, as_tensor([0.8, 0.2]), atol=1e-12, rtol=0)

@@ -22,8 +22,12 @@ def test_single_plan_closed_form(confounded):
     assert torch.equal(prof.edges, as_tensor([0, 0.5, 1, 1.5, 2]))
     assert torch.allclose(prof.values[0], as_tensor([success[0, 1]] * 2 + [success[1, 1]] * 2), atol=1e-12)
     assert torch.allclose(d.profile["z1"].values[0], as_tensor(success[0]), atol=1e-12)
-    assert torch.allclose(prof.at([0.1, 1.7, 3.0]), as_tensor([success[0, 1], success[1, 1], math.nan]),
-                          atol=1e-12, equal_nan=True)
+    assert torch.allclose(
+        prof.at([0.1, 1.7, 3.0]),
+        as_tensor([success[0, 1], success[1, 1], math.nan]),
+        atol=1e-12,
+        equal_nan=True,
+    )
     v, pi = prof.grid()
     assert v.tolist() == [0, 0.5, 0.5, 1, 1, 1.5, 1.5, 2] and pi.numel() == 8
     # both causes have the same pi at the observed value, P(y >= 1 | plan); rho breaks the tie
@@ -86,7 +90,13 @@ def test_batch_equals_single_plans(confounded):
     for b in range(0, 40, 7):
         single = cc.diagnose(plans[b])
         one = batch[b]
-        for name in ("probabilities", "rho", "recommended_bounds", "recommended_probabilities", "plan_probability"):
+        for name in (
+            "probabilities",
+            "rho",
+            "recommended_bounds",
+            "recommended_probabilities",
+            "plan_probability",
+        ):
             assert torch.allclose(getattr(one, name), getattr(single, name), equal_nan=True, atol=1e-12), name
         assert one.primary_cause == single.primary_cause
         assert one.to_dict() == single.to_dict()
@@ -96,7 +106,7 @@ def test_reports(confounded):
     cc, _, _ = confounded
     d = cc.diagnose([{"x": 0.25, "z1": 1.5}, {"x": 1.2, "z1": 0.5}])
     with pytest.raises(ValueError, match="index it first"):
-        d.primary_cause
+        _ = d.primary_cause
     data = json.loads(json.dumps(d.to_dict()))
     assert [p["primary_cause"] for p in data["plans"]] == [d[0].primary_cause.name, d[1].primary_cause.name]
     assert data["plans"][0]["causes"][0]["profile"]["edges"] == [0, 0.5, 1, 1.5, 2]
@@ -120,7 +130,9 @@ def test_deterministic_fast_path_equals_the_atom_by_atom_path(confounded):
     cc._cache["groups"] = None  # force the path that scores every atom
     slow = cc.diagnose(plans)
     for name in ("recommended_bounds", "recommended_probabilities", "probabilities", "primary_index"):
-        assert torch.allclose(getattr(fast, name).double(), getattr(slow, name).double(), equal_nan=True, atol=1e-12)
+        assert torch.allclose(
+            getattr(fast, name).double(), getattr(slow, name).double(), equal_nan=True, atol=1e-12
+        )
 
 
 def test_non_deterministic_circuit_diagnosis_is_exact():
@@ -137,5 +149,7 @@ def test_non_deterministic_circuit_diagnosis_is_exact():
     d = cc.diagnose({"x": 0.5, "z": 1.5})
     # densities at (v, 1.5): a .5*1*.5, b .5*.5*1 for v < 1; only b for v >= 1
     assert torch.allclose(d.profile["x"].values[0], as_tensor([0.55, 0.2]), atol=1e-12)
-    assert d.region(0) == {"x": (0.0, 1.0)} and d.recommended_probabilities[0, 0].item() == pytest.approx(0.55)
+    assert d.region(0) == {"x": (0.0, 1.0)} and d.recommended_probabilities[0, 0].item() == pytest.approx(
+        0.55
+    )
     assert d.plan_probability.item() == pytest.approx(0.55, abs=1e-12)

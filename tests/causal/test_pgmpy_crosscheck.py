@@ -33,8 +33,13 @@ def test_do_queries_agree_with_pgmpy(seed):
     network.add_cpds(
         TabularCPD("Z", nz, pz.reshape(nz, 1)),
         TabularCPD("X", nx, px_z.T, evidence=["Z"], evidence_card=[nz]),
-        TabularCPD("Y", ny, py_xz.transpose(2, 0, 1).reshape(ny, nx * nz), evidence=["X", "Z"],
-                   evidence_card=[nx, nz]),
+        TabularCPD(
+            "Y",
+            ny,
+            py_xz.transpose(2, 0, 1).reshape(ny, nx * nz),
+            evidence=["X", "Z"],
+            evidence_card=[nx, nz],
+        ),
     )
     assert network.check_model()
 

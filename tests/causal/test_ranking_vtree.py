@@ -39,8 +39,12 @@ def test_ate_norm_does_not_depend_on_the_cause_units():
     x, z = Continuous("x"), Continuous("z")
 
     def model(scale):
-        parts = [ProductUnit([UniformLeaf(x, scale * a, scale * (a + 1)), UniformLeaf(z, b, b + 1), effect_leaf(p)])
-                 for a, b, p in [(0, 0, 0.9), (1, 0, 0.2), (0, 1, 0.5), (1, 1, 0.4)]]
+        parts = [
+            ProductUnit(
+                [UniformLeaf(x, scale * a, scale * (a + 1)), UniformLeaf(z, b, b + 1), effect_leaf(p)]
+            )
+            for a, b, p in [(0, 0, 0.9), (1, 0, 0.2), (0, 1, 0.5), (1, 1, 0.4)]
+        ]
         return CausalCircuit(SumUnit(parts, [0.1, 0.2, 0.3, 0.4]), [x, z], Y)
 
     small, large = model(1.0).rank_causes(SUCCESS), model(1000.0).rank_causes(SUCCESS)

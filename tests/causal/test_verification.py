@@ -66,8 +66,10 @@ def test_overlap_on_positive_cells_only():
 
 def test_sums_over_non_causes_need_no_determinism():
     mixture_y = SumUnit([effect_leaf(0.2), effect_leaf(0.7)], [0.5, 0.5])
-    circuit = SumUnit([ProductUnit([UniformLeaf(X, 0, 1), UniformLeaf(Z, 0, 1), mixture_y]), leaf((1, 2), (0, 1))],
-                      [0.5, 0.5])
+    circuit = SumUnit(
+        [ProductUnit([UniformLeaf(X, 0, 1), UniformLeaf(Z, 0, 1), mixture_y]), leaf((1, 2), (0, 1))],
+        [0.5, 0.5],
+    )
     result = CausalCircuit(circuit, [X, Z], Y).verify()
     assert result.passed and result.sum_units_checked == 1
 

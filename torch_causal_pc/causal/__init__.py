@@ -9,6 +9,11 @@ from .verification import DeterminismViolation, SupportDeterminismVerificationRe
 from .vtree import MdVtree
 
 __all__ = [
-    "CausalCircuit", "CausalSamplingCorrection", "FailureDiagnosisResult", "Profile", "MdVtree",
-    "SupportDeterminismVerificationResult", "DeterminismViolation",
+    "CausalCircuit",
+    "CausalSamplingCorrection",
+    "FailureDiagnosisResult",
+    "Profile",
+    "MdVtree",
+    "SupportDeterminismVerificationResult",
+    "DeterminismViolation",
 ]

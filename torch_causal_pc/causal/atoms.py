@@ -76,7 +76,7 @@ class Atoms:
         return torch.cat([torch.full_like(rows[:1], -math.inf), rows]).contiguous()
 
     def log_density_at(self, values: Tensor) -> Tensor:
-        """``[N, L]`` exact log density of every component's factor at each value (-inf outside its support)."""
+        """``[N, L]`` exact log density of every component's factor at each value (-inf outside)."""
         return self._log_density_rows[self.locate(values) + 1]
 
     def density_at(self, values: Tensor) -> Tensor:
@@ -92,8 +92,10 @@ def atoms_of(table: LeafTable, column: int) -> Atoms:
         edges = torch.arange(variable.size + 1, dtype=table.dtype)
         return Atoms(variable, column, edges, table.probs[slot, :, : variable.size].clone())
     if bool(table.point[slot]):
-        raise CausalQueryError(f"{variable.name!r} is fixed by point evidence in this circuit; it cannot be a "
-                               "cause, an effect or an adjustment variable")
+        raise CausalQueryError(
+            f"{variable.name!r} is fixed by point evidence in this circuit; it cannot be a "
+            "cause, an effect or an adjustment variable"
+        )
     bounds = table.bounds[slot].reshape(-1)
     candidates = torch.cat([table.cells.edges[slot].reshape(-1), bounds[torch.isfinite(bounds)]])
     hull = table.cells.hulls()[slot]
@@ -136,8 +138,10 @@ def leaf_cells(table: LeafTable, column: int) -> tuple[Tensor, Tensor]:
     high = torch.maximum(torch.minimum(edges[:, 1:], table.bounds[slot, :, 1:]), low)
     component = torch.arange(table.num_components).unsqueeze(1).expand_as(low).reshape(-1)
     column_ids = torch.full_like(component, slot)
-    cdf = table.cells.cdf_at(column_ids.repeat(2), component.repeat(2), torch.cat([low.reshape(-1), high.reshape(-1)]))
-    mass = (cdf[component.numel():] - cdf[: component.numel()]).reshape(low.shape).clamp_min(0)
+    cdf = table.cells.cdf_at(
+        column_ids.repeat(2), component.repeat(2), torch.cat([low.reshape(-1), high.reshape(-1)])
+    )
+    mass = (cdf[component.numel() :] - cdf[: component.numel()]).reshape(low.shape).clamp_min(0)
     width, norm = high - low, table.log_norm[slot].exp().unsqueeze(1)
     positive = (width > 0) & (norm > 0) & (mass > 0)
     density = torch.where(positive, mass / torch.where(positive, width * norm, 1.0), 0.0)

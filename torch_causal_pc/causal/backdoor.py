@@ -37,7 +37,9 @@ from .support import factor_groups, require_group_determinism
 def _normalised_exp(log_terms: Tensor) -> Tensor:
     """``exp(log_terms)`` scaled so each row's largest entry is 1 (rows of -inf stay zero)."""
     top = log_terms.amax(-1, keepdim=True)
-    return torch.where(torch.isfinite(top), (log_terms - torch.where(torch.isfinite(top), top, 0.0)).exp(), 0.0)
+    return torch.where(
+        torch.isfinite(top), (log_terms - torch.where(torch.isfinite(top), top, 0.0)).exp(), 0.0
+    )
 
 
 def _ratio(coefficients: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
@@ -59,8 +61,14 @@ class BackdoorAdjustment:
             and checked here when None and needed).
     """
 
-    def __init__(self, table: LeafTable, cause: Atoms, adjustment: Sequence[Atoms], latent: Sequence[int],
-                 groups: Tensor | None = None) -> None:
+    def __init__(
+        self,
+        table: LeafTable,
+        cause: Atoms,
+        adjustment: Sequence[Atoms],
+        latent: Sequence[int],
+        groups: Tensor | None = None,
+    ) -> None:
         self.table = table
         self.cause = cause
         self.adjustment = tuple(adjustment)

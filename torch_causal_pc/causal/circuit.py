@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from typing import Any
 
-import torch
 from torch import Tensor
 
 from ..circuit import Circuit
@@ -40,8 +40,13 @@ class CausalCircuit:
     drawn jointly by a planner. Pass ``adjustment`` explicitly otherwise (e.g. ``[]`` for a randomised X).
     """
 
-    def __init__(self, circuit: Circuit, causes: Sequence[Variable | str], effect: Variable | str,
-                 effect_event: Any = None) -> None:
+    def __init__(
+        self,
+        circuit: Circuit,
+        causes: Sequence[Variable | str],
+        effect: Variable | str,
+        effect_event: Any = None,
+    ) -> None:
         if not isinstance(circuit, Circuit):
             raise CausalQueryError(f"CausalCircuit wraps a circuit, got {type(circuit).__name__}")
         causes = list(causes) if not isinstance(causes, (str, Variable)) else [causes]
@@ -51,7 +56,9 @@ class CausalCircuit:
         variables = circuit.variables
         self._cause_columns = tuple(resolve(variables, causes))
         if len(set(self._cause_columns)) != len(self._cause_columns):
-            raise CausalQueryError(f"a cause is listed twice: {[variables[d].name for d in self._cause_columns]}")
+            raise CausalQueryError(
+                f"a cause is listed twice: {[variables[d].name for d in self._cause_columns]}"
+            )
         (self._effect_column,) = resolve(variables, [effect])
         if self._effect_column in self._cause_columns:
             raise CausalQueryError(f"the effect {variables[self._effect_column].name!r} is among the causes")
@@ -115,9 +122,13 @@ class CausalCircuit:
         event = self.effect_event if effect_event is None else effect_event
         if event is None:
             raise CausalQueryError("give an effect event, e.g. {effect: (tau, math.inf)}")
-        return self.cached(("effect", repr(event)), lambda: effect_masses(self.table, self._effect_column, event))
+        return self.cached(
+            ("effect", repr(event)), lambda: effect_masses(self.table, self._effect_column, event)
+        )
 
-    def adjustment_columns(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None) -> tuple[int, ...]:
+    def adjustment_columns(
+        self, cause: Variable | str, adjustment: Sequence[Variable | str] | None
+    ) -> tuple[int, ...]:
         """The validated adjustment set of ``cause`` (default: the other causes) as columns."""
         x = self._cause(cause)
         if adjustment is None:
@@ -131,11 +142,17 @@ class CausalCircuit:
         if self._effect_column in columns:
             raise CausalQueryError(f"the adjustment set contains the effect {self.effect.name!r}")
         if len(set(columns)) != len(columns):
-            raise CausalQueryError(f"the adjustment set lists a variable twice: {[names[d].name for d in columns]}")
+            raise CausalQueryError(
+                f"the adjustment set lists a variable twice: {[names[d].name for d in columns]}"
+            )
         return columns
 
-    def backdoor(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None = None,
-                 given: Sequence[int] = ()) -> BackdoorAdjustment:
+    def backdoor(
+        self,
+        cause: Variable | str,
+        adjustment: Sequence[Variable | str] | None = None,
+        given: Sequence[int] = (),
+    ) -> BackdoorAdjustment:
         """The (cached) backdoor adjustment of ``cause`` with evidence on the ``given`` adjustment columns."""
         x, z = self._cause(cause), self.adjustment_columns(cause, adjustment)
         key = (x, z, tuple(sorted(given)))
@@ -146,21 +163,28 @@ class CausalCircuit:
                 groups = self.cause_groups
                 if groups is None:
                     raise IntractableQueryError(self._cache["groups_error"])
-            self._backdoors[key] = BackdoorAdjustment(self.table, self.atoms(x), [self.atoms(d) for d in z], latent,
-                                                      groups)
+            self._backdoors[key] = BackdoorAdjustment(
+                self.table, self.atoms(x), [self.atoms(d) for d in z], latent, groups
+            )
         return self._backdoors[key]
 
     def _cause(self, cause: Variable | str) -> int:
         (x,) = resolve(self.circuit.variables, [cause])
         if x not in self._cause_columns:
-            raise CausalQueryError(f"{self.circuit.variables[x].name!r} is not a cause; the causes are "
-                                   f"{[c.name for c in self.causes]}")
+            raise CausalQueryError(
+                f"{self.circuit.variables[x].name!r} is not a cause; the causes are "
+                f"{[c.name for c in self.causes]}"
+            )
         return x
 
     # -- queries ---------------------------------------------------------------------------------------
-    def interventional_probability(self, effect_event: Any, do: Mapping[Variable | str, Any],
-                                   adjustment: Sequence[Variable | str] | None = None,
-                                   given: Mapping[Variable | str, Any] | None = None) -> Tensor:
+    def interventional_probability(
+        self,
+        effect_event: Any,
+        do: Mapping[Variable | str, Any],
+        adjustment: Sequence[Variable | str] | None = None,
+        given: Mapping[Variable | str, Any] | None = None,
+    ) -> Tensor:
         """``[N]`` P(effect_event | do(cause = v)[, given]) for N values v at once (exact).
 
         Args:
@@ -186,23 +210,29 @@ class CausalCircuit:
         for key, value in given.items():
             (d,) = resolve(self.circuit.variables, [key])
             if d not in z:
-                raise CausalQueryError(f"given {self.circuit.variables[d].name!r} is not in the adjustment set "
-                                       f"{[self.circuit.variables[c].name for c in z]}")
+                raise CausalQueryError(
+                    f"given {self.circuit.variables[d].name!r} is not in the adjustment set "
+                    f"{[self.circuit.variables[c].name for c in z]}"
+                )
             tensor = as_values(self.circuit.variables[d], value, what="given value")
             if tensor.numel() not in (1, n):
-                raise CausalQueryError(f"given {self.circuit.variables[d].name!r} has {tensor.numel()} values "
-                                       f"for {n} do values")
+                raise CausalQueryError(
+                    f"given {self.circuit.variables[d].name!r} has {tensor.numel()} values for {n} do values"
+                )
             out[d] = tensor
         return out
 
-    def interventional(self, cause: Variable | str, adjustment: Sequence[Variable | str] | None = None) -> SumUnit:
-        """The circuit over (cause, effect) of p(cause) p(effect | do(cause)): a SumUnit over the cause's cells
-        R_k, each a ProductUnit of p(cause | R_k) and p(effect | do(cause in R_k))."""
+    def interventional(
+        self, cause: Variable | str, adjustment: Sequence[Variable | str] | None = None
+    ) -> SumUnit:
+        """The circuit over (cause, effect) of p(cause) p(effect | do(cause)): a SumUnit over the cause's
+        cells R_k, each a ProductUnit of p(cause | R_k) and p(effect | do(cause in R_k))."""
         self._refresh()
         return interventional_circuit(self.table, self.backdoor(cause, adjustment), self._effect_column)
 
-    def positivity(self, cause: Variable | str, values: Any,
-                   adjustment: Sequence[Variable | str] | None = None) -> Tensor:
+    def positivity(
+        self, cause: Variable | str, values: Any, adjustment: Sequence[Variable | str] | None = None
+    ) -> Tensor:
         """``[N]`` the probability of the adjustment values at which P(effect | do(cause = v), z) is defined;
         1 means positivity holds at v and the answer is exact (see docs/causal.md)."""
         self._refresh()
@@ -230,18 +260,17 @@ class CausalCircuit:
         if self._vtree is None:
             order = self.causes
             if self.effect_event is not None:
-                try:
+                with contextlib.suppress(IntractableQueryError):
                     order = [c for c, _ in self.rank_causes()]
-                except IntractableQueryError:
-                    pass
             self._vtree = MdVtree.from_order(order)
         return self._vtree
 
     @mdvtree.setter
     def mdvtree(self, vtree: MdVtree) -> None:
         if set(vtree.variables) != {c.name for c in self.causes}:
-            raise CausalQueryError(f"the md-vtree covers {list(vtree.variables)}, the causes are "
-                                   f"{[c.name for c in self.causes]}")
+            raise CausalQueryError(
+                f"the md-vtree covers {list(vtree.variables)}, the causes are {[c.name for c in self.causes]}"
+            )
         self._vtree = vtree
 
     def verify(self) -> SupportDeterminismVerificationResult:
@@ -252,8 +281,9 @@ class CausalCircuit:
         overlap = joint_overlap([self.atoms(d) for d in self._cause_columns]).numpy()
         return verify_table(self.table, self.causes, self.effect, self.mdvtree, overlap)
 
-    def diagnose(self, plans: Any, effect_event: Any = None,
-                 eps: Mapping[str, float] | None = None) -> FailureDiagnosisResult:
+    def diagnose(
+        self, plans: Any, effect_event: Any = None, eps: Mapping[str, float] | None = None
+    ) -> FailureDiagnosisResult:
         """Diagnosis of one plan (a dict ``{cause: value}``) or a batch (list of dicts, DataFrame, or a
         ``[B, C]`` tensor in ``causes`` order). ``eps`` overrides rho's half-width per cause name."""
         self._refresh()
@@ -269,6 +299,3 @@ def _describe(event: Any) -> str:
     if isinstance(event, Mapping):
         return ", ".join(f"{k.name if isinstance(k, Variable) else k} in {v}" for k, v in event.items())
     return repr(event)
-
-
-

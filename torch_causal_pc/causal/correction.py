@@ -33,11 +33,15 @@ class CausalSamplingCorrection:
 
     def __init__(self, diagnosis: FailureDiagnosisResult, circuit) -> None:  # noqa: ANN001 - Circuit-like
         if len(diagnosis) != 1:
-            raise CausalQueryError(f"a correction is for one plan; this diagnosis holds {len(diagnosis)} "
-                                   "(index it: diagnosis[b])")
+            raise CausalQueryError(
+                f"a correction is for one plan; this diagnosis holds {len(diagnosis)} "
+                "(index it: diagnosis[b])"
+            )
         if diagnosis.out_of_support:
-            raise CausalQueryError("the plan is out of support (rho = 0 for every cause): the circuit has no "
-                                   "data near it, so there is no correction to propose")
+            raise CausalQueryError(
+                "the plan is out of support (rho = 0 for every cause): the circuit has no "
+                "data near it, so there is no correction to propose"
+            )
         base = getattr(circuit, "circuit", circuit)
         if not isinstance(base, Circuit):
             raise CausalQueryError(f"a correction needs a circuit, got {type(circuit).__name__}")
@@ -45,8 +49,9 @@ class CausalSamplingCorrection:
         (self.column,) = resolve(base.variables, [self.cause])
         low, high = (float(t) for t in diagnosis.recommended_bounds[0, diagnosis.primary_index[0]])
         if math.isnan(low):
-            raise CausalQueryError(f"no recommended region for {self.cause.name!r}: its success probability "
-                                   "is nowhere defined")
+            raise CausalQueryError(
+                f"no recommended region for {self.cause.name!r}: its success probability is nowhere defined"
+            )
         self.variables = base.variables
         if isinstance(self.cause, Symbolic):
             self.center = low

@@ -58,8 +58,9 @@ def _marginal_mass_around(atoms: Atoms, cdf: Tensor, x: Tensor, eps: float) -> T
     return (at(x + eps) - at(x - eps)).clamp_min(0)
 
 
-def _best_by_atoms(cc: CausalCircuit, atoms: Atoms, pi: Tensor, density: Tensor,
-                   weights: Tensor) -> tuple[Tensor, Tensor]:
+def _best_by_atoms(
+    cc: CausalCircuit, atoms: Atoms, pi: Tensor, density: Tensor, weights: Tensor
+) -> tuple[Tensor, Tensor]:
     """``([B, 2], [B])`` the leaf cell holding the atom of highest pi (ties: highest density), and its pi.
     ``weights [B, L]`` pick the component whose cell it is (the heaviest at that atom)."""
     score = torch.nan_to_num(pi, nan=-math.inf)
@@ -70,8 +71,9 @@ def _best_by_atoms(cc: CausalCircuit, atoms: Atoms, pi: Tensor, density: Tensor,
     if atoms.symbolic:
         cell = atom
     else:
-        inside = (cell_bounds[component, :, 0] <= atoms.edges[atom].unsqueeze(1)) & \
-                 (atoms.edges[atom + 1].unsqueeze(1) <= cell_bounds[component, :, 1])
+        inside = (cell_bounds[component, :, 0] <= atoms.edges[atom].unsqueeze(1)) & (
+            atoms.edges[atom + 1].unsqueeze(1) <= cell_bounds[component, :, 1]
+        )
         cell = (inside & (cell_density[component] > 0)).to(torch.int8).argmax(1)
     bounds = cell_bounds[component, cell]
     defined = torch.isfinite(best.squeeze(1))
@@ -79,8 +81,9 @@ def _best_by_atoms(cc: CausalCircuit, atoms: Atoms, pi: Tensor, density: Tensor,
     return torch.where(defined.unsqueeze(1), bounds, math.nan), torch.where(defined, value, math.nan)
 
 
-def _best_deterministic(cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor,
-                        groups: Tensor) -> tuple[Tensor, Tensor]:
+def _best_deterministic(
+    cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor, groups: Tensor
+) -> tuple[Tensor, Tensor]:
     """As :func:`_best_by_atoms` for a circuit marginal-deterministic on the causes, in O(B L)."""
     if int(groups.max()) + 1 == groups.numel():
         pi = h.expand_as(rest)
@@ -112,8 +115,9 @@ def _recommend(cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor) -> tupl
     return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
 
 
-def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
-             eps: Mapping[str, float] | None = None) -> FailureDiagnosisResult:
+def diagnose(
+    cc: CausalCircuit, plans: Tensor, h: Tensor, event: str, eps: Mapping[str, float] | None = None
+) -> FailureDiagnosisResult:
     """Diagnosis of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``."""
     b, causes = plans.shape[0], cc.causes
     atoms = [cc.atoms(cc.column(c)) for c in causes]
@@ -123,14 +127,16 @@ def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
     full = _normalised_exp(log_weights + torch.stack(log_f).sum(0))
     total = full.sum(1)
     plan_probability = torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
-    eps_values = [(eps or {}).get(c.name, cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a)))
-                  for c, a in zip(causes, atoms)]
+    eps_values = [
+        (eps or {}).get(c.name, cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a)))
+        for c, a in zip(causes, atoms, strict=True)
+    ]
 
     observed, rho, best_pi = (torch.empty(b, len(causes), dtype=h.dtype) for _ in range(3))
     rest_ok = torch.empty(b, len(causes), dtype=torch.bool)
     bounds = torch.empty(b, len(causes), 2, dtype=h.dtype)
     profiles: dict[str, Profile] = {}
-    for i, (cause, a) in enumerate(zip(causes, atoms)):
+    for i, (cause, a) in enumerate(zip(causes, atoms, strict=True)):
         rest = _normalised_exp(log_weights + sum(f for j, f in enumerate(log_f) if j != i))
         in_support = rest.sum(1) > 0
         cell, value = _recommend(cc, a, rest, h)
@@ -138,24 +144,36 @@ def diagnose(cc: CausalCircuit, plans: Tensor, h: Tensor, event: str,
         population = None
         if not bool(in_support.all()):
             population, _ = cc.backdoor(cause).atom_profile(h)
-            pop_cell, pop_value = _best_by_atoms(cc, a, population.unsqueeze(0), (weights @ a.density).unsqueeze(0),
-                                                 weights.unsqueeze(0))
+            pop_cell, pop_value = _best_by_atoms(
+                cc, a, population.unsqueeze(0), (weights @ a.density).unsqueeze(0), weights.unsqueeze(0)
+            )
             cell = torch.where(in_support.unsqueeze(1), cell, pop_cell)
             value = torch.where(in_support, value, pop_value)
             atom = a.locate(plans[:, i])
             at_observed = torch.where(atom >= 0, population[atom.clamp_min(0)], math.nan)
             observed[:, i] = torch.where(in_support, plan_probability, at_observed)
         bounds[:, i], best_pi[:, i] = cell, value
-        cdf = cc.cached(("cdf", a.column), lambda a=a: torch.cat([weights.new_zeros(1), (weights @ a.mass).cumsum(0)]))
+        cdf = cc.cached(
+            ("cdf", a.column), lambda a=a: torch.cat([weights.new_zeros(1), (weights @ a.mass).cumsum(0)])
+        )
         rho[:, i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
         rest_ok[:, i] = in_support
         profiles[cause.name] = Profile(a, rest, h, population, ~in_support)
 
     primary = _primary(observed, rho, [cc.mdvtree.order.index(c.name) for c in causes])
     return FailureDiagnosisResult(
-        causes=causes, effect_event=event, plans=plans, primary_index=primary, probabilities=observed, rho=rho,
-        eps=torch.tensor(eps_values, dtype=h.dtype), rest_in_support=rest_ok, recommended_bounds=bounds,
-        recommended_probabilities=best_pi, plan_probability=plan_probability, profile=profiles,
+        causes=causes,
+        effect_event=event,
+        plans=plans,
+        primary_index=primary,
+        probabilities=observed,
+        rho=rho,
+        eps=torch.tensor(eps_values, dtype=h.dtype),
+        rest_in_support=rest_ok,
+        recommended_bounds=bounds,
+        recommended_probabilities=best_pi,
+        plan_probability=plan_probability,
+        profile=profiles,
     )
 
 

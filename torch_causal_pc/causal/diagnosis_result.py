@@ -7,7 +7,6 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import torch
 from torch import Tensor
 
 from ..variables import Symbolic, Variable
@@ -55,9 +54,17 @@ class FailureDiagnosisResult:
             raise IndexError(f"plan {plan} of a diagnosis of {len(self)} plans")
         sl = slice(plan % len(self), plan % len(self) + 1)
         return FailureDiagnosisResult(
-            self.causes, self.effect_event, self.plans[sl], self.primary_index[sl], self.probabilities[sl],
-            self.rho[sl], self.eps, self.rest_in_support[sl], self.recommended_bounds[sl],
-            self.recommended_probabilities[sl], self.plan_probability[sl],
+            self.causes,
+            self.effect_event,
+            self.plans[sl],
+            self.primary_index[sl],
+            self.probabilities[sl],
+            self.rho[sl],
+            self.eps,
+            self.rest_in_support[sl],
+            self.recommended_bounds[sl],
+            self.recommended_probabilities[sl],
+            self.plan_probability[sl],
             {k: p[plan % len(self)] for k, p in self.profile.items()},
         )
 
@@ -124,56 +131,70 @@ class FailureDiagnosisResult:
         per_cause = []
         for i, var in enumerate(self.causes):
             region = self.region(i, plan)
-            per_cause.append({
-                "cause": var.name,
-                "observed_value": self._value(i, float(self.plans[plan, i])),
-                "probability": _num(self.probabilities[plan, i]),
-                "rho": _num(self.rho[plan, i]), "eps": _num(self.eps[i]),
-                "rest_in_support": bool(self.rest_in_support[plan, i]),
-                "recommended_region": None if region is None else {k: sorted(v) if isinstance(v, set) else list(v)
-                                                                   for k, v in region.items()},
-                "recommended_probability": _num(self.recommended_probabilities[plan, i]),
-                **({"profile": self.profile[var.name].to_dict(plan)} if include_profiles else {}),
-            })
+            per_cause.append(
+                {
+                    "cause": var.name,
+                    "observed_value": self._value(i, float(self.plans[plan, i])),
+                    "probability": _num(self.probabilities[plan, i]),
+                    "rho": _num(self.rho[plan, i]),
+                    "eps": _num(self.eps[i]),
+                    "rest_in_support": bool(self.rest_in_support[plan, i]),
+                    "recommended_region": None
+                    if region is None
+                    else {k: sorted(v) if isinstance(v, set) else list(v) for k, v in region.items()},
+                    "recommended_probability": _num(self.recommended_probabilities[plan, i]),
+                    **({"profile": self.profile[var.name].to_dict(plan)} if include_profiles else {}),
+                }
+            )
         return {
-            "effect_event": self.effect_event, "plan_probability": _num(self.plan_probability[plan]),
-            "primary_cause": self.causes[primary].name, "out_of_support": bool(self.out_of_support_mask[plan]),
+            "effect_event": self.effect_event,
+            "plan_probability": _num(self.plan_probability[plan]),
+            "primary_cause": self.causes[primary].name,
+            "out_of_support": bool(self.out_of_support_mask[plan]),
             "causes": per_cause,
         }
 
     def to_dict(self, include_profiles: bool = True) -> dict[str, Any]:
         """JSON-ready: ``{"effect_event", "plans": [one dict per plan]}``."""
-        return {"effect_event": self.effect_event,
-                "plans": [self.plan_dict(b, include_profiles) for b in range(len(self))]}
+        return {
+            "effect_event": self.effect_event,
+            "plans": [self.plan_dict(b, include_profiles) for b in range(len(self))],
+        }
 
     def __str__(self) -> str:
         if len(self) != 1:
             lines = [f"Failure diagnosis of {len(self)} plans for {self.effect_event}"]
             for b in range(min(len(self), 10)):
-                lines.append(f"  plan {b}: primary cause {self.causes[int(self.primary_index[b])].name}, "
-                             f"P(success | plan) = {_fmt(self.plan_probability[b])}"
-                             + (", OUT OF SUPPORT" if bool(self.out_of_support_mask[b]) else ""))
+                lines.append(
+                    f"  plan {b}: primary cause {self.causes[int(self.primary_index[b])].name}, "
+                    f"P(success | plan) = {_fmt(self.plan_probability[b])}"
+                    + (", OUT OF SUPPORT" if bool(self.out_of_support_mask[b]) else "")
+                )
             return "\n".join(lines + ([f"  ... {len(self) - 10} more"] if len(self) > 10 else []))
         return self._report()
 
     def _report(self) -> str:
         d = self.plan_dict(0, include_profiles=False)
-        lines = [f"Failure diagnosis for {self.effect_event}",
-                 f"  P(success | plan)      {_fmt(self.plan_probability[0])}",
-                 f"  primary cause          {d['primary_cause']}"
-                 + ("   (plan OUT OF SUPPORT: no correction)" if d["out_of_support"] else ""),
-                 f"  observed value         {_show(self.observed_value)}",
-                 f"  P(success | do(obs))   {_fmt(self.observed_probability)}",
-                 f"  recommended region     {self._region_text(int(self.primary_index[0]))}",
-                 f"  P(success | do(rec))   {_fmt(self.recommended_probability)}",
-                 "",
-                 f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<26}{'pi(best)':>9}"]
+        lines = [
+            f"Failure diagnosis for {self.effect_event}",
+            f"  P(success | plan)      {_fmt(self.plan_probability[0])}",
+            f"  primary cause          {d['primary_cause']}"
+            + ("   (plan OUT OF SUPPORT: no correction)" if d["out_of_support"] else ""),
+            f"  observed value         {_show(self.observed_value)}",
+            f"  P(success | do(obs))   {_fmt(self.observed_probability)}",
+            f"  recommended region     {self._region_text(int(self.primary_index[0]))}",
+            f"  P(success | do(rec))   {_fmt(self.recommended_probability)}",
+            "",
+            f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<26}{'pi(best)':>9}",
+        ]
         for i, c in enumerate(d["causes"]):
             mark = " <- PRIMARY" if i == int(self.primary_index[0]) else ""
             note = "" if c["rest_in_support"] else " (rest out of support: population level)"
-            lines.append(f"  {c['cause']:<24}{_show(c['observed_value']):>12}{_fmt(self.probabilities[0, i]):>10}"
-                         f"{_fmt(self.rho[0, i]):>10}  {self._region_text(i):<26}"
-                         f"{_fmt(self.recommended_probabilities[0, i]):>9}{mark}{note}")
+            lines.append(
+                f"  {c['cause']:<24}{_show(c['observed_value']):>12}{_fmt(self.probabilities[0, i]):>10}"
+                f"{_fmt(self.rho[0, i]):>10}  {self._region_text(i):<26}"
+                f"{_fmt(self.recommended_probabilities[0, i]):>9}{mark}{note}"
+            )
         return "\n".join(lines)
 
     def _region_text(self, cause: int) -> str:
@@ -181,7 +202,11 @@ class FailureDiagnosisResult:
         if region is None:
             return "none (no support)"
         (value,) = region.values()
-        return "{" + ", ".join(sorted(value)) + "}" if isinstance(value, set) else f"[{value[0]:.4g}, {value[1]:.4g})"
+        return (
+            "{" + ", ".join(sorted(value)) + "}"
+            if isinstance(value, set)
+            else f"[{value[0]:.4g}, {value[1]:.4g})"
+        )
 
 
 def _num(t: Tensor | float) -> float | None:

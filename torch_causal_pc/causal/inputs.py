@@ -32,7 +32,9 @@ def as_values(variable: Variable, values: Any, what: str = "value") -> Tensor:
     bad = ~torch.isfinite(tensor)
     if bad.any():
         i = int(torch.nonzero(bad)[0])
-        raise InvalidDataError(f"{what} {i} of {variable.name!r} is {float(tensor[i])}; a finite number is required")
+        raise InvalidDataError(
+            f"{what} {i} of {variable.name!r} is {float(tensor[i])}; a finite number is required"
+        )
     return tensor
 
 
@@ -65,19 +67,25 @@ def as_plans(causes: Sequence[Variable], plans: Any) -> Tensor:
     if tensor.dim() == 1:
         tensor = tensor.unsqueeze(0)
     if tensor.dim() != 2 or tensor.shape[1] != len(causes):
-        raise ShapeError(f"plans must be [B, {len(causes)}] (columns {[c.name for c in causes]}), "
-                         f"got {tuple(tensor.shape)}")
+        raise ShapeError(
+            f"plans must be [B, {len(causes)}] (columns {[c.name for c in causes]}), "
+            f"got {tuple(tensor.shape)}"
+        )
     for c, cause in enumerate(causes):
         column = tensor[:, c]
         bad = ~torch.isfinite(column)
         if bad.any():
-            raise InvalidDataError(f"plan {int(torch.nonzero(bad)[0])}: {cause.name!r} is {float(column[bad][0])}")
+            raise InvalidDataError(
+                f"plan {int(torch.nonzero(bad)[0])}: {cause.name!r} is {float(column[bad][0])}"
+            )
         if isinstance(cause, Symbolic):
             wrong = (column != column.round()) | (column < 0) | (column >= cause.size)
             if wrong.any():
                 row = int(torch.nonzero(wrong)[0])
-                raise VariableError(f"plan {row}: {float(column[row])} is not a code of {cause.name!r} "
-                                    f"(values {list(cause.values)})")
+                raise VariableError(
+                    f"plan {row}: {float(column[row])} is not a code of {cause.name!r} "
+                    f"(values {list(cause.values)})"
+                )
     return tensor
 
 
@@ -99,8 +107,9 @@ def effect_masses(table: LeafTable, effect: int, event: Any) -> Tensor:
         raise CausalQueryError("give one effect event (a box dict or a union), not a batch")
     others = [table.variables[d].name for d in parsed.restricted() if d != effect]
     if others:
-        raise CausalQueryError(f"the effect event may restrict only the effect {table.variables[effect].name!r}, "
-                               f"not {others}")
+        raise CausalQueryError(
+            f"the effect event may restrict only the effect {table.variables[effect].name!r}, not {others}"
+        )
     slot, component = table.slot[effect], torch.arange(table.num_components).unsqueeze(0)
     if effect in table.symbolic_columns:
         members = parsed.members[effect][0]  # [boxes, V], padded to the table's widest symbolic variable

@@ -27,11 +27,11 @@ from ..variables import Symbolic, Variable
 from .vtree import MdVtree
 
 PROMISE = (
-    "Every SumUnit of the circuit is marginal-deterministic on the causes in its scope, so for every cause X "
-    "P(effect | do(X), adjustment = the other causes) computed by CausalCircuit is exact for the distribution "
-    "the circuit represents. It does not promise that this distribution matches the world, that the causes "
-    "satisfy the backdoor criterion (no unobserved confounder, no cause a descendant of another), or that "
-    "positivity holds."
+    "Every SumUnit of the circuit is marginal-deterministic on the causes in its scope, so for every cause "
+    "X, P(effect | do(X), adjustment = the other causes) computed by CausalCircuit is exact for the "
+    "distribution the circuit represents. It does not promise that this distribution matches the world, "
+    "that the causes satisfy the backdoor criterion (no unobserved confounder, no cause a descendant of "
+    "another), or that positivity holds."
 )
 
 
@@ -49,8 +49,10 @@ class DeterminismViolation:
     def __str__(self) -> str:
         pairs = ", ".join(f"{a}&{b}" for a, b in self.overlapping_children)
         sep = f"; they differ only on {list(self.separated_on)}" if self.separated_on else ""
-        return (f"{self.unit_path}: children {pairs} overlap jointly on {list(self.overlap_variables)} "
-                f"(e.g. {self.witness}){sep}")
+        return (
+            f"{self.unit_path}: children {pairs} overlap jointly on {list(self.overlap_variables)} "
+            f"(e.g. {self.witness}){sep}"
+        )
 
 
 @dataclass(frozen=True)
@@ -72,17 +74,20 @@ class SupportDeterminismVerificationResult:
 
     def __str__(self) -> str:
         head = "PASSED" if self.passed else f"FAILED ({len(self.violations)} violation(s))"
-        lines = [f"support determinism on {list(self.causes)}: {head}",
-                 f"query sets checked: {[list(q) for q in self.query_sets]}; sum units checked: "
-                 f"{self.sum_units_checked}"]
+        lines = [
+            f"support determinism on {list(self.causes)}: {head}",
+            f"query sets checked: {[list(q) for q in self.query_sets]}; sum units checked: "
+            f"{self.sum_units_checked}",
+        ]
         lines.extend(f"  {v}" for v in self.violations)
         return "\n".join(lines)
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["certificate"] = "support-determinism/v1"
-        out["violations"] = [{**asdict(v), "witness": {k: _jsonable(x) for k, x in v.witness.items()}}
-                             for v in self.violations]
+        out["violations"] = [
+            {**asdict(v), "witness": {k: _jsonable(x) for k, x in v.witness.items()}} for v in self.violations
+        ]
         return out
 
     def to_json(self, path: str | Path | None = None) -> str:
@@ -96,18 +101,36 @@ class SupportDeterminismVerificationResult:
     def from_dict(data: dict[str, Any]) -> SupportDeterminismVerificationResult:
         violations = tuple(
             DeterminismViolation(
-                v["unit_path"], tuple(v["unit_index_path"]), tuple(tuple(p) for p in v["overlapping_children"]),
-                tuple(v["overlap_variables"]), tuple(v["separated_on"]), dict(v["witness"]),
-            ) for v in data["violations"]
+                v["unit_path"],
+                tuple(v["unit_index_path"]),
+                tuple(tuple(p) for p in v["overlapping_children"]),
+                tuple(v["overlap_variables"]),
+                tuple(v["separated_on"]),
+                dict(v["witness"]),
+            )
+            for v in data["violations"]
         )
         return SupportDeterminismVerificationResult(
-            bool(data["passed"]), tuple(data["causes"]), data["effect"], tuple(tuple(q) for q in data["query_sets"]),
-            int(data["sum_units_checked"]), violations, data["circuit_fingerprint"], data["vtree"], data["promise"],
+            bool(data["passed"]),
+            tuple(data["causes"]),
+            data["effect"],
+            tuple(tuple(q) for q in data["query_sets"]),
+            int(data["sum_units_checked"]),
+            violations,
+            data["circuit_fingerprint"],
+            data["vtree"],
+            data["promise"],
         )
 
 
 def _jsonable(value: Any) -> Any:
-    return sorted(value) if isinstance(value, (set, frozenset)) else list(value) if isinstance(value, tuple) else value
+    return (
+        sorted(value)
+        if isinstance(value, (set, frozenset))
+        else list(value)
+        if isinstance(value, tuple)
+        else value
+    )
 
 
 def fingerprint(table: LeafTable) -> str:
@@ -197,7 +220,11 @@ class _Checker:
             ids = np.full((1, len(self.variables)), -1, dtype=np.int64)
             ids[0, d] = self.supports[d].add(unit)
         elif isinstance(unit, SumUnit):
-            parts = [self.expand(c) for c, w in zip(unit.children_units, unit.weights.tolist()) if w > 0]
+            parts = [
+                self.expand(c)
+                for c, w in zip(unit.children_units, unit.weights.tolist(), strict=False)
+                if w > 0
+            ]
             self.sums.append((unit, parts))
             ids = np.concatenate(parts)
         elif isinstance(unit, ProductUnit):
@@ -205,8 +232,9 @@ class _Checker:
             for child in unit.children_units[1:]:
                 other = self.expand(child)
                 if ids.shape[0] * other.shape[0] > MAX_COMPONENTS:
-                    raise IntractableQueryError(f"verify(): the circuit expands to more than {MAX_COMPONENTS} "
-                                                "product components")
+                    raise IntractableQueryError(
+                        f"verify(): the circuit expands to more than {MAX_COMPONENTS} product components"
+                    )
                 ids = np.maximum(ids[:, None], other[None, :]).reshape(-1, ids.shape[1])
         else:
             raise IntractableQueryError(f"verify() cannot read units of type {type(unit).__name__}")
@@ -231,7 +259,9 @@ class _Checker:
                 violations.append(violation)
         return violations, query_sets, checked
 
-    def _check_sum(self, unit: SumUnit, parts: list[np.ndarray], query: list[int]) -> DeterminismViolation | None:
+    def _check_sum(
+        self, unit: SumUnit, parts: list[np.ndarray], query: list[int]
+    ) -> DeterminismViolation | None:
         ids = np.concatenate(parts)
         child = np.concatenate([np.full(p.shape[0], k) for k, p in enumerate(parts)])
         overlap = child[:, None] < child[None, :]
@@ -240,15 +270,24 @@ class _Checker:
         if not overlap.any():
             return None
         a, b = np.nonzero(overlap)
-        pairs = sorted({(int(child[i]), int(child[j])) for i, j in zip(a, b)})
+        pairs = sorted({(int(child[i]), int(child[j])) for i, j in zip(a, b, strict=False)})
         first, second = ids[a[0]], ids[b[0]]
         witness = {self.variables[d].name: self.supports[d].intersection(first[d], second[d]) for d in query}
         scope = [d for d in range(len(self.variables)) if first[d] >= 0]
-        separated = tuple(self.variables[d].name for d in scope if d not in query
-                          and self.supports[d].intersection(first[d], second[d]) in (None, set()))
+        separated = tuple(
+            self.variables[d].name
+            for d in scope
+            if d not in query and self.supports[d].intersection(first[d], second[d]) in (None, set())
+        )
         index_path = self.paths[id(unit)]
-        return DeterminismViolation(_render(index_path), index_path, tuple(pairs),
-                                    tuple(self.variables[d].name for d in query), separated, witness)
+        return DeterminismViolation(
+            _render(index_path),
+            index_path,
+            tuple(pairs),
+            tuple(self.variables[d].name for d in query),
+            separated,
+            witness,
+        )
 
 
 def _first_paths(root: Unit) -> dict[int, tuple[int, ...]]:
@@ -269,26 +308,37 @@ def _render(index_path: tuple[int, ...]) -> str:
     return "root" + "".join(f".children[{k}]" for k in index_path)
 
 
-def verify_units(root: Unit, causes: Sequence[Variable], effect: Variable, vtree: MdVtree,
-                 table: LeafTable) -> SupportDeterminismVerificationResult:
+def verify_units(
+    root: Unit, causes: Sequence[Variable], effect: Variable, vtree: MdVtree, table: LeafTable
+) -> SupportDeterminismVerificationResult:
     """Checks every SumUnit of ``root`` (a unit DAG) against ``vtree``."""
     violations, query_sets, checked = _Checker(root, causes, vtree).check()
     return SupportDeterminismVerificationResult(
-        not violations, tuple(c.name for c in causes), effect.name, tuple(query_sets), checked,
-        tuple(violations), fingerprint(table), str(vtree),
+        not violations,
+        tuple(c.name for c in causes),
+        effect.name,
+        tuple(query_sets),
+        checked,
+        tuple(violations),
+        fingerprint(table),
+        str(vtree),
     )
 
 
-def verify_table(table: LeafTable, causes: Sequence[Variable], effect: Variable, vtree: MdVtree,
-                 overlap: np.ndarray) -> SupportDeterminismVerificationResult:
+def verify_table(
+    table: LeafTable, causes: Sequence[Variable], effect: Variable, vtree: MdVtree, overlap: np.ndarray
+) -> SupportDeterminismVerificationResult:
     """A leaf table (no units): its components must be pairwise disjoint jointly on the causes.
     ``overlap [L, L]`` is their joint-overlap matrix (see :func:`support.joint_overlap`)."""
     alive = np.isfinite(table.log_weights.numpy())
     bad = np.triu(overlap & alive[:, None] & alive[None, :], 1)
-    pairs = tuple((int(i), int(j)) for i, j in zip(*np.nonzero(bad)))
+    pairs = tuple((int(i), int(j)) for i, j in zip(*np.nonzero(bad), strict=False))
     names = tuple(c.name for c in causes)
-    violations = () if not pairs else (
-        DeterminismViolation("table", (), pairs, names, (), {"components": list(pairs[0])}),
+    violations = (
+        ()
+        if not pairs
+        else (DeterminismViolation("table", (), pairs, names, (), {"components": list(pairs[0])}),)
     )
-    return SupportDeterminismVerificationResult(not pairs, names, effect.name, (names,), 1, violations,
-                                                fingerprint(table), str(vtree))
+    return SupportDeterminismVerificationResult(
+        not pairs, names, effect.name, (names,), 1, violations, fingerprint(table), str(vtree)
+    )

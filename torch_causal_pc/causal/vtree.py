@@ -64,7 +64,9 @@ class MdVtree:
         wanted = set(causes)
         unknown = wanted - set(self.variables)
         if unknown:
-            raise CausalQueryError(f"{sorted(unknown)} are not causes of this md-vtree {list(self.variables)}")
+            raise CausalQueryError(
+                f"{sorted(unknown)} are not causes of this md-vtree {list(self.variables)}"
+            )
         for child in (self.left, self.right):
             if child is not None and wanted and wanted <= set(child.variables):
                 return child.governing(wanted)
