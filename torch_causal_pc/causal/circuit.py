@@ -53,7 +53,8 @@ class CausalCircuit:
         if not causes:
             raise CausalQueryError("a CausalCircuit needs at least one cause")
         self.circuit = circuit
-        variables = circuit.variables
+        self.variables: tuple[Variable, ...] = tuple(circuit.variables)
+        variables = self.variables
         self._cause_columns = tuple(resolve(variables, causes))
         if len(set(self._cause_columns)) != len(self._cause_columns):
             raise CausalQueryError(
@@ -83,7 +84,7 @@ class CausalCircuit:
         return table
 
     def column(self, variable: Variable | str) -> int:
-        return resolve(self.circuit.variables, [variable])[0]
+        return resolve(self.variables, [variable])[0]
 
     def atoms(self, column: int) -> Atoms:
         table = self.table
@@ -135,8 +136,8 @@ class CausalCircuit:
             return tuple(d for d in self._cause_columns if d != x)
         if isinstance(adjustment, (str, Variable)):
             adjustment = [adjustment]
-        columns = tuple(resolve(self.circuit.variables, adjustment))
-        names = self.circuit.variables
+        columns = tuple(resolve(self.variables, adjustment))
+        names = self.variables
         if x in columns:
             raise CausalQueryError(f"the adjustment set contains the cause {names[x].name!r} itself")
         if self._effect_column in columns:
@@ -169,11 +170,10 @@ class CausalCircuit:
         return self._backdoors[key]
 
     def _cause(self, cause: Variable | str) -> int:
-        (x,) = resolve(self.circuit.variables, [cause])
+        (x,) = resolve(self.variables, [cause])
         if x not in self._cause_columns:
             raise CausalQueryError(
-                f"{self.circuit.variables[x].name!r} is not a cause; the causes are "
-                f"{[c.name for c in self.causes]}"
+                f"{self.variables[x].name!r} is not a cause; the causes are {[c.name for c in self.causes]}"
             )
         return x
 
@@ -199,7 +199,7 @@ class CausalCircuit:
             raise CausalQueryError("do= takes exactly one cause: {cause: value or values}")
         ((cause, values),) = do.items()
         x = self._cause(cause)
-        values = as_values(self.circuit.variables[x], values, what="do value")
+        values = as_values(self.variables[x], values, what="do value")
         z = self.adjustment_columns(cause, adjustment)
         given_values = self._given(given or {}, z, values.numel())
         backdoor = self.backdoor(cause, adjustment, tuple(given_values))
@@ -208,16 +208,16 @@ class CausalCircuit:
     def _given(self, given: Mapping[Variable | str, Any], z: tuple[int, ...], n: int) -> dict[int, Tensor]:
         out = {}
         for key, value in given.items():
-            (d,) = resolve(self.circuit.variables, [key])
+            (d,) = resolve(self.variables, [key])
             if d not in z:
                 raise CausalQueryError(
-                    f"given {self.circuit.variables[d].name!r} is not in the adjustment set "
-                    f"{[self.circuit.variables[c].name for c in z]}"
+                    f"given {self.variables[d].name!r} is not in the adjustment set "
+                    f"{[self.variables[c].name for c in z]}"
                 )
-            tensor = as_values(self.circuit.variables[d], value, what="given value")
+            tensor = as_values(self.variables[d], value, what="given value")
             if tensor.numel() not in (1, n):
                 raise CausalQueryError(
-                    f"given {self.circuit.variables[d].name!r} has {tensor.numel()} values for {n} do values"
+                    f"given {self.variables[d].name!r} has {tensor.numel()} values for {n} do values"
                 )
             out[d] = tensor
         return out
@@ -237,7 +237,7 @@ class CausalCircuit:
         1 means positivity holds at v and the answer is exact (see docs/causal.md)."""
         self._refresh()
         x = self._cause(cause)
-        values = as_values(self.circuit.variables[x], values, what="value")
+        values = as_values(self.variables[x], values, what="value")
         return self.backdoor(cause, adjustment).coverage(values)
 
     def rank_causes(self, effect_event: Any = None) -> list[tuple[Variable, float]]:

@@ -50,12 +50,11 @@ def _marginal_mass_around(atoms: Atoms, cdf: Tensor, x: Tensor, eps: float) -> T
     if atoms.symbolic:
         return cdf[x.long() + 1] - cdf[x.long()]
 
-    def at(t: Tensor) -> Tensor:
-        k = (torch.searchsorted(atoms.edges, t.contiguous(), right=True) - 1).clamp(0, atoms.num_atoms - 1)
-        frac = ((t - atoms.edges[k]) / atoms.widths[k]).clamp(0, 1)
-        return cdf[k] + frac * (cdf[k + 1] - cdf[k])
-
-    return (at(x + eps) - at(x - eps)).clamp_min(0)
+    t = torch.stack([x - eps, x + eps])
+    k = (torch.searchsorted(atoms.edges, t, right=True) - 1).clamp(0, atoms.num_atoms - 1)
+    frac = ((t - atoms.edges[k]) / atoms.widths[k]).clamp(0, 1)
+    at = cdf[k] + frac * (cdf[k + 1] - cdf[k])
+    return (at[1] - at[0]).clamp_min(0)
 
 
 def _best_by_atoms(
@@ -81,38 +80,63 @@ def _best_by_atoms(
     return torch.where(defined.unsqueeze(1), bounds, math.nan), torch.where(defined, value, math.nan)
 
 
+def _top_cells(cc: CausalCircuit, atoms: list[Atoms]) -> tuple[Tensor, Tensor]:
+    """``([C, L], [C, L, 2])`` each component's densest cell on each cause: its density and bounds."""
+    densities, bounds = [], []
+    for a in atoms:
+        cell_density, cell_bounds = cc.leaf_cells(a.column)
+        top_density, top_cell = cell_density.max(1)
+        densities.append(top_density)
+        bounds.append(cell_bounds[torch.arange(top_cell.numel()), top_cell])
+    return torch.stack(densities), torch.stack(bounds)
+
+
 def _best_deterministic(
-    cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor, groups: Tensor
+    rest: Tensor, h: Tensor, groups: Tensor, top_density: Tensor, top_bounds: Tensor
 ) -> tuple[Tensor, Tensor]:
-    """As :func:`_best_by_atoms` for a circuit marginal-deterministic on the causes, in O(B L)."""
+    """As :func:`_best_by_atoms` for all C causes at once on a circuit marginal-deterministic on the causes,
+    in O(C B L): given the rest of a plan, each active component's x_i support is its own, with pi = its
+    effect probability. ``rest [C, B, L]``; returns ``[C, B, 2]`` cells and ``[C, B]`` pi."""
     if int(groups.max()) + 1 == groups.numel():
         pi = h.expand_as(rest)
     else:  # components with identical cause factors share one pi: their weighted effect probability
-        g = int(groups.max()) + 1
-        num = torch.zeros(rest.shape[0], g, dtype=rest.dtype).index_add_(1, groups, rest * h)
-        den = torch.zeros(rest.shape[0], g, dtype=rest.dtype).index_add_(1, groups, rest)
-        pi = (num / torch.where(den > 0, den, 1.0))[:, groups]
-    cell_density, cell_bounds = cc.leaf_cells(atoms.column)
-    top_density, top_cell = cell_density.max(1)  # [L] each component's densest cell
+        flat, g = rest.reshape(-1, rest.shape[-1]), int(groups.max()) + 1
+        num = torch.zeros(flat.shape[0], g, dtype=rest.dtype).index_add_(1, groups, flat * h)
+        den = torch.zeros(flat.shape[0], g, dtype=rest.dtype).index_add_(1, groups, flat)
+        pi = (num / torch.where(den > 0, den, 1.0))[:, groups].reshape(rest.shape)
     score = torch.where(rest > 0, pi, -math.inf)
-    best = score.amax(1, keepdim=True)
-    component = torch.where(score >= best - TIE, rest * top_density, -math.inf).argmax(1)
-    defined = torch.isfinite(best.squeeze(1))
-    bounds = cell_bounds[component, top_cell[component]]
-    value = pi.gather(1, component.unsqueeze(1)).squeeze(1)
-    return torch.where(defined.unsqueeze(1), bounds, math.nan), torch.where(defined, value, math.nan)
+    best = score.amax(-1, keepdim=True)
+    component = torch.where(score >= best - TIE, rest * top_density.unsqueeze(1), -math.inf).argmax(-1)
+    defined = torch.isfinite(best.squeeze(-1))
+    bounds = top_bounds.gather(1, component.unsqueeze(-1).expand(*component.shape, 2))
+    value = pi.gather(-1, component.unsqueeze(-1)).squeeze(-1)
+    return torch.where(defined.unsqueeze(-1), bounds, math.nan), torch.where(defined, value, math.nan)
 
 
-def _recommend(cc: CausalCircuit, atoms: Atoms, rest: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+def _recommend(cc: CausalCircuit, atoms: list[Atoms], rest: Tensor, h: Tensor) -> tuple[Tensor, Tensor]:
+    """``([C, B, 2], [C, B])`` the recommended cell of every cause and its pi, given ``rest [C, B, L]``."""
     groups = cc.cause_groups
     if groups is not None:
-        return _best_deterministic(cc, atoms, rest, h, groups)
-    parts = []
-    for start in range(0, rest.shape[0], CHUNK):
-        chunk = rest[start : start + CHUNK]
-        pi, den = ratio_profile(chunk, atoms, h)
-        parts.append(_best_by_atoms(cc, atoms, pi, den, chunk))
-    return torch.cat([p[0] for p in parts]), torch.cat([p[1] for p in parts])
+        top_density, top_bounds = cc.cached("top cells", lambda: _top_cells(cc, atoms))
+        return _best_deterministic(rest, h, groups, top_density, top_bounds)
+    cells, values = [], []
+    for a, weights in zip(atoms, rest, strict=True):
+        parts = []
+        for start in range(0, weights.shape[0], CHUNK):
+            chunk = weights[start : start + CHUNK]
+            pi, den = ratio_profile(chunk, a, h)
+            parts.append(_best_by_atoms(cc, a, pi, den, chunk))
+        cells.append(torch.cat([p[0] for p in parts]))
+        values.append(torch.cat([p[1] for p in parts]))
+    return torch.stack(cells), torch.stack(values)
+
+
+def _leave_one_out(log_f: Tensor) -> Tensor:
+    """``[C, B, L]``: entry i is the sum over j != i of ``log_f [C, B, L]`` (entries may be -inf)."""
+    infinite = torch.isinf(log_f)
+    finite = torch.where(infinite, 0.0, log_f)
+    others_infinite = infinite.sum(0) - infinite.to(torch.long)
+    return torch.where(others_infinite > 0, -math.inf, finite.sum(0) - finite)
 
 
 def diagnose(
@@ -123,42 +147,38 @@ def diagnose(
     atoms = [cc.atoms(cc.column(c)) for c in causes]
     log_weights = cc.table.log_weights
     weights = log_weights.exp()
-    log_f = [a.log_density_at(plans[:, i]) for i, a in enumerate(atoms)]  # each [B, L]
-    full = _normalised_exp(log_weights + torch.stack(log_f).sum(0))
+    log_f = torch.stack([a.log_density_at(plans[:, i]) for i, a in enumerate(atoms)])  # [C, B, L]
+    full = _normalised_exp(log_weights + log_f.sum(0))
     total = full.sum(1)
     plan_probability = torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
     eps_values = [
         (eps or {}).get(c.name, cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a)))
         for c, a in zip(causes, atoms, strict=True)
     ]
-
-    observed, rho, best_pi = (torch.empty(b, len(causes), dtype=h.dtype) for _ in range(3))
-    rest_ok = torch.empty(b, len(causes), dtype=torch.bool)
-    bounds = torch.empty(b, len(causes), 2, dtype=h.dtype)
+    rest = _normalised_exp(log_weights + _leave_one_out(log_f))  # [C, B, L]
+    in_support = rest.sum(-1) > 0  # [C, B]
+    cells, values = _recommend(cc, atoms, rest, h)
+    observed = plan_probability.expand(len(causes), b).clone()
+    rho = torch.empty(len(causes), b, dtype=h.dtype)
     profiles: dict[str, Profile] = {}
     for i, (cause, a) in enumerate(zip(causes, atoms, strict=True)):
-        rest = _normalised_exp(log_weights + sum(f for j, f in enumerate(log_f) if j != i))
-        in_support = rest.sum(1) > 0
-        cell, value = _recommend(cc, a, rest, h)
-        observed[:, i] = plan_probability
         population = None
-        if not bool(in_support.all()):
+        if not bool(in_support[i].all()):
             population, _ = cc.backdoor(cause).atom_profile(h)
             pop_cell, pop_value = _best_by_atoms(
                 cc, a, population.unsqueeze(0), (weights @ a.density).unsqueeze(0), weights.unsqueeze(0)
             )
-            cell = torch.where(in_support.unsqueeze(1), cell, pop_cell)
-            value = torch.where(in_support, value, pop_value)
+            cells[i] = torch.where(in_support[i].unsqueeze(1), cells[i], pop_cell)
+            values[i] = torch.where(in_support[i], values[i], pop_value)
             atom = a.locate(plans[:, i])
             at_observed = torch.where(atom >= 0, population[atom.clamp_min(0)], math.nan)
-            observed[:, i] = torch.where(in_support, plan_probability, at_observed)
-        bounds[:, i], best_pi[:, i] = cell, value
+            observed[i] = torch.where(in_support[i], plan_probability, at_observed)
         cdf = cc.cached(
             ("cdf", a.column), lambda a=a: torch.cat([weights.new_zeros(1), (weights @ a.mass).cumsum(0)])
         )
-        rho[:, i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
-        rest_ok[:, i] = in_support
-        profiles[cause.name] = Profile(a, rest, h, population, ~in_support)
+        rho[i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
+        profiles[cause.name] = Profile(a, rest[i], h, population, ~in_support[i])
+    observed, rho, rest_ok, bounds, best_pi = observed.T, rho.T, in_support.T, cells.transpose(0, 1), values.T
 
     primary = _primary(observed, rho, [cc.mdvtree.order.index(c.name) for c in causes])
     return FailureDiagnosisResult(
