@@ -29,6 +29,7 @@ def test_a_tree_splitting_on_the_causes_passes():
     assert result.violations == ()
     assert result.query_sets == (("x", "z"),)
     assert result.sum_units_checked == 2
+    assert result.vtree is None  # every SumUnit holds all causes: the root governs, whatever the order
 
 
 def test_flat_mixture_sharing_an_x_cell_but_disjoint_in_z_passes():
@@ -83,6 +84,7 @@ def test_query_sets_follow_the_vtree_for_sums_over_fewer_causes():
     assert not result.passed
     assert result.query_sets == (("z",),)
     assert result.violations[0].unit_path == "root.children[1]"
+    assert result.vtree == str(cc.mdvtree)
 
 
 def test_certificate_json_round_trip(tmp_path):

@@ -277,9 +277,9 @@ class CausalCircuit:
         """Checks marginal determinism on the causes (see :mod:`.verification`); never raises on failure."""
         self._refresh()
         if isinstance(self.circuit, Unit):
-            return verify_units(self.circuit, self.causes, self.effect, self.mdvtree, self.table)
+            return verify_units(self.circuit, self.causes, self.effect, lambda: self.mdvtree, self.table)
         overlap = joint_overlap([self.atoms(d) for d in self._cause_columns]).numpy()
-        return verify_table(self.table, self.causes, self.effect, self.mdvtree, overlap)
+        return verify_table(self.table, self.causes, self.effect, overlap)
 
     def diagnose(
         self, plans: Any, effect_event: Any = None, eps: Mapping[str, float] | None = None

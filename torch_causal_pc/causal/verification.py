@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,7 +66,7 @@ class SupportDeterminismVerificationResult:
     sum_units_checked: int
     violations: tuple[DeterminismViolation, ...]
     circuit_fingerprint: str
-    vtree: str
+    vtree: str | None
     promise: str = field(default=PROMISE)
 
     def __bool__(self) -> bool:
@@ -199,11 +199,13 @@ class _LeafSupports:
 
 
 class _Checker:
-    def __init__(self, root: Unit, causes: Sequence[Variable], vtree: MdVtree) -> None:
+    def __init__(self, root: Unit, causes: Sequence[Variable], vtree: Callable[[], MdVtree]) -> None:
         self.variables = root.variables
         self.column = {v.name: d for d, v in enumerate(self.variables)}
         self.cause_columns = [self.column[c.name] for c in causes]
-        self.vtree = vtree
+        self.vtree_provider = vtree
+        self.vtree: MdVtree | None = None
+        self.all_causes = {c.name for c in causes}
         self.supports = [_LeafSupports(v) for v in self.variables]
         self.paths = _first_paths(root)
         self.memo: dict[int, np.ndarray] = {}
@@ -248,8 +250,11 @@ class _Checker:
             query = [d for d in self.cause_columns if scope is not None and scope[d]]
             if len(parts) < 2 or not query:
                 continue
-            node = self.vtree.governing(self.variables[d].name for d in query)
-            query = [d for d in query if self.variables[d].name in node.query_set]
+            names = {self.variables[d].name for d in query}
+            if names != self.all_causes:  # only sub-scopes need the vtree; the root governs all causes
+                self.vtree = self.vtree or self.vtree_provider()
+                node = self.vtree.governing(names)
+                query = [d for d in query if self.variables[d].name in node.query_set]
             checked += 1
             names = tuple(self.variables[d].name for d in query)
             if names not in query_sets:
@@ -309,10 +314,13 @@ def _render(index_path: tuple[int, ...]) -> str:
 
 
 def verify_units(
-    root: Unit, causes: Sequence[Variable], effect: Variable, vtree: MdVtree, table: LeafTable
+    root: Unit, causes: Sequence[Variable], effect: Variable, vtree: Callable[[], MdVtree], table: LeafTable
 ) -> SupportDeterminismVerificationResult:
-    """Checks every SumUnit of ``root`` (a unit DAG) against ``vtree``."""
-    violations, query_sets, checked = _Checker(root, causes, vtree).check()
+    """Checks every SumUnit of ``root`` (a unit DAG); ``vtree()`` is called only if some SumUnit's scope holds
+    only part of the causes (the root's query set is all causes whatever the order), and the certificate's
+    ``vtree`` is None otherwise."""
+    checker = _Checker(root, causes, vtree)
+    violations, query_sets, checked = checker.check()
     return SupportDeterminismVerificationResult(
         not violations,
         tuple(c.name for c in causes),
@@ -321,12 +329,12 @@ def verify_units(
         checked,
         tuple(violations),
         fingerprint(table),
-        str(vtree),
+        None if checker.vtree is None else str(checker.vtree),
     )
 
 
 def verify_table(
-    table: LeafTable, causes: Sequence[Variable], effect: Variable, vtree: MdVtree, overlap: np.ndarray
+    table: LeafTable, causes: Sequence[Variable], effect: Variable, overlap: np.ndarray
 ) -> SupportDeterminismVerificationResult:
     """A leaf table (no units): its components must be pairwise disjoint jointly on the causes.
     ``overlap [L, L]`` is their joint-overlap matrix (see :func:`support.joint_overlap`)."""
@@ -340,5 +348,5 @@ def verify_table(
         else (DeterminismViolation("table", (), pairs, names, (), {"components": list(pairs[0])}),)
     )
     return SupportDeterminismVerificationResult(
-        not pairs, names, effect.name, (names,), 1, violations, fingerprint(table), str(vtree)
+        not pairs, names, effect.name, (names,), 1, violations, fingerprint(table), None
     )
