@@ -74,7 +74,7 @@ def ours(circuit, plans: torch.Tensor) -> dict[str, dict[str, float]]:
 
     cc = fresh()
     out = {
-        "verify (first call, incl. ranking for the md-vtree)": {"ms": cold(cc.verify)},
+        "verify (first call on a fresh CausalCircuit)": {"ms": cold(cc.verify)},
         "verify": timed(cc.verify, 10),
         "interventional_probability, 10,000 values (first call)": {
             "ms": cold(lambda: fresh().interventional_probability(EVENT, do={CAUSES[0]: values}))

@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import SUCCESS, Y, as_tensor, grid_circuit, random_grid
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,6 +18,8 @@ from torch_causal_pc import (
     UniformLeaf,
 )
 from torch_causal_pc.causal import CausalCircuit
+
+from .models import SUCCESS, Y, as_tensor, grid_circuit, random_grid
 
 
 def test_confounded_do_differs_from_observation_and_matches_closed_form(confounded):
@@ -120,7 +121,7 @@ def test_positivity_gap_is_reported_and_renormalised():
     x, z = Continuous("x"), Continuous("z")
 
     def comp(xc, zc, p):
-        from conftest import effect_leaf
+        from .models import effect_leaf
 
         return ProductUnit([UniformLeaf(x, xc, xc + 1), UniformLeaf(z, zc, zc + 1), effect_leaf(p)])
 
@@ -134,7 +135,7 @@ def test_positivity_gap_is_reported_and_renormalised():
 
 def test_overlapping_supports_make_population_queries_intractable_but_conditionals_exact():
     x, z = Continuous("x"), Continuous("z")
-    from conftest import effect_leaf
+    from .models import effect_leaf
 
     a = ProductUnit([UniformLeaf(x, 0, 1), UniformLeaf(z, 0, 2), effect_leaf(0.9)])
     b = ProductUnit([UniformLeaf(x, 0, 2), UniformLeaf(z, 1, 2), effect_leaf(0.2)])

@@ -6,10 +6,11 @@ import math
 
 import pytest
 import torch
-from conftest import SUCCESS
 
 from torch_causal_pc import CausalQueryError, InvalidDataError, ShapeError, VariableError
 from torch_causal_pc.causal import CausalCircuit
+
+from .models import SUCCESS
 
 
 def test_constructor(confounded):

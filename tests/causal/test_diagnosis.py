@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import as_tensor
+
+from .models import as_tensor
 
 
 def test_single_plan_closed_form(confounded):
@@ -136,10 +137,10 @@ def test_deterministic_fast_path_equals_the_atom_by_atom_path(confounded):
 
 
 def test_non_deterministic_circuit_diagnosis_is_exact():
-    from conftest import Y, effect_leaf
-
     from torch_causal_pc import Continuous, ProductUnit, SumUnit, UniformLeaf
     from torch_causal_pc.causal import CausalCircuit
+
+    from .models import Y, effect_leaf
 
     x, z = Continuous("x"), Continuous("z")
     a = ProductUnit([UniformLeaf(x, 0, 1), UniformLeaf(z, 0, 2), effect_leaf(0.9)])

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SUCCESS, Y, effect_leaf, grid_circuit
 
 from torch_causal_pc import CausalQueryError, Continuous, ProductUnit, SumUnit, UniformLeaf
 from torch_causal_pc.causal import CausalCircuit, MdVtree
 from torch_causal_pc.causal.ranking import mean_absolute_difference
+
+from .models import SUCCESS, Y, effect_leaf, grid_circuit
 
 
 def test_ate_norm_closed_form(confounded):

@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from conftest import SUCCESS, Y, effect_leaf, grid_circuit
 
 from torch_causal_pc import Continuous, IntervalLeaf, ProductUnit, SumUnit, UniformLeaf
 from torch_causal_pc.causal import CausalCircuit, MdVtree, SupportDeterminismVerificationResult
+
+from .models import SUCCESS, Y, effect_leaf, grid_circuit
 
 X, Z = Continuous("x"), Continuous("z")
 
