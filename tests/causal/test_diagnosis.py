@@ -154,3 +154,14 @@ def test_non_deterministic_circuit_diagnosis_is_exact():
         0.55
     )
     assert d.plan_probability.item() == pytest.approx(0.55, abs=1e-12)
+
+
+def test_plans_as_a_dataframe_with_value_names(arm_model):
+    import pandas as pd
+
+    cc, _ = arm_model
+    frame = pd.DataFrame({"w": [1.5, 0.5], "arm": ["left", "right"]})
+    from_frame = cc.diagnose(frame)
+    from_tensor = cc.diagnose(torch.tensor([[0.0, 1.5], [1.0, 0.5]]))
+    assert torch.equal(from_frame.plans, from_tensor.plans)
+    assert torch.allclose(from_frame.rho, from_tensor.rho)

@@ -103,3 +103,18 @@ def test_learned_jpt_diagnosis_and_correction(gaussian_confounder):
     primary = d.primary_cause.name
     low, high = CausalSamplingCorrection(d, cc).window
     assert bool(((rows[:, names.index(primary)] >= low) & (rows[:, names.index(primary)] < high)).all())
+
+
+def test_a_jpt_that_may_split_on_the_effect_fails_verification_naming_the_unit():
+    rng = np.random.default_rng(4)
+    z = rng.normal(0, 1, 600)
+    x = 0.6 * z + rng.normal(0, 0.8, 600)
+    y = x + z + rng.normal(0, 0.5, 600)
+    frame = pd.DataFrame({"x": x, "z": z, "y": y})
+    by_causes = fit_jpt(frame, features=["x", "z"], targets=["y"], min_samples_leaf=40, precision=0.1)
+    assert CausalCircuit(by_causes, ["x", "z"], "y").verify().passed
+    on_effect = fit_jpt(frame, features=["y"], targets=["x", "z", "y"], min_samples_leaf=40, precision=0.1)
+    result = CausalCircuit(on_effect, ["x", "z"], "y").verify()
+    assert not result.passed
+    assert "root" in [v.unit_path for v in result.violations]
+    assert all(v.separated_on == ("y",) for v in result.violations)
