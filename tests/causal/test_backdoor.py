@@ -174,3 +174,16 @@ def test_float32_circuits_work():
     cc = CausalCircuit(circuit.to(torch.float32), [x, z], Y)
     got = cc.interventional_probability(SUCCESS, do={x: 0.5})
     assert math.isclose(float(got), 0.3, abs_tol=1e-6)
+
+
+def test_effect_events_with_tensor_thresholds_are_not_confused(confounded):
+    """Effect masses are cached per event; thresholds that differ below repr's precision must not share."""
+    cc, _, _ = confounded
+    a = cc.interventional_probability(
+        {"y": (torch.tensor(1.00001, dtype=torch.float64), math.inf)}, do={"x": 0.5}
+    )
+    b = cc.interventional_probability(
+        {"y": (torch.tensor(1.00002, dtype=torch.float64), math.inf)}, do={"x": 0.5}
+    )
+    c = cc.interventional_probability({"y": (1.00001, math.inf)}, do={"x": 0.5})
+    assert float(a) != float(b) and float(a) == float(c)

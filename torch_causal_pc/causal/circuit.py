@@ -123,9 +123,10 @@ class CausalCircuit:
         event = self.effect_event if effect_event is None else effect_event
         if event is None:
             raise CausalQueryError("give an effect event, e.g. {effect: (tau, math.inf)}")
-        return self.cached(
-            ("effect", repr(event)), lambda: effect_masses(self.table, self._effect_column, event)
-        )
+        key = _exact_key(event)
+        if key is None:
+            return effect_masses(self.table, self._effect_column, event)
+        return self.cached(("effect", key), lambda: effect_masses(self.table, self._effect_column, event))
 
     def adjustment_columns(
         self, cause: Variable | str, adjustment: Sequence[Variable | str] | None
@@ -293,6 +294,20 @@ class CausalCircuit:
 
     def __repr__(self) -> str:
         return f"CausalCircuit(causes={[c.name for c in self.causes]}, effect={self.effect.name!r})"
+
+
+def _exact_key(event: Any) -> str | None:
+    """A cache key that identifies ``event`` exactly (plain dicts, unions and lists of Python numbers, strings
+    and variables, whose repr round-trips), or None (tensors, Event objects: not cached)."""
+
+    def plain(item: Any) -> bool:
+        if isinstance(item, Mapping):
+            return all(plain(k) and plain(v) for k, v in item.items())
+        if isinstance(item, (list, tuple, set, frozenset)):
+            return all(plain(i) for i in item)
+        return isinstance(item, (int, float, str, Variable)) and not isinstance(item, bool)
+
+    return f"{type(event).__name__}:{event!r}" if plain(event) else None
 
 
 def _describe(event: Any) -> str:
