@@ -70,7 +70,7 @@ def main() -> None:
         f"[{correction.window[0]:.3f}, {correction.window[1]:.3f}):"
     )
     print(rows.numpy().round(3))
-    success = cc.diagnose(rows[:, [0, 1]]).plan_probability
+    success = cc.diagnose(rows).plan_probability  # full rows are accepted as plans
     print("P(success | corrected plan):", success.numpy().round(3))
 
 

@@ -39,7 +39,7 @@ def test_plans(confounded, arm_model):
     with pytest.raises(InvalidDataError, match="plan 1: 'x'"):
         cc.diagnose(torch.tensor([[0.1, 0.2], [math.inf, 0.3]]))
     with pytest.raises(ShapeError, match=r"\[B, 2\]"):
-        cc.diagnose(torch.zeros(3, 3))
+        cc.diagnose(torch.zeros(3, 4))
     with pytest.raises(VariableError, match=r"lacks the causes \['z1'\]"):
         cc.diagnose({"x": 0.3})
     arm_cc, _ = arm_model

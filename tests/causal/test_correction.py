@@ -21,6 +21,8 @@ def test_continuous_primary_cause(confounded):
     assert abs(float(x.mean()) - 0.75) < 0.01
     p_z0 = joint[0, 0] / joint[0].sum()  # p(z1 in [0, 1) | x = 0.75)
     assert abs(float((z < 1).double().mean()) - p_z0) < 4 * (p_z0 * (1 - p_z0) / 20000) ** 0.5
+    rediagnosed = cc.diagnose(rows[:50])  # full circuit rows are accepted as plans
+    assert torch.equal(rediagnosed.plans, rows[:50, [names.index("x"), names.index("z1")]])
     again = CausalSamplingCorrection(d, cc.circuit).sample(20000, torch.Generator().manual_seed(3))
     assert torch.equal(again, rows)
 

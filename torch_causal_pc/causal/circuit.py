@@ -285,10 +285,12 @@ class CausalCircuit:
     def diagnose(
         self, plans: Any, effect_event: Any = None, eps: Mapping[str, float] | None = None
     ) -> FailureDiagnosisResult:
-        """Diagnosis of one plan (a dict ``{cause: value}``) or a batch (list of dicts, DataFrame, or a
-        ``[B, C]`` tensor in ``causes`` order). ``eps`` overrides rho's half-width per cause name."""
+        """Diagnosis of one plan (a dict ``{cause: value}``) or a batch (list of dicts, DataFrame, a
+        ``[B, C]`` tensor in ``causes`` order, or ``[B, D]`` rows of all the circuit's variables, e.g.
+        samples).
+        ``eps`` overrides rho's half-width per cause name."""
         self._refresh()
-        rows = as_plans(self.causes, plans)
+        rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
         event = self.effect_event if effect_event is None else effect_event
         return diagnose(self, rows, self.effect_masses(event), _describe(event), eps)
 

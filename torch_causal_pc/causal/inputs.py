@@ -53,9 +53,12 @@ def _exact_int(item: Any, variable: Symbolic) -> int:
     return int(value)
 
 
-def as_plans(causes: Sequence[Variable], plans: Any) -> Tensor:
+def as_plans(
+    causes: Sequence[Variable], plans: Any, columns: Sequence[int] | None = None, num_variables: int = 0
+) -> Tensor:
     """``[B, C]`` float64 plans in ``causes`` order from a dict (one plan), a list of dicts, a pandas
-    DataFrame, or a ``[C]`` / ``[B, C]`` tensor or array (symbolic causes as codes)."""
+    DataFrame, a ``[C]`` / ``[B, C]`` tensor or array (symbolic causes as codes), or full circuit rows
+    ``[B, num_variables]`` (more than C columns; ``columns`` are the causes' positions in a row)."""
     if isinstance(plans, Mapping):
         plans = [plans]
     if hasattr(plans, "to_dict") and hasattr(plans, "columns"):  # a pandas DataFrame
@@ -66,6 +69,8 @@ def as_plans(causes: Sequence[Variable], plans: Any) -> Tensor:
     tensor = tensor.to(torch.float64)
     if tensor.dim() == 1:
         tensor = tensor.unsqueeze(0)
+    if columns is not None and tensor.dim() == 2 and tensor.shape[1] == num_variables > len(causes):
+        tensor = tensor[:, list(columns)]
     if tensor.dim() != 2 or tensor.shape[1] != len(causes):
         raise ShapeError(
             f"plans must be [B, {len(causes)}] (columns {[c.name for c in causes]}), "
