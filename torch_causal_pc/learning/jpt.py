@@ -13,7 +13,7 @@ from ..errors import InvalidParameterError
 from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
 from ..variables import Symbolic, Variable, resolve
 from .frames import training_matrix
-from .leaf_density import leaf_extremes, narrow_width, padded_range, quantile_histograms, value_counts
+from .leaf_density import SortedLeaves, leaf_extremes, narrow_width, padded_range, value_counts, with_tails
 from .splits import SplitRule, Tree, grow_tree
 from .structure import Split
 
@@ -73,7 +73,8 @@ def fit_jpt(
     narrow = [0.0 if sizes[d] else narrow_width(x[:, d], precisions[d]) for d in range(len(variables))]
     root_low, root_high = _root_cell(x, sizes, narrow)
     tree = grow_tree(x, sizes, feature_cols, target_cols, rule, root_low, root_high)
-    factors = _leaf_factors(x, variables, tree, set(feature_cols), precisions, narrow)
+    root = (root_low, root_high)
+    factors = _leaf_factors(x, variables, tree, set(feature_cols), precisions, narrow, root)
     return _assemble(variables, tree, factors)
 
 
@@ -134,7 +135,8 @@ def _check_precision(value, what: str) -> float:
 
 # -- leaves and assembly ---------------------------------------------------------------------------------
 def _root_cell(x: Tensor, sizes: list[int], narrow: list[float]) -> tuple[Tensor, Tensor]:
-    """``[D]`` padded data range of every continuous column (infinite on symbolic ones)."""
+    """``[D]`` padded data range of every continuous column (infinite on symbolic ones): the root's partition
+    cell on the features, and where the tails of the other variables end."""
     low = torch.full((x.shape[1],), -math.inf, dtype=x.dtype)
     high = torch.full((x.shape[1],), math.inf, dtype=x.dtype)
     n = torch.tensor([x.shape[0]])
@@ -147,7 +149,7 @@ def _root_cell(x: Tensor, sizes: list[int], narrow: list[float]) -> tuple[Tensor
 
 def _leaf_factors(
     x: Tensor, variables: tuple[Variable, ...], tree: Tree, features: set[int], precisions: list[float],
-    narrow: list[float],
+    narrow: list[float], root: tuple[Tensor, Tensor],
 ) -> list[list[Leaf]]:
     """``factors[l][d]``: the univariate leaf of variable ``d`` in JPT leaf ``l``."""
     num_leaves = len(tree.leaf_node)
@@ -159,12 +161,14 @@ def _leaf_factors(
             for l in range(num_leaves):
                 factors[l].append(CategoricalLeaf(var, counts[l]))
             continue
-        if d in features:
-            low, high = tree.leaf_low[:, d], tree.leaf_high[:, d]
-        else:
+        if d in features:  # the whole partition cell
+            histograms = SortedLeaves(x[:, d], leaf, num_leaves, tree.leaf_low[:, d], tree.leaf_high[:, d]) \
+                .select(precisions[d])
+        else:  # the rows' padded range, with pseudo-row tails out to the root's range
             lo, hi, rows = leaf_extremes(x[:, d], leaf, num_leaves)
             low, high = padded_range(lo, hi, rows, narrow[d])
-        histograms = quantile_histograms(x[:, d], leaf, num_leaves, low, high, precisions[d])
+            core = SortedLeaves(x[:, d], leaf, num_leaves, low, high).select(precisions[d])
+            histograms = with_tails(core, root[0][d].expand(num_leaves), root[1][d].expand(num_leaves))
         for l in range(num_leaves):
             factors[l].append(IntervalLeaf(var, *histograms.leaf(l)))
     return factors

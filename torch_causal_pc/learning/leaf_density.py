@@ -1,11 +1,21 @@
 """Leaf distributions of a JPT, fitted for all leaves at once.
 
-Continuous variables get equal-frequency histograms ("quantile cells"): with ``precision`` p a leaf of n
-training rows gets cells of ``m = max(1, ceil(p * n))`` rows each. The interior cell boundaries are the
-midpoints between the sorted values at ranks m, 2m, ... and their successors; a boundary that would fall
-between tied values is dropped (its two cells merge). Each cell's mass is the fraction of the leaf's rows in it,
-so every cell has positive density. The outer edges are the leaf's range (:func:`padded_range`, or the leaf's
-partition cell on split variables), so the first and last cells stretch to them.
+Continuous variables get piecewise-uniform densities made of equal-frequency cells ("quantile cells"):
+
+* A leaf of n rows split into K cells has its interior boundaries after the sorted ranks
+  ``r_j = round(j * n / K)``, j = 1..K-1, each at the midpoint between the values at ranks r_j and r_j + 1; a
+  boundary between tied values is dropped (its two cells merge). Each cell's mass is its share of the rows,
+  so every cell has positive density. The outer edges are the leaf's range, and the first and last cells
+  stretch to them.
+* ``precision`` p is the finest resolution: K is at most ``floor(1 / p)`` (and at most n), so a cell holds at
+  least about a fraction p of the leaf's rows. Among ``K_max, K_max // 2, K_max // 4, ..., 1`` the leaf takes
+  the K of highest leave-one-out log-likelihood ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))`` (``c_k`` rows in
+  a cell of width ``w_k``), which never picks cells of single rows. Ties keep the finer K.
+* Range: on a split (feature) variable the leaf's range is its partition cell. On any other variable it is
+  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one on each
+  side, that hold one pseudo-row each: by the rule of succession, after n exchangeable draws the next one
+  falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
+  range never gets zero density.
 
 Symbolic variables get the empirical value frequencies of the leaf.
 """
@@ -22,7 +32,7 @@ from torch import Tensor
 @dataclass
 class Histograms:
     """Per-leaf cells of one variable: ``edges [L, K+1]`` (rows padded by repeating the last edge),
-    ``counts [L, K]`` training rows per cell, and ``cells [L]`` the number of real cells of each leaf."""
+    ``counts [L, K]`` (pseudo-)rows per cell, and ``cells [L]`` the number of real cells of each leaf."""
 
     edges: Tensor
     counts: Tensor
@@ -64,33 +74,98 @@ def leaf_extremes(values: Tensor, leaf: Tensor, num_leaves: int) -> tuple[Tensor
     return lo, hi, torch.bincount(leaf, minlength=num_leaves)
 
 
-def quantile_histograms(
-    values: Tensor, leaf: Tensor, num_leaves: int, low: Tensor, high: Tensor, precision: float
-) -> Histograms:
-    """Equal-frequency histograms of ``values [N]`` per leaf, spanning ``[low[l], high[l])``.
+class SortedLeaves:
+    """The values of one variable sorted by (leaf, value), ready to cut into equal-frequency cells.
 
-    Every leaf must hold at least one row and ``low[l] <= values < high[l]`` for its rows.
+    ``low``/``high`` ``[L]``: each leaf's range, with ``low <= values < high`` for its rows; every leaf holds
+    at least one row.
     """
-    order = torch.sort(values, stable=True).indices
-    order = order[torch.sort(leaf[order], stable=True).indices]
-    v, owner = values[order], leaf[order]
-    rows = torch.bincount(leaf, minlength=num_leaves)
-    start = torch.cumsum(rows, 0) - rows
-    rank = torch.arange(v.numel()) - start[owner]
-    per_cell = torch.ceil(precision * rows.to(v.dtype) - 1e-9).long().clamp_min(1)
-    nxt = torch.cat([v[1:], v[-1:]])
-    boundary = ((rank + 1) % per_cell[owner] == 0) & (rank + 1 < rows[owner]) & (v < nxt)
-    mid = (v + nxt) / 2
-    cut = torch.where(mid > v, mid, nxt)
-    before = torch.cumsum(boundary.long(), 0) - boundary.long()  # boundaries strictly before each row
-    cell = before - before[start[owner]]
-    cells = torch.bincount(owner[boundary], minlength=num_leaves) + 1
-    k = int(cells.max())
-    counts = torch.zeros(num_leaves, k, dtype=v.dtype)
-    counts.index_put_((owner, cell), torch.ones_like(v), accumulate=True)
-    edges = high.unsqueeze(1).expand(num_leaves, k + 1).clone()
-    edges[:, 0] = low
-    edges[owner[boundary], cell[boundary] + 1] = cut[boundary]
+
+    def __init__(self, values: Tensor, leaf: Tensor, num_leaves: int, low: Tensor, high: Tensor) -> None:
+        order = torch.sort(values, stable=True).indices
+        order = order[torch.sort(leaf[order], stable=True).indices]
+        self.v, self.owner = values[order], leaf[order]
+        self.num_leaves = num_leaves
+        self.rows = torch.bincount(leaf, minlength=num_leaves)
+        self.start = torch.cumsum(self.rows, 0) - self.rows
+        self.rank = torch.arange(self.v.numel()) - self.start[self.owner]
+        self.low, self.high = low.to(values.dtype), high.to(values.dtype)
+        nxt = torch.cat([self.v[1:], self.v[-1:]])
+        mid = (self.v + nxt) / 2
+        self.cut = torch.where(mid > self.v, mid, nxt)  # strictly above the value, at most the next one
+        self.untied = (self.v < nxt) & (self.rank + 1 < self.rows[self.owner])
+
+    def histograms(self, cells: Tensor) -> Histograms:
+        """Equal-frequency histograms with ``cells [L]`` (1..rows) requested cells per leaf."""
+        n, k, r = self.rows[self.owner], cells[self.owner], self.rank + 1
+        j = r * k // n  # the only candidates j with round(j * n / k) == r are j and j + 1
+        hit = (_boundary_rank(j, n, k) == r) | (_boundary_rank(j + 1, n, k) == r)
+        boundary = hit & self.untied
+        before = torch.cumsum(boundary.long(), 0) - boundary.long()  # boundaries strictly before each row
+        cell = before - before[self.start[self.owner]]
+        real = torch.bincount(self.owner[boundary], minlength=self.num_leaves) + 1
+        width = int(real.max())
+        counts = torch.zeros(self.num_leaves, width, dtype=self.v.dtype)
+        counts.index_put_((self.owner, cell), torch.ones_like(self.v), accumulate=True)
+        edges = self.high.unsqueeze(1).expand(self.num_leaves, width + 1).clone()
+        edges[:, 0] = self.low
+        edges[self.owner[boundary], cell[boundary] + 1] = self.cut[boundary]
+        return Histograms(edges, counts, real)
+
+    def select(self, precision: float) -> Histograms:
+        """The histograms of highest leave-one-out log-likelihood among the cell counts allowed by
+        ``precision`` (see the module docstring)."""
+        cells = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
+        choice, best = cells, None
+        while True:
+            score = loo_log_likelihood(self.histograms(cells), self.rows)
+            better = score > best if best is not None else torch.ones_like(score, dtype=torch.bool)
+            best = torch.where(better, score, best) if best is not None else score
+            choice = torch.where(better, cells, choice)
+            if int(cells.max()) <= 1:
+                return self.histograms(choice)
+            cells = (cells // 2).clamp_min(1)
+
+
+def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
+    """``round(j * n / k)`` (halves up) in integers; 0 outside ``1 <= j <= k - 1``."""
+    rank = (2 * j * n + k) // (2 * k)
+    return torch.where((j >= 1) & (j < k), rank, 0)
+
+
+def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
+    """``[L]`` leave-one-out log-likelihood of each leaf's rows under its histogram (cells fixed):
+    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row leaves."""
+    widths = hist.edges[:, 1:] - hist.edges[:, :-1]
+    c = hist.counts
+    n = rows.to(c.dtype).unsqueeze(1)
+    used = c > 0
+    safe = torch.where(used, (c - 1) / ((n - 1).clamp_min(1) * torch.where(used, widths, 1.0)), 1.0)
+    terms = torch.where(used, c * safe.log(), 0.0)
+    return torch.where(rows > 1, terms.sum(1), 0.0)
+
+
+def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
+    """Adds a cell ``[low, first edge)`` and one ``[last edge, high)`` holding one pseudo-row each, on the
+    sides where the leaf's range does not already reach ``low``/``high`` (all ``[L]``)."""
+    num_leaves, width = hist.counts.shape
+    first = hist.edges[:, 0]
+    last = hist.edges.gather(1, hist.cells.unsqueeze(1)).squeeze(1)
+    left, right = low < first, last < high
+    shift = left.long()
+    cells = hist.cells + shift + right.long()
+    edges = torch.where(right, high, last).unsqueeze(1).expand(num_leaves, width + 3).clone()
+    counts = torch.zeros(num_leaves, width + 2, dtype=hist.counts.dtype)
+    column = torch.arange(width + 1).unsqueeze(0)
+    real = column <= hist.cells.unsqueeze(1)
+    target = (column + shift.unsqueeze(1)).expand(num_leaves, -1)
+    rows_index = torch.arange(num_leaves).unsqueeze(1).expand(-1, width + 1)
+    edges[rows_index[real], target[real]] = hist.edges[real]
+    edges[left, 0] = low[left]
+    count_real = column[:, :width] < hist.cells.unsqueeze(1)
+    counts[rows_index[:, :width][count_real], target[:, :width][count_real]] = hist.counts[count_real]
+    counts[left, 0] = 1.0
+    counts[right, cells[right] - 1] = 1.0
     return Histograms(edges, counts, cells)
 
 

@@ -1,0 +1,99 @@
+"""Training-data handling: inference of variables, encoding, and the bad-input errors."""
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from torch_causal_pc import Continuous, InvalidDataError, ShapeError, Symbolic, VariableError
+from torch_causal_pc.learning.frames import training_matrix
+
+
+def test_dataframe_columns_become_variables_with_codes():
+    frame = pd.DataFrame({
+        "x": [0.5, 1.5, 2.5],
+        "arm": pd.Series(["right", "left", "right"], dtype="string"),
+        "obj": np.array(["b", "a", "b"], dtype=object),
+        "cat": pd.Categorical(["z", "y", "z"], categories=["z", "y"]),
+        "flag": [True, False, True],
+        "count": [1, 2, 3],
+    })
+    variables, x = training_matrix(frame)
+    assert variables == (
+        Continuous("x"), Symbolic("arm", ["left", "right"]), Symbolic("obj", ["a", "b"]),
+        Symbolic("cat", ["z", "y"]), Symbolic("flag", ["False", "True"]), Continuous("count"),
+    )
+    expected = [[0.5, 1, 1, 0, 1, 1], [1.5, 0, 0, 1, 0, 2], [2.5, 1, 1, 0, 1, 3]]
+    assert torch.equal(x, torch.tensor(expected, dtype=torch.float64))
+
+
+def test_given_variables_select_and_order_dataframe_columns():
+    frame = pd.DataFrame({"a": [1.0, 2.0], "arm": ["L", "R"], "unused": [0, 0]})
+    arm = Symbolic("arm", ["R", "L"])
+    variables, x = training_matrix(frame, [arm, Continuous("a")])
+    assert variables == (arm, Continuous("a"))
+    assert x.tolist() == [[1.0, 1.0], [0.0, 2.0]]
+
+
+def test_arrays_and_tensors_get_default_names():
+    variables, x = training_matrix(np.arange(6.0).reshape(3, 2))
+    assert [v.name for v in variables] == ["x0", "x1"]
+    _, y = training_matrix(torch.arange(6.0).reshape(3, 2))
+    assert torch.equal(x, y) and y.dtype == torch.float64
+
+
+def test_string_array_is_encoded_through_a_frame():
+    variables, x = training_matrix(np.array([["a", "1.5"], ["b", "2.5"]], dtype=object),
+                                   [Symbolic("s", ["a", "b"]), Continuous("v")])
+    assert x.tolist() == [[0.0, 1.5], [1.0, 2.5]]
+
+
+def test_nan_rows_name_the_columns_and_count():
+    frame = pd.DataFrame({"a": [1.0, np.nan, 3.0, np.nan], "b": ["x", "y", None, "x"], "c": [1.0, 2.0, 3.0, 4.0]})
+    with pytest.raises(InvalidDataError, match=r"3 of 4 rows hold NaN \(in columns \['a', 'b'\]\)"):
+        training_matrix(frame)
+    variables, x = training_matrix(frame, dropna=True)
+    assert x.tolist() == [[1.0, 0.0, 1.0]]
+
+
+def test_all_nan_with_dropna_is_empty():
+    with pytest.raises(InvalidDataError, match="every row"):
+        training_matrix(torch.full((3, 2), float("nan")), dropna=True)
+
+
+def test_infinite_values_name_row_and_variable():
+    x = torch.zeros(4, 2)
+    x[2, 1] = float("inf")
+    with pytest.raises(InvalidDataError, match=r"row 2, variable 'x1'"):
+        training_matrix(x)
+
+
+@pytest.mark.parametrize("data", [torch.zeros(0, 3), np.zeros((5, 0)), pd.DataFrame({"a": []})])
+def test_empty_data(data):
+    with pytest.raises(InvalidDataError, match="empty data"):
+        training_matrix(data)
+
+
+def test_shape_errors():
+    with pytest.raises(ShapeError, match="2-D"):
+        training_matrix(torch.zeros(5))
+    with pytest.raises(ShapeError, match="3 columns but 2 variables"):
+        training_matrix(torch.zeros(4, 3), [Continuous("a"), Continuous("b")])
+    with pytest.raises(ShapeError, match="DataFrame"):
+        training_matrix([[1.0, 2.0]])
+
+
+def test_unknown_symbolic_value_and_bad_code():
+    frame = pd.DataFrame({"arm": ["L", "R", "X"]})
+    with pytest.raises(VariableError, match=r"row 2: 'X' is not a value of 'arm'"):
+        training_matrix(frame, [Symbolic("arm", ["L", "R"])])
+    with pytest.raises(VariableError, match=r"row 1: 2.0 is not a code of 'arm'"):
+        training_matrix(torch.tensor([[0.0], [2.0]]), [Symbolic("arm", ["L", "R"])])
+
+
+def test_missing_column_and_non_numeric_continuous():
+    frame = pd.DataFrame({"a": ["p", "q"]})
+    with pytest.raises(VariableError, match=r"\['b'\] are not columns"):
+        training_matrix(frame, [Continuous("b")])
+    with pytest.raises(VariableError, match="'a' is not numeric"):
+        training_matrix(frame, [Continuous("a")])

@@ -1,0 +1,156 @@
+"""Leaf histograms: quantile cells, masses, padding, constant columns."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from torch_causal_pc.learning.leaf_density import (
+    SortedLeaves,
+    leaf_extremes,
+    loo_log_likelihood,
+    narrow_width,
+    padded_range,
+    value_counts,
+    with_tails,
+)
+
+
+def _reference_cells(values: np.ndarray, k: int) -> tuple[list[float], list[int]]:
+    """Interior boundaries and cell counts of k equal-frequency cells by the documented rule, as a loop."""
+    v = np.sort(values)
+    n = len(v)
+    cuts, counts, last = [], [], 0
+    for j in range(1, k):
+        rank = math.floor(j * n / k + 0.5)
+        if v[rank - 1] < v[rank]:
+            mid = (v[rank - 1] + v[rank]) / 2
+            cuts.append(mid if mid > v[rank - 1] else v[rank])
+            counts.append(rank - last)
+            last = rank
+    counts.append(n - last)
+    return cuts, counts
+
+
+def _leaves(seed: int, n: int = 400, num_leaves: int = 4):
+    rng = np.random.default_rng(seed)
+    leaf = torch.from_numpy(rng.integers(0, num_leaves, n))
+    values = torch.from_numpy(np.round(rng.normal(0, 1, n), 1))  # many ties
+    low = torch.full((num_leaves,), -10.0, dtype=torch.float64)
+    high = torch.full((num_leaves,), 10.0, dtype=torch.float64)
+    return SortedLeaves(values, leaf, num_leaves, low, high), values.numpy(), leaf.numpy()
+
+
+@pytest.mark.parametrize("k", [1, 2, 3, 7, 40, 1000])
+def test_histograms_follow_the_equal_frequency_rule(k):
+    sorted_leaves, values, leaf = _leaves(3)
+    hist = sorted_leaves.histograms(sorted_leaves.rows.clamp(max=k))
+    for l in range(4):
+        edges, counts = hist.leaf(l)
+        cuts, expected = _reference_cells(values[leaf == l], min(k, int((leaf == l).sum())))
+        assert edges.tolist() == [-10.0, *cuts, 10.0]
+        assert counts.tolist() == expected
+        assert (counts > 0).all()
+    assert (hist.edges[:, 1:] >= hist.edges[:, :-1]).all()  # padding repeats the last edge
+
+
+@pytest.mark.parametrize("precision", [0.005, 0.05, 0.2, 1.0])
+def test_selection_takes_the_best_leave_one_out_cell_count(precision):
+    sorted_leaves, values, leaf = _leaves(4, n=300)
+    chosen = sorted_leaves.select(precision)
+    rows = sorted_leaves.rows
+    k = rows.clamp(max=math.floor(1 / precision + 1e-9))
+    scores, candidates = [], []
+    while True:
+        candidates.append(k)
+        scores.append(loo_log_likelihood(sorted_leaves.histograms(k), rows))
+        if int(k.max()) == 1:
+            break
+        k = (k // 2).clamp_min(1)
+    best = torch.stack(scores).max(0).values
+    assert torch.allclose(loo_log_likelihood(chosen, rows), best)
+    assert torch.isfinite(best).all()
+
+
+def test_leave_one_out_score_by_hand():
+    sorted_leaves, values, leaf = _leaves(5, n=60, num_leaves=1)
+    hist = sorted_leaves.histograms(torch.tensor([3]))
+    edges, counts = hist.leaf(0)
+    widths = (edges[1:] - edges[:-1]).numpy()
+    expected = sum(c * math.log((c - 1) / (59 * w)) for c, w in zip(counts.tolist(), widths))
+    assert float(loo_log_likelihood(hist, sorted_leaves.rows)) == pytest.approx(expected)
+    single = sorted_leaves.histograms(torch.tensor([60]))
+    assert float(loo_log_likelihood(single, sorted_leaves.rows)) == -math.inf
+
+
+def test_every_training_value_has_positive_density():
+    rng = np.random.default_rng(4)
+    values = torch.from_numpy(rng.exponential(1.0, 200))
+    leaf = torch.zeros(200, dtype=torch.long)
+    lo, hi, rows = leaf_extremes(values, leaf, 1)
+    low, high = padded_range(lo, hi, rows, 0.01)
+    edges, counts = SortedLeaves(values, leaf, 1, low, high).select(0.05).leaf(0)
+    cell = torch.searchsorted(edges, values, right=True) - 1
+    assert ((cell >= 0) & (cell < counts.numel())).all()
+    assert (counts[cell] > 0).all()
+    assert float(edges[-1]) > float(values.max())
+
+
+def test_tails_hold_one_pseudo_row_each_side():
+    sorted_leaves, values, leaf = _leaves(6, n=100, num_leaves=3)
+    core = sorted_leaves.histograms(torch.tensor([2, 3, 1]))
+    low = torch.tensor([-20.0, -10.0, -20.0], dtype=torch.float64)  # leaf 1 already reaches -10
+    high = torch.tensor([30.0, 30.0, 10.0], dtype=torch.float64)  # leaf 2 already reaches 10
+    tailed = with_tails(core, low, high)
+    for l, (left, right) in enumerate([(True, True), (False, True), (True, False)]):
+        edges, counts = core.leaf(l)
+        t_edges, t_counts = tailed.leaf(l)
+        expected_edges = ([float(low[l])] if left else []) + edges.tolist() + ([float(high[l])] if right else [])
+        expected_counts = ([1.0] if left else []) + counts.tolist() + ([1.0] if right else [])
+        assert t_edges.tolist() == expected_edges and t_counts.tolist() == expected_counts
+    assert (tailed.edges[:, 1:] >= tailed.edges[:, :-1]).all()
+
+
+def test_padded_range_is_one_mean_gap_and_narrow_for_constants():
+    lo = torch.tensor([0.0, 5.0], dtype=torch.float64)
+    hi = torch.tensor([9.0, 5.0], dtype=torch.float64)
+    low, high = padded_range(lo, hi, torch.tensor([10, 7]), narrow=0.2)
+    assert low.tolist() == [-1.0, pytest.approx(4.9)]
+    assert high.tolist() == [10.0, pytest.approx(5.1)]
+
+
+def test_padded_range_moves_at_least_one_float_step():
+    big = torch.tensor([1e17], dtype=torch.float64)
+    low, high = padded_range(big, big, torch.tensor([3]), narrow=1e-30)
+    assert float(low) < 1e17 < float(high)
+
+
+def test_padding_is_unbiased_for_uniform_samples():
+    """For uniform data the padded range's expected ends are the support's ends."""
+    rng = np.random.default_rng(5)
+    samples = torch.from_numpy(rng.uniform(2.0, 3.0, (20000, 12)))
+    lo, hi = samples.min(1).values, samples.max(1).values
+    low, high = padded_range(lo, hi, torch.full((20000,), 12), narrow=0.0)
+    assert float(low.mean()) == pytest.approx(2.0, abs=2e-3)
+    assert float(high.mean()) == pytest.approx(3.0, abs=2e-3)
+
+
+def test_narrow_width_is_positive():
+    assert narrow_width(torch.tensor([3.0, 3.0]), 0.01) == pytest.approx(0.03)
+    assert narrow_width(torch.tensor([0.0, 0.0]), 0.01) == pytest.approx(0.01)
+    assert narrow_width(torch.tensor([0.0, 4.0]), 0.25) == pytest.approx(1.0)
+
+
+def test_constant_leaf_gets_one_cell():
+    values = torch.full((30,), 2.5, dtype=torch.float64)
+    leaf = torch.zeros(30, dtype=torch.long)
+    low, high = torch.tensor([2.45], dtype=torch.float64), torch.tensor([2.55], dtype=torch.float64)
+    edges, counts = SortedLeaves(values, leaf, 1, low, high).select(0.005).leaf(0)
+    assert edges.tolist() == [2.45, 2.55] and counts.tolist() == [30.0]
+
+
+def test_value_counts():
+    codes = torch.tensor([0.0, 2.0, 2.0, 1.0])
+    leaf = torch.tensor([0, 0, 1, 1])
+    assert value_counts(codes, leaf, 2, 3).tolist() == [[1, 0, 1], [0, 1, 1]]
