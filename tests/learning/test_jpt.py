@@ -36,7 +36,7 @@ def _rows(frame: pd.DataFrame) -> torch.Tensor:
 def test_tree_separates_mixture_components():
     frame, component = _mixture(1500, 0)
     jpt = fit_jpt(frame, min_samples_leaf=30)
-    leaf_of_row = jpt.table.index.lookup(_rows(frame))
+    leaf_of_row = jpt.table.routing.lookup(_rows(frame))
     assert (leaf_of_row >= 0).all()
     for leaf in leaf_of_row.unique():
         assert len(np.unique(component[(leaf_of_row == leaf).numpy()])) == 1
@@ -58,7 +58,7 @@ def test_result_is_an_ordinary_partitioned_circuit():
     table = jpt.table
     split_columns = {jpt.variables.index(v) for v, k in zip(jpt.variables, summarize(jpt).splits.values()) if k}
     assert set(table.partition) == split_columns
-    assert table.index is not None
+    assert table.routing is not None
     # depth-first leaf order is the table's component order
     weights = torch.tensor([leaf.weight for leaf in leaves], dtype=torch.float64)
     assert torch.allclose(table.log_weights.exp(), weights)
@@ -70,7 +70,7 @@ def test_leaves_tile_the_root_cell_and_hold_their_rows():
     jpt = fit_jpt(frame, min_samples_leaf=20)
     leaves = jpt_leaves(jpt)
     rows = _rows(frame)
-    component = jpt.table.index.lookup(rows)
+    component = jpt.table.routing.lookup(rows)
     low = min(leaf.box["a"][0] for leaf in leaves), min(leaf.box["b"][0] for leaf in leaves)
     high = max(leaf.box["a"][1] for leaf in leaves), max(leaf.box["b"][1] for leaf in leaves)
     area = sum((l.box["a"][1] - l.box["a"][0]) * (l.box["b"][1] - l.box["b"][0]) for l in leaves)
@@ -171,7 +171,7 @@ def test_precision_per_variable_sets_cell_counts():
 def test_fraction_min_samples_leaf_and_single_leaf_warning():
     frame, _ = _mixture(400, 10)
     jpt = fit_jpt(frame, min_samples_leaf=0.1)
-    counts = torch.bincount(jpt.table.index.lookup(_rows(frame)))
+    counts = torch.bincount(jpt.table.routing.lookup(_rows(frame)))
     assert int(counts.min()) >= 40
     with pytest.warns(TooFewRowsWarning, match="fewer than 2 x min_samples_leaf"):
         single = fit_jpt(frame.iloc[:30], min_samples_leaf=20)
@@ -205,3 +205,14 @@ def test_max_depth_zero_is_one_leaf_and_symbolic_variables_given():
     assert summarize(jpt).leaves == 1
     deep = fit_jpt(codes, [Symbolic("s", ["a", "b"]), Continuous("v")], max_depth=1)
     assert summarize(deep).depth == 1
+
+
+@pytest.mark.xfail(strict=True, reason="core compile detects symbolic splits by code ranges: a split {b} | {a, c} "
+                   "is not seen as a partition (needs support sets in compile._detect_split)")
+def test_non_contiguous_symbolic_split_is_routed():
+    rng = np.random.default_rng(12)
+    colour = rng.choice(["a", "b", "c"], 600)
+    frame = pd.DataFrame({"colour": colour, "x": np.where(colour == "b", rng.normal(5, 1, 600), rng.normal(0, 1, 600))})
+    jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50, max_depth=1)
+    assert jpt.split.left_values == frozenset({"b"})
+    assert 0 in jpt.table.partition and jpt.table.routing is not None
