@@ -8,6 +8,8 @@ import math
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from .models import as_tensor
 
@@ -165,3 +167,27 @@ def test_plans_as_a_dataframe_with_value_names(arm_model):
     from_tensor = cc.diagnose(torch.tensor([[0.0, 1.5], [1.0, 0.5]]))
     assert torch.equal(from_frame.plans, from_tensor.plans)
     assert torch.allclose(from_frame.rho, from_tensor.rho)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), nx=st.integers(1, 4), nz=st.integers(1, 4))
+def test_random_grids_against_brute_force(seed, nx, nz):
+    from torch_causal_pc.causal import CausalCircuit
+
+    from .models import SUCCESS, Y, grid_circuit, random_grid
+
+    rng = np.random.default_rng(seed)
+    joint, success = random_grid(rng, (nx, nz))
+    circuit, (x, z) = grid_circuit(joint, success)
+    cc = CausalCircuit(circuit, [x, z], Y, effect_event=SUCCESS)
+    ix, iz = int(rng.integers(nx)), int(rng.integers(nz))
+    d = cc.diagnose({"x": ix + rng.uniform(0, 1), "z1": iz + rng.uniform(0, 1)})
+    assert d.plan_probability.item() == pytest.approx(success[ix, iz], abs=1e-12)
+    assert np.allclose(d.profile["x"].values[0].numpy(), np.repeat(success[:, iz], 2), atol=1e-12)
+    assert np.allclose(d.profile["z1"].values[0].numpy(), success[ix], atol=1e-12)
+    bx = int(np.argmax(success[:, iz]))  # all x cells distinct a.s.; the .7 sub-cell is the denser
+    assert d.region(0) == {"x": (bx + 0.5, bx + 1.0)}
+    assert d.region(1) == {"z1": (float(np.argmax(success[ix])), float(np.argmax(success[ix])) + 1)}
+    assert d.recommended_probabilities[0].tolist() == pytest.approx(
+        [success[bx, iz], success[ix].max()], abs=1e-12
+    )
