@@ -30,6 +30,8 @@ def continuous_log_density(table: LeafTable, slot: int, component: Tensor | None
     """Log density of continuous factor ``slot`` of ``component`` at ``x`` (truncated, renormalised)."""
     x = x.to(table.dtype)
     if not bool(table.point[slot]) and component is None and (grid := table.cells.grid(slot)) is not None:
+        if table.untruncated[slot]:
+            return grid.log_density_at(x)
         lo, hi, norm = table.bounds[slot, :, 0], table.bounds[slot, :, 1], table.log_norm[slot]
         inside = (x.unsqueeze(-1) >= lo) & (x.unsqueeze(-1) < hi) & torch.isfinite(norm)
         return torch.where(inside, grid.log_density_at(x) - norm, -math.inf)
@@ -41,6 +43,8 @@ def continuous_log_density(table: LeafTable, slot: int, component: Tensor | None
     shape, (component, x) = _flat(component, x)
     column = torch.full_like(component, slot)
     density = table.cells.log_density(column, component, x)
+    if table.untruncated[slot]:  # bounds are the whole line and every norm is 1
+        return density.reshape(shape)
     lo, hi = table.bounds[slot, component, 0], table.bounds[slot, component, 1]
     norm = table.log_norm[slot, component]
     inside = (x >= lo) & (x < hi) & torch.isfinite(norm)
@@ -51,6 +55,8 @@ def continuous_mass(table: LeafTable, slot: int, component: Tensor | None, low: 
     """Mass of ``[low, high)`` under continuous factor ``slot`` of ``component`` (truncated, renormalised)."""
     low, high = low.to(table.dtype), high.to(table.dtype)
     if not bool(table.point[slot]) and component is None and (grid := table.cells.grid(slot)) is not None:
+        if table.untruncated[slot]:  # no bounds to clip to, no renormalisation
+            return (grid.cdf_at(high) - grid.cdf_at(low)).clamp(0, 1)
         # the cdf is monotone, so the cdf of a clipped bound is the clipped cdf
         lo = torch.maximum(grid.cdf_at(low), table.bound_cdf[slot, :, 0])
         hi = torch.minimum(grid.cdf_at(high), table.bound_cdf[slot, :, 1])
@@ -84,5 +90,6 @@ def symbolic_mass(table: LeafTable, slot: int, component: Tensor | None, members
     """Mass of a value set ``members [..., V]`` (bool) under symbolic factor ``slot`` of ``component``."""
     if component is None:
         return members.to(table.dtype) @ table.probs[slot, :, : members.shape[-1]].T  # [..., L]
-    probs = table.probs[slot][component]  # [..., V]
-    return (probs * members[..., : probs.shape[-1]].to(probs.dtype)).sum(-1)
+    values = members.shape[-1]  # the variable's size; probs are zero-padded to the widest symbolic variable
+    probs = table.probs[slot, :, :values][component]  # [..., V]
+    return (probs * members.to(probs.dtype)).sum(-1)
