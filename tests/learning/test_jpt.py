@@ -207,8 +207,6 @@ def test_max_depth_zero_is_one_leaf_and_symbolic_variables_given():
     assert summarize(deep).depth == 1
 
 
-@pytest.mark.xfail(strict=True, reason="core compile detects symbolic splits by code ranges: a split {b} | {a, c} "
-                   "is not seen as a partition (needs support sets in compile._detect_split)")
 def test_non_contiguous_symbolic_split_is_routed():
     rng = np.random.default_rng(12)
     colour = rng.choice(["a", "b", "c"], 600)
