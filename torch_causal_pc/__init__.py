@@ -15,6 +15,7 @@ from .errors import (
 )
 from .events import Event, union
 from .io import load, save
+from .learning import fit_jpt, jpt_leaves, summarize
 from .mode import Mode
 from .table import LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, UniformLeaf, Unit
@@ -22,7 +23,7 @@ from .variables import Continuous, Symbolic, Variable
 
 __all__ = [
     "Circuit", "LeafTable", "Unit", "Leaf", "IntervalLeaf", "UniformLeaf", "CategoricalLeaf", "DiracLeaf",
-    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union", "Mode", "save", "load",
+    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union", "Mode", "save", "load", "fit_jpt", "jpt_leaves", "summarize",
     "CircuitError", "VariableError", "ShapeError", "InvalidDataError", "InvalidParameterError", "StructureError",
     "EventError", "IntractableQueryError", "ModelFileError", "CausalQueryError",
 ]

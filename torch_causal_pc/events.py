@@ -19,7 +19,7 @@ from torch import Tensor
 from .errors import EventError, ShapeError
 from .variables import Symbolic, Variable, resolve
 
-BoxSpec = Mapping[Union[Variable, str], Any]
+BoxSpec = Mapping[Variable | str, Any]
 
 
 @dataclass(frozen=True)
@@ -215,7 +215,7 @@ def _check_disjoint(event: Event) -> None:
         raise EventError(f"event {e}: boxes {b1} and {b2} overlap; a union needs disjoint boxes")
 
 
-EventLike = Union[Event, BoxSpec, Sequence[Union[BoxSpec, Sequence[BoxSpec]]]]
+EventLike = Union[Event, BoxSpec, Sequence[BoxSpec | Sequence[BoxSpec]]]
 
 
 def as_event(variables: Sequence[Variable], event: EventLike) -> Event:

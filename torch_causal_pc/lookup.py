@@ -6,7 +6,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-
 NARROW = 16  # rows up to this width are searched by gather + compare (M flops per query beat two binary
 # searches over the whole flattened table, which miss the cache and cost ~log2(N * M) steps each)
 

@@ -7,7 +7,6 @@ import math
 from dataclasses import dataclass
 
 import torch
-from torch import Tensor
 
 from .errors import IntractableQueryError
 from .events import Event

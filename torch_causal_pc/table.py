@@ -27,7 +27,6 @@ from .lookup import SortedRows
 from .routing import RoutingTree
 from .variables import Symbolic, Variable
 
-
 GRID_BUDGET = 1 << 21  # entries of one column's dense grid (lines x components)
 
 
