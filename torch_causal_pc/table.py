@@ -27,7 +27,6 @@ from .lookup import SortedRows
 from .routing import RoutingTree
 from .variables import Symbolic, Variable
 
-
 GRID_BUDGET = 1 << 21  # entries of one column's dense grid (lines x components)
 
 
@@ -200,6 +199,12 @@ class LeafTable(Circuit):
         column = torch.arange(c).repeat_interleave(l_ * 2)
         component = torch.arange(l_).repeat_interleave(2).repeat(c)
         return self.cells.cdf_at(column, component, self.bounds.reshape(-1)).reshape(c, l_, 2)
+
+    @cached_property
+    def untruncated(self) -> list[bool]:
+        """Per continuous column: True where no factor is truncated (bounds are the whole line)."""
+        whole = (self.bounds[..., 0] == -math.inf) & (self.bounds[..., 1] == math.inf)
+        return whole.all(1).tolist()
 
     @cached_property
     def log_norm(self) -> Tensor:
