@@ -162,11 +162,97 @@ def peer(table) -> dict[str, dict]:
     return out
 
 
+MD_ROWS = [
+    ("`diagnose`, 1 plan", "<= 2 ms", "diagnose, 1 plan"),
+    ("`diagnose`, 1,000 plans batched", "<= 100 ms", "diagnose, 1,000 plans"),
+    ("`diagnose`, 1 plan + its 5 profile curves", "", "diagnose, 1 plan, + its 5 profiles"),
+    ("`verify()`", "<= 50 ms", "verify"),
+    ("`verify()`, first call on a fresh CausalCircuit", "", "verify (first call on a fresh CausalCircuit)"),
+    ("`interventional_probability`, 10,000 values", "<= 5 ms", "interventional_probability, 10,000 values"),
+    ("`interventional_probability`, first call", "", "interventional_probability, 10,000 values (first call)"),
+    ("`rank_causes`", "", "rank_causes"),
+    ("`interventional(cause)` (builds a circuit of units)", "", "interventional(circuit) for one cause"),
+]
+PEER_NOTES = {
+    "verify_support_determinism": "rejects this valid JPT (its check is per variable)",
+    "diagnose_failure, 1 plan, no adjustment set": "skips the symbolic `arm`; ignores the effect and threshold",
+}
+
+
+def markdown(report: dict) -> str:
+    """The Markdown summary of a report (benchmarks/results/causal.md)."""
+    coarse, fine = (report["models"][f"JPT min_samples_leaf=25 precision={p}"] for p in (0.1, 0.01))
+
+    def cell(entry: dict, name: str) -> str:
+        t = entry["torch_causal_pc"][name]
+        return f"{t['min_ms']:.2f} / {t['median_ms']:.2f} ms" if "min_ms" in t else f"{t['ms']:.1f} ms"
+
+    def atom_range(entry: dict) -> str:
+        counts = [n for c, n in entry["atoms_per_cause"].items() if c != "arm"]
+        return f"{min(counts)}-{max(counts)}"
+
+    machine = report["machine"]
+    lines = [
+        "# Causal queries: speed (benchmarks/causal.py)",
+        "",
+        "Model: a JPT fitted with `fit_jpt(features=causes, min_samples_leaf=25)` to 1,700 rows of a robot-like",
+        "planner log (causes `pick_approach_x/y`, `place_approach_x/y` continuous, `arm` LEFT/RIGHT; effect",
+        f"`milk_end_z`, success iff z >= {TAU}): **{coarse['leaves']} leaves, 5 causes**; the certificate passes.",
+        f"Leaf precision 0.1 ({atom_range(coarse)} atoms per continuous cause) and 0.01 ({atom_range(fine)}).",
+        f"Machine: {machine['cpus']} cores, torch {machine['torch']}, {machine['torch_threads']} torch thread(s),",
+        f"shared with other jobs (load average {machine['load_average_at_start']:.1f} at the start: medians are noisy,",
+        "so the min of repeated calls comes first). probabilistic-model 26.7.0 ran on the same model (rebuilt",
+        "through `benchmarks/pm_bridge.py`), one call each, in the same run.",
+        "",
+        "| query | target | precision 0.1 (min / median) | precision 0.01 (min / median) |",
+        "|---|---|---|---|",
+        *(f"| {label} | {target} | {cell(coarse, name)} | {cell(fine, name)} |" for label, target, name in MD_ROWS),
+        "",
+        '"First call" includes building the cause atoms and backdoor tables, cached afterwards for the model.',
+    ]
+    peer_times = coarse.get("probabilistic_model_26.7.0")
+    if peer_times:
+        lines += [
+            "",
+            "probabilistic-model 26.7.0 on the same model (precision 0.1):",
+            "",
+            "| query | time | note |",
+            "|---|---|---|",
+        ]
+        for name, t in peer_times.items():
+            shown = f"{t['ms']:,.0f} ms" if t["ms"] is not None else t["note"]
+            lines.append(f"| `{name}` | {shown} | {PEER_NOTES.get(name, '')} |")
+        theirs = peer_times.get("diagnose_failure, 1 plan, no adjustment set", {}).get("ms")
+        ours = coarse["torch_causal_pc"]["diagnose, 1 plan"]["min_ms"]
+        batch = coarse["torch_causal_pc"]["diagnose, 1,000 plans"]["min_ms"]
+        if theirs:
+            lines += [
+                "",
+                f"One diagnosis: {theirs:,.0f} ms there, {ours:.2f} ms here (about {theirs / ours:,.0f}x); "
+                f"1,000 plans take {batch:.0f} ms here",
+                f"(the peer has no batch: 1,000 calls would take about {theirs * 1000 / 3.6e6:.1f} hours).",
+            ]
+    lines += [
+        "",
+        "Correctness, shown against closed forms by `benchmarks/causal_peer_flaws.py` (which asserts each): on a",
+        "confounded model with P(y >= 1 | do(x)) = 0.69 / 0.19 for the two x cells, probabilistic-model's",
+        "`backdoor_adjustment` returns 0.38 for both (ours: 0.69 / 0.19 to 1e-12); its determinism check rejects a",
+        "jointly deterministic grid and accepts a SumUnit split only on the effect; its `diagnose_failure` gives",
+        "the same numbers for opposite success tables.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--skip-peer", action="store_true")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--markdown-only", action="store_true", help="rewrite causal.md from causal.json")
     args = parser.parse_args()
+    if args.markdown_only:
+        (RESULTS / "causal.md").write_text(markdown(json.loads((RESULTS / "causal.json").read_text())))
+        return
     torch.set_num_threads(args.threads)
     data = robot_like_data(1700)
     report = {
@@ -208,6 +294,7 @@ def main() -> None:
                 print(f"  {lib:<28}{name:<62}{shown}  {t.get('note', '') if t.get('ms') else ''}")
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "causal.json").write_text(json.dumps(report, indent=2))
+    (RESULTS / "causal.md").write_text(markdown(report))
 
 
 if __name__ == "__main__":
