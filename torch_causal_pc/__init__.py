@@ -1,5 +1,14 @@
 """torch-causal-pc: tensorized probabilistic circuits with exact causal queries."""
 
+from .causal import (
+    CausalCircuit,
+    CausalSamplingCorrection,
+    DeterminismViolation,
+    FailureDiagnosisResult,
+    MdVtree,
+    Profile,
+    SupportDeterminismVerificationResult,
+)
 from .circuit import Circuit
 from .errors import (
     CausalQueryError,
@@ -22,6 +31,8 @@ from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, 
 from .variables import Continuous, Symbolic, Variable
 
 __all__ = [
+    "CausalCircuit", "CausalSamplingCorrection", "FailureDiagnosisResult", "Profile", "MdVtree",
+    "SupportDeterminismVerificationResult", "DeterminismViolation",
     "Circuit", "LeafTable", "Unit", "Leaf", "IntervalLeaf", "UniformLeaf", "CategoricalLeaf", "DiracLeaf",
     "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union", "Mode", "save", "load", "fit_jpt", "jpt_leaves", "summarize",
     "CircuitError", "VariableError", "ShapeError", "InvalidDataError", "InvalidParameterError", "StructureError",

@@ -38,6 +38,7 @@ class Unit(nn.Module, Circuit):
 
     @property
     def scope(self) -> tuple[Variable, ...]:
+        """The variables of this unit, in column order (fixed at construction)."""
         raise NotImplementedError
 
     @property

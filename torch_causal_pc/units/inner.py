@@ -40,10 +40,11 @@ class SumUnit(Unit):
                 raise StructureError(f"SumUnit is not smooth: child {i} differs from child 0 in variables {missing}")
         self.children_units = nn.ModuleList(children)
         self.register_buffer("weights", normalized_weights(weights, "SumUnit weights", len(children)))
+        self._scope = children[0].scope
 
     @property
     def scope(self) -> tuple[Variable, ...]:
-        return self.children_units[0].scope
+        return self._scope
 
     def log_density(self, x: Tensor, mask: Tensor, columns: dict[str, int], memo: dict[int, Tensor]) -> Tensor:
         if id(self) not in memo:
@@ -70,10 +71,11 @@ class ProductUnit(Unit):
                     )
                 owner[var.name] = i
         self.children_units = nn.ModuleList(children)
+        self._scope = tuple(v for c in children for v in c.scope)
 
     @property
     def scope(self) -> tuple[Variable, ...]:
-        return tuple(v for c in self.children_units for v in c.scope)
+        return self._scope
 
     def log_density(self, x: Tensor, mask: Tensor, columns: dict[str, int], memo: dict[int, Tensor]) -> Tensor:
         if id(self) not in memo:
