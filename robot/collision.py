@@ -1,0 +1,266 @@
+"""Full-robot collision checking: batched torch AABB broad phase, python-fcl narrow phase.
+
+``CollisionChecker(model, boxes)`` works with any ``RobotModel`` (bundled primitives or real meshes).
+For a batch of configurations it reports, per configuration, whether the robot touches a world box or
+itself, and its clearance to the world:
+
+- broad phase (torch, batched): every collision shape's world AABB against every box's AABB; the
+  Euclidean gap between two AABBs is a lower bound on the distance between what they enclose.
+- narrow phase (fcl), only for pairs whose AABB gap is below ``margin``: signed distance (negative =
+  penetration depth) for primitives; for meshes the signed distance of the mesh's convex hull, and, when the
+  hull touches, an exact BVH collision test of the mesh itself (a free mesh then gets clearance 0).
+- clearance = min over pairs of (narrow-phase value, AABB gap of the other pairs): exact whenever it is
+  below ``margin``, a lower bound (>= margin) otherwise.
+- self-collision: shape pairs on links that are neither adjacent (nearest geometric ancestor) nor in
+  contact in the model's default configuration; AABB overlap then an exact fcl collision test.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import fcl
+import numpy as np
+import torch
+import trimesh
+
+from robot.worlds import Box
+
+DTYPE = torch.float64
+_UNIT_CORNERS = torch.tensor([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=DTYPE)
+_SIGNED = fcl.DistanceRequest(enable_signed_distance=True)
+_COLLIDE = fcl.CollisionRequest()
+
+
+class CollisionGeometryError(ValueError):
+    """A collision shape cannot be turned into fcl geometry (names the link and the shape)."""
+
+
+@dataclass(frozen=True)
+class CollisionReport:
+    """Per configuration [B]: ``in_collision`` (world or self), ``world_collision``, ``self_collision``,
+    ``clearance`` (m, signed, robot vs world; exact below the checker's margin, else a lower bound) and
+    ``closest`` ("link/box" of the pair attaining the clearance)."""
+
+    in_collision: torch.Tensor
+    world_collision: torch.Tensor
+    self_collision: torch.Tensor
+    clearance: torch.Tensor
+    closest: list[str]
+
+
+@dataclass(frozen=True)
+class _Shape:
+    link: str
+    origin: np.ndarray  # [4, 4] in the link frame
+    half_extent: np.ndarray  # [3] of the shape-frame AABB
+    center: np.ndarray  # [3] of the shape-frame AABB
+    convex: fcl.CollisionObject  # the shape itself, or a mesh's convex hull
+    mesh: fcl.CollisionObject | None  # exact BVH for meshes
+
+
+@cache
+def _load_mesh(path: str, scale: tuple[float, ...]) -> trimesh.Trimesh:
+    mesh = trimesh.load(path, force="mesh")
+    mesh.apply_scale(np.asarray(scale, dtype=float))
+    return mesh
+
+
+def _fcl_mesh(mesh: trimesh.Trimesh) -> tuple[fcl.CollisionObject, fcl.CollisionObject]:
+    """(convex hull, BVH) collision objects of a mesh."""
+    hull = mesh.convex_hull
+    faces = np.hstack([np.full((len(hull.faces), 1), 3), hull.faces]).ravel().astype(np.int32)
+    convex = fcl.Convex(np.asarray(hull.vertices, dtype=float), len(hull.faces), faces)
+    bvh = fcl.BVHModel()
+    bvh.beginModel(len(mesh.vertices), len(mesh.faces))
+    bvh.addSubModel(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int32))
+    bvh.endModel()
+    return fcl.CollisionObject(convex), fcl.CollisionObject(bvh)
+
+
+def _make_shape(link: str, shape, index: int) -> _Shape:
+    kind, size = shape.kind, tuple(float(v) for v in shape.size)
+    where = f"link '{link}' collision shape {index} ({kind}, size {size})"
+    mesh = None
+    if kind == "box" and len(size) == 3 and min(size) > 0:
+        convex, half, center = fcl.CollisionObject(fcl.Box(*size)), np.asarray(size) / 2, np.zeros(3)
+    elif kind == "cylinder" and len(size) == 2 and min(size) > 0:
+        convex = fcl.CollisionObject(fcl.Cylinder(size[0], size[1]))
+        half, center = np.array([size[0], size[0], size[1] / 2]), np.zeros(3)
+    elif kind == "sphere" and len(size) == 1 and size[0] > 0:
+        convex, half, center = fcl.CollisionObject(fcl.Sphere(size[0])), np.full(3, size[0]), np.zeros(3)
+    elif kind == "mesh":
+        path = Path(shape.mesh_path) if shape.mesh_path is not None else None
+        if path is None or not path.is_file():
+            raise CollisionGeometryError(f"{where}: mesh file {path} not found")
+        loaded = _load_mesh(str(path), size if len(size) == 3 else (1.0, 1.0, 1.0))
+        convex, mesh = _fcl_mesh(loaded)
+        lo, hi = loaded.bounds
+        half, center = (hi - lo) / 2, (hi + lo) / 2
+    else:
+        raise CollisionGeometryError(f"{where}: unsupported kind or bad size")
+    return _Shape(link, np.asarray(shape.origin, dtype=float), half, center, convex, mesh)
+
+
+def _transform(pose: np.ndarray) -> fcl.Transform:
+    return fcl.Transform(pose[:3, :3], pose[:3, 3])
+
+
+def _signed_distance(shape: _Shape, pose: np.ndarray, other: fcl.CollisionObject) -> float:
+    """Signed distance of ``shape`` at world ``pose`` [4, 4] to a placed fcl object (<= 0: in contact)."""
+    shape.convex.setTransform(_transform(pose))
+    distance = fcl.distance(shape.convex, other, _SIGNED, fcl.DistanceResult())
+    if shape.mesh is None or distance > 0:
+        return distance
+    shape.mesh.setTransform(_transform(pose))
+    return distance if fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()) else 0.0
+
+
+def _exact(shape: _Shape, pose: np.ndarray) -> fcl.CollisionObject:
+    obj = shape.mesh if shape.mesh is not None else shape.convex
+    obj.setTransform(_transform(pose))
+    return obj
+
+
+def aabb_gap(lo_a: torch.Tensor, hi_a: torch.Tensor, lo_b: torch.Tensor, hi_b: torch.Tensor) -> torch.Tensor:
+    """Euclidean distance between axis-aligned boxes (0 when they overlap); broadcasts over [..., 3]."""
+    gap = torch.clamp(torch.maximum(lo_b - hi_a, lo_a - hi_b), min=0.0)
+    return gap.norm(dim=-1)
+
+
+class CollisionChecker:
+    """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations."""
+
+    def __init__(self, model, boxes: Sequence[Box], *, margin: float = 0.05,
+                 allowed_pairs: Iterable[tuple[str, str]] | None = None):
+        if not margin >= 0:
+            raise ValueError(f"margin must be >= 0 m, got {margin}")
+        self.model, self.margin = model, float(margin)
+        self.shapes = [_make_shape(link, s, i) for link, shapes in model.collision_shapes.items()
+                       for i, s in enumerate(shapes)]
+        self.links = list(dict.fromkeys(s.link for s in self.shapes))
+        self._shape_link = torch.tensor([self.links.index(s.link) for s in self.shapes])
+        self._corners = torch.stack([torch.as_tensor(s.center) + _UNIT_CORNERS * torch.as_tensor(s.half_extent)
+                                     for s in self.shapes])  # [S, 8, 3] in each shape's frame
+        self._origins = torch.stack([torch.as_tensor(s.origin, dtype=DTYPE) for s in self.shapes])
+        self.boxes = list(boxes)
+        self._box_objects = [fcl.CollisionObject(fcl.Box(*b.size), _transform(b.pose())) for b in self.boxes]
+        corners = torch.as_tensor(np.array([b.corners() for b in self.boxes]).reshape(-1, 8, 3), dtype=DTYPE)
+        self._box_lo, self._box_hi = corners.amin(1), corners.amax(1)  # [W, 3]
+        if allowed_pairs is None:
+            allowed_pairs = adjacent_link_pairs(model, self.links) | self._pairs_in_default_contact(model)
+        self.allowed_pairs = frozenset(_ordered(a, b) for a, b in allowed_pairs)
+        self._self_pairs = self._checked_self_pairs(self.allowed_pairs)
+
+    # ------------------------------------------------------------------ public API
+    def check(self, q: torch.Tensor, base: torch.Tensor, *, self_collision: bool = True) -> CollisionReport:
+        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport."""
+        from robot.kinematics import link_poses
+
+        return self.check_link_poses(link_poses(self.model, q, base, frames=self.links),
+                                     self_collision=self_collision)
+
+    def check_link_poses(self, poses: dict[str, torch.Tensor], *, self_collision: bool = True) -> CollisionReport:
+        """World link poses {link: [B, 4, 4]} (every link with shapes) -> CollisionReport."""
+        shape_poses = self.shape_poses(poses)
+        lo, hi = self.shape_aabbs(shape_poses)
+        world_hit, clearance, closest = self._world_phase(shape_poses, lo, hi)
+        batch = shape_poses.shape[0]
+        self_hit = self._self_phase(shape_poses, lo, hi) if self_collision else torch.zeros(batch, dtype=torch.bool)
+        return CollisionReport(world_hit | self_hit, world_hit, self_hit, clearance, closest)
+
+    def shape_poses(self, poses: dict[str, torch.Tensor]) -> torch.Tensor:
+        """{link: [B, 4, 4]} -> [B, S, 4, 4] world poses of every collision shape."""
+        missing = [link for link in self.links if link not in poses]
+        if missing:
+            raise KeyError(f"link poses lack links with collision shapes: {missing}")
+        links = torch.stack([torch.as_tensor(poses[link], dtype=DTYPE) for link in self.links], dim=1)
+        return links[:, self._shape_link] @ self._origins
+
+    def shape_aabbs(self, shape_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, S, 4, 4] shape poses -> world AABB corners lo, hi [B, S, 3] (enclosing each shape)."""
+        corners = self._corners @ shape_poses[..., :3, :3].transpose(-1, -2) + shape_poses[..., None, :3, 3]
+        return corners.amin(2), corners.amax(2)
+
+    # ------------------------------------------------------------------ phases
+    def _world_phase(self, shape_poses, lo, hi) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
+        batch = shape_poses.shape[0]
+        if not self.boxes:
+            return torch.zeros(batch, dtype=torch.bool), torch.full((batch,), torch.inf, dtype=DTYPE), [""] * batch
+        distance = aabb_gap(lo[:, :, None], hi[:, :, None], self._box_lo, self._box_hi)  # [B, S, W]
+        candidates = (distance < self.margin).nonzero().tolist()
+        poses = shape_poses.numpy()
+        for b, s, w in candidates:
+            distance[b, s, w] = _signed_distance(self.shapes[s], poses[b, s], self._box_objects[w])
+        flat = distance.reshape(batch, -1)
+        clearance, where = flat.min(dim=1)
+        n_boxes = len(self.boxes)
+        closest = [f"{self.shapes[i // n_boxes].link}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
+        return clearance <= 0.0, clearance, closest
+
+    def _self_phase(self, shape_poses, lo, hi) -> torch.Tensor:
+        hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)
+        for b, _ in self._contacts(shape_poses, lo, hi, self._self_pairs, first_per_configuration=True):
+            hit[b] = True
+        return hit
+
+    def _contacts(self, shape_poses, lo, hi, pairs: torch.Tensor, *, first_per_configuration: bool):
+        """(configuration, pair row) for shape pairs [P, 2] in exact contact (AABB overlap, then fcl)."""
+        if pairs.numel() == 0:
+            return []
+        i, j = pairs[:, 0], pairs[:, 1]
+        overlapping = aabb_gap(lo[:, i], hi[:, i], lo[:, j], hi[:, j]) <= 0.0  # [B, P]
+        poses = shape_poses.numpy()
+        found, done = [], set()
+        for b, p in overlapping.nonzero().tolist():
+            if b in done:
+                continue
+            a, c = int(i[p]), int(j[p])
+            other = _exact(self.shapes[c], poses[b, c])
+            if fcl.collide(_exact(self.shapes[a], poses[b, a]), other, _COLLIDE, fcl.CollisionResult()):
+                found.append((b, p))
+                if first_per_configuration:
+                    done.add(b)
+        return found
+
+    # ------------------------------------------------------------------ allowed pairs
+    def _checked_self_pairs(self, allowed: frozenset[tuple[str, str]]) -> torch.Tensor:
+        pairs = [(a, b) for a in range(len(self.shapes)) for b in range(a + 1, len(self.shapes))
+                 if self.shapes[a].link != self.shapes[b].link
+                 and _ordered(self.shapes[a].link, self.shapes[b].link) not in allowed]
+        return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2)
+
+    def _pairs_in_default_contact(self, model) -> set[tuple[str, str]]:
+        """Link pairs whose shapes touch in the model's default configuration (base at the origin)."""
+        from robot.kinematics import link_poses
+
+        q = model.default_configuration().reshape(1, -1)
+        shape_poses = self.shape_poses(link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links))
+        lo, hi = self.shape_aabbs(shape_poses)
+        pairs = self._checked_self_pairs(frozenset())
+        contacts = self._contacts(shape_poses, lo, hi, pairs, first_per_configuration=False)
+        return {_ordered(self.shapes[int(pairs[p, 0])].link, self.shapes[int(pairs[p, 1])].link)
+                for _, p in contacts}
+
+
+def _ordered(a: str, b: str) -> tuple[str, str]:
+    return (a, b) if a <= b else (b, a)
+
+
+def adjacent_link_pairs(model, links: Sequence[str]) -> set[tuple[str, str]]:
+    """Pairs (link, nearest ancestor among ``links``) in the model's kinematic tree: links joined directly
+    or only through links without collision geometry."""
+    chain = model.chain
+    geometric = set(links)
+    pairs = set()
+    for link in links:
+        ancestry = chain.parents_indices[chain.frame_to_idx[link]].tolist()[:-1]  # root .. parent
+        for index in reversed(ancestry):
+            name = chain.idx_to_frame[index]
+            if name in geometric:
+                pairs.add(_ordered(link, name))
+                break
+    return pairs

@@ -1,0 +1,236 @@
+"""The geometric safety test of pick-and-place plans: six stages, batched over plans.
+
+Stages, in order (``STAGES``):
+
+1. ``counter_base``: the robot in the carry pose at the counter approach is collision-free;
+2. ``grasp``: the plan's arm reaches the side grasp of the object (IK) and that configuration is
+   collision-free (world and self);
+3. ``path``: the carry-pose footprint swept along counter approach -> world route -> table approach
+   (see ``robot.sweep``) is collision-free;
+4. ``table_base``: the robot in the carry pose at the table approach is collision-free;
+5. ``place``: the arm reaches the place pose (object centre ``RELEASE_GAP`` above resting on the target)
+   and that configuration is collision-free;
+6. ``placed_height``: the object's final height z >= tau. z is the height of the object's centre after it is
+   released from the place configuration (best-effort IK when the pose is out of reach): it lands on the
+   highest box top below it whose top face contains the release point (the table top, or the counter),
+   else on the floor (z = object height / 2).
+
+Every stage is evaluated for every valid plan; a plan passes iff all six pass. At the approaches the base
+heading is the world's ``counter_yaw`` / ``table_yaw`` (facing the object). Plans with a non-finite
+coordinate, a coordinate outside the world's bounds or an unknown arm are rejected with a ``reason``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from robot.collision import CollisionChecker
+from robot.plans import ARMS, Plans
+from robot.sweep import Footprint, PathSweeper
+from robot.worlds import World, load_world
+
+DTYPE = torch.float64
+STAGES = ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
+CLEARANCE_STAGES = STAGES[:5]
+RELEASE_GAP = 0.02  # m between the object's bottom and the target surface when released
+DEFAULT_TAU = 0.7  # m: above any floor landing (0.10), below the table landing (0.90)
+IK_POSITION_TOLERANCE = 0.01  # m
+IK_ORIENTATION_TOLERANCE = 0.1  # rad
+
+
+@dataclass(frozen=True)
+class TestReport:
+    """Per plan [B]: ``passed``; ``first_failing_stage`` (name or None); ``stage_passed`` [B, 6];
+    ``clearance`` [B, 5] signed robot-world clearance (m) of stages 1-5; ``closest`` [B][5] "link/box";
+    ``ik_position_error`` [B, 2] (grasp, place; m); ``z`` final object height (m); ``reason`` why the
+    input was rejected (None if valid). Rejected plans have NaN clearances, errors and z.
+    ``seconds``: wall time of the whole batch; ``seconds_per_plan`` = seconds / B."""
+
+    passed: torch.Tensor
+    first_failing_stage: list[str | None]
+    stage_passed: torch.Tensor
+    clearance: torch.Tensor
+    closest: list[list[str]]
+    ik_position_error: torch.Tensor
+    z: torch.Tensor
+    reason: list[str | None]
+    seconds: float
+    seconds_per_plan: float
+
+    def __len__(self) -> int:
+        return self.passed.shape[0]
+
+    def to_records(self) -> list[dict]:
+        """One flat dict per plan (for episode stores and tables)."""
+        records = []
+        for i in range(len(self)):
+            row = {"passed": bool(self.passed[i]), "first_failing_stage": self.first_failing_stage[i],
+                   "z": float(self.z[i]), "reason": self.reason[i], "seconds": self.seconds_per_plan}
+            row.update({f"clearance_{s}": float(self.clearance[i, k]) for k, s in enumerate(CLEARANCE_STAGES)})
+            records.append(row)
+        return records
+
+
+class Tester:
+    """``Tester(world, model=None, tau=0.7)``: world name, path or ``World``; model default: bundled PR2."""
+
+    def __init__(self, world: World | str | Path, model=None, tau: float = DEFAULT_TAU, *, seed: int = 0,
+                 margin: float = 0.05, ik_seeds: int = 8):
+        if not math.isfinite(tau):
+            raise ValueError(f"tau must be a finite height in m, got {tau}")
+        if ik_seeds < 1:
+            raise ValueError(f"ik_seeds must be >= 1, got {ik_seeds}")
+        if model is None:
+            from robot.model import load_robot
+
+            model = load_robot()
+        self.world = world if isinstance(world, World) else load_world(world)
+        self.model, self.tau, self.seed, self.ik_seeds = model, float(tau), seed, ik_seeds
+        self.checker = CollisionChecker(model, self.world.boxes, margin=margin)
+        self.carry = model.default_configuration().to(DTYPE)
+        self.sweeper = PathSweeper(self._carry_footprint(), self.world.boxes)
+        self._object_size = torch.tensor(self.world.object.size, dtype=DTYPE)
+
+    def _carry_footprint(self) -> Footprint:
+        base = torch.zeros(1, 3, dtype=DTYPE)
+        lo, hi = self.checker.shape_aabbs(self.checker.shape_poses(self._link_poses(self.carry[None], base)))
+        return Footprint.from_aabbs(lo[0], hi[0], [s.link for s in self.checker.shapes])
+
+    def _link_poses(self, q, base, frames=None):
+        from robot.kinematics import link_poses
+
+        return link_poses(self.model, q, base, frames=self.checker.links if frames is None else frames)
+
+    # ------------------------------------------------------------------ public API
+    def test(self, plans: Plans) -> TestReport:
+        """Run all stages on a batch of plans -> TestReport (see module doc)."""
+        started = time.perf_counter()
+        n = len(plans)
+        reason = self.rejections(plans)
+        valid = torch.tensor([r is None for r in reason], dtype=torch.bool)
+        stage_passed = torch.zeros(n, len(STAGES), dtype=torch.bool)
+        clearance = torch.full((n, len(CLEARANCE_STAGES)), math.nan, dtype=DTYPE)
+        ik_error = torch.full((n, 2), math.nan, dtype=DTYPE)
+        z = torch.full((n,), math.nan, dtype=DTYPE)
+        closest = [[""] * len(CLEARANCE_STAGES) for _ in range(n)]
+        if valid.any():
+            index = valid.nonzero().squeeze(1)
+            results = self._run_stages(plans[index])
+            stage_passed[index], clearance[index], ik_error[index], z[index] = results[:4]
+            for row, names in zip(index.tolist(), results[4], strict=True):
+                closest[row] = names
+        passed = stage_passed.all(1)
+        first = [None if passed[i] or not valid[i] else STAGES[int((~stage_passed[i]).nonzero()[0])]
+                 for i in range(n)]
+        seconds = time.perf_counter() - started
+        return TestReport(passed, first, stage_passed, clearance, closest, ik_error, z, reason, seconds,
+                          seconds / max(n, 1))
+
+    def rejections(self, plans: Plans) -> list[str | None]:
+        """Per plan the reason it cannot be tested (None: valid): NaN/inf, outside the world, unknown arm."""
+        (x0, x1), (y0, y1) = self.world.bounds
+        out = []
+        for c, t, arm in zip(plans.counter_xy.tolist(), plans.table_xy.tolist(), plans.arm.tolist(), strict=True):
+            problems = []
+            for name, (x, y) in (("counter approach", c), ("table approach", t)):
+                if not (math.isfinite(x) and math.isfinite(y)):
+                    problems.append(f"{name} ({x}, {y}) is not finite")
+                elif not (x0 <= x <= x1 and y0 <= y <= y1):
+                    problems.append(f"{name} ({x:.3f}, {y:.3f}) m lies outside world '{self.world.name}' "
+                                    f"bounds x [{x0}, {x1}], y [{y0}, {y1}]")
+            if arm not in (0, 1):
+                problems.append(f"arm code {arm} is unknown (expected 0 = left, 1 = right)")
+            out.append("; ".join(problems) or None)
+        return out
+
+    # ------------------------------------------------------------------ stages
+    def _run_stages(self, plans: Plans):
+        n = len(plans)
+        counter_base = self._base(plans.counter_xy, self.world.counter_yaw)
+        table_base = self._base(plans.table_xy, self.world.table_yaw)
+        carry = self.carry.expand(n, -1)
+        at_counter = self.checker.check(carry, counter_base)
+        at_table = self.checker.check(carry, table_base)
+        grasp_xyz = torch.tensor(self.world.object.position, dtype=DTYPE)
+        place_xyz = torch.tensor(self.world.target, dtype=DTYPE)
+        place_xyz[2] += self._object_size[2] / 2 + RELEASE_GAP
+        q_grasp, grasp_ok, grasp_error = self._reach(plans.arm, grasp_xyz, counter_base)
+        q_place, place_ok, place_error = self._reach(plans.arm, place_xyz, table_base)
+        grasp = self.checker.check(q_grasp, counter_base)
+        place = self.checker.check(q_place, table_base)
+        path = self.sweeper.check(self._waypoints(plans), counter_base[:, 2], table_base[:, 2])
+        z = self._final_height(q_place, table_base, plans.arm)
+        stage_passed = torch.stack([~at_counter.in_collision, grasp_ok & ~grasp.in_collision, ~path.collides,
+                                    ~at_table.in_collision, place_ok & ~place.in_collision, z >= self.tau], 1)
+        clearance = torch.stack([at_counter.clearance, grasp.clearance, path.clearance, at_table.clearance,
+                                 place.clearance], 1)
+        closest = [list(names) for names in zip(at_counter.closest, grasp.closest, path.closest,
+                                                at_table.closest, place.closest, strict=True)]
+        return stage_passed, clearance, torch.stack([grasp_error, place_error], 1), z, closest
+
+    @staticmethod
+    def _base(xy: torch.Tensor, yaw: float) -> torch.Tensor:
+        return torch.cat([xy, torch.full((xy.shape[0], 1), yaw, dtype=DTYPE)], 1)
+
+    def _waypoints(self, plans: Plans) -> torch.Tensor:
+        route = torch.tensor(self.world.route, dtype=DTYPE).reshape(1, -1, 2).expand(len(plans), -1, -1)
+        return torch.cat([plans.counter_xy[:, None], route, plans.table_xy[:, None]], 1)
+
+    def _reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor):
+        """Side-grasp IK of each plan's arm for the object centre ``object_xyz`` [3] from ``base`` [B, 3]
+        -> (q [B, n], success [B], position error [B])."""
+        from robot.kinematics import side_grasp_pose
+
+        n = base.shape[0]
+        q = self.carry.expand(n, -1).clone()
+        success = torch.zeros(n, dtype=torch.bool)
+        error = torch.full((n,), math.nan, dtype=DTYPE)
+        target = side_grasp_pose(object_xyz.expand(n, 3), base[:, 2])
+        for code, arm in enumerate(ARMS):
+            rows = (arm_codes == code).nonzero().squeeze(1)
+            if rows.numel():
+                q[rows], success[rows], error[rows] = self._solve(arm, target[rows], base[rows])
+        return q, success, error
+
+    def _solve(self, arm: str, target: torch.Tensor, base: torch.Tensor):
+        """IK from ``ik_seeds`` fixed starts per target (the carry pose's arm, then uniform samples drawn
+        from ``seed``, identical for every plan so that a plan's result does not depend on its batch);
+        returns the first successful start's solution, else the least bad one."""
+        from robot.kinematics import solve_arm_ik
+
+        starts = self._ik_starts(arm)  # [M, n]
+        m, n = starts.shape[0], target.shape[0]
+        result = solve_arm_ik(self.model, arm, target.repeat_interleave(m, 0), base.repeat_interleave(m, 0),
+                              starts.repeat(n, 1), seed=self.seed, num_seeds=1,
+                              position_tolerance=IK_POSITION_TOLERANCE,
+                              orientation_tolerance=IK_ORIENTATION_TOLERANCE)
+        success = result.success.reshape(n, m)
+        badness = (result.position_error / IK_POSITION_TOLERANCE
+                   + result.orientation_error / IK_ORIENTATION_TOLERANCE).reshape(n, m)
+        first_ok = torch.where(success, torch.arange(m), m).amin(1)
+        pick = torch.where(first_ok < m, first_ok, badness.argmin(1))
+        rows = torch.arange(n) * m + pick
+        return result.q[rows], success.any(1), result.position_error[rows]
+
+    def _ik_starts(self, arm: str) -> torch.Tensor:
+        indices = [self.model.joint_index(joint) for joint in self.model.arm_joints[arm]]
+        limits = self.model.joint_limits[indices].to(DTYPE)
+        generator = torch.Generator().manual_seed(self.seed)
+        unit = torch.rand(self.ik_seeds - 1, len(indices), generator=generator, dtype=DTYPE)
+        starts = self.carry.expand(self.ik_seeds, -1).clone()
+        starts[1:, indices] = limits[:, 0] + unit * (limits[:, 1] - limits[:, 0])
+        return starts
+
+    def _final_height(self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor) -> torch.Tensor:
+        """Height of the object's centre after release from the place configuration [B]."""
+        frames = [self.model.tool_frames[arm] for arm in ARMS]
+        poses = self._link_poses(q_place, base, frames=frames)
+        tool = torch.stack([poses[f][:, :3, 3] for f in frames], 1)  # [B, 2, 3]
+        release = tool[torch.arange(len(arm_codes)), arm_codes]
+        support = torch.as_tensor(self.world.support_height(release.numpy()), dtype=DTYPE)
+        return support + self._object_size[2] / 2

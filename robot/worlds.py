@@ -1,0 +1,252 @@
+"""Worlds as data: JSON files of named upright boxes plus robot start, object, target and base route.
+
+A world file (see ``robot/worlds/*.json``) holds::
+
+    name, description
+    bounds:        {"x": [lo, hi], "y": [lo, hi]}   region where plan coordinates are valid (m)
+    robot_start:   {"x", "y", "yaw_deg"}
+    object:        {"name", "position": [x, y, z] (centre, m), "size": [sx, sy, sz] (m)}
+    target:        {"name", "position": [x, y, z]}  point on the support surface where the object goes
+    approach_yaw_deg: {"counter": a, "table": b}    base heading at the two approaches (facing the object)
+    route:         [[x, y], ...]                    via points of the base path counter -> table
+    boxes:         [{"name", "center": [x, y, z], "size": [sx, sy, sz], "yaw_deg"}, ...]
+
+Boxes are upright (rotation about z only); sizes are full extents. Every problem is reported as a
+``WorldFileError`` naming the file and the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
+
+
+class WorldFileError(ValueError):
+    """A world file is missing, malformed, or holds an implausible value (names file and field)."""
+
+
+@dataclass(frozen=True)
+class Box:
+    """An upright box obstacle: centre (m), full extents (m), heading about z (rad)."""
+
+    name: str
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]
+    yaw: float = 0.0
+
+    def pose(self) -> np.ndarray:
+        """[4, 4] world pose of the box centre."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        pose = np.eye(4)
+        pose[:2, :2] = [[c, -s], [s, c]]
+        pose[:3, 3] = self.center
+        return pose
+
+    def corners(self) -> np.ndarray:
+        """[8, 3] world coordinates of the corners."""
+        signs = np.array([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=float)
+        local = signs * (np.asarray(self.size) / 2.0)
+        pose = self.pose()
+        return local @ pose[:3, :3].T + pose[:3, 3]
+
+    @property
+    def top(self) -> float:
+        """Height of the top face (m)."""
+        return self.center[2] + self.size[2] / 2.0
+
+    def contains_xy(self, xy: np.ndarray) -> np.ndarray:
+        """[N] bool: which of the points xy [N, 2] lie over the box's top face (inclusive)."""
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        d = np.asarray(xy, dtype=float) - np.asarray(self.center[:2])
+        local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+        return np.all(np.abs(local) <= np.asarray(self.size[:2]) / 2.0, axis=1)
+
+
+@dataclass(frozen=True)
+class PlacedObject:
+    """The object to move: centre position and full extents (m)."""
+
+    name: str
+    position: tuple[float, float, float]
+    size: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated world. ``counter_yaw``/``table_yaw``: base heading at the approaches (rad)."""
+
+    name: str
+    description: str
+    bounds: tuple[tuple[float, float], tuple[float, float]]
+    robot_start: tuple[float, float, float]
+    object: PlacedObject
+    target_name: str
+    target: tuple[float, float, float]
+    counter_yaw: float
+    table_yaw: float
+    route: tuple[tuple[float, float], ...]
+    boxes: tuple[Box, ...]
+    source: str
+
+    def box(self, name: str) -> Box:
+        """The box called ``name`` (KeyError naming the world if absent)."""
+        for box in self.boxes:
+            if box.name == name:
+                return box
+        raise KeyError(f"world {self.name!r} has no box {name!r}")
+
+    def in_bounds(self, xy: np.ndarray) -> np.ndarray:
+        """[N] bool: points xy [N, 2] inside the world's bounds (NaN is outside)."""
+        (x0, x1), (y0, y1) = self.bounds
+        xy = np.asarray(xy, dtype=float)
+        return (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
+
+    def support_height(self, xyz: np.ndarray) -> np.ndarray:
+        """[N] height of the highest box top at or below each point xyz [N, 3] under its xy; 0 = floor."""
+        xyz = np.asarray(xyz, dtype=float)
+        height = np.zeros(len(xyz))
+        for box in self.boxes:
+            under = box.contains_xy(xyz[:, :2]) & (box.top <= xyz[:, 2])
+            height = np.where(under, np.maximum(height, box.top), height)
+        return height
+
+
+def available_worlds() -> list[str]:
+    """Names of the bundled worlds."""
+    return sorted(p.stem for p in WORLDS_DIR.glob("*.json"))
+
+
+def load_world(name_or_path: str | Path) -> World:
+    """Load and validate a bundled world by name (e.g. ``"open"``) or a world file by path."""
+    path = Path(name_or_path)
+    if path.suffix != ".json":
+        path = WORLDS_DIR / f"{name_or_path}.json"
+    if not path.is_file():
+        raise WorldFileError(f"{path}: no such world file (bundled worlds: {available_worlds()})")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise WorldFileError(f"{path}: not valid JSON ({exc})") from exc
+    return _parse_world(data, str(path))
+
+
+class _Fields:
+    """Typed access to one JSON object, raising WorldFileError with ``file: field`` on any problem."""
+
+    def __init__(self, data: object, source: str, prefix: str):
+        self.source, self.prefix = source, prefix
+        if not isinstance(data, dict):
+            self.fail("", f"expected an object, got {type(data).__name__}")
+        self.data = data
+
+    def fail(self, key: str, problem: str):
+        field = f"{self.prefix}.{key}" if self.prefix and key else (self.prefix or key)
+        raise WorldFileError(f"{self.source}: field '{field}': {problem}")
+
+    def get(self, key: str, default: object = ...) -> object:
+        if key not in self.data:
+            if default is ...:
+                self.fail(key, "missing")
+            return default
+        return self.data[key]
+
+    def text(self, key: str, default: object = ...) -> str:
+        value = self.get(key, default)
+        if not isinstance(value, str) or not value:
+            self.fail(key, f"expected a non-empty string, got {value!r}")
+        return value
+
+    def number(self, key: str, default: object = ...) -> float:
+        value = self.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            self.fail(key, f"expected a finite number, got {value!r}")
+        return float(value)
+
+    def vector(self, key: str, length: int, positive: bool = False) -> tuple[float, ...]:
+        return self._as_vector(self.get(key), key, length, positive)
+
+    def points(self, key: str, length: int = 2) -> tuple[tuple[float, ...], ...]:
+        value = self.get(key)
+        if not isinstance(value, list):
+            self.fail(key, f"expected a list of points, got {type(value).__name__}")
+        return tuple(self._as_vector(point, f"{key}[{i}]", length) for i, point in enumerate(value))
+
+    def _as_vector(self, value: object, key: str, length: int, positive: bool = False) -> tuple[float, ...]:
+        ok = isinstance(value, list) and len(value) == length
+        ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        if not ok or not all(math.isfinite(v) for v in value):
+            self.fail(key, f"expected {length} finite numbers, got {value!r}")
+        if positive and min(value) <= 0:
+            self.fail(key, f"sizes must be > 0 m, got {value!r}")
+        return tuple(float(v) for v in value)
+
+    def interval(self, key: str) -> tuple[float, float]:
+        lo, hi = self.vector(key, 2)
+        if lo >= hi:
+            self.fail(key, f"expected [low, high] with low < high, got {[lo, hi]!r}")
+        return lo, hi
+
+    def child(self, key: str) -> _Fields:
+        return _Fields(self.get(key), self.source, f"{self.prefix}.{key}" if self.prefix else key)
+
+    def items(self, key: str) -> list[_Fields]:
+        value = self.get(key)
+        if not isinstance(value, list):
+            self.fail(key, f"expected a list, got {type(value).__name__}")
+        return [_Fields(item, self.source, f"{key}[{i}]") for i, item in enumerate(value)]
+
+
+def _parse_box(fields: _Fields) -> Box:
+    return Box(
+        name=fields.text("name"),
+        center=fields.vector("center", 3),
+        size=fields.vector("size", 3, positive=True),
+        yaw=math.radians(fields.number("yaw_deg", 0.0)),
+    )
+
+
+def _parse_world(data: object, source: str) -> World:
+    top = _Fields(data, source, "")
+    bounds = top.child("bounds")
+    xy_bounds = (bounds.interval("x"), bounds.interval("y"))
+    start = top.child("robot_start")
+    obj = top.child("object")
+    target = top.child("target")
+    yaws = top.child("approach_yaw_deg")
+    boxes = tuple(_parse_box(item) for item in top.items("boxes"))
+    names = [box.name for box in boxes]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        top.fail("boxes", f"box names must be unique, repeated: {duplicates}")
+    world = World(
+        name=top.text("name"),
+        description=top.text("description", "-"),
+        bounds=xy_bounds,
+        robot_start=(start.number("x"), start.number("y"), math.radians(start.number("yaw_deg", 0.0))),
+        object=PlacedObject(obj.text("name"), obj.vector("position", 3), obj.vector("size", 3, positive=True)),
+        target_name=target.text("name"),
+        target=target.vector("position", 3),
+        counter_yaw=math.radians(yaws.number("counter")),
+        table_yaw=math.radians(yaws.number("table")),
+        route=top.points("route"),
+        boxes=boxes,
+        source=source,
+    )
+    _check_inside(top, world)
+    return world
+
+
+def _check_inside(top: _Fields, world: World) -> None:
+    """Start, object, target and route must lie inside the bounds."""
+    named = {"robot_start": world.robot_start[:2], "object.position": world.object.position[:2],
+             "target.position": world.target[:2]}
+    named.update({f"route[{i}]": p for i, p in enumerate(world.route)})
+    for field, xy in named.items():
+        if not world.in_bounds(np.array([xy]))[0]:
+            top.fail(field, f"point {tuple(xy)} lies outside bounds {world.bounds}")
