@@ -109,14 +109,15 @@ def _transform(pose: np.ndarray) -> fcl.Transform:
     return fcl.Transform(pose[:3, :3], pose[:3, 3])
 
 
-def _signed_distance(shape: _Shape, pose: np.ndarray, other: fcl.CollisionObject) -> float:
-    """Signed distance of ``shape`` at world ``pose`` [4, 4] to a placed fcl object (<= 0: in contact)."""
+def _signed_distance(shape: _Shape, pose: np.ndarray, other: fcl.CollisionObject) -> tuple[float, bool]:
+    """(signed distance or lower bound, in contact) of ``shape`` at world ``pose`` [4, 4] to a placed fcl object."""
     shape.convex.setTransform(_transform(pose))
     distance = fcl.distance(shape.convex, other, _SIGNED, fcl.DistanceResult())
     if shape.mesh is None or distance > 0:
-        return distance
+        return distance, distance <= 0
     shape.mesh.setTransform(_transform(pose))
-    return distance if fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()) else 0.0
+    hit = fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()) > 0
+    return (distance, True) if hit else (0.0, False)
 
 
 def _exact(shape: _Shape, pose: np.ndarray) -> fcl.CollisionObject:
@@ -193,13 +194,15 @@ class CollisionChecker:
         distance = aabb_gap(lo[:, :, None], hi[:, :, None], self._box_lo, self._box_hi)  # [B, S, W]
         candidates = (distance < self.margin).nonzero().tolist()
         poses = shape_poses.numpy()
+        hit = torch.zeros(batch, dtype=torch.bool)
         for b, s, w in candidates:
-            distance[b, s, w] = _signed_distance(self.shapes[s], poses[b, s], self._box_objects[w])
+            distance[b, s, w], contact = _signed_distance(self.shapes[s], poses[b, s], self._box_objects[w])
+            hit[b] |= contact
         flat = distance.reshape(batch, -1)
         clearance, where = flat.min(dim=1)
         n_boxes = len(self.boxes)
         closest = [f"{self.shapes[i // n_boxes].link}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
-        return clearance <= 0.0, clearance, closest
+        return hit, clearance, closest
 
     def _self_phase(self, shape_poses, lo, hi) -> torch.Tensor:
         hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)

@@ -76,6 +76,17 @@ class TestReport:
         return records
 
 
+@dataclass(frozen=True)
+class _Reach:
+    """Outcome of an arm stage per plan: chosen q [B, n], ok [B], IK position error [B], clearance [B]."""
+
+    q: torch.Tensor
+    ok: torch.Tensor
+    position_error: torch.Tensor
+    clearance: torch.Tensor
+    closest: list[str]
+
+
 class Tester:
     """``Tester(world, model=None, tau=0.7)``: world name, path or ``World``; model default: bundled PR2."""
 
@@ -95,6 +106,10 @@ class Tester:
         self.carry = model.default_configuration().to(DTYPE)
         self.sweeper = PathSweeper(self._carry_footprint(), self.world.boxes)
         self._object_size = torch.tensor(self.world.object.size, dtype=DTYPE)
+        self._ik_starts = {arm: self._arm_starts(arm) for arm in ARMS}
+        geometry = {arm: self._arm_geometry(arm) for arm in ARMS}
+        self._arm_frames = {arm: frames for arm, (frames, _) in geometry.items()}
+        self._arm_length = {arm: length for arm, (_, length) in geometry.items()}
 
     def _carry_footprint(self) -> Footprint:
         base = torch.zeros(1, 3, dtype=DTYPE)
@@ -156,22 +171,19 @@ class Tester:
         carry = self.carry.expand(n, -1)
         at_counter = self.checker.check(carry, counter_base)
         at_table = self.checker.check(carry, table_base)
-        grasp_xyz = torch.tensor(self.world.object.position, dtype=DTYPE)
         place_xyz = torch.tensor(self.world.target, dtype=DTYPE)
         place_xyz[2] += self._object_size[2] / 2 + RELEASE_GAP
-        q_grasp, grasp_ok, grasp_error = self._reach(plans.arm, grasp_xyz, counter_base)
-        q_place, place_ok, place_error = self._reach(plans.arm, place_xyz, table_base)
-        grasp = self.checker.check(q_grasp, counter_base)
-        place = self.checker.check(q_place, table_base)
+        grasp = self._reach(plans.arm, torch.tensor(self.world.object.position, dtype=DTYPE), counter_base)
+        place = self._reach(plans.arm, place_xyz, table_base)
         path = self.sweeper.check(self._waypoints(plans), counter_base[:, 2], table_base[:, 2])
-        z = self._final_height(q_place, table_base, plans.arm)
-        stage_passed = torch.stack([~at_counter.in_collision, grasp_ok & ~grasp.in_collision, ~path.collides,
-                                    ~at_table.in_collision, place_ok & ~place.in_collision, z >= self.tau], 1)
+        z = self._final_height(place.q, table_base, plans.arm)
+        stage_passed = torch.stack([~at_counter.in_collision, grasp.ok, ~path.collides, ~at_table.in_collision,
+                                    place.ok, z >= self.tau], 1)
         clearance = torch.stack([at_counter.clearance, grasp.clearance, path.clearance, at_table.clearance,
                                  place.clearance], 1)
         closest = [list(names) for names in zip(at_counter.closest, grasp.closest, path.closest,
                                                 at_table.closest, place.closest, strict=True)]
-        return stage_passed, clearance, torch.stack([grasp_error, place_error], 1), z, closest
+        return stage_passed, clearance, torch.stack([grasp.position_error, place.position_error], 1), z, closest
 
     @staticmethod
     def _base(xy: torch.Tensor, yaw: float) -> torch.Tensor:
@@ -181,43 +193,73 @@ class Tester:
         route = torch.tensor(self.world.route, dtype=DTYPE).reshape(1, -1, 2).expand(len(plans), -1, -1)
         return torch.cat([plans.counter_xy[:, None], route, plans.table_xy[:, None]], 1)
 
-    def _reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor):
-        """Side-grasp IK of each plan's arm for the object centre ``object_xyz`` [3] from ``base`` [B, 3]
-        -> (q [B, n], success [B], position error [B])."""
+    def _reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> _Reach:
+        """Side-grasp IK of each plan's arm for the object centre ``object_xyz`` [3] from ``base`` [B, 3].
+
+        Starts are tried in a fixed order (the carry pose's arm, then uniform samples drawn from ``seed``; the
+        same for every plan, so a plan's result never depends on its batch) until one gives an IK solution
+        that is collision-free (stage passes). Targets beyond the arm's reach (sum of its link lengths) get
+        only the first start. Kept per plan: the first collision-free solution, else the first solution,
+        else the least bad attempt (its tool position decides where the object is released)."""
         from robot.kinematics import side_grasp_pose
 
-        n = base.shape[0]
-        q = self.carry.expand(n, -1).clone()
-        success = torch.zeros(n, dtype=torch.bool)
-        error = torch.full((n,), math.nan, dtype=DTYPE)
+        n, m = base.shape[0], self.ik_seeds
         target = side_grasp_pose(object_xyz.expand(n, 3), base[:, 2])
-        for code, arm in enumerate(ARMS):
-            rows = (arm_codes == code).nonzero().squeeze(1)
-            if rows.numel():
-                q[rows], success[rows], error[rows] = self._solve(arm, target[rows], base[rows])
-        return q, success, error
+        in_reach = self._within_reach(arm_codes, object_xyz, base)
+        best = _Reach(self.carry.expand(n, -1).clone(), torch.zeros(n, dtype=torch.bool),
+                      torch.full((n,), math.nan, dtype=DTYPE), torch.full((n,), math.nan, dtype=DTYPE), [""] * n)
+        best_rank = torch.full((n,), math.inf, dtype=DTYPE)  # -1 ok, k = solved at start k, m + badness
+        pending = torch.ones(n, dtype=torch.bool)
+        for k in range(m):
+            rows = pending.nonzero().squeeze(1)
+            if rows.numel() == 0:
+                break
+            q, solved, badness, error = self._solve(k, arm_codes[rows], target[rows], base[rows])
+            report = self.checker.check(q, base[rows])
+            ok = solved & ~report.in_collision
+            rank = torch.where(ok, -1.0, torch.where(solved, float(k), m + badness))
+            better = rank < best_rank[rows]
+            chosen = rows[better]
+            best_rank[chosen] = rank[better]
+            best.q[chosen], best.ok[chosen] = q[better], ok[better]
+            best.position_error[chosen], best.clearance[chosen] = error[better], report.clearance[better]
+            for row, name in zip(chosen.tolist(), [c for c, b in zip(report.closest, better.tolist()) if b]):
+                best.closest[row] = name
+            pending[rows] = ~ok & in_reach[rows]
+        return best
 
-    def _solve(self, arm: str, target: torch.Tensor, base: torch.Tensor):
-        """IK from ``ik_seeds`` fixed starts per target (the carry pose's arm, then uniform samples drawn
-        from ``seed``, identical for every plan so that a plan's result does not depend on its batch);
-        returns the first successful start's solution, else the least bad one."""
+    def _solve(self, start: int, arm_codes: torch.Tensor, target: torch.Tensor, base: torch.Tensor):
+        """IK from start number ``start`` for each row -> q [R, n], solved [R], badness [R], position error [R]."""
         from robot.kinematics import solve_arm_ik
 
-        starts = self._ik_starts(arm)  # [M, n]
-        m, n = starts.shape[0], target.shape[0]
-        result = solve_arm_ik(self.model, arm, target.repeat_interleave(m, 0), base.repeat_interleave(m, 0),
-                              starts.repeat(n, 1), seed=self.seed, num_seeds=1,
-                              position_tolerance=IK_POSITION_TOLERANCE,
-                              orientation_tolerance=IK_ORIENTATION_TOLERANCE)
-        success = result.success.reshape(n, m)
-        badness = (result.position_error / IK_POSITION_TOLERANCE
-                   + result.orientation_error / IK_ORIENTATION_TOLERANCE).reshape(n, m)
-        first_ok = torch.where(success, torch.arange(m), m).amin(1)
-        pick = torch.where(first_ok < m, first_ok, badness.argmin(1))
-        rows = torch.arange(n) * m + pick
-        return result.q[rows], success.any(1), result.position_error[rows]
+        r = target.shape[0]
+        q = self.carry.expand(r, -1).clone()
+        solved = torch.zeros(r, dtype=torch.bool)
+        badness = torch.zeros(r, dtype=DTYPE)
+        error = torch.zeros(r, dtype=DTYPE)
+        for code, arm in enumerate(ARMS):
+            rows = (arm_codes == code).nonzero().squeeze(1)
+            if rows.numel() == 0:
+                continue
+            starts = self._ik_starts[arm][start].expand(rows.numel(), -1)
+            result = solve_arm_ik(self.model, arm, target[rows], base[rows], starts, seed=self.seed, num_seeds=1,
+                                  position_tolerance=IK_POSITION_TOLERANCE,
+                                  orientation_tolerance=IK_ORIENTATION_TOLERANCE)
+            q[rows], solved[rows], error[rows] = result.q, result.success, result.position_error
+            badness[rows] = (result.position_error / IK_POSITION_TOLERANCE
+                             + result.orientation_error / IK_ORIENTATION_TOLERANCE)
+        return q, solved, badness, error
 
-    def _ik_starts(self, arm: str) -> torch.Tensor:
+    def _within_reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
+        """[B] False where the target is farther from the arm's first joint than the arm's total length."""
+        frames = [self._arm_frames[arm][0] for arm in ARMS]
+        poses = self._link_poses(self.carry.expand(base.shape[0], -1), base, frames=frames)
+        shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[torch.arange(base.shape[0]), arm_codes]
+        length = torch.tensor([self._arm_length[arm] for arm in ARMS], dtype=DTYPE)[arm_codes]
+        return (object_xyz - shoulder).norm(dim=1) <= length + IK_POSITION_TOLERANCE
+
+    def _arm_starts(self, arm: str) -> torch.Tensor:
+        """[ik_seeds, n] IK starts: the carry pose, then its arm joints uniform in their limits."""
         indices = [self.model.joint_index(joint) for joint in self.model.arm_joints[arm]]
         limits = self.model.joint_limits[indices].to(DTYPE)
         generator = torch.Generator().manual_seed(self.seed)
@@ -225,6 +267,19 @@ class Tester:
         starts = self.carry.expand(self.ik_seeds, -1).clone()
         starts[1:, indices] = limits[:, 0] + unit * (limits[:, 1] - limits[:, 0])
         return starts
+
+    def _arm_geometry(self, arm: str) -> tuple[list[str], float]:
+        """Frames from the arm's first joint to its tool frame, and the sum of the distances between them
+        (an upper bound on the reach: consecutive frame origins of revolute joints keep their distance)."""
+        chain = self.model.chain
+        ancestry = [chain.idx_to_frame[i] for i in chain.parents_indices[
+            chain.frame_to_idx[self.model.tool_frames[arm]]].tolist()]
+        first_joint = self.model.arm_joints[arm][0]
+        start = next(i for i, f in enumerate(ancestry) if chain.find_frame(f).joint.name == first_joint)
+        frames = ancestry[start:]
+        poses = self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE), frames=frames)
+        points = torch.stack([poses[f][0, :3, 3] for f in frames])
+        return frames, float((points[1:] - points[:-1]).norm(dim=1).sum())
 
     def _final_height(self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor) -> torch.Tensor:
         """Height of the object's centre after release from the place configuration [B]."""

@@ -1,0 +1,92 @@
+"""Top-down PNG pictures of a world, optionally with tested plans drawn on it (matplotlib, Agg).
+
+Boxes are filled by height (furniture light, walls dark) with their names; the object, the target, the
+robot start and the route are marked. Each plan is drawn as its counter approach (circle), its table
+approach (square) and the straight segment between them, green when it passed, red when it failed, with
+the first failing stage's number (1-6) written next to the approach where it failed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Polygon, Rectangle  # noqa: E402
+
+from robot.plans import Plans  # noqa: E402
+from robot.tester import STAGES, TestReport  # noqa: E402
+from robot.worlds import World  # noqa: E402
+
+PASS_COLOR, FAIL_COLOR = "#1a9850", "#d73027"
+FOOTPRINT = 0.668  # m, PR2 base square, drawn at the robot start
+
+
+def draw_world(ax, world: World, *, labels: bool = True) -> None:
+    """Draw the world's boxes, object, target, start and route on ``ax`` (metres, equal aspect)."""
+    for box in world.boxes:
+        corners = box.corners()[::2, :2][[0, 1, 3, 2]]  # the four bottom corners, in order around
+        shade = "#555555" if box.size[2] > 1.5 else "#c8b27d"
+        ax.add_patch(Polygon(corners, closed=True, facecolor=shade, edgecolor="black", lw=0.6, alpha=0.85))
+        if labels and box.size[0] * box.size[1] > 0.05:
+            ax.text(*box.center[:2], box.name, ha="center", va="center", fontsize=6)
+    x, y, yaw = world.robot_start
+    ax.add_patch(Rectangle((x - FOOTPRINT / 2, y - FOOTPRINT / 2), FOOTPRINT, FOOTPRINT, angle=0.0,
+                           facecolor="none", edgecolor="#3366cc", lw=1.0, ls="--"))
+    ax.annotate("", (x + 0.4 * np.cos(yaw), y + 0.4 * np.sin(yaw)), (x, y),
+                arrowprops={"arrowstyle": "->", "color": "#3366cc"})
+    ax.plot(*world.object.position[:2], marker="s", color="white", mec="black", ms=5, label=world.object.name)
+    ax.plot(*world.target[:2], marker="x", color="black", ms=7, label=world.target_name)
+    if world.route:
+        route = np.array(world.route)
+        ax.plot(route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points")
+    (x0, x1), (y0, y1) = world.bounds
+    ax.set_xlim(x0 - 0.2, x1 + 0.2)
+    ax.set_ylim(y0 - 0.2, y1 + 0.2)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(world.name)
+
+
+def draw_plans(ax, plans: Plans, report: TestReport | None = None, *, max_plans: int = 400) -> None:
+    """Draw up to ``max_plans`` plans; colours and stage numbers from ``report`` when given."""
+    counter = plans.counter_xy[:max_plans].numpy()
+    table = plans.table_xy[:max_plans].numpy()
+    for i in range(len(counter)):
+        passed = report is None or bool(report.passed[i])
+        color = PASS_COLOR if passed else FAIL_COLOR
+        ax.plot([counter[i, 0], table[i, 0]], [counter[i, 1], table[i, 1]], color=color, lw=0.3, alpha=0.35)
+        ax.plot(*counter[i], marker="o", ms=2.5, color=color, alpha=0.8)
+        ax.plot(*table[i], marker="s", ms=2.5, color=color, alpha=0.8)
+        stage = None if report is None else report.first_failing_stage[i]
+        if stage is not None:
+            where = counter[i] if STAGES.index(stage) < 2 else table[i]
+            ax.text(*where, str(STAGES.index(stage) + 1), fontsize=4, color=FAIL_COLOR)
+
+
+def render(world: World, path: str | Path, plans: Plans | None = None, report: TestReport | None = None,
+           *, dpi: int = 120) -> Path:
+    """Write a top-down PNG of ``world`` (with ``plans`` and their ``report`` if given) to ``path``."""
+    return render_panels([(world, plans, report)], path, dpi=dpi)
+
+
+def render_panels(panels: list[tuple[World, Plans | None, TestReport | None]], path: str | Path, *,
+                  dpi: int = 120) -> Path:
+    """Write one PNG with a top-down panel per (world, plans or None, report or None) to ``path``."""
+    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 6.0), dpi=dpi, squeeze=False)
+    try:
+        for ax, (world, plans, report) in zip(axes[0], panels, strict=True):
+            draw_world(ax, world)
+            if plans is not None:
+                draw_plans(ax, plans, report)
+            ax.legend(loc="lower right", fontsize=6)
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return path

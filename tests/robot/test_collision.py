@@ -1,0 +1,166 @@
+"""CollisionChecker: broad phase, fcl narrow phase (primitives and meshes), clearance semantics, self pairs."""
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot.collision import CollisionChecker, CollisionGeometryError, aabb_gap
+from robot.model import load_robot
+from robot.worlds import Box, load_world
+
+SHARED = Path(__file__).resolve().parents[2].parent / "shared"
+
+
+@dataclass
+class Shape:
+    kind: str
+    size: tuple
+    origin: np.ndarray = field(default_factory=lambda: np.eye(4))
+    mesh_path: Path | None = None
+
+
+@dataclass
+class FakeModel:
+    """Just what CollisionChecker.check_link_poses needs: collision shapes per link."""
+
+    collision_shapes: dict
+
+
+def _pose(x=0.0, y=0.0, z=0.0, yaw=0.0):
+    pose = torch.eye(4, dtype=torch.float64)
+    pose[:2, :2] = torch.tensor([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+    pose[:3, 3] = torch.tensor([x, y, z], dtype=torch.float64)
+    return pose
+
+
+def _box_gap(ca, ha, cb, hb):
+    """Closed-form distance between axis-aligned boxes (centres, half extents)."""
+    return float(np.linalg.norm(np.maximum(np.abs(np.subtract(ca, cb)) - np.add(ha, hb), 0.0)))
+
+
+WALL = Box("wall", (1.0, 0.0, 0.5), (0.2, 2.0, 1.0))
+
+
+def _single(kind, size, margin=0.05, **kw):
+    return CollisionChecker(FakeModel({"link": [Shape(kind, size, **kw)]}), [WALL], margin=margin, allowed_pairs=[])
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(-1.0, 2.0), st.floats(-1.5, 1.5), st.floats(-0.5, 1.5))
+def test_box_clearance_is_exact_below_margin_and_a_lower_bound_above(x, y, z):
+    checker = _single("box", (0.3, 0.4, 0.2), margin=0.1)
+    report = checker.check_link_poses({"link": _pose(x, y, z)[None]})
+    true = _box_gap((x, y, z), (0.15, 0.2, 0.1), WALL.center, np.array(WALL.size) / 2)
+    clearance = float(report.clearance[0])
+    if true > 0:
+        assert bool(report.in_collision[0]) is False
+        assert clearance <= true + 1e-6
+        if true < 0.1:
+            assert clearance == pytest.approx(true, abs=1e-6)
+        else:
+            assert clearance >= 0.1
+    else:
+        assert bool(report.in_collision[0]) and clearance <= 1e-9
+        depth = min(np.add((0.15, 0.2, 0.1), np.array(WALL.size) / 2) - np.abs(np.subtract((x, y, z), WALL.center)))
+        assert -clearance == pytest.approx(depth, abs=1e-6)
+
+
+@pytest.mark.parametrize("x", [0.5, 0.7, 0.75, 0.8, 1.0, 1.3])
+def test_sphere_and_cylinder_against_closed_form(x):
+    sphere = _single("sphere", (0.1,), margin=1.0).check_link_poses({"link": _pose(x, 0, 0.5)[None]})
+    assert float(sphere.clearance[0]) == pytest.approx(abs(x - 1.0) - 0.2 if abs(x - 1) > 0.1 else
+                                                       -(0.2 - abs(x - 1.0)), abs=1e-5)
+    cylinder = _single("cylinder", (0.1, 0.4), margin=1.0).check_link_poses({"link": _pose(x, 0, 0.5)[None]})
+    assert bool(cylinder.in_collision[0]) == (abs(x - 1.0) < 0.2)
+
+
+def test_mesh_shapes_use_exact_bvh_verdict(tmp_path):
+    """A non-convex L whose notch holds the wall's corner: the hull penetrates, the mesh is 5 cm clear."""
+    top = trimesh.creation.box((0.6, 0.1, 0.2))
+    top.apply_translation((1.0, 1.1, 0.5))  # x 0.7..1.3, y 1.05..1.15
+    left = trimesh.creation.box((0.1, 0.6, 0.2))
+    left.apply_translation((0.75, 0.85, 0.5))  # x 0.7..0.8, y 0.55..1.15
+    mesh_path = tmp_path / "l.stl"
+    trimesh.util.concatenate([top, left]).export(mesh_path)
+    checker = _single("mesh", (1.0, 1.0, 1.0), margin=0.5, mesh_path=mesh_path)
+    poses = {"link": torch.stack([_pose(), _pose(y=-0.1), _pose(x=-1.0)])}
+    report = checker.check_link_poses(poses)
+    assert report.in_collision.tolist() == [False, True, False]
+    assert float(report.clearance[0]) == 0.0  # hull touches, mesh free: the lower bound 0
+    assert float(report.clearance[2]) == pytest.approx(0.9 - 0.3, abs=1e-6)  # top arm ends at x 0.3
+
+
+def test_missing_mesh_is_a_typed_error(tmp_path):
+    with pytest.raises(CollisionGeometryError, match="link 'link'.*not found"):
+        _single("mesh", (1.0, 1.0, 1.0), mesh_path=tmp_path / "absent.stl")
+    with pytest.raises(CollisionGeometryError, match="unsupported"):
+        _single("cone", (1.0,))
+
+
+def test_self_collision_respects_allowed_pairs():
+    model = FakeModel({"a": [Shape("box", (0.2, 0.2, 0.2))], "b": [Shape("box", (0.2, 0.2, 0.2))]})
+    poses = {"a": torch.stack([_pose(0, 0, 2), _pose(0, 0, 2)]), "b": torch.stack([_pose(0.1, 0, 2), _pose(0.5, 0, 2)])}
+    checked = CollisionChecker(model, [], allowed_pairs=[]).check_link_poses(poses)
+    assert checked.self_collision.tolist() == [True, False]
+    allowed = CollisionChecker(model, [], allowed_pairs=[("b", "a")]).check_link_poses(poses)
+    assert allowed.self_collision.tolist() == [False, False]
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-2, 2), min_size=12, max_size=12))
+def test_aabb_gap_matches_closed_form(values):
+    v = np.array(values).reshape(4, 3)
+    lo_a, hi_a = np.minimum(v[0], v[1]), np.maximum(v[0], v[1])
+    lo_b, hi_b = np.minimum(v[2], v[3]), np.maximum(v[2], v[3])
+    got = float(aabb_gap(*(torch.as_tensor(a) for a in (lo_a, hi_a, lo_b, hi_b))))
+    assert got == pytest.approx(_box_gap((lo_a + hi_a) / 2, (hi_a - lo_a) / 2, (lo_b + hi_b) / 2, (hi_b - lo_b) / 2),
+                                abs=1e-12)
+
+
+@pytest.fixture(scope="module")
+def pr2():
+    model = load_robot()
+    return model, CollisionChecker(model, load_world("open").boxes)
+
+
+def test_bundled_pr2_default_pose_is_free_in_the_open_and_hits_the_counter(pr2):
+    model, checker = pr2
+    q = model.default_configuration().expand(3, -1)
+    base = torch.tensor([[0.0, 0.0, 0.0], [2.4, 0.0, 0.0], [1.0, 0.0, 0.0]], dtype=torch.float64)
+    report = checker.check(q, base)
+    assert report.in_collision.tolist() == [False, True, False]
+    assert not report.self_collision.any()
+    assert report.closest[1].startswith("base_link/") or report.closest[1].endswith("/counter")
+    assert ("l_shoulder_pan_link", "torso_lift_link") in checker.allowed_pairs
+
+
+def test_batched_check_equals_one_by_one(pr2):
+    model, checker = pr2
+    generator = torch.Generator().manual_seed(3)
+    q = model.default_configuration().expand(6, -1).clone()
+    arm = [model.joint_index(j) for j in model.arm_joints["right"]]
+    limits = model.joint_limits[arm]
+    q[:, arm] = limits[:, 0] + torch.rand(6, 7, generator=generator, dtype=torch.float64) * (limits[:, 1] - limits[:, 0])
+    base = torch.tensor([[1.4 + 0.1 * i, 0.05 * i, 0.0] for i in range(6)], dtype=torch.float64)
+    batch = checker.check(q, base)
+    for i in range(6):
+        one = checker.check(q[i:i + 1], base[i:i + 1])
+        assert one.in_collision.item() == batch.in_collision[i].item()
+        assert one.clearance.item() == pytest.approx(batch.clearance[i].item(), abs=1e-12)
+
+
+@pytest.mark.skipif(not (SHARED / "pr2_description" / "pr2.urdf").is_file(), reason="needs ../shared")
+def test_real_mesh_model_agrees_on_clear_cases():
+    real = load_robot(SHARED / "pr2_description" / "pr2.urdf")
+    checker = CollisionChecker(real, load_world("open").boxes)
+    assert any(s.mesh is not None for s in checker.shapes)
+    base = torch.tensor([[0.0, 0.0, 0.0], [2.4, 0.0, 0.0]], dtype=torch.float64)
+    report = checker.check(real.default_configuration().expand(2, -1), base)
+    assert report.in_collision.tolist() == [False, True] and not report.self_collision.any()

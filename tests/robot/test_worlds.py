@@ -1,0 +1,129 @@
+"""Bundled worlds: physical plausibility, consistency with the plan remapping, and loader errors."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot.plans import REMAPS
+from robot.worlds import Box, WorldFileError, available_worlds, load_world
+
+
+@pytest.fixture(scope="module", params=["open", "apartment"])
+def world(request):
+    return load_world(request.param)
+
+
+def test_bundled_worlds_are_listed():
+    assert {"open", "apartment"} <= set(available_worlds())
+
+
+def test_furniture_has_real_world_dimensions(world):
+    counter, table = world.box("counter"), world.box("table_top")
+    assert 0.9 <= counter.top <= 1.0 and counter.size[0] == pytest.approx(0.6)
+    assert 0.75 <= table.top <= 0.8
+    assert world.object.size == (0.07, 0.07, 0.2)
+    # the carton stands on the counter top and the target lies on the table top
+    assert world.object.position[2] - world.object.size[2] / 2 == pytest.approx(counter.top)
+    assert world.target[2] == pytest.approx(table.top)
+    assert world.support_height(np.array([world.object.position]))[0] == pytest.approx(counter.top)
+    legs = [b for b in world.boxes if b.name.startswith("table_leg")]
+    assert len(legs) == 4 and all(leg.top == pytest.approx(table.top - table.size[2]) for leg in legs)
+
+
+def test_open_world_holds_only_counter_and_table():
+    world = load_world("open")
+    assert {b.name.split("_")[0] for b in world.boxes} == {"counter", "table"}
+    assert world.robot_start == (0.0, 0.0, 0.0)
+    assert world.object.position == (2.4, 0.0, 1.01) and world.target == (4.1, 0.0, 0.80)
+
+
+def test_apartment_doorway_is_the_only_passage():
+    world = load_world("apartment")
+    south, north = world.box("partition_south"), world.box("partition_north")
+    door = (north.center[1] - north.size[1] / 2) - (south.center[1] + south.size[1] / 2)
+    assert 0.8 <= door <= 0.9 and door > 0.668  # wider than the PR2 base, but not by much
+    interior_y = world.bounds[1]
+    assert south.center[1] - south.size[1] / 2 <= interior_y[0]
+    assert north.center[1] + north.size[1] / 2 >= interior_y[1]
+    assert world.robot_start == (1.0, 0.5, 0.0)
+    assert world.object.position == (2.4, 2.5, 1.01) and world.target == (5.0, 4.0, 0.80)
+
+
+def test_remapping_preserves_geometry_around_object_and_target():
+    """Transferred plans see the same counter and table relative to the object / target."""
+    open_world, apartment = load_world("open"), load_world("apartment")
+    remap = REMAPS[("open", "apartment")]
+    assert (open_world.counter_yaw, open_world.table_yaw) == (apartment.counter_yaw, apartment.table_yaw)
+    shift_c = np.r_[remap.counter_offset, 0.0]
+    shift_t = np.r_[remap.table_offset, 0.0]
+    assert np.allclose(np.add(open_world.object.position, shift_c), apartment.object.position)
+    assert np.allclose(np.add(open_world.target, shift_t), apartment.target)
+    assert np.allclose(open_world.box("counter").corners() + shift_c, apartment.box("counter").corners())
+    for name in ["table_top", "table_leg_sw", "table_leg_nw", "table_leg_se", "table_leg_ne"]:
+        assert np.allclose(open_world.box(name).corners() + shift_t, apartment.box(name).corners())
+
+
+def test_support_height_lands_on_table_or_floor():
+    world = load_world("open")
+    points = np.array([[4.1, 0.0, 0.92], [3.6, 0.0, 0.92], [4.1, 0.0, 0.5], [2.4, 0.0, 1.2]])
+    assert world.support_height(points).tolist() == pytest.approx([0.80, 0.0, 0.0, 0.91])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-math.pi, math.pi), st.floats(0.1, 2), st.floats(0.1, 2))
+def test_contains_xy_matches_rotating_the_point_back(px, py, yaw, sx, sy):
+    box = Box("b", (0.5, -0.2, 0.3), (sx, sy, 0.6), yaw)
+    local = np.linalg.inv(box.pose()) @ np.array([px, py, 0.3, 1.0])
+    margin = np.abs(np.abs(local[:2]) - np.array([sx, sy]) / 2).min()
+    if margin > 1e-9:
+        expected = bool(np.all(np.abs(local[:2]) <= np.array([sx, sy]) / 2))
+        assert box.contains_xy(np.array([[px, py]]))[0] == expected
+
+
+def _write(tmp_path, data):
+    path = tmp_path / "w.json"
+    path.write_text(json.dumps(data) if not isinstance(data, str) else data)
+    return path
+
+
+@pytest.fixture()
+def open_data():
+    return json.loads(Path(load_world("open").source).read_text())
+
+
+@pytest.mark.parametrize(("mutate", "field"), [
+    (lambda d: d.pop("target"), "target"),
+    (lambda d: d["boxes"][0].update(size=[0.6, -1.0, 0.9]), "boxes[0].size"),
+    (lambda d: d["boxes"][1].update(name="counter"), "boxes"),
+    (lambda d: d["object"].update(position=[2.4, "a", 1.0]), "object.position"),
+    (lambda d: d["robot_start"].update(x=float("nan")), "robot_start.x"),
+    (lambda d: d["robot_start"].update(x=50.0), "robot_start"),
+    (lambda d: d.update(route=[[1.0, 2.0], [3.0]]), "route[1]"),
+    (lambda d: d["bounds"].update(x=[2.0, 1.0]), "bounds.x"),
+    (lambda d: d["approach_yaw_deg"].pop("table"), "approach_yaw_deg.table"),
+])
+def test_bad_world_files_name_file_and_field(tmp_path, open_data, mutate, field):
+    mutate(open_data)
+    path = _write(tmp_path, open_data)
+    with pytest.raises(WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")):
+        load_world(path)
+
+
+def test_missing_and_malformed_files(tmp_path):
+    with pytest.raises(WorldFileError, match="no such world file"):
+        load_world("kitchen_that_does_not_exist")
+    with pytest.raises(WorldFileError, match="not valid JSON"):
+        load_world(_write(tmp_path, "{ not json"))
+
+
+def test_user_world_file_round_trip(tmp_path, open_data):
+    open_data["name"] = "mine"
+    open_data["boxes"].append({"name": "stool", "center": [3.0, -1.0, 0.25], "size": [0.3, 0.3, 0.5],
+                               "yaw_deg": 30})
+    world = load_world(_write(tmp_path, open_data))
+    assert world.name == "mine" and world.box("stool").yaw == pytest.approx(math.radians(30))
