@@ -1,0 +1,110 @@
+"""Path sweep: exact SAT for translated footprints, checked against fcl at densely sampled poses."""
+
+import math
+
+import fcl
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from robot.sweep import TURN_STEP, Footprint, PathSweeper
+from robot.worlds import Box
+
+DTYPE = torch.float64
+
+
+def _footprint(center, half):
+    c, h = torch.tensor([center], dtype=DTYPE), torch.tensor([half], dtype=DTYPE)
+    return Footprint.from_aabbs(c - h, c + h, ["body"])
+
+
+def _fcl_min_distance(center, half, box, positions, yaws):
+    """Signed distance (fcl, box-box) of the footprint box at each pose (x, y, yaw) to the world box."""
+    world = fcl.CollisionObject(fcl.Box(*box.size), fcl.Transform(box.pose()[:3, :3], box.pose()[:3, 3]))
+    robot = fcl.CollisionObject(fcl.Box(*(2 * np.asarray(half))))
+    request = fcl.DistanceRequest(enable_signed_distance=True)
+    out = []
+    for (x, y), yaw in zip(positions, yaws, strict=True):
+        c, s = math.cos(yaw), math.sin(yaw)
+        rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        offset = rotation @ np.asarray(center)
+        robot.setTransform(fcl.Transform(rotation, np.array([x, y, 0.0]) + offset))
+        out.append(fcl.distance(robot, world, request, fcl.DistanceResult()))
+    return np.array(out)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5),
+       st.floats(-math.pi, math.pi), st.floats(-math.pi, math.pi), st.floats(0.0, 1.2))
+def test_translation_sweep_matches_dense_sampling(x0, y0, x1, y1, yaw, box_yaw, box_z):
+    center, half = (0.1, -0.05, 0.4), (0.3, 0.2, 0.4)
+    box = Box("b", (0.2, 0.3, box_z), (0.5, 0.3, 0.4), box_yaw)
+    sweeper = PathSweeper(_footprint(center, half), [box])
+    waypoints = torch.tensor([[[x0, y0], [x1, y1]]], dtype=DTYPE)
+    report = sweeper.check(waypoints, torch.tensor([yaw], dtype=DTYPE), torch.tensor([yaw], dtype=DTYPE))
+    t = np.linspace(0, 1, 801)[:, None]
+    positions = (1 - t) * np.array([x0, y0]) + t * np.array([x1, y1])
+    sampled = _fcl_min_distance(center, half, box, positions, [yaw] * len(t)).min()
+    resolution = math.hypot(x1 - x0, y1 - y0) / 800
+    clearance = float(report.clearance[0])
+    assert clearance <= sampled + resolution + 1e-6  # a lower bound on the true distance
+    if sampled < -resolution - 1e-6:  # clearly penetrating somewhere along the way
+        assert bool(report.collides[0])
+        # penetration depth: exact for the swept prism, so at least what any sampled pose shows
+        assert -clearance >= -sampled - 1e-6
+    if sampled > resolution + 1e-6 and clearance <= 0:
+        pytest.fail(f"sweep reports contact but the sampled path is {sampled:.4f} m clear")
+
+
+def test_axis_aligned_translation_distance_is_exact():
+    sweeper = PathSweeper(_footprint((0, 0, 0.5), (0.5, 0.5, 0.5)), [Box("w", (3.0, 0.0, 0.5), (1.0, 1.0, 1.0))])
+    waypoints = torch.tensor([[[0, 0], [1.0, 0]], [[0, 0], [2.0, 0]], [[0, 0], [0, 3.0]], [[0, 0], [1.5, 1.5]]],
+                             dtype=DTYPE)
+    zero = torch.zeros(4, dtype=DTYPE)
+    report = sweeper.check(waypoints, zero, zero)
+    assert report.clearance.tolist() == pytest.approx([1.0, 0.0, 2.0, math.sqrt(0.5)])
+    assert report.collides.tolist() == [False, True, False, False]
+
+
+def test_height_profile_lets_a_low_base_pass_under_a_table_top():
+    lo = torch.tensor([[-0.3, -0.3, 0.0], [-0.3, -0.2, 0.0]], dtype=DTYPE)
+    hi = torch.tensor([[0.3, 0.3, 0.7], [0.0, 0.2, 1.4]], dtype=DTYPE)  # low base, tall torso at the back
+    sweeper = PathSweeper(Footprint.from_aabbs(lo, hi, ["base", "torso"]), [Box("top", (1.5, 0, 0.78), (0.8, 1.2, 0.04))])
+    zero = torch.zeros(2, dtype=DTYPE)
+    report = sweeper.check(torch.tensor([[[0, 0], [1.0, 0]], [[0, 0], [1.2, 0]]], dtype=DTYPE), zero, zero)
+    assert report.collides.tolist() == [False, True]
+    assert report.closest[1] == "torso/top"
+
+
+def test_turn_in_place_is_conservative():
+    box = Box("w", (0.75, 0.0, 0.5), (0.2, 2.0, 1.0))
+    center, half = (0.0, 0.0, 0.5), (0.6, 0.2, 0.5)
+    sweeper = PathSweeper(_footprint(center, half), [box])
+    for turn in [0.3, 1.0, math.pi / 2, -2.5]:
+        report = sweeper.check(torch.zeros(1, 1, 2, dtype=DTYPE), torch.zeros(1, dtype=DTYPE),
+                               torch.tensor([turn], dtype=DTYPE))
+        yaws = np.linspace(0, turn, 400)
+        sampled = _fcl_min_distance(center, half, box, np.zeros((400, 2)), yaws).min()
+        assert float(report.clearance[0]) <= sampled + 1e-9
+        inflation = math.hypot(0.6, 0.2) * TURN_STEP / 2
+        assert float(report.clearance[0]) >= sampled - 2 * inflation - 1e-9 or bool(report.collides[0])
+
+
+def test_footprint_drops_contained_and_duplicate_boxes():
+    lo = torch.tensor([[0, 0, 0], [0.1, 0.1, 0.1], [0, 0, 0], [2, 2, 2]], dtype=DTYPE)
+    hi = torch.tensor([[1, 1, 1], [0.2, 0.2, 0.2], [1, 1, 1], [3, 3, 3]], dtype=DTYPE)
+    footprint = Footprint.from_aabbs(lo, hi, ["a", "inner", "twin", "far"])
+    assert footprint.links == ["a", "far"]
+
+
+def test_chunking_does_not_change_results():
+    sweeper = PathSweeper(_footprint((0, 0, 0.5), (0.3, 0.3, 0.5)), [Box("w", (2.0, 0.5, 0.5), (0.4, 0.4, 1.0))],
+                          chunk=3)
+    generator = torch.Generator().manual_seed(0)
+    waypoints = torch.rand(10, 3, 2, generator=generator, dtype=DTYPE) * 4
+    yaw = torch.rand(10, generator=generator, dtype=DTYPE)
+    chunked = sweeper.check(waypoints, yaw, yaw + 0.5)
+    whole = PathSweeper(sweeper.footprint, sweeper.boxes, chunk=100).check(waypoints, yaw, yaw + 0.5)
+    assert torch.equal(chunked.clearance, whole.clearance) and chunked.closest == whole.closest
