@@ -41,6 +41,8 @@ RELEASE_GAP = 0.02  # m between the object's bottom and the target surface when 
 DEFAULT_TAU = 0.7  # m: above any floor landing (0.10), below the table landing (0.90)
 IK_POSITION_TOLERANCE = 0.01  # m
 IK_ORIENTATION_TOLERANCE = 0.1  # rad
+_UNREACHABLE = torch.eye(4, dtype=DTYPE)[None].clone()
+_UNREACHABLE[0, :3, 3] = 100.0  # an IK target 100 m away
 
 
 @dataclass(frozen=True)
@@ -89,6 +91,8 @@ class _Reach:
 
 class Tester:
     """``Tester(world, model=None, tau=0.7)``: world name, path or ``World``; model default: bundled PR2."""
+
+    __test__ = False  # not a pytest test class
 
     def __init__(self, world: World | str | Path, model=None, tau: float = DEFAULT_TAU, *, seed: int = 0,
                  margin: float = 0.05, ik_seeds: int = 8):
@@ -196,11 +200,12 @@ class Tester:
     def _reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> _Reach:
         """Side-grasp IK of each plan's arm for the object centre ``object_xyz`` [3] from ``base`` [B, 3].
 
-        Starts are tried in a fixed order (the carry pose's arm, then uniform samples drawn from ``seed``; the
-        same for every plan, so a plan's result never depends on its batch) until one gives an IK solution
-        that is collision-free (stage passes). Targets beyond the arm's reach (sum of its link lengths) get
-        only the first start. Kept per plan: the first collision-free solution, else the first solution,
-        else the least bad attempt (its tool position decides where the object is released)."""
+        IK starts have a fixed order: the carry pose's arm, then uniform samples drawn from ``seed`` (the same
+        for every plan, so a plan's result never depends on its batch). Round 1 solves from the first start;
+        plans without a collision-free solution whose target is within the arm's reach (sum of its link
+        lengths) then try all other starts at once. The stage passes when some start gives a collision-free
+        IK solution; kept per plan is the first such solution, else the first IK solution, else the least
+        bad attempt (its tool position decides where the object is released)."""
         from robot.kinematics import side_grasp_pose
 
         n, m = base.shape[0], self.ik_seeds
@@ -208,46 +213,59 @@ class Tester:
         in_reach = self._within_reach(arm_codes, object_xyz, base)
         best = _Reach(self.carry.expand(n, -1).clone(), torch.zeros(n, dtype=torch.bool),
                       torch.full((n,), math.nan, dtype=DTYPE), torch.full((n,), math.nan, dtype=DTYPE), [""] * n)
-        best_rank = torch.full((n,), math.inf, dtype=DTYPE)  # -1 ok, k = solved at start k, m + badness
+        best_rank = torch.full((n,), math.inf, dtype=DTYPE)  # -1: ok, k: solved from start k, m + badness
         pending = torch.ones(n, dtype=torch.bool)
-        for k in range(m):
+        for starts in ([0], list(range(1, m))):
             rows = pending.nonzero().squeeze(1)
-            if rows.numel() == 0:
+            if rows.numel() == 0 or not starts:
                 break
-            q, solved, badness, error = self._solve(k, arm_codes[rows], target[rows], base[rows])
-            report = self.checker.check(q, base[rows])
-            ok = solved & ~report.in_collision
-            rank = torch.where(ok, -1.0, torch.where(solved, float(k), m + badness))
-            better = rank < best_rank[rows]
-            chosen = rows[better]
-            best_rank[chosen] = rank[better]
-            best.q[chosen], best.ok[chosen] = q[better], ok[better]
-            best.position_error[chosen], best.clearance[chosen] = error[better], report.clearance[better]
-            for row, name in zip(chosen.tolist(), [c for c, b in zip(report.closest, better.tolist()) if b]):
-                best.closest[row] = name
-            pending[rows] = ~ok & in_reach[rows]
+            s = len(starts)
+            q, solved, badness, error = self._solve(starts, arm_codes[rows], target[rows], base[rows])
+            report = self.checker.check(q, base[rows].repeat_interleave(s, 0))
+            ok = (solved & ~report.in_collision).reshape(-1, s)
+            order = torch.tensor(starts, dtype=DTYPE)
+            rank = torch.where(ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s)))
+            round_rank, pick = rank.min(1)
+            flat = torch.arange(rows.numel()) * s + pick
+            better = round_rank < best_rank[rows]
+            chosen, flat = rows[better], flat[better]
+            best_rank[chosen] = round_rank[better]
+            best.q[chosen], best.ok[chosen] = q[flat], ok.reshape(-1)[flat]
+            best.position_error[chosen], best.clearance[chosen] = error[flat], report.clearance[flat]
+            for row, i in zip(chosen.tolist(), flat.tolist(), strict=True):
+                best.closest[row] = report.closest[i]
+            pending[rows] = ~ok.any(1) & in_reach[rows]
         return best
 
-    def _solve(self, start: int, arm_codes: torch.Tensor, target: torch.Tensor, base: torch.Tensor):
-        """IK from start number ``start`` for each row -> q [R, n], solved [R], badness [R], position error [R]."""
+    def _solve(self, starts: list[int], arm_codes: torch.Tensor, target: torch.Tensor, base: torch.Tensor):
+        """IK of each of R rows from each start in ``starts`` (S of them) -> q [R*S, n], solved, badness,
+        position error [R*S] (row-major: the S starts of row 0 first)."""
         from robot.kinematics import solve_arm_ik
 
+        s = len(starts)
+        target, base = target.repeat_interleave(s, 0), base.repeat_interleave(s, 0)
+        codes = arm_codes.repeat_interleave(s, 0)
         r = target.shape[0]
         q = self.carry.expand(r, -1).clone()
         solved = torch.zeros(r, dtype=torch.bool)
         badness = torch.zeros(r, dtype=DTYPE)
         error = torch.zeros(r, dtype=DTYPE)
         for code, arm in enumerate(ARMS):
-            rows = (arm_codes == code).nonzero().squeeze(1)
-            if rows.numel() == 0:
+            rows = (codes == code).nonzero().squeeze(1)
+            k = rows.numel()
+            if k == 0:
                 continue
-            starts = self._ik_starts[arm][start].expand(rows.numel(), -1)
-            result = solve_arm_ik(self.model, arm, target[rows], base[rows], starts, seed=self.seed, num_seeds=1,
-                                  position_tolerance=IK_POSITION_TOLERANCE,
+            # one unreachable row keeps the solver from stopping early, so that every row gets the same
+            # number of iterations whatever else is in the batch
+            targets = torch.cat([target[rows], _UNREACHABLE])
+            bases = torch.cat([base[rows], torch.zeros(1, 3, dtype=DTYPE)])
+            first = self._ik_starts[arm][starts].repeat(k // s, 1)
+            result = solve_arm_ik(self.model, arm, targets, bases, torch.cat([first, first[:1]]), seed=self.seed,
+                                  num_seeds=1, position_tolerance=IK_POSITION_TOLERANCE,
                                   orientation_tolerance=IK_ORIENTATION_TOLERANCE)
-            q[rows], solved[rows], error[rows] = result.q, result.success, result.position_error
-            badness[rows] = (result.position_error / IK_POSITION_TOLERANCE
-                             + result.orientation_error / IK_ORIENTATION_TOLERANCE)
+            q[rows], solved[rows], error[rows] = result.q[:k], result.success[:k], result.position_error[:k]
+            badness[rows] = (result.position_error[:k] / IK_POSITION_TOLERANCE
+                             + result.orientation_error[:k] / IK_ORIENTATION_TOLERANCE)
         return q, solved, badness, error
 
     def _within_reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
