@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property
 from pathlib import Path
 
 import fcl
@@ -109,21 +109,34 @@ def _transform(pose: np.ndarray) -> fcl.Transform:
     return fcl.Transform(pose[:3, :3], pose[:3, 3])
 
 
-def _signed_distance(shape: _Shape, pose: np.ndarray, other: fcl.CollisionObject) -> tuple[float, bool]:
-    """(signed distance or lower bound, in contact) of ``shape`` at world ``pose`` [4, 4] to a placed fcl object."""
-    shape.convex.setTransform(_transform(pose))
+class _Placement:
+    """Puts each shape's fcl objects at its pose in configuration b, once per (shape, b) in one check."""
+
+    def __init__(self, shapes: Sequence[_Shape], poses: np.ndarray):
+        self.shapes, self.poses, self.at = shapes, poses, {}
+
+    def place(self, s: int, b: int) -> _Shape:
+        shape = self.shapes[s]
+        if self.at.get(s) != b:
+            transform = _transform(self.poses[b, s])
+            shape.convex.setTransform(transform)
+            if shape.mesh is not None:
+                shape.mesh.setTransform(transform)
+            self.at[s] = b
+        return shape
+
+
+def _signed_distance(shape: _Shape, other: fcl.CollisionObject) -> tuple[float, bool]:
+    """(signed distance or lower bound, in contact) of a placed shape to a placed fcl object."""
     distance = fcl.distance(shape.convex, other, _SIGNED, fcl.DistanceResult())
     if shape.mesh is None or distance > 0:
         return distance, distance <= 0
-    shape.mesh.setTransform(_transform(pose))
     hit = fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()) > 0
     return (distance, True) if hit else (0.0, False)
 
 
-def _exact(shape: _Shape, pose: np.ndarray) -> fcl.CollisionObject:
-    obj = shape.mesh if shape.mesh is not None else shape.convex
-    obj.setTransform(_transform(pose))
-    return obj
+def _exact(shape: _Shape) -> fcl.CollisionObject:
+    return shape.mesh if shape.mesh is not None else shape.convex
 
 
 def aabb_gap(lo_a: torch.Tensor, hi_a: torch.Tensor, lo_b: torch.Tensor, hi_b: torch.Tensor) -> torch.Tensor:
@@ -157,20 +170,31 @@ class CollisionChecker:
         self._self_pairs = self._checked_self_pairs(self.allowed_pairs)
 
     # ------------------------------------------------------------------ public API
-    def check(self, q: torch.Tensor, base: torch.Tensor, *, self_collision: bool = True) -> CollisionReport:
-        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport."""
+    def check(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
+        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport.
+
+        Self-collision pairs are only tested where a joint that moves one of the two shapes differs from the
+        default configuration (two unmoved shapes keep their default relative pose, which is free or allowed).
+        """
         from robot.kinematics import link_poses
 
-        return self.check_link_poses(link_poses(self.model, q, base, frames=self.links),
-                                     self_collision=self_collision)
+        poses = link_poses(self.model, q, base, frames=self.links)  # validates q and base
+        default_q, moves = self._motion
+        changed = (torch.as_tensor(q, dtype=DTYPE) - default_q).abs() > 1e-12
+        return self.check_link_poses(poses, moved=(changed.to(DTYPE) @ moves) > 0)
 
-    def check_link_poses(self, poses: dict[str, torch.Tensor], *, self_collision: bool = True) -> CollisionReport:
-        """World link poses {link: [B, 4, 4]} (every link with shapes) -> CollisionReport."""
+    @cached_property
+    def _motion(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """The default configuration [n] and which joints move which shapes [n, S] (1.0 = moves)."""
+        return self.model.default_configuration().to(DTYPE), _joint_moves_shape(self.model, self.shapes)
+
+    def check_link_poses(self, poses: dict[str, torch.Tensor], *, moved: torch.Tensor | None = None) -> CollisionReport:
+        """World link poses {link: [B, 4, 4]} (every link with shapes) -> CollisionReport. ``moved`` [B, S]:
+        shapes displaced from the default configuration relative to the others (None: all)."""
         shape_poses = self.shape_poses(poses)
         lo, hi = self.shape_aabbs(shape_poses)
         world_hit, clearance, closest = self._world_phase(shape_poses, lo, hi)
-        batch = shape_poses.shape[0]
-        self_hit = self._self_phase(shape_poses, lo, hi) if self_collision else torch.zeros(batch, dtype=torch.bool)
+        self_hit = self._self_phase(shape_poses, lo, hi, moved)
         return CollisionReport(world_hit | self_hit, world_hit, self_hit, clearance, closest)
 
     def shape_poses(self, poses: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -193,37 +217,43 @@ class CollisionChecker:
             return torch.zeros(batch, dtype=torch.bool), torch.full((batch,), torch.inf, dtype=DTYPE), [""] * batch
         distance = aabb_gap(lo[:, :, None], hi[:, :, None], self._box_lo, self._box_hi)  # [B, S, W]
         candidates = (distance < self.margin).nonzero().tolist()
-        poses = shape_poses.numpy()
-        hit = torch.zeros(batch, dtype=torch.bool)
+        placement, values = _Placement(self.shapes, shape_poses.numpy()), distance.numpy()  # shares memory
+        hit = np.zeros(batch, dtype=bool)
         for b, s, w in candidates:
-            distance[b, s, w], contact = _signed_distance(self.shapes[s], poses[b, s], self._box_objects[w])
+            values[b, s, w], contact = _signed_distance(placement.place(s, b), self._box_objects[w])
             hit[b] |= contact
         flat = distance.reshape(batch, -1)
         clearance, where = flat.min(dim=1)
         n_boxes = len(self.boxes)
         closest = [f"{self.shapes[i // n_boxes].link}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
-        return hit, clearance, closest
+        return torch.from_numpy(hit), clearance, closest
 
-    def _self_phase(self, shape_poses, lo, hi) -> torch.Tensor:
+    def _self_phase(self, shape_poses, lo, hi, moved: torch.Tensor | None) -> torch.Tensor:
         hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)
-        for b, _ in self._contacts(shape_poses, lo, hi, self._self_pairs, first_per_configuration=True):
+        pairs = self._self_pairs
+        mask = None if moved is None else moved[:, pairs[:, 0]] | moved[:, pairs[:, 1]]
+        for b, _ in self._contacts(shape_poses, lo, hi, pairs, mask, first_per_configuration=True):
             hit[b] = True
         return hit
 
-    def _contacts(self, shape_poses, lo, hi, pairs: torch.Tensor, *, first_per_configuration: bool):
-        """(configuration, pair row) for shape pairs [P, 2] in exact contact (AABB overlap, then fcl)."""
+    def _contacts(self, shape_poses, lo, hi, pairs: torch.Tensor, mask: torch.Tensor | None, *,
+                  first_per_configuration: bool) -> list[tuple[int, int]]:
+        """(configuration, pair row) for shape pairs [P, 2] in exact contact (AABB overlap, then fcl),
+        among those with ``mask`` [B, P] set (None: all)."""
         if pairs.numel() == 0:
             return []
         i, j = pairs[:, 0], pairs[:, 1]
         overlapping = aabb_gap(lo[:, i], hi[:, i], lo[:, j], hi[:, j]) <= 0.0  # [B, P]
-        poses = shape_poses.numpy()
+        if mask is not None:
+            overlapping &= mask
+        placement, first, second = _Placement(self.shapes, shape_poses.numpy()), i.tolist(), j.tolist()
         found, done = [], set()
         for b, p in overlapping.nonzero().tolist():
             if b in done:
                 continue
-            a, c = int(i[p]), int(j[p])
-            other = _exact(self.shapes[c], poses[b, c])
-            if fcl.collide(_exact(self.shapes[a], poses[b, a]), other, _COLLIDE, fcl.CollisionResult()):
+            a, c = first[p], second[p]
+            mine, other = _exact(placement.place(a, b)), _exact(placement.place(c, b))
+            if fcl.collide(mine, other, _COLLIDE, fcl.CollisionResult()):
                 found.append((b, p))
                 if first_per_configuration:
                     done.add(b)
@@ -244,9 +274,22 @@ class CollisionChecker:
         shape_poses = self.shape_poses(link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links))
         lo, hi = self.shape_aabbs(shape_poses)
         pairs = self._checked_self_pairs(frozenset())
-        contacts = self._contacts(shape_poses, lo, hi, pairs, first_per_configuration=False)
+        contacts = self._contacts(shape_poses, lo, hi, pairs, None, first_per_configuration=False)
         return {_ordered(self.shapes[int(pairs[p, 0])].link, self.shapes[int(pairs[p, 1])].link)
                 for _, p in contacts}
+
+
+def _joint_moves_shape(model, shapes: Sequence[_Shape]) -> torch.Tensor:
+    """[n_joints, S] float: 1 where the joint lies between the kinematic root and the shape's link."""
+    chain = model.chain
+    out = torch.zeros(len(model.joint_names), len(shapes), dtype=DTYPE)
+    column = {name: k for k, name in enumerate(model.joint_names)}
+    for s, shape in enumerate(shapes):
+        for index in chain.parents_indices[chain.frame_to_idx[shape.link]].tolist():
+            joint = chain.find_frame(chain.idx_to_frame[index]).joint.name
+            if joint in column:
+                out[column[joint], s] = 1.0
+    return out
 
 
 def _ordered(a: str, b: str) -> tuple[str, str]:
