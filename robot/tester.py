@@ -27,6 +27,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from robot.collision import CollisionChecker
@@ -116,9 +117,12 @@ class Tester:
         self._arm_length = {arm: length for arm, (_, length) in geometry.items()}
 
     def _carry_footprint(self) -> Footprint:
-        base = torch.zeros(1, 3, dtype=DTYPE)
-        lo, hi = self.checker.shape_aabbs(self.checker.shape_poses(self._link_poses(self.carry[None], base)))
-        return Footprint.from_aabbs(lo[0], hi[0], [s.link for s in self.checker.shapes])
+        """One box per collision shape in the carry configuration, base frame (base at the origin)."""
+        poses = self.checker.shape_poses(self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE)))[0]
+        shapes = self.checker.shapes
+        center = torch.tensor(np.array([s.center for s in shapes]), dtype=DTYPE)
+        half = torch.tensor(np.array([s.half_extent for s in shapes]), dtype=DTYPE)
+        return Footprint.from_poses(poses, center, half, [s.link for s in shapes])
 
     def _link_poses(self, q, base, frames=None):
         from robot.kinematics import link_poses
