@@ -42,8 +42,6 @@ RELEASE_GAP = 0.02  # m between the object's bottom and the target surface when 
 DEFAULT_TAU = 0.7  # m: above any floor landing (0.10), below the table landing (0.90)
 IK_POSITION_TOLERANCE = 0.01  # m
 IK_ORIENTATION_TOLERANCE = 0.1  # rad
-_UNREACHABLE = torch.eye(4, dtype=DTYPE)[None].clone()
-_UNREACHABLE[0, :3, 3] = 100.0  # an IK target 100 m away
 
 
 @dataclass(frozen=True)
@@ -210,10 +208,11 @@ class Tester:
         lengths) then try all other starts at once. The stage passes when some start gives a collision-free
         IK solution; kept per plan is the first such solution, else the first IK solution, else the least
         bad attempt (its tool position decides where the object is released)."""
-        from robot.kinematics import side_grasp_pose
+        from robot.kinematics import approach_yaw_towards, side_grasp_pose
 
         n, m = base.shape[0], self.ik_seeds
-        target = side_grasp_pose(object_xyz.expand(n, 3), base[:, 2])
+        objects = object_xyz.expand(n, 3)
+        target = side_grasp_pose(objects, approach_yaw_towards(base, objects))
         in_reach = self._within_reach(arm_codes, object_xyz, base)
         best = _Reach(self.carry.expand(n, -1).clone(), torch.zeros(n, dtype=torch.bool),
                       torch.full((n,), math.nan, dtype=DTYPE), torch.full((n,), math.nan, dtype=DTYPE), [""] * n)
@@ -259,17 +258,14 @@ class Tester:
             k = rows.numel()
             if k == 0:
                 continue
-            # one unreachable row keeps the solver from stopping early, so that every row gets the same
-            # number of iterations whatever else is in the batch
-            targets = torch.cat([target[rows], _UNREACHABLE])
-            bases = torch.cat([base[rows], torch.zeros(1, 3, dtype=DTYPE)])
-            first = self._ik_starts[arm][starts].repeat(k // s, 1)
-            result = solve_arm_ik(self.model, arm, targets, bases, torch.cat([first, first[:1]]), seed=self.seed,
-                                  num_seeds=1, position_tolerance=IK_POSITION_TOLERANCE,
+            # one seed per row: each row iterates on its own, so results do not depend on the batch
+            result = solve_arm_ik(self.model, arm, target[rows], base[rows],
+                                  self._ik_starts[arm][starts].repeat(k // s, 1), seed=self.seed, num_seeds=1,
+                                  position_tolerance=IK_POSITION_TOLERANCE,
                                   orientation_tolerance=IK_ORIENTATION_TOLERANCE)
-            q[rows], solved[rows], error[rows] = result.q[:k], result.success[:k], result.position_error[:k]
-            badness[rows] = (result.position_error[:k] / IK_POSITION_TOLERANCE
-                             + result.orientation_error[:k] / IK_ORIENTATION_TOLERANCE)
+            q[rows], solved[rows], error[rows] = result.q, result.success, result.position_error
+            badness[rows] = (result.position_error / IK_POSITION_TOLERANCE
+                             + result.orientation_error / IK_ORIENTATION_TOLERANCE)
         return q, solved, badness, error
 
     def _within_reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> torch.Tensor:

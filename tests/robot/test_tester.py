@@ -115,7 +115,7 @@ def test_transferred_plans_differ_only_in_the_path(model, sample, report):
 
 @pytest.mark.skipif(not REAL_URDF.is_file(), reason="needs ../shared/pr2_description")
 def test_bundled_and_real_mesh_models_agree(model):
-    plans = OPEN_PLAN_SPACE.sample(30, seed=2)
+    plans = OPEN_PLAN_SPACE.sample(60, seed=2)
     bundled = Tester("open", model).test(plans)
     real = Tester("open", load_robot(REAL_URDF)).test(plans)
     agreement = (bundled.passed == real.passed).double().mean().item()
