@@ -45,7 +45,8 @@ def grasp_configurations(tester: Tester, n: int) -> tuple[torch.Tensor, torch.Te
     """IK grasp configurations at random counter approaches: the near-contact case the tester checks."""
     plans = OPEN_PLAN_SPACE.sample(n, seed=7)
     base = torch.cat([plans.counter_xy, torch.zeros(n, 1, dtype=DTYPE)], 1)
-    reach = tester._reach(plans.arm, torch.tensor(tester.world.object.position, dtype=DTYPE), base)
+    milk = torch.tensor(tester.world.object.position, dtype=DTYPE).expand(n, 3)
+    reach = tester._reach(plans.arm, milk, base)
     return reach.q, base
 
 

@@ -135,8 +135,14 @@ def _signed_distance(shape: _Shape, other: fcl.CollisionObject) -> tuple[float, 
     return (distance, True) if hit else (0.0, False)
 
 
-def _exact(shape: _Shape) -> fcl.CollisionObject:
-    return shape.mesh if shape.mesh is not None else shape.convex
+def _shapes_touch(first: _Shape, second: _Shape) -> bool:
+    """Exact contact test of two placed shapes: convex hulls first, meshes only where the hulls touch."""
+    if not fcl.collide(first.convex, second.convex, _COLLIDE, fcl.CollisionResult()):
+        return False
+    if first.mesh is None and second.mesh is None:
+        return True
+    exact = [shape.mesh if shape.mesh is not None else shape.convex for shape in (first, second)]
+    return fcl.collide(*exact, _COLLIDE, fcl.CollisionResult()) > 0
 
 
 def aabb_gap(lo_a: torch.Tensor, hi_a: torch.Tensor, lo_b: torch.Tensor, hi_b: torch.Tensor) -> torch.Tensor:
@@ -252,8 +258,7 @@ class CollisionChecker:
             if b in done:
                 continue
             a, c = first[p], second[p]
-            mine, other = _exact(placement.place(a, b)), _exact(placement.place(c, b))
-            if fcl.collide(mine, other, _COLLIDE, fcl.CollisionResult()):
+            if _shapes_touch(placement.place(a, b), placement.place(c, b)):
                 found.append((b, p))
                 if first_per_configuration:
                     done.add(b)

@@ -42,6 +42,7 @@ RELEASE_GAP = 0.02  # m between the object's bottom and the target surface when 
 DEFAULT_TAU = 0.7  # m: above any floor landing (0.10), below the table landing (0.90)
 IK_POSITION_TOLERANCE = 0.01  # m
 IK_ORIENTATION_TOLERANCE = 0.1  # rad
+SMALL_BATCH_ROWS = 64  # IK rows up to which all starts are solved in one round
 
 
 @dataclass(frozen=True)
@@ -171,25 +172,27 @@ class Tester:
 
     # ------------------------------------------------------------------ stages
     def _run_stages(self, plans: Plans):
+        """Counter and table rows are stacked ([2B]) so that each solver and checker runs once per round."""
         n = len(plans)
-        counter_base = self._base(plans.counter_xy, self.world.counter_yaw)
-        table_base = self._base(plans.table_xy, self.world.table_yaw)
-        carry = self.carry.expand(n, -1)
-        at_counter = self.checker.check(carry, counter_base)
-        at_table = self.checker.check(carry, table_base)
+        bases = torch.cat([self._base(plans.counter_xy, self.world.counter_yaw),
+                           self._base(plans.table_xy, self.world.table_yaw)])
+        arms = torch.cat([plans.arm, plans.arm])
         place_xyz = torch.tensor(self.world.target, dtype=DTYPE)
         place_xyz[2] += self._object_size[2] / 2 + RELEASE_GAP
-        grasp = self._reach(plans.arm, torch.tensor(self.world.object.position, dtype=DTYPE), counter_base)
-        place = self._reach(plans.arm, place_xyz, table_base)
-        path = self.sweeper.check(self._waypoints(plans), counter_base[:, 2], table_base[:, 2])
-        z = self._final_height(place.q, table_base, plans.arm)
-        stage_passed = torch.stack([~at_counter.in_collision, grasp.ok, ~path.collides, ~at_table.in_collision,
-                                    place.ok, z >= self.tau], 1)
-        clearance = torch.stack([at_counter.clearance, grasp.clearance, path.clearance, at_table.clearance,
-                                 place.clearance], 1)
-        closest = [list(names) for names in zip(at_counter.closest, grasp.closest, path.closest,
-                                                at_table.closest, place.closest, strict=True)]
-        return stage_passed, clearance, torch.stack([grasp.position_error, place.position_error], 1), z, closest
+        objects = torch.cat([torch.tensor(self.world.object.position, dtype=DTYPE).expand(n, 3),
+                             place_xyz.expand(n, 3)])
+        parked = self.checker.check(self.carry.expand(2 * n, -1), bases)
+        reach = self._reach(arms, objects, bases)
+        path = self.sweeper.check(self._waypoints(plans), bases[:n, 2], bases[n:, 2])
+        z = self._final_height(reach.q[n:], bases[n:], plans.arm)
+        grasp, place = slice(0, n), slice(n, 2 * n)
+        stage_passed = torch.stack([~parked.in_collision[grasp], reach.ok[grasp], ~path.collides,
+                                    ~parked.in_collision[place], reach.ok[place], z >= self.tau], 1)
+        clearance = torch.stack([parked.clearance[grasp], reach.clearance[grasp], path.clearance,
+                                 parked.clearance[place], reach.clearance[place]], 1)
+        closest = [list(names) for names in zip(parked.closest[:n], reach.closest[:n], path.closest,
+                                                parked.closest[n:], reach.closest[n:], strict=True)]
+        return stage_passed, clearance, reach.position_error.reshape(2, n).T, z, closest
 
     @staticmethod
     def _base(xy: torch.Tensor, yaw: float) -> torch.Tensor:
@@ -199,26 +202,27 @@ class Tester:
         route = torch.tensor(self.world.route, dtype=DTYPE).reshape(1, -1, 2).expand(len(plans), -1, -1)
         return torch.cat([plans.counter_xy[:, None], route, plans.table_xy[:, None]], 1)
 
-    def _reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> _Reach:
-        """Side-grasp IK of each plan's arm for the object centre ``object_xyz`` [3] from ``base`` [B, 3].
+    def _reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> _Reach:
+        """Side-grasp IK of arm ``arm_codes`` [R] for object centres ``objects`` [R, 3] from ``base`` [R, 3].
 
         IK starts have a fixed order: the carry pose's arm, then uniform samples drawn from ``seed`` (the same
-        for every plan, so a plan's result never depends on its batch). Round 1 solves from the first start;
-        plans without a collision-free solution whose target is within the arm's reach (sum of its link
-        lengths) then try all other starts at once. The stage passes when some start gives a collision-free
+        for every plan, so a plan's result never depends on its batch). On large batches round 1 solves from
+        the first start; plans without a collision-free solution whose target is within the arm's reach (sum
+        of its link lengths) then try all other starts at once. The stage passes when some start gives a collision-free
         IK solution; kept per plan is the first such solution, else the first IK solution, else the least
         bad attempt (its tool position decides where the object is released)."""
         from robot.kinematics import approach_yaw_towards, side_grasp_pose
 
         n, m = base.shape[0], self.ik_seeds
-        objects = object_xyz.expand(n, 3)
         target = side_grasp_pose(objects, approach_yaw_towards(base, objects))
-        in_reach = self._within_reach(arm_codes, object_xyz, base)
+        in_reach = self._within_reach(arm_codes, objects, base)
         best = _Reach(self.carry.expand(n, -1).clone(), torch.zeros(n, dtype=torch.bool),
                       torch.full((n,), math.nan, dtype=DTYPE), torch.full((n,), math.nan, dtype=DTYPE), [""] * n)
         best_rank = torch.full((n,), math.inf, dtype=DTYPE)  # -1: ok, k: solved from start k, m + badness
         pending = torch.ones(n, dtype=torch.bool)
-        for starts in ([0], list(range(1, m))):
+        # the same results either way; two rounds save work on large batches, one saves calls on small ones
+        rounds = [list(range(m))] if n * m <= SMALL_BATCH_ROWS else [[0], list(range(1, m))]
+        for starts in rounds:
             rows = pending.nonzero().squeeze(1)
             if rows.numel() == 0 or not starts:
                 break
@@ -268,13 +272,13 @@ class Tester:
                              + result.orientation_error / IK_ORIENTATION_TOLERANCE)
         return q, solved, badness, error
 
-    def _within_reach(self, arm_codes: torch.Tensor, object_xyz: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
+    def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
         """[B] False where the target is farther from the arm's first joint than the arm's total length."""
         frames = [self._arm_frames[arm][0] for arm in ARMS]
         poses = self._link_poses(self.carry.expand(base.shape[0], -1), base, frames=frames)
         shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[torch.arange(base.shape[0]), arm_codes]
         length = torch.tensor([self._arm_length[arm] for arm in ARMS], dtype=DTYPE)[arm_codes]
-        return (object_xyz - shoulder).norm(dim=1) <= length + IK_POSITION_TOLERANCE
+        return (objects - shoulder).norm(dim=1) <= length + IK_POSITION_TOLERANCE
 
     def _arm_starts(self, arm: str) -> torch.Tensor:
         """[ik_seeds, n] IK starts: the carry pose, then its arm joints uniform in their limits."""
