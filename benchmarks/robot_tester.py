@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import time
@@ -32,12 +33,13 @@ DTYPE = torch.float64
 
 
 def _timed(fn, repeat: int = 3) -> float:
-    """Best wall time of ``repeat`` calls (s)."""
+    """Least CPU time of this process over ``repeat`` calls (s). On one torch thread that is the time the
+    work takes on one core, whatever else the (shared) machine runs; wall time would count waiting too."""
     best = float("inf")
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - start)
+        best = min(best, time.process_time() - start)
     return best
 
 
@@ -88,6 +90,7 @@ def main() -> None:
     tester = Tester(open_world, bundled)
     q, base = grasp_configurations(tester, 500)
     results = {"machine": platform.processor() or platform.machine(), "threads": 1,
+               "load_average_at_start": os.getloadavg()[0], "timing": "CPU time of the process (one torch thread), best of 3 where repeated",
                "collision": {"bundled": collision_rates(bundled, open_world, q, base)}}
     carry = tester.carry.expand(500, -1)
     results["collision"]["bundled_carry_pose"] = collision_rates(bundled, open_world, carry, base)
@@ -101,12 +104,15 @@ def main() -> None:
     sweep = _timed(lambda: tester.sweeper.check(waypoints, yaw, yaw))
     results["path_sweeps_per_s"] = len(plans) / sweep
 
-    singles = [tester.test(plans[i]).seconds for i in range(20)]
+    singles = [_timed(lambda i=i: tester.test(plans[i]), repeat=1) for i in range(20)]
+    start = time.process_time()
     report = tester.test(plans)
+    batch_cpu = time.process_time() - start
     apartment_report = Tester(apartment, bundled).test(remap(plans, "open", "apartment"))
     results["tester"] = {"single_plan_median_ms": 1e3 * statistics.median(singles),
-                         "batch_plans": len(plans), "batch_seconds": report.seconds,
-                         "batch_ms_per_plan": 1e3 * report.seconds_per_plan}
+                         "batch_plans": len(plans), "batch_cpu_seconds": batch_cpu,
+                         "batch_ms_per_plan": 1e3 * batch_cpu / len(plans),
+                         "batch_wall_seconds": report.seconds}
     results["stage_pass_rates"] = {"open": stage_rates(report), "apartment": stage_rates(apartment_report)}
 
     if REAL_URDF.is_file() and args.crosscheck:
@@ -115,7 +121,11 @@ def main() -> None:
         same_verdict = (real_report.passed == report.passed[: args.crosscheck]).double().mean().item()
         same_stage = sum(a == b for a, b in zip(real_report.first_failing_stage,
                                                 report.first_failing_stage[: args.crosscheck], strict=True))
+        per_stage = (real_report.stage_passed == report.stage_passed[: args.crosscheck]).double().mean(0)
         results["crosscheck"] = {"plans": len(subset), "verdict_agreement": same_verdict,
+                                 "passed_bundled": report.passed[: args.crosscheck].double().mean().item(),
+                                 "passed_real": real_report.passed.double().mean().item(),
+                                 "stage_agreement": dict(zip(STAGES, per_stage.tolist(), strict=True)),
                                  "first_failing_stage_agreement": same_stage / len(subset),
                                  "real_mesh_batch_ms_per_plan": 1e3 * real_report.seconds_per_plan}
 
@@ -143,6 +153,7 @@ def _print(results: dict) -> None:
         c = results["crosscheck"]
         print(f"bundled vs real meshes on {c['plans']} plans: verdicts agree {c['verdict_agreement']:.1%}, "
               f"first failing stage agrees {c['first_failing_stage_agreement']:.1%}")
+        print("  per stage: " + " ".join(f"{k}={v:.3f}" for k, v in c["stage_agreement"].items()))
 
 
 if __name__ == "__main__":

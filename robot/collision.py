@@ -17,6 +17,7 @@ itself, and its clearance to the world:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache, cached_property
@@ -151,6 +152,27 @@ def aabb_gap(lo_a: torch.Tensor, hi_a: torch.Tensor, lo_b: torch.Tensor, hi_b: t
     return gap.norm(dim=-1)
 
 
+def sat_separation(center, axes, half, motion, box_center, box_axes, box_half) -> torch.Tensor:
+    """[N]: largest separation over the 21 SAT axes between boxes (centre [N, 3], axes [N, 3, 3] rows,
+    half extents [N, 3]) swept by ``motion`` [N, 3] and static boxes (``box_*``, same layout)."""
+    n = center.shape[0]
+    d = motion[:, None, :]
+    candidates = torch.cat([
+        axes, box_axes, torch.cross(axes, d.expand_as(axes), dim=-1),
+        torch.cross(axes[:, :, None].expand(n, 3, 3, 3), box_axes[:, None].expand(n, 3, 3, 3), dim=-1).reshape(n, 9, 3),
+        torch.cross(d.expand_as(box_axes), box_axes, dim=-1)], 1)  # [N, 21, 3]
+    norm = candidates.norm(dim=-1)
+    unit = candidates / norm.clamp_min(1e-12)[..., None]
+    mid = (unit @ center[..., None]).squeeze(-1)
+    radius = ((unit @ axes.transpose(1, 2)).abs() * half[:, None]).sum(-1)
+    along = (unit @ motion[..., None]).squeeze(-1)
+    box_mid = (unit @ box_center[..., None]).squeeze(-1)
+    box_radius = ((unit @ box_axes.transpose(1, 2)).abs() * box_half[:, None]).sum(-1)
+    low, high = mid - radius + along.clamp(max=0.0), mid + radius + along.clamp(min=0.0)
+    separation = torch.maximum(box_mid - box_radius - high, low - box_mid - box_radius)
+    return torch.where(norm > 1e-9, separation, -math.inf).amax(-1)
+
+
 class CollisionChecker:
     """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations."""
 
@@ -170,6 +192,11 @@ class CollisionChecker:
         self._box_objects = [fcl.CollisionObject(fcl.Box(*b.size), _transform(b.pose())) for b in self.boxes]
         corners = torch.as_tensor(np.array([b.corners() for b in self.boxes]).reshape(-1, 8, 3), dtype=DTYPE)
         self._box_lo, self._box_hi = corners.amin(1), corners.amax(1)  # [W, 3]
+        self._box_center = torch.tensor([b.center for b in self.boxes], dtype=DTYPE).reshape(-1, 3)
+        self._box_axes = torch.as_tensor(np.array([b.pose()[:3, :3].T for b in self.boxes]), dtype=DTYPE).reshape(-1, 3, 3)
+        self._box_half = torch.tensor([b.size for b in self.boxes], dtype=DTYPE).reshape(-1, 3) / 2
+        self._shape_center = torch.as_tensor(np.array([s.center for s in self.shapes]), dtype=DTYPE)
+        self._shape_half = torch.as_tensor(np.array([s.half_extent for s in self.shapes]), dtype=DTYPE)
         if allowed_pairs is None:
             allowed_pairs = adjacent_link_pairs(model, self.links) | self._pairs_in_default_contact(model)
         self.allowed_pairs = frozenset(_ordered(a, b) for a, b in allowed_pairs)
@@ -179,28 +206,33 @@ class CollisionChecker:
     def check(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
         """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport.
 
-        Self-collision pairs are only tested where a joint that moves one of the two shapes differs from the
-        default configuration (two unmoved shapes keep their default relative pose, which is free or allowed).
+        A self-collision pair is only tested where some joint between the two shapes in the kinematic tree
+        differs from the default configuration: otherwise the two keep their default relative pose, in which
+        they are free or allowed.
         """
         from robot.kinematics import link_poses
 
         poses = link_poses(self.model, q, base, frames=self.links)  # validates q and base
-        default_q, moves = self._motion
+        default_q, separating = self._motion
         changed = (torch.as_tensor(q, dtype=DTYPE) - default_q).abs() > 1e-12
-        return self.check_link_poses(poses, moved=(changed.to(DTYPE) @ moves) > 0)
+        return self.check_link_poses(poses, pair_mask=(changed.to(DTYPE) @ separating) > 0)
 
     @cached_property
     def _motion(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """The default configuration [n] and which joints move which shapes [n, S] (1.0 = moves)."""
-        return self.model.default_configuration().to(DTYPE), _joint_moves_shape(self.model, self.shapes)
+        """The default configuration [n] and [n, P] 1.0 where the joint moves one shape of a self pair but not
+        the other."""
+        moves = _joint_moves_shape(self.model, self.shapes)  # [n, S]
+        pairs = self._self_pairs
+        return self.model.default_configuration().to(DTYPE), (moves[:, pairs[:, 0]] != moves[:, pairs[:, 1]]).to(DTYPE)
 
-    def check_link_poses(self, poses: dict[str, torch.Tensor], *, moved: torch.Tensor | None = None) -> CollisionReport:
-        """World link poses {link: [B, 4, 4]} (every link with shapes) -> CollisionReport. ``moved`` [B, S]:
-        shapes displaced from the default configuration relative to the others (None: all)."""
+    def check_link_poses(self, poses: dict[str, torch.Tensor], *,
+                         pair_mask: torch.Tensor | None = None) -> CollisionReport:
+        """World link poses {link: [B, 4, 4]} (every link with shapes) -> CollisionReport. ``pair_mask``
+        [B, P]: the self pairs that need testing (None: all)."""
         shape_poses = self.shape_poses(poses)
         lo, hi = self.shape_aabbs(shape_poses)
         world_hit, clearance, closest = self._world_phase(shape_poses, lo, hi)
-        self_hit = self._self_phase(shape_poses, lo, hi, moved)
+        self_hit = self._self_phase(shape_poses, lo, hi, pair_mask)
         return CollisionReport(world_hit | self_hit, world_hit, self_hit, clearance, closest)
 
     def shape_poses(self, poses: dict[str, torch.Tensor]) -> torch.Tensor:
@@ -216,12 +248,24 @@ class CollisionChecker:
         corners = self._corners @ shape_poses[..., :3, :3].transpose(-1, -2) + shape_poses[..., None, :3, 3]
         return corners.amin(2), corners.amax(2)
 
+    def _obbs(self, poses: torch.Tensor, shapes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Shape poses [N, 4, 4] of shapes [N] -> oriented bounding boxes: centres [N, 3], axes [N, 3, 3] rows."""
+        rotation = poses[:, :3, :3]
+        return (rotation @ self._shape_center[shapes, :, None]).squeeze(-1) + poses[:, :3, 3], rotation.transpose(1, 2)
+
     # ------------------------------------------------------------------ phases
     def _world_phase(self, shape_poses, lo, hi) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
         batch = shape_poses.shape[0]
         if not self.boxes:
             return torch.zeros(batch, dtype=torch.bool), torch.full((batch,), torch.inf, dtype=DTYPE), [""] * batch
         distance = aabb_gap(lo[:, :, None], hi[:, :, None], self._box_lo, self._box_hi)  # [B, S, W]
+        near = (distance < self.margin).nonzero(as_tuple=True)
+        if near[0].numel():  # mid phase: oriented boxes, a tighter lower bound than the AABB gap
+            b, s, w = near
+            center, axes = self._obbs(shape_poses[b, s], s)
+            separation = sat_separation(center, axes, self._shape_half[s], torch.zeros_like(center),
+                                        self._box_center[w], self._box_axes[w], self._box_half[w])
+            distance[near] = torch.maximum(distance[near], separation)
         candidates = (distance < self.margin).nonzero().tolist()
         placement, values = _Placement(self.shapes, shape_poses.numpy()), distance.numpy()  # shares memory
         hit = np.zeros(batch, dtype=bool)
@@ -234,11 +278,9 @@ class CollisionChecker:
         closest = [f"{self.shapes[i // n_boxes].link}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
         return torch.from_numpy(hit), clearance, closest
 
-    def _self_phase(self, shape_poses, lo, hi, moved: torch.Tensor | None) -> torch.Tensor:
+    def _self_phase(self, shape_poses, lo, hi, pair_mask: torch.Tensor | None) -> torch.Tensor:
         hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)
-        pairs = self._self_pairs
-        mask = None if moved is None else moved[:, pairs[:, 0]] | moved[:, pairs[:, 1]]
-        for b, _ in self._contacts(shape_poses, lo, hi, pairs, mask, first_per_configuration=True):
+        for b, _ in self._contacts(shape_poses, lo, hi, self._self_pairs, pair_mask, first_per_configuration=True):
             hit[b] = True
         return hit
 
@@ -252,9 +294,18 @@ class CollisionChecker:
         overlapping = aabb_gap(lo[:, i], hi[:, i], lo[:, j], hi[:, j]) <= 0.0  # [B, P]
         if mask is not None:
             overlapping &= mask
+        b, p = overlapping.nonzero(as_tuple=True)
+        if b.numel():  # mid phase: oriented boxes
+            first_center, first_axes = self._obbs(shape_poses[b, i[p]], i[p])
+            second_center, second_axes = self._obbs(shape_poses[b, j[p]], j[p])
+            separation = sat_separation(first_center, first_axes, self._shape_half[i[p]],
+                                        torch.zeros_like(first_center), second_center, second_axes,
+                                        self._shape_half[j[p]])
+            keep = separation <= 0.0
+            b, p = b[keep], p[keep]
         placement, first, second = _Placement(self.shapes, shape_poses.numpy()), i.tolist(), j.tolist()
         found, done = [], set()
-        for b, p in overlapping.nonzero().tolist():
+        for b, p in zip(b.tolist(), p.tolist(), strict=True):
             if b in done:
                 continue
             a, c = first[p], second[p]

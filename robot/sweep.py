@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robot.collision import aabb_gap
+from robot.collision import aabb_gap, sat_separation
 from robot.worlds import Box
 
 DTYPE = torch.float64
@@ -139,24 +139,3 @@ class PathSweeper:
             out[near] = sat_separation(center[fp], axes[fp], half[fp], d[fp], self._box_center[box],
                                        self._box_axes[box], self._box_half[box])
         return out
-
-
-def sat_separation(center, axes, half, motion, box_center, box_axes, box_half) -> torch.Tensor:
-    """[N]: largest separation over the 21 SAT axes between boxes (centre [N, 3], axes [N, 3, 3] rows,
-    half extents [N, 3]) swept by ``motion`` [N, 3] and static boxes (``box_*``, same layout)."""
-    n = center.shape[0]
-    d = motion[:, None, :]
-    candidates = torch.cat([
-        axes, box_axes, torch.cross(axes, d.expand_as(axes), dim=-1),
-        torch.cross(axes[:, :, None].expand(n, 3, 3, 3), box_axes[:, None].expand(n, 3, 3, 3), dim=-1).reshape(n, 9, 3),
-        torch.cross(d.expand_as(box_axes), box_axes, dim=-1)], 1)  # [N, 21, 3]
-    norm = candidates.norm(dim=-1)
-    unit = candidates / norm.clamp_min(1e-12)[..., None]
-    mid = (unit @ center[..., None]).squeeze(-1)
-    radius = ((unit @ axes.transpose(1, 2)).abs() * half[:, None]).sum(-1)
-    along = (unit @ motion[..., None]).squeeze(-1)
-    box_mid = (unit @ box_center[..., None]).squeeze(-1)
-    box_radius = ((unit @ box_axes.transpose(1, 2)).abs() * box_half[:, None]).sum(-1)
-    low, high = mid - radius + along.clamp(max=0.0), mid + radius + along.clamp(min=0.0)
-    separation = torch.maximum(box_mid - box_radius - high, low - box_mid - box_radius)
-    return torch.where(norm > 1e-9, separation, -math.inf).amax(-1)
