@@ -129,7 +129,7 @@ def main() -> None:
                                  "first_failing_stage_agreement": same_stage / len(subset),
                                  "real_mesh_batch_ms_per_plan": 1e3 * real_report.seconds_per_plan}
 
-    shown = 300
+    shown = 150
     render_panels([(open_world, plans[:shown], report), (apartment, remap(plans[:shown], "open", "apartment"),
                                                           apartment_report)], ROOT / "docs" / "robot_worlds.png")
     out = ROOT / "benchmarks" / "results" / "robot_tester.json"

@@ -52,20 +52,30 @@ def draw_world(ax, world: World, *, labels: bool = True) -> None:
     ax.set_title(world.name)
 
 
-def draw_plans(ax, plans: Plans, report: TestReport | None = None, *, max_plans: int = 400) -> None:
-    """Draw up to ``max_plans`` plans; colours and stage numbers from ``report`` when given."""
+def draw_plans(ax, plans: Plans, report: TestReport | None = None, *, max_plans: int = 400,
+               links: bool = False) -> None:
+    """Draw up to ``max_plans`` plans: counter approach (circle), table approach (square), optionally a thin
+    line between the two (``links``); green/red and the first failing stage's number from ``report``. Passed
+    plans are drawn last, on top."""
     counter = plans.counter_xy[:max_plans].numpy()
     table = plans.table_xy[:max_plans].numpy()
-    for i in range(len(counter)):
-        passed = report is None or bool(report.passed[i])
-        color = PASS_COLOR if passed else FAIL_COLOR
-        ax.plot([counter[i, 0], table[i, 0]], [counter[i, 1], table[i, 1]], color=color, lw=0.3, alpha=0.35)
-        ax.plot(*counter[i], marker="o", ms=2.5, color=color, alpha=0.8)
-        ax.plot(*table[i], marker="s", ms=2.5, color=color, alpha=0.8)
-        stage = None if report is None else report.first_failing_stage[i]
-        if stage is not None:
-            where = counter[i] if STAGES.index(stage) < 2 else table[i]
-            ax.text(*where, str(STAGES.index(stage) + 1), fontsize=4, color=FAIL_COLOR)
+    passed = np.ones(len(counter), bool) if report is None else report.passed[:max_plans].numpy()
+    for group, color, size in ((~passed, FAIL_COLOR, 2.5), (passed, PASS_COLOR, 4.0)):
+        if links:
+            for c, t in zip(counter[group], table[group], strict=True):
+                ax.plot([c[0], t[0]], [c[1], t[1]], color=color, lw=0.3, alpha=0.35)
+        ax.plot(counter[group, 0], counter[group, 1], ls="none", marker="o", ms=size, color=color, alpha=0.8)
+        ax.plot(table[group, 0], table[group, 1], ls="none", marker="s", ms=size, color=color, alpha=0.8)
+    if report is not None:
+        for i in np.flatnonzero(~passed):
+            stage = report.first_failing_stage[i]
+            if stage is not None:
+                number = STAGES.index(stage) + 1
+                ax.text(*(counter[i] if number <= 2 else table[i]), str(number), fontsize=5, color="black",
+                        ha="center", va="center")
+        key = ", ".join(f"{k + 1} {name}" for k, name in enumerate(STAGES))
+        ax.set_title(f"{ax.get_title()}: {int(passed.sum())}/{len(passed)} passed\n"
+                     f"first failing stage: {key}", fontsize=8)
 
 
 def render(world: World, path: str | Path, plans: Plans | None = None, report: TestReport | None = None,
@@ -77,7 +87,7 @@ def render(world: World, path: str | Path, plans: Plans | None = None, report: T
 def render_panels(panels: list[tuple[World, Plans | None, TestReport | None]], path: str | Path, *,
                   dpi: int = 120) -> Path:
     """Write one PNG with a top-down panel per (world, plans or None, report or None) to ``path``."""
-    fig, axes = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 6.0), dpi=dpi, squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(8.0 * len(panels), 7.5), dpi=dpi, squeeze=False)
     try:
         for ax, (world, plans, report) in zip(axes[0], panels, strict=True):
             draw_world(ax, world)

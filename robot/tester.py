@@ -53,6 +53,8 @@ class TestReport:
     input was rejected (None if valid). Rejected plans have NaN clearances, errors and z.
     ``seconds``: wall time of the whole batch; ``seconds_per_plan`` = seconds / B."""
 
+    __test__ = False  # not a pytest test class
+
     passed: torch.Tensor
     first_failing_stage: list[str | None]
     stage_passed: torch.Tensor
