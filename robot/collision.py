@@ -17,7 +17,6 @@ itself, and its clearance to the world:
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cache, cached_property
@@ -28,6 +27,7 @@ import numpy as np
 import torch
 import trimesh
 
+from robot.separation import aabb_gap, sat_separation
 from robot.worlds import Box
 
 DTYPE = torch.float64
@@ -146,54 +146,39 @@ def _shapes_touch(first: _Shape, second: _Shape) -> bool:
     return fcl.collide(*exact, _COLLIDE, fcl.CollisionResult()) > 0
 
 
-def aabb_gap(lo_a: torch.Tensor, hi_a: torch.Tensor, lo_b: torch.Tensor, hi_b: torch.Tensor) -> torch.Tensor:
-    """Euclidean distance between axis-aligned boxes (0 when they overlap); broadcasts over [..., 3]."""
-    gap = torch.clamp(torch.maximum(lo_b - hi_a, lo_a - hi_b), min=0.0)
-    return gap.norm(dim=-1)
-
-
-def sat_separation(center, axes, half, motion, box_center, box_axes, box_half) -> torch.Tensor:
-    """[N]: largest separation over the 21 SAT axes between boxes (centre [N, 3], axes [N, 3, 3] rows,
-    half extents [N, 3]) swept by ``motion`` [N, 3] and static boxes (``box_*``, same layout)."""
-    n = center.shape[0]
-    d = motion[:, None, :]
-    candidates = torch.cat([
-        axes, box_axes, torch.cross(axes, d.expand_as(axes), dim=-1),
-        torch.cross(axes[:, :, None].expand(n, 3, 3, 3), box_axes[:, None].expand(n, 3, 3, 3), dim=-1).reshape(n, 9, 3),
-        torch.cross(d.expand_as(box_axes), box_axes, dim=-1)], 1)  # [N, 21, 3]
-    norm = candidates.norm(dim=-1)
-    unit = candidates / norm.clamp_min(1e-12)[..., None]
-    mid = (unit @ center[..., None]).squeeze(-1)
-    radius = ((unit @ axes.transpose(1, 2)).abs() * half[:, None]).sum(-1)
-    along = (unit @ motion[..., None]).squeeze(-1)
-    box_mid = (unit @ box_center[..., None]).squeeze(-1)
-    box_radius = ((unit @ box_axes.transpose(1, 2)).abs() * box_half[:, None]).sum(-1)
-    low, high = mid - radius + along.clamp(max=0.0), mid + radius + along.clamp(min=0.0)
-    separation = torch.maximum(box_mid - box_radius - high, low - box_mid - box_radius)
-    return torch.where(norm > 1e-9, separation, -math.inf).amax(-1)
-
-
 class CollisionChecker:
     """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations."""
 
-    def __init__(self, model, boxes: Sequence[Box], *, margin: float = 0.05,
-                 allowed_pairs: Iterable[tuple[str, str]] | None = None):
+    def __init__(
+        self,
+        model,
+        boxes: Sequence[Box],
+        *,
+        margin: float = 0.05,
+        allowed_pairs: Iterable[tuple[str, str]] | None = None,
+    ):
         if not margin >= 0:
             raise ValueError(f"margin must be >= 0 m, got {margin}")
         self.model, self.margin = model, float(margin)
-        self.shapes = [_make_shape(link, s, i) for link, shapes in model.collision_shapes.items()
-                       for i, s in enumerate(shapes)]
+        self.shapes = [
+            _make_shape(link, s, i)
+            for link, shapes in model.collision_shapes.items()
+            for i, s in enumerate(shapes)
+        ]
         self.links = list(dict.fromkeys(s.link for s in self.shapes))
         self._shape_link = torch.tensor([self.links.index(s.link) for s in self.shapes])
-        self._corners = torch.stack([torch.as_tensor(s.center) + _UNIT_CORNERS * torch.as_tensor(s.half_extent)
-                                     for s in self.shapes])  # [S, 8, 3] in each shape's frame
+        self._corners = torch.stack(
+            [torch.as_tensor(s.center) + _UNIT_CORNERS * torch.as_tensor(s.half_extent) for s in self.shapes]
+        )  # [S, 8, 3] in each shape's frame
         self._origins = torch.stack([torch.as_tensor(s.origin, dtype=DTYPE) for s in self.shapes])
         self.boxes = list(boxes)
         self._box_objects = [fcl.CollisionObject(fcl.Box(*b.size), _transform(b.pose())) for b in self.boxes]
         corners = torch.as_tensor(np.array([b.corners() for b in self.boxes]).reshape(-1, 8, 3), dtype=DTYPE)
         self._box_lo, self._box_hi = corners.amin(1), corners.amax(1)  # [W, 3]
         self._box_center = torch.tensor([b.center for b in self.boxes], dtype=DTYPE).reshape(-1, 3)
-        self._box_axes = torch.as_tensor(np.array([b.pose()[:3, :3].T for b in self.boxes]), dtype=DTYPE).reshape(-1, 3, 3)
+        self._box_axes = torch.as_tensor(
+            np.array([b.pose()[:3, :3].T for b in self.boxes]), dtype=DTYPE
+        ).reshape(-1, 3, 3)
         self._box_half = torch.tensor([b.size for b in self.boxes], dtype=DTYPE).reshape(-1, 3) / 2
         self._shape_center = torch.as_tensor(np.array([s.center for s in self.shapes]), dtype=DTYPE)
         self._shape_half = torch.as_tensor(np.array([s.half_extent for s in self.shapes]), dtype=DTYPE)
@@ -223,10 +208,13 @@ class CollisionChecker:
         the other."""
         moves = _joint_moves_shape(self.model, self.shapes)  # [n, S]
         pairs = self._self_pairs
-        return self.model.default_configuration().to(DTYPE), (moves[:, pairs[:, 0]] != moves[:, pairs[:, 1]]).to(DTYPE)
+        return self.model.default_configuration().to(DTYPE), (
+            moves[:, pairs[:, 0]] != moves[:, pairs[:, 1]]
+        ).to(DTYPE)
 
-    def check_link_poses(self, poses: dict[str, torch.Tensor], *,
-                         pair_mask: torch.Tensor | None = None) -> CollisionReport:
+    def check_link_poses(
+        self, poses: dict[str, torch.Tensor], *, pair_mask: torch.Tensor | None = None
+    ) -> CollisionReport:
         """World link poses {link: [B, 4, 4]} (every link with shapes) -> CollisionReport. ``pair_mask``
         [B, P]: the self pairs that need testing (None: all)."""
         shape_poses = self.shape_poses(poses)
@@ -249,22 +237,34 @@ class CollisionChecker:
         return corners.amin(2), corners.amax(2)
 
     def _obbs(self, poses: torch.Tensor, shapes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Shape poses [N, 4, 4] of shapes [N] -> oriented bounding boxes: centres [N, 3], axes [N, 3, 3] rows."""
+        """Shape poses [N, 4, 4] of shapes [N] -> bounding boxes: centres [N, 3], axes (rows) [N, 3, 3]."""
         rotation = poses[:, :3, :3]
-        return (rotation @ self._shape_center[shapes, :, None]).squeeze(-1) + poses[:, :3, 3], rotation.transpose(1, 2)
+        center = (rotation @ self._shape_center[shapes, :, None]).squeeze(-1) + poses[:, :3, 3]
+        return center, rotation.transpose(1, 2)
 
     # ------------------------------------------------------------------ phases
     def _world_phase(self, shape_poses, lo, hi) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
         batch = shape_poses.shape[0]
         if not self.boxes:
-            return torch.zeros(batch, dtype=torch.bool), torch.full((batch,), torch.inf, dtype=DTYPE), [""] * batch
+            return (
+                torch.zeros(batch, dtype=torch.bool),
+                torch.full((batch,), torch.inf, dtype=DTYPE),
+                [""] * batch,
+            )
         distance = aabb_gap(lo[:, :, None], hi[:, :, None], self._box_lo, self._box_hi)  # [B, S, W]
         near = (distance < self.margin).nonzero(as_tuple=True)
         if near[0].numel():  # mid phase: oriented boxes, a tighter lower bound than the AABB gap
             b, s, w = near
             center, axes = self._obbs(shape_poses[b, s], s)
-            separation = sat_separation(center, axes, self._shape_half[s], torch.zeros_like(center),
-                                        self._box_center[w], self._box_axes[w], self._box_half[w])
+            separation = sat_separation(
+                center,
+                axes,
+                self._shape_half[s],
+                torch.zeros_like(center),
+                self._box_center[w],
+                self._box_axes[w],
+                self._box_half[w],
+            )
             distance[near] = torch.maximum(distance[near], separation)
         candidates = (distance < self.margin).nonzero().tolist()
         placement, values = _Placement(self.shapes, shape_poses.numpy()), distance.numpy()  # shares memory
@@ -280,12 +280,22 @@ class CollisionChecker:
 
     def _self_phase(self, shape_poses, lo, hi, pair_mask: torch.Tensor | None) -> torch.Tensor:
         hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)
-        for b, _ in self._contacts(shape_poses, lo, hi, self._self_pairs, pair_mask, first_per_configuration=True):
+        for b, _ in self._contacts(
+            shape_poses, lo, hi, self._self_pairs, pair_mask, first_per_configuration=True
+        ):
             hit[b] = True
         return hit
 
-    def _contacts(self, shape_poses, lo, hi, pairs: torch.Tensor, mask: torch.Tensor | None, *,
-                  first_per_configuration: bool) -> list[tuple[int, int]]:
+    def _contacts(
+        self,
+        shape_poses,
+        lo,
+        hi,
+        pairs: torch.Tensor,
+        mask: torch.Tensor | None,
+        *,
+        first_per_configuration: bool,
+    ) -> list[tuple[int, int]]:
         """(configuration, pair row) for shape pairs [P, 2] in exact contact (AABB overlap, then fcl),
         among those with ``mask`` [B, P] set (None: all)."""
         if pairs.numel() == 0:
@@ -298,28 +308,37 @@ class CollisionChecker:
         if b.numel():  # mid phase: oriented boxes
             first_center, first_axes = self._obbs(shape_poses[b, i[p]], i[p])
             second_center, second_axes = self._obbs(shape_poses[b, j[p]], j[p])
-            separation = sat_separation(first_center, first_axes, self._shape_half[i[p]],
-                                        torch.zeros_like(first_center), second_center, second_axes,
-                                        self._shape_half[j[p]])
+            separation = sat_separation(
+                first_center,
+                first_axes,
+                self._shape_half[i[p]],
+                torch.zeros_like(first_center),
+                second_center,
+                second_axes,
+                self._shape_half[j[p]],
+            )
             keep = separation <= 0.0
             b, p = b[keep], p[keep]
         placement, first, second = _Placement(self.shapes, shape_poses.numpy()), i.tolist(), j.tolist()
         found, done = [], set()
-        for b, p in zip(b.tolist(), p.tolist(), strict=True):
-            if b in done:
+        for config, pair in zip(b.tolist(), p.tolist(), strict=True):
+            if config in done:
                 continue
-            a, c = first[p], second[p]
-            if _shapes_touch(placement.place(a, b), placement.place(c, b)):
-                found.append((b, p))
+            if _shapes_touch(placement.place(first[pair], config), placement.place(second[pair], config)):
+                found.append((config, pair))
                 if first_per_configuration:
-                    done.add(b)
+                    done.add(config)
         return found
 
     # ------------------------------------------------------------------ allowed pairs
     def _checked_self_pairs(self, allowed: frozenset[tuple[str, str]]) -> torch.Tensor:
-        pairs = [(a, b) for a in range(len(self.shapes)) for b in range(a + 1, len(self.shapes))
-                 if self.shapes[a].link != self.shapes[b].link
-                 and _ordered(self.shapes[a].link, self.shapes[b].link) not in allowed]
+        pairs = [
+            (a, b)
+            for a in range(len(self.shapes))
+            for b in range(a + 1, len(self.shapes))
+            if self.shapes[a].link != self.shapes[b].link
+            and _ordered(self.shapes[a].link, self.shapes[b].link) not in allowed
+        ]
         return torch.tensor(pairs, dtype=torch.long).reshape(-1, 2)
 
     def _pairs_in_default_contact(self, model) -> set[tuple[str, str]]:
@@ -327,12 +346,16 @@ class CollisionChecker:
         from robot.kinematics import link_poses
 
         q = model.default_configuration().reshape(1, -1)
-        shape_poses = self.shape_poses(link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links))
+        shape_poses = self.shape_poses(
+            link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links)
+        )
         lo, hi = self.shape_aabbs(shape_poses)
         pairs = self._checked_self_pairs(frozenset())
         contacts = self._contacts(shape_poses, lo, hi, pairs, None, first_per_configuration=False)
-        return {_ordered(self.shapes[int(pairs[p, 0])].link, self.shapes[int(pairs[p, 1])].link)
-                for _, p in contacts}
+        return {
+            _ordered(self.shapes[int(pairs[p, 0])].link, self.shapes[int(pairs[p, 1])].link)
+            for _, p in contacts
+        }
 
 
 def _joint_moves_shape(model, shapes: Sequence[_Shape]) -> torch.Tensor:

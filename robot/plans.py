@@ -25,7 +25,7 @@ class PlanError(ValueError):
 
 
 def arm_code(label: object) -> int:
-    """"left" -> 0, "right" -> 1, anything else -> UNKNOWN_ARM."""
+    """ "left" -> 0, "right" -> 1, anything else -> UNKNOWN_ARM."""
     return ARMS.index(label) if label in ARMS else UNKNOWN_ARM
 
 
@@ -56,8 +56,9 @@ class Plans:
         """[B, 5] in COLUMNS order (arm as its code; non-integer codes count as unknown)."""
         values = torch.as_tensor(values)
         if values.dim() != 2 or values.shape[1] != len(COLUMNS):
-            raise PlanError(f"plan tensor must be [B, {len(COLUMNS)}] ({', '.join(COLUMNS)}), "
-                            f"got {list(values.shape)}")
+            raise PlanError(
+                f"plan tensor must be [B, {len(COLUMNS)}] ({', '.join(COLUMNS)}), got {list(values.shape)}"
+            )
         values = values.to(DTYPE)
         code = values[:, 4]
         known = (code == 0) | (code == 1)
@@ -84,8 +85,11 @@ class Plans:
             except (TypeError, ValueError) as error:
                 raise PlanError(f"plan column '{name}' must hold numbers ({error})") from None
         arms = torch.tensor([_arm_value(v) for v in columns["arm"]], dtype=torch.int64)
-        return cls(torch.stack([numbers["counter_x"], numbers["counter_y"]], 1),
-                   torch.stack([numbers["table_x"], numbers["table_y"]], 1), arms)
+        return cls(
+            torch.stack([numbers["counter_x"], numbers["counter_y"]], 1),
+            torch.stack([numbers["table_x"], numbers["table_y"]], 1),
+            arms,
+        )
 
     def to_columns(self) -> dict[str, list]:
         """{"counter_x": [...], ..., "arm": ["left" | "right" | "unknown", ...]}."""
@@ -97,12 +101,15 @@ class Plans:
     @classmethod
     def from_records(cls, records: Sequence[Mapping]) -> Plans:
         """[{"counter_x": .., "counter_y": .., "table_x": .., "table_y": .., "arm": ..}, ...] -> Plans."""
-        return cls.from_columns({c: [r.get(c) if isinstance(r, Mapping) else None for r in records]
-                                 for c in COLUMNS})
+        return cls.from_columns(
+            {c: [r.get(c) if isinstance(r, Mapping) else None for r in records] for c in COLUMNS}
+        )
 
     def to_records(self) -> list[dict]:
         columns = self.to_columns()
-        return [dict(zip(COLUMNS, row, strict=True)) for row in zip(*(columns[c] for c in COLUMNS), strict=True)]
+        return [
+            dict(zip(COLUMNS, row, strict=True)) for row in zip(*(columns[c] for c in COLUMNS), strict=True)
+        ]
 
     def arm_labels(self) -> list[str]:
         return self.to_columns()["arm"]
@@ -136,7 +143,9 @@ class PlanSpace:
 
 
 # Where the experiment samples plans: in the open (training) world.
-OPEN_PLAN_SPACE = PlanSpace(counter_x=(1.2, 1.8), counter_y=(-0.4, 0.4), table_x=(3.2, 3.8), table_y=(-0.4, 0.4))
+OPEN_PLAN_SPACE = PlanSpace(
+    counter_x=(1.2, 1.8), counter_y=(-0.4, 0.4), table_x=(3.2, 3.8), table_y=(-0.4, 0.4)
+)
 
 
 @dataclass(frozen=True)
@@ -147,8 +156,11 @@ class Remap:
     table_offset: tuple[float, float]
 
     def apply(self, plans: Plans) -> Plans:
-        return Plans(plans.counter_xy + torch.tensor(self.counter_offset, dtype=DTYPE),
-                     plans.table_xy + torch.tensor(self.table_offset, dtype=DTYPE), plans.arm.clone())
+        return Plans(
+            plans.counter_xy + torch.tensor(self.counter_offset, dtype=DTYPE),
+            plans.table_xy + torch.tensor(self.table_offset, dtype=DTYPE),
+            plans.arm.clone(),
+        )
 
     def inverse(self) -> Remap:
         return Remap(tuple(-v for v in self.counter_offset), tuple(-v for v in self.table_offset))

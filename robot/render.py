@@ -34,15 +34,31 @@ def draw_world(ax, world: World, *, labels: bool = True) -> None:
         if labels and box.size[0] * box.size[1] > 0.05:
             ax.text(*box.center[:2], box.name, ha="center", va="center", fontsize=6)
     x, y, yaw = world.robot_start
-    ax.add_patch(Rectangle((x - FOOTPRINT / 2, y - FOOTPRINT / 2), FOOTPRINT, FOOTPRINT, angle=0.0,
-                           facecolor="none", edgecolor="#3366cc", lw=1.0, ls="--"))
-    ax.annotate("", (x + 0.4 * np.cos(yaw), y + 0.4 * np.sin(yaw)), (x, y),
-                arrowprops={"arrowstyle": "->", "color": "#3366cc"})
+    ax.add_patch(
+        Rectangle(
+            (x - FOOTPRINT / 2, y - FOOTPRINT / 2),
+            FOOTPRINT,
+            FOOTPRINT,
+            angle=0.0,
+            facecolor="none",
+            edgecolor="#3366cc",
+            lw=1.0,
+            ls="--",
+        )
+    )
+    ax.annotate(
+        "",
+        (x + 0.4 * np.cos(yaw), y + 0.4 * np.sin(yaw)),
+        (x, y),
+        arrowprops={"arrowstyle": "->", "color": "#3366cc"},
+    )
     ax.plot(*world.object.position[:2], marker="s", color="white", mec="black", ms=5, label=world.object.name)
     ax.plot(*world.target[:2], marker="x", color="black", ms=7, label=world.target_name)
     if world.route:
         route = np.array(world.route)
-        ax.plot(route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points")
+        ax.plot(
+            route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points"
+        )
     (x0, x1), (y0, y1) = world.bounds
     ax.set_xlim(x0 - 0.2, x1 + 0.2)
     ax.set_ylim(y0 - 0.2, y1 + 0.2)
@@ -52,8 +68,9 @@ def draw_world(ax, world: World, *, labels: bool = True) -> None:
     ax.set_title(world.name)
 
 
-def draw_plans(ax, plans: Plans, report: TestReport | None = None, *, max_plans: int = 400,
-               links: bool = False) -> None:
+def draw_plans(
+    ax, plans: Plans, report: TestReport | None = None, *, max_plans: int = 400, links: bool = False
+) -> None:
     """Draw up to ``max_plans`` plans: counter approach (circle), table approach (square), optionally a thin
     line between the two (``links``); green/red and the first failing stage's number from ``report``. Passed
     plans are drawn last, on top."""
@@ -71,21 +88,36 @@ def draw_plans(ax, plans: Plans, report: TestReport | None = None, *, max_plans:
             stage = report.first_failing_stage[i]
             if stage is not None:
                 number = STAGES.index(stage) + 1
-                ax.text(*(counter[i] if number <= 2 else table[i]), str(number), fontsize=5, color="black",
-                        ha="center", va="center")
+                ax.text(
+                    *(counter[i] if number <= 2 else table[i]),
+                    str(number),
+                    fontsize=5,
+                    color="black",
+                    ha="center",
+                    va="center",
+                )
         key = ", ".join(f"{k + 1} {name}" for k, name in enumerate(STAGES))
-        ax.set_title(f"{ax.get_title()}: {int(passed.sum())}/{len(passed)} passed\n"
-                     f"first failing stage: {key}", fontsize=8)
+        ax.set_title(
+            f"{ax.get_title()}: {int(passed.sum())}/{len(passed)} passed\nfirst failing stage: {key}",
+            fontsize=8,
+        )
 
 
-def render(world: World, path: str | Path, plans: Plans | None = None, report: TestReport | None = None,
-           *, dpi: int = 120) -> Path:
+def render(
+    world: World,
+    path: str | Path,
+    plans: Plans | None = None,
+    report: TestReport | None = None,
+    *,
+    dpi: int = 120,
+) -> Path:
     """Write a top-down PNG of ``world`` (with ``plans`` and their ``report`` if given) to ``path``."""
     return render_panels([(world, plans, report)], path, dpi=dpi)
 
 
-def render_panels(panels: list[tuple[World, Plans | None, TestReport | None]], path: str | Path, *,
-                  dpi: int = 120) -> Path:
+def render_panels(
+    panels: list[tuple[World, Plans | None, TestReport | None]], path: str | Path, *, dpi: int = 120
+) -> Path:
     """Write one PNG with a top-down panel per (world, plans or None, report or None) to ``path``."""
     fig, axes = plt.subplots(1, len(panels), figsize=(8.0 * len(panels), 7.5), dpi=dpi, squeeze=False)
     try:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robot.collision import aabb_gap, sat_separation
+from robot.separation import aabb_gap, sat_separation
 from robot.worlds import Box
 
 DTYPE = torch.float64
@@ -41,9 +41,10 @@ class Footprint:
     links: list[str]
 
     @classmethod
-    def from_poses(cls, poses: torch.Tensor, center: torch.Tensor, half: torch.Tensor,
-                   links: Sequence[str]) -> Footprint:
-        """Boxes with local centre [K, 3] and half extents [K, 3] in frames at base-frame ``poses`` [K, 4, 4]."""
+    def from_poses(
+        cls, poses: torch.Tensor, center: torch.Tensor, half: torch.Tensor, links: Sequence[str]
+    ) -> Footprint:
+        """Boxes of local centre [K, 3], half extents [K, 3] in frames at base-frame ``poses`` [K, 4, 4]."""
         rotation = poses[:, :3, :3]
         world_center = (rotation @ center[..., None]).squeeze(-1) + poses[:, :3, 3]
         return cls(world_center, rotation.transpose(1, 2).contiguous(), half.clone(), list(links))
@@ -62,8 +63,10 @@ def _yaw_rotation(yaw: torch.Tensor) -> torch.Tensor:
     """[...] headings -> [..., 3, 3] rotations about z."""
     c, s = torch.cos(yaw), torch.sin(yaw)
     zero, one = torch.zeros_like(yaw), torch.ones_like(yaw)
-    return torch.stack([torch.stack([c, -s, zero], -1), torch.stack([s, c, zero], -1),
-                        torch.stack([zero, zero, one], -1)], -2)
+    return torch.stack(
+        [torch.stack([c, -s, zero], -1), torch.stack([s, c, zero], -1), torch.stack([zero, zero, one], -1)],
+        -2,
+    )
 
 
 class PathSweeper:
@@ -82,8 +85,8 @@ class PathSweeper:
         self._turn_inflation = reach * TURN_STEP / 2
 
     def check(self, waypoints: torch.Tensor, start_yaw: torch.Tensor, end_yaw: torch.Tensor) -> SweepReport:
-        """Paths through waypoints [B, P, 2] (P >= 1) at heading start_yaw [B], then a turn in place at the last
-        waypoint to end_yaw [B] -> SweepReport."""
+        """Paths through waypoints [B, P, 2] (P >= 1) at heading start_yaw [B], then a turn in place at the
+        last waypoint to end_yaw [B] -> SweepReport."""
         clearance, closest = [], []
         for i in range(0, len(waypoints), self.chunk):
             part = slice(i, i + self.chunk)
@@ -99,11 +102,13 @@ class PathSweeper:
         per_pair = signed.amin(1).reshape(signed.shape[0], -1)  # [B, K*W]
         clearance, where = per_pair.min(1)
         n_boxes = len(self.boxes)
-        names = [f"{self.footprint.links[i // n_boxes]}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
+        names = [
+            f"{self.footprint.links[i // n_boxes]}/{self.boxes[i % n_boxes].name}" for i in where.tolist()
+        ]
         return clearance, names
 
     def _motions(self, waypoints, start_yaw, end_yaw):
-        """The path as G motions: start xy [B, G, 2], translation [B, G, 2], heading [B, G], inflation [G, K]."""
+        """The path as G motions: start [B, G, 2], translation [B, G, 2], heading [B, G], inflation [G, K]."""
         if waypoints.shape[1] > 1:
             start, motion = waypoints[:, :-1], waypoints[:, 1:] - waypoints[:, :-1]
         else:
@@ -122,7 +127,7 @@ class PathSweeper:
         return start, motion, yaw, inflation
 
     def _signed_separation(self, start, motion, yaw, inflation) -> torch.Tensor:
-        """Signed separation [B, G, K, W] of each swept box from each world box: SAT where the AABBs of the two
+        """Signed separation [B, G, K, W] of each swept box from each world box: SAT where the AABBs of both
         are closer than BROAD_MARGIN, else the AABB gap (also a lower bound on the distance)."""
         rotation = _yaw_rotation(yaw)  # [B, G, 3, 3]
         center = torch.einsum("bgij,kj->bgki", rotation, self.footprint.center)
@@ -136,6 +141,13 @@ class PathSweeper:
         near = (out < BROAD_MARGIN).nonzero(as_tuple=True)
         if near[0].numel():
             fp, box = near[:3], near[3]
-            out[near] = sat_separation(center[fp], axes[fp], half[fp], d[fp], self._box_center[box],
-                                       self._box_axes[box], self._box_half[box])
+            out[near] = sat_separation(
+                center[fp],
+                axes[fp],
+                half[fp],
+                d[fp],
+                self._box_center[box],
+                self._box_axes[box],
+                self._box_half[box],
+            )
         return out

@@ -73,9 +73,16 @@ class TestReport:
         """One flat dict per plan (for episode stores and tables)."""
         records = []
         for i in range(len(self)):
-            row = {"passed": bool(self.passed[i]), "first_failing_stage": self.first_failing_stage[i],
-                   "z": float(self.z[i]), "reason": self.reason[i], "seconds": self.seconds_per_plan}
-            row.update({f"clearance_{s}": float(self.clearance[i, k]) for k, s in enumerate(CLEARANCE_STAGES)})
+            row = {
+                "passed": bool(self.passed[i]),
+                "first_failing_stage": self.first_failing_stage[i],
+                "z": float(self.z[i]),
+                "reason": self.reason[i],
+                "seconds": self.seconds_per_plan,
+            }
+            row.update(
+                {f"clearance_{s}": float(self.clearance[i, k]) for k, s in enumerate(CLEARANCE_STAGES)}
+            )
             records.append(row)
         return records
 
@@ -96,8 +103,16 @@ class Tester:
 
     __test__ = False  # not a pytest test class
 
-    def __init__(self, world: World | str | Path, model=None, tau: float = DEFAULT_TAU, *, seed: int = 0,
-                 margin: float = 0.05, ik_seeds: int = 8):
+    def __init__(
+        self,
+        world: World | str | Path,
+        model=None,
+        tau: float = DEFAULT_TAU,
+        *,
+        seed: int = 0,
+        margin: float = 0.05,
+        ik_seeds: int = 8,
+    ):
         if not math.isfinite(tau):
             raise ValueError(f"tau must be a finite height in m, got {tau}")
         if ik_seeds < 1:
@@ -119,7 +134,9 @@ class Tester:
 
     def _carry_footprint(self) -> Footprint:
         """One box per collision shape in the carry configuration, base frame (base at the origin)."""
-        poses = self.checker.shape_poses(self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE)))[0]
+        poses = self.checker.shape_poses(self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE)))[
+            0
+        ]
         shapes = self.checker.shapes
         center = torch.tensor(np.array([s.center for s in shapes]), dtype=DTYPE)
         half = torch.tensor(np.array([s.half_extent for s in shapes]), dtype=DTYPE)
@@ -149,24 +166,31 @@ class Tester:
             for row, names in zip(index.tolist(), results[4], strict=True):
                 closest[row] = names
         passed = stage_passed.all(1)
-        first = [None if passed[i] or not valid[i] else STAGES[int((~stage_passed[i]).nonzero()[0])]
-                 for i in range(n)]
+        first = [
+            None if passed[i] or not valid[i] else STAGES[int((~stage_passed[i]).nonzero()[0])]
+            for i in range(n)
+        ]
         seconds = time.perf_counter() - started
-        return TestReport(passed, first, stage_passed, clearance, closest, ik_error, z, reason, seconds,
-                          seconds / max(n, 1))
+        return TestReport(
+            passed, first, stage_passed, clearance, closest, ik_error, z, reason, seconds, seconds / max(n, 1)
+        )
 
     def rejections(self, plans: Plans) -> list[str | None]:
         """Per plan the reason it cannot be tested (None: valid): NaN/inf, outside the world, unknown arm."""
         (x0, x1), (y0, y1) = self.world.bounds
         out = []
-        for c, t, arm in zip(plans.counter_xy.tolist(), plans.table_xy.tolist(), plans.arm.tolist(), strict=True):
+        for c, t, arm in zip(
+            plans.counter_xy.tolist(), plans.table_xy.tolist(), plans.arm.tolist(), strict=True
+        ):
             problems = []
             for name, (x, y) in (("counter approach", c), ("table approach", t)):
                 if not (math.isfinite(x) and math.isfinite(y)):
                     problems.append(f"{name} ({x}, {y}) is not finite")
                 elif not (x0 <= x <= x1 and y0 <= y <= y1):
-                    problems.append(f"{name} ({x:.3f}, {y:.3f}) m lies outside world '{self.world.name}' "
-                                    f"bounds x [{x0}, {x1}], y [{y0}, {y1}]")
+                    problems.append(
+                        f"{name} ({x:.3f}, {y:.3f}) m lies outside world '{self.world.name}' "
+                        f"bounds x [{x0}, {x1}], y [{y0}, {y1}]"
+                    )
             if arm not in (0, 1):
                 problems.append(f"arm code {arm} is unknown (expected 0 = left, 1 = right)")
             out.append("; ".join(problems) or None)
@@ -176,24 +200,55 @@ class Tester:
     def _run_stages(self, plans: Plans):
         """Counter and table rows are stacked ([2B]) so that each solver and checker runs once per round."""
         n = len(plans)
-        bases = torch.cat([self._base(plans.counter_xy, self.world.counter_yaw),
-                           self._base(plans.table_xy, self.world.table_yaw)])
+        bases = torch.cat(
+            [
+                self._base(plans.counter_xy, self.world.counter_yaw),
+                self._base(plans.table_xy, self.world.table_yaw),
+            ]
+        )
         arms = torch.cat([plans.arm, plans.arm])
         place_xyz = torch.tensor(self.world.target, dtype=DTYPE)
         place_xyz[2] += self._object_size[2] / 2 + RELEASE_GAP
-        objects = torch.cat([torch.tensor(self.world.object.position, dtype=DTYPE).expand(n, 3),
-                             place_xyz.expand(n, 3)])
+        objects = torch.cat(
+            [torch.tensor(self.world.object.position, dtype=DTYPE).expand(n, 3), place_xyz.expand(n, 3)]
+        )
         parked = self.checker.check(self.carry.expand(2 * n, -1), bases)
         reach = self._reach(arms, objects, bases)
         path = self.sweeper.check(self._waypoints(plans), bases[:n, 2], bases[n:, 2])
         z = self._final_height(reach.q[n:], bases[n:], plans.arm)
         grasp, place = slice(0, n), slice(n, 2 * n)
-        stage_passed = torch.stack([~parked.in_collision[grasp], reach.ok[grasp], ~path.collides,
-                                    ~parked.in_collision[place], reach.ok[place], z >= self.tau], 1)
-        clearance = torch.stack([parked.clearance[grasp], reach.clearance[grasp], path.clearance,
-                                 parked.clearance[place], reach.clearance[place]], 1)
-        closest = [list(names) for names in zip(parked.closest[:n], reach.closest[:n], path.closest,
-                                                parked.closest[n:], reach.closest[n:], strict=True)]
+        stage_passed = torch.stack(
+            [
+                ~parked.in_collision[grasp],
+                reach.ok[grasp],
+                ~path.collides,
+                ~parked.in_collision[place],
+                reach.ok[place],
+                z >= self.tau,
+            ],
+            1,
+        )
+        clearance = torch.stack(
+            [
+                parked.clearance[grasp],
+                reach.clearance[grasp],
+                path.clearance,
+                parked.clearance[place],
+                reach.clearance[place],
+            ],
+            1,
+        )
+        closest = [
+            list(names)
+            for names in zip(
+                parked.closest[:n],
+                reach.closest[:n],
+                path.closest,
+                parked.closest[n:],
+                reach.closest[n:],
+                strict=True,
+            )
+        ]
         return stage_passed, clearance, reach.position_error.reshape(2, n).T, z, closest
 
     @staticmethod
@@ -210,16 +265,21 @@ class Tester:
         IK starts have a fixed order: the carry pose's arm, then uniform samples drawn from ``seed`` (the same
         for every plan, so a plan's result never depends on its batch). On large batches round 1 solves from
         the first start; plans without a collision-free solution whose target is within the arm's reach (sum
-        of its link lengths) then try all other starts at once. The stage passes when some start gives a collision-free
-        IK solution; kept per plan is the first such solution, else the first IK solution, else the least
-        bad attempt (its tool position decides where the object is released)."""
+        of its link lengths) then try all other starts at once. The stage passes when some start gives a
+        collision-free IK solution; kept per plan is the first such solution, else the first IK solution,
+        else the least bad attempt (its tool position decides where the object is released)."""
         from robot.kinematics import approach_yaw_towards, side_grasp_pose
 
         n, m = base.shape[0], self.ik_seeds
         target = side_grasp_pose(objects, approach_yaw_towards(base, objects))
         in_reach = self._within_reach(arm_codes, objects, base)
-        best = _Reach(self.carry.expand(n, -1).clone(), torch.zeros(n, dtype=torch.bool),
-                      torch.full((n,), math.nan, dtype=DTYPE), torch.full((n,), math.nan, dtype=DTYPE), [""] * n)
+        best = _Reach(
+            self.carry.expand(n, -1).clone(),
+            torch.zeros(n, dtype=torch.bool),
+            torch.full((n,), math.nan, dtype=DTYPE),
+            torch.full((n,), math.nan, dtype=DTYPE),
+            [""] * n,
+        )
         best_rank = torch.full((n,), math.inf, dtype=DTYPE)  # -1: ok, k: solved from start k, m + badness
         pending = torch.ones(n, dtype=torch.bool)
         # the same results either way; two rounds save work on large batches, one saves calls on small ones
@@ -233,7 +293,9 @@ class Tester:
             report = self.checker.check(q, base[rows].repeat_interleave(s, 0))
             ok = (solved & ~report.in_collision).reshape(-1, s)
             order = torch.tensor(starts, dtype=DTYPE)
-            rank = torch.where(ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s)))
+            rank = torch.where(
+                ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s))
+            )
             round_rank, pick = rank.min(1)
             flat = torch.arange(rows.numel()) * s + pick
             better = round_rank < best_rank[rows]
@@ -265,20 +327,33 @@ class Tester:
             if k == 0:
                 continue
             # one seed per row: each row iterates on its own, so results do not depend on the batch
-            result = solve_arm_ik(self.model, arm, target[rows], base[rows],
-                                  self._ik_starts[arm][starts].repeat(k // s, 1), seed=self.seed, num_seeds=1,
-                                  position_tolerance=IK_POSITION_TOLERANCE,
-                                  orientation_tolerance=IK_ORIENTATION_TOLERANCE)
+            result = solve_arm_ik(
+                self.model,
+                arm,
+                target[rows],
+                base[rows],
+                self._ik_starts[arm][starts].repeat(k // s, 1),
+                seed=self.seed,
+                num_seeds=1,
+                position_tolerance=IK_POSITION_TOLERANCE,
+                orientation_tolerance=IK_ORIENTATION_TOLERANCE,
+            )
             q[rows], solved[rows], error[rows] = result.q, result.success, result.position_error
-            badness[rows] = (result.position_error / IK_POSITION_TOLERANCE
-                             + result.orientation_error / IK_ORIENTATION_TOLERANCE)
+            badness[rows] = (
+                result.position_error / IK_POSITION_TOLERANCE
+                + result.orientation_error / IK_ORIENTATION_TOLERANCE
+            )
         return q, solved, badness, error
 
-    def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
+    def _within_reach(
+        self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor
+    ) -> torch.Tensor:
         """[B] False where the target is farther from the arm's first joint than the arm's total length."""
         frames = [self._arm_frames[arm][0] for arm in ARMS]
         poses = self._link_poses(self.carry.expand(base.shape[0], -1), base, frames=frames)
-        shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[torch.arange(base.shape[0]), arm_codes]
+        shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[
+            torch.arange(base.shape[0]), arm_codes
+        ]
         length = torch.tensor([self._arm_length[arm] for arm in ARMS], dtype=DTYPE)[arm_codes]
         return (objects - shoulder).norm(dim=1) <= length + IK_POSITION_TOLERANCE
 
@@ -296,8 +371,10 @@ class Tester:
         """Frames from the arm's first joint to its tool frame, and the sum of the distances between them
         (an upper bound on the reach: consecutive frame origins of revolute joints keep their distance)."""
         chain = self.model.chain
-        ancestry = [chain.idx_to_frame[i] for i in chain.parents_indices[
-            chain.frame_to_idx[self.model.tool_frames[arm]]].tolist()]
+        ancestry = [
+            chain.idx_to_frame[i]
+            for i in chain.parents_indices[chain.frame_to_idx[self.model.tool_frames[arm]]].tolist()
+        ]
         first_joint = self.model.arm_joints[arm][0]
         start = next(i for i, f in enumerate(ancestry) if chain.find_frame(f).joint.name == first_joint)
         frames = ancestry[start:]
@@ -305,7 +382,9 @@ class Tester:
         points = torch.stack([poses[f][0, :3, 3] for f in frames])
         return frames, float((points[1:] - points[:-1]).norm(dim=1).sum())
 
-    def _final_height(self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor) -> torch.Tensor:
+    def _final_height(
+        self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor
+    ) -> torch.Tensor:
         """Height of the object's centre after release from the place configuration [B]."""
         frames = [self.model.tool_frames[arm] for arm in ARMS]
         poses = self._link_poses(q_place, base, frames=frames)

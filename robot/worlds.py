@@ -229,7 +229,9 @@ def _parse_world(data: object, source: str) -> World:
         description=top.text("description", "-"),
         bounds=xy_bounds,
         robot_start=(start.number("x"), start.number("y"), math.radians(start.number("yaw_deg", 0.0))),
-        object=PlacedObject(obj.text("name"), obj.vector("position", 3), obj.vector("size", 3, positive=True)),
+        object=PlacedObject(
+            obj.text("name"), obj.vector("position", 3), obj.vector("size", 3, positive=True)
+        ),
         target_name=target.text("name"),
         target=target.vector("position", 3),
         counter_yaw=math.radians(yaws.number("counter")),
@@ -244,8 +246,11 @@ def _parse_world(data: object, source: str) -> World:
 
 def _check_inside(top: _Fields, world: World) -> None:
     """Start, object, target and route must lie inside the bounds."""
-    named = {"robot_start": world.robot_start[:2], "object.position": world.object.position[:2],
-             "target.position": world.target[:2]}
+    named = {
+        "robot_start": world.robot_start[:2],
+        "object.position": world.object.position[:2],
+        "target.position": world.target[:2],
+    }
     named.update({f"route[{i}]": p for i, p in enumerate(world.route)})
     for field, xy in named.items():
         if not world.in_bounds(np.array([xy]))[0]:

@@ -1,9 +1,10 @@
-"""CollisionChecker: broad phase, fcl narrow phase (primitives and meshes), clearance semantics, self pairs."""
+"""CollisionChecker: broad phase, fcl narrow phase (primitives, meshes), clearance semantics, self pairs."""
 
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import fcl
 import numpy as np
 import pytest
 import torch
@@ -11,8 +12,9 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.collision import CollisionChecker, CollisionGeometryError, aabb_gap
+from robot.collision import CollisionChecker, CollisionGeometryError
 from robot.model import load_robot
+from robot.separation import aabb_gap, sat_separation
 from robot.worlds import Box, load_world
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
@@ -49,7 +51,9 @@ WALL = Box("wall", (1.0, 0.0, 0.5), (0.2, 2.0, 1.0))
 
 
 def _single(kind, size, margin=0.05, **kw):
-    return CollisionChecker(FakeModel({"link": [Shape(kind, size, **kw)]}), [WALL], margin=margin, allowed_pairs=[])
+    return CollisionChecker(
+        FakeModel({"link": [Shape(kind, size, **kw)]}), [WALL], margin=margin, allowed_pairs=[]
+    )
 
 
 @settings(max_examples=80, deadline=None)
@@ -68,15 +72,18 @@ def test_box_clearance_is_exact_below_margin_and_a_lower_bound_above(x, y, z):
             assert clearance >= 0.1
     else:
         assert bool(report.in_collision[0]) and clearance <= 1e-9
-        depth = min(np.add((0.15, 0.2, 0.1), np.array(WALL.size) / 2) - np.abs(np.subtract((x, y, z), WALL.center)))
+        depth = min(
+            np.add((0.15, 0.2, 0.1), np.array(WALL.size) / 2) - np.abs(np.subtract((x, y, z), WALL.center))
+        )
         assert -clearance == pytest.approx(depth, abs=1e-6)
 
 
 @pytest.mark.parametrize("x", [0.5, 0.7, 0.75, 0.8, 1.0, 1.3])
 def test_sphere_and_cylinder_against_closed_form(x):
     sphere = _single("sphere", (0.1,), margin=1.0).check_link_poses({"link": _pose(x, 0, 0.5)[None]})
-    assert float(sphere.clearance[0]) == pytest.approx(abs(x - 1.0) - 0.2 if abs(x - 1) > 0.1 else
-                                                       -(0.2 - abs(x - 1.0)), abs=1e-5)
+    assert float(sphere.clearance[0]) == pytest.approx(
+        abs(x - 1.0) - 0.2 if abs(x - 1) > 0.1 else -(0.2 - abs(x - 1.0)), abs=1e-5
+    )
     cylinder = _single("cylinder", (0.1, 0.4), margin=1.0).check_link_poses({"link": _pose(x, 0, 0.5)[None]})
     assert bool(cylinder.in_collision[0]) == (abs(x - 1.0) < 0.2)
 
@@ -106,7 +113,10 @@ def test_missing_mesh_is_a_typed_error(tmp_path):
 
 def test_self_collision_respects_allowed_pairs():
     model = FakeModel({"a": [Shape("box", (0.2, 0.2, 0.2))], "b": [Shape("box", (0.2, 0.2, 0.2))]})
-    poses = {"a": torch.stack([_pose(0, 0, 2), _pose(0, 0, 2)]), "b": torch.stack([_pose(0.1, 0, 2), _pose(0.5, 0, 2)])}
+    poses = {
+        "a": torch.stack([_pose(0, 0, 2), _pose(0, 0, 2)]),
+        "b": torch.stack([_pose(0.1, 0, 2), _pose(0.5, 0, 2)]),
+    }
     checked = CollisionChecker(model, [], allowed_pairs=[]).check_link_poses(poses)
     assert checked.self_collision.tolist() == [True, False]
     allowed = CollisionChecker(model, [], allowed_pairs=[("b", "a")]).check_link_poses(poses)
@@ -120,8 +130,9 @@ def test_aabb_gap_matches_closed_form(values):
     lo_a, hi_a = np.minimum(v[0], v[1]), np.maximum(v[0], v[1])
     lo_b, hi_b = np.minimum(v[2], v[3]), np.maximum(v[2], v[3])
     got = float(aabb_gap(*(torch.as_tensor(a) for a in (lo_a, hi_a, lo_b, hi_b))))
-    assert got == pytest.approx(_box_gap((lo_a + hi_a) / 2, (hi_a - lo_a) / 2, (lo_b + hi_b) / 2, (hi_b - lo_b) / 2),
-                                abs=1e-12)
+    assert got == pytest.approx(
+        _box_gap((lo_a + hi_a) / 2, (hi_a - lo_a) / 2, (lo_b + hi_b) / 2, (hi_b - lo_b) / 2), abs=1e-12
+    )
 
 
 @pytest.fixture(scope="module")
@@ -147,11 +158,13 @@ def test_batched_check_equals_one_by_one(pr2):
     q = model.default_configuration().expand(6, -1).clone()
     arm = [model.joint_index(j) for j in model.arm_joints["right"]]
     limits = model.joint_limits[arm]
-    q[:, arm] = limits[:, 0] + torch.rand(6, 7, generator=generator, dtype=torch.float64) * (limits[:, 1] - limits[:, 0])
+    q[:, arm] = limits[:, 0] + torch.rand(6, 7, generator=generator, dtype=torch.float64) * (
+        limits[:, 1] - limits[:, 0]
+    )
     base = torch.tensor([[1.4 + 0.1 * i, 0.05 * i, 0.0] for i in range(6)], dtype=torch.float64)
     batch = checker.check(q, base)
     for i in range(6):
-        one = checker.check(q[i:i + 1], base[i:i + 1])
+        one = checker.check(q[i : i + 1], base[i : i + 1])
         assert one.in_collision.item() == batch.in_collision[i].item()
         assert one.clearance.item() == pytest.approx(batch.clearance[i].item(), abs=1e-12)
 
@@ -164,3 +177,34 @@ def test_real_mesh_model_agrees_on_clear_cases():
     base = torch.tensor([[0.0, 0.0, 0.0], [2.4, 0.0, 0.0]], dtype=torch.float64)
     report = checker.check(real.default_configuration().expand(2, -1), base)
     assert report.in_collision.tolist() == [False, True] and not report.self_collision.any()
+
+
+def _random_rotation(angles):
+    (a, b, c) = angles
+    rx = np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+    ry = np.array([[math.cos(b), 0, math.sin(b)], [0, 1, 0], [-math.sin(b), 0, math.cos(b)]])
+    rz = np.array([[math.cos(c), -math.sin(c), 0], [math.sin(c), math.cos(c), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+angles = st.tuples(*[st.floats(-math.pi, math.pi)] * 3)
+sizes = st.tuples(*[st.floats(0.05, 0.6)] * 3)
+
+
+@settings(max_examples=80, deadline=None)
+@given(angles, angles, sizes, sizes, st.tuples(*[st.floats(-0.8, 0.8)] * 3))
+def test_oriented_box_separation_is_exact_verdict_and_lower_bound(rot_a, rot_b, half_a, half_b, offset):
+    """The mid phase (static SAT) against fcl's box-box signed distance."""
+    ra, rb = _random_rotation(rot_a), _random_rotation(rot_b)
+    a = fcl.CollisionObject(fcl.Box(*(2 * np.array(half_a))), fcl.Transform(ra, np.zeros(3)))
+    b = fcl.CollisionObject(fcl.Box(*(2 * np.array(half_b))), fcl.Transform(rb, np.array(offset)))
+    true = fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
+    t = lambda v: torch.as_tensor(np.asarray(v, dtype=float))[None]  # noqa: E731
+    separation = float(
+        sat_separation(t(np.zeros(3)), t(ra.T), t(half_a), t(np.zeros(3)), t(offset), t(rb.T), t(half_b))[0]
+    )
+    assert separation <= true + 1e-6
+    if abs(true) > 1e-6:
+        assert (separation > 0) == (true > 0)
+    if true < -1e-6:
+        assert separation == pytest.approx(true, abs=1e-5)  # penetration depth

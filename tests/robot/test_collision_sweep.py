@@ -13,17 +13,20 @@ from robot.sweep import TURN_STEP, Footprint, PathSweeper
 from robot.worlds import Box
 
 DTYPE = torch.float64
+IDENTITY = np.eye(3)
 
 
-def _footprint(center, half, tilt=np.eye(3)):
+def _footprint(center, half, tilt=IDENTITY):
     """One box at ``center`` (base frame) with rotation ``tilt`` [3, 3] and half extents ``half``."""
     pose = torch.eye(4, dtype=DTYPE)[None].clone()
     pose[0, :3, :3] = torch.as_tensor(tilt)
     pose[0, :3, 3] = torch.tensor(center, dtype=DTYPE)
-    return Footprint.from_poses(pose, torch.zeros(1, 3, dtype=DTYPE), torch.tensor([half], dtype=DTYPE), ["body"])
+    return Footprint.from_poses(
+        pose, torch.zeros(1, 3, dtype=DTYPE), torch.tensor([half], dtype=DTYPE), ["body"]
+    )
 
 
-def _fcl_min_distance(center, half, box, positions, yaws, tilt=np.eye(3)):
+def _fcl_min_distance(center, half, box, positions, yaws, tilt=IDENTITY):
     """Signed distance (fcl, box-box) of the footprint box at each base pose (x, y, yaw) to the world box."""
     world = fcl.CollisionObject(fcl.Box(*box.size), fcl.Transform(box.pose()[:3, :3], box.pose()[:3, 3]))
     robot = fcl.CollisionObject(fcl.Box(*(2 * np.asarray(half))))
@@ -39,7 +42,14 @@ def _fcl_min_distance(center, half, box, positions, yaws, tilt=np.eye(3)):
 
 
 def _rotation(rx, ry, rz):
-    cx, sx, cy, sy, cz, sz = math.cos(rx), math.sin(rx), math.cos(ry), math.sin(ry), math.cos(rz), math.sin(rz)
+    cx, sx, cy, sy, cz, sz = (
+        math.cos(rx),
+        math.sin(rx),
+        math.cos(ry),
+        math.sin(ry),
+        math.cos(rz),
+        math.sin(rz),
+    )
     x = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     y = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     z = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
@@ -50,8 +60,16 @@ angle = st.floats(-math.pi, math.pi)
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.floats(-1, 1), st.floats(-1, 1), st.floats(-1.5, 1.5), st.floats(-1.5, 1.5), angle, angle,
-       st.floats(0.0, 1.2), st.tuples(angle, angle, angle))
+@given(
+    st.floats(-1, 1),
+    st.floats(-1, 1),
+    st.floats(-1.5, 1.5),
+    st.floats(-1.5, 1.5),
+    angle,
+    angle,
+    st.floats(0.0, 1.2),
+    st.tuples(angle, angle, angle),
+)
 def test_translation_sweep_matches_dense_sampling(x0, y0, x1, y1, yaw, box_yaw, box_z, tilt_angles):
     center, half, tilt = (0.1, -0.05, 0.4), (0.3, 0.2, 0.1), _rotation(*tilt_angles)
     box = Box("b", (0.2, 0.3, box_z), (0.5, 0.3, 0.4), box_yaw)
@@ -73,9 +91,12 @@ def test_translation_sweep_matches_dense_sampling(x0, y0, x1, y1, yaw, box_yaw, 
 
 
 def test_axis_aligned_translation_distance_is_exact():
-    sweeper = PathSweeper(_footprint((0, 0, 0.5), (0.5, 0.5, 0.5)), [Box("w", (3.0, 0.0, 0.5), (1.0, 1.0, 1.0))])
-    waypoints = torch.tensor([[[0, 0], [1.0, 0]], [[0, 0], [2.0, 0]], [[0, 0], [0, 3.0]], [[0, 0], [1.5, 1.5]]],
-                             dtype=DTYPE)
+    sweeper = PathSweeper(
+        _footprint((0, 0, 0.5), (0.5, 0.5, 0.5)), [Box("w", (3.0, 0.0, 0.5), (1.0, 1.0, 1.0))]
+    )
+    waypoints = torch.tensor(
+        [[[0, 0], [1.0, 0]], [[0, 0], [2.0, 0]], [[0, 0], [0, 3.0]], [[0, 0], [1.5, 1.5]]], dtype=DTYPE
+    )
     zero = torch.zeros(4, dtype=DTYPE)
     report = sweeper.check(waypoints, zero, zero)
     assert report.clearance[:3].tolist() == pytest.approx([1.0, 0.0, 2.0])
@@ -85,7 +106,9 @@ def test_axis_aligned_translation_distance_is_exact():
 
 def test_height_profile_lets_a_low_base_pass_under_a_table_top():
     poses = torch.eye(4, dtype=DTYPE).repeat(2, 1, 1)
-    center = torch.tensor([[0.0, 0.0, 0.35], [-0.15, 0.0, 0.7]], dtype=DTYPE)  # low base, tall torso at the back
+    center = torch.tensor(
+        [[0.0, 0.0, 0.35], [-0.15, 0.0, 0.7]], dtype=DTYPE
+    )  # low base, tall torso at the back
     half = torch.tensor([[0.3, 0.3, 0.35], [0.15, 0.2, 0.7]], dtype=DTYPE)
     footprint = Footprint.from_poses(poses, center, half, ["base", "torso"])
     sweeper = PathSweeper(footprint, [Box("top", (1.5, 0, 0.78), (0.8, 1.2, 0.04))])
@@ -100,8 +123,9 @@ def test_turn_in_place_is_conservative():
     center, half = (0.0, 0.0, 0.5), (0.6, 0.2, 0.5)
     sweeper = PathSweeper(_footprint(center, half), [box])
     for turn in [0.3, 1.0, math.pi / 2, -2.5]:
-        report = sweeper.check(torch.zeros(1, 1, 2, dtype=DTYPE), torch.zeros(1, dtype=DTYPE),
-                               torch.tensor([turn], dtype=DTYPE))
+        report = sweeper.check(
+            torch.zeros(1, 1, 2, dtype=DTYPE), torch.zeros(1, dtype=DTYPE), torch.tensor([turn], dtype=DTYPE)
+        )
         yaws = np.linspace(0, turn, 400)
         sampled = _fcl_min_distance(center, half, box, np.zeros((400, 2)), yaws).min()
         assert float(report.clearance[0]) <= sampled + 1e-9
@@ -110,8 +134,9 @@ def test_turn_in_place_is_conservative():
 
 
 def test_chunking_does_not_change_results():
-    sweeper = PathSweeper(_footprint((0, 0, 0.5), (0.3, 0.3, 0.5)), [Box("w", (2.0, 0.5, 0.5), (0.4, 0.4, 1.0))],
-                          chunk=3)
+    sweeper = PathSweeper(
+        _footprint((0, 0, 0.5), (0.3, 0.3, 0.5)), [Box("w", (2.0, 0.5, 0.5), (0.4, 0.4, 1.0))], chunk=3
+    )
     generator = torch.Generator().manual_seed(0)
     waypoints = torch.rand(10, 3, 2, generator=generator, dtype=DTYPE) * 4
     yaw = torch.rand(10, generator=generator, dtype=DTYPE)

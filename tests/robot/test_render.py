@@ -16,8 +16,18 @@ def _report(passed):
     first = [None if p else "grasp" for p in passed]
     stages[~torch.tensor(passed), 1:] = False
     nan = torch.full((n,), float("nan"), dtype=torch.float64)
-    return TestReport(torch.tensor(passed), first, stages, torch.zeros(n, 5, dtype=torch.float64),
-                      [[""] * 5] * n, torch.zeros(n, 2, dtype=torch.float64), nan, [None] * n, 0.0, 0.0)
+    return TestReport(
+        torch.tensor(passed),
+        first,
+        stages,
+        torch.zeros(n, 5, dtype=torch.float64),
+        [[""] * 5] * n,
+        torch.zeros(n, 2, dtype=torch.float64),
+        nan,
+        [None] * n,
+        0.0,
+        0.0,
+    )
 
 
 def _has_color(image, rgb, tolerance=0.08):
@@ -35,7 +45,11 @@ def test_plans_are_green_or_red(tmp_path):
     green, red = (0x1A / 255, 0x98 / 255, 0x50 / 255), (0xD7 / 255, 0x30 / 255, 0x27 / 255)
     only_failed = mpimg.imread(render(load_world("open"), tmp_path / "f.png", plans, _report([False] * 6)))
     assert _has_color(only_failed, red) and not _has_color(only_failed, green)
-    mixed = mpimg.imread(render_panels([(load_world("open"), plans, _report([True, False] * 3)),
-                                        (load_world("apartment"), None, None)], tmp_path / "m.png"))
+    mixed = mpimg.imread(
+        render_panels(
+            [(load_world("open"), plans, _report([True, False] * 3)), (load_world("apartment"), None, None)],
+            tmp_path / "m.png",
+        )
+    )
     assert _has_color(mixed, red) and _has_color(mixed, green)
     assert mixed.shape[1] > only_failed.shape[1]  # two panels side by side

@@ -29,11 +29,13 @@ def open_tester(model):
 @pytest.fixture(scope="module")
 def sample():
     # random plans plus hand-picked ones: inside the counter, far from the counter, a well-placed plan
-    extra = Plans.from_records([
-        {"counter_x": 2.0, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "left"},
-        {"counter_x": 0.5, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "right"},
-        {"counter_x": 1.55, "counter_y": 0.1, "table_x": 3.25, "table_y": 0.0, "arm": "right"},
-    ])
+    extra = Plans.from_records(
+        [
+            {"counter_x": 2.0, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "left"},
+            {"counter_x": 0.5, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "right"},
+            {"counter_x": 1.55, "counter_y": 0.1, "table_x": 3.25, "table_y": 0.0, "arm": "right"},
+        ]
+    )
     random = OPEN_PLAN_SPACE.sample(7, seed=11)
     return Plans.from_tensor(torch.cat([extra.to_tensor(), random.to_tensor()]))
 
@@ -90,12 +92,14 @@ def test_results_do_not_depend_on_the_batch(open_tester, sample, report):
 
 
 def test_bad_input_is_rejected_with_reasons(open_tester):
-    plans = Plans.from_records([
-        {"counter_x": math.nan, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "left"},
-        {"counter_x": 1.5, "counter_y": 0.0, "table_x": 50.0, "table_y": 0.0, "arm": "left"},
-        {"counter_x": 1.5, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "middle"},
-        {"counter_x": 1.55, "counter_y": 0.1, "table_x": 3.25, "table_y": 0.0, "arm": "right"},
-    ])
+    plans = Plans.from_records(
+        [
+            {"counter_x": math.nan, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "left"},
+            {"counter_x": 1.5, "counter_y": 0.0, "table_x": 50.0, "table_y": 0.0, "arm": "left"},
+            {"counter_x": 1.5, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "middle"},
+            {"counter_x": 1.55, "counter_y": 0.1, "table_x": 3.25, "table_y": 0.0, "arm": "right"},
+        ]
+    )
     result = open_tester.test(plans)
     assert "counter approach" in result.reason[0] and "not finite" in result.reason[0]
     assert "table approach" in result.reason[1] and "outside world 'open'" in result.reason[1]

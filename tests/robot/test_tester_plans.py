@@ -13,8 +13,11 @@ finite = st.floats(-10, 10, allow_nan=False)
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.tuples(finite, finite, finite, finite, st.sampled_from(["left", "right"])), min_size=1,
-                max_size=8))
+@given(
+    st.lists(
+        st.tuples(finite, finite, finite, finite, st.sampled_from(["left", "right"])), min_size=1, max_size=8
+    )
+)
 def test_records_tensor_columns_round_trip(rows):
     records = [dict(zip(COLUMNS, row, strict=True)) for row in rows]
     plans = Plans.from_records(records)
@@ -25,24 +28,33 @@ def test_records_tensor_columns_round_trip(rows):
 
 
 def test_bad_values_are_kept_for_the_tester():
-    plans = Plans.from_records([
-        {"counter_x": math.nan, "counter_y": 0, "table_x": 3.5, "table_y": 0, "arm": "left"},
-        {"counter_x": 1.5, "counter_y": 0, "table_x": 3.5, "table_y": 0, "arm": "middle"},
-        {"counter_x": 1.5, "counter_y": 0, "table_x": 3.5, "table_y": 0, "arm": 1},
-    ])
+    plans = Plans.from_records(
+        [
+            {"counter_x": math.nan, "counter_y": 0, "table_x": 3.5, "table_y": 0, "arm": "left"},
+            {"counter_x": 1.5, "counter_y": 0, "table_x": 3.5, "table_y": 0, "arm": "middle"},
+            {"counter_x": 1.5, "counter_y": 0, "table_x": 3.5, "table_y": 0, "arm": 1},
+        ]
+    )
     assert math.isnan(plans.counter_xy[0, 0]) and plans.arm.tolist() == [0, UNKNOWN_ARM, 1]
     assert plans.arm_labels() == ["left", "unknown", "right"]
     assert Plans.from_tensor(torch.tensor([[1.0, 0, 3, 0, 0.5]])).arm.tolist() == [UNKNOWN_ARM]
 
 
-@pytest.mark.parametrize(("build", "message"), [
-    (lambda: Plans.from_tensor(torch.zeros(3, 4)), r"\[B, 5\]"),
-    (lambda: Plans.from_columns({"counter_x": [1.0]}), "missing"),
-    (lambda: Plans.from_columns({c: [1.0] if c != "table_y" else [1.0, 2.0] for c in COLUMNS}), "differ"),
-    (lambda: Plans.from_records([{"counter_x": "a", "counter_y": 0, "table_x": 0, "table_y": 0, "arm": 0}]),
-     "counter_x"),
-    (lambda: Plans(torch.zeros(2, 2), torch.zeros(3, 2), torch.zeros(2, dtype=torch.int64)), "shapes"),
-])
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (lambda: Plans.from_tensor(torch.zeros(3, 4)), r"\[B, 5\]"),
+        (lambda: Plans.from_columns({"counter_x": [1.0]}), "missing"),
+        (lambda: Plans.from_columns({c: [1.0] if c != "table_y" else [1.0, 2.0] for c in COLUMNS}), "differ"),
+        (
+            lambda: Plans.from_records(
+                [{"counter_x": "a", "counter_y": 0, "table_x": 0, "table_y": 0, "arm": 0}]
+            ),
+            "counter_x",
+        ),
+        (lambda: Plans(torch.zeros(2, 2), torch.zeros(3, 2), torch.zeros(2, dtype=torch.int64)), "shapes"),
+    ],
+)
 def test_structural_errors_are_typed(build, message):
     with pytest.raises(PlanError, match=message):
         build()

@@ -96,21 +96,26 @@ def open_data():
     return json.loads(Path(load_world("open").source).read_text())
 
 
-@pytest.mark.parametrize(("mutate", "field"), [
-    (lambda d: d.pop("target"), "target"),
-    (lambda d: d["boxes"][0].update(size=[0.6, -1.0, 0.9]), "boxes[0].size"),
-    (lambda d: d["boxes"][1].update(name="counter"), "boxes"),
-    (lambda d: d["object"].update(position=[2.4, "a", 1.0]), "object.position"),
-    (lambda d: d["robot_start"].update(x=float("nan")), "robot_start.x"),
-    (lambda d: d["robot_start"].update(x=50.0), "robot_start"),
-    (lambda d: d.update(route=[[1.0, 2.0], [3.0]]), "route[1]"),
-    (lambda d: d["bounds"].update(x=[2.0, 1.0]), "bounds.x"),
-    (lambda d: d["approach_yaw_deg"].pop("table"), "approach_yaw_deg.table"),
-])
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda d: d.pop("target"), "target"),
+        (lambda d: d["boxes"][0].update(size=[0.6, -1.0, 0.9]), "boxes[0].size"),
+        (lambda d: d["boxes"][1].update(name="counter"), "boxes"),
+        (lambda d: d["object"].update(position=[2.4, "a", 1.0]), "object.position"),
+        (lambda d: d["robot_start"].update(x=float("nan")), "robot_start.x"),
+        (lambda d: d["robot_start"].update(x=50.0), "robot_start"),
+        (lambda d: d.update(route=[[1.0, 2.0], [3.0]]), "route[1]"),
+        (lambda d: d["bounds"].update(x=[2.0, 1.0]), "bounds.x"),
+        (lambda d: d["approach_yaw_deg"].pop("table"), "approach_yaw_deg.table"),
+    ],
+)
 def test_bad_world_files_name_file_and_field(tmp_path, open_data, mutate, field):
     mutate(open_data)
     path = _write(tmp_path, open_data)
-    with pytest.raises(WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(
+        WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")
+    ):
         load_world(path)
 
 
@@ -123,7 +128,8 @@ def test_missing_and_malformed_files(tmp_path):
 
 def test_user_world_file_round_trip(tmp_path, open_data):
     open_data["name"] = "mine"
-    open_data["boxes"].append({"name": "stool", "center": [3.0, -1.0, 0.25], "size": [0.3, 0.3, 0.5],
-                               "yaw_deg": 30})
+    open_data["boxes"].append(
+        {"name": "stool", "center": [3.0, -1.0, 0.25], "size": [0.3, 0.3, 0.5], "yaw_deg": 30}
+    )
     world = load_world(_write(tmp_path, open_data))
     assert world.name == "mine" and world.box("stool").yaw == pytest.approx(math.radians(30))
