@@ -28,13 +28,13 @@ ARM_JOINT_SUFFIXES = ("shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_
 # Torso height (torso_lift_joint, metres, range 0 .. 0.33) used in every plan: puts the shoulders at
 # 0.051 + 0.739675 + 0.3 = 1.09 m above the floor, above the 1.01 m counter grasps and the 0.80 m table.
 PLAN_TORSO_HEIGHT = 0.3
-# Driving pose of the left arm (the right arm mirrors it: pan and the three rolls negated): upper arm 29 deg
-# below horizontal, elbow folded 120 deg so the forearm points up and back, gripper up. Chosen (random search
-# over the arm's joint box, then rounded) to keep the arm envelope as close to the base footprint as the
-# primitives allow: it stays on its own side of the robot (no overlap with the other arm), above the base and
-# at most 0.18 m in front of the base's front edge (x <= 0.52 m in base_footprint). Arms cannot fold fully
-# inside the footprint here: the enclosing torso and base boxes leave no room below or beside the shoulders.
-DRIVE_LEFT_ARM = (0.0, 0.5, 0.0, -2.1, 0.0, -0.3, 0.0)
+# Driving (carry) pose of the left arm (the right arm mirrors it: pan and the three rolls negated): upper arm
+# raised 29 deg above horizontal (shoulder lift -0.5), elbow folded 120 deg so the forearm points back, gripper
+# up. The arms cannot fold inside the footprint with the enclosing primitives (the torso and base boxes leave no
+# room below or beside the shoulders), so the pose holds what sticks out in front of the base (at most 0.18 m,
+# upper arms, lowest point 0.98 m) above the furniture the robot docks at: the counter top (0.91 m) and the
+# table (0.80 m); it ends short of the carton, 0.3 m in from the counter's edge. Each arm stays on its own side.
+DRIVE_LEFT_ARM = (0.0, -0.5, 0.0, -2.1, 0.0, -0.3, 0.0)
 
 
 @dataclass(frozen=True)
