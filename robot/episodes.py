@@ -19,20 +19,29 @@ import pandas as pd
 import sqlalchemy as sa
 
 PAPER_COLUMNS = (
-    "plan_id", "pick_arm", "arm_encoded", "pick_approach_x", "pick_approach_y",
-    "place_approach_x", "place_approach_y", "milk_end_x", "milk_end_y", "milk_end_z",
+    "plan_id",
+    "pick_arm",
+    "arm_encoded",
+    "pick_approach_x",
+    "pick_approach_y",
+    "place_approach_x",
+    "place_approach_y",
+    "milk_end_x",
+    "milk_end_y",
+    "milk_end_z",
 )
 ARM_NAMES = ("LEFT", "RIGHT")  # arm_encoded 0 / 1, the order of the planner's arm variable
 PLAN_FIELDS = ("pick_approach_x", "pick_approach_y", "place_approach_x", "place_approach_y")
 
 _metadata = sa.MetaData()
 EPISODES = sa.Table(
-    "episodes", _metadata,
+    "episodes",
+    _metadata,
     sa.Column("id", sa.Integer, primary_key=True, autoincrement=True),
-    sa.Column("run", sa.String(64), nullable=False, index=True),   # "collect" or "<jpt>/<method>"
+    sa.Column("run", sa.String(64), nullable=False, index=True),  # "collect" or "<jpt>/<method>"
     sa.Column("plan_id", sa.String(128), nullable=False, unique=True),
     sa.Column("world", sa.String(64), nullable=False),
-    sa.Column("method", sa.String(32), nullable=False),            # uniform | baseline | causal | csv
+    sa.Column("method", sa.String(32), nullable=False),  # uniform | baseline | causal | csv
     sa.Column("jpt", sa.String(32)),
     sa.Column("seed", sa.Integer, nullable=False),
     sa.Column("iteration", sa.Integer, nullable=False),
@@ -44,15 +53,16 @@ EPISODES = sa.Table(
     sa.Column("milk_end_x", sa.Float),
     sa.Column("milk_end_y", sa.Float),
     sa.Column("milk_end_z", sa.Float),
-    sa.Column("time_s", sa.Float, nullable=False),       # tester time charged to this attempt
+    sa.Column("time_s", sa.Float, nullable=False),  # tester time charged to this attempt
     sa.Column("prep_time_s", sa.Float, nullable=False),  # sampling + diagnosis + correction before it
     sa.Column("corrected", sa.Boolean, nullable=False),
     sa.Column("out_of_support", sa.Boolean, nullable=False),
     sa.Column("reason", sa.Text, nullable=False),
-    sa.Column("diagnosis", sa.Text),                      # JSON, for rejections the causal loop diagnosed
+    sa.Column("diagnosis", sa.Text),  # JSON, for rejections the causal loop diagnosed
 )
 META = sa.Table(
-    "meta", _metadata,
+    "meta",
+    _metadata,
     sa.Column("key", sa.String(128), primary_key=True),
     sa.Column("value", sa.Text, nullable=False),
 )
@@ -105,7 +115,9 @@ class EpisodeStore:
 
     def done_iterations(self, run: str, seed: int) -> set[int]:
         """The iterations of ``run`` and ``seed`` already stored (each chunk is stored whole)."""
-        query = sa.select(EPISODES.c.iteration).where(EPISODES.c.run == run, EPISODES.c.seed == seed).distinct()
+        query = (
+            sa.select(EPISODES.c.iteration).where(EPISODES.c.run == run, EPISODES.c.seed == seed).distinct()
+        )
         with self.engine.connect() as connection:
             return {int(value) for (value,) in connection.execute(query)}
 
@@ -182,13 +194,19 @@ def read_csv(path: str | Path) -> pd.DataFrame:
     bad = ~arm.isin(ARM_NAMES)
     _fail_rows(path, bad, "pick_arm", f"not one of {ARM_NAMES}")
     encoded = pd.to_numeric(frame["arm_encoded"], errors="coerce")
-    _fail_rows(path, encoded != arm.map(ARM_NAMES.index), "arm_encoded", "does not match pick_arm (LEFT=0, RIGHT=1)")
+    _fail_rows(
+        path, encoded != arm.map(ARM_NAMES.index), "arm_encoded", "does not match pick_arm (LEFT=0, RIGHT=1)"
+    )
     for name in (*PLAN_FIELDS, "milk_end_x", "milk_end_y", "milk_end_z"):
         values = pd.to_numeric(frame[name], errors="coerce")
         nonnumeric = values.isna() & frame[name].notna()
         required = name in PLAN_FIELDS
-        _fail_rows(path, nonnumeric | (values.isna() if required else False) | values.isin([math.inf, -math.inf]),
-                   name, "is not a finite number")
+        _fail_rows(
+            path,
+            nonnumeric | (values.isna() if required else False) | values.isin([math.inf, -math.inf]),
+            name,
+            "is not a finite number",
+        )
         frame[name] = values.astype(float)
     _fail_rows(path, frame["plan_id"].isna(), "plan_id", "is empty")
     _fail_rows(path, frame["plan_id"].duplicated(), "plan_id", "is a duplicate")

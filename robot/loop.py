@@ -32,11 +32,11 @@ TESTER_ERROR = "tester_error"
 class Verdicts:
     """The tester's answer for a batch of B plans. ``z`` / ``end_xy``: NaN where unknown."""
 
-    passed: Tensor            # [B] bool
-    stage: list[str | None]   # first failing stage, None where passed
-    z: Tensor                 # [B] float64 final height of the object
-    end_xy: Tensor            # [B, 2] float64 final xy of the object
-    time_s: Tensor            # [B] float64 tester's time per plan (relative weights of the batch time)
+    passed: Tensor  # [B] bool
+    stage: list[str | None]  # first failing stage, None where passed
+    z: Tensor  # [B] float64 final height of the object
+    end_xy: Tensor  # [B, 2] float64 final xy of the object
+    time_s: Tensor  # [B] float64 tester's time per plan (relative weights of the batch time)
     reason: list[str]
 
 
@@ -70,7 +70,7 @@ class Attempt:
 
     iteration: int
     attempt: int
-    plan: Tensor                  # [D]
+    plan: Tensor  # [D]
     passed: bool
     stage: str | None
     z: float
@@ -102,7 +102,9 @@ class LoopSpec:
         if self.method == "causal" and self.diagnoser is None:
             raise ValueError("the causal method needs a diagnoser")
         if self.max_attempts < 1 or self.chunk_size < 1:
-            raise ValueError(f"max_attempts ({self.max_attempts}) and chunk_size ({self.chunk_size}) must be >= 1")
+            raise ValueError(
+                f"max_attempts ({self.max_attempts}) and chunk_size ({self.chunk_size}) must be >= 1"
+            )
 
 
 def generator(*key: int) -> torch.Generator:
@@ -130,21 +132,38 @@ def _test_one(tester: PlanTester, plan: Tensor) -> Verdicts:
         return verdicts
     except Exception as error:  # noqa: BLE001
         nan = torch.tensor([float("nan")], dtype=torch.float64)
-        return Verdicts(torch.tensor([False]), [TESTER_ERROR], nan, nan.repeat(1, 2),
-                        torch.zeros(1, dtype=torch.float64), [f"{type(error).__name__}: {error}"])
+        return Verdicts(
+            torch.tensor([False]),
+            [TESTER_ERROR],
+            nan,
+            nan.repeat(1, 2),
+            torch.zeros(1, dtype=torch.float64),
+            [f"{type(error).__name__}: {error}"],
+        )
 
 
 def _check_length(verdicts: Verdicts, n: int) -> None:
-    sizes = {len(verdicts.passed), len(verdicts.stage), len(verdicts.z), len(verdicts.end_xy),
-             len(verdicts.time_s), len(verdicts.reason)}
+    sizes = {
+        len(verdicts.passed),
+        len(verdicts.stage),
+        len(verdicts.z),
+        len(verdicts.end_xy),
+        len(verdicts.time_s),
+        len(verdicts.reason),
+    }
     if sizes != {n}:
         raise ValueError(f"tester returned verdicts of sizes {sorted(sizes)} for {n} plans")
 
 
 def _concat(parts: Sequence[Verdicts]) -> Verdicts:
-    return Verdicts(torch.cat([p.passed for p in parts]), [s for p in parts for s in p.stage],
-                    torch.cat([p.z for p in parts]), torch.cat([p.end_xy for p in parts]),
-                    torch.cat([p.time_s for p in parts]), [r for p in parts for r in p.reason])
+    return Verdicts(
+        torch.cat([p.passed for p in parts]),
+        [s for p in parts for s in p.stage],
+        torch.cat([p.z for p in parts]),
+        torch.cat([p.end_xy for p in parts]),
+        torch.cat([p.time_s for p in parts]),
+        [r for p in parts for r in p.reason],
+    )
 
 
 def charge(wall: float, weights: Tensor) -> Tensor:
@@ -178,15 +197,20 @@ def run_chunk(spec: LoopSpec, chunk: int, iterations: Sequence[int]) -> list[Att
     n = len(iterations)
     if not 0 < n <= spec.chunk_size:
         raise ValueError(f"chunk {chunk} has {n} iterations; expected 1..{spec.chunk_size}")
+    positions = [int(i) - chunk * spec.chunk_size for i in iterations]
+    if not all(0 <= p < spec.chunk_size for p in positions):
+        raise ValueError(
+            f"iterations {list(iterations)} do not all belong to chunk {chunk} (chunk size {spec.chunk_size})"
+        )
     active = torch.ones(n, dtype=torch.bool)
-    pending: dict[int, Diagnosis] = {}          # row -> diagnosis whose correction the next attempt uses
+    pending: dict[int, Diagnosis] = {}  # row -> diagnosis whose correction the next attempt uses
     carried = torch.zeros(n, dtype=torch.float64)  # diagnosis time charged to the next attempt
     attempts: list[Attempt] = []
     for k in range(1, spec.max_attempts + 1):
         rows = active.nonzero().flatten().tolist()
         if not rows:
             break
-        plans, prep, corrected = _draw(spec, chunk, k, iterations, rows, pending)
+        plans, prep, corrected = _draw(spec, chunk, k, iterations, positions, rows, pending)
         prep += carried[rows]
         carried.zero_()
         verdicts, wall = safe_test(spec.tester, spec.to_world(plans))
@@ -202,32 +226,53 @@ def run_chunk(spec: LoopSpec, chunk: int, iterations: Sequence[int]) -> list[Att
         world = spec.to_world(plans)
         for j, row in enumerate(rows):
             diagnosis = diagnoses[j]
-            uses = (spec.method == "causal" and not verdicts.passed[j] and not corrected[j]
-                    and k < spec.max_attempts)
+            uses = (
+                spec.method == "causal"
+                and not verdicts.passed[j]
+                and not corrected[j]
+                and k < spec.max_attempts
+            )
             if uses:
                 carried[row] = diagnosis_share
                 if diagnosis is not None and not diagnosis.out_of_support:
                     pending[row] = diagnosis
-            attempts.append(Attempt(
-                iteration=int(iterations[row]), attempt=k, plan=world[j], passed=bool(verdicts.passed[j]),
-                stage=verdicts.stage[j], z=float(verdicts.z[j]),
-                end_xy=(float(verdicts.end_xy[j, 0]), float(verdicts.end_xy[j, 1])),
-                time_s=float(tested[j]), prep_time_s=float(prep[j]), corrected=bool(corrected[j]),
-                out_of_support=bool(diagnosis is not None and diagnosis.out_of_support),
-                reason=verdicts.reason[j],
-                diagnosis=diagnosis.to_dict() if uses and diagnosis is not None else None))
+            attempts.append(
+                Attempt(
+                    iteration=int(iterations[row]),
+                    attempt=k,
+                    plan=world[j],
+                    passed=bool(verdicts.passed[j]),
+                    stage=verdicts.stage[j],
+                    z=float(verdicts.z[j]),
+                    end_xy=(float(verdicts.end_xy[j, 0]), float(verdicts.end_xy[j, 1])),
+                    time_s=float(tested[j]),
+                    prep_time_s=float(prep[j]),
+                    corrected=bool(corrected[j]),
+                    out_of_support=bool(diagnosis is not None and diagnosis.out_of_support),
+                    reason=verdicts.reason[j],
+                    diagnosis=diagnosis.to_dict() if uses and diagnosis is not None else None,
+                )
+            )
         active[[row for j, row in enumerate(rows) if verdicts.passed[j]]] = False
     return attempts
 
 
-def _draw(spec: LoopSpec, chunk: int, k: int, iterations: Sequence[int], rows: list[int],
-          pending: dict[int, Diagnosis]) -> tuple[Tensor, Tensor, Tensor]:
-    """Attempt ``k``'s plans for ``rows``: the common unconstrained candidates, or the correction where one
-    is pending. Returns plans ``[R, D]``, prep seconds ``[R]`` and corrected ``[R]`` bool."""
+def _draw(
+    spec: LoopSpec,
+    chunk: int,
+    k: int,
+    iterations: Sequence[int],
+    positions: list[int],
+    rows: list[int],
+    pending: dict[int, Diagnosis],
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Attempt ``k``'s plans for ``rows``: the common unconstrained candidates (row ``positions`` of the
+    chunk's sample), or the correction where one is pending. Returns plans ``[R, D]``, prep seconds ``[R]``
+    and corrected ``[R]`` bool."""
     start = time.perf_counter()
     fresh = spec.planner.sample(spec.chunk_size, generator(spec.seed, chunk, k))
     per_row = (time.perf_counter() - start) / spec.chunk_size
-    plans = fresh[rows].clone()
+    plans = fresh[[positions[row] for row in rows]].clone()
     prep = torch.full((len(rows),), per_row, dtype=torch.float64)
     corrected = torch.zeros(len(rows), dtype=torch.bool)
     for j, row in enumerate(rows):

@@ -30,8 +30,16 @@ import numpy as np
 import pandas as pd
 
 METRICS = (
-    "successful_plans", "failed_iterations", "total_failed_attempts", "recovery_attempts", "corrected_attempts",
-    "avg_attempts_per_recovery", "avg_time_per_recovery_s", "max_attempts", "tester_calls", "out_of_support",
+    "successful_plans",
+    "failed_iterations",
+    "total_failed_attempts",
+    "recovery_attempts",
+    "corrected_attempts",
+    "avg_attempts_per_recovery",
+    "avg_time_per_recovery_s",
+    "max_attempts",
+    "tester_calls",
+    "out_of_support",
 )
 CONFIDENCE = 0.95
 
@@ -57,8 +65,11 @@ def seed_metrics(episodes: pd.DataFrame) -> dict[str, float]:
         "recovery_attempts": recovery_attempts,
         "corrected_attempts": float(ordered["corrected"].sum()),
         "avg_attempts_per_recovery": recovery_attempts / n_recovering if n_recovering else math.nan,
-        "avg_time_per_recovery_s": (float(recovery_time.reindex(recovering, fill_value=0.0).sum()) / n_recovering
-                                    if n_recovering else math.nan),
+        "avg_time_per_recovery_s": (
+            float(recovery_time.reindex(recovering, fill_value=0.0).sum()) / n_recovering
+            if n_recovering
+            else math.nan
+        ),
         "max_attempts": float(attempts.max()),
         "tester_calls": float(len(ordered)),
         "out_of_support": float((ordered["out_of_support"] & ~ordered["passed"]).sum()),
@@ -82,8 +93,9 @@ def t_quantile(probability: float, dof: int) -> float:
         x = math.sqrt(dof) * np.tan(u)
         integrand = np.exp(log_norm - (dof + 1) / 2 * np.log1p(x * x / dof)) * math.sqrt(dof) / np.cos(u) ** 2
         h = u[1] - u[0]
-        return float(h / 3 * (integrand[0] + integrand[-1] + 4 * integrand[1:-1:2].sum()
-                              + 2 * integrand[2:-1:2].sum()))
+        return float(
+            h / 3 * (integrand[0] + integrand[-1] + 4 * integrand[1:-1:2].sum() + 2 * integrand[2:-1:2].sum())
+        )
 
     low, high = 0.0, 1.0
     while tail_above_zero(high) < probability - 0.5:
@@ -99,12 +111,20 @@ def summarize(values: Sequence[float]) -> dict[str, object]:
     with fewer than two finite values)."""
     per_seed = [float(v) for v in values]
     finite = np.array([v for v in per_seed if math.isfinite(v)], dtype=np.float64)
-    result: dict[str, object] = {"mean": None, "ci95": None, "n_seeds": len(finite),
-                                 "per_seed": [v if math.isfinite(v) else None for v in per_seed]}
+    result: dict[str, object] = {
+        "mean": None,
+        "ci95": None,
+        "n_seeds": len(finite),
+        "per_seed": [v if math.isfinite(v) else None for v in per_seed],
+    }
     if len(finite):
         result["mean"] = float(finite.mean())
     if len(finite) >= 2:
-        half = t_quantile(0.5 + CONFIDENCE / 2, len(finite) - 1) * float(finite.std(ddof=1)) / math.sqrt(len(finite))
+        half = (
+            t_quantile(0.5 + CONFIDENCE / 2, len(finite) - 1)
+            * float(finite.std(ddof=1))
+            / math.sqrt(len(finite))
+        )
         result["ci95"] = [float(finite.mean()) - half, float(finite.mean()) + half]
     return result
 

@@ -1,0 +1,150 @@
+"""Command line: ``python -m robot experiment ...`` (the paper's experiment) and ``python -m robot test-plans
+FILE.csv --world open|apartment --out verdicts.csv`` (test logged plans).
+
+Exit codes: 0 done, 1 the run failed (certificate, tester setup, store), 2 bad usage or bad input file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from robot.experiment import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES
+
+EXIT_FAILED, EXIT_USAGE = 1, 2
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    main = argparse.ArgumentParser(
+        prog="python -m robot",
+        description="PR2 pick-and-place: the causal hypothesize-test-debug experiment and the plan tester.",
+    )
+    commands = main.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    run = commands.add_parser(
+        "experiment",
+        help="collect, fit, verify, transfer, run both methods, report",
+        description="Run the whole pipeline and write summary.json, tables.md, the "
+        "causal reports and plots into --out.",
+    )
+    run.add_argument(
+        "--iterations",
+        type=_positive,
+        default=DEFAULT_ITERATIONS,
+        help=f"iterations per method, JPT and seed (default {DEFAULT_ITERATIONS}; the paper: 5000)",
+    )
+    run.add_argument(
+        "--seeds", type=_positive, default=DEFAULT_SEEDS, help=f"seeds (default {DEFAULT_SEEDS})"
+    )
+    run.add_argument("--jpt", choices=("high", "degraded", "both"), default="both", help="which JPT(s)")
+    run.add_argument("--out", type=Path, required=True, help="output folder (episode store and reports)")
+    run.add_argument(
+        "--successes",
+        type=_positive,
+        default=PAPER_SUCCESSES,
+        help=f"open-world successes to collect (default {PAPER_SUCCESSES})",
+    )
+    run.add_argument("--tau", type=float, default=0.7, help="success threshold on the final height z (m)")
+    run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
+    run.add_argument("--data-seed", type=int, default=0, help="seed of the data collection")
+    run.add_argument(
+        "--db",
+        default=None,
+        help="SQLAlchemy URL of the episode store "
+        "(default: sqlite:///OUT/episodes.sqlite; postgresql+pg8000://... works too)",
+    )
+    run.add_argument("--resume", action="store_true", help="continue the run stored in --out / --db")
+    run.add_argument("--no-progress", action="store_true", help="no progress bars")
+    run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    plans = commands.add_parser(
+        "test-plans",
+        help="test the plans of a CSV file (paper column format)",
+        description="Test logged plans in batches; print the pass rate and the "
+        "failing stages, write one verdict per plan.",
+    )
+    plans.add_argument(
+        "file", type=Path, help="CSV with plan_id, pick_arm, arm_encoded, pick_approach_x, ..."
+    )
+    plans.add_argument("--world", choices=("open", "apartment"), required=True)
+    plans.add_argument("--out", type=Path, required=True, help="verdicts CSV to write")
+    plans.add_argument("--tau", type=float, default=0.7, help="success threshold on z (m)")
+    plans.add_argument("--batch", type=_positive, default=256, help="plans per tester call")
+    plans.add_argument("--no-progress", action="store_true")
+    return main
+
+
+def run_experiment(args: argparse.Namespace) -> int:
+    from robot.experiment import ExperimentConfig, experiment
+    from robot.report import tables
+
+    config = ExperimentConfig(
+        out=args.out,
+        iterations=args.iterations,
+        seeds=args.seeds,
+        jpts=("high", "degraded") if args.jpt == "both" else (args.jpt,),
+        successes=args.successes,
+        tau=args.tau,
+        max_attempts=args.max_attempts,
+        data_seed=args.data_seed,
+        db_url=args.db,
+        resume=args.resume,
+        progress=not args.no_progress,
+        plots=not args.no_plots,
+    )
+    summary = experiment(config)
+    collection = summary["collection"]
+    print(
+        f"uniform sampling in the open world: {collection['successes']} successes in "
+        f"{collection['attempts']} attempts ({collection['success_rate']:.1%})"
+    )
+    print(tables(summary))
+    print(f"reports in {args.out}")
+    return 0
+
+
+def test_plans(args: argparse.Namespace) -> int:
+    from robot.verdicts import check_plan_file
+
+    counts = check_plan_file(
+        args.file, args.world, args.out, tau=args.tau, batch=args.batch, progress=not args.no_progress
+    )
+    total = sum(counts.values())
+    passed = counts.pop(None, 0)
+    print(f"{args.file}: {passed}/{total} plans pass in world {args.world!r} ({passed / total:.1%})")
+    for stage, count in collections.Counter(counts).most_common():
+        print(f"  failed at {stage}: {count}")
+    print(f"verdicts in {args.out}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from robot.episodes import EpisodeStoreError
+    from robot.experiment import ExperimentError
+
+    args = parser().parse_args(argv)
+    try:
+        return run_experiment(args) if args.command == "experiment" else test_plans(args)
+    except EpisodeStoreError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except ExperimentError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print(
+            "interrupted: the episode store holds every finished chunk; rerun with --resume", file=sys.stderr
+        )
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

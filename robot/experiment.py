@@ -1,0 +1,347 @@
+"""The paper's experiment end to end: collect in the open world, fit two JPTs, verify them, transfer to the
+apartment, run baseline and causal with the same seeds, and compute the metrics.
+
+Every attempt is logged in the episode store; the store holds whole chunks only, so ``resume=True``
+continues an interrupted run where it stopped (the random numbers are keyed by seed, chunk, iteration and
+attempt, so a resumed run gives the same plans as an uninterrupted one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import Tensor
+from tqdm import tqdm
+
+from robot.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, sqlite_url
+from robot.loop import (
+    METHODS,
+    Attempt,
+    LoopSpec,
+    PlanTester,
+    Verdicts,
+    charge,
+    generator,
+    run_chunk,
+    safe_test,
+)
+from robot.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
+from robot.planner import JPT_SETTINGS, training_data
+
+DEFAULT_ITERATIONS = 100
+DEFAULT_SEEDS = 5
+PAPER_SUCCESSES = 1742
+COLLECT_RUN = "collect"
+OPEN_RANGES = ((1.2, 1.8), (-0.4, 0.4), (3.2, 3.8), (-0.4, 0.4))  # counter x, y; table x, y (m)
+RESUME_KEYS = ("successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch")
+
+
+class ExperimentError(RuntimeError):
+    """The experiment cannot go on (failed certificate, inconsistent resume, ...); the message says why."""
+
+
+@dataclass
+class ExperimentConfig:
+    out: Path
+    iterations: int = DEFAULT_ITERATIONS
+    seeds: int = DEFAULT_SEEDS
+    jpts: tuple[str, ...] = ("high", "degraded")
+    successes: int = PAPER_SUCCESSES
+    data_seed: int = 0
+    max_attempts: int = 10
+    tau: float = 0.7
+    chunk_size: int = 256
+    collect_batch: int = 256
+    max_collect_attempts: int = 200_000
+    db_url: str | None = None
+    resume: bool = False
+    progress: bool = True
+    plots: bool = True
+
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        unknown = [name for name in self.jpts if name not in JPT_SETTINGS]
+        if unknown or not self.jpts:
+            raise ExperimentError(f"unknown JPT {unknown} (choose from {sorted(JPT_SETTINGS)})")
+        for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch"):
+            if getattr(self, name) < 1:
+                raise ExperimentError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not math.isfinite(self.tau):
+            raise ExperimentError(f"tau must be finite, got {self.tau}")
+
+    @property
+    def url(self) -> str:
+        return self.db_url or sqlite_url(self.out / "episodes.sqlite")
+
+
+@dataclass
+class Components:
+    """The parts the pipeline calls (real robot and circuits by default; tests pass fakes).
+
+    ``tester(world, tau)``; ``fit(data [N, 6], jpt name, generator)``; ``planner(circuit, tau)``;
+    ``diagnoser(circuit, tau)`` with ``verify()``; ``to_world`` maps plans [B, 5] from the open (planner)
+    frame into the apartment; ``uniform(n, generator)`` draws the collection plans."""
+
+    tester: Callable[[str, float], PlanTester]
+    fit: Callable[[Tensor, str, torch.Generator], Any]
+    planner: Callable[[Any, float], Any]
+    diagnoser: Callable[[Any, float], Any]
+    to_world: Callable[[Tensor], Tensor]
+    uniform: Callable[[int, torch.Generator], Tensor] = field(default=None)
+
+    def __post_init__(self) -> None:
+        if self.uniform is None:
+            self.uniform = uniform_plans
+
+
+def uniform_plans(n: int, gen: torch.Generator) -> Tensor:
+    """``[n, 5]`` plans uniform in the open world's sampling box, arm uniform."""
+    bounds = torch.tensor(OPEN_RANGES, dtype=torch.float64)
+    xy = bounds[:, 0] + torch.rand(n, 4, generator=gen, dtype=torch.float64) * (bounds[:, 1] - bounds[:, 0])
+    arm = torch.randint(0, 2, (n, 1), generator=gen).to(torch.float64)
+    return torch.cat([xy, arm], dim=1)
+
+
+def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, attempt: Attempt) -> dict:
+    """The episode-store row of one attempt."""
+    plan = attempt.plan.tolist()
+    code = int(plan[4])
+    return {
+        "run": run,
+        "plan_id": f"{run}/s{seed}/i{attempt.iteration}/a{attempt.attempt}",
+        "world": world,
+        "method": method,
+        "jpt": jpt,
+        "seed": seed,
+        "iteration": attempt.iteration,
+        "attempt": attempt.attempt,
+        "pick_arm": ARM_NAMES[code] if code in (0, 1) else "LEFT",
+        **dict(zip(PLAN_FIELDS, plan[:4], strict=True)),
+        "passed": attempt.passed,
+        "first_failing_stage": attempt.stage,
+        "milk_end_x": attempt.end_xy[0],
+        "milk_end_y": attempt.end_xy[1],
+        "milk_end_z": attempt.z,
+        "time_s": attempt.time_s,
+        "prep_time_s": attempt.prep_time_s,
+        "corrected": attempt.corrected,
+        "out_of_support": attempt.out_of_support,
+        "reason": attempt.reason,
+        "diagnosis": None if attempt.diagnosis is None else _json(attempt.diagnosis),
+    }
+
+
+def _json(value: Any) -> str:
+    import json
+
+    return json.dumps(value, default=float)
+
+
+def _bar(enabled: bool, **kwargs: Any):
+    return tqdm(disable=not enabled, dynamic_ncols=True, **kwargs) if enabled else nullcontext(_NoBar())
+
+
+class _NoBar:
+    def update(self, n: int = 1) -> None:
+        pass
+
+    def set_postfix_str(self, text: str) -> None:
+        pass
+
+
+def open_store(config: ExperimentConfig) -> EpisodeStore:
+    """The run's store; refuses to mix runs: an existing store needs ``resume`` and the same settings."""
+    config.out.mkdir(parents=True, exist_ok=True)
+    store = EpisodeStore(config.url)
+    settings = {key: getattr(config, key) for key in RESUME_KEYS}
+    stored = store.get_meta("settings")
+    if stored is None:
+        if store.count():
+            raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")
+        store.set_meta("settings", settings)
+    elif not config.resume:
+        raise ExperimentError(
+            f"{config.url} already holds a run; pass --resume to continue it or use a new --out"
+        )
+    elif stored != settings:
+        changed = {k: (stored.get(k), settings[k]) for k in settings if stored.get(k) != settings[k]}
+        raise ExperimentError(
+            f"cannot resume: settings differ from the stored run (stored, given): {changed}"
+        )
+    return store
+
+
+def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
+    """Uniform plans in the open world, tested in batches, logged, until ``config.successes`` passes;
+    the batch that reaches the count is cut after its last needed success. Returns the counts."""
+    tester = parts.tester("open", config.tau)
+    done = store.episodes(COLLECT_RUN)
+    successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
+    attempts = len(done)
+    with _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar:
+        while successes < config.successes:
+            if attempts >= config.max_collect_attempts:
+                raise ExperimentError(
+                    f"collection stopped after {attempts} attempts with only {successes} "
+                    f"successes (needs {config.successes})"
+                )
+            plans = parts.uniform(config.collect_batch, generator(config.data_seed, batch, 0))
+            verdicts, wall = safe_test(tester, plans)
+            keep = _cut_at(verdicts.passed, config.successes - successes)
+            attempts_batch = _attempts(plans[:keep], verdicts, wall, batch, keep)
+            store.add(
+                [
+                    attempt_row(COLLECT_RUN, "open", "uniform", None, config.data_seed, a)
+                    for a in attempts_batch
+                ]
+            )
+            gained = int(verdicts.passed[:keep].sum())
+            successes, attempts, batch = successes + gained, attempts + keep, batch + 1
+            bar.update(gained)
+            bar.set_postfix_str(f"success rate {successes / attempts:.1%}")
+    return {"attempts": attempts, "successes": successes, "success_rate": successes / attempts}
+
+
+def _cut_at(passed: Tensor, needed: int) -> int:
+    """Rows of a batch to keep: all, or up to and including the ``needed``-th pass."""
+    cumulative = passed.to(torch.int64).cumsum(0)
+    reached = (cumulative >= needed).nonzero()
+    return int(reached[0]) + 1 if len(reached) else len(passed)
+
+
+def _attempts(plans: Tensor, verdicts: Verdicts, wall: float, batch: int, keep: int) -> list[Attempt]:
+    seconds = charge(wall, verdicts.time_s)
+    return [
+        Attempt(
+            iteration=batch,
+            attempt=j + 1,
+            plan=plans[j],
+            passed=bool(verdicts.passed[j]),
+            stage=verdicts.stage[j],
+            z=float(verdicts.z[j]),
+            end_xy=(float(verdicts.end_xy[j, 0]), float(verdicts.end_xy[j, 1])),
+            time_s=float(seconds[j]),
+            prep_time_s=0.0,
+            corrected=False,
+            out_of_support=False,
+            reason=verdicts.reason[j],
+        )
+        for j in range(keep)
+    ]
+
+
+def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, dict]:
+    """Fit each configured JPT on the collected episodes and verify it; a failed certificate raises
+    :class:`ExperimentError` with the violations. Returns ``{jpt: {"circuit", "diagnoser", "certificate"}}``."""
+    data = training_data(store.episodes(COLLECT_RUN))
+    models = {}
+    for index, name in enumerate(config.jpts):
+        circuit = parts.fit(data, name, generator(config.data_seed, 1_000 + index))
+        diagnoser = parts.diagnoser(circuit, config.tau)
+        certificate = diagnoser.verify()
+        if not certificate.passed:
+            raise ExperimentError(f"the {name} JPT fails the support-determinism certificate:\n{certificate}")
+        models[name] = {"circuit": circuit, "diagnoser": diagnoser, "certificate": certificate.to_dict()}
+    return models
+
+
+def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, list[int]]]:
+    for chunk in range(math.ceil(config.iterations / config.chunk_size)):
+        start = chunk * config.chunk_size
+        todo = [i for i in range(start, min(start + config.chunk_size, config.iterations)) if i not in done]
+        if todo:
+            yield chunk, todo
+
+
+def run_experiment(
+    store: EpisodeStore, config: ExperimentConfig, parts: Components, models: dict[str, dict]
+) -> None:
+    """Both methods x every JPT x every seed in the apartment, skipping the iterations already stored."""
+    tester = parts.tester("apartment", config.tau)
+    total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
+    with _bar(config.progress, total=total, desc="experiment (iterations)") as bar:
+        for name in config.jpts:
+            planner = parts.planner(models[name]["circuit"], config.tau)
+            for method in METHODS:
+                run = f"{name}/{method}"
+                for seed in range(config.seeds):
+                    done = store.done_iterations(run, seed)
+                    bar.update(len([i for i in done if i < config.iterations]))
+                    spec = LoopSpec(
+                        method,
+                        seed,
+                        planner,
+                        tester,
+                        models[name]["diagnoser"],
+                        parts.to_world,
+                        config.max_attempts,
+                        config.chunk_size,
+                    )
+                    for chunk, iterations in _chunks(config, done):
+                        attempts = run_chunk(spec, chunk, iterations)
+                        store.add([attempt_row(run, "apartment", method, name, seed, a) for a in attempts])
+                        bar.update(len(iterations))
+                        bar.set_postfix_str(f"{run} seed {seed}")
+
+
+def summarize_runs(
+    store: EpisodeStore, config: ExperimentConfig, collection: dict[str, float], models: dict[str, dict]
+) -> dict[str, Any]:
+    """``summary.json``'s content: per JPT and method every metric's mean, 95% CI and per-seed values, the
+    retry reduction, the certificate; plus the collection counts and the settings."""
+    summary: dict[str, Any] = {}
+    for name in config.jpts:
+        per_method = {}
+        for method in METHODS:
+            episodes = store.episodes(f"{name}/{method}")
+            episodes = episodes[episodes["iteration"] < config.iterations]
+            per_method[method] = [seed_metrics(episodes[episodes["seed"] == s]) for s in range(config.seeds)]
+        reductions = [
+            retry_reduction_pct(b["total_failed_attempts"], c["total_failed_attempts"])
+            for b, c in zip(per_method["baseline"], per_method["causal"], strict=True)
+        ]
+        summary[name] = {method: run_summary(per_method[method]) for method in METHODS}
+        summary[name]["retry_reduction_pct"] = summarize(reductions)
+        summary[name]["certificate"] = models[name]["certificate"]
+    summary["collection"] = collection
+    summary["settings"] = {
+        k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url")
+    }
+    return summary
+
+
+def default_components() -> Components:
+    """The real parts: the PR2 tester, fit_jpt, the JPT planner and causal diagnoser, the apartment remap."""
+    from robot.planner import CausalDiagnoser, JptPlanner, fit_planner_jpt
+    from robot.tester_adapter import RobotTester, to_apartment
+
+    return Components(
+        tester=lambda world, tau: RobotTester(world, tau),
+        fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen),
+        planner=JptPlanner,
+        diagnoser=CausalDiagnoser,
+        to_world=to_apartment,
+    )
+
+
+def experiment(config: ExperimentConfig, parts: Components | None = None) -> dict[str, Any]:
+    """The whole pipeline; writes the reports into ``config.out`` and returns the summary."""
+    from robot.report import write_reports
+
+    parts = parts or default_components()
+    store = open_store(config)
+    try:
+        collection = collect(store, config, parts)
+        models = fit_and_certify(store, config, parts)
+        run_experiment(store, config, parts, models)
+        summary = summarize_runs(store, config, collection, models)
+        write_reports(store, config, summary, models)
+    finally:
+        store.close()
+    return summary

@@ -1,0 +1,140 @@
+"""The learned planner: a JPT over the plan parameters (the causes) and the delivered height (the effect),
+its planning distribution p(C | Y >= tau), and the causal diagnosis / correction built on it.
+
+Variables, in column order: ``counter_x, counter_y, table_x, table_y`` (m, planner = open-world frame),
+``arm`` (symbolic left / right), ``z`` (the effect). The effect of an attempt is the object's final height
+where the plan ran to its end (it passed, or failed only at ``placed_height``), and 0 where it stopped at a
+geometric stage (the object was not delivered), so that ``z >= tau`` holds exactly for passing plans.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import Tensor
+
+from torch_causal_pc import Continuous, Symbolic
+
+CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
+EFFECT = "z"
+APPROACH = CAUSES[:4]
+COMPLETED_STAGES = (None, "placed_height")  # first failing stage of attempts that ran to the end
+
+
+def plan_variables() -> tuple:
+    """The JPT's variables: four continuous approach coordinates, the symbolic arm, the effect z."""
+    return (*(Continuous(name) for name in APPROACH), Symbolic("arm", ["left", "right"]), Continuous(EFFECT))
+
+
+def training_data(episodes: pd.DataFrame) -> Tensor:
+    """``[N, 6]`` float64 rows (:func:`plan_variables` order) from open-world episode rows."""
+    plans = torch.tensor(
+        np.stack(
+            [
+                episodes["pick_approach_x"],
+                episodes["pick_approach_y"],
+                episodes["place_approach_x"],
+                episodes["place_approach_y"],
+                (episodes["pick_arm"] == "RIGHT").astype(float),
+            ],
+            axis=1,
+        ),
+        dtype=torch.float64,
+    )
+    completed = (
+        episodes["first_failing_stage"].isna().to_numpy()
+        | (episodes["first_failing_stage"] == "placed_height").to_numpy()
+    )
+    z = pd.to_numeric(episodes["milk_end_z"], errors="coerce").fillna(0.0).to_numpy()
+    effect = torch.tensor(np.where(completed, z, 0.0), dtype=torch.float64)
+    return torch.cat([plans, effect[:, None]], dim=1)
+
+
+@dataclass(frozen=True)
+class JptSetting:
+    """How one JPT is fitted: leaf precision, minimum leaf size, Gaussian noise (m) on the approach
+    coordinates of the training data."""
+
+    precision: float
+    min_samples_leaf: int
+    noise: float = 0.0
+
+
+JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15, 600, 0.18)}
+
+
+def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator):
+    """A JPT over :func:`plan_variables` that splits on the causes only (so it is marginal-deterministic on
+    them); ``setting.noise`` is added to the approach coordinates first."""
+    from torch_causal_pc.learning import fit_jpt
+
+    data = data.clone()
+    if setting.noise > 0:
+        data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
+    return fit_jpt(
+        data,
+        plan_variables(),
+        features=list(CAUSES),
+        min_samples_leaf=setting.min_samples_leaf,
+        precision=setting.precision,
+    )
+
+
+class JptPlanner:
+    """Samples plans ``[n, 5]`` from p(C | z >= tau) of a circuit over :func:`plan_variables`."""
+
+    def __init__(self, circuit, tau: float):
+        names = [v.name for v in circuit.variables]
+        self.columns = [names.index(name) for name in CAUSES]
+        effect = circuit.variables[names.index(EFFECT)]
+        self.distribution, probability = circuit.conditional({effect: (tau, float("inf"))})
+        self.success_probability = float(probability)
+
+    def sample(self, n: int, generator: torch.Generator) -> Tensor:
+        return self.distribution.sample(n, generator=generator)[:, self.columns]
+
+
+class CausalDiagnoser:
+    """Failure diagnosis of rejected plans and the one-shot causal sampling correction on a JPT."""
+
+    def __init__(self, circuit, tau: float):
+        from torch_causal_pc.causal import CausalCircuit
+
+        self.circuit = circuit
+        names = [v.name for v in circuit.variables]
+        self.columns = [names.index(name) for name in CAUSES]
+        self.effect = circuit.variables[names.index(EFFECT)]
+        self.causal = CausalCircuit(circuit, [circuit.variables[k] for k in self.columns], self.effect)
+        self.effect_event = {self.effect: (tau, float("inf"))}
+
+    def verify(self):
+        return self.causal.verify()
+
+    def diagnose(self, plans: Tensor) -> list:
+        result = self.causal.diagnose(plans, self.effect_event)
+        return [result[k] for k in range(len(plans))]
+
+    def correct(self, diagnosis, generator: torch.Generator) -> Tensor:
+        from torch_causal_pc.causal import CausalSamplingCorrection
+
+        return CausalSamplingCorrection(diagnosis, self.circuit).sample(1, generator=generator)[
+            0, self.columns
+        ]
+
+    def curves(self, points: int = 101) -> dict[str, tuple[Tensor, Tensor]]:
+        """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid of each cause's support."""
+        out = {}
+        for k in self.columns:
+            variable = self.circuit.variables[k]
+            if isinstance(variable, Symbolic):
+                values = torch.arange(len(variable.domain), dtype=torch.float64)
+            else:
+                marginal = self.circuit.marginal([variable]).table
+                low, high = float(marginal.bounds[0, :, 0].min()), float(marginal.bounds[0, :, 1].max())
+                values = torch.linspace(low, high, points, dtype=torch.float64)[:-1]
+            probability = self.causal.interventional_probability(self.effect_event, do={variable: values})
+            out[variable.name] = (values, probability)
+        return out

@@ -1,0 +1,133 @@
+"""Small fakes of the tester, planner and diagnoser with a known feasible region, for the loop and pipeline
+tests. Planner frame = open world; the "apartment" is the open world shifted by SHIFT.
+
+A plan passes iff counter_x > 1.35 and table_y < 0.1 (in planner coordinates); the diagnoser names the
+violated cause (table_y first), calls plans with counter_y > 0.35 out of support, and its correction draws
+the primary cause uniformly inside its feasible interval, keeping the rest of the plan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import torch
+
+from robot.experiment import Components, uniform_plans
+from robot.loop import Verdicts
+
+SHIFT = torch.tensor([0.0, 2.5, 0.9, 4.0, 0.0], dtype=torch.float64)
+FEASIBLE = {0: (1.35, 1.8), 3: (-0.4, 0.1)}  # cause column -> feasible interval
+
+
+def feasible(plans: torch.Tensor) -> torch.Tensor:
+    return (plans[:, 0] > FEASIBLE[0][0]) & (plans[:, 3] < FEASIBLE[3][1])
+
+
+class FakeTester:
+    """Feasibility rule above; ``explode``: a plan whose counter_y exceeds it raises (batch or alone)."""
+
+    def __init__(self, world: str = "apartment", explode: float | None = None):
+        self.shift = SHIFT if world == "apartment" else torch.zeros(5, dtype=torch.float64)
+        self.explode = explode
+        self.calls = 0
+        self.tested = 0
+
+    def test(self, plans: torch.Tensor) -> Verdicts:
+        self.calls += 1
+        local = plans - self.shift
+        if self.explode is not None and bool((local[:, 1] > self.explode).any()):
+            raise RuntimeError("IK solver crashed")
+        self.tested += len(plans)
+        passed = feasible(local)
+        n = len(plans)
+        stage = [
+            None if p else ("grasp" if local[j, 0] <= FEASIBLE[0][0] else "path")
+            for j, p in enumerate(passed.tolist())
+        ]
+        z = torch.where(passed, 0.9, 0.1).to(torch.float64)
+        return Verdicts(
+            passed,
+            stage,
+            z,
+            torch.full((n, 2), math.nan, dtype=torch.float64),
+            torch.ones(n, dtype=torch.float64),
+            ["passed" if p else "infeasible" for p in passed.tolist()],
+        )
+
+
+class FakePlanner:
+    def __init__(self):
+        self.calls = 0
+
+    def sample(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        self.calls += 1
+        return uniform_plans(n, generator)
+
+
+@dataclass
+class FakeDiagnosis:
+    plan: torch.Tensor
+    primary: int
+    out_of_support: bool
+
+    def to_dict(self) -> dict:
+        return {
+            "primary_cause": self.primary,
+            "plan": self.plan.tolist(),
+            "out_of_support": self.out_of_support,
+        }
+
+
+@dataclass
+class FakeCertificate:
+    passed: bool = True
+
+    def to_dict(self) -> dict:
+        return {"passed": self.passed, "violations": [] if self.passed else ["root"]}
+
+    def __str__(self) -> str:
+        return "violation at SumUnit root: children overlap on counter_x" if not self.passed else "passed"
+
+
+@dataclass
+class FakeDiagnoser:
+    certificate: FakeCertificate = field(default_factory=FakeCertificate)
+    diagnosed: int = 0
+    corrected_from: list = field(default_factory=list)
+
+    def verify(self) -> FakeCertificate:
+        return self.certificate
+
+    def diagnose(self, plans: torch.Tensor) -> list[FakeDiagnosis]:
+        self.diagnosed += len(plans)
+        return [
+            FakeDiagnosis(p.clone(), 3 if p[3] >= FEASIBLE[3][1] else 0, bool(p[1] > 0.35)) for p in plans
+        ]
+
+    def correct(self, diagnosis: FakeDiagnosis, generator: torch.Generator) -> torch.Tensor:
+        assert not diagnosis.out_of_support
+        self.corrected_from.append(diagnosis)
+        low, high = FEASIBLE[diagnosis.primary]
+        plan = diagnosis.plan.clone()
+        plan[diagnosis.primary] = low + (high - low) * torch.rand(
+            (), generator=generator, dtype=torch.float64
+        )
+        return plan
+
+    def curves(self) -> dict:
+        values = torch.linspace(1.2, 1.8, 7, dtype=torch.float64)
+        return {
+            "counter_x": (values, (values > 1.35).to(torch.float64)),
+            "arm": (torch.tensor([0.0, 1.0]), torch.tensor([0.5, 0.5])),
+        }
+
+
+def fake_components(certificate_passes: bool = True, explode: float | None = None) -> Components:
+    return Components(
+        tester=lambda world, tau: FakeTester(world, explode),
+        fit=lambda data, name, gen: ("circuit", name, len(data)),
+        planner=lambda circuit, tau: FakePlanner(),
+        diagnoser=lambda circuit, tau: FakeDiagnoser(FakeCertificate(certificate_passes)),
+        to_world=lambda plans: plans + SHIFT,
+    )

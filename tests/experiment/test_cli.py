@@ -1,0 +1,89 @@
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+from experiment_fakes import FakeTester, fake_components
+
+import robot.experiment
+from robot.__main__ import main
+from robot.verdicts import VERDICT_COLUMNS, check_plan_file
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_help_and_usage_errors(capsys):
+    run = subprocess.run(
+        [sys.executable, "-m", "robot", "experiment", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 0 and "--iterations" in run.stdout and "--resume" in run.stdout
+    for argv, message in (
+        (["experiment", "--out", "x", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+        (["experiment"], "required: --out"),
+        (["experiment", "--out", "x", "--seeds", "0"], ">= 1"),
+        (["experiment", "--out", "x", "--jpt", "medium"], "invalid choice"),
+        (["test-plans", "f.csv", "--world", "mars", "--out", "v.csv"], "invalid choice"),
+    ):
+        try:
+            main(argv)
+        except SystemExit as exit:
+            assert exit.code == 2
+        assert message in capsys.readouterr().err
+
+
+def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(robot.experiment, "default_components", fake_components)
+    argv = [
+        "experiment",
+        "--out",
+        str(tmp_path),
+        "--iterations",
+        "8",
+        "--seeds",
+        "2",
+        "--successes",
+        "10",
+        "--no-progress",
+        "--no-plots",
+    ]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "High-quality JPT" in out and "Degraded JPT" in out and "uniform sampling" in out
+    assert main(argv) == 1  # the store holds a run: needs --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main([*argv, "--resume"]) == 0
+
+
+def test_test_plans_reports_verdicts(tmp_path, capsys):
+    plans = pd.DataFrame(
+        {
+            "plan_id": ["p1", "p2", "p3"],
+            "pick_arm": ["LEFT", "RIGHT", "LEFT"],
+            "arm_encoded": [0, 1, 0],
+            "pick_approach_x": [1.5, 1.3, 1.5],
+            "pick_approach_y": [0.0, 0.0, 0.0],
+            "place_approach_x": [3.5, 3.5, 3.5],
+            "place_approach_y": [0.0, 0.0, 0.3],
+            "milk_end_x": [None] * 3,
+            "milk_end_y": [None] * 3,
+            "milk_end_z": [None] * 3,
+        }
+    )
+    path, out = tmp_path / "plans.csv", tmp_path / "verdicts.csv"
+    plans.to_csv(path, index=False)
+    counts = check_plan_file(path, "open", out, batch=2, progress=False, tester=FakeTester("open"))
+    assert counts == {None: 1, "grasp": 1, "path": 1}
+    verdicts = pd.read_csv(out)
+    assert verdicts.columns.tolist() == list(VERDICT_COLUMNS) and verdicts["passed"].tolist() == [
+        True,
+        False,
+        False,
+    ]
+    bad = tmp_path / "bad.csv"
+    plans.drop(columns="pick_arm").to_csv(bad, index=False)
+    assert main(["test-plans", str(bad), "--world", "open", "--out", str(out)]) == 2
+    assert "missing columns ['pick_arm']" in capsys.readouterr().err

@@ -1,0 +1,124 @@
+import json
+
+import pytest
+from experiment_fakes import FakeTester, fake_components
+
+from robot.experiment import ExperimentConfig, ExperimentError, experiment, open_store
+from robot.loop import METHODS
+from robot.metrics import METRICS
+
+TIMES = ["time_s", "prep_time_s"]
+
+
+def config(out, **overrides):
+    settings = dict(
+        out=out,
+        iterations=40,
+        seeds=5,
+        successes=30,
+        chunk_size=16,
+        collect_batch=16,
+        progress=False,
+        plots=False,
+    )
+    settings.update(overrides)
+    return ExperimentConfig(**settings)
+
+
+def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
+    summary = experiment(config(tmp_path, plots=True), fake_components())
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk.keys() == summary.keys() >= {"high", "degraded", "collection", "settings"}
+    for name in ("high", "degraded"):
+        assert on_disk[name].keys() == {"baseline", "causal", "retry_reduction_pct", "certificate"}
+        for method in METHODS:
+            assert set(on_disk[name][method]) == set(METRICS)
+            stat = on_disk[name][method]["total_failed_attempts"]
+            assert stat["n_seeds"] == 5 and stat["ci95"][0] <= stat["mean"] <= stat["ci95"][1]
+            assert (
+                on_disk[name][method]["successful_plans"]["mean"]
+                + on_disk[name][method]["failed_iterations"]["mean"]
+                == 40
+            )
+        assert on_disk[name]["baseline"]["corrected_attempts"]["mean"] == 0
+        assert on_disk[name]["retry_reduction_pct"]["mean"] > 0  # the fake's corrections do help
+        assert on_disk[name]["certificate"]["passed"] is True
+        lines = (tmp_path / f"causal_report_{name}.jsonl").read_text().splitlines()
+        assert lines and all(json.loads(line)["diagnosis"]["primary_cause"] in (0, 3) for line in lines)
+        for plot in ("pi_curves", "plan_map", "attempts"):
+            assert (tmp_path / f"{plot}_{name}.png").read_bytes()[:4] == b"\x89PNG"
+    collection = on_disk["collection"]
+    assert collection["successes"] == 30 and collection["success_rate"] == pytest.approx(
+        30 / collection["attempts"]
+    )
+    text = (tmp_path / "tables.md").read_text()
+    assert "High-quality JPT" in text and "Degraded JPT" in text and "Retry-attempt reduction" in text
+
+
+def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
+    reference = tmp_path / "reference"
+    experiment(config(reference, jpts=("high",)), fake_components())
+
+    class Interrupting(FakeTester):
+        def test(self, plans):
+            if self.calls == 7:
+                raise KeyboardInterrupt
+            return super().test(plans)
+
+    interrupted = tmp_path / "interrupted"
+    parts = fake_components()
+    parts.tester = lambda world, tau: Interrupting(world) if world == "apartment" else FakeTester(world)
+    with pytest.raises(KeyboardInterrupt):
+        experiment(config(interrupted, jpts=("high",)), parts)
+    store = open_store(config(interrupted, jpts=("high",), resume=True))
+    partial = store.count("high/baseline")
+    assert partial > 0 and store.count("high/causal") == 0
+    assert len(store.episodes("high/baseline").groupby(["seed", "iteration"])) % 16 == 0  # whole chunks only
+    store.close()
+    experiment(config(interrupted, jpts=("high",), resume=True), fake_components())
+
+    def stored(out):
+        store = open_store(config(out, jpts=("high",), resume=True))
+        frame = store.episodes().drop(columns=TIMES).sort_values("plan_id").reset_index(drop=True)
+        store.close()
+        return frame
+
+    assert stored(interrupted).equals(stored(reference))
+
+
+def test_resume_rules(tmp_path):
+    experiment(config(tmp_path, jpts=("high",), iterations=16, seeds=2), fake_components())
+    with pytest.raises(ExperimentError, match="--resume"):
+        experiment(config(tmp_path, jpts=("high",), iterations=16, seeds=2), fake_components())
+    with pytest.raises(ExperimentError, match="settings differ.*tau"):
+        experiment(config(tmp_path, jpts=("high",), tau=0.5, resume=True), fake_components())
+    # more iterations and seeds on resume: only the new ones run
+    summary = experiment(
+        config(tmp_path, jpts=("high",), iterations=24, seeds=3, resume=True), fake_components()
+    )
+    assert summary["high"]["baseline"]["tester_calls"]["n_seeds"] == 3
+    assert (
+        summary["high"]["baseline"]["successful_plans"]["mean"]
+        + summary["high"]["baseline"]["failed_iterations"]["mean"]
+        == 24
+    )
+
+
+def test_failed_certificate_stops_the_run_with_the_violation(tmp_path):
+    with pytest.raises(ExperimentError, match="certificate.*\n.*SumUnit root"):
+        experiment(config(tmp_path), fake_components(certificate_passes=False))
+
+
+def test_bad_settings():
+    with pytest.raises(ExperimentError, match="unknown JPT"):
+        ExperimentConfig(out="x", jpts=("medium",))
+    with pytest.raises(ExperimentError, match="iterations must be >= 1"):
+        ExperimentConfig(out="x", iterations=0)
+
+
+def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
+    summary = experiment(config(tmp_path, jpts=("high",)), fake_components(explode=0.38))
+    store = open_store(config(tmp_path, jpts=("high",), resume=True))
+    errors = store.episodes()[lambda f: f["first_failing_stage"] == "tester_error"]
+    assert len(errors) and errors["reason"].str.contains("IK solver crashed").all()
+    assert summary["high"]["causal"]["tester_calls"]["mean"] > 0

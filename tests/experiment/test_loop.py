@@ -1,0 +1,132 @@
+import torch
+from experiment_fakes import SHIFT, FakeDiagnoser, FakePlanner, FakeTester, feasible
+
+from robot.loop import TESTER_ERROR, LoopSpec, charge, generator, run_chunk, safe_test
+
+
+def spec(method, seed=0, tester=None, diagnoser=None, max_attempts=10, chunk_size=64):
+    return LoopSpec(
+        method,
+        seed,
+        FakePlanner(),
+        tester or FakeTester(),
+        diagnoser or FakeDiagnoser(),
+        to_world=lambda plans: plans + SHIFT,
+        max_attempts=max_attempts,
+        chunk_size=chunk_size,
+    )
+
+
+def by_iteration(attempts):
+    out = {}
+    for a in attempts:
+        out.setdefault(a.iteration, []).append(a)
+    return out
+
+
+def test_methods_share_first_candidates_and_baseline_attempts():
+    base = by_iteration(run_chunk(spec("baseline"), 0, list(range(64))))
+    causal = by_iteration(run_chunk(spec("causal"), 0, list(range(64))))
+    assert base.keys() == causal.keys() == set(range(64))
+    for i in range(64):
+        assert torch.equal(base[i][0].plan, causal[i][0].plan)
+        # every unconstrained causal attempt is the baseline's attempt of the same index
+        for a in causal[i]:
+            if not a.corrected and a.attempt <= len(base[i]):
+                assert torch.equal(a.plan, base[i][a.attempt - 1].plan)
+
+
+def test_each_iteration_ends_at_a_pass_or_the_cap_and_verdicts_follow_the_rule():
+    attempts = run_chunk(spec("baseline", max_attempts=3), 0, list(range(64)))
+    for runs in by_iteration(attempts).values():
+        assert [a.attempt for a in runs] == list(range(1, len(runs) + 1))
+        assert all(not a.passed for a in runs[:-1])
+        assert runs[-1].passed or len(runs) == 3
+        for a in runs:
+            assert a.passed == bool(feasible((a.plan - SHIFT)[None])[0])
+            assert not a.corrected and a.diagnosis is None
+
+
+def test_corrections_are_one_shot_and_never_chain():
+    diagnoser = FakeDiagnoser()
+    attempts = run_chunk(spec("causal", diagnoser=diagnoser), 0, list(range(64)))
+    assert any(a.corrected for a in attempts)
+    for runs in by_iteration(attempts).values():
+        for previous, current in zip(runs, runs[1:], strict=False):
+            eligible = not previous.corrected and not previous.out_of_support
+            assert current.corrected == eligible  # a correction follows every diagnosable rejection
+            assert previous.diagnosis is not None or previous.corrected
+            if current.corrected:  # from the diagnosis of the plan just rejected
+                assert torch.allclose(
+                    torch.tensor(previous.diagnosis["plan"], dtype=torch.float64), previous.plan - SHIFT
+                )
+    assert all(not d.out_of_support for d in diagnoser.corrected_from)
+
+
+def test_out_of_support_rejections_get_no_correction_and_are_flagged():
+    attempts = run_chunk(spec("causal", chunk_size=256), 0, list(range(256)))
+    flagged = [a for a in attempts if a.out_of_support]
+    assert flagged and all(not a.passed and (a.plan - SHIFT)[1] > 0.35 for a in flagged)
+    runs = by_iteration(attempts)
+    for a in flagged:
+        following = [b for b in runs[a.iteration] if b.attempt == a.attempt + 1]
+        assert all(not b.corrected for b in following)
+    # the baseline flags the same rejected plans the same way (without using it)
+    base = run_chunk(spec("baseline", chunk_size=256), 0, list(range(256)))
+    assert all(a.out_of_support == (not a.passed and bool((a.plan - SHIFT)[1] > 0.35)) for a in base)
+
+
+def test_causal_recovers_with_fewer_failures_on_the_fake_world():
+    base = run_chunk(spec("baseline", chunk_size=256), 0, list(range(256)))
+    causal = run_chunk(spec("causal", chunk_size=256), 0, list(range(256)))
+    assert sum(not a.passed for a in causal) < sum(not a.passed for a in base)
+
+
+def test_results_do_not_depend_on_how_a_chunk_is_split():
+    whole = run_chunk(spec("causal"), 0, list(range(64)))
+    parts = run_chunk(spec("causal"), 0, list(range(0, 20))) + run_chunk(
+        spec("causal"), 0, list(range(20, 64))
+    )
+    key = sorted((a.iteration, a.attempt, tuple(a.plan.tolist()), a.passed) for a in whole)
+    assert key == sorted((a.iteration, a.attempt, tuple(a.plan.tolist()), a.passed) for a in parts)
+
+
+def test_a_tester_exception_fails_only_its_plan_with_the_reason():
+    tester = FakeTester(explode=0.3)
+    verdicts, wall = safe_test(
+        tester,
+        torch.tensor(
+            [[1.5, 2.5 + 0.0, 4.3, 4.0, 0.0], [1.5, 2.5 + 0.39, 4.3, 4.0, 1.0]], dtype=torch.float64
+        ),
+    )
+    assert verdicts.passed.tolist() == [True, False]
+    assert verdicts.stage == [None, TESTER_ERROR] and "IK solver crashed" in verdicts.reason[1]
+    assert wall >= 0
+    attempts = run_chunk(spec("causal", tester=FakeTester(explode=0.3)), 0, list(range(64)))
+    errors = [a for a in attempts if a.stage == TESTER_ERROR]
+    assert errors and all(not a.passed and "RuntimeError" in a.reason for a in errors)
+
+
+def test_time_charging_and_generators():
+    shares = charge(3.0, torch.tensor([1.0, 2.0, 0.0], dtype=torch.float64))
+    assert torch.allclose(shares, torch.tensor([1.0, 2.0, 0.0], dtype=torch.float64))
+    assert torch.allclose(charge(2.0, torch.zeros(4)), torch.full((4,), 0.5, dtype=torch.float64))
+    assert torch.equal(
+        torch.rand(3, generator=generator(1, 2, 3)), torch.rand(3, generator=generator(1, 2, 3))
+    )
+    assert not torch.equal(
+        torch.rand(3, generator=generator(1, 2, 3)), torch.rand(3, generator=generator(1, 3, 2))
+    )
+    attempts = run_chunk(spec("causal"), 0, list(range(64)))
+    assert all(a.time_s > 0 and a.prep_time_s >= 0 for a in attempts)
+
+
+def test_bad_loop_settings_are_rejected():
+    import pytest
+
+    with pytest.raises(ValueError, match="method"):
+        spec("random")
+    with pytest.raises(ValueError, match="diagnoser"):
+        LoopSpec("causal", 0, FakePlanner(), FakeTester(), None)
+    with pytest.raises(ValueError, match="chunk 0 has 65"):
+        run_chunk(spec("baseline"), 0, list(range(65)))
