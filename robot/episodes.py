@@ -95,11 +95,14 @@ class EpisodeStore:
     def add(self, rows: Iterable[Mapping[str, Any]], meta: Mapping[str, Any] | None = None) -> int:
         """Insert episode ``rows`` (and set ``meta`` keys) in one transaction; returns the row count."""
         records = [_checked(row, k) for k, row in enumerate(rows)]
-        with self.engine.begin() as connection:
-            if records:
-                connection.execute(EPISODES.insert(), records)
-            for key, value in (meta or {}).items():
-                _put_meta(connection, key, value)
+        try:
+            with self.engine.begin() as connection:
+                if records:
+                    connection.execute(EPISODES.insert(), records)
+                for key, value in (meta or {}).items():
+                    _put_meta(connection, key, value)
+        except sa.exc.IntegrityError as error:
+            raise EpisodeStoreError(f"episodes not stored (nothing of this batch was kept): {error.orig}") from error
         return len(records)
 
     def episodes(self, run: str | None = None, seed: int | None = None) -> pd.DataFrame:

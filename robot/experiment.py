@@ -238,7 +238,7 @@ def _attempts(plans: Tensor, verdicts: Verdicts, wall: float, batch: int, keep: 
 
 def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, dict]:
     """Fit each configured JPT on the collected episodes and verify it; a failed certificate raises
-    :class:`ExperimentError` with the violations. Returns ``{jpt: {"circuit", "diagnoser", "certificate"}}``."""
+    :class:`ExperimentError` with the violations. Returns ``{jpt: {circuit, diagnoser, certificate}}``."""
     data = training_data(store.episodes(COLLECT_RUN))
     models = {}
     for index, name in enumerate(config.jpts):

@@ -44,7 +44,7 @@ class RobotTester:
 
 
 def to_apartment(plans: Tensor) -> Tensor:
-    """Open-world plans ``[B, 5]`` in apartment coordinates (counter y + 2.5, table x + 0.9, table y + 4.0)."""
+    """Open-world plans ``[B, 5]`` in apartment coordinates (counter y + 2.5, table x + 0.9, y + 4.0)."""
     return remap(Plans.from_tensor(plans), "open", "apartment").to_tensor()
 
 

@@ -77,7 +77,7 @@ def exercise(store):
     assert store.get_meta("settings") == {"a": 1} and store.get_meta("missing", 7) == 7
     store.set_meta("settings", {"a": 2})
     assert store.get_meta("settings") == {"a": 2}
-    with pytest.raises(Exception):  # a duplicate plan id breaks the transaction: nothing of it is kept
+    with pytest.raises(EpisodeStoreError, match="nothing of this batch"):  # a duplicate plan id
         store.add([row(10, plan_id="fresh"), row(11, plan_id="x1")])
     assert store.count() == 10
 
