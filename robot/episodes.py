@@ -102,7 +102,9 @@ class EpisodeStore:
                 for key, value in (meta or {}).items():
                     _put_meta(connection, key, value)
         except sa.exc.IntegrityError as error:
-            raise EpisodeStoreError(f"episodes not stored (nothing of this batch was kept): {error.orig}") from error
+            raise EpisodeStoreError(
+                f"episodes not stored (nothing of this batch was kept): {error.orig}"
+            ) from error
         return len(records)
 
     def episodes(self, run: str | None = None, seed: int | None = None) -> pd.DataFrame:

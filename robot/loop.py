@@ -280,7 +280,10 @@ def _draw(
         if diagnosis is None:
             continue
         start = time.perf_counter()
-        plans[j] = spec.diagnoser.correct(diagnosis, generator(spec.seed, iterations[row], k, 1))
-        prep[j] = time.perf_counter() - start
-        corrected[j] = True
+        try:
+            plans[j] = spec.diagnoser.correct(diagnosis, generator(spec.seed, iterations[row], k, 1))
+            corrected[j] = True
+        except Exception:  # noqa: BLE001 - no correction to offer: the common unconstrained candidate
+            pass
+        prep[j] += time.perf_counter() - start
     return plans, prep, corrected

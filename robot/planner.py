@@ -97,8 +97,23 @@ class JptPlanner:
         return self.distribution.sample(n, generator=generator)[:, self.columns]
 
 
+class Diagnosis:
+    """One rejected plan's :class:`FailureDiagnosisResult` as the loop sees it."""
+
+    def __init__(self, result):
+        self.result = result
+        self.out_of_support = bool(result.out_of_support)
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.result.plan_dict(0, include_profiles=False)
+
+
 class CausalDiagnoser:
-    """Failure diagnosis of rejected plans and the one-shot causal sampling correction on a JPT."""
+    """Failure diagnosis of rejected plans on a JPT, and the one-shot causal sampling correction.
+
+    The correction draws the primary cause around the recommended cell and the other causes from the
+    planning distribution p(C | z >= tau) given that value, so that the planner's learned correlations
+    among successful plans survive; where that conditional has no mass it falls back to the circuit's."""
 
     def __init__(self, circuit, tau: float):
         from torch_causal_pc.causal import CausalCircuit
@@ -106,34 +121,48 @@ class CausalDiagnoser:
         self.circuit = circuit
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
-        self.effect = circuit.variables[names.index(EFFECT)]
-        self.causal = CausalCircuit(circuit, [circuit.variables[k] for k in self.columns], self.effect)
-        self.effect_event = {self.effect: (tau, float("inf"))}
+        effect = circuit.variables[names.index(EFFECT)]
+        self.effect_event = {effect: (tau, float("inf"))}
+        self.causal = CausalCircuit(circuit, list(CAUSES), effect, effect_event=self.effect_event)
+        self.planning, _ = circuit.conditional(self.effect_event)
+        self._corrections: dict[tuple, Any] = {}
 
     def verify(self):
         return self.causal.verify()
 
-    def diagnose(self, plans: Tensor) -> list:
-        result = self.causal.diagnose(plans, self.effect_event)
-        return [result[k] for k in range(len(plans))]
+    def diagnose(self, plans: Tensor) -> list[Diagnosis]:
+        result = self.causal.diagnose(plans)
+        return [Diagnosis(result[k]) for k in range(len(plans))]
 
-    def correct(self, diagnosis, generator: torch.Generator) -> Tensor:
+    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
+        return self._correction(diagnosis.result).sample(1, generator=generator)[0, self.columns]
+
+    def _correction(self, result):
+        """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
+        cell, so samplers are cached by that key."""
         from torch_causal_pc.causal import CausalSamplingCorrection
+        from torch_causal_pc.errors import CircuitError
 
-        return CausalSamplingCorrection(diagnosis, self.circuit).sample(1, generator=generator)[
-            0, self.columns
-        ]
+        primary = int(result.primary_index[0])
+        key = (primary, *result.recommended_bounds[0, primary].tolist())
+        if key not in self._corrections:
+            try:
+                self._corrections[key] = CausalSamplingCorrection(result, self.planning)
+            except CircuitError:  # no successful plan at the recommended value: the circuit's conditional
+                self._corrections[key] = CausalSamplingCorrection(result, self.circuit)
+        return self._corrections[key]
 
     def curves(self, points: int = 101) -> dict[str, tuple[Tensor, Tensor]]:
-        """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid of each cause's support."""
+        """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid over each cause's support."""
+        from torch_causal_pc.causal.correction import _support_range as support_range
+
         out = {}
         for k in self.columns:
             variable = self.circuit.variables[k]
             if isinstance(variable, Symbolic):
-                values = torch.arange(len(variable.domain), dtype=torch.float64)
+                values = torch.arange(len(variable.values), dtype=torch.float64)
             else:
-                marginal = self.circuit.marginal([variable]).table
-                low, high = float(marginal.bounds[0, :, 0].min()), float(marginal.bounds[0, :, 1].max())
+                low, high = support_range(self.circuit.table, k)
                 values = torch.linspace(low, high, points, dtype=torch.float64)[:-1]
             probability = self.causal.interventional_probability(self.effect_event, do={variable: values})
             out[variable.name] = (values, probability)

@@ -122,3 +122,25 @@ def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
     errors = store.episodes()[lambda f: f["first_failing_stage"] == "tester_error"]
     assert len(errors) and errors["reason"].str.contains("IK solver crashed").all()
     assert summary["high"]["causal"]["tester_calls"]["mean"] > 0
+
+
+def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
+    from robot.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt
+
+    parts = fake_components()
+    parts.fit = lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen)
+    parts.planner, parts.diagnoser = JptPlanner, CausalDiagnoser
+    summary = experiment(
+        config(tmp_path, jpts=("high",), successes=300, iterations=32, seeds=2, plots=True), parts
+    )
+    assert summary["high"]["certificate"]["passed"] is True
+    assert summary["high"]["certificate"]["certificate"] == "support-determinism/v1"
+    lines = [json.loads(line) for line in (tmp_path / "causal_report_high.jsonl").read_text().splitlines()]
+    assert len(lines) == sum(
+        summary["high"]["causal"]["corrected_attempts"]["per_seed"]
+    )  # none out of support
+    assert all(
+        line["diagnosis"]["primary_cause"] in ("counter_x", "counter_y", "table_x", "table_y", "arm")
+        for line in lines
+    )
+    assert (tmp_path / "pi_curves_high.png").exists()

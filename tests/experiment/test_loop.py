@@ -130,3 +130,15 @@ def test_bad_loop_settings_are_rejected():
         LoopSpec("causal", 0, FakePlanner(), FakeTester(), None)
     with pytest.raises(ValueError, match="chunk 0 has 65"):
         run_chunk(spec("baseline"), 0, list(range(65)))
+
+
+def test_a_failing_correction_falls_back_to_the_unconstrained_candidate():
+    class Broken(FakeDiagnoser):
+        def correct(self, diagnosis, generator):
+            raise ValueError("no recommended region")
+
+    base = by_iteration(run_chunk(spec("baseline"), 0, list(range(64))))
+    causal = by_iteration(run_chunk(spec("causal", diagnoser=Broken()), 0, list(range(64))))
+    for i, runs in causal.items():
+        assert all(not a.corrected for a in runs)
+        assert [a.plan.tolist() for a in runs] == [a.plan.tolist() for a in base[i]]

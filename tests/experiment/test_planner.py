@@ -1,0 +1,70 @@
+"""The real JPT planner and causal diagnoser on data from the fake world with a known feasible region."""
+
+import pandas as pd
+import pytest
+import torch
+from experiment_fakes import FEASIBLE, feasible
+
+from robot.experiment import uniform_plans
+from robot.loop import generator
+from robot.planner import CAUSES, JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt, training_data
+
+TAU = 0.7
+
+
+@pytest.fixture(scope="module")
+def circuit():
+    plans = uniform_plans(2000, generator(0))
+    z = torch.where(feasible(plans), 0.9, 0.0).to(torch.float64)
+    return fit_planner_jpt(torch.cat([plans, z[:, None]], 1), JPT_SETTINGS["high"], generator(1))
+
+
+def test_training_effect_is_the_height_only_where_the_plan_ran_to_its_end():
+    episodes = pd.DataFrame(
+        {
+            "pick_approach_x": [1.5, 1.5, 1.5],
+            "pick_approach_y": [0.0, 0.1, 0.2],
+            "place_approach_x": [3.5] * 3,
+            "place_approach_y": [0.0] * 3,
+            "pick_arm": ["LEFT", "RIGHT", "LEFT"],
+            "first_failing_stage": [None, "grasp", "placed_height"],
+            "milk_end_z": [0.9, 0.9, 0.1],
+        }
+    )
+    data = training_data(episodes)
+    assert data[:, 4].tolist() == [0.0, 1.0, 0.0]
+    assert data[:, 5].tolist() == [0.9, 0.0, 0.1]  # a geometric failure delivers nothing
+
+
+def test_planning_distribution_conditions_on_success(circuit):
+    planner = JptPlanner(circuit, TAU)
+    rows = planner.distribution.sample(4000, generator=generator(2))
+    assert bool((rows[:, 5] >= TAU).all())
+    plans = planner.sample(4000, generator(2))
+    assert plans.shape == (4000, 5) and torch.equal(plans, rows[:, :5])
+    assert feasible(plans).double().mean() > 0.95  # the tree separates the feasible box well
+    assert planner.success_probability == pytest.approx(0.75 * 0.625, abs=0.05)
+
+
+def test_diagnosis_names_the_violated_cause_and_the_correction_repairs_it(circuit):
+    diagnoser = CausalDiagnoser(circuit, TAU)
+    assert diagnoser.verify().passed
+    plans = uniform_plans(400, generator(3))
+    only_table = plans[(plans[:, 0] > 1.45) & (plans[:, 3] > 0.2)]  # feasible but for table_y
+    diagnoses = diagnoser.diagnose(only_table)
+    primary = [d.to_dict()["primary_cause"] for d in diagnoses]
+    assert primary.count("table_y") >= 0.9 * len(primary)
+    assert all(not d.out_of_support for d in diagnoses)
+    corrected = torch.stack(
+        [
+            diagnoser.correct(d, generator(4, k))
+            for k, d in enumerate(diagnoses)
+            if d.to_dict()["primary_cause"] == "table_y"
+        ]
+    )
+    assert (corrected[:, 3] < FEASIBLE[3][1]).double().mean() > 0.9
+    assert feasible(corrected).double().mean() > 0.8
+    curves = diagnoser.curves(points=41)
+    assert set(curves) == set(CAUSES)
+    values, probability = curves["table_y"]
+    assert probability[values < 0.05].min() > 0.5 and probability[values > 0.15].max() < 0.1
