@@ -10,6 +10,7 @@ geometric stage (the object was not delivered), so that ``z >= tau`` holds exact
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
