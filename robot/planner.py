@@ -99,14 +99,19 @@ class JptPlanner:
 
 
 class Diagnosis:
-    """One rejected plan's :class:`FailureDiagnosisResult` as the loop sees it."""
+    """Plan ``index`` of a batched :class:`FailureDiagnosisResult`, as the loop sees it (sliced lazily)."""
 
-    def __init__(self, result):
-        self.result = result
-        self.out_of_support = bool(result.out_of_support)
+    def __init__(self, batch, index: int):
+        self.batch, self.index = batch, index
+        self.out_of_support = bool(batch.out_of_support_mask[index])
+
+    @property
+    def result(self):
+        """The single-plan diagnosis."""
+        return self.batch[self.index]
 
     def to_dict(self) -> dict[str, Any]:
-        return self.result.plan_dict(0, include_profiles=False)
+        return self.batch.plan_dict(self.index, include_profiles=False)
 
 
 class CausalDiagnoser:
@@ -132,21 +137,22 @@ class CausalDiagnoser:
         return self.causal.verify()
 
     def diagnose(self, plans: Tensor) -> list[Diagnosis]:
-        result = self.causal.diagnose(plans)
-        return [Diagnosis(result[k]) for k in range(len(plans))]
+        batch = self.causal.diagnose(plans)
+        return [Diagnosis(batch, k) for k in range(len(plans))]
 
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
-        return self._correction(diagnosis.result).sample(1, generator=generator)[0, self.columns]
+        return self._correction(diagnosis).sample(1, generator=generator)[0, self.columns]
 
-    def _correction(self, result):
+    def _correction(self, diagnosis: Diagnosis):
         """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
         cell, so samplers are cached by that key."""
         from torch_causal_pc.causal import CausalSamplingCorrection
         from torch_causal_pc.errors import CircuitError
 
-        primary = int(result.primary_index[0])
-        key = (primary, *result.recommended_bounds[0, primary].tolist())
+        primary = int(diagnosis.batch.primary_index[diagnosis.index])
+        key = (primary, *diagnosis.batch.recommended_bounds[diagnosis.index, primary].tolist())
         if key not in self._corrections:
+            result = diagnosis.result
             try:
                 self._corrections[key] = CausalSamplingCorrection(result, self.planning)
             except CircuitError:  # no successful plan at the recommended value: the circuit's conditional
