@@ -57,6 +57,12 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
     run.add_argument("--data-seed", type=int, default=0, help="seed of the data collection")
     run.add_argument(
+        "--max-collect-attempts",
+        type=_positive,
+        default=200_000,
+        help="give up collecting after this many attempts (default 200000)",
+    )
+    run.add_argument(
         "--db",
         default=None,
         help="SQLAlchemy URL of the episode store "
@@ -95,6 +101,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         tau=args.tau,
         max_attempts=args.max_attempts,
         data_seed=args.data_seed,
+        max_collect_attempts=args.max_collect_attempts,
         db_url=args.db,
         resume=args.resume,
         progress=not args.no_progress,
