@@ -29,6 +29,7 @@ def test_a_tree_splitting_on_the_causes_passes():
     assert result.violations == ()
     assert result.query_sets == (("x", "z"),)
     assert result.sum_units_checked == 2
+    assert result.vtree is None  # every SumUnit holds all causes: the root governs, whatever the order
 
 
 def test_flat_mixture_sharing_an_x_cell_but_disjoint_in_z_passes():
@@ -66,8 +67,10 @@ def test_overlap_on_positive_cells_only():
 
 def test_sums_over_non_causes_need_no_determinism():
     mixture_y = SumUnit([effect_leaf(0.2), effect_leaf(0.7)], [0.5, 0.5])
-    circuit = SumUnit([ProductUnit([UniformLeaf(X, 0, 1), UniformLeaf(Z, 0, 1), mixture_y]), leaf((1, 2), (0, 1))],
-                      [0.5, 0.5])
+    circuit = SumUnit(
+        [ProductUnit([UniformLeaf(X, 0, 1), UniformLeaf(Z, 0, 1), mixture_y]), leaf((1, 2), (0, 1))],
+        [0.5, 0.5],
+    )
     result = CausalCircuit(circuit, [X, Z], Y).verify()
     assert result.passed and result.sum_units_checked == 1
 
@@ -81,6 +84,7 @@ def test_query_sets_follow_the_vtree_for_sums_over_fewer_causes():
     assert not result.passed
     assert result.query_sets == (("z",),)
     assert result.violations[0].unit_path == "root.children[1]"
+    assert result.vtree == str(cc.mdvtree)
 
 
 def test_certificate_json_round_trip(tmp_path):
