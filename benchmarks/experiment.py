@@ -38,10 +38,14 @@ class StubTester:
         local = plans - self.shift
         passed = (local[:, 0] > 1.35) & (local[:, 3] < 0.1)
         n = len(plans)
-        return Verdicts(passed, [None if p else "path" for p in passed.tolist()],
-                        torch.where(passed, 0.9, 0.1).to(torch.float64),
-                        torch.full((n, 2), math.nan, dtype=torch.float64), torch.ones(n, dtype=torch.float64),
-                        ["stub"] * n)
+        return Verdicts(
+            passed,
+            [None if p else "path" for p in passed.tolist()],
+            torch.where(passed, 0.9, 0.1).to(torch.float64),
+            torch.full((n, 2), math.nan, dtype=torch.float64),
+            torch.ones(n, dtype=torch.float64),
+            ["stub"] * n,
+        )
 
 
 def timed_pipeline(config: ExperimentConfig, parts) -> dict[str, float]:
@@ -59,7 +63,10 @@ def timed_pipeline(config: ExperimentConfig, parts) -> dict[str, float]:
     stages["total_s"] = sum(stages.values())
     stages["collect_attempts"] = collection["attempts"]
     stages["experiment_tester_calls"] = sum(
-        sum(summary[name][method]["tester_calls"]["per_seed"]) for name in config.jpts for method in ("baseline", "causal"))
+        sum(summary[name][method]["tester_calls"]["per_seed"])
+        for name in config.jpts
+        for method in ("baseline", "causal")
+    )
     store.close()
     return stages
 
@@ -77,16 +84,25 @@ def main() -> None:
     rows = []
     for iterations in args.iterations:
         with tempfile.TemporaryDirectory() as out:
-            config = ExperimentConfig(out=out, iterations=iterations, seeds=args.seeds, successes=args.successes,
-                                      progress=False)
-            rows.append({"iterations": iterations, "seeds": args.seeds, "successes": args.successes,
-                         **timed_pipeline(config, parts)})
+            config = ExperimentConfig(
+                out=out, iterations=iterations, seeds=args.seeds, successes=args.successes, progress=False
+            )
+            rows.append(
+                {
+                    "iterations": iterations,
+                    "seeds": args.seeds,
+                    "successes": args.successes,
+                    **timed_pipeline(config, parts),
+                }
+            )
     keys = list(rows[0])
     print(" | ".join(keys))
     for row in rows:
         print(" | ".join(f"{row[k]:.1f}" if isinstance(row[k], float) else str(row[k]) for k in keys))
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / f"experiment_{args.tester}.json").write_text(json.dumps({"tester": args.tester, "rows": rows}, indent=2))
+    (RESULTS / f"experiment_{args.tester}.json").write_text(
+        json.dumps({"tester": args.tester, "rows": rows}, indent=2)
+    )
 
 
 if __name__ == "__main__":

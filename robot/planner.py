@@ -141,9 +141,9 @@ class CausalDiagnoser:
         return [Diagnosis(batch, k) for k in range(len(plans))]
 
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
-        return self._correction(diagnosis).sample(1, generator=generator)[0, self.columns]
+        return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
 
-    def _correction(self, diagnosis: Diagnosis):
+    def sampler(self, diagnosis: Diagnosis):
         """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
         cell, so samplers are cached by that key."""
         from torch_causal_pc.causal import CausalSamplingCorrection
@@ -159,18 +159,20 @@ class CausalDiagnoser:
                 self._corrections[key] = CausalSamplingCorrection(result, self.circuit)
         return self._corrections[key]
 
-    def curves(self, points: int = 101) -> dict[str, tuple[Tensor, Tensor]]:
-        """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid over each cause's support."""
+    def curves(self, points: int = 101) -> dict[str, tuple[Tensor, Tensor, list[str] | None]]:
+        """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid over each cause's support:
+        ``{cause: (values [V], probabilities [V], value names or None)}``."""
         from torch_causal_pc.causal.correction import _support_range as support_range
 
         out = {}
         for k in self.columns:
             variable = self.circuit.variables[k]
-            if isinstance(variable, Symbolic):
-                values = torch.arange(len(variable.values), dtype=torch.float64)
+            names = list(variable.values) if isinstance(variable, Symbolic) else None
+            if names is not None:
+                values = torch.arange(len(names), dtype=torch.float64)
             else:
                 low, high = support_range(self.circuit.table, k)
                 values = torch.linspace(low, high, points, dtype=torch.float64)[:-1]
             probability = self.causal.interventional_probability(self.effect_event, do={variable: values})
-            out[variable.name] = (values, probability)
+            out[variable.name] = (values, probability, names)
         return out

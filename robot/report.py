@@ -118,13 +118,13 @@ def _pyplot():
     return plt
 
 
-def plot_curves(curves: dict[str, tuple[Any, Any]], path: Path, title: str) -> None:
-    """pi_i(v) = P(success | do(cause_i = v)), one panel per cause."""
+def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path, title: str) -> None:
+    """pi_i(v) = P(success | do(cause_i = v)), one panel per cause (bars for a symbolic cause)."""
     plt = _pyplot()
     figure, axes = plt.subplots(1, len(curves), figsize=(3.2 * len(curves), 3.0), squeeze=False)
-    for axis, (cause, (values, probability)) in zip(axes[0], curves.items(), strict=True):
-        if len(values) <= 3:
-            axis.bar([str(int(v)) for v in values.tolist()], probability.tolist(), color="tab:blue")
+    for axis, (cause, (values, probability, names)) in zip(axes[0], curves.items(), strict=True):
+        if names is not None:
+            axis.bar(names, probability.tolist(), color="tab:blue")
         else:
             axis.plot(values.tolist(), probability.tolist(), color="tab:blue")
         axis.set(title=cause, xlabel="v", ylim=(0, 1.05))
@@ -135,34 +135,35 @@ def plot_curves(curves: dict[str, tuple[Any, Any]], path: Path, title: str) -> N
     plt.close(figure)
 
 
-def plot_plan_map(episodes: pd.DataFrame, world: Any, path: Path, title: str) -> None:
-    """Top-down map of the world's boxes and every attempted plan's two approach points: passed (green),
-    failed (red), corrected (blue outline)."""
+def plot_plan_map(per_method: dict[str, pd.DataFrame], world: Any, path: Path, title: str) -> None:
+    """Top-down maps (one panel per method) of the world's boxes and every attempted plan's two approach
+    points (circles: counter, squares: table): passed green, failed red, corrected outlined blue."""
     plt = _pyplot()
-    figure, axis = plt.subplots(figsize=(7, 6))
-    for box in world.boxes:
-        corners = box.corners()[[0, 2, 6, 4, 0], :2]
-        axis.fill(corners[:, 0], corners[:, 1], color="0.8", edgecolor="0.4", linewidth=0.8)
-    for prefix, marker in (("pick", "o"), ("place", "s")):
-        x, y = episodes[f"{prefix}_approach_x"], episodes[f"{prefix}_approach_y"]
-        passed = episodes["passed"].to_numpy()
-        axis.scatter(x[~passed], y[~passed], s=6, marker=marker, color="tab:red", alpha=0.5, linewidths=0)
-        axis.scatter(x[passed], y[passed], s=6, marker=marker, color="tab:green", alpha=0.5, linewidths=0)
-        corrected = episodes["corrected"].to_numpy()
-        axis.scatter(
-            x[corrected],
-            y[corrected],
-            s=14,
-            marker=marker,
-            facecolors="none",
-            edgecolors="tab:blue",
-            linewidths=0.6,
-        )
-    axis.scatter([], [], color="tab:green", label="passed")
-    axis.scatter([], [], color="tab:red", label="failed")
-    axis.scatter([], [], facecolors="none", edgecolors="tab:blue", label="corrected")
-    axis.set(title=title, xlabel="x (m)", ylabel="y (m)", aspect="equal")
-    axis.legend(loc="upper left", fontsize=8)
+    figure, axes = plt.subplots(1, len(per_method), figsize=(6.5 * len(per_method), 6), squeeze=False)
+    for axis, (method, episodes) in zip(axes[0], per_method.items(), strict=True):
+        for box in world.boxes:
+            corners = box.corners()[[0, 2, 6, 4, 0], :2]
+            axis.fill(corners[:, 0], corners[:, 1], color="0.8", edgecolor="0.4", linewidth=0.8)
+        passed, corrected = episodes["passed"].to_numpy(), episodes["corrected"].to_numpy()
+        for prefix, marker in (("pick", "o"), ("place", "s")):
+            x, y = episodes[f"{prefix}_approach_x"].to_numpy(), episodes[f"{prefix}_approach_y"].to_numpy()
+            axis.scatter(x[~passed], y[~passed], s=6, marker=marker, color="tab:red", alpha=0.5, linewidths=0)
+            axis.scatter(x[passed], y[passed], s=6, marker=marker, color="tab:green", alpha=0.5, linewidths=0)
+            axis.scatter(
+                x[corrected],
+                y[corrected],
+                s=14,
+                marker=marker,
+                facecolors="none",
+                edgecolors="tab:blue",
+                linewidths=0.6,
+            )
+        axis.scatter([], [], color="tab:green", label="passed")
+        axis.scatter([], [], color="tab:red", label="failed")
+        axis.scatter([], [], facecolors="none", edgecolors="tab:blue", label="corrected")
+        axis.set(title=f"{method}: {len(episodes)} attempts", xlabel="x (m)", ylabel="y (m)", aspect="equal")
+        axis.legend(loc="upper left", fontsize=8)
+    figure.suptitle(title)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -211,7 +212,7 @@ def write_reports(
             plot_curves(curves(), paths[f"pi_curves_{name}"], f"{TITLES[name]}: interventional success")
         paths[f"plan_map_{name}"] = out / f"plan_map_{name}.png"
         plot_plan_map(
-            runs["causal"], world, paths[f"plan_map_{name}"], f"{TITLES[name]}, causal: attempted plans"
+            runs, world, paths[f"plan_map_{name}"], f"{TITLES[name]}: attempted plans in the apartment"
         )
         paths[f"attempts_{name}"] = out / f"attempts_{name}.png"
         plot_attempts(

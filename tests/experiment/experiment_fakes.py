@@ -118,8 +118,8 @@ class FakeDiagnoser:
     def curves(self) -> dict:
         values = torch.linspace(1.2, 1.8, 7, dtype=torch.float64)
         return {
-            "counter_x": (values, (values > 1.35).to(torch.float64)),
-            "arm": (torch.tensor([0.0, 1.0]), torch.tensor([0.5, 0.5])),
+            "counter_x": (values, (values > 1.35).to(torch.float64), None),
+            "arm": (torch.tensor([0.0, 1.0]), torch.tensor([0.5, 0.5]), ["left", "right"]),
         }
 
 
