@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +80,14 @@ class ExperimentConfig:
         return self.db_url or sqlite_url(self.out / "episodes.sqlite")
 
 
+def uniform_plans(n: int, gen: torch.Generator) -> Tensor:
+    """``[n, 5]`` plans uniform in the open world's sampling box, arm uniform."""
+    bounds = torch.tensor(OPEN_RANGES, dtype=torch.float64)
+    xy = bounds[:, 0] + torch.rand(n, 4, generator=gen, dtype=torch.float64) * (bounds[:, 1] - bounds[:, 0])
+    arm = torch.randint(0, 2, (n, 1), generator=gen).to(torch.float64)
+    return torch.cat([xy, arm], dim=1)
+
+
 @dataclass
 class Components:
     """The parts the pipeline calls (real robot and circuits by default; tests pass fakes).
@@ -93,25 +101,16 @@ class Components:
     planner: Callable[[Any, float], Any]
     diagnoser: Callable[[Any, float], Any]
     to_world: Callable[[Tensor], Tensor]
-    uniform: Callable[[int, torch.Generator], Tensor] = field(default=None)
-
-    def __post_init__(self) -> None:
-        if self.uniform is None:
-            self.uniform = uniform_plans
-
-
-def uniform_plans(n: int, gen: torch.Generator) -> Tensor:
-    """``[n, 5]`` plans uniform in the open world's sampling box, arm uniform."""
-    bounds = torch.tensor(OPEN_RANGES, dtype=torch.float64)
-    xy = bounds[:, 0] + torch.rand(n, 4, generator=gen, dtype=torch.float64) * (bounds[:, 1] - bounds[:, 0])
-    arm = torch.randint(0, 2, (n, 1), generator=gen).to(torch.float64)
-    return torch.cat([xy, arm], dim=1)
+    uniform: Callable[[int, torch.Generator], Tensor] = uniform_plans
 
 
 def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, attempt: Attempt) -> dict:
     """The episode-store row of one attempt."""
     plan = attempt.plan.tolist()
-    code = int(plan[4])
+    if plan[4] not in (0.0, 1.0):
+        raise ExperimentError(
+            f"{run} seed {seed} iteration {attempt.iteration}: arm code {plan[4]} is not 0 or 1"
+        )
     return {
         "run": run,
         "plan_id": f"{run}/s{seed}/i{attempt.iteration}/a{attempt.attempt}",
@@ -121,7 +120,7 @@ def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, a
         "seed": seed,
         "iteration": attempt.iteration,
         "attempt": attempt.attempt,
-        "pick_arm": ARM_NAMES[code] if code in (0, 1) else "LEFT",
+        "pick_arm": ARM_NAMES[int(plan[4])],
         **dict(zip(PLAN_FIELDS, plan[:4], strict=True)),
         "passed": attempt.passed,
         "first_failing_stage": attempt.stage,
