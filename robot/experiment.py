@@ -267,6 +267,9 @@ def run_experiment(
     with _bar(config.progress, total=total, desc="experiment (iterations)") as bar:
         for name in config.jpts:
             planner = parts.planner(models[name]["circuit"], config.tau)
+            # one untimed call of each part first, so that one-off set-up costs (caches built on first
+            # use) are charged to neither method
+            models[name]["diagnoser"].diagnose(planner.sample(2, generator(config.data_seed, 2_000)))
             for method in METHODS:
                 run = f"{name}/{method}"
                 for seed in range(config.seeds):
