@@ -4,7 +4,9 @@ Impurity: a numeric target's impurity is its variance, a symbolic target's is it
 summed variance of the value indicators. Both are written as sums of squared deviations (SSE) of "target
 columns" (a numeric target is one column, a symbolic one its one-hot columns), so one code path scores both.
 A split's score is the mean over targets of the *relative* impurity reduction
-``(SSE_parent - SSE_left - SSE_right) / SSE_parent`` (0 for a target that is constant in the node).
+``(SSE_parent - SSE_left - SSE_right) / SSE_parent`` (0 for a target that is constant in the node). With the
+columns centred on the node mean, a column's reduction is ``S_left^2 * n / (n_left * n_right)``, where
+``S_left`` is the sum of the centred column over the left side: one cumulative sum scores every threshold.
 
 Candidates: for a continuous feature every boundary between two distinct sorted values of the node (scored all
 at once from segmented cumulative sums over the rows sorted by (node, value)); for a symbolic feature every
@@ -194,17 +196,17 @@ class _Grower:
     def _best_splits(self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor) -> tuple[Tensor, dict]:
         """Best score ``[A]`` per active node and the winning split's feature/threshold/left_mask."""
         a = counts.numel()
-        z = self._centred(rows, node_of_row, counts)
+        z, weight = self._centred(rows, node_of_row, counts)
         vmax = max([self.sizes[f] for f in self.features], default=1)
         scores, thresholds, masks = [], [], []
         for f in self.features:
             if self.sizes[f]:
-                s, mask = self._symbolic(f, rows, node_of_row, counts, z)
+                s, mask = self._symbolic(f, rows, node_of_row, counts, z, weight)
                 scores.append(s)
                 thresholds.append(torch.full((a,), math.nan, dtype=self.x.dtype))
                 masks.append(torch.nn.functional.pad(mask, (0, vmax - mask.shape[1])))
             else:
-                s, t = self._continuous(f, orders[self.continuous.index(f)], node_of_row, counts, z)
+                s, t = self._continuous(f, orders[self.continuous.index(f)], node_of_row, counts, z, weight)
                 scores.append(s)
                 thresholds.append(t)
                 masks.append(torch.zeros(a, vmax, dtype=torch.bool))
@@ -219,51 +221,42 @@ class _Grower:
         }
         return score, best
 
-    def _centred(self, rows: Tensor, node_of_row: Tensor, counts: Tensor) -> Tensor:
-        """Target columns ``[N, Q]`` minus their node mean (exactly 0 where constant in the node)."""
+    def _centred(self, rows: Tensor, node_of_row: Tensor, counts: Tensor) -> tuple[Tensor, Tensor]:
+        """``(z [N, Q], weight [A, Q])``: target columns minus their node mean (exactly 0 where constant in the
+        node), and per node and column ``1 / (G * SSE_parent)`` of the column's target (0 where that is 0)."""
         nodes = node_of_row[rows]
-        y = self.y[rows]
+        y = self.y.index_select(0, rows)
         q = y.shape[1]
         a = counts.numel()
         mean = torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, y) / counts.unsqueeze(1)
         index = nodes.unsqueeze(1).expand(-1, q)
         hi = torch.full((a, q), -math.inf, dtype=y.dtype).scatter_reduce(0, index, y, "amax")
         lo = torch.full((a, q), math.inf, dtype=y.dtype).scatter_reduce(0, index, y, "amin")
-        centred = torch.where((hi == lo)[nodes], 0.0, y - mean[nodes])
+        centred = torch.where((hi == lo).index_select(0, nodes), 0.0, y - mean.index_select(0, nodes))
         z = torch.zeros_like(self.y)
         z[rows] = centred
-        return z
+        parent = torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, centred * centred) @ self.groups  # [A, G]
+        inverse = torch.where(parent > 0, 1.0 / (parent * parent.shape[1]).clamp_min(1e-300), 0.0)
+        return z, inverse @ self.groups.T
 
-    def _relative_gain(self, sse_parent: Tensor, sse_left: Tensor, sse_right: Tensor) -> Tensor:
-        """Mean over targets of the relative SSE reduction; inputs ``[..., Q]``, output ``[...]``."""
-        parent, left, right = sse_parent @ self.groups, sse_left @ self.groups, sse_right @ self.groups
-        positive = parent > 0
-        gain = torch.where(positive, (parent - left - right) / torch.where(positive, parent, 1.0), 0.0)
-        return gain.mean(-1)
-
-    def _continuous(self, f: int, order: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
+    def _continuous(
+        self, f: int, order: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
+    ) -> tuple[Tensor, Tensor]:
         m = order.numel()
         nodes = node_of_row[order]
-        zs = z[order]
         values = self.x[order, f]
         starts = torch.cumsum(counts, 0) - counts
-        zero = torch.zeros(1, zs.shape[1], dtype=zs.dtype)
-        c1 = torch.cat([zero, zs.cumsum(0)])
-        c2 = torch.cat([zero, (zs * zs).cumsum(0)])
         base = starts[nodes]
-        end = (starts + counts)[nodes]
-        s1, s2 = c1[1:] - c1[base], c2[1:] - c2[base]
-        t1, t2 = c1[end] - c1[base], c2[end] - c2[base]
-        n_left = (torch.arange(m) - base + 1).to(zs.dtype)
-        n_right = counts[nodes].to(zs.dtype) - n_left
-        sse_left = (s2 - s1 * s1 / n_left.unsqueeze(1)).clamp_min(0)
-        sse_right = ((t2 - s2) - (t1 - s1) ** 2 / n_right.clamp_min(1).unsqueeze(1)).clamp_min(0)
-        sse_parent = (t2 - t1 * t1 / counts[nodes].to(zs.dtype).unsqueeze(1)).clamp_min(0)
-        gain = self._relative_gain(sse_parent, sse_left, sse_right)
-        nxt = torch.cat([values[1:], values[-1:]])
+        n_left = torch.arange(m) - base + 1
+        n_right = counts[nodes] - n_left
         msl = self.rule.min_samples_leaf
-        valid = (n_left >= msl) & (n_right >= msl) & (values < nxt)
-        gain = torch.where(valid, gain, -math.inf)
+        nxt = torch.cat([values[1:], values[-1:]])
+        at = torch.nonzero((n_left >= msl) & (n_right >= msl) & (values < nxt)).flatten()  # admissible cuts
+        cumulative = torch.cat([torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)])
+        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred columns
+        n_l, n_r = n_left[at].to(z.dtype), n_right[at].to(z.dtype)
+        scores = (left * left * weight.index_select(0, nodes[at])).sum(1) * (n_l + n_r) / (n_l * n_r)
+        gain = torch.full((m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
         a = counts.numel()
         best = torch.full((a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, nodes, gain, "amax")
         position = torch.where(gain == best[nodes], torch.arange(m), m)
@@ -273,25 +266,22 @@ class _Grower:
         threshold = torch.where(mid > lo, mid, hi)
         return best, threshold
 
-    def _symbolic(self, f: int, rows: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor) -> tuple[Tensor, Tensor]:
+    def _symbolic(
+        self, f: int, rows: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
+    ) -> tuple[Tensor, Tensor]:
         v = self.sizes[f]
         a = counts.numel()
         zr = z[rows]
         key = node_of_row[rows] * v + self.x[rows, f].long()
-        q = zr.shape[1]
-        n_value = torch.zeros(a * v, dtype=zr.dtype).index_add_(0, key, torch.ones_like(key, dtype=zr.dtype)).reshape(a, v)
-        s1 = torch.zeros(a * v, q, dtype=zr.dtype).index_add_(0, key, zr).reshape(a, v, q)
-        s2 = torch.zeros(a * v, q, dtype=zr.dtype).index_add_(0, key, zr * zr).reshape(a, v, q)
+        ones = torch.ones_like(key, dtype=zr.dtype)
+        n_value = torch.zeros(a * v, dtype=zr.dtype).index_add_(0, key, ones).reshape(a, v)
+        sums = torch.zeros(a * v, zr.shape[1], dtype=zr.dtype).index_add_(0, key, zr).reshape(a, v, -1)
         subsets = left_subsets(v).to(zr.dtype)  # [P, V]
+        n = counts.to(zr.dtype).unsqueeze(1)
         n_left = n_value @ subsets.T  # [A, P]
-        n_right = counts.to(zr.dtype).unsqueeze(1) - n_left
-        l1 = torch.einsum("avq,pv->apq", s1, subsets)
-        l2 = torch.einsum("avq,pv->apq", s2, subsets)
-        t1, t2 = s1.sum(1, keepdim=True), s2.sum(1, keepdim=True)
-        sse_left = (l2 - l1 * l1 / n_left.clamp_min(1).unsqueeze(2)).clamp_min(0)
-        sse_right = ((t2 - l2) - (t1 - l1) ** 2 / n_right.clamp_min(1).unsqueeze(2)).clamp_min(0)
-        sse_parent = (t2 - t1 * t1 / counts.to(zr.dtype).view(a, 1, 1)).clamp_min(0)
-        gain = self._relative_gain(sse_parent.expand_as(sse_left), sse_left, sse_right)
+        n_right = n - n_left
+        left = torch.einsum("avq,pv->apq", sums, subsets)
+        gain = (left * left * weight.unsqueeze(1)).sum(2) * n / (n_left * n_right).clamp_min(1)
         msl = self.rule.min_samples_leaf
         gain = torch.where((n_left >= msl) & (n_right >= msl), gain, -math.inf)
         if not gain.shape[1]:  # a one-valued variable cannot split
