@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import SUCCESS, Y, as_tensor, grid_circuit, random_grid
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,6 +18,8 @@ from torch_causal_pc import (
     UniformLeaf,
 )
 from torch_causal_pc.causal import CausalCircuit
+
+from .models import SUCCESS, Y, as_tensor, grid_circuit, random_grid
 
 
 def test_confounded_do_differs_from_observation_and_matches_closed_form(confounded):
@@ -120,7 +121,7 @@ def test_positivity_gap_is_reported_and_renormalised():
     x, z = Continuous("x"), Continuous("z")
 
     def comp(xc, zc, p):
-        from conftest import effect_leaf
+        from .models import effect_leaf
 
         return ProductUnit([UniformLeaf(x, xc, xc + 1), UniformLeaf(z, zc, zc + 1), effect_leaf(p)])
 
@@ -134,7 +135,7 @@ def test_positivity_gap_is_reported_and_renormalised():
 
 def test_overlapping_supports_make_population_queries_intractable_but_conditionals_exact():
     x, z = Continuous("x"), Continuous("z")
-    from conftest import effect_leaf
+    from .models import effect_leaf
 
     a = ProductUnit([UniformLeaf(x, 0, 1), UniformLeaf(z, 0, 2), effect_leaf(0.9)])
     b = ProductUnit([UniformLeaf(x, 0, 2), UniformLeaf(z, 1, 2), effect_leaf(0.2)])
@@ -173,3 +174,16 @@ def test_float32_circuits_work():
     cc = CausalCircuit(circuit.to(torch.float32), [x, z], Y)
     got = cc.interventional_probability(SUCCESS, do={x: 0.5})
     assert math.isclose(float(got), 0.3, abs_tol=1e-6)
+
+
+def test_effect_events_with_tensor_thresholds_are_not_confused(confounded):
+    """Effect masses are cached per event; thresholds that differ below repr's precision must not share."""
+    cc, _, _ = confounded
+    a = cc.interventional_probability(
+        {"y": (torch.tensor(1.00001, dtype=torch.float64), math.inf)}, do={"x": 0.5}
+    )
+    b = cc.interventional_probability(
+        {"y": (torch.tensor(1.00002, dtype=torch.float64), math.inf)}, do={"x": 0.5}
+    )
+    c = cc.interventional_probability({"y": (1.00001, math.inf)}, do={"x": 0.5})
+    assert float(a) != float(b) and float(a) == float(c)

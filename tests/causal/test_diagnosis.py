@@ -8,7 +8,10 @@ import math
 import numpy as np
 import pytest
 import torch
-from conftest import as_tensor
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from .models import as_tensor
 
 
 def test_single_plan_closed_form(confounded):
@@ -136,10 +139,10 @@ def test_deterministic_fast_path_equals_the_atom_by_atom_path(confounded):
 
 
 def test_non_deterministic_circuit_diagnosis_is_exact():
-    from conftest import Y, effect_leaf
-
     from torch_causal_pc import Continuous, ProductUnit, SumUnit, UniformLeaf
     from torch_causal_pc.causal import CausalCircuit
+
+    from .models import Y, effect_leaf
 
     x, z = Continuous("x"), Continuous("z")
     a = ProductUnit([UniformLeaf(x, 0, 1), UniformLeaf(z, 0, 2), effect_leaf(0.9)])
@@ -153,3 +156,38 @@ def test_non_deterministic_circuit_diagnosis_is_exact():
         0.55
     )
     assert d.plan_probability.item() == pytest.approx(0.55, abs=1e-12)
+
+
+def test_plans_as_a_dataframe_with_value_names(arm_model):
+    import pandas as pd
+
+    cc, _ = arm_model
+    frame = pd.DataFrame({"w": [1.5, 0.5], "arm": ["left", "right"]})
+    from_frame = cc.diagnose(frame)
+    from_tensor = cc.diagnose(torch.tensor([[0.0, 1.5], [1.0, 0.5]]))
+    assert torch.equal(from_frame.plans, from_tensor.plans)
+    assert torch.allclose(from_frame.rho, from_tensor.rho)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), nx=st.integers(1, 4), nz=st.integers(1, 4))
+def test_random_grids_against_brute_force(seed, nx, nz):
+    from torch_causal_pc.causal import CausalCircuit
+
+    from .models import SUCCESS, Y, grid_circuit, random_grid
+
+    rng = np.random.default_rng(seed)
+    joint, success = random_grid(rng, (nx, nz))
+    circuit, (x, z) = grid_circuit(joint, success)
+    cc = CausalCircuit(circuit, [x, z], Y, effect_event=SUCCESS)
+    ix, iz = int(rng.integers(nx)), int(rng.integers(nz))
+    d = cc.diagnose({"x": ix + rng.uniform(0, 1), "z1": iz + rng.uniform(0, 1)})
+    assert d.plan_probability.item() == pytest.approx(success[ix, iz], abs=1e-12)
+    assert np.allclose(d.profile["x"].values[0].numpy(), np.repeat(success[:, iz], 2), atol=1e-12)
+    assert np.allclose(d.profile["z1"].values[0].numpy(), success[ix], atol=1e-12)
+    bx = int(np.argmax(success[:, iz]))  # all x cells distinct a.s.; the .7 sub-cell is the denser
+    assert d.region(0) == {"x": (bx + 0.5, bx + 1.0)}
+    assert d.region(1) == {"z1": (float(np.argmax(success[ix])), float(np.argmax(success[ix])) + 1)}
+    assert d.recommended_probabilities[0].tolist() == pytest.approx(
+        [success[bx, iz], success[ix].max()], abs=1e-12
+    )
