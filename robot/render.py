@@ -74,9 +74,9 @@ def draw_plans(
     """Draw up to ``max_plans`` plans: counter approach (circle), table approach (square), optionally a thin
     line between the two (``links``); green/red and the first failing stage's number from ``report``. Passed
     plans are drawn last, on top."""
-    counter = plans.counter_xy[:max_plans].numpy()
-    table = plans.table_xy[:max_plans].numpy()
-    passed = np.ones(len(counter), bool) if report is None else report.passed[:max_plans].numpy()
+    n = min(len(plans), max_plans)  # report rows align with plan rows
+    counter, table = plans.counter_xy[:n].numpy(), plans.table_xy[:n].numpy()
+    passed = np.ones(n, bool) if report is None else report.passed[:n].numpy()
     for group, color, size in ((~passed, FAIL_COLOR, 2.5), (passed, PASS_COLOR, 4.0)):
         if links:
             for c, t in zip(counter[group], table[group], strict=True):
