@@ -1,0 +1,176 @@
+"""Leaf distributions of a JPT, fitted for all leaves at once.
+
+Continuous variables get piecewise-uniform densities made of equal-frequency cells ("quantile cells"):
+
+* A leaf of n rows split into K cells has its interior boundaries after the sorted ranks
+  ``r_j = round(j * n / K)``, j = 1..K-1, each at the midpoint between the values at ranks r_j and r_j + 1; a
+  boundary between tied values is dropped (its two cells merge). Each cell's mass is its share of the rows,
+  so every cell has positive density. The outer edges are the leaf's range, and the first and last cells
+  stretch to them.
+* ``precision`` p is the finest resolution: K is at most ``floor(1 / p)`` (and at most n), so a cell holds at
+  least about a fraction p of the leaf's rows. Among ``K_max, K_max // 2, K_max // 4, ..., 1`` the leaf takes
+  the K of highest leave-one-out log-likelihood ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))`` (``c_k`` rows in
+  a cell of width ``w_k``), which never picks cells of single rows. Ties keep the finer K.
+* Range: on a split (feature) variable the leaf's range is its partition cell. On any other variable it is
+  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one on each
+  side, that hold one pseudo-row each: by the rule of succession, after n exchangeable draws the next one
+  falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
+  range never gets zero density.
+
+Symbolic variables get the empirical value frequencies of the leaf.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+
+@dataclass
+class Histograms:
+    """Per-leaf cells of one variable: ``edges [L, K+1]`` (rows padded by repeating the last edge),
+    ``counts [L, K]`` (pseudo-)rows per cell, and ``cells [L]`` the number of real cells of each leaf."""
+
+    edges: Tensor
+    counts: Tensor
+    cells: Tensor
+
+    def leaf(self, l: int) -> tuple[Tensor, Tensor]:
+        """``(edges [k+1], counts [k])`` of leaf ``l``."""
+        k = int(self.cells[l])
+        return self.edges[l, : k + 1], self.counts[l, :k]
+
+
+def narrow_width(values: Tensor, precision: float) -> float:
+    """Width of the single cell a constant sample gets: ``precision`` times the column's range, or times
+    ``max(|value|, 1)`` where the whole column is constant. Always positive and finite."""
+    lo, hi = float(values.min()), float(values.max())
+    scale = hi - lo if hi > lo else max(abs(lo), 1.0)
+    return precision * scale
+
+
+def padded_range(lo: Tensor, hi: Tensor, n: Tensor, narrow: float) -> tuple[Tensor, Tensor]:
+    """``[lo - pad, hi + pad)`` for samples of ``n`` rows with extremes ``lo``/``hi`` (all ``[L]``).
+
+    ``pad = (hi - lo) / (n - 1)``, the mean gap between neighbouring sorted samples: for uniform data it is an
+    unbiased estimate of the distance from the extreme sample to the end of the support. Where the samples are
+    all equal it is ``narrow / 2``. The edges are moved at least one float step outwards, so the largest
+    training value has positive density on the half-open interval.
+    """
+    spread = hi - lo
+    pad = torch.where(spread > 0, spread / (n.to(lo.dtype) - 1).clamp_min(1), narrow / 2)
+    low = torch.minimum(lo - pad, torch.nextafter(lo, torch.full_like(lo, -math.inf)))
+    high = torch.maximum(hi + pad, torch.nextafter(hi, torch.full_like(hi, math.inf)))
+    return low, high
+
+
+def leaf_extremes(values: Tensor, leaf: Tensor, num_leaves: int) -> tuple[Tensor, Tensor, Tensor]:
+    """``(min [L], max [L], rows [L])`` of ``values [N]`` per leaf (``leaf [N]`` in 0..L-1)."""
+    lo = torch.full((num_leaves,), math.inf, dtype=values.dtype).scatter_reduce(0, leaf, values, "amin")
+    hi = torch.full((num_leaves,), -math.inf, dtype=values.dtype).scatter_reduce(0, leaf, values, "amax")
+    return lo, hi, torch.bincount(leaf, minlength=num_leaves)
+
+
+class SortedLeaves:
+    """The values of one variable sorted by (leaf, value), ready to cut into equal-frequency cells.
+
+    ``low``/``high`` ``[L]``: each leaf's range, with ``low <= values < high`` for its rows; every leaf holds
+    at least one row.
+    """
+
+    def __init__(self, values: Tensor, leaf: Tensor, num_leaves: int, low: Tensor, high: Tensor) -> None:
+        order = torch.sort(values, stable=True).indices
+        order = order[torch.sort(leaf[order], stable=True).indices]
+        self.v, self.owner = values[order], leaf[order]
+        self.num_leaves = num_leaves
+        self.rows = torch.bincount(leaf, minlength=num_leaves)
+        self.start = torch.cumsum(self.rows, 0) - self.rows
+        self.rank = torch.arange(self.v.numel()) - self.start[self.owner]
+        self.low, self.high = low.to(values.dtype), high.to(values.dtype)
+        nxt = torch.cat([self.v[1:], self.v[-1:]])
+        mid = (self.v + nxt) / 2
+        self.cut = torch.where(mid > self.v, mid, nxt)  # strictly above the value, at most the next one
+        self.untied = (self.v < nxt) & (self.rank + 1 < self.rows[self.owner])
+
+    def histograms(self, cells: Tensor) -> Histograms:
+        """Equal-frequency histograms with ``cells [L]`` (1..rows) requested cells per leaf."""
+        n, k, r = self.rows[self.owner], cells[self.owner], self.rank + 1
+        j = r * k // n  # the only candidates j with round(j * n / k) == r are j and j + 1
+        hit = (_boundary_rank(j, n, k) == r) | (_boundary_rank(j + 1, n, k) == r)
+        boundary = hit & self.untied
+        before = torch.cumsum(boundary.long(), 0) - boundary.long()  # boundaries strictly before each row
+        cell = before - before[self.start[self.owner]]
+        real = torch.bincount(self.owner[boundary], minlength=self.num_leaves) + 1
+        width = int(real.max())
+        counts = torch.zeros(self.num_leaves, width, dtype=self.v.dtype)
+        counts.index_put_((self.owner, cell), torch.ones_like(self.v), accumulate=True)
+        edges = self.high.unsqueeze(1).expand(self.num_leaves, width + 1).clone()
+        edges[:, 0] = self.low
+        edges[self.owner[boundary], cell[boundary] + 1] = self.cut[boundary]
+        return Histograms(edges, counts, real)
+
+    def select(self, precision: float) -> Histograms:
+        """The histograms of highest leave-one-out log-likelihood among the cell counts allowed by
+        ``precision`` (see the module docstring)."""
+        cells = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
+        choice, best = cells, None
+        while True:
+            score = loo_log_likelihood(self.histograms(cells), self.rows)
+            better = score > best if best is not None else torch.ones_like(score, dtype=torch.bool)
+            best = torch.where(better, score, best) if best is not None else score
+            choice = torch.where(better, cells, choice)
+            if int(cells.max()) <= 1:
+                return self.histograms(choice)
+            cells = (cells // 2).clamp_min(1)
+
+
+def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
+    """``round(j * n / k)`` (halves up) in integers; 0 outside ``1 <= j <= k - 1``."""
+    rank = (2 * j * n + k) // (2 * k)
+    return torch.where((j >= 1) & (j < k), rank, 0)
+
+
+def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
+    """``[L]`` leave-one-out log-likelihood of each leaf's rows under its histogram (cells fixed):
+    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row leaves."""
+    widths = hist.edges[:, 1:] - hist.edges[:, :-1]
+    c = hist.counts
+    n = rows.to(c.dtype).unsqueeze(1)
+    used = c > 0
+    safe = torch.where(used, (c - 1) / ((n - 1).clamp_min(1) * torch.where(used, widths, 1.0)), 1.0)
+    terms = torch.where(used, c * safe.log(), 0.0)
+    return torch.where(rows > 1, terms.sum(1), 0.0)
+
+
+def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
+    """Adds a cell ``[low, first edge)`` and one ``[last edge, high)`` holding one pseudo-row each, on the
+    sides where the leaf's range does not already reach ``low``/``high`` (all ``[L]``)."""
+    num_leaves, width = hist.counts.shape
+    first = hist.edges[:, 0]
+    last = hist.edges.gather(1, hist.cells.unsqueeze(1)).squeeze(1)
+    left, right = low < first, last < high
+    shift = left.long()
+    cells = hist.cells + shift + right.long()
+    edges = torch.where(right, high, last).unsqueeze(1).expand(num_leaves, width + 3).clone()
+    counts = torch.zeros(num_leaves, width + 2, dtype=hist.counts.dtype)
+    column = torch.arange(width + 1).unsqueeze(0)
+    real = column <= hist.cells.unsqueeze(1)
+    target = (column + shift.unsqueeze(1)).expand(num_leaves, -1)
+    rows_index = torch.arange(num_leaves).unsqueeze(1).expand(-1, width + 1)
+    edges[rows_index[real], target[real]] = hist.edges[real]
+    edges[left, 0] = low[left]
+    count_real = column[:, :width] < hist.cells.unsqueeze(1)
+    counts[rows_index[:, :width][count_real], target[:, :width][count_real]] = hist.counts[count_real]
+    counts[left, 0] = 1.0
+    counts[right, cells[right] - 1] = 1.0
+    return Histograms(edges, counts, cells)
+
+
+def value_counts(codes: Tensor, leaf: Tensor, num_leaves: int, size: int) -> Tensor:
+    """``[L, size]`` occurrences of each code per leaf."""
+    counts = torch.zeros(num_leaves * size, dtype=torch.float64)
+    counts.index_add_(0, leaf * size + codes.long(), torch.ones(codes.numel(), dtype=torch.float64))
+    return counts.reshape(num_leaves, size)
