@@ -53,3 +53,10 @@ def test_plans_are_green_or_red(tmp_path):
     )
     assert _has_color(mixed, red) and _has_color(mixed, green)
     assert mixed.shape[1] > only_failed.shape[1]  # two panels side by side
+
+
+def test_report_rows_align_with_the_first_plans(tmp_path):
+    plans = OPEN_PLAN_SPACE.sample(6, seed=0)
+    path = render(load_world("open"), tmp_path / "s.png", plans[:2], _report([True, True, False, False, False, False]))
+    green = (0x1A / 255, 0x98 / 255, 0x50 / 255)
+    assert _has_color(mpimg.imread(path), green)
