@@ -104,9 +104,7 @@ def main() -> None:
     results["collision"]["bundled_carry_pose"] = collision_rates(bundled, open_world, carry, base)
     if REAL_URDF.is_file():
         real = load_robot(REAL_URDF)
-        results["collision"]["real_meshes"] = collision_rates(
-            real, open_world, transfer(q, bundled, real), base
-        )
+        results["collision"]["real_meshes"] = collision_rates(real, open_world, transfer(q, bundled, real), base)
 
     plans = OPEN_PLAN_SPACE.sample(args.plans, seed=0)
     waypoints = tester._waypoints(plans)
@@ -134,9 +132,7 @@ def main() -> None:
         same_verdict = (real_report.passed == report.passed[: args.crosscheck]).double().mean().item()
         same_stage = sum(
             a == b
-            for a, b in zip(
-                real_report.first_failing_stage, report.first_failing_stage[: args.crosscheck], strict=True
-            )
+            for a, b in zip(real_report.first_failing_stage, report.first_failing_stage[: args.crosscheck], strict=True)
         )
         per_stage = (real_report.stage_passed == report.stage_passed[: args.crosscheck]).double().mean(0)
         results["crosscheck"] = {
@@ -171,9 +167,7 @@ def _print(results: dict) -> None:
     print(f"{'path sweeps/s (batched)':58s} {results['path_sweeps_per_s']:12.0f}")
     t = results["tester"]
     print(f"{'plan test, one plan, median ms':58s} {t['single_plan_median_ms']:12.1f}")
-    print(
-        f"{'plan test, batch of ' + str(t['batch_plans']) + ', ms/plan':58s} {t['batch_ms_per_plan']:12.1f}"
-    )
+    print(f"{'plan test, batch of ' + str(t['batch_plans']) + ', ms/plan':58s} {t['batch_ms_per_plan']:12.1f}")
     for world, rates in results["stage_pass_rates"].items():
         print(f"pass rates {world:10s} " + " ".join(f"{k}={v:.3f}" for k, v in rates.items()))
     if "crosscheck" in results:

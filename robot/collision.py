@@ -27,7 +27,7 @@ import numpy as np
 import torch
 import trimesh
 
-from robot.separation import aabb_gap, sat_separation
+from robot.separation import aabb_gap, oriented_boxes, sat_separation
 from robot.worlds import Box
 
 DTYPE = torch.float64
@@ -161,9 +161,7 @@ class CollisionChecker:
             raise ValueError(f"margin must be >= 0 m, got {margin}")
         self.model, self.margin = model, float(margin)
         self.shapes = [
-            _make_shape(link, s, i)
-            for link, shapes in model.collision_shapes.items()
-            for i, s in enumerate(shapes)
+            _make_shape(link, s, i) for link, shapes in model.collision_shapes.items() for i, s in enumerate(shapes)
         ]
         self.links = list(dict.fromkeys(s.link for s in self.shapes))
         self._shape_link = torch.tensor([self.links.index(s.link) for s in self.shapes])
@@ -176,9 +174,9 @@ class CollisionChecker:
         corners = torch.as_tensor(np.array([b.corners() for b in self.boxes]).reshape(-1, 8, 3), dtype=DTYPE)
         self._box_lo, self._box_hi = corners.amin(1), corners.amax(1)  # [W, 3]
         self._box_center = torch.tensor([b.center for b in self.boxes], dtype=DTYPE).reshape(-1, 3)
-        self._box_axes = torch.as_tensor(
-            np.array([b.pose()[:3, :3].T for b in self.boxes]), dtype=DTYPE
-        ).reshape(-1, 3, 3)
+        self._box_axes = torch.as_tensor(np.array([b.pose()[:3, :3].T for b in self.boxes]), dtype=DTYPE).reshape(
+            -1, 3, 3
+        )
         self._box_half = torch.tensor([b.size for b in self.boxes], dtype=DTYPE).reshape(-1, 3) / 2
         self._shape_center = torch.as_tensor(np.array([s.center for s in self.shapes]), dtype=DTYPE)
         self._shape_half = torch.as_tensor(np.array([s.half_extent for s in self.shapes]), dtype=DTYPE)
@@ -208,9 +206,7 @@ class CollisionChecker:
         the other."""
         moves = _joint_moves_shape(self.model, self.shapes)  # [n, S]
         pairs = self._self_pairs
-        return self.model.default_configuration().to(DTYPE), (
-            moves[:, pairs[:, 0]] != moves[:, pairs[:, 1]]
-        ).to(DTYPE)
+        return self.model.default_configuration().to(DTYPE), (moves[:, pairs[:, 0]] != moves[:, pairs[:, 1]]).to(DTYPE)
 
     def check_link_poses(
         self, poses: dict[str, torch.Tensor], *, pair_mask: torch.Tensor | None = None
@@ -236,12 +232,6 @@ class CollisionChecker:
         corners = self._corners @ shape_poses[..., :3, :3].transpose(-1, -2) + shape_poses[..., None, :3, 3]
         return corners.amin(2), corners.amax(2)
 
-    def _obbs(self, poses: torch.Tensor, shapes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Shape poses [N, 4, 4] of shapes [N] -> bounding boxes: centres [N, 3], axes (rows) [N, 3, 3]."""
-        rotation = poses[:, :3, :3]
-        center = (rotation @ self._shape_center[shapes, :, None]).squeeze(-1) + poses[:, :3, 3]
-        return center, rotation.transpose(1, 2)
-
     # ------------------------------------------------------------------ phases
     def _world_phase(self, shape_poses, lo, hi) -> tuple[torch.Tensor, torch.Tensor, list[str]]:
         batch = shape_poses.shape[0]
@@ -255,7 +245,7 @@ class CollisionChecker:
         near = (distance < self.margin).nonzero(as_tuple=True)
         if near[0].numel():  # mid phase: oriented boxes, a tighter lower bound than the AABB gap
             b, s, w = near
-            center, axes = self._obbs(shape_poses[b, s], s)
+            center, axes = oriented_boxes(shape_poses[b, s], self._shape_center[s])
             separation = sat_separation(
                 center,
                 axes,
@@ -280,9 +270,7 @@ class CollisionChecker:
 
     def _self_phase(self, shape_poses, lo, hi, pair_mask: torch.Tensor | None) -> torch.Tensor:
         hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)
-        for b, _ in self._contacts(
-            shape_poses, lo, hi, self._self_pairs, pair_mask, first_per_configuration=True
-        ):
+        for b, _ in self._contacts(shape_poses, lo, hi, self._self_pairs, pair_mask, first_per_configuration=True):
             hit[b] = True
         return hit
 
@@ -306,8 +294,8 @@ class CollisionChecker:
             overlapping &= mask
         b, p = overlapping.nonzero(as_tuple=True)
         if b.numel():  # mid phase: oriented boxes
-            first_center, first_axes = self._obbs(shape_poses[b, i[p]], i[p])
-            second_center, second_axes = self._obbs(shape_poses[b, j[p]], j[p])
+            first_center, first_axes = oriented_boxes(shape_poses[b, i[p]], self._shape_center[i[p]])
+            second_center, second_axes = oriented_boxes(shape_poses[b, j[p]], self._shape_center[j[p]])
             separation = sat_separation(
                 first_center,
                 first_axes,
@@ -346,16 +334,11 @@ class CollisionChecker:
         from robot.kinematics import link_poses
 
         q = model.default_configuration().reshape(1, -1)
-        shape_poses = self.shape_poses(
-            link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links)
-        )
+        shape_poses = self.shape_poses(link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links))
         lo, hi = self.shape_aabbs(shape_poses)
         pairs = self._checked_self_pairs(frozenset())
         contacts = self._contacts(shape_poses, lo, hi, pairs, None, first_per_configuration=False)
-        return {
-            _ordered(self.shapes[int(pairs[p, 0])].link, self.shapes[int(pairs[p, 1])].link)
-            for _, p in contacts
-        }
+        return {_ordered(self.shapes[int(pairs[p, 0])].link, self.shapes[int(pairs[p, 1])].link) for _, p in contacts}
 
 
 def _joint_moves_shape(model, shapes: Sequence[_Shape]) -> torch.Tensor:

@@ -56,9 +56,7 @@ class Plans:
         """[B, 5] in COLUMNS order (arm as its code; non-integer codes count as unknown)."""
         values = torch.as_tensor(values)
         if values.dim() != 2 or values.shape[1] != len(COLUMNS):
-            raise PlanError(
-                f"plan tensor must be [B, {len(COLUMNS)}] ({', '.join(COLUMNS)}), got {list(values.shape)}"
-            )
+            raise PlanError(f"plan tensor must be [B, {len(COLUMNS)}] ({', '.join(COLUMNS)}), got {list(values.shape)}")
         values = values.to(DTYPE)
         code = values[:, 4]
         known = (code == 0) | (code == 1)
@@ -101,15 +99,11 @@ class Plans:
     @classmethod
     def from_records(cls, records: Sequence[Mapping]) -> Plans:
         """[{"counter_x": .., "counter_y": .., "table_x": .., "table_y": .., "arm": ..}, ...] -> Plans."""
-        return cls.from_columns(
-            {c: [r.get(c) if isinstance(r, Mapping) else None for r in records] for c in COLUMNS}
-        )
+        return cls.from_columns({c: [r.get(c) if isinstance(r, Mapping) else None for r in records] for c in COLUMNS})
 
     def to_records(self) -> list[dict]:
         columns = self.to_columns()
-        return [
-            dict(zip(COLUMNS, row, strict=True)) for row in zip(*(columns[c] for c in COLUMNS), strict=True)
-        ]
+        return [dict(zip(COLUMNS, row, strict=True)) for row in zip(*(columns[c] for c in COLUMNS), strict=True)]
 
     def arm_labels(self) -> list[str]:
         return self.to_columns()["arm"]
@@ -143,9 +137,7 @@ class PlanSpace:
 
 
 # Where the experiment samples plans: in the open (training) world.
-OPEN_PLAN_SPACE = PlanSpace(
-    counter_x=(1.2, 1.8), counter_y=(-0.4, 0.4), table_x=(3.2, 3.8), table_y=(-0.4, 0.4)
-)
+OPEN_PLAN_SPACE = PlanSpace(counter_x=(1.2, 1.8), counter_y=(-0.4, 0.4), table_x=(3.2, 3.8), table_y=(-0.4, 0.4))
 
 
 @dataclass(frozen=True)

@@ -56,9 +56,7 @@ def draw_world(ax, world: World, *, labels: bool = True) -> None:
     ax.plot(*world.target[:2], marker="x", color="black", ms=7, label=world.target_name)
     if world.route:
         route = np.array(world.route)
-        ax.plot(
-            route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points"
-        )
+        ax.plot(route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points")
     (x0, x1), (y0, y1) = world.bounds
     ax.set_xlim(x0 - 0.2, x1 + 0.2)
     ax.set_ylim(y0 - 0.2, y1 + 0.2)

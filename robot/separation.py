@@ -11,6 +11,12 @@ import math
 import torch
 
 
+def oriented_boxes(poses: torch.Tensor, local_center: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Boxes centred at ``local_center`` [N, 3] in frames at ``poses`` [N, 4, 4] -> centres [N, 3], axes [N, 3, 3]."""
+    rotation = poses[:, :3, :3]
+    return (rotation @ local_center[..., None]).squeeze(-1) + poses[:, :3, 3], rotation.transpose(1, 2)
+
+
 def aabb_gap(lo_a: torch.Tensor, hi_a: torch.Tensor, lo_b: torch.Tensor, hi_b: torch.Tensor) -> torch.Tensor:
     """Euclidean distance between axis-aligned boxes (0 when they overlap); broadcasts over [..., 3]."""
     gap = torch.clamp(torch.maximum(lo_b - hi_a, lo_a - hi_b), min=0.0)
@@ -27,9 +33,9 @@ def sat_separation(center, axes, half, motion, box_center, box_axes, box_half) -
             axes,
             box_axes,
             torch.cross(axes, d.expand_as(axes), dim=-1),
-            torch.cross(
-                axes[:, :, None].expand(n, 3, 3, 3), box_axes[:, None].expand(n, 3, 3, 3), dim=-1
-            ).reshape(n, 9, 3),
+            torch.cross(axes[:, :, None].expand(n, 3, 3, 3), box_axes[:, None].expand(n, 3, 3, 3), dim=-1).reshape(
+                n, 9, 3
+            ),
             torch.cross(d.expand_as(box_axes), box_axes, dim=-1),
         ],
         1,

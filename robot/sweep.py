@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robot.separation import aabb_gap, sat_separation
+from robot.separation import aabb_gap, oriented_boxes, sat_separation
 from robot.worlds import Box
 
 DTYPE = torch.float64
@@ -45,9 +45,8 @@ class Footprint:
         cls, poses: torch.Tensor, center: torch.Tensor, half: torch.Tensor, links: Sequence[str]
     ) -> Footprint:
         """Boxes of local centre [K, 3], half extents [K, 3] in frames at base-frame ``poses`` [K, 4, 4]."""
-        rotation = poses[:, :3, :3]
-        world_center = (rotation @ center[..., None]).squeeze(-1) + poses[:, :3, 3]
-        return cls(world_center, rotation.transpose(1, 2).contiguous(), half.clone(), list(links))
+        center, axes = oriented_boxes(poses, center)
+        return cls(center, axes, half.clone(), list(links))
 
 
 @dataclass(frozen=True)
@@ -102,9 +101,7 @@ class PathSweeper:
         per_pair = signed.amin(1).reshape(signed.shape[0], -1)  # [B, K*W]
         clearance, where = per_pair.min(1)
         n_boxes = len(self.boxes)
-        names = [
-            f"{self.footprint.links[i // n_boxes]}/{self.boxes[i % n_boxes].name}" for i in where.tolist()
-        ]
+        names = [f"{self.footprint.links[i // n_boxes]}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
         return clearance, names
 
     def _motions(self, waypoints, start_yaw, end_yaw):

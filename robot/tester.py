@@ -80,9 +80,7 @@ class TestReport:
                 "reason": self.reason[i],
                 "seconds": self.seconds_per_plan,
             }
-            row.update(
-                {f"clearance_{s}": float(self.clearance[i, k]) for k, s in enumerate(CLEARANCE_STAGES)}
-            )
+            row.update({f"clearance_{s}": float(self.clearance[i, k]) for k, s in enumerate(CLEARANCE_STAGES)})
             records.append(row)
         return records
 
@@ -134,9 +132,8 @@ class Tester:
 
     def _carry_footprint(self) -> Footprint:
         """One box per collision shape in the carry configuration, base frame (base at the origin)."""
-        poses = self.checker.shape_poses(self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE)))[
-            0
-        ]
+        link_poses = self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE))
+        poses = self.checker.shape_poses(link_poses)[0]
         shapes = self.checker.shapes
         center = torch.tensor(np.array([s.center for s in shapes]), dtype=DTYPE)
         half = torch.tensor(np.array([s.half_extent for s in shapes]), dtype=DTYPE)
@@ -166,10 +163,7 @@ class Tester:
             for row, names in zip(index.tolist(), results[4], strict=True):
                 closest[row] = names
         passed = stage_passed.all(1)
-        first = [
-            None if passed[i] or not valid[i] else STAGES[int((~stage_passed[i]).nonzero()[0])]
-            for i in range(n)
-        ]
+        first = [None if passed[i] or not valid[i] else STAGES[int((~stage_passed[i]).nonzero()[0])] for i in range(n)]
         seconds = time.perf_counter() - started
         return TestReport(
             passed, first, stage_passed, clearance, closest, ik_error, z, reason, seconds, seconds / max(n, 1)
@@ -178,15 +172,16 @@ class Tester:
     def rejections(self, plans: Plans) -> list[str | None]:
         """Per plan the reason it cannot be tested (None: valid): NaN/inf, outside the world, unknown arm."""
         (x0, x1), (y0, y1) = self.world.bounds
+        points = {"counter approach": plans.counter_xy.numpy(), "table approach": plans.table_xy.numpy()}
+        inside = {name: self.world.in_bounds(xy) for name, xy in points.items()}
         out = []
-        for c, t, arm in zip(
-            plans.counter_xy.tolist(), plans.table_xy.tolist(), plans.arm.tolist(), strict=True
-        ):
+        for i, arm in enumerate(plans.arm.tolist()):
             problems = []
-            for name, (x, y) in (("counter approach", c), ("table approach", t)):
+            for name, xy in points.items():
+                x, y = xy[i]
                 if not (math.isfinite(x) and math.isfinite(y)):
                     problems.append(f"{name} ({x}, {y}) is not finite")
-                elif not (x0 <= x <= x1 and y0 <= y <= y1):
+                elif not inside[name][i]:
                     problems.append(
                         f"{name} ({x:.3f}, {y:.3f}) m lies outside world '{self.world.name}' "
                         f"bounds x [{x0}, {x1}], y [{y0}, {y1}]"
@@ -293,9 +288,7 @@ class Tester:
             report = self.checker.check(q, base[rows].repeat_interleave(s, 0))
             ok = (solved & ~report.in_collision).reshape(-1, s)
             order = torch.tensor(starts, dtype=DTYPE)
-            rank = torch.where(
-                ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s))
-            )
+            rank = torch.where(ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s)))
             round_rank, pick = rank.min(1)
             flat = torch.arange(rows.numel()) * s + pick
             better = round_rank < best_rank[rows]
@@ -340,20 +333,15 @@ class Tester:
             )
             q[rows], solved[rows], error[rows] = result.q, result.success, result.position_error
             badness[rows] = (
-                result.position_error / IK_POSITION_TOLERANCE
-                + result.orientation_error / IK_ORIENTATION_TOLERANCE
+                result.position_error / IK_POSITION_TOLERANCE + result.orientation_error / IK_ORIENTATION_TOLERANCE
             )
         return q, solved, badness, error
 
-    def _within_reach(
-        self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor
-    ) -> torch.Tensor:
+    def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
         """[B] False where the target is farther from the arm's first joint than the arm's total length."""
         frames = [self._arm_frames[arm][0] for arm in ARMS]
         poses = self._link_poses(self.carry.expand(base.shape[0], -1), base, frames=frames)
-        shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[
-            torch.arange(base.shape[0]), arm_codes
-        ]
+        shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[torch.arange(base.shape[0]), arm_codes]
         length = torch.tensor([self._arm_length[arm] for arm in ARMS], dtype=DTYPE)[arm_codes]
         return (objects - shoulder).norm(dim=1) <= length + IK_POSITION_TOLERANCE
 
@@ -382,9 +370,7 @@ class Tester:
         points = torch.stack([poses[f][0, :3, 3] for f in frames])
         return frames, float((points[1:] - points[:-1]).norm(dim=1).sum())
 
-    def _final_height(
-        self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor
-    ) -> torch.Tensor:
+    def _final_height(self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor) -> torch.Tensor:
         """Height of the object's centre after release from the place configuration [B]."""
         frames = [self.model.tool_frames[arm] for arm in ARMS]
         poses = self._link_poses(q_place, base, frames=frames)

@@ -229,9 +229,7 @@ def _parse_world(data: object, source: str) -> World:
         description=top.text("description", "-"),
         bounds=xy_bounds,
         robot_start=(start.number("x"), start.number("y"), math.radians(start.number("yaw_deg", 0.0))),
-        object=PlacedObject(
-            obj.text("name"), obj.vector("position", 3), obj.vector("size", 3, positive=True)
-        ),
+        object=PlacedObject(obj.text("name"), obj.vector("position", 3), obj.vector("size", 3, positive=True)),
         target_name=target.text("name"),
         target=target.vector("position", 3),
         counter_yaw=math.radians(yaws.number("counter")),

@@ -51,9 +51,7 @@ WALL = Box("wall", (1.0, 0.0, 0.5), (0.2, 2.0, 1.0))
 
 
 def _single(kind, size, margin=0.05, **kw):
-    return CollisionChecker(
-        FakeModel({"link": [Shape(kind, size, **kw)]}), [WALL], margin=margin, allowed_pairs=[]
-    )
+    return CollisionChecker(FakeModel({"link": [Shape(kind, size, **kw)]}), [WALL], margin=margin, allowed_pairs=[])
 
 
 @settings(max_examples=80, deadline=None)
@@ -72,9 +70,7 @@ def test_box_clearance_is_exact_below_margin_and_a_lower_bound_above(x, y, z):
             assert clearance >= 0.1
     else:
         assert bool(report.in_collision[0]) and clearance <= 1e-9
-        depth = min(
-            np.add((0.15, 0.2, 0.1), np.array(WALL.size) / 2) - np.abs(np.subtract((x, y, z), WALL.center))
-        )
+        depth = min(np.add((0.15, 0.2, 0.1), np.array(WALL.size) / 2) - np.abs(np.subtract((x, y, z), WALL.center)))
         assert -clearance == pytest.approx(depth, abs=1e-6)
 
 

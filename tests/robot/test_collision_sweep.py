@@ -21,9 +21,7 @@ def _footprint(center, half, tilt=IDENTITY):
     pose = torch.eye(4, dtype=DTYPE)[None].clone()
     pose[0, :3, :3] = torch.as_tensor(tilt)
     pose[0, :3, 3] = torch.tensor(center, dtype=DTYPE)
-    return Footprint.from_poses(
-        pose, torch.zeros(1, 3, dtype=DTYPE), torch.tensor([half], dtype=DTYPE), ["body"]
-    )
+    return Footprint.from_poses(pose, torch.zeros(1, 3, dtype=DTYPE), torch.tensor([half], dtype=DTYPE), ["body"])
 
 
 def _fcl_min_distance(center, half, box, positions, yaws, tilt=IDENTITY):
@@ -91,9 +89,7 @@ def test_translation_sweep_matches_dense_sampling(x0, y0, x1, y1, yaw, box_yaw, 
 
 
 def test_axis_aligned_translation_distance_is_exact():
-    sweeper = PathSweeper(
-        _footprint((0, 0, 0.5), (0.5, 0.5, 0.5)), [Box("w", (3.0, 0.0, 0.5), (1.0, 1.0, 1.0))]
-    )
+    sweeper = PathSweeper(_footprint((0, 0, 0.5), (0.5, 0.5, 0.5)), [Box("w", (3.0, 0.0, 0.5), (1.0, 1.0, 1.0))])
     waypoints = torch.tensor(
         [[[0, 0], [1.0, 0]], [[0, 0], [2.0, 0]], [[0, 0], [0, 3.0]], [[0, 0], [1.5, 1.5]]], dtype=DTYPE
     )
@@ -106,9 +102,7 @@ def test_axis_aligned_translation_distance_is_exact():
 
 def test_height_profile_lets_a_low_base_pass_under_a_table_top():
     poses = torch.eye(4, dtype=DTYPE).repeat(2, 1, 1)
-    center = torch.tensor(
-        [[0.0, 0.0, 0.35], [-0.15, 0.0, 0.7]], dtype=DTYPE
-    )  # low base, tall torso at the back
+    center = torch.tensor([[0.0, 0.0, 0.35], [-0.15, 0.0, 0.7]], dtype=DTYPE)  # low base, tall torso at the back
     half = torch.tensor([[0.3, 0.3, 0.35], [0.15, 0.2, 0.7]], dtype=DTYPE)
     footprint = Footprint.from_poses(poses, center, half, ["base", "torso"])
     sweeper = PathSweeper(footprint, [Box("top", (1.5, 0, 0.78), (0.8, 1.2, 0.04))])

@@ -13,11 +13,7 @@ finite = st.floats(-10, 10, allow_nan=False)
 
 
 @settings(max_examples=50, deadline=None)
-@given(
-    st.lists(
-        st.tuples(finite, finite, finite, finite, st.sampled_from(["left", "right"])), min_size=1, max_size=8
-    )
-)
+@given(st.lists(st.tuples(finite, finite, finite, finite, st.sampled_from(["left", "right"])), min_size=1, max_size=8))
 def test_records_tensor_columns_round_trip(rows):
     records = [dict(zip(COLUMNS, row, strict=True)) for row in rows]
     plans = Plans.from_records(records)
@@ -47,9 +43,7 @@ def test_bad_values_are_kept_for_the_tester():
         (lambda: Plans.from_columns({"counter_x": [1.0]}), "missing"),
         (lambda: Plans.from_columns({c: [1.0] if c != "table_y" else [1.0, 2.0] for c in COLUMNS}), "differ"),
         (
-            lambda: Plans.from_records(
-                [{"counter_x": "a", "counter_y": 0, "table_x": 0, "table_y": 0, "arm": 0}]
-            ),
+            lambda: Plans.from_records([{"counter_x": "a", "counter_y": 0, "table_x": 0, "table_y": 0, "arm": 0}]),
             "counter_x",
         ),
         (lambda: Plans(torch.zeros(2, 2), torch.zeros(3, 2), torch.zeros(2, dtype=torch.int64)), "shapes"),

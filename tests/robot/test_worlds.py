@@ -113,9 +113,7 @@ def open_data():
 def test_bad_world_files_name_file_and_field(tmp_path, open_data, mutate, field):
     mutate(open_data)
     path = _write(tmp_path, open_data)
-    with pytest.raises(
-        WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")
-    ):
+    with pytest.raises(WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")):
         load_world(path)
 
 
@@ -128,8 +126,6 @@ def test_missing_and_malformed_files(tmp_path):
 
 def test_user_world_file_round_trip(tmp_path, open_data):
     open_data["name"] = "mine"
-    open_data["boxes"].append(
-        {"name": "stool", "center": [3.0, -1.0, 0.25], "size": [0.3, 0.3, 0.5], "yaw_deg": 30}
-    )
+    open_data["boxes"].append({"name": "stool", "center": [3.0, -1.0, 0.25], "size": [0.3, 0.3, 0.5], "yaw_deg": 30})
     world = load_world(_write(tmp_path, open_data))
     assert world.name == "mine" and world.box("stool").yaw == pytest.approx(math.radians(30))
