@@ -289,6 +289,7 @@ class Tester:
             ok = (solved & ~report.in_collision).reshape(-1, s)
             order = torch.tensor(starts, dtype=DTYPE)
             rank = torch.where(ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s)))
+            rank = torch.where(in_reach[rows, None] | (order == 0), rank, math.inf)  # out of reach: first start
             round_rank, pick = rank.min(1)
             flat = torch.arange(rows.numel()) * s + pick
             better = round_rank < best_rank[rows]

@@ -85,7 +85,7 @@ def test_tau_is_the_height_threshold(model, sample, report):
 
 
 def test_results_do_not_depend_on_the_batch(open_tester, sample, report):
-    rows = torch.tensor([2, 6])
+    rows = torch.tensor([1, 2, 6])  # a small batch (one IK round) holding an out-of-reach plan
     alone = open_tester.test(sample[rows])
     assert torch.equal(alone.stage_passed, report.stage_passed[rows])
     assert torch.equal(alone.z, report.z[rows]) and torch.equal(alone.clearance, report.clearance[rows])
