@@ -56,9 +56,7 @@ def draw_world(ax, world: World, *, labels: bool = True) -> None:
     ax.plot(*world.target[:2], marker="x", color="black", ms=7, label=world.target_name)
     if world.route:
         route = np.array(world.route)
-        ax.plot(
-            route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points"
-        )
+        ax.plot(route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points")
     (x0, x1), (y0, y1) = world.bounds
     ax.set_xlim(x0 - 0.2, x1 + 0.2)
     ax.set_ylim(y0 - 0.2, y1 + 0.2)
@@ -74,9 +72,9 @@ def draw_plans(
     """Draw up to ``max_plans`` plans: counter approach (circle), table approach (square), optionally a thin
     line between the two (``links``); green/red and the first failing stage's number from ``report``. Passed
     plans are drawn last, on top."""
-    counter = plans.counter_xy[:max_plans].numpy()
-    table = plans.table_xy[:max_plans].numpy()
-    passed = np.ones(len(counter), bool) if report is None else report.passed[:max_plans].numpy()
+    n = min(len(plans), max_plans)  # report rows align with plan rows
+    counter, table = plans.counter_xy[:n].numpy(), plans.table_xy[:n].numpy()
+    passed = np.ones(n, bool) if report is None else report.passed[:n].numpy()
     for group, color, size in ((~passed, FAIL_COLOR, 2.5), (passed, PASS_COLOR, 4.0)):
         if links:
             for c, t in zip(counter[group], table[group], strict=True):
