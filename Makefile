@@ -17,7 +17,8 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 demo: $(STAMP)
-	$(PY) examples/compose_circuit.py
+	rm -rf build/demo
+	$(PY) -m robot experiment --out build/demo
 
 lint: $(STAMP)
 	$(PY) -m ruff check torch_causal_pc robot tests examples benchmarks
