@@ -1,5 +1,14 @@
 """torch-causal-pc: tensorized probabilistic circuits with exact causal queries."""
 
+from .causal import (
+    CausalCircuit,
+    CausalSamplingCorrection,
+    DeterminismViolation,
+    FailureDiagnosisResult,
+    MdVtree,
+    Profile,
+    SupportDeterminismVerificationResult,
+)
 from .circuit import Circuit
 from .errors import (
     CausalQueryError,
@@ -15,14 +24,17 @@ from .errors import (
 )
 from .events import Event, union
 from .io import load, save
+from .learning import fit_jpt, jpt_leaves, summarize
 from .mode import Mode
 from .table import LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, UniformLeaf, Unit
 from .variables import Continuous, Symbolic, Variable
 
 __all__ = [
+    "CausalCircuit", "CausalSamplingCorrection", "FailureDiagnosisResult", "Profile", "MdVtree",
+    "SupportDeterminismVerificationResult", "DeterminismViolation",
     "Circuit", "LeafTable", "Unit", "Leaf", "IntervalLeaf", "UniformLeaf", "CategoricalLeaf", "DiracLeaf",
-    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union", "Mode", "save", "load",
+    "SumUnit", "ProductUnit", "Variable", "Continuous", "Symbolic", "Event", "union", "Mode", "save", "load", "fit_jpt", "jpt_leaves", "summarize",
     "CircuitError", "VariableError", "ShapeError", "InvalidDataError", "InvalidParameterError", "StructureError",
     "EventError", "IntractableQueryError", "ModelFileError", "CausalQueryError",
 ]
