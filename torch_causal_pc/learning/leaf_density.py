@@ -114,17 +114,27 @@ class SortedLeaves:
 
     def select(self, precision: float) -> Histograms:
         """The histograms of highest leave-one-out log-likelihood among the cell counts allowed by
-        ``precision`` (see the module docstring)."""
-        cells = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
-        choice, best = cells, None
-        while True:
-            score = loo_log_likelihood(self.histograms(cells), self.rows)
-            better = score > best if best is not None else torch.ones_like(score, dtype=torch.bool)
-            best = torch.where(better, score, best) if best is not None else score
-            choice = torch.where(better, cells, choice)
-            if int(cells.max()) <= 1:
-                return self.histograms(choice)
-            cells = (cells // 2).clamp_min(1)
+        ``precision`` (see the module docstring); all candidates are scored in one batched pass."""
+        finest = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
+        candidates = [finest]
+        while int(candidates[-1].max()) > 1:
+            candidates.append((candidates[-1] // 2).clamp_min(1))
+        tiled = self._tiled(len(candidates))
+        scores = loo_log_likelihood(tiled.histograms(torch.cat(candidates)), tiled.rows)
+        best = scores.reshape(len(candidates), self.num_leaves).argmax(0)  # first maximum: the finer K wins ties
+        return self.histograms(torch.stack(candidates).gather(0, best.unsqueeze(0)).squeeze(0))
+
+    def _tiled(self, copies: int) -> SortedLeaves:
+        """``copies`` independent copies of these leaves (leaf ``l`` of copy ``c`` is leaf ``c * L + l``)."""
+        tiled = object.__new__(SortedLeaves)
+        n, offsets = self.v.numel(), torch.arange(copies)
+        tiled.v, tiled.cut, tiled.untied, tiled.rank = (t.repeat(copies) for t in (self.v, self.cut, self.untied, self.rank))
+        tiled.owner = (self.owner.unsqueeze(0) + (offsets * self.num_leaves).unsqueeze(1)).reshape(-1)
+        tiled.num_leaves = copies * self.num_leaves
+        tiled.rows = self.rows.repeat(copies)
+        tiled.start = (self.start.unsqueeze(0) + (offsets * n).unsqueeze(1)).reshape(-1)
+        tiled.low, tiled.high = self.low.repeat(copies), self.high.repeat(copies)
+        return tiled
 
 
 def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
