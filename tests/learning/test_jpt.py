@@ -216,3 +216,17 @@ def test_non_contiguous_symbolic_split_is_routed():
     jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50, max_depth=1)
     assert jpt.split.left_values == frozenset({"b"})
     assert 0 in jpt.table.partition and jpt.table.routing is not None
+
+
+def test_saved_and_loaded_jpt_keeps_its_leaves(tmp_path):
+    from torch_causal_pc import load
+
+    frame, _ = _mixture(400, 13)
+    frame["arm"] = np.where(frame["a"] > 5, "left", "right")
+    jpt = fit_jpt(frame, min_samples_leaf=30)
+    jpt.save(tmp_path / "jpt.safetensors")
+    loaded = load(tmp_path / "jpt.safetensors")
+    before, after = jpt_leaves(jpt), jpt_leaves(loaded)
+    assert [l.box for l in before] == [l.box for l in after]
+    assert all(torch.equal(a.widths["b"], b.widths["b"]) for a, b in zip(before, after))
+    assert loaded.table.routing is not None and loaded.table.partition == jpt.table.partition
