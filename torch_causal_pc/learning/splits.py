@@ -25,6 +25,7 @@ import torch
 from torch import Tensor
 
 EXHAUSTIVE_VALUES = 8
+CHUNK_ELEMENTS = 1 << 22  # scored (row, target column) entries per batch of continuous features
 
 
 @dataclass
@@ -198,6 +199,7 @@ class _Grower:
         a = counts.numel()
         z, weight = self._centred(rows, node_of_row, counts)
         vmax = max([self.sizes[f] for f in self.features], default=1)
+        continuous = self._continuous_all(orders, node_of_row, counts, z, weight)
         scores, thresholds, masks = [], [], []
         for f in self.features:
             if self.sizes[f]:
@@ -206,7 +208,7 @@ class _Grower:
                 thresholds.append(torch.full((a,), math.nan, dtype=self.x.dtype))
                 masks.append(torch.nn.functional.pad(mask, (0, vmax - mask.shape[1])))
             else:
-                s, t = self._continuous(f, orders[self.continuous.index(f)], node_of_row, counts, z, weight)
+                s, t = continuous[self.continuous.index(f)]
                 scores.append(s)
                 thresholds.append(t)
                 masks.append(torch.zeros(a, vmax, dtype=torch.bool))
@@ -239,32 +241,54 @@ class _Grower:
         inverse = torch.where(parent > 0, 1.0 / (parent * parent.shape[1]).clamp_min(1e-300), 0.0)
         return z, inverse @ self.groups.T
 
+    def _continuous_all(
+        self, orders: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
+    ) -> list[tuple[Tensor, Tensor]]:
+        """``(best score [A], threshold [A])`` per continuous feature, features batched in chunks of about
+        ``CHUNK_ELEMENTS`` scored entries."""
+        if not self.continuous:
+            return []
+        per_feature = orders.shape[1] * z.shape[1]
+        size = max(1, CHUNK_ELEMENTS // max(per_feature, 1))
+        out: list[tuple[Tensor, Tensor]] = []
+        for first in range(0, len(self.continuous), size):
+            chunk = list(range(first, min(first + size, len(self.continuous))))
+            best, threshold = self._continuous(chunk, orders[chunk], node_of_row, counts, z, weight)
+            out += list(zip(best, threshold))
+        return out
+
     def _continuous(
-        self, f: int, order: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
+        self, chunk: list[int], orders: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
     ) -> tuple[Tensor, Tensor]:
-        m = order.numel()
+        """Best cut per (feature, node) for the continuous features ``chunk`` (positions in
+        ``self.continuous``), whose rows ``orders [F, M]`` are sorted by (node, value): ``[F, A]`` twice."""
+        f, m = orders.shape
+        a = counts.numel()
+        columns = torch.tensor([self.continuous[i] for i in chunk])
+        values = self.x.T[columns].gather(1, orders).reshape(-1)  # [F * M], segments by (feature, node)
+        order = orders.reshape(-1)
         nodes = node_of_row[order]
-        values = self.x[order, f]
+        segment = (torch.arange(f).repeat_interleave(m) * a) + nodes
         starts = torch.cumsum(counts, 0) - counts
-        base = starts[nodes]
-        n_left = torch.arange(m) - base + 1
+        base = (torch.arange(f).repeat_interleave(m) * m) + starts[nodes]
+        n_left = torch.arange(f * m) - base + 1
         n_right = counts[nodes] - n_left
         msl = self.rule.min_samples_leaf
         nxt = torch.cat([values[1:], values[-1:]])
         at = torch.nonzero((n_left >= msl) & (n_right >= msl) & (values < nxt)).flatten()  # admissible cuts
         cumulative = torch.cat([torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)])
-        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred columns
+        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred
         n_l, n_r = n_left[at].to(z.dtype), n_right[at].to(z.dtype)
         scores = (left * left * weight.index_select(0, nodes[at])).sum(1) * (n_l + n_r) / (n_l * n_r)
-        gain = torch.full((m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
-        a = counts.numel()
-        best = torch.full((a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, nodes, gain, "amax")
-        position = torch.where(gain == best[nodes], torch.arange(m), m)
-        first = torch.full((a,), m, dtype=torch.long).scatter_reduce(0, nodes, position, "amin").clamp(max=m - 2)
-        lo, hi = values[first], values[(first + 1).clamp(max=m - 1)]
+        gain = torch.full((f * m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
+        best = torch.full((f * a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, segment, gain, "amax")
+        position = torch.where(gain == best[segment], torch.arange(f * m), f * m)
+        first = torch.full((f * a,), f * m, dtype=torch.long).scatter_reduce(0, segment, position, "amin")
+        first = first.clamp(max=f * m - 2)
+        lo, hi = values[first], values[first + 1]
         mid = (lo + hi) / 2
         threshold = torch.where(mid > lo, mid, hi)
-        return best, threshold
+        return best.reshape(f, a), threshold.reshape(f, a)
 
     def _symbolic(
         self, f: int, rows: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
