@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 EXHAUSTIVE_VALUES = 8
-CHUNK_ELEMENTS = 1 << 22  # scored (row, target column) entries per batch of continuous features
+CHUNK_ELEMENTS = 1 << 18  # scored (row, target column) entries per batch of continuous features
 
 
 @dataclass
