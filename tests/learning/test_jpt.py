@@ -97,8 +97,11 @@ def test_symbolic_column_that_decides_the_others():
     assert summarize(jpt).splits == {"arm": 1, "x": 0, "ok": 0}
     assert jpt.split.left_values == frozenset({"left"})
     assert float(jpt.probability({"arm": {"right"}, "x": (5.0, 6.0)})) == pytest.approx((arm == "right").mean(), abs=0.01)
-    assert float(jpt.probability({"arm": {"left"}, "ok": {"no"}})) == 0.0
-    assert float(jpt.probability({"arm": {"right"}, "ok": {"no"}})) == pytest.approx((arm == "right").mean())
+    # "no" never occurs with "left": it gets the unseen values' one pseudo-row, 1 / (n_left + 1) of the leaf
+    n_left = int((arm == "left").sum())
+    assert float(jpt.probability({"arm": {"left"}, "ok": {"no"}})) == pytest.approx(n_left / 1000 / (n_left + 1))
+    assert float(jpt.probability({"arm": {"right"}, "ok": {"no"}})) == pytest.approx(
+        (arm == "right").mean() * (1000 - n_left) / (1000 - n_left + 1))
 
 
 def test_independent_target_gives_no_split_dependent_one_does():
@@ -216,6 +219,19 @@ def test_non_contiguous_symbolic_split_is_routed():
     jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50, max_depth=1)
     assert jpt.split.left_values == frozenset({"b"})
     assert 0 in jpt.table.partition and jpt.table.routing is not None
+
+
+def test_every_symbolic_value_of_a_leaf_cell_has_positive_probability():
+    rng = np.random.default_rng(14)
+    colour = rng.choice(["r", "g", "b", "w"], 400, p=[0.6, 0.3, 0.09, 0.01])
+    frame = pd.DataFrame({"colour": colour, "x": rng.normal(0, 1, 400), "size": rng.choice(["s", "l"], 400)})
+    jpt = fit_jpt(frame, features=["x", "size"], min_samples_leaf=20)
+    for leaf in jpt_leaves(jpt):
+        assert leaf.box["colour"] == frozenset({"r", "g", "b", "w"})  # a non-feature: every value
+        assert len(leaf.box["size"]) in (1, 2)
+    split = fit_jpt(frame, features=["size"], min_samples_leaf=20)
+    sides = [jpt_leaves(child)[0].box["size"] for child in split.children_units]
+    assert sides == [frozenset({"l"}), frozenset({"s"})]  # a split variable: exactly the routed values
 
 
 def test_saved_and_loaded_jpt_keeps_its_leaves(tmp_path):

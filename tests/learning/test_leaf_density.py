@@ -14,6 +14,7 @@ from torch_causal_pc.learning.leaf_density import (
     padded_range,
     value_counts,
     with_tails,
+    with_unseen_values,
 )
 
 
@@ -154,3 +155,10 @@ def test_value_counts():
     codes = torch.tensor([0.0, 2.0, 2.0, 1.0])
     leaf = torch.tensor([0, 0, 1, 1])
     assert value_counts(codes, leaf, 2, 3).tolist() == [[1, 0, 1], [0, 1, 1]]
+
+
+def test_unseen_values_of_the_cell_share_one_pseudo_row():
+    counts = torch.tensor([[3.0, 0.0, 0.0, 1.0], [0.0, 2.0, 2.0, 0.0], [1.0, 1.0, 0.0, 0.0]])
+    cell = torch.tensor([[True, True, True, True], [False, True, True, False], [True, True, False, True]])
+    out = with_unseen_values(counts, cell)
+    assert out.tolist() == [[3.0, 0.5, 0.5, 1.0], [0.0, 2.0, 2.0, 0.0], [1.0, 1.0, 0.0, 1.0]]

@@ -13,7 +13,15 @@ from ..errors import InvalidParameterError
 from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
 from ..variables import Symbolic, Variable, resolve
 from .frames import training_matrix
-from .leaf_density import SortedLeaves, leaf_extremes, narrow_width, padded_range, value_counts, with_tails
+from .leaf_density import (
+    SortedLeaves,
+    leaf_extremes,
+    narrow_width,
+    padded_range,
+    value_counts,
+    with_tails,
+    with_unseen_values,
+)
 from .splits import SplitRule, Tree, grow_tree
 from .structure import Split
 
@@ -158,6 +166,7 @@ def _leaf_factors(
     for d, var in enumerate(variables):
         if isinstance(var, Symbolic):
             counts = value_counts(x[:, d], leaf, num_leaves, var.size)
+            counts = with_unseen_values(counts, tree.leaf_codes[:, d, : var.size])
             for l in range(num_leaves):
                 factors[l].append(CategoricalLeaf(var, counts[l]))
             continue

@@ -17,7 +17,9 @@ Continuous variables get piecewise-uniform densities made of equal-frequency cel
   falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
   range never gets zero density.
 
-Symbolic variables get the empirical value frequencies of the leaf.
+Symbolic variables get the leaf's value counts, plus one pseudo-row shared equally by the values of the leaf's
+cell (all values, or on a split variable those routed to the leaf) that none of its rows has: the same rule of
+succession as the tails, so no value routed to a leaf has probability zero there.
 """
 
 from __future__ import annotations
@@ -177,6 +179,14 @@ def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
     counts[left, 0] = 1.0
     counts[right, cells[right] - 1] = 1.0
     return Histograms(edges, counts, cells)
+
+
+def with_unseen_values(counts: Tensor, cell: Tensor) -> Tensor:
+    """``counts [L, V]`` plus one pseudo-row spread evenly over the values of ``cell [L, V]`` (bool) that
+    have no rows; leaves that have seen every value of their cell are unchanged."""
+    unseen = cell & (counts == 0)
+    k = unseen.sum(1, keepdim=True)
+    return counts + torch.where(unseen, 1.0 / k.clamp_min(1).to(counts.dtype), 0.0)
 
 
 def value_counts(codes: Tensor, leaf: Tensor, num_leaves: int, size: int) -> Tensor:

@@ -43,8 +43,9 @@ class Tree:
 
     ``left[i]``/``right[i]`` are child ids (-1 for a leaf); a split sends a row left when
     ``x[feature] < threshold`` (continuous) or ``x[feature] in left_codes`` (symbolic). ``leaf_of_row [N]``
-    gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each leaf, and
-    ``leaf_low``/``leaf_high`` ``[L, D]`` each leaf's partition cell on the continuous features.
+    gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each leaf,
+    ``leaf_low``/``leaf_high`` ``[L, D]`` each leaf's partition cell on the continuous features, and
+    ``leaf_codes [L, D, V]`` its cell on the symbolic columns (True for the codes routed to the leaf).
     """
 
     left: list[int]
@@ -57,6 +58,7 @@ class Tree:
     leaf_node: list[int]
     leaf_low: Tensor
     leaf_high: Tensor
+    leaf_codes: Tensor
 
 
 def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
@@ -108,10 +110,12 @@ class _Grower:
         node_of_row = torch.zeros(n, dtype=torch.long)
         ids = torch.zeros(1, dtype=torch.long)
         low, high = root_low.unsqueeze(0).clone(), root_high.unsqueeze(0).clone()
+        vmax = max(max(self.sizes), 1)
+        codes = (torch.arange(vmax).unsqueeze(0) < torch.tensor(self.sizes).unsqueeze(1)).unsqueeze(0)  # [1, D, V]
         self._new_nodes(1, torch.tensor([n]))
         leaf_of_row = torch.full((n,), -1, dtype=torch.long)
         leaf_node: list[int] = []
-        leaf_low, leaf_high = [], []
+        leaf_low, leaf_high, leaf_codes = [], [], []
         depth = 0
         while ids.numel():
             counts = torch.bincount(node_of_row[rows], minlength=ids.numel())
@@ -130,6 +134,7 @@ class _Grower:
             leaf_node += ids[stop].tolist()
             leaf_low.append(low[stop])
             leaf_high.append(high[stop])
+            leaf_codes.append(codes[stop])
             if not splits.any():
                 break
             go_left = self._route(rows, node_of_row, best)
@@ -142,7 +147,7 @@ class _Grower:
             first_child = len(self.count)
             self._record_splits(ids[parents], parents, best, first_child)
             self._new_nodes(2 * parents.numel(), child_counts)
-            low, high = self._child_cells(low, high, parents, best)
+            low, high, codes = self._child_cells(low, high, codes, parents, best)
             node_of_row[rows[keep]] = child[keep]
             orders = self._reorder(orders, node_of_row, splits, rows, keep)
             rows = rows[keep]
@@ -150,7 +155,7 @@ class _Grower:
             depth += 1
         return Tree(
             self.left, self.right, self.feature, self.threshold, self.left_codes, self.count, leaf_of_row,
-            leaf_node, torch.cat(leaf_low), torch.cat(leaf_high),
+            leaf_node, torch.cat(leaf_low), torch.cat(leaf_high), torch.cat(leaf_codes),
         )
 
     # -- bookkeeping ---------------------------------------------------------------------------------
@@ -172,16 +177,24 @@ class _Grower:
             else:
                 self.threshold[node] = float(best["threshold"][local])
 
-    def _child_cells(self, low: Tensor, high: Tensor, parents: Tensor, best: dict) -> tuple[Tensor, Tensor]:
-        low = low[parents].repeat_interleave(2, 0)
-        high = high[parents].repeat_interleave(2, 0)
+    def _child_cells(
+        self, low: Tensor, high: Tensor, codes: Tensor, parents: Tensor, best: dict
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The children's partition cells: bounds ``[2P, D]`` on continuous columns, codes ``[2P, D, V]``."""
+        low, high, codes = (t[parents].repeat_interleave(2, 0) for t in (low, high, codes))
         feature = best["feature"][parents]
         numeric = torch.tensor([not self.sizes[f] for f in feature.tolist()], dtype=torch.bool)
         k = torch.nonzero(numeric).flatten()
         threshold = best["threshold"][parents][k]
         high[2 * k, feature[k]] = threshold
         low[2 * k + 1, feature[k]] = threshold
-        return low, high
+        j = torch.nonzero(~numeric).flatten()
+        if j.numel():
+            left = best["left_mask"][parents][j]
+            width = min(left.shape[1], codes.shape[2])
+            codes[2 * j, feature[j], :width] &= left[:, :width]
+            codes[2 * j + 1, feature[j], :width] &= ~left[:, :width]
+        return low, high, codes
 
     def _reorder(self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor) -> Tensor:
         """Drops rows of nodes that stopped and re-sorts by child, keeping the value order inside each child."""
