@@ -3,7 +3,7 @@
 Data sets (synthetic, generated here with fixed seeds):
 * ``robot``: a stand-in for the small real robot data set: ~1,700 logged pick-and-place executions x 6 columns
   (pick/place approach positions, arm, milk_end_z). Plans are uniform over their design ranges; successes
-  (milk ends on the target table) concentrate in arm-dependent sub-regions, failures drop the milk to the floor.
+  (milk ends on the target table) concentrate in arm-dependent sub-regions; failures drop the milk.
 * ``large``: 100,000 x 10 rows: a 4-component mixture of correlated Gaussians in 9 columns plus a symbolic
   column that correlates with the component.
 
@@ -11,7 +11,7 @@ Metrics on a held-out set drawn from the same generator: fit time (best of ``--r
 log-likelihood over rows every model gives positive likelihood (so the models are compared on the same rows),
 each model's own mean over its positive rows, and the held-out zero-likelihood rate.
 
-Run: ``PYTHONPATH=. python benchmarks/jpt_fit.py [--skip-large-peers]``; writes benchmarks/results/jpt_fit.json.
+Run: ``PYTHONPATH=. python benchmarks/jpt_fit.py [--skip-large-peers]``; writes results/jpt_fit.json.
 """
 
 from __future__ import annotations
@@ -42,15 +42,21 @@ def robot_like(n: int, seed: int) -> pd.DataFrame:
     place_x, place_y = rng.uniform(3.2, 3.8, n), rng.uniform(-0.4, 0.4, n)
     arm = rng.choice(["LEFT", "RIGHT"], n)
     side = np.where(arm == "LEFT", 1.0, -1.0)
-    reach = (side * pick_y > -0.2) & (np.abs(pick_x - 1.45) < 0.25)   # the arm reaches the milk
-    placeable = (side * place_y > -0.3) & (place_x < 3.7)            # and can put it down
+    reach = (side * pick_y > -0.2) & (np.abs(pick_x - 1.45) < 0.25)  # the arm reaches the milk
+    placeable = (side * place_y > -0.3) & (place_x < 3.7)  # and can put it down
     success = reach & placeable & (rng.uniform(0, 1, n) < 0.95)
     on_table = 0.78 + 0.02 * (place_x - 3.2) + rng.normal(0, 0.004, n)
     on_floor = rng.uniform(0.02, 0.12, n)
-    return pd.DataFrame({
-        "pick_approach_x": pick_x, "pick_approach_y": pick_y, "place_approach_x": place_x,
-        "place_approach_y": place_y, "arm": arm, "milk_end_z": np.where(success, on_table, on_floor),
-    })
+    return pd.DataFrame(
+        {
+            "pick_approach_x": pick_x,
+            "pick_approach_y": pick_y,
+            "place_approach_x": place_x,
+            "place_approach_y": place_y,
+            "arm": arm,
+            "milk_end_z": np.where(success, on_table, on_floor),
+        }
+    )
 
 
 def large_mixture(n: int, seed: int) -> pd.DataFrame:
@@ -134,7 +140,9 @@ def _pyjpt_priors(model, test: pd.DataFrame) -> np.ndarray:
 
     priors = np.zeros(len(test))
     for i, row in enumerate(preprocess_data(model, test, multicore=1).itertuples(index=False)):
-        values = ValueAssignment([(v, v.assignment2set(x)) for v, x in zip(model.variables, row)], model.variables)
+        values = ValueAssignment(
+            [(v, v.assignment2set(x)) for v, x in zip(model.variables, row, strict=True)], model.variables
+        )
         for leaf in model.apply(values):
             priors[i] = leaf.prior
     return priors
@@ -144,12 +152,23 @@ def _object_strings(frame: pd.DataFrame) -> pd.DataFrame:
     return frame.astype({c: object for c in frame.columns if not pd.api.types.is_numeric_dtype(frame[c])})
 
 
-MODELS = {"torch_causal_pc": fit_ours, "pyjpt 1.3.4": fit_pyjpt, "probabilistic-model 26.7.0": fit_probabilistic_model}
+MODELS = {
+    "torch_causal_pc": fit_ours,
+    "pyjpt 1.3.4": fit_pyjpt,
+    "probabilistic-model 26.7.0": fit_probabilistic_model,
+}
 
 
 # -- runner ------------------------------------------------------------------------------------------------
-def run(name: str, train: pd.DataFrame, test: pd.DataFrame, models: list[str], min_samples_leaf: int,
-        precision: float, repeats: int) -> dict:
+def run(
+    name: str,
+    train: pd.DataFrame,
+    test: pd.DataFrame,
+    models: list[str],
+    min_samples_leaf: int,
+    precision: float,
+    repeats: int,
+) -> dict:
     rows = {}
     lls = {}
     for label in models:
@@ -162,32 +181,50 @@ def run(name: str, train: pd.DataFrame, test: pd.DataFrame, models: list[str], m
         start = time.perf_counter()
         ll = evaluate(test)
         lls[label] = ll
-        rows[label] = {"fit_s": best, "eval_s": time.perf_counter() - start, "size": size,
-                       "zero_rate": float(np.mean(~np.isfinite(ll))),
-                       "mean_ll_own_finite": float(np.mean(ll[np.isfinite(ll)])) if np.isfinite(ll).any() else None}
+        rows[label] = {
+            "fit_s": best,
+            "eval_s": time.perf_counter() - start,
+            "size": size,
+            "zero_rate": float(np.mean(~np.isfinite(ll))),
+            "mean_ll_own_finite": float(np.mean(ll[np.isfinite(ll)])) if np.isfinite(ll).any() else None,
+        }
     common = np.logical_and.reduce([np.isfinite(ll) for ll in lls.values()])
     for label, ll in lls.items():
         rows[label]["mean_ll_common"] = float(np.mean(ll[common])) if common.any() else None
-    return {"dataset": name, "train_rows": len(train), "test_rows": len(test), "columns": train.shape[1],
-            "min_samples_leaf": min_samples_leaf, "precision": precision, "common_rows": int(common.sum()),
-            "models": rows}
+    return {
+        "dataset": name,
+        "train_rows": len(train),
+        "test_rows": len(test),
+        "columns": train.shape[1],
+        "min_samples_leaf": min_samples_leaf,
+        "precision": precision,
+        "common_rows": int(common.sum()),
+        "models": rows,
+    }
 
 
 def print_table(result: dict) -> None:
-    print(f"\n{result['dataset']}: {result['train_rows']} x {result['columns']} train, {result['test_rows']} test, "
-          f"min_samples_leaf={result['min_samples_leaf']}, precision={result['precision']}, "
-          f"{result['common_rows']} rows finite for all")
+    print(
+        f"\n{result['dataset']}: {result['train_rows']} x {result['columns']} train, "
+        f"{result['test_rows']} test, "
+        f"min_samples_leaf={result['min_samples_leaf']}, precision={result['precision']}, "
+        f"{result['common_rows']} rows finite for all"
+    )
     print(f"{'model':28s} {'fit s':>9s} {'LL common':>10s} {'LL own':>9s} {'zero %':>7s}  size")
     for label, row in result["models"].items():
         common = row["mean_ll_common"]
         own = row["mean_ll_own_finite"]
-        print(f"{label:28s} {row['fit_s']:9.4f} {common if common is not None else float('nan'):10.3f} "
-              f"{own if own is not None else float('nan'):9.3f} {100 * row['zero_rate']:7.2f}  {row['size']}")
+        print(
+            f"{label:28s} {row['fit_s']:9.4f} {common if common is not None else float('nan'):10.3f} "
+            f"{own if own is not None else float('nan'):9.3f} {100 * row['zero_rate']:7.2f}  {row['size']}"
+        )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=5, help="fits per model on the small data (best time kept)")
+    parser.add_argument(
+        "--repeats", type=int, default=5, help="fits per model on the small data (best time kept)"
+    )
     parser.add_argument("--skip-large-peers", action="store_true", help="fit only ours on the 100k data")
     parser.add_argument("--precision", type=float, default=0.01, help="leaf precision (pyjpt's default 0.01)")
     args = parser.parse_args()
@@ -195,14 +232,25 @@ def main() -> None:
     peers = list(MODELS)
     results = [
         run("robot", robot_like(1700, 0), robot_like(3000, 1), peers, 25, args.precision, args.repeats),
-        run("large", large_mixture(100_000, 0), large_mixture(20_000, 1),
-            peers[:1] if args.skip_large_peers else peers, 25, args.precision, 1),
+        run(
+            "large",
+            large_mixture(100_000, 0),
+            large_mixture(20_000, 1),
+            peers[:1] if args.skip_large_peers else peers,
+            25,
+            args.precision,
+            1,
+        ),
     ]
     for result in results:
         print_table(result)
     RESULTS.mkdir(exist_ok=True)
-    meta = {"python": platform.python_version(), "torch": torch.__version__, "machine": platform.machine(),
-            "threads": torch.get_num_threads()}
+    meta = {
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "machine": platform.machine(),
+        "threads": torch.get_num_threads(),
+    }
     (RESULTS / "jpt_fit.json").write_text(json.dumps({"meta": meta, "results": results}, indent=2))
 
 

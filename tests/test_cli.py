@@ -19,8 +19,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def csv(tmp_path):
     rng = np.random.default_rng(0)
     arm = rng.choice(["LEFT", "RIGHT"], 200)
-    frame = pd.DataFrame({"x": np.where(arm == "LEFT", rng.uniform(0, 1, 200), rng.uniform(3, 4, 200)),
-                          "arm": arm, "z": rng.normal(0, 1, 200)})
+    frame = pd.DataFrame(
+        {
+            "x": np.where(arm == "LEFT", rng.uniform(0, 1, 200), rng.uniform(3, 4, 200)),
+            "arm": arm,
+            "z": rng.normal(0, 1, 200),
+        }
+    )
     path = tmp_path / "data.csv"
     frame.to_csv(path, index=False)
     return path, frame
@@ -66,7 +71,13 @@ def test_usage_errors_exit_2(csv):
 
 
 def test_module_entry_point_help():
-    done = subprocess.run([sys.executable, "-m", "torch_causal_pc", "fit", "--help"], cwd=ROOT,
-                          capture_output=True, text=True, env={"PYTHONPATH": str(ROOT)}, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "torch_causal_pc", "fit", "--help"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env={"PYTHONPATH": str(ROOT)},
+        timeout=120,
+    )
     assert done.returncode == 0
     assert "--min-samples-leaf" in done.stdout and "--out" in done.stdout

@@ -36,23 +36,52 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m torch_causal_pc", description="torch-causal-pc tools")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     fit = commands.add_parser(
-        "fit", help="fit a Joint Probability Tree to a CSV file and save it",
-        description="Fit a Joint Probability Tree to a CSV file (numeric columns are continuous, text columns "
+        "fit",
+        help="fit a Joint Probability Tree to a CSV file and save it",
+        description="Fit a Joint Probability Tree to a CSV file (numeric columns are continuous, text "
+        "columns "
         "symbolic), save it as a safetensors model file and print a summary.",
     )
     fit.add_argument("data", help="CSV file with a header row")
     fit.add_argument("--out", required=True, help="path of the model file to write")
-    fit.add_argument("--min-samples-leaf", type=_samples, default=1, metavar="N",
-                     help="least rows per leaf, or a fraction of the rows when < 1 (default 1)")
-    fit.add_argument("--min-impurity-improvement", type=float, default=0.0, metavar="F",
-                     help="least mean relative impurity reduction of a split (default 0)")
-    fit.add_argument("--max-depth", type=int, default=None, metavar="D", help="most splits on a path (default: none)")
-    fit.add_argument("--precision", type=float, default=None, metavar="P",
-                     help="finest leaf cell mass fraction in (0, 1] (default 0.01)")
-    fit.add_argument("--features", type=_names, default=None, metavar="A,B",
-                     help="columns the tree may split on (default: all)")
-    fit.add_argument("--targets", type=_names, default=None, metavar="A,B",
-                     help="columns whose impurity the splits reduce (default: all)")
+    fit.add_argument(
+        "--min-samples-leaf",
+        type=_samples,
+        default=1,
+        metavar="N",
+        help="least rows per leaf, or a fraction of the rows when < 1 (default 1)",
+    )
+    fit.add_argument(
+        "--min-impurity-improvement",
+        type=float,
+        default=0.0,
+        metavar="F",
+        help="least mean relative impurity reduction of a split (default 0)",
+    )
+    fit.add_argument(
+        "--max-depth", type=int, default=None, metavar="D", help="most splits on a path (default: none)"
+    )
+    fit.add_argument(
+        "--precision",
+        type=float,
+        default=None,
+        metavar="P",
+        help="finest leaf cell mass fraction in (0, 1] (default 0.01)",
+    )
+    fit.add_argument(
+        "--features",
+        type=_names,
+        default=None,
+        metavar="A,B",
+        help="columns the tree may split on (default: all)",
+    )
+    fit.add_argument(
+        "--targets",
+        type=_names,
+        default=None,
+        metavar="A,B",
+        help="columns whose impurity the splits reduce (default: all)",
+    )
     fit.add_argument("--dropna", action="store_true", help="drop rows with missing values instead of failing")
     return parser
 
@@ -63,9 +92,14 @@ def fit_command(args: argparse.Namespace) -> None:
     frame = pd.read_csv(args.data)
     start = time.perf_counter()
     model = fit_jpt(
-        frame, features=args.features, targets=args.targets, min_samples_leaf=args.min_samples_leaf,
-        min_impurity_improvement=args.min_impurity_improvement, max_depth=args.max_depth,
-        precision=args.precision, dropna=args.dropna,
+        frame,
+        features=args.features,
+        targets=args.targets,
+        min_samples_leaf=args.min_samples_leaf,
+        min_impurity_improvement=args.min_impurity_improvement,
+        max_depth=args.max_depth,
+        precision=args.precision,
+        dropna=args.dropna,
     )
     seconds = time.perf_counter() - start
     model.save(args.out)
@@ -78,7 +112,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         fit_command(args)
-    except (CircuitError, OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+    except (
+        CircuitError,
+        OSError,
+        pd.errors.ParserError,
+        pd.errors.EmptyDataError,
+        UnicodeDecodeError,
+    ) as err:
         print(f"error: {err}", file=sys.stderr)
         return 1
     return 0

@@ -10,18 +10,24 @@ from torch_causal_pc.learning.frames import training_matrix
 
 
 def test_dataframe_columns_become_variables_with_codes():
-    frame = pd.DataFrame({
-        "x": [0.5, 1.5, 2.5],
-        "arm": pd.Series(["right", "left", "right"], dtype="string"),
-        "obj": np.array(["b", "a", "b"], dtype=object),
-        "cat": pd.Categorical(["z", "y", "z"], categories=["z", "y"]),
-        "flag": [True, False, True],
-        "count": [1, 2, 3],
-    })
+    frame = pd.DataFrame(
+        {
+            "x": [0.5, 1.5, 2.5],
+            "arm": pd.Series(["right", "left", "right"], dtype="string"),
+            "obj": np.array(["b", "a", "b"], dtype=object),
+            "cat": pd.Categorical(["z", "y", "z"], categories=["z", "y"]),
+            "flag": [True, False, True],
+            "count": [1, 2, 3],
+        }
+    )
     variables, x = training_matrix(frame)
     assert variables == (
-        Continuous("x"), Symbolic("arm", ["left", "right"]), Symbolic("obj", ["a", "b"]),
-        Symbolic("cat", ["z", "y"]), Symbolic("flag", ["False", "True"]), Continuous("count"),
+        Continuous("x"),
+        Symbolic("arm", ["left", "right"]),
+        Symbolic("obj", ["a", "b"]),
+        Symbolic("cat", ["z", "y"]),
+        Symbolic("flag", ["False", "True"]),
+        Continuous("count"),
     )
     expected = [[0.5, 1, 1, 0, 1, 1], [1.5, 0, 0, 1, 0, 2], [2.5, 1, 1, 0, 1, 3]]
     assert torch.equal(x, torch.tensor(expected, dtype=torch.float64))
@@ -43,13 +49,16 @@ def test_arrays_and_tensors_get_default_names():
 
 
 def test_string_array_is_encoded_through_a_frame():
-    variables, x = training_matrix(np.array([["a", "1.5"], ["b", "2.5"]], dtype=object),
-                                   [Symbolic("s", ["a", "b"]), Continuous("v")])
+    variables, x = training_matrix(
+        np.array([["a", "1.5"], ["b", "2.5"]], dtype=object), [Symbolic("s", ["a", "b"]), Continuous("v")]
+    )
     assert x.tolist() == [[0.0, 1.5], [1.0, 2.5]]
 
 
 def test_nan_rows_name_the_columns_and_count():
-    frame = pd.DataFrame({"a": [1.0, np.nan, 3.0, np.nan], "b": ["x", "y", None, "x"], "c": [1.0, 2.0, 3.0, 4.0]})
+    frame = pd.DataFrame(
+        {"a": [1.0, np.nan, 3.0, np.nan], "b": ["x", "y", None, "x"], "c": [1.0, 2.0, 3.0, 4.0]}
+    )
     with pytest.raises(InvalidDataError, match=r"3 of 4 rows hold NaN \(in columns \['a', 'b'\]\)"):
         training_matrix(frame)
     variables, x = training_matrix(frame, dropna=True)

@@ -56,7 +56,11 @@ def test_result_is_an_ordinary_partitioned_circuit():
         kinds = [type(u) for u in leaf.unit.children_units]
         assert kinds == [IntervalLeaf, IntervalLeaf, CategoricalLeaf]
     table = jpt.table
-    split_columns = {jpt.variables.index(v) for v, k in zip(jpt.variables, summarize(jpt).splits.values()) if k}
+    split_columns = {
+        jpt.variables.index(v)
+        for v, k in zip(jpt.variables, summarize(jpt).splits.values(), strict=True)
+        if k
+    }
     assert set(table.partition) == split_columns
     assert table.routing is not None
     # depth-first leaf order is the table's component order
@@ -77,10 +81,12 @@ def test_leaves_tile_the_root_cell_and_hold_their_rows():
     assert area == pytest.approx((high[0] - low[0]) * (high[1] - low[1]))  # disjoint boxes filling the root
     counts = torch.bincount(component, minlength=len(leaves))
     assert int(counts.min()) >= 20
-    for leaf, count in zip(leaves, counts.tolist()):
+    for leaf, count in zip(leaves, counts.tolist(), strict=True):
         assert leaf.weight == pytest.approx(count / len(frame))
         for name, widths in leaf.widths.items():
-            assert torch.allclose(widths.sum(), torch.tensor(leaf.box[name][1] - leaf.box[name][0], dtype=torch.float64))
+            assert torch.allclose(
+                widths.sum(), torch.tensor(leaf.box[name][1] - leaf.box[name][0], dtype=torch.float64)
+            )
     box = {"a": (low[0], high[0]), "b": (low[1], high[1])}
     assert float(jpt.probability(box)) == pytest.approx(1.0)
 
@@ -88,29 +94,40 @@ def test_leaves_tile_the_root_cell_and_hold_their_rows():
 def test_symbolic_column_that_decides_the_others():
     rng = np.random.default_rng(3)
     arm = rng.choice(["left", "right"], 1000)
-    frame = pd.DataFrame({
-        "arm": arm,
-        "x": np.where(arm == "left", rng.uniform(0, 1, 1000), rng.uniform(5, 6, 1000)),
-        "ok": np.where(arm == "left", "yes", "no"),
-    })
+    frame = pd.DataFrame(
+        {
+            "arm": arm,
+            "x": np.where(arm == "left", rng.uniform(0, 1, 1000), rng.uniform(5, 6, 1000)),
+            "ok": np.where(arm == "left", "yes", "no"),
+        }
+    )
     jpt = fit_jpt(frame, features=["arm"], min_samples_leaf=10)
     assert summarize(jpt).splits == {"arm": 1, "x": 0, "ok": 0}
     assert jpt.split.left_values == frozenset({"left"})
-    assert float(jpt.probability({"arm": {"right"}, "x": (5.0, 6.0)})) == pytest.approx((arm == "right").mean(), abs=0.01)
+    assert float(jpt.probability({"arm": {"right"}, "x": (5.0, 6.0)})) == pytest.approx(
+        (arm == "right").mean(), abs=0.01
+    )
     # "no" never occurs with "left": it gets the unseen values' one pseudo-row, 1 / (n_left + 1) of the leaf
     n_left = int((arm == "left").sum())
-    assert float(jpt.probability({"arm": {"left"}, "ok": {"no"}})) == pytest.approx(n_left / 1000 / (n_left + 1))
+    assert float(jpt.probability({"arm": {"left"}, "ok": {"no"}})) == pytest.approx(
+        n_left / 1000 / (n_left + 1)
+    )
     assert float(jpt.probability({"arm": {"right"}, "ok": {"no"}})) == pytest.approx(
-        (arm == "right").mean() * (1000 - n_left) / (1000 - n_left + 1))
+        (arm == "right").mean() * (1000 - n_left) / (1000 - n_left + 1)
+    )
 
 
 def test_independent_target_gives_no_split_dependent_one_does():
     rng = np.random.default_rng(4)
     x = rng.uniform(0, 1, 2000)
     frame = pd.DataFrame({"x": x, "noise": rng.uniform(0, 1, 2000), "y": x + rng.normal(0, 0.05, 2000)})
-    independent = fit_jpt(frame, features=["x"], targets=["noise"], min_samples_leaf=50, min_impurity_improvement=0.05)
+    independent = fit_jpt(
+        frame, features=["x"], targets=["noise"], min_samples_leaf=50, min_impurity_improvement=0.05
+    )
     assert summarize(independent).leaves == 1
-    dependent = fit_jpt(frame, features=["x"], targets=["y"], min_samples_leaf=50, min_impurity_improvement=0.05)
+    dependent = fit_jpt(
+        frame, features=["x"], targets=["y"], min_samples_leaf=50, min_impurity_improvement=0.05
+    )
     assert summarize(dependent).splits["x"] >= 1
     # independent uniform columns: held-out mean log density approaches the truth (0) on the unit square
     test = rng.uniform(0.01, 0.99, (2000, 2))
@@ -210,12 +227,17 @@ def test_max_depth_zero_is_one_leaf_and_symbolic_variables_given():
     assert summarize(deep).depth == 1
 
 
-@pytest.mark.xfail(strict=True, reason="core compile detects symbolic splits by code ranges: a split {b} | {a, c} "
-                   "is not seen as a partition (needs support sets in compile._detect_split)")
+@pytest.mark.xfail(
+    strict=True,
+    reason="core compile detects symbolic splits by code ranges: a split {b} | {a, c} "
+    "is not seen as a partition (needs support sets in compile._detect_split)",
+)
 def test_non_contiguous_symbolic_split_is_routed():
     rng = np.random.default_rng(12)
     colour = rng.choice(["a", "b", "c"], 600)
-    frame = pd.DataFrame({"colour": colour, "x": np.where(colour == "b", rng.normal(5, 1, 600), rng.normal(0, 1, 600))})
+    frame = pd.DataFrame(
+        {"colour": colour, "x": np.where(colour == "b", rng.normal(5, 1, 600), rng.normal(0, 1, 600))}
+    )
     jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50, max_depth=1)
     assert jpt.split.left_values == frozenset({"b"})
     assert 0 in jpt.table.partition and jpt.table.routing is not None
@@ -244,5 +266,5 @@ def test_saved_and_loaded_jpt_keeps_its_leaves(tmp_path):
     loaded = load(tmp_path / "jpt.safetensors")
     before, after = jpt_leaves(jpt), jpt_leaves(loaded)
     assert [l.box for l in before] == [l.box for l in after]
-    assert all(torch.equal(a.widths["b"], b.widths["b"]) for a, b in zip(before, after))
+    assert all(torch.equal(a.widths["b"], b.widths["b"]) for a, b in zip(before, after, strict=True))
     assert loaded.table.routing is not None and loaded.table.partition == jpt.table.partition

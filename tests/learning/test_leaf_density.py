@@ -79,7 +79,7 @@ def test_leave_one_out_score_by_hand():
     hist = sorted_leaves.histograms(torch.tensor([3]))
     edges, counts = hist.leaf(0)
     widths = (edges[1:] - edges[:-1]).numpy()
-    expected = sum(c * math.log((c - 1) / (59 * w)) for c, w in zip(counts.tolist(), widths))
+    expected = sum(c * math.log((c - 1) / (59 * w)) for c, w in zip(counts.tolist(), widths, strict=True))
     assert float(loo_log_likelihood(hist, sorted_leaves.rows)) == pytest.approx(expected)
     single = sorted_leaves.histograms(torch.tensor([60]))
     assert float(loo_log_likelihood(single, sorted_leaves.rows)) == -math.inf
@@ -107,7 +107,9 @@ def test_tails_hold_one_pseudo_row_each_side():
     for l, (left, right) in enumerate([(True, True), (False, True), (True, False)]):
         edges, counts = core.leaf(l)
         t_edges, t_counts = tailed.leaf(l)
-        expected_edges = ([float(low[l])] if left else []) + edges.tolist() + ([float(high[l])] if right else [])
+        expected_edges = (
+            ([float(low[l])] if left else []) + edges.tolist() + ([float(high[l])] if right else [])
+        )
         expected_counts = ([1.0] if left else []) + counts.tolist() + ([1.0] if right else [])
         assert t_edges.tolist() == expected_edges and t_counts.tolist() == expected_counts
     assert (tailed.edges[:, 1:] >= tailed.edges[:, :-1]).all()

@@ -32,7 +32,7 @@ def _impurity(block: np.ndarray, target_sizes: list[int]) -> list[float]:
 
 def _score(y: np.ndarray, left: np.ndarray, sizes: list[int]) -> float:
     parent, lhs, rhs = _impurity(y, sizes), _impurity(y[left], sizes), _impurity(y[~left], sizes)
-    gains = [(p - a - b) / p if p > 1e-12 else 0.0 for p, a, b in zip(parent, lhs, rhs)]
+    gains = [(p - a - b) / p if p > 1e-12 else 0.0 for p, a, b in zip(parent, lhs, rhs, strict=True)]
     return float(np.mean(gains))
 
 
@@ -42,15 +42,18 @@ def _candidates(x: np.ndarray, variables, features, msl):
         values = x[:, f]
         if isinstance(variables[f], Symbolic):
             v = variables[f].size
-            subsets = [set(s) for r in range(1, v) for s in itertools.combinations(range(v - 1), r)] \
-                if v <= EXHAUSTIVE_VALUES else [{c} for c in range(v)]
+            subsets = (
+                [set(s) for r in range(1, v) for s in itertools.combinations(range(v - 1), r)]
+                if v <= EXHAUSTIVE_VALUES
+                else [{c} for c in range(v)]
+            )
             for subset in subsets:
                 left = np.isin(values, list(subset))
                 if left.sum() >= msl and (~left).sum() >= msl:
                     yield f, left
         else:
             distinct = np.unique(values)
-            for lo, hi in zip(distinct[:-1], distinct[1:]):
+            for lo, hi in zip(distinct[:-1], distinct[1:], strict=True):
                 left = values < (lo + hi) / 2
                 if left.sum() >= msl and (~left).sum() >= msl:
                     yield f, left
@@ -87,8 +90,13 @@ def _mixed_data(seed: int, n: int = 90):
     a = rng.normal(colour.astype(float), 1.0)
     b = np.round(rng.uniform(0, 3, n), 1)  # ties
     c = rng.normal(0, 1, n) + 2 * size
-    variables = [Continuous("a"), Continuous("b"), Continuous("c"),
-                 Symbolic("colour", ["r", "g", "b", "w"]), Symbolic("size", ["s", "l"])]
+    variables = [
+        Continuous("a"),
+        Continuous("b"),
+        Continuous("c"),
+        Symbolic("colour", ["r", "g", "b", "w"]),
+        Symbolic("size", ["s", "l"]),
+    ]
     return variables, np.stack([a, b, c, colour, size], 1).astype(float)
 
 
@@ -103,9 +111,15 @@ def _mixed_data(seed: int, n: int = 90):
 )
 def test_every_split_is_the_brute_force_best(seed, features, targets, msl, mii, max_depth):
     variables, x = _mixed_data(seed)
-    jpt = fit_jpt(torch.from_numpy(x), variables, features=[variables[f] for f in features],
-                  targets=[variables[t].name for t in targets], min_samples_leaf=msl,
-                  min_impurity_improvement=mii, max_depth=max_depth)
+    jpt = fit_jpt(
+        torch.from_numpy(x),
+        variables,
+        features=[variables[f] for f in features],
+        targets=[variables[t].name for t in targets],
+        min_samples_leaf=msl,
+        min_impurity_improvement=mii,
+        max_depth=max_depth,
+    )
     leaves = _check_node(jpt, x, variables, features, targets, msl, mii, max_depth, 0)
     assert leaves == jpt.table.num_components
 
@@ -117,7 +131,9 @@ def test_left_subsets_enumerate_each_binary_partition_once():
     keys = {frozenset(torch.nonzero(row).flatten().tolist()) for row in subsets}
     assert len(keys) == 7
     assert left_subsets(1).shape == (0, 1)
-    assert torch.equal(left_subsets(EXHAUSTIVE_VALUES + 1), torch.eye(EXHAUSTIVE_VALUES + 1, dtype=torch.bool))
+    assert torch.equal(
+        left_subsets(EXHAUSTIVE_VALUES + 1), torch.eye(EXHAUSTIVE_VALUES + 1, dtype=torch.bool)
+    )
 
 
 def test_growth_is_deterministic():

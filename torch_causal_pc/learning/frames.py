@@ -21,8 +21,8 @@ def training_matrix(
     """``(variables, x [N, D] float64)``: the rows of ``data`` with symbolic values as codes.
 
     Args:
-        data: a torch tensor or numeric numpy array ``[N, D]`` (symbolic columns hold codes), an object / string
-            numpy array, or a pandas DataFrame (columns are matched to ``variables`` by name).
+        data: a torch tensor or numeric numpy array ``[N, D]`` (symbolic columns hold codes), an object /
+            string numpy array, or a pandas DataFrame (columns are matched to ``variables`` by name).
         variables: the variables of the columns; inferred when None (arrays get ``x0, x1, ...``).
         dropna: drop rows holding NaN instead of raising.
 
@@ -55,7 +55,9 @@ def _from_numeric(data, variables: Sequence[Variable] | None) -> tuple[tuple[Var
     if isinstance(data, np.ndarray):
         data = torch.from_numpy(data)
     if not isinstance(data, Tensor):
-        raise ShapeError(f"data must be a torch.Tensor, numpy array or pandas DataFrame, got {type(data).__name__}")
+        raise ShapeError(
+            f"data must be a torch.Tensor, numpy array or pandas DataFrame, got {type(data).__name__}"
+        )
     if data.dtype == torch.bool or data.is_complex():
         raise ShapeError(f"data must hold real numbers, got dtype {data.dtype}")
     if data.dim() != 2:
@@ -73,7 +75,9 @@ def _from_numeric(data, variables: Sequence[Variable] | None) -> tuple[tuple[Var
     return variables, x
 
 
-def _from_frame(frame: pd.DataFrame, variables: Sequence[Variable] | None) -> tuple[tuple[Variable, ...], Tensor]:
+def _from_frame(
+    frame: pd.DataFrame, variables: Sequence[Variable] | None
+) -> tuple[tuple[Variable, ...], Tensor]:
     frame = frame.rename(columns=str)
     if len(set(frame.columns)) != len(frame.columns):
         raise VariableError(f"the DataFrame has duplicate column names: {list(frame.columns)}")
@@ -82,7 +86,9 @@ def _from_frame(frame: pd.DataFrame, variables: Sequence[Variable] | None) -> tu
     variables = check_unique(variables)
     missing = [v.name for v in variables if v.name not in frame.columns]
     if missing:
-        raise VariableError(f"variables {missing} are not columns of the DataFrame (columns: {list(frame.columns)})")
+        raise VariableError(
+            f"variables {missing} are not columns of the DataFrame (columns: {list(frame.columns)})"
+        )
     x = torch.empty(len(frame), len(variables), dtype=torch.float64)
     _check_empty(x)
     for col, var in enumerate(variables):
@@ -103,7 +109,9 @@ def _infer_variable(name: str, series: pd.Series) -> Variable:
         return Continuous(name)
     values = sorted({str(v) for v in series.dropna().tolist()})
     if not values:
-        raise InvalidDataError(f"column {name!r} holds no values (all missing), so its domain cannot be inferred")
+        raise InvalidDataError(
+            f"column {name!r} holds no values (all missing), so its domain cannot be inferred"
+        )
     return Symbolic(name, values)
 
 
@@ -139,7 +147,9 @@ def _check_codes(var: Symbolic, codes: Tensor) -> None:
     invalid = present & ((codes != codes.round()) | (codes < 0) | (codes >= var.size))
     if invalid.any():
         row = int(torch.nonzero(invalid)[0])
-        raise VariableError(f"row {row}: {float(codes[row])} is not a code of {var.name!r} (codes 0..{var.size - 1})")
+        raise VariableError(
+            f"row {row}: {float(codes[row])} is not a code of {var.name!r} (codes 0..{var.size - 1})"
+        )
 
 
 def _check_empty(x: Tensor) -> None:

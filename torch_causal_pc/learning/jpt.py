@@ -47,16 +47,16 @@ def fit_jpt(
     """Fits a Joint Probability Tree to ``data``; returns its root, an ordinary circuit.
 
     Args:
-        data: ``[N, D]`` torch tensor or numpy array (symbolic columns as codes), or a pandas DataFrame (numeric
-            columns become Continuous, object / string / category / bool columns Symbolic).
+        data: ``[N, D]`` torch tensor or numpy array (symbolic columns as codes), or a pandas DataFrame
+            (numeric columns become Continuous, object / string / category / bool columns Symbolic).
         variables: the column variables (default: inferred; arrays get ``x0, x1, ...``).
         features: the variables the tree may split on (default: all). No split ever uses another variable.
         targets: the variables whose impurity the splits reduce (default: all).
         min_samples_leaf: least training rows per leaf; a float in (0, 1) is a fraction of N (rounded up).
         min_impurity_improvement: a node splits only if the mean relative impurity reduction exceeds this.
         max_depth: most splits on a root-to-leaf path (None: unlimited).
-        precision: leaf histogram resolution p in (0, 1]: each cell holds about a fraction p of the leaf's rows
-            (one float, or a dict per variable; default 0.01). See :mod:`.leaf_density`.
+        precision: finest leaf histogram resolution p in (0, 1]: a cell holds at least about a fraction p
+            of its leaf's rows (one float, or a dict per variable; default 0.01). See :mod:`.leaf_density`.
         dropna: drop rows holding NaN instead of raising InvalidDataError.
 
     Returns:
@@ -70,12 +70,16 @@ def fit_jpt(
     n = x.shape[0]
     feature_cols = _columns(variables, features, "features")
     target_cols = _columns(variables, targets, "targets")
-    rule = SplitRule(_rows_per_leaf(min_samples_leaf, n), _improvement(min_impurity_improvement), _depth(max_depth))
+    rule = SplitRule(
+        _rows_per_leaf(min_samples_leaf, n), _improvement(min_impurity_improvement), _depth(max_depth)
+    )
     precisions = _precisions(variables, precision)
     if n < 2 * rule.min_samples_leaf:
         warnings.warn(
-            f"{n} rows are fewer than 2 x min_samples_leaf ({rule.min_samples_leaf}): the JPT is a single leaf",
-            TooFewRowsWarning, stacklevel=2,
+            f"{n} rows are fewer than 2 x min_samples_leaf ({rule.min_samples_leaf}): "
+            "the JPT is a single leaf",
+            TooFewRowsWarning,
+            stacklevel=2,
         )
     sizes = [v.size if isinstance(v, Symbolic) else 0 for v in variables]
     narrow = [0.0 if sizes[d] else narrow_width(x[:, d], precisions[d]) for d in range(len(variables))]
@@ -87,7 +91,9 @@ def fit_jpt(
 
 
 # -- arguments -------------------------------------------------------------------------------------------
-def _columns(variables: tuple[Variable, ...], chosen: Iterable[Variable | str] | None, what: str) -> list[int]:
+def _columns(
+    variables: tuple[Variable, ...], chosen: Iterable[Variable | str] | None, what: str
+) -> list[int]:
     if chosen is None:
         return list(range(len(variables)))
     if isinstance(chosen, (str, Variable)):
@@ -100,8 +106,15 @@ def _columns(variables: tuple[Variable, ...], chosen: Iterable[Variable | str] |
 
 def _rows_per_leaf(min_samples_leaf: int | float, n: int) -> int:
     value = min_samples_leaf
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise InvalidParameterError(f"min_samples_leaf must be a positive int or a fraction in (0, 1), got {value!r}")
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value <= 0
+    ):
+        raise InvalidParameterError(
+            f"min_samples_leaf must be a positive int or a fraction in (0, 1), got {value!r}"
+        )
     if value < 1:
         return max(1, math.ceil(value * n))
     if value != int(value):
@@ -110,7 +123,12 @@ def _rows_per_leaf(min_samples_leaf: int | float, n: int) -> int:
 
 
 def _improvement(value: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, (int, float))
+        or not math.isfinite(value)
+        or value < 0
+    ):
         raise InvalidParameterError(f"min_impurity_improvement must be a finite number >= 0, got {value!r}")
     return float(value)
 
@@ -124,10 +142,14 @@ def _depth(value: int | None) -> int | None:
 def _precisions(variables: tuple[Variable, ...], precision) -> list[float]:
     """One precision per column."""
     if precision is None or isinstance(precision, (int, float)):
-        values = [_check_precision(DEFAULT_PRECISION if precision is None else precision, "precision")] * len(variables)
+        values = [_check_precision(DEFAULT_PRECISION if precision is None else precision, "precision")] * len(
+            variables
+        )
         return values
     if not isinstance(precision, Mapping):
-        raise InvalidParameterError(f"precision must be a float or a dict per variable, got {type(precision).__name__}")
+        raise InvalidParameterError(
+            f"precision must be a float or a dict per variable, got {type(precision).__name__}"
+        )
     values = [DEFAULT_PRECISION] * len(variables)
     for key, value in precision.items():
         (col,) = resolve(variables, [key])
@@ -156,8 +178,13 @@ def _root_cell(x: Tensor, sizes: list[int], narrow: list[float]) -> tuple[Tensor
 
 
 def _leaf_factors(
-    x: Tensor, variables: tuple[Variable, ...], tree: Tree, features: set[int], precisions: list[float],
-    narrow: list[float], root: tuple[Tensor, Tensor],
+    x: Tensor,
+    variables: tuple[Variable, ...],
+    tree: Tree,
+    features: set[int],
+    precisions: list[float],
+    narrow: list[float],
+    root: tuple[Tensor, Tensor],
 ) -> list[list[Leaf]]:
     """``factors[l][d]``: the univariate leaf of variable ``d`` in JPT leaf ``l``."""
     num_leaves = len(tree.leaf_node)
@@ -171,8 +198,9 @@ def _leaf_factors(
                 factors[l].append(CategoricalLeaf(var, counts[l]))
             continue
         if d in features:  # the whole partition cell
-            histograms = SortedLeaves(x[:, d], leaf, num_leaves, tree.leaf_low[:, d], tree.leaf_high[:, d]) \
-                .select(precisions[d])
+            histograms = SortedLeaves(
+                x[:, d], leaf, num_leaves, tree.leaf_low[:, d], tree.leaf_high[:, d]
+            ).select(precisions[d])
         else:  # the rows' padded range, with pseudo-row tails out to the root's range
             lo, hi, rows = leaf_extremes(x[:, d], leaf, num_leaves)
             low, high = padded_range(lo, hi, rows, narrow[d])

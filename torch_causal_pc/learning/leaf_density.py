@@ -12,7 +12,7 @@ Continuous variables get piecewise-uniform densities made of equal-frequency cel
   the K of highest leave-one-out log-likelihood ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))`` (``c_k`` rows in
   a cell of width ``w_k``), which never picks cells of single rows. Ties keep the finer K.
 * Range: on a split (feature) variable the leaf's range is its partition cell. On any other variable it is
-  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one on each
+  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one per
   side, that hold one pseudo-row each: by the rule of succession, after n exchangeable draws the next one
   falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
   range never gets zero density.
@@ -123,14 +123,18 @@ class SortedLeaves:
             candidates.append((candidates[-1] // 2).clamp_min(1))
         tiled = self._tiled(len(candidates))
         scores = loo_log_likelihood(tiled.histograms(torch.cat(candidates)), tiled.rows)
-        best = scores.reshape(len(candidates), self.num_leaves).argmax(0)  # first maximum: the finer K wins ties
+        best = scores.reshape(len(candidates), self.num_leaves).argmax(
+            0
+        )  # first maximum: the finer K wins ties
         return self.histograms(torch.stack(candidates).gather(0, best.unsqueeze(0)).squeeze(0))
 
     def _tiled(self, copies: int) -> SortedLeaves:
         """``copies`` independent copies of these leaves (leaf ``l`` of copy ``c`` is leaf ``c * L + l``)."""
         tiled = object.__new__(SortedLeaves)
         n, offsets = self.v.numel(), torch.arange(copies)
-        tiled.v, tiled.cut, tiled.untied, tiled.rank = (t.repeat(copies) for t in (self.v, self.cut, self.untied, self.rank))
+        tiled.v, tiled.cut, tiled.untied, tiled.rank = (
+            t.repeat(copies) for t in (self.v, self.cut, self.untied, self.rank)
+        )
         tiled.owner = (self.owner.unsqueeze(0) + (offsets * self.num_leaves).unsqueeze(1)).reshape(-1)
         tiled.num_leaves = copies * self.num_leaves
         tiled.rows = self.rows.repeat(copies)
@@ -147,7 +151,8 @@ def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
 
 def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
     """``[L]`` leave-one-out log-likelihood of each leaf's rows under its histogram (cells fixed):
-    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row leaves."""
+    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row
+    leaves."""
     widths = hist.edges[:, 1:] - hist.edges[:, :-1]
     c = hist.counts
     n = rows.to(c.dtype).unsqueeze(1)

@@ -12,8 +12,9 @@ Candidates: for a continuous feature every boundary between two distinct sorted 
 at once from segmented cumulative sums over the rows sorted by (node, value)); for a symbolic feature every
 binary partition of its value set when it has at most ``EXHAUSTIVE_VALUES`` values, else every one-vs-rest
 partition (scored from per-(node, value) sums). A node splits on the best candidate whose two sides both hold
-at least ``min_samples_leaf`` rows, if its score exceeds ``min_impurity_improvement`` and ``max_depth`` allows.
-Ties go to the lowest feature index, then the smallest threshold (or first partition): growth is deterministic.
+at least ``min_samples_leaf`` rows, if its score exceeds ``min_impurity_improvement`` and ``max_depth``
+allows. Ties go to the lowest feature index, then the smallest threshold (or first partition): growth is
+deterministic.
 """
 
 from __future__ import annotations
@@ -63,7 +64,7 @@ class Tree:
 
 def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
     """``(y [N, Q], groups [Q, G])``: target columns (numeric ones centred, symbolic ones one-hot) and the
-    0/1 matrix mapping each column to its target. ``sizes[d]`` is 0 for a continuous column, else its values."""
+    0/1 matrix mapping each column to its target. ``sizes[d]``: 0 for a continuous column, else its values."""
     columns, owner = [], []
     for g, col in enumerate(targets):
         if sizes[col]:
@@ -77,8 +78,13 @@ def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Ten
 
 
 def grow_tree(
-    x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule,
-    root_low: Tensor, root_high: Tensor,
+    x: Tensor,
+    sizes: list[int],
+    features: list[int],
+    targets: list[int],
+    rule: SplitRule,
+    root_low: Tensor,
+    root_high: Tensor,
 ) -> Tree:
     """Grows the tree on rows ``x [N, D]`` (float64, symbolic columns as codes).
 
@@ -89,7 +95,9 @@ def grow_tree(
 
 
 class _Grower:
-    def __init__(self, x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule) -> None:
+    def __init__(
+        self, x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule
+    ) -> None:
         self.x, self.sizes, self.rule = x, sizes, rule
         self.features = features
         self.continuous = [f for f in features if not sizes[f]]
@@ -105,13 +113,18 @@ class _Grower:
         n, d = self.x.shape
         rows = torch.arange(n)
         # active rows sorted by (node, value), one order per continuous feature
-        orders = torch.stack([torch.sort(self.x[:, f], stable=True).indices for f in self.continuous]) \
-            if self.continuous else torch.empty(0, n, dtype=torch.long)
+        orders = (
+            torch.stack([torch.sort(self.x[:, f], stable=True).indices for f in self.continuous])
+            if self.continuous
+            else torch.empty(0, n, dtype=torch.long)
+        )
         node_of_row = torch.zeros(n, dtype=torch.long)
         ids = torch.zeros(1, dtype=torch.long)
         low, high = root_low.unsqueeze(0).clone(), root_high.unsqueeze(0).clone()
         vmax = max(max(self.sizes), 1)
-        codes = (torch.arange(vmax).unsqueeze(0) < torch.tensor(self.sizes).unsqueeze(1)).unsqueeze(0)  # [1, D, V]
+        codes = (torch.arange(vmax).unsqueeze(0) < torch.tensor(self.sizes).unsqueeze(1)).unsqueeze(
+            0
+        )  # [1, D, V]
         self._new_nodes(1, torch.tensor([n]))
         leaf_of_row = torch.full((n,), -1, dtype=torch.long)
         leaf_node: list[int] = []
@@ -154,8 +167,17 @@ class _Grower:
             ids = first_child + torch.arange(2 * parents.numel())
             depth += 1
         return Tree(
-            self.left, self.right, self.feature, self.threshold, self.left_codes, self.count, leaf_of_row,
-            leaf_node, torch.cat(leaf_low), torch.cat(leaf_high), torch.cat(leaf_codes),
+            self.left,
+            self.right,
+            self.feature,
+            self.threshold,
+            self.left_codes,
+            self.count,
+            leaf_of_row,
+            leaf_node,
+            torch.cat(leaf_low),
+            torch.cat(leaf_high),
+            torch.cat(leaf_codes),
         )
 
     # -- bookkeeping ---------------------------------------------------------------------------------
@@ -168,12 +190,14 @@ class _Grower:
         self.count += counts.tolist()
 
     def _record_splits(self, node_ids: Tensor, parents: Tensor, best: dict, first_child: int) -> None:
-        for j, (node, local) in enumerate(zip(node_ids.tolist(), parents.tolist())):
+        for j, (node, local) in enumerate(zip(node_ids.tolist(), parents.tolist(), strict=True)):
             self.left[node], self.right[node] = first_child + 2 * j, first_child + 2 * j + 1
             f = int(best["feature"][local])
             self.feature[node] = f
             if self.sizes[f]:
-                self.left_codes[node] = tuple(torch.nonzero(best["left_mask"][local, : self.sizes[f]]).flatten().tolist())
+                self.left_codes[node] = tuple(
+                    torch.nonzero(best["left_mask"][local, : self.sizes[f]]).flatten().tolist()
+                )
             else:
                 self.threshold[node] = float(best["threshold"][local])
 
@@ -196,8 +220,10 @@ class _Grower:
             codes[2 * j + 1, feature[j], :width] &= ~left[:, :width]
         return low, high, codes
 
-    def _reorder(self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor) -> Tensor:
-        """Drops rows of nodes that stopped and re-sorts by child, keeping the value order inside each child."""
+    def _reorder(
+        self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor
+    ) -> Tensor:
+        """Drops rows of nodes that stopped and re-sorts by child, keeping the value order in each child."""
         if not orders.numel():
             return orders
         alive = torch.zeros(self.x.shape[0], dtype=torch.bool)
@@ -207,7 +233,9 @@ class _Grower:
         return kept.gather(1, torch.sort(child, dim=1, stable=True).indices)
 
     # -- split search --------------------------------------------------------------------------------
-    def _best_splits(self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor) -> tuple[Tensor, dict]:
+    def _best_splits(
+        self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor
+    ) -> tuple[Tensor, dict]:
         """Best score ``[A]`` per active node and the winning split's feature/threshold/left_mask."""
         a = counts.numel()
         z, weight = self._centred(rows, node_of_row, counts)
@@ -237,8 +265,9 @@ class _Grower:
         return score, best
 
     def _centred(self, rows: Tensor, node_of_row: Tensor, counts: Tensor) -> tuple[Tensor, Tensor]:
-        """``(z [N, Q], weight [A, Q])``: target columns minus their node mean (exactly 0 where constant in the
-        node), and per node and column ``1 / (G * SSE_parent)`` of the column's target (0 where that is 0)."""
+        """``(z [N, Q], weight [A, Q])``: target columns minus their node mean (exactly 0 where constant in
+        the node), and per node and column ``1 / (G * SSE_parent)`` of the column's target (0 where that is
+        0)."""
         nodes = node_of_row[rows]
         y = self.y.index_select(0, rows)
         q = y.shape[1]
@@ -250,7 +279,9 @@ class _Grower:
         centred = torch.where((hi == lo).index_select(0, nodes), 0.0, y - mean.index_select(0, nodes))
         z = torch.zeros_like(self.y)
         z[rows] = centred
-        parent = torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, centred * centred) @ self.groups  # [A, G]
+        parent = (
+            torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, centred * centred) @ self.groups
+        )  # [A, G]
         inverse = torch.where(parent > 0, 1.0 / (parent * parent.shape[1]).clamp_min(1e-300), 0.0)
         return z, inverse @ self.groups.T
 
@@ -267,7 +298,7 @@ class _Grower:
         for first in range(0, len(self.continuous), size):
             chunk = list(range(first, min(first + size, len(self.continuous))))
             best, threshold = self._continuous(chunk, orders[chunk], node_of_row, counts, z, weight)
-            out += list(zip(best, threshold))
+            out += list(zip(best, threshold, strict=True))
         return out
 
     def _continuous(
@@ -289,7 +320,9 @@ class _Grower:
         msl = self.rule.min_samples_leaf
         nxt = torch.cat([values[1:], values[-1:]])
         at = torch.nonzero((n_left >= msl) & (n_right >= msl) & (values < nxt)).flatten()  # admissible cuts
-        cumulative = torch.cat([torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)])
+        cumulative = torch.cat(
+            [torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)]
+        )
         left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred
         n_l, n_r = n_left[at].to(z.dtype), n_right[at].to(z.dtype)
         scores = (left * left * weight.index_select(0, nodes[at])).sum(1) * (n_l + n_r) / (n_l * n_r)
@@ -345,4 +378,6 @@ def left_subsets(v: int) -> Tensor:
     if v > EXHAUSTIVE_VALUES:
         return torch.eye(v, dtype=torch.bool)
     bits = torch.arange(1, 2 ** (v - 1)).unsqueeze(1)
-    return torch.cat([(bits >> torch.arange(v - 1)) & 1 == 1, torch.zeros(bits.shape[0], 1, dtype=torch.bool)], 1)
+    return torch.cat(
+        [(bits >> torch.arange(v - 1)) & 1 == 1, torch.zeros(bits.shape[0], 1, dtype=torch.bool)], 1
+    )

@@ -1,10 +1,10 @@
 """Reading a fitted JPT: its splits, its leaves with their partition cells and cell widths, and a summary.
 
 A JPT is a tree of :class:`SumUnit` (one per split, children ``[left, right]``) over leaf
-:class:`ProductUnit` s holding one univariate leaf per variable. :func:`fit_jpt` tags each split SumUnit with a
-:class:`Split` in its ``split`` attribute (``None`` on a root that never split). The tags are plain Python
-attributes: they are not part of ``state_dict()`` and a saved model loads without them; :func:`jpt_leaves` works
-on any tree of sums over leaf products, tagged or not.
+:class:`ProductUnit` s holding one univariate leaf per variable. :func:`fit_jpt` tags each split SumUnit
+with a :class:`Split` in its ``split`` attribute (``None`` on a root that never split). The tags are plain
+Python attributes: they are not part of ``state_dict()`` and a saved model loads without them;
+:func:`jpt_leaves` works on any tree of sums over leaf products, tagged or not.
 """
 
 from __future__ import annotations
@@ -39,9 +39,9 @@ class JPTLeaf:
     """One leaf of a JPT.
 
     ``component`` is its row in the compiled ``circuit.table`` (leaves are listed depth first, left to right,
-    which is the table's component order); ``weight`` its mixture weight. ``box`` maps each variable name to the
-    leaf's support: ``(low, high)`` (half-open) for continuous variables, which on split variables is the leaf's
-    whole partition cell, and the frozenset of values with positive probability for symbolic ones.
+    which is the table's component order); ``weight`` its mixture weight. ``box`` maps each variable name to
+    the leaf's support: ``(low, high)`` (half-open) for continuous variables, which on split variables is the
+    leaf's whole partition cell, and the frozenset of values with positive probability for symbolic ones.
     ``edges``/``widths`` map continuous variable names to the leaf's cell edges ``[K+1]`` and widths ``[K]``.
     """
 
@@ -61,14 +61,16 @@ def jpt_leaves(circuit: Unit) -> list[JPTLeaf]:
     while stack:
         unit, weight, depth = stack.pop()
         if isinstance(unit, SumUnit):
-            pairs = list(zip(unit.children_units, unit.weights.tolist()))
+            pairs = list(zip(unit.children_units, unit.weights.tolist(), strict=True))
             stack.extend((child, weight * w, depth + (len(pairs) > 1)) for child, w in reversed(pairs))
         elif isinstance(unit, ProductUnit) and all(isinstance(c, Leaf) for c in unit.children_units):
             found.append(_leaf_record(len(found), unit, weight, depth))
         elif isinstance(unit, Leaf):
             raise StructureError(f"a JPT leaf is a ProductUnit of univariate leaves, found a bare {unit!r}")
         else:
-            raise StructureError(f"not a JPT: found a {type(unit).__name__} that is not a sum or a leaf product")
+            raise StructureError(
+                f"not a JPT: found a {type(unit).__name__} that is not a sum or a leaf product"
+            )
     return found
 
 
@@ -83,7 +85,8 @@ def _leaf_record(component: int, unit: ProductUnit, weight: float, depth: int) -
             edges[name] = leaf.edges
             widths[name] = leaf.widths
         elif isinstance(leaf, CategoricalLeaf):
-            box[name] = frozenset(v for v, p in zip(leaf.variable.values, leaf.probs.tolist()) if p > 0)
+            pairs = zip(leaf.variable.values, leaf.probs.tolist(), strict=True)
+            box[name] = frozenset(v for v, p in pairs if p > 0)
         else:
             box[name] = leaf.support_hull()
     return JPTLeaf(component, weight, unit, box, edges, widths, depth)
@@ -104,7 +107,8 @@ class TreeSummary:
 
 
 def summarize(circuit: Unit) -> TreeSummary:
-    """Leaves, depth and per-variable split counts of a JPT fitted by :func:`fit_jpt` (uses the ``split`` tags)."""
+    """Leaves, depth and per-variable split counts of a JPT fitted by :func:`fit_jpt` (from its ``split``
+    tags)."""
     counts: Counter[str] = Counter()
     leaves = depth = 0
     stack: list[tuple[Unit, int]] = [(circuit, 0)]
