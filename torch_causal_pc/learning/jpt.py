@@ -141,11 +141,10 @@ def _depth(value: int | None) -> int | None:
 
 def _precisions(variables: tuple[Variable, ...], precision) -> list[float]:
     """One precision per column."""
-    if precision is None or isinstance(precision, (int, float)):
-        values = [_check_precision(DEFAULT_PRECISION if precision is None else precision, "precision")] * len(
-            variables
-        )
-        return values
+    if precision is None:
+        return [DEFAULT_PRECISION] * len(variables)
+    if isinstance(precision, (int, float)):
+        return [_check_precision(precision, "precision")] * len(variables)
     if not isinstance(precision, Mapping):
         raise InvalidParameterError(
             f"precision must be a float or a dict per variable, got {type(precision).__name__}"
