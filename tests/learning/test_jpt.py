@@ -173,10 +173,12 @@ def test_held_out_rows_rarely_get_zero_likelihood():
     cov = np.array([[1.0, 0.6, 0.2], [0.6, 1.0, 0.3], [0.2, 0.3, 1.0]])
     data = rng.multivariate_normal(np.zeros(3), cov, 3700)
     train, test = torch.from_numpy(data[:1700]), torch.from_numpy(data[1700:])
+    inside = ((test >= train.min(0).values) & (test <= train.max(0).values)).all(1)
     for features in (None, ["x0"]):
         jpt = fit_jpt(train, features=features, min_samples_leaf=25)
-        zero = float(torch.isinf(jpt.log_likelihood(test)).double().mean())
-        assert zero <= 0.05, (features, zero)
+        zero = torch.isinf(jpt.log_likelihood(test))
+        assert float(zero.double().mean()) <= 0.05, features
+        assert not (zero & inside).any()  # zero likelihood only outside the training range
 
 
 def test_precision_per_variable_sets_cell_counts():
