@@ -229,20 +229,16 @@ def test_max_depth_zero_is_one_leaf_and_symbolic_variables_given():
     assert summarize(deep).depth == 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="core compile detects symbolic splits by code ranges: a split {b} | {a, c} "
-    "is not seen as a partition (needs support sets in compile._detect_split)",
-)
-def test_non_contiguous_symbolic_split_is_routed():
+def test_multi_valued_symbolic_splits_stay_routable():
     rng = np.random.default_rng(12)
-    colour = rng.choice(["a", "b", "c"], 600)
-    frame = pd.DataFrame(
-        {"colour": colour, "x": np.where(colour == "b", rng.normal(5, 1, 600), rng.normal(0, 1, 600))}
-    )
-    jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50, max_depth=1)
-    assert jpt.split.left_values == frozenset({"b"})
+    colour = rng.choice(["a", "b", "c", "d"], 2000)
+    centre = {"a": 0.0, "b": 5.0, "c": 0.0, "d": 5.0}  # {b, d} vs {a, c} is not code-contiguous
+    frame = pd.DataFrame({"colour": colour, "x": rng.normal([centre[c] for c in colour], 1.0)})
+    jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50)
+    assert summarize(jpt).splits["colour"] == 3  # separating the four values takes three code thresholds
     assert 0 in jpt.table.partition and jpt.table.routing is not None
+    for leaf in jpt_leaves(jpt):
+        assert len(leaf.box["colour"]) == 1
 
 
 def test_every_symbolic_value_of_a_leaf_cell_has_positive_probability():

@@ -1,7 +1,6 @@
 """Greedy growth against brute force: every split is the best admissible one for its node's rows, and every
 leaf is a node no admissible split improves enough."""
 
-import itertools
 import math
 
 import numpy as np
@@ -10,7 +9,7 @@ import torch
 
 from torch_causal_pc import Continuous, Symbolic
 from torch_causal_pc.learning import fit_jpt
-from torch_causal_pc.learning.splits import EXHAUSTIVE_VALUES, left_subsets
+from torch_causal_pc.learning.splits import left_subsets
 
 
 def _sse(y: np.ndarray) -> float:
@@ -41,14 +40,8 @@ def _candidates(x: np.ndarray, variables, features, msl):
     for f in features:
         values = x[:, f]
         if isinstance(variables[f], Symbolic):
-            v = variables[f].size
-            subsets = (
-                [set(s) for r in range(1, v) for s in itertools.combinations(range(v - 1), r)]
-                if v <= EXHAUSTIVE_VALUES
-                else [{c} for c in range(v)]
-            )
-            for subset in subsets:
-                left = np.isin(values, list(subset))
+            for t in range(1, variables[f].size):  # thresholds on the value codes
+                left = values < t
                 if left.sum() >= msl and (~left).sum() >= msl:
                     yield f, left
         else:
@@ -124,16 +117,13 @@ def test_every_split_is_the_brute_force_best(seed, features, targets, msl, mii, 
     assert leaves == jpt.table.num_components
 
 
-def test_left_subsets_enumerate_each_binary_partition_once():
-    subsets = left_subsets(4)
-    assert subsets.shape == (7, 4)
-    assert not subsets[:, -1].any()
-    keys = {frozenset(torch.nonzero(row).flatten().tolist()) for row in subsets}
-    assert len(keys) == 7
+def test_left_subsets_are_code_thresholds():
+    assert left_subsets(4).tolist() == [
+        [True, False, False, False],
+        [True, True, False, False],
+        [True, True, True, False],
+    ]
     assert left_subsets(1).shape == (0, 1)
-    assert torch.equal(
-        left_subsets(EXHAUSTIVE_VALUES + 1), torch.eye(EXHAUSTIVE_VALUES + 1, dtype=torch.bool)
-    )
 
 
 def test_growth_is_deterministic():

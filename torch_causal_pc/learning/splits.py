@@ -10,11 +10,12 @@ columns centred on the node mean, a column's reduction is ``S_left^2 * n / (n_le
 
 Candidates: for a continuous feature every boundary between two distinct sorted values of the node (scored all
 at once from segmented cumulative sums over the rows sorted by (node, value)); for a symbolic feature every
-binary partition of its value set when it has at most ``EXHAUSTIVE_VALUES`` values, else every one-vs-rest
-partition (scored from per-(node, value) sums). A node splits on the best candidate whose two sides both hold
-at least ``min_samples_leaf`` rows, if its score exceeds ``min_impurity_improvement`` and ``max_depth``
-allows. Ties go to the lowest feature index, then the smallest threshold (or first partition): growth is
-deterministic.
+threshold on its value codes, i.e. ``{values before v} | {v and after}`` in the variable's value order (scored
+from per-(node, value) sums). Code-contiguous sides are what the core's compile step recognises as disjoint
+supports (it compares code ranges), so every split stays visible to its partition detection and routing.
+A node splits on the best candidate whose two sides both hold at least ``min_samples_leaf`` rows, if its score
+exceeds ``min_impurity_improvement`` and ``max_depth`` allows. Ties go to the lowest feature index, then the
+smallest threshold: growth is deterministic.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-EXHAUSTIVE_VALUES = 8
 CHUNK_ELEMENTS = 1 << 18  # scored (row, target column) entries per batch of continuous features
 
 
@@ -356,10 +356,8 @@ class _Grower:
         gain = torch.where((n_left >= msl) & (n_right >= msl), gain, -math.inf)
         if not gain.shape[1]:  # a one-valued variable cannot split
             return torch.full((a,), -math.inf, dtype=zr.dtype), torch.zeros(a, v, dtype=torch.bool)
-        which = gain.argmax(1)
-        best = gain[torch.arange(a), which]
-        # values absent from the node go right: the recorded left set holds only values seen there
-        return best, subsets.bool()[which] & (n_value > 0)
+        which = gain.argmax(1)  # first maximum: the smallest code threshold wins ties
+        return gain[torch.arange(a), which], subsets.bool()[which]
 
     def _route(self, rows: Tensor, node_of_row: Tensor, best: dict) -> Tensor:
         """``[M]`` True where an active row goes to the left child of its node's split."""
@@ -373,11 +371,6 @@ class _Grower:
 
 
 def left_subsets(v: int) -> Tensor:
-    """``[P, V]`` bool rows: the candidate left sides of a split on a ``v``-valued variable. Every binary
-    partition once (the last value always goes right) up to ``EXHAUSTIVE_VALUES`` values, else one-vs-rest."""
-    if v > EXHAUSTIVE_VALUES:
-        return torch.eye(v, dtype=torch.bool)
-    bits = torch.arange(1, 2 ** (v - 1)).unsqueeze(1)
-    return torch.cat(
-        [(bits >> torch.arange(v - 1)) & 1 == 1, torch.zeros(bits.shape[0], 1, dtype=torch.bool)], 1
-    )
+    """``[V-1, V]`` bool rows: the candidate left sides ``{codes < t}``, t = 1..V-1, of a split on a
+    ``v``-valued variable."""
+    return torch.arange(v).unsqueeze(0) < torch.arange(1, v).unsqueeze(1)
