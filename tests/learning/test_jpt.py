@@ -56,7 +56,11 @@ def test_result_is_an_ordinary_partitioned_circuit():
         kinds = [type(u) for u in leaf.unit.children_units]
         assert kinds == [IntervalLeaf, IntervalLeaf, CategoricalLeaf]
     table = jpt.table
-    split_columns = {jpt.variables.index(v) for v, k in zip(jpt.variables, summarize(jpt).splits.values()) if k}
+    split_columns = {
+        jpt.variables.index(v)
+        for v, k in zip(jpt.variables, summarize(jpt).splits.values(), strict=True)
+        if k
+    }
     assert set(table.partition) == split_columns
     assert table.routing is not None
     # depth-first leaf order is the table's component order
@@ -77,10 +81,12 @@ def test_leaves_tile_the_root_cell_and_hold_their_rows():
     assert area == pytest.approx((high[0] - low[0]) * (high[1] - low[1]))  # disjoint boxes filling the root
     counts = torch.bincount(component, minlength=len(leaves))
     assert int(counts.min()) >= 20
-    for leaf, count in zip(leaves, counts.tolist()):
+    for leaf, count in zip(leaves, counts.tolist(), strict=True):
         assert leaf.weight == pytest.approx(count / len(frame))
         for name, widths in leaf.widths.items():
-            assert torch.allclose(widths.sum(), torch.tensor(leaf.box[name][1] - leaf.box[name][0], dtype=torch.float64))
+            assert torch.allclose(
+                widths.sum(), torch.tensor(leaf.box[name][1] - leaf.box[name][0], dtype=torch.float64)
+            )
     box = {"a": (low[0], high[0]), "b": (low[1], high[1])}
     assert float(jpt.probability(box)) == pytest.approx(1.0)
 
@@ -88,26 +94,40 @@ def test_leaves_tile_the_root_cell_and_hold_their_rows():
 def test_symbolic_column_that_decides_the_others():
     rng = np.random.default_rng(3)
     arm = rng.choice(["left", "right"], 1000)
-    frame = pd.DataFrame({
-        "arm": arm,
-        "x": np.where(arm == "left", rng.uniform(0, 1, 1000), rng.uniform(5, 6, 1000)),
-        "ok": np.where(arm == "left", "yes", "no"),
-    })
+    frame = pd.DataFrame(
+        {
+            "arm": arm,
+            "x": np.where(arm == "left", rng.uniform(0, 1, 1000), rng.uniform(5, 6, 1000)),
+            "ok": np.where(arm == "left", "yes", "no"),
+        }
+    )
     jpt = fit_jpt(frame, features=["arm"], min_samples_leaf=10)
     assert summarize(jpt).splits == {"arm": 1, "x": 0, "ok": 0}
     assert jpt.split.left_values == frozenset({"left"})
-    assert float(jpt.probability({"arm": {"right"}, "x": (5.0, 6.0)})) == pytest.approx((arm == "right").mean(), abs=0.01)
-    assert float(jpt.probability({"arm": {"left"}, "ok": {"no"}})) == 0.0
-    assert float(jpt.probability({"arm": {"right"}, "ok": {"no"}})) == pytest.approx((arm == "right").mean())
+    assert float(jpt.probability({"arm": {"right"}, "x": (5.0, 6.0)})) == pytest.approx(
+        (arm == "right").mean(), abs=0.01
+    )
+    # "no" never occurs with "left": it gets the unseen values' one pseudo-row, 1 / (n_left + 1) of the leaf
+    n_left = int((arm == "left").sum())
+    assert float(jpt.probability({"arm": {"left"}, "ok": {"no"}})) == pytest.approx(
+        n_left / 1000 / (n_left + 1)
+    )
+    assert float(jpt.probability({"arm": {"right"}, "ok": {"no"}})) == pytest.approx(
+        (arm == "right").mean() * (1000 - n_left) / (1000 - n_left + 1)
+    )
 
 
 def test_independent_target_gives_no_split_dependent_one_does():
     rng = np.random.default_rng(4)
     x = rng.uniform(0, 1, 2000)
     frame = pd.DataFrame({"x": x, "noise": rng.uniform(0, 1, 2000), "y": x + rng.normal(0, 0.05, 2000)})
-    independent = fit_jpt(frame, features=["x"], targets=["noise"], min_samples_leaf=50, min_impurity_improvement=0.05)
+    independent = fit_jpt(
+        frame, features=["x"], targets=["noise"], min_samples_leaf=50, min_impurity_improvement=0.05
+    )
     assert summarize(independent).leaves == 1
-    dependent = fit_jpt(frame, features=["x"], targets=["y"], min_samples_leaf=50, min_impurity_improvement=0.05)
+    dependent = fit_jpt(
+        frame, features=["x"], targets=["y"], min_samples_leaf=50, min_impurity_improvement=0.05
+    )
     assert summarize(dependent).splits["x"] >= 1
     # independent uniform columns: held-out mean log density approaches the truth (0) on the unit square
     test = rng.uniform(0.01, 0.99, (2000, 2))
@@ -153,10 +173,12 @@ def test_held_out_rows_rarely_get_zero_likelihood():
     cov = np.array([[1.0, 0.6, 0.2], [0.6, 1.0, 0.3], [0.2, 0.3, 1.0]])
     data = rng.multivariate_normal(np.zeros(3), cov, 3700)
     train, test = torch.from_numpy(data[:1700]), torch.from_numpy(data[1700:])
+    inside = ((test >= train.min(0).values) & (test <= train.max(0).values)).all(1)
     for features in (None, ["x0"]):
         jpt = fit_jpt(train, features=features, min_samples_leaf=25)
-        zero = float(torch.isinf(jpt.log_likelihood(test)).double().mean())
-        assert zero <= 0.05, (features, zero)
+        zero = torch.isinf(jpt.log_likelihood(test))
+        assert float(zero.double().mean()) <= 0.05, features
+        assert not (zero & inside).any()  # zero likelihood only outside the training range
 
 
 def test_precision_per_variable_sets_cell_counts():
@@ -207,10 +229,40 @@ def test_max_depth_zero_is_one_leaf_and_symbolic_variables_given():
     assert summarize(deep).depth == 1
 
 
-def test_non_contiguous_symbolic_split_is_routed():
+def test_multi_valued_symbolic_splits_stay_routable():
     rng = np.random.default_rng(12)
-    colour = rng.choice(["a", "b", "c"], 600)
-    frame = pd.DataFrame({"colour": colour, "x": np.where(colour == "b", rng.normal(5, 1, 600), rng.normal(0, 1, 600))})
-    jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50, max_depth=1)
-    assert jpt.split.left_values == frozenset({"b"})
+    colour = rng.choice(["a", "b", "c", "d"], 2000)
+    centre = {"a": 0.0, "b": 5.0, "c": 0.0, "d": 5.0}  # {b, d} vs {a, c} is not code-contiguous
+    frame = pd.DataFrame({"colour": colour, "x": rng.normal([centre[c] for c in colour], 1.0)})
+    jpt = fit_jpt(frame, features=["colour"], min_samples_leaf=50)
+    assert summarize(jpt).splits["colour"] == 3  # separating the four values takes three code thresholds
     assert 0 in jpt.table.partition and jpt.table.routing is not None
+    for leaf in jpt_leaves(jpt):
+        assert len(leaf.box["colour"]) == 1
+
+
+def test_every_symbolic_value_of_a_leaf_cell_has_positive_probability():
+    rng = np.random.default_rng(14)
+    colour = rng.choice(["r", "g", "b", "w"], 400, p=[0.6, 0.3, 0.09, 0.01])
+    frame = pd.DataFrame({"colour": colour, "x": rng.normal(0, 1, 400), "size": rng.choice(["s", "l"], 400)})
+    jpt = fit_jpt(frame, features=["x", "size"], min_samples_leaf=20)
+    for leaf in jpt_leaves(jpt):
+        assert leaf.box["colour"] == frozenset({"r", "g", "b", "w"})  # a non-feature: every value
+        assert len(leaf.box["size"]) in (1, 2)
+    split = fit_jpt(frame, features=["size"], min_samples_leaf=20)
+    sides = [jpt_leaves(child)[0].box["size"] for child in split.children_units]
+    assert sides == [frozenset({"l"}), frozenset({"s"})]  # a split variable: exactly the routed values
+
+
+def test_saved_and_loaded_jpt_keeps_its_leaves(tmp_path):
+    from torch_causal_pc import load
+
+    frame, _ = _mixture(400, 13)
+    frame["arm"] = np.where(frame["a"] > 5, "left", "right")
+    jpt = fit_jpt(frame, min_samples_leaf=30)
+    jpt.save(tmp_path / "jpt.safetensors")
+    loaded = load(tmp_path / "jpt.safetensors")
+    before, after = jpt_leaves(jpt), jpt_leaves(loaded)
+    assert [l.box for l in before] == [l.box for l in after]
+    assert all(torch.equal(a.widths["b"], b.widths["b"]) for a, b in zip(before, after, strict=True))
+    assert loaded.table.routing is not None and loaded.table.partition == jpt.table.partition

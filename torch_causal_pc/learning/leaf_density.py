@@ -12,12 +12,14 @@ Continuous variables get piecewise-uniform densities made of equal-frequency cel
   the K of highest leave-one-out log-likelihood ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))`` (``c_k`` rows in
   a cell of width ``w_k``), which never picks cells of single rows. Ties keep the finer K.
 * Range: on a split (feature) variable the leaf's range is its partition cell. On any other variable it is
-  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one on each
+  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one per
   side, that hold one pseudo-row each: by the rule of succession, after n exchangeable draws the next one
   falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
   range never gets zero density.
 
-Symbolic variables get the empirical value frequencies of the leaf.
+Symbolic variables get the leaf's value counts, plus one pseudo-row shared equally by the values of the leaf's
+cell (all values, or on a split variable those routed to the leaf) that none of its rows has: the same rule of
+succession as the tails, so no value routed to a leaf has probability zero there.
 """
 
 from __future__ import annotations
@@ -114,17 +116,31 @@ class SortedLeaves:
 
     def select(self, precision: float) -> Histograms:
         """The histograms of highest leave-one-out log-likelihood among the cell counts allowed by
-        ``precision`` (see the module docstring)."""
-        cells = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
-        choice, best = cells, None
-        while True:
-            score = loo_log_likelihood(self.histograms(cells), self.rows)
-            better = score > best if best is not None else torch.ones_like(score, dtype=torch.bool)
-            best = torch.where(better, score, best) if best is not None else score
-            choice = torch.where(better, cells, choice)
-            if int(cells.max()) <= 1:
-                return self.histograms(choice)
-            cells = (cells // 2).clamp_min(1)
+        ``precision`` (see the module docstring); all candidates are scored in one batched pass."""
+        finest = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
+        candidates = [finest]
+        while int(candidates[-1].max()) > 1:
+            candidates.append((candidates[-1] // 2).clamp_min(1))
+        tiled = self._tiled(len(candidates))
+        scores = loo_log_likelihood(tiled.histograms(torch.cat(candidates)), tiled.rows)
+        best = scores.reshape(len(candidates), self.num_leaves).argmax(
+            0
+        )  # first maximum: the finer K wins ties
+        return self.histograms(torch.stack(candidates).gather(0, best.unsqueeze(0)).squeeze(0))
+
+    def _tiled(self, copies: int) -> SortedLeaves:
+        """``copies`` independent copies of these leaves (leaf ``l`` of copy ``c`` is leaf ``c * L + l``)."""
+        tiled = object.__new__(SortedLeaves)
+        n, offsets = self.v.numel(), torch.arange(copies)
+        tiled.v, tiled.cut, tiled.untied, tiled.rank = (
+            t.repeat(copies) for t in (self.v, self.cut, self.untied, self.rank)
+        )
+        tiled.owner = (self.owner.unsqueeze(0) + (offsets * self.num_leaves).unsqueeze(1)).reshape(-1)
+        tiled.num_leaves = copies * self.num_leaves
+        tiled.rows = self.rows.repeat(copies)
+        tiled.start = (self.start.unsqueeze(0) + (offsets * n).unsqueeze(1)).reshape(-1)
+        tiled.low, tiled.high = self.low.repeat(copies), self.high.repeat(copies)
+        return tiled
 
 
 def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
@@ -135,7 +151,8 @@ def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
 
 def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
     """``[L]`` leave-one-out log-likelihood of each leaf's rows under its histogram (cells fixed):
-    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row leaves."""
+    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row
+    leaves."""
     widths = hist.edges[:, 1:] - hist.edges[:, :-1]
     c = hist.counts
     n = rows.to(c.dtype).unsqueeze(1)
@@ -167,6 +184,14 @@ def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
     counts[left, 0] = 1.0
     counts[right, cells[right] - 1] = 1.0
     return Histograms(edges, counts, cells)
+
+
+def with_unseen_values(counts: Tensor, cell: Tensor) -> Tensor:
+    """``counts [L, V]`` plus one pseudo-row spread evenly over the values of ``cell [L, V]`` (bool) that
+    have no rows; leaves that have seen every value of their cell are unchanged."""
+    unseen = cell & (counts == 0)
+    k = unseen.sum(1, keepdim=True)
+    return counts + torch.where(unseen, 1.0 / k.clamp_min(1).to(counts.dtype), 0.0)
 
 
 def value_counts(codes: Tensor, leaf: Tensor, num_leaves: int, size: int) -> Tensor:

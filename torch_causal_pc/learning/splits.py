@@ -10,10 +10,12 @@ columns centred on the node mean, a column's reduction is ``S_left^2 * n / (n_le
 
 Candidates: for a continuous feature every boundary between two distinct sorted values of the node (scored all
 at once from segmented cumulative sums over the rows sorted by (node, value)); for a symbolic feature every
-binary partition of its value set when it has at most ``EXHAUSTIVE_VALUES`` values, else every one-vs-rest
-partition (scored from per-(node, value) sums). A node splits on the best candidate whose two sides both hold
-at least ``min_samples_leaf`` rows, if its score exceeds ``min_impurity_improvement`` and ``max_depth`` allows.
-Ties go to the lowest feature index, then the smallest threshold (or first partition): growth is deterministic.
+threshold on its value codes, i.e. ``{values before v} | {v and after}`` in the variable's value order (scored
+from per-(node, value) sums). Code-contiguous sides are what the core's compile step recognises as disjoint
+supports (it compares code ranges), so every split stays visible to its partition detection and routing.
+A node splits on the best candidate whose two sides both hold at least ``min_samples_leaf`` rows, if its score
+exceeds ``min_impurity_improvement`` and ``max_depth`` allows. Ties go to the lowest feature index, then the
+smallest threshold: growth is deterministic.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-EXHAUSTIVE_VALUES = 8
+CHUNK_ELEMENTS = 1 << 18  # scored (row, target column) entries per batch of continuous features
 
 
 @dataclass
@@ -42,8 +44,9 @@ class Tree:
 
     ``left[i]``/``right[i]`` are child ids (-1 for a leaf); a split sends a row left when
     ``x[feature] < threshold`` (continuous) or ``x[feature] in left_codes`` (symbolic). ``leaf_of_row [N]``
-    gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each leaf, and
-    ``leaf_low``/``leaf_high`` ``[L, D]`` each leaf's partition cell on the continuous features.
+    gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each leaf,
+    ``leaf_low``/``leaf_high`` ``[L, D]`` each leaf's partition cell on the continuous features, and
+    ``leaf_codes [L, D, V]`` its cell on the symbolic columns (True for the codes routed to the leaf).
     """
 
     left: list[int]
@@ -56,11 +59,12 @@ class Tree:
     leaf_node: list[int]
     leaf_low: Tensor
     leaf_high: Tensor
+    leaf_codes: Tensor
 
 
 def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
     """``(y [N, Q], groups [Q, G])``: target columns (numeric ones centred, symbolic ones one-hot) and the
-    0/1 matrix mapping each column to its target. ``sizes[d]`` is 0 for a continuous column, else its values."""
+    0/1 matrix mapping each column to its target. ``sizes[d]``: 0 for a continuous column, else its values."""
     columns, owner = [], []
     for g, col in enumerate(targets):
         if sizes[col]:
@@ -74,8 +78,13 @@ def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Ten
 
 
 def grow_tree(
-    x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule,
-    root_low: Tensor, root_high: Tensor,
+    x: Tensor,
+    sizes: list[int],
+    features: list[int],
+    targets: list[int],
+    rule: SplitRule,
+    root_low: Tensor,
+    root_high: Tensor,
 ) -> Tree:
     """Grows the tree on rows ``x [N, D]`` (float64, symbolic columns as codes).
 
@@ -86,7 +95,9 @@ def grow_tree(
 
 
 class _Grower:
-    def __init__(self, x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule) -> None:
+    def __init__(
+        self, x: Tensor, sizes: list[int], features: list[int], targets: list[int], rule: SplitRule
+    ) -> None:
         self.x, self.sizes, self.rule = x, sizes, rule
         self.features = features
         self.continuous = [f for f in features if not sizes[f]]
@@ -102,15 +113,22 @@ class _Grower:
         n, d = self.x.shape
         rows = torch.arange(n)
         # active rows sorted by (node, value), one order per continuous feature
-        orders = torch.stack([torch.sort(self.x[:, f], stable=True).indices for f in self.continuous]) \
-            if self.continuous else torch.empty(0, n, dtype=torch.long)
+        orders = (
+            torch.stack([torch.sort(self.x[:, f], stable=True).indices for f in self.continuous])
+            if self.continuous
+            else torch.empty(0, n, dtype=torch.long)
+        )
         node_of_row = torch.zeros(n, dtype=torch.long)
         ids = torch.zeros(1, dtype=torch.long)
         low, high = root_low.unsqueeze(0).clone(), root_high.unsqueeze(0).clone()
+        vmax = max(max(self.sizes), 1)
+        codes = (torch.arange(vmax).unsqueeze(0) < torch.tensor(self.sizes).unsqueeze(1)).unsqueeze(
+            0
+        )  # [1, D, V]
         self._new_nodes(1, torch.tensor([n]))
         leaf_of_row = torch.full((n,), -1, dtype=torch.long)
         leaf_node: list[int] = []
-        leaf_low, leaf_high = [], []
+        leaf_low, leaf_high, leaf_codes = [], [], []
         depth = 0
         while ids.numel():
             counts = torch.bincount(node_of_row[rows], minlength=ids.numel())
@@ -129,6 +147,7 @@ class _Grower:
             leaf_node += ids[stop].tolist()
             leaf_low.append(low[stop])
             leaf_high.append(high[stop])
+            leaf_codes.append(codes[stop])
             if not splits.any():
                 break
             go_left = self._route(rows, node_of_row, best)
@@ -141,15 +160,24 @@ class _Grower:
             first_child = len(self.count)
             self._record_splits(ids[parents], parents, best, first_child)
             self._new_nodes(2 * parents.numel(), child_counts)
-            low, high = self._child_cells(low, high, parents, best)
+            low, high, codes = self._child_cells(low, high, codes, parents, best)
             node_of_row[rows[keep]] = child[keep]
             orders = self._reorder(orders, node_of_row, splits, rows, keep)
             rows = rows[keep]
             ids = first_child + torch.arange(2 * parents.numel())
             depth += 1
         return Tree(
-            self.left, self.right, self.feature, self.threshold, self.left_codes, self.count, leaf_of_row,
-            leaf_node, torch.cat(leaf_low), torch.cat(leaf_high),
+            self.left,
+            self.right,
+            self.feature,
+            self.threshold,
+            self.left_codes,
+            self.count,
+            leaf_of_row,
+            leaf_node,
+            torch.cat(leaf_low),
+            torch.cat(leaf_high),
+            torch.cat(leaf_codes),
         )
 
     # -- bookkeeping ---------------------------------------------------------------------------------
@@ -162,28 +190,40 @@ class _Grower:
         self.count += counts.tolist()
 
     def _record_splits(self, node_ids: Tensor, parents: Tensor, best: dict, first_child: int) -> None:
-        for j, (node, local) in enumerate(zip(node_ids.tolist(), parents.tolist())):
+        for j, (node, local) in enumerate(zip(node_ids.tolist(), parents.tolist(), strict=True)):
             self.left[node], self.right[node] = first_child + 2 * j, first_child + 2 * j + 1
             f = int(best["feature"][local])
             self.feature[node] = f
             if self.sizes[f]:
-                self.left_codes[node] = tuple(torch.nonzero(best["left_mask"][local, : self.sizes[f]]).flatten().tolist())
+                self.left_codes[node] = tuple(
+                    torch.nonzero(best["left_mask"][local, : self.sizes[f]]).flatten().tolist()
+                )
             else:
                 self.threshold[node] = float(best["threshold"][local])
 
-    def _child_cells(self, low: Tensor, high: Tensor, parents: Tensor, best: dict) -> tuple[Tensor, Tensor]:
-        low = low[parents].repeat_interleave(2, 0)
-        high = high[parents].repeat_interleave(2, 0)
+    def _child_cells(
+        self, low: Tensor, high: Tensor, codes: Tensor, parents: Tensor, best: dict
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        """The children's partition cells: bounds ``[2P, D]`` on continuous columns, codes ``[2P, D, V]``."""
+        low, high, codes = (t[parents].repeat_interleave(2, 0) for t in (low, high, codes))
         feature = best["feature"][parents]
         numeric = torch.tensor([not self.sizes[f] for f in feature.tolist()], dtype=torch.bool)
         k = torch.nonzero(numeric).flatten()
         threshold = best["threshold"][parents][k]
         high[2 * k, feature[k]] = threshold
         low[2 * k + 1, feature[k]] = threshold
-        return low, high
+        j = torch.nonzero(~numeric).flatten()
+        if j.numel():
+            left = best["left_mask"][parents][j]
+            width = min(left.shape[1], codes.shape[2])
+            codes[2 * j, feature[j], :width] &= left[:, :width]
+            codes[2 * j + 1, feature[j], :width] &= ~left[:, :width]
+        return low, high, codes
 
-    def _reorder(self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor) -> Tensor:
-        """Drops rows of nodes that stopped and re-sorts by child, keeping the value order inside each child."""
+    def _reorder(
+        self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor
+    ) -> Tensor:
+        """Drops rows of nodes that stopped and re-sorts by child, keeping the value order in each child."""
         if not orders.numel():
             return orders
         alive = torch.zeros(self.x.shape[0], dtype=torch.bool)
@@ -193,11 +233,14 @@ class _Grower:
         return kept.gather(1, torch.sort(child, dim=1, stable=True).indices)
 
     # -- split search --------------------------------------------------------------------------------
-    def _best_splits(self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor) -> tuple[Tensor, dict]:
+    def _best_splits(
+        self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor
+    ) -> tuple[Tensor, dict]:
         """Best score ``[A]`` per active node and the winning split's feature/threshold/left_mask."""
         a = counts.numel()
         z, weight = self._centred(rows, node_of_row, counts)
         vmax = max([self.sizes[f] for f in self.features], default=1)
+        continuous = self._continuous_all(orders, node_of_row, counts, z, weight)
         scores, thresholds, masks = [], [], []
         for f in self.features:
             if self.sizes[f]:
@@ -206,7 +249,7 @@ class _Grower:
                 thresholds.append(torch.full((a,), math.nan, dtype=self.x.dtype))
                 masks.append(torch.nn.functional.pad(mask, (0, vmax - mask.shape[1])))
             else:
-                s, t = self._continuous(f, orders[self.continuous.index(f)], node_of_row, counts, z, weight)
+                s, t = continuous[self.continuous.index(f)]
                 scores.append(s)
                 thresholds.append(t)
                 masks.append(torch.zeros(a, vmax, dtype=torch.bool))
@@ -222,8 +265,9 @@ class _Grower:
         return score, best
 
     def _centred(self, rows: Tensor, node_of_row: Tensor, counts: Tensor) -> tuple[Tensor, Tensor]:
-        """``(z [N, Q], weight [A, Q])``: target columns minus their node mean (exactly 0 where constant in the
-        node), and per node and column ``1 / (G * SSE_parent)`` of the column's target (0 where that is 0)."""
+        """``(z [N, Q], weight [A, Q])``: target columns minus their node mean (exactly 0 where constant in
+        the node), and per node and column ``1 / (G * SSE_parent)`` of the column's target (0 where that is
+        0)."""
         nodes = node_of_row[rows]
         y = self.y.index_select(0, rows)
         q = y.shape[1]
@@ -235,36 +279,62 @@ class _Grower:
         centred = torch.where((hi == lo).index_select(0, nodes), 0.0, y - mean.index_select(0, nodes))
         z = torch.zeros_like(self.y)
         z[rows] = centred
-        parent = torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, centred * centred) @ self.groups  # [A, G]
+        parent = (
+            torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, centred * centred) @ self.groups
+        )  # [A, G]
         inverse = torch.where(parent > 0, 1.0 / (parent * parent.shape[1]).clamp_min(1e-300), 0.0)
         return z, inverse @ self.groups.T
 
+    def _continuous_all(
+        self, orders: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
+    ) -> list[tuple[Tensor, Tensor]]:
+        """``(best score [A], threshold [A])`` per continuous feature, features batched in chunks of about
+        ``CHUNK_ELEMENTS`` scored entries."""
+        if not self.continuous:
+            return []
+        per_feature = orders.shape[1] * z.shape[1]
+        size = max(1, CHUNK_ELEMENTS // max(per_feature, 1))
+        out: list[tuple[Tensor, Tensor]] = []
+        for first in range(0, len(self.continuous), size):
+            chunk = list(range(first, min(first + size, len(self.continuous))))
+            best, threshold = self._continuous(chunk, orders[chunk], node_of_row, counts, z, weight)
+            out += list(zip(best, threshold, strict=True))
+        return out
+
     def _continuous(
-        self, f: int, order: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
+        self, chunk: list[int], orders: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
     ) -> tuple[Tensor, Tensor]:
-        m = order.numel()
+        """Best cut per (feature, node) for the continuous features ``chunk`` (positions in
+        ``self.continuous``), whose rows ``orders [F, M]`` are sorted by (node, value): ``[F, A]`` twice."""
+        f, m = orders.shape
+        a = counts.numel()
+        columns = torch.tensor([self.continuous[i] for i in chunk])
+        values = self.x.T[columns].gather(1, orders).reshape(-1)  # [F * M], segments by (feature, node)
+        order = orders.reshape(-1)
         nodes = node_of_row[order]
-        values = self.x[order, f]
+        segment = (torch.arange(f).repeat_interleave(m) * a) + nodes
         starts = torch.cumsum(counts, 0) - counts
-        base = starts[nodes]
-        n_left = torch.arange(m) - base + 1
+        base = (torch.arange(f).repeat_interleave(m) * m) + starts[nodes]
+        n_left = torch.arange(f * m) - base + 1
         n_right = counts[nodes] - n_left
         msl = self.rule.min_samples_leaf
         nxt = torch.cat([values[1:], values[-1:]])
         at = torch.nonzero((n_left >= msl) & (n_right >= msl) & (values < nxt)).flatten()  # admissible cuts
-        cumulative = torch.cat([torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)])
-        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred columns
+        cumulative = torch.cat(
+            [torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)]
+        )
+        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred
         n_l, n_r = n_left[at].to(z.dtype), n_right[at].to(z.dtype)
         scores = (left * left * weight.index_select(0, nodes[at])).sum(1) * (n_l + n_r) / (n_l * n_r)
-        gain = torch.full((m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
-        a = counts.numel()
-        best = torch.full((a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, nodes, gain, "amax")
-        position = torch.where(gain == best[nodes], torch.arange(m), m)
-        first = torch.full((a,), m, dtype=torch.long).scatter_reduce(0, nodes, position, "amin").clamp(max=m - 2)
-        lo, hi = values[first], values[(first + 1).clamp(max=m - 1)]
+        gain = torch.full((f * m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
+        best = torch.full((f * a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, segment, gain, "amax")
+        position = torch.where(gain == best[segment], torch.arange(f * m), f * m)
+        first = torch.full((f * a,), f * m, dtype=torch.long).scatter_reduce(0, segment, position, "amin")
+        first = first.clamp(max=f * m - 2)
+        lo, hi = values[first], values[first + 1]
         mid = (lo + hi) / 2
         threshold = torch.where(mid > lo, mid, hi)
-        return best, threshold
+        return best.reshape(f, a), threshold.reshape(f, a)
 
     def _symbolic(
         self, f: int, rows: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
@@ -286,10 +356,8 @@ class _Grower:
         gain = torch.where((n_left >= msl) & (n_right >= msl), gain, -math.inf)
         if not gain.shape[1]:  # a one-valued variable cannot split
             return torch.full((a,), -math.inf, dtype=zr.dtype), torch.zeros(a, v, dtype=torch.bool)
-        which = gain.argmax(1)
-        best = gain[torch.arange(a), which]
-        # values absent from the node go right: the recorded left set holds only values seen there
-        return best, subsets.bool()[which] & (n_value > 0)
+        which = gain.argmax(1)  # first maximum: the smallest code threshold wins ties
+        return gain[torch.arange(a), which], subsets.bool()[which]
 
     def _route(self, rows: Tensor, node_of_row: Tensor, best: dict) -> Tensor:
         """``[M]`` True where an active row goes to the left child of its node's split."""
@@ -303,9 +371,6 @@ class _Grower:
 
 
 def left_subsets(v: int) -> Tensor:
-    """``[P, V]`` bool rows: the candidate left sides of a split on a ``v``-valued variable. Every binary
-    partition once (the last value always goes right) up to ``EXHAUSTIVE_VALUES`` values, else one-vs-rest."""
-    if v > EXHAUSTIVE_VALUES:
-        return torch.eye(v, dtype=torch.bool)
-    bits = torch.arange(1, 2 ** (v - 1)).unsqueeze(1)
-    return torch.cat([(bits >> torch.arange(v - 1)) & 1 == 1, torch.zeros(bits.shape[0], 1, dtype=torch.bool)], 1)
+    """``[V-1, V]`` bool rows: the candidate left sides ``{codes < t}``, t = 1..V-1, of a split on a
+    ``v``-valued variable."""
+    return torch.arange(v).unsqueeze(0) < torch.arange(1, v).unsqueeze(1)
