@@ -12,20 +12,28 @@ from .errors import InvalidDataError, ShapeError, VariableError
 from .variables import Symbolic, Variable
 
 
+def as_real_tensor(data, accepted: str) -> Tensor:
+    """``data`` (a tensor or numpy array) as a tensor of real numbers; ``accepted`` names what the caller
+    takes, for the error raised on anything else."""
+    if isinstance(data, np.ndarray):
+        data = torch.from_numpy(data)
+    if not isinstance(data, Tensor):
+        raise ShapeError(f"data must be {accepted}, got {type(data).__name__}")
+    if data.dtype == torch.bool or data.is_complex():
+        raise ShapeError(f"data must hold real numbers, got dtype {data.dtype}")
+    return data
+
+
 def check_rows(variables: Sequence[Variable], x, mask=None) -> tuple[Tensor, Tensor]:
     """``x`` as float64 ``[B, D]`` and ``mask`` as bool ``[B, D]`` (True = marginalised), after checking that
     every unmasked entry is finite and every unmasked symbolic entry is a valid code."""
-    if isinstance(x, np.ndarray):
-        x = torch.from_numpy(x)
-    if not isinstance(x, Tensor):
-        raise ShapeError(f"data must be a torch.Tensor or numpy array, got {type(x).__name__}")
-    if x.dtype == torch.bool or x.is_complex():
-        raise ShapeError(f"data must be real numbers, got dtype {x.dtype}")
+    x = as_real_tensor(x, "a torch.Tensor or numpy array")
     d = len(variables)
     if x.dim() == 1 and x.numel() == d:
         x = x.unsqueeze(0)
     if x.dim() != 2 or x.shape[1] != d:
-        raise ShapeError(f"data must have shape [B, {d}] (columns {[v.name for v in variables]}), got {tuple(x.shape)}")
+        names = [v.name for v in variables]
+        raise ShapeError(f"data must have shape [B, {d}] (columns {names}), got {tuple(x.shape)}")
     x = x.to(torch.float64)
     mask = _check_mask(mask, x.shape)
     bad = ~torch.isfinite(x) & ~mask

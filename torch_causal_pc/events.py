@@ -103,8 +103,8 @@ class Event:
 
         Symbolic columns take half-open code ranges: ``[1, 3)`` is the set of codes {1, 2}.
         """
-        low = torch.as_tensor(low, dtype=torch.float64)
-        high = torch.as_tensor(high, dtype=torch.float64)
+        low = torch.as_tensor(low, dtype=torch.float64).clone()  # symbolic columns are rewritten below
+        high = torch.as_tensor(high, dtype=torch.float64).clone()
         if low.shape != high.shape:
             raise ShapeError(f"low {tuple(low.shape)} and high {tuple(high.shape)} differ in shape")
         if low.dim() == 2:

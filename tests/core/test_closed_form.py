@@ -81,3 +81,14 @@ def test_tree_gets_a_partition_index(tree):
     assert tree.table.partition == (0,)
     assert tree.table.routing is not None
     assert ARM in tree.variables
+
+
+def test_batched_bounds_leave_the_caller_tensors_alone(tree):
+    from torch_causal_pc import Event
+
+    low = torch.tensor([[0.0, -math.inf, 0.0]], dtype=torch.float64)
+    high = torch.tensor([[0.5, math.inf, 1.0]], dtype=torch.float64)
+    before = low.clone(), high.clone()
+    p = tree.probability(Event.from_bounds(tree.variables, low, high))
+    assert float(p) == pytest.approx(0.4 * 0.3 * 0.2)
+    assert torch.equal(low, before[0]) and torch.equal(high, before[1])

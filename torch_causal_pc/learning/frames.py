@@ -11,6 +11,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
+from ..data import as_real_tensor
 from ..errors import InvalidDataError, ShapeError, VariableError
 from ..variables import Continuous, Symbolic, Variable, check_unique
 
@@ -52,14 +53,7 @@ def _array_frame(data: np.ndarray, variables: Sequence[Variable] | None) -> pd.D
 
 
 def _from_numeric(data, variables: Sequence[Variable] | None) -> tuple[tuple[Variable, ...], Tensor]:
-    if isinstance(data, np.ndarray):
-        data = torch.from_numpy(data)
-    if not isinstance(data, Tensor):
-        raise ShapeError(
-            f"data must be a torch.Tensor, numpy array or pandas DataFrame, got {type(data).__name__}"
-        )
-    if data.dtype == torch.bool or data.is_complex():
-        raise ShapeError(f"data must hold real numbers, got dtype {data.dtype}")
+    data = as_real_tensor(data, "a torch.Tensor, numpy array or pandas DataFrame")
     if data.dim() != 2:
         raise ShapeError(f"data must be 2-D [N, D], got shape {tuple(data.shape)}")
     x = data.detach().to(torch.float64).cpu().clone()
