@@ -15,8 +15,12 @@ x, y = Continuous("x"), Continuous("y")
 arm = Symbolic("arm", ["left", "right"])
 
 # A small tree: split on x at 1.0; each side a product of one leaf per variable.
-left = ProductUnit([IntervalLeaf(x, [0.0, 0.5, 1.0], [0.3, 0.7]), UniformLeaf(y, 0.0, 2.0), CategoricalLeaf(arm, [0.2, 0.8])])
-right = ProductUnit([IntervalLeaf(x, [1.0, 1.5, 2.0], [0.6, 0.4]), UniformLeaf(y, 1.0, 3.0), CategoricalLeaf(arm, [0.9, 0.1])])
+left = ProductUnit(
+    [IntervalLeaf(x, [0.0, 0.5, 1.0], [0.3, 0.7]), UniformLeaf(y, 0.0, 2.0), CategoricalLeaf(arm, [0.2, 0.8])]
+)
+right = ProductUnit(
+    [IntervalLeaf(x, [1.0, 1.5, 2.0], [0.6, 0.4]), UniformLeaf(y, 1.0, 3.0), CategoricalLeaf(arm, [0.9, 0.1])]
+)
 circuit = SumUnit([left, right], weights=[0.4, 0.6])
 print(circuit)
 print("variables:", [v.name for v in circuit.variables])

@@ -118,8 +118,7 @@ class _Expander:
             return None
         order = np.argsort(hulls[:, 0], kind="stable")
         codes = [child_codes[k] for k in order] if child_codes is not None else [[] for _ in order]
-        return RouteNode(col, col in symbolic, [float(hulls[k, 0]) for k in order], codes,
-                         [children[k] for k in order])
+        return RouteNode(col, col in symbolic, [float(hulls[k, 0]) for k in order], codes, [children[k] for k in order])
 
     def _product(self, unit: ProductUnit) -> _Components:
         result = self.expand(unit.children_units[0])
@@ -156,8 +155,16 @@ def compile_unit(root: Unit) -> LeafTable:
     bounds = torch.tensor([-math.inf, math.inf], dtype=dtype).expand(len(continuous), l_, 2)
     buffers = [b for leaf_or_unit in _all_units(root) for b in leaf_or_unit.buffers(recurse=False)]
     return LeafTable(
-        variables, comps.log_weights.to(dtype), CellTable(edges, cdf), bounds, probs, point, point_value,
-        tuple(sorted(expander.partition)), buffers, routing,
+        variables,
+        comps.log_weights.to(dtype),
+        CellTable(edges, cdf),
+        bounds,
+        probs,
+        point,
+        point_value,
+        tuple(sorted(expander.partition)),
+        buffers,
+        routing,
     )
 
 
@@ -194,7 +201,9 @@ def _continuous_cells(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -
             assert isinstance(leaf, IntervalLeaf)
             rows_e.append(leaf.edges.to(dtype))
             cum = leaf.probs.to(dtype).cumsum(0)
-            rows_c.append(torch.cat([torch.zeros(1, dtype=dtype), cum / cum[-1]]))  # exactly 1 at the end, flat on empty cells
+            rows_c.append(
+                torch.cat([torch.zeros(1, dtype=dtype), cum / cum[-1]])
+            )  # exactly 1 at the end, flat on empty cells
     edges = _pad_repeat_last(rows_e)
     cdf = _pad_repeat_last(rows_c)
     index = torch.from_numpy(inverse.reshape(l_, c).T.copy())

@@ -40,7 +40,8 @@ def check_rows(variables: Sequence[Variable], x, mask=None) -> tuple[Tensor, Ten
     if bad.any():
         row, col = (int(i) for i in torch.nonzero(bad)[0])
         raise InvalidDataError(
-            f"{int(bad.sum())} non-finite value(s) in unmasked data, first in row {row}, variable {variables[col].name!r}"
+            f"{int(bad.sum())} non-finite value(s) in unmasked data, "
+            f"first in row {row}, variable {variables[col].name!r}"
         )
     for col, var in enumerate(variables):
         if isinstance(var, Symbolic):

@@ -148,7 +148,9 @@ class Event:
         return event
 
 
-def _fill_box(variables: tuple[Variable, ...], box: BoxSpec, low: Tensor, high: Tensor, members: dict[int, Tensor]) -> None:
+def _fill_box(
+    variables: tuple[Variable, ...], box: BoxSpec, low: Tensor, high: Tensor, members: dict[int, Tensor]
+) -> None:
     if not isinstance(box, Mapping):
         raise EventError(f"a box must be a dict {{variable: (low, high) | {{values}}}}, got {box!r}")
     for key, spec in box.items():
@@ -215,7 +217,7 @@ def _check_disjoint(event: Event) -> None:
         raise EventError(f"event {e}: boxes {b1} and {b2} overlap; a union needs disjoint boxes")
 
 
-EventLike = Union[Event, BoxSpec, Sequence[BoxSpec | Sequence[BoxSpec]]]
+EventLike = Union[Event, BoxSpec, Sequence[Union[BoxSpec, Sequence[BoxSpec]]]]  # noqa: UP007 - a runtime alias
 
 
 def as_event(variables: Sequence[Variable], event: EventLike) -> Event:

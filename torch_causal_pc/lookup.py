@@ -14,9 +14,10 @@ class SortedRows:
     """Counts, for query ``q``, how many entries of row ``rows[q]`` of a ``[N, M]`` table with non-decreasing
     rows are ``<= x[q]``.
 
-    Narrow tables gather the query's row and compare. For wide ones, values are replaced by their exact rank in the sorted set of all values, so row ``n`` becomes the integer
-    keys ``n * (U + 1) + rank``, which increase across the whole flattened table: one ``searchsorted`` finds
-    the rank of ``x``, a second one the count within the row. No per-row gather of the table is needed.
+    Narrow tables gather the query's row and compare. For wide ones, values are replaced by their exact rank
+    in the sorted set of all values, so row ``n`` becomes the integer keys ``n * (U + 1) + rank``, which
+    increase across the whole flattened table: one ``searchsorted`` finds the rank of ``x``, a second one the
+    count within the row. No per-row gather of the table is needed.
     """
 
     def __init__(self, table: Tensor) -> None:

@@ -58,7 +58,9 @@ def _best_cells(table: LeafTable, d: int):
         return best, lambda l: [{int(v) for v in torch.nonzero(log_p[l] >= best[l]).flatten()}]
     if bool(table.point[slot]):
         value = float(table.point_value[slot])
-        return torch.zeros(table.num_components, dtype=table.dtype), lambda l: [(value, math.nextafter(value, math.inf))]
+        return torch.zeros(table.num_components, dtype=table.dtype), lambda l: [
+            (value, math.nextafter(value, math.inf))
+        ]
     edges = table.cells.edges[slot]
     lo, hi = table.bounds[slot, :, 0:1], table.bounds[slot, :, 1:2]
     overlaps = (edges[:, :-1] < hi) & (edges[:, 1:] > lo)
@@ -67,7 +69,9 @@ def _best_cells(table: LeafTable, d: int):
 
     def cells(l: int) -> list[tuple[float, float]]:
         tied = torch.nonzero(log_d[l] >= best[l] - 1e-12 * abs(float(best[l]))).flatten().tolist()
-        return _merge([(max(float(edges[l, k]), float(lo[l])), min(float(edges[l, k + 1]), float(hi[l]))) for k in tied])
+        return _merge(
+            [(max(float(edges[l, k]), float(lo[l])), min(float(edges[l, k + 1]), float(hi[l]))) for k in tied]
+        )
 
     return best, cells
 

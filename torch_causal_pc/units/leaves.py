@@ -64,7 +64,9 @@ class IntervalLeaf(Leaf):
                 f">= edges[{k + 1}]={float(edges[k + 1])}"
             )
         self.register_buffer("edges", edges)
-        self.register_buffer("probs", normalized_weights(probs, f"probs of {variable.name!r}", edges.numel() - 1).to(edges.dtype))
+        self.register_buffer(
+            "probs", normalized_weights(probs, f"probs of {variable.name!r}", edges.numel() - 1).to(edges.dtype)
+        )
 
     @property
     def widths(self) -> Tensor:
@@ -82,7 +84,8 @@ class IntervalLeaf(Leaf):
         return float(self.edges[positive[0]]), float(self.edges[positive[-1] + 1])
 
     def extra_repr(self) -> str:
-        return f"{self.variable.name}, cells={self.probs.numel()}, [{float(self.edges[0]):.4g}, {float(self.edges[-1]):.4g})"
+        low, high = float(self.edges[0]), float(self.edges[-1])
+        return f"{self.variable.name}, cells={self.probs.numel()}, [{low:.4g}, {high:.4g})"
 
 
 class UniformLeaf(IntervalLeaf):
