@@ -26,7 +26,8 @@ class RouteNode:
 
 
 class RoutingTree:
-    """Flat arrays of the split tree. Nodes ``0..N-1`` are splits; ``N + l`` is the terminal of component l."""
+    """Flat arrays of the split tree. Nodes ``0..N-1`` are splits; ``N + l`` is the terminal of component l,
+    stored as a node that routes to itself, so a walk needs no test for having arrived."""
 
     def __init__(self, root: RouteNode | int, num_codes: int) -> None:
         nodes: list[RouteNode] = []
@@ -42,6 +43,17 @@ class RoutingTree:
         self.depth = self._fill(root, nodes)
         self.columns = sorted({node.column for node in nodes})
         self.root = self._id(root, nodes)
+        self._absorb_terminals(int(self.child.max()) - n + 1)
+
+    def _absorb_terminals(self, num_components: int) -> None:
+        n, width = self.num_splits, self.child.shape[1]
+        terminals = torch.arange(n, n + num_components)
+        self.column = torch.cat([self.column, torch.zeros(num_components, dtype=torch.long)])
+        self.symbolic = torch.cat([self.symbolic, torch.zeros(num_components, dtype=torch.bool)])
+        self.thresholds = torch.cat([self.thresholds, torch.full((num_components, self.thresholds.shape[1]), math.inf,
+                                                                 dtype=torch.float64)])
+        self.lut = torch.cat([self.lut, torch.zeros(num_components, self.lut.shape[1], dtype=torch.long)])
+        self.child = torch.cat([self.child, terminals.unsqueeze(1).expand(-1, width)])
 
     def _number(self, node: RouteNode | int, nodes: list[RouteNode]) -> None:
         if isinstance(node, RouteNode):
@@ -77,14 +89,22 @@ class RoutingTree:
 
     def lookup(self, x: Tensor) -> Tensor:
         """``[B]`` the one component whose support can hold each row of ``x [B, D]``."""
-        current = torch.full((x.shape[0],), self.root, dtype=torch.long)
-        rows = torch.arange(x.shape[0])
+        rows, d = x.shape
+        flat_x, offsets = x.contiguous().reshape(-1), torch.arange(rows) * d
+        width, codes_per_node = self.child.shape[1], self.lut.shape[1]
+        child, lut = self.child.reshape(-1), self.lut.reshape(-1)
+        binary, any_symbolic = width == 2, bool(self.symbolic.any())
+        current = torch.full((rows,), self.root, dtype=torch.long)
         for _ in range(self.depth):
-            at_split = current < self.num_splits
-            node = current.clamp(max=self.num_splits - 1)
-            value = x[rows, self.column[node]]
-            position = (value.unsqueeze(1) >= self.thresholds[node]).sum(1)
-            codes = value.long().clamp(0, self.lut.shape[1] - 1)
-            position = torch.where(self.symbolic[node], self.lut[node, codes], position)
-            current = torch.where(at_split, self.child[node, position], current)
+            value = flat_x.take(offsets + self.column.index_select(0, current))
+            thresholds = self.thresholds.index_select(0, current)
+            if binary:
+                position = (value >= thresholds[:, 0]).long()
+            else:
+                position = (value.unsqueeze(1) >= thresholds).sum(1)
+            if any_symbolic:
+                codes = value.long().clamp(0, codes_per_node - 1)
+                by_code = lut.take(current * codes_per_node + codes)
+                position = torch.where(self.symbolic.index_select(0, current), by_code, position)
+            current = child.take(current * width + position)
         return current - self.num_splits
