@@ -19,7 +19,7 @@ from torch import Tensor
 from .errors import EventError, ShapeError
 from .variables import Symbolic, Variable, resolve
 
-BoxSpec = Mapping[Union[Variable, str], Any]
+BoxSpec = Mapping[Variable | str, Any]
 
 
 @dataclass(frozen=True)
@@ -103,8 +103,8 @@ class Event:
 
         Symbolic columns take half-open code ranges: ``[1, 3)`` is the set of codes {1, 2}.
         """
-        low = torch.as_tensor(low, dtype=torch.float64)
-        high = torch.as_tensor(high, dtype=torch.float64)
+        low = torch.as_tensor(low, dtype=torch.float64).clone()  # symbolic columns are rewritten below
+        high = torch.as_tensor(high, dtype=torch.float64).clone()
         if low.shape != high.shape:
             raise ShapeError(f"low {tuple(low.shape)} and high {tuple(high.shape)} differ in shape")
         if low.dim() == 2:
@@ -148,7 +148,9 @@ class Event:
         return event
 
 
-def _fill_box(variables: tuple[Variable, ...], box: BoxSpec, low: Tensor, high: Tensor, members: dict[int, Tensor]) -> None:
+def _fill_box(
+    variables: tuple[Variable, ...], box: BoxSpec, low: Tensor, high: Tensor, members: dict[int, Tensor]
+) -> None:
     if not isinstance(box, Mapping):
         raise EventError(f"a box must be a dict {{variable: (low, high) | {{values}}}}, got {box!r}")
     for key, spec in box.items():
@@ -215,7 +217,7 @@ def _check_disjoint(event: Event) -> None:
         raise EventError(f"event {e}: boxes {b1} and {b2} overlap; a union needs disjoint boxes")
 
 
-EventLike = Union[Event, BoxSpec, Sequence[Union[BoxSpec, Sequence[BoxSpec]]]]
+EventLike = Union[Event, BoxSpec, Sequence[Union[BoxSpec, Sequence[BoxSpec]]]]  # noqa: UP007 - a runtime alias
 
 
 def as_event(variables: Sequence[Variable], event: EventLike) -> Event:
