@@ -98,10 +98,7 @@ class RoutingTree:
         for _ in range(self.depth):
             value = flat_x.take(offsets + self.column.index_select(0, current))
             thresholds = self.thresholds.index_select(0, current)
-            if binary:
-                position = (value >= thresholds[:, 0]).long()
-            else:
-                position = (value.unsqueeze(1) >= thresholds).sum(1)
+            position = (value >= thresholds[:, 0]).long() if binary else (value.unsqueeze(1) >= thresholds).sum(1)
             if any_symbolic:
                 codes = value.long().clamp(0, codes_per_node - 1)
                 by_code = lut.take(current * codes_per_node + codes)
