@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from torch_causal_pc import Continuous, Symbolic
+from torch_causal_pc.causal.correction import support_range
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
 EFFECT = "z"
@@ -162,8 +163,6 @@ class CausalDiagnoser:
     def curves(self, points: int = 101) -> dict[str, tuple[Tensor, Tensor, list[str] | None]]:
         """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid over each cause's support:
         ``{cause: (values [V], probabilities [V], value names or None)}``."""
-        from torch_causal_pc.causal.correction import _support_range as support_range
-
         out = {}
         for k in self.columns:
             variable = self.circuit.variables[k]

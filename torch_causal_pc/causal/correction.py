@@ -60,7 +60,7 @@ class CausalSamplingCorrection:
         else:
             self.center = (low + high) / 2
             delta = high - low
-            support = _support_range(base.table, self.column)
+            support = support_range(base.table, self.column)
             self.window = (max(self.center - delta, support[0]), min(self.center + delta, support[1]))
             evidence = {self.cause: self.center}
         self.conditional, _ = base.conditional(evidence)
@@ -75,7 +75,7 @@ class CausalSamplingCorrection:
         return rows
 
 
-def _support_range(table: LeafTable, column: int) -> tuple[float, float]:
+def support_range(table: LeafTable, column: int) -> tuple[float, float]:
     """The smallest interval holding the positive mass of ``column`` under the circuit."""
     slot = table.slot[column]
     hull = table.cells.hulls()[slot]
