@@ -80,11 +80,6 @@ class BackdoorAdjustment:
             require_group_determinism(table, [cause, *self.adjustment], groups)
         self.groups = groups
 
-    @property
-    def exact_for_any_circuit(self) -> bool:
-        """True when no adjustment variable is integrated out (the ratio form)."""
-        return not self.latent
-
     @cached_property
     def _share(self) -> Tensor:
         """``[L]`` w_l / W_g: a component's share of its group's weight."""
