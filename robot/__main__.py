@@ -81,6 +81,12 @@ def parser() -> argparse.ArgumentParser:
         "file", type=Path, help="CSV with plan_id, pick_arm, arm_encoded, pick_approach_x, ..."
     )
     plans.add_argument("--world", choices=("open", "apartment"), required=True)
+    plans.add_argument(
+        "--coordinates",
+        choices=("open", "apartment"),
+        help="the world whose frame the file's approaches are in (default: --world); e.g. open-world logs "
+        "tested in the apartment: --world apartment --coordinates open",
+    )
     plans.add_argument("--out", type=Path, required=True, help="verdicts CSV to write")
     plans.add_argument("--tau", type=float, default=0.7, help="success threshold on z (m)")
     plans.add_argument("--batch", type=_positive, default=256, help="plans per tester call")
@@ -122,7 +128,13 @@ def test_plans(args: argparse.Namespace) -> int:
     from robot.verdicts import check_plan_file
 
     counts = check_plan_file(
-        args.file, args.world, args.out, tau=args.tau, batch=args.batch, progress=not args.no_progress
+        args.file,
+        args.world,
+        args.out,
+        tau=args.tau,
+        batch=args.batch,
+        progress=not args.no_progress,
+        coordinates=args.coordinates,
     )
     total = sum(counts.values())
     passed = counts.pop(None, 0)

@@ -11,6 +11,7 @@ from tqdm import tqdm
 
 from robot.episodes import PLAN_FIELDS, read_csv
 from robot.loop import PlanTester, safe_test
+from robot.plans import Plans, remap
 
 VERDICT_COLUMNS = ("plan_id", "passed", "first_failing_stage", "milk_end_z", "reason")
 
@@ -32,16 +33,21 @@ def check_plan_file(
     batch: int = 256,
     progress: bool = True,
     tester: PlanTester | None = None,
+    coordinates: str | None = None,
 ) -> collections.Counter:
     """Test every plan of ``path`` in world ``world`` in batches of ``batch``; write the verdicts CSV
     (:data:`VERDICT_COLUMNS`) to ``out``; return the count per first failing stage (None = passed).
-    A tester fault fails only the plans it concerns (stage ``tester_error``)."""
+    ``coordinates`` names the world whose frame the file's approaches are given in (default: ``world``);
+    plans are remapped from it (``robot.plans.remap``). A tester fault fails only the plans it concerns
+    (stage ``tester_error``)."""
     frame = read_csv(path)
     if tester is None:
         from robot.tester_adapter import RobotTester
 
         tester = RobotTester(world, tau)
     plans = plans_of(frame)
+    if coordinates is not None and coordinates != world:
+        plans = remap(Plans.from_tensor(plans), coordinates, world).to_tensor()
     rows = []
     for start in tqdm(
         range(0, len(plans), batch), desc=f"testing {Path(path).name}", disable=not progress, unit="batch"

@@ -77,6 +77,10 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
     plans.to_csv(path, index=False)
     counts = check_plan_file(path, "open", out, batch=2, progress=False, tester=FakeTester("open"))
     assert counts == {None: 1, "grasp": 1, "path": 1}
+    remapped = check_plan_file(
+        path, "apartment", out, progress=False, tester=FakeTester("apartment"), coordinates="open"
+    )
+    assert remapped == counts  # open-world coordinates, tested in the apartment after the remap
     verdicts = pd.read_csv(out)
     assert verdicts.columns.tolist() == list(VERDICT_COLUMNS) and verdicts["passed"].tolist() == [
         True,

@@ -160,7 +160,7 @@ def _handle_missing(variables: tuple[Variable, ...], x: Tensor, dropna: bool) ->
         columns = [variables[c].name for c in torch.nonzero(nan.any(0)).flatten().tolist()]
         raise InvalidDataError(
             f"{int(bad_rows.sum())} of {x.shape[0]} rows hold NaN (in columns {columns}); "
-            "drop them first or pass dropna=True"
+            "drop them first or pass dropna=True (--dropna on the command line)"
         )
     x = x[~bad_rows]
     if x.shape[0] == 0:
