@@ -49,7 +49,7 @@ def conditional(table: LeafTable, evidence: Any) -> tuple[LeafTable, Tensor]:
     if event is not None:
         if event.num_events != 1:
             raise EventError("conditional() takes one event; use conditional_batch() for a batch")
-        if set(event.restricted()) & set(points):
+        if set(event.restricted) & set(points):
             raise EventError("a variable is given both as a point and as an interval")
         table, log_weights = _condition_on_boxes(replace(table, log_weights=log_weights), event)
     log_total = torch.logsumexp(log_weights, 0)
@@ -66,7 +66,7 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | N
         raise EventError("conditional_batch() takes single-box events; condition on unions one at a time")
     members = {d: m[:, 0].unsqueeze(1) for d, m in event.members.items()}
     truncated = _truncate(table, event.low[:, 0].unsqueeze(1), event.high[:, 0].unsqueeze(1), members,
-                          event.restricted())
+                          event.restricted)
     log_weights, bounds, bound_cdf, probs = truncated
     log_total = torch.logsumexp(log_weights, 1)
     normalised = log_weights - log_total.unsqueeze(1)
@@ -183,7 +183,7 @@ def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tens
     box = torch.arange(l_ * b) % b
     low, high = event.low[0, box].unsqueeze(0), event.high[0, box].unsqueeze(0)  # [1, L*B, D]
     members = {d: m[0, box].unsqueeze(0) for d, m in event.members.items()}
-    log_weights, bounds, bound_cdf, probs = _truncate(table, low, high, members, event.restricted())
+    log_weights, bounds, bound_cdf, probs = _truncate(table, low, high, members, event.restricted)
     log_weights = torch.where(event.active[0, box], log_weights[0], -math.inf)
     child = replace(table, log_weights=log_weights, bounds=bounds[0], probs=probs[0],
                     routing=table.routing if b == 1 else None)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Union
 
 import torch
@@ -47,8 +48,10 @@ class Event:
     def num_boxes(self) -> int:
         return self.low.shape[1]
 
+    @cached_property
     def restricted(self) -> list[int]:
-        """Columns that some active box actually restricts (all others are the whole domain)."""
+        """Columns that some active box actually restricts (all others are the whole domain); computed once
+        per event, since every query over it asks."""
         cols = []
         for d, var in enumerate(self.variables):
             if var.is_symbolic:

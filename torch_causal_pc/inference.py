@@ -31,7 +31,7 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
     if event is not None:
         if event.num_events not in (1, n):
             raise ShapeError(f"{event.num_events} events for {n} rows")
-        clash = [table.variables[d].name for d in event.restricted() if bool(observed[:, d].any())]
+        clash = [table.variables[d].name for d in event.restricted if bool(observed[:, d].any())]
         if clash:
             raise EventError(f"variables {clash} are both observed and restricted by the event")
     routed = table.routing is not None and bool(observed[:, table.routing.columns].all())
@@ -95,7 +95,7 @@ def _log_dense_event(table: LeafTable, terms: Tensor, event: Event) -> Tensor:
 def _event_mass(table: LeafTable, event: Event) -> Tensor:
     """``[E, B, L]`` product of each box's masses under every component's factors."""
     mass = torch.ones(event.num_events * event.num_boxes, table.num_components, dtype=table.dtype)
-    for d in event.restricted():
+    for d in event.restricted:
         slot = table.slot[d]
         if d in table.symbolic_columns:
             members = event.members[d].reshape(mass.shape[0], -1)
@@ -113,7 +113,7 @@ def _log_event_mass(table: LeafTable, component: Tensor | None, event: Event) ->
     """``[N or 1, B, Lc]`` log mass of each box under each component's unobserved factors."""
     comp = None if component is None else component.unsqueeze(1)  # [N, 1, 1]
     total = torch.where(event.active, 0.0, -math.inf).to(table.dtype).unsqueeze(-1)  # [E, B, 1]
-    for d in event.restricted():
+    for d in event.restricted:
         slot = table.slot[d]
         if d in table.symbolic_columns:
             members = event.members[d] if comp is None else event.members[d].unsqueeze(2)

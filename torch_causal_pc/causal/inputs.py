@@ -110,7 +110,7 @@ def effect_masses(table: LeafTable, effect: int, event: Any) -> Tensor:
     parsed = as_event(table.variables, event)
     if parsed.num_events != 1:
         raise CausalQueryError("give one effect event (a box dict or a union), not a batch")
-    others = [table.variables[d].name for d in parsed.restricted() if d != effect]
+    others = [table.variables[d].name for d in parsed.restricted if d != effect]
     if others:
         raise CausalQueryError(
             f"the effect event may restrict only the effect {table.variables[effect].name!r}, not {others}"
