@@ -221,15 +221,11 @@ def _attempts(plans: Tensor, verdicts: Verdicts, wall: float, batch: int, keep: 
             iteration=batch,
             attempt=j + 1,
             plan=plans[j],
-            passed=bool(verdicts.passed[j]),
-            stage=verdicts.stage[j],
-            z=float(verdicts.z[j]),
-            end_xy=(float(verdicts.end_xy[j, 0]), float(verdicts.end_xy[j, 1])),
             time_s=float(seconds[j]),
             prep_time_s=0.0,
             corrected=False,
             out_of_support=False,
-            reason=verdicts.reason[j],
+            **verdicts.outcome(j),
         )
         for j in range(keep)
     ]

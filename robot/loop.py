@@ -39,6 +39,16 @@ class Verdicts:
     time_s: Tensor  # [B] float64 tester's time per plan (relative weights of the batch time)
     reason: list[str]
 
+    def outcome(self, j: int) -> dict[str, Any]:
+        """Plan ``j``'s verdict as the matching :class:`Attempt` fields."""
+        return {
+            "passed": bool(self.passed[j]),
+            "stage": self.stage[j],
+            "z": float(self.z[j]),
+            "end_xy": (float(self.end_xy[j, 0]), float(self.end_xy[j, 1])),
+            "reason": self.reason[j],
+        }
+
 
 class PlanTester(Protocol):
     def test(self, plans: Tensor) -> Verdicts:
@@ -241,16 +251,12 @@ def run_chunk(spec: LoopSpec, chunk: int, iterations: Sequence[int]) -> list[Att
                     iteration=int(iterations[row]),
                     attempt=k,
                     plan=world[j],
-                    passed=bool(verdicts.passed[j]),
-                    stage=verdicts.stage[j],
-                    z=float(verdicts.z[j]),
-                    end_xy=(float(verdicts.end_xy[j, 0]), float(verdicts.end_xy[j, 1])),
                     time_s=float(tested[j]),
                     prep_time_s=float(prep[j]),
                     corrected=bool(corrected[j]),
                     out_of_support=bool(diagnosis is not None and diagnosis.out_of_support),
-                    reason=verdicts.reason[j],
                     diagnosis=diagnosis.to_dict() if uses and diagnosis is not None else None,
+                    **verdicts.outcome(j),
                 )
             )
         active[[row for j, row in enumerate(rows) if verdicts.passed[j]]] = False
