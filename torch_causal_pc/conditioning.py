@@ -77,7 +77,7 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | N
         if not possible:
             tables.append(None)
             continue
-        child = replace(table, log_weights=weights, bounds=bounds_i, probs=probs_i, routing=table.routing)
+        child = replace(table, log_weights=weights, bounds=bounds_i, probs=probs_i)
         child.__dict__["bound_cdf"] = cdf_i
         tables.append(child)
     return tables, log_total.exp()
@@ -171,7 +171,7 @@ def _condition_on_points(table: LeafTable, points: dict[int, float]) -> tuple[Le
         slot = table.slot[d]
         log_weights = log_weights + continuous_log_density(table, slot, component, torch.tensor(value))
         point[slot], point_value[slot] = True, value
-    return replace(table, point=point, point_value=point_value, routing=table.routing), log_weights
+    return replace(table, point=point, point_value=point_value), log_weights
 
 
 def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tensor]:
@@ -200,7 +200,7 @@ def _repeat_components(table: LeafTable, times: int) -> LeafTable:
 
 
 def _with_weights(table: LeafTable, log_weights: Tensor) -> LeafTable:
-    child = replace(table, log_weights=log_weights, routing=table.routing)
+    child = replace(table, log_weights=log_weights)
     for name in ("bound_cdf", "log_norm"):
         if name in table.__dict__:
             child.__dict__[name] = table.__dict__[name]

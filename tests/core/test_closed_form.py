@@ -38,6 +38,7 @@ def test_probabilities_by_hand(tree):
 def test_interval_conditional(tree):
     cond, p = tree.conditional({X: (0.25, 1.25)})
     assert float(p) == pytest.approx(0.43)
+    assert cond.routing is tree.table.routing  # truncation only shrinks supports: the tree still routes
     assert float(cond.probability({X: (0.25, 0.5)})) == pytest.approx(0.4 * 0.15 / 0.43)
     assert float(cond.probability({X: (1.25, 9)})) == 0.0
     row = torch.tensor([[1.1, 1.0, 1]], dtype=torch.float64)
