@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,28 +37,46 @@ def check_rows(variables: Sequence[Variable], x, mask=None) -> tuple[Tensor, Ten
         raise ShapeError(f"data must have shape [B, {d}] (columns {names}), got {tuple(x.shape)}")
     x = x.to(torch.float64)
     mask = _check_mask(mask, x.shape)
-    bad = ~torch.isfinite(x) & ~mask
-    if bad.any():
-        row, col = (int(i) for i in torch.nonzero(bad)[0])
-        raise InvalidDataError(
-            f"{int(bad.sum())} non-finite value(s) in unmasked data, "
-            f"first in row {row}, variable {variables[col].name!r}"
-        )
-    for col, var in enumerate(variables):
-        if isinstance(var, Symbolic):
-            values = x[:, col]
-            invalid = ((values != values.round()) | (values < 0) | (values >= var.size)) & ~mask[:, col]
-            if invalid.any():
-                row = int(torch.nonzero(invalid)[0])
-                raise VariableError(
-                    f"row {row}: {float(values[row])} is not a code of {var.name!r} (codes 0..{var.size - 1})"
-                )
+    low, high, symbolic = _ranges(variables)
+    # One float pass over the rows (bool tensor ops cost several times more here): the sum below is 0 iff every
+    # entry is valid. A continuous entry contributes (x - round(x)) * 0: NaN iff x is not finite; a symbolic
+    # one its distance to the nearest code, or NaN.
+    checked = x if mask is None else x.masked_fill(mask, 0.0)
+    distance = (checked - checked.round().clamp(low, high)) * symbolic.to(torch.float64)
+    if float(distance.abs().sum()) != 0:
+        valid = (checked >= low) & (checked <= high) & ((checked.frac() == 0) | ~symbolic)
+        _raise_invalid(variables, x, valid)
+    if mask is None:
+        mask = torch.zeros(x.shape, dtype=torch.bool)
     return x, mask
 
 
-def _check_mask(mask, shape: torch.Size) -> Tensor:
+def _ranges(variables: Sequence[Variable]) -> tuple[Tensor, Tensor, Tensor]:
+    """``[D]`` the smallest and largest valid entry (codes ``0..size-1``; the real line), and which columns are
+    symbolic."""
+    symbolic = torch.tensor([isinstance(v, Symbolic) for v in variables])
+    low = torch.where(symbolic, 0.0, -math.inf).to(torch.float64)
+    high = torch.tensor([v.size - 1.0 if isinstance(v, Symbolic) else math.inf for v in variables],
+                        dtype=torch.float64)
+    return low, high, symbolic
+
+
+def _raise_invalid(variables: Sequence[Variable], x: Tensor, valid: Tensor) -> None:
+    """The error for the first invalid entry: a non-finite value, or a value that is not a code."""
+    row, col = (int(i) for i in torch.nonzero(~valid)[0])
+    var = variables[col]
+    if isinstance(var, Symbolic):
+        raise VariableError(f"row {row}: {float(x[row, col])} is not a code of {var.name!r} "
+                            f"(codes 0..{var.size - 1})")
+    raise InvalidDataError(
+        f"{int((~valid).sum())} invalid value(s) in unmasked data, first in row {row}, variable {var.name!r}: "
+        f"{float(x[row, col])} is not finite"
+    )
+
+
+def _check_mask(mask, shape: torch.Size) -> Tensor | None:
     if mask is None:
-        return torch.zeros(shape, dtype=torch.bool)
+        return None
     mask = torch.as_tensor(mask)
     if mask.dtype != torch.bool:
         raise ShapeError(f"mask must be a bool tensor, got {mask.dtype}")

@@ -13,6 +13,7 @@ from .factors import continuous_log_density, continuous_mass, symbolic_log_prob,
 from .table import LeafTable
 
 MAX_TERMS = 1 << 22  # rows x components evaluated at once on the dense path
+INDEX_ROWS = 512  # a routed point query of at least this many rows builds the table's point index (once)
 
 
 def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None = None,
@@ -34,8 +35,11 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
         clash = [table.variables[d].name for d in event.restricted if bool(observed[:, d].any())]
         if clash:
             raise EventError(f"variables {clash} are both observed and restricted by the event")
-    routed = table.routing is not None and bool(observed[:, table.routing.columns].all())
+    routed = table.routing is not None and (bool(observed.all()) or bool(observed[:, table.routing.columns].all()))
     if routed:
+        index = table.point_index(build=n >= INDEX_ROWS)
+        if index is not None and event is None:
+            return index.log_density(x, observed)
         component = table.routing.lookup(x).unsqueeze(1)
         return _log_terms(table, component, x, observed, event)
     return _dense(table, x, observed, event)

@@ -105,3 +105,50 @@ class RoutingTree:
                 position = torch.where(self.symbolic.index_select(0, current), by_code, position)
             current = child.take(current * width + position)
         return current - self.num_splits
+
+    def thresholds_of(self, column: int) -> Tensor:
+        """The finite split thresholds on continuous ``column``, unsorted."""
+        splits = torch.nonzero((self.column[: self.num_splits] == column) & ~self.symbolic[: self.num_splits])
+        values = self.thresholds[splits.flatten()].flatten()
+        return values[torch.isfinite(values)]
+
+    def regions(self, num_columns: int) -> tuple[Tensor, Tensor, Tensor]:
+        """Each component's routing box: ``low, high [L, D]`` (continuous columns, ``[low, high)``) and
+        ``codes [L, D, K]`` (symbolic columns: the codes routed there), exactly the rows :meth:`lookup` sends to
+        it. A component no row reaches gets an empty box."""
+        num_components = self.child.shape[0] - self.num_splits
+        low = torch.full((num_components, num_columns), math.inf, dtype=torch.float64)
+        high = torch.full((num_components, num_columns), -math.inf, dtype=torch.float64)
+        codes = torch.zeros(num_components, num_columns, self.lut.shape[1], dtype=torch.bool)
+        stack = [(self.root, torch.full((num_columns,), -math.inf, dtype=torch.float64),
+                  torch.full((num_columns,), math.inf, dtype=torch.float64),
+                  torch.ones(num_columns, self.lut.shape[1], dtype=torch.bool))]
+        while stack:
+            node, lo, hi, allowed = stack.pop()
+            if node >= self.num_splits:
+                low[node - self.num_splits], high[node - self.num_splits] = lo, hi
+                codes[node - self.num_splits] = allowed
+            else:
+                stack.extend(self._child_boxes(node, lo, hi, allowed))
+        return low, high, codes
+
+    def _child_boxes(self, node: int, lo: Tensor, hi: Tensor, allowed: Tensor) -> list[tuple]:
+        """``(child, lo, hi, allowed)`` for each child of split ``node`` given its own box."""
+        column, children = int(self.column[node]), self.child[node].tolist()
+        if bool(self.symbolic[node]):
+            boxes = []
+            for position in torch.unique(self.lut[node]).tolist():
+                mask = allowed.clone()
+                mask[column] &= self.lut[node] == position
+                boxes.append((children[position], lo, hi, mask))
+            return boxes
+        cuts = [-math.inf, *self.thresholds[node].tolist(), math.inf]
+        boxes = []
+        for k in range(len(children)):
+            if cuts[k] == math.inf:  # padding of a node with fewer children than the widest
+                break
+            child_lo, child_hi = lo.clone(), hi.clone()
+            child_lo[column] = max(float(lo[column]), cuts[k])
+            child_hi[column] = min(float(hi[column]), cuts[k + 1])
+            boxes.append((children[k], child_lo, child_hi, allowed))
+        return boxes

@@ -212,6 +212,17 @@ class LeafTable(Circuit):
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
 
 
+    def point_index(self, build: bool = True):  # -> PointIndex | None (imported lazily: it imports this module)
+        """The :class:`~torch_causal_pc.point_index.PointIndex` of a routed table (None if unrouted or too large
+        for ``GRID_BUDGET``); with ``build=False``, only one built before."""
+        if "_point_index" not in self.__dict__:
+            if not build:
+                return None
+            from .point_index import PointIndex
+
+            self.__dict__["_point_index"] = PointIndex.build(self) if self.routing is not None else None
+        return self.__dict__["_point_index"]
+
     def __repr__(self) -> str:
         names = ", ".join(v.name for v in self.variables)
         return f"LeafTable(components={self.num_components}, variables=[{names}])"

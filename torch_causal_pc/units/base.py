@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import operator
 from typing import Any
 
 import torch
@@ -13,6 +14,7 @@ from ..errors import InvalidParameterError
 from ..variables import Variable
 
 _epoch = itertools.count()
+_VERSION = operator.attrgetter("_version")
 _current_epoch = [next(_epoch)]
 
 
@@ -77,8 +79,9 @@ class Unit(nn.Module, Circuit):
         self._compiled = None
 
     @staticmethod
-    def _fingerprint(buffers: list[Tensor]) -> tuple[int, ...]:
-        return (current_epoch(), *(b._version for b in buffers))
+    def _fingerprint(buffers: list[Tensor]) -> tuple[int, int]:
+        # version counters only grow, so their sum changes whenever any buffer is edited in place
+        return current_epoch(), sum(map(_VERSION, buffers))
 
     # -- keep compiled forms honest -------------------------------------------------------------------
     def __setattr__(self, name: str, value: Any) -> None:
