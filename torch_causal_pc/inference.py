@@ -13,7 +13,8 @@ from .factors import continuous_log_density, continuous_mass, symbolic_log_prob,
 from .table import LeafTable
 
 MAX_TERMS = 1 << 22  # rows x components evaluated at once on the dense path
-INDEX_ROWS = 512  # a routed point query of at least this many rows builds the table's point index (once)
+INDEX_ROWS = 1 << 14  # a table builds its point index once it has answered this many routed rows: the build
+# (~10 ms at 80 components) costs about what the index then saves on 20k rows
 
 
 def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None = None,
@@ -37,7 +38,7 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
             raise EventError(f"variables {clash} are both observed and restricted by the event")
     routed = table.routing is not None and (bool(observed.all()) or bool(observed[:, table.routing.columns].all()))
     if routed:
-        index = table.point_index(build=n >= INDEX_ROWS)
+        index = table.point_index(build=table.count_routed_rows(n) >= INDEX_ROWS)
         if index is not None and event is None:
             return index.log_density(x, observed)
         component = table.routing.lookup(x).unsqueeze(1)

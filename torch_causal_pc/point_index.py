@@ -54,19 +54,17 @@ class PointIndex:
     def build(cls, table: LeafTable) -> PointIndex | None:
         """The index of a routed ``table``, or None where a column's table would exceed ``GRID_BUDGET``."""
         routing = table.routing
+        lines = [_lines(table, table.slot[d], routing, d) for d in table.continuous_columns]
+        if any((line.numel() + 1) * table.num_components > GRID_BUDGET for line in lines):
+            return None
         low, high, codes = routing.regions(len(table.variables))
         words = -(-table.num_components // BITS)
-        lines, log_factors, inside = [], {}, {}
-        for d in table.continuous_columns:
-            slot = table.slot[d]
-            line = _lines(table, slot, routing, d)
-            if (line.numel() + 1) * table.num_components > GRID_BUDGET:
-                return None
-            left = torch.cat([torch.tensor([-math.inf], dtype=line.dtype), line])  # each cell's left end
-            every = torch.arange(table.num_components)  # per component, not the grid: exact cell densities
-            lines.append(line)
-            log_factors[d] = continuous_log_density(table, slot, every, left.unsqueeze(1))  # [cells, L]
-            inside[d] = (low[:, d] <= left.unsqueeze(1)) & (left.unsqueeze(1) < high[:, d])
+        every = torch.arange(table.num_components)  # per component, not the grid: exact cell densities
+        log_factors, inside = {}, {}
+        for d, line in zip(table.continuous_columns, lines):
+            left = torch.cat([torch.tensor([-math.inf], dtype=line.dtype), line]).unsqueeze(1)  # cells' left ends
+            log_factors[d] = continuous_log_density(table, table.slot[d], every, left)  # [cells, L]
+            inside[d] = (low[:, d] <= left) & (left < high[:, d])
         for d in table.symbolic_columns:
             values = torch.arange(table.variables[d].size)
             log_factors[d] = symbolic_log_prob(table, table.slot[d], None, values)  # [V, L]

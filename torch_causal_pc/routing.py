@@ -116,39 +116,34 @@ class RoutingTree:
         """Each component's routing box: ``low, high [L, D]`` (continuous columns, ``[low, high)``) and
         ``codes [L, D, K]`` (symbolic columns: the codes routed there), exactly the rows :meth:`lookup` sends to
         it. A component no row reaches gets an empty box."""
-        num_components = self.child.shape[0] - self.num_splits
-        low = torch.full((num_components, num_columns), math.inf, dtype=torch.float64)
-        high = torch.full((num_components, num_columns), -math.inf, dtype=torch.float64)
-        codes = torch.zeros(num_components, num_columns, self.lut.shape[1], dtype=torch.bool)
-        stack = [(self.root, torch.full((num_columns,), -math.inf, dtype=torch.float64),
-                  torch.full((num_columns,), math.inf, dtype=torch.float64),
-                  torch.ones(num_columns, self.lut.shape[1], dtype=torch.bool))]
+        num_components, width = self.child.shape[0] - self.num_splits, self.lut.shape[1]
+        low = [[math.inf] * num_columns for _ in range(num_components)]  # unreachable: empty
+        high = [[-math.inf] * num_columns for _ in range(num_components)]
+        allowed_bits = [[0] * num_columns for _ in range(num_components)]  # bit v: code v routed here
+        column, symbolic = self.column.tolist(), self.symbolic.tolist()
+        thresholds, children, lut = self.thresholds.tolist(), self.child.tolist(), self.lut.tolist()
+        everything = (1 << width) - 1
+        stack = [(self.root, [-math.inf] * num_columns, [math.inf] * num_columns, [everything] * num_columns)]
         while stack:
             node, lo, hi, allowed = stack.pop()
             if node >= self.num_splits:
-                low[node - self.num_splits], high[node - self.num_splits] = lo, hi
-                codes[node - self.num_splits] = allowed
-            else:
-                stack.extend(self._child_boxes(node, lo, hi, allowed))
-        return low, high, codes
-
-    def _child_boxes(self, node: int, lo: Tensor, hi: Tensor, allowed: Tensor) -> list[tuple]:
-        """``(child, lo, hi, allowed)`` for each child of split ``node`` given its own box."""
-        column, children = int(self.column[node]), self.child[node].tolist()
-        if bool(self.symbolic[node]):
-            boxes = []
-            for position in torch.unique(self.lut[node]).tolist():
-                mask = allowed.clone()
-                mask[column] &= self.lut[node] == position
-                boxes.append((children[position], lo, hi, mask))
-            return boxes
-        cuts = [-math.inf, *self.thresholds[node].tolist(), math.inf]
-        boxes = []
-        for k in range(len(children)):
-            if cuts[k] == math.inf:  # padding of a node with fewer children than the widest
-                break
-            child_lo, child_hi = lo.clone(), hi.clone()
-            child_lo[column] = max(float(lo[column]), cuts[k])
-            child_hi[column] = min(float(hi[column]), cuts[k + 1])
-            boxes.append((children[k], child_lo, child_hi, allowed))
-        return boxes
+                component = node - self.num_splits
+                low[component], high[component], allowed_bits[component] = lo, hi, allowed
+                continue
+            d = column[node]
+            if symbolic[node]:
+                for position in sorted(set(lut[node])):
+                    routed = sum(1 << v for v, p in enumerate(lut[node]) if p == position)
+                    stack.append((children[node][position], lo, hi,
+                                  [bits & routed if c == d else bits for c, bits in enumerate(allowed)]))
+                continue
+            cuts = [-math.inf, *thresholds[node], math.inf]
+            for k, child in enumerate(children[node]):
+                if cuts[k] == math.inf:  # padding of a node with fewer children than the widest
+                    break
+                child_lo, child_hi = list(lo), list(hi)
+                child_lo[d], child_hi[d] = max(lo[d], cuts[k]), min(hi[d], cuts[k + 1])
+                stack.append((child, child_lo, child_hi, allowed))
+        codes = (torch.tensor(allowed_bits).reshape(num_components, num_columns, 1) >> torch.arange(width)) & 1
+        return (torch.tensor(low, dtype=torch.float64).reshape(num_components, num_columns),
+                torch.tensor(high, dtype=torch.float64).reshape(num_components, num_columns), codes.bool())

@@ -212,6 +212,11 @@ class LeafTable(Circuit):
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
 
 
+    def count_routed_rows(self, rows: int) -> int:
+        """Adds ``rows`` to the routed point-query rows this table has answered; returns the total."""
+        self.__dict__["_routed_rows"] = self.__dict__.get("_routed_rows", 0) + rows
+        return self.__dict__["_routed_rows"]
+
     def point_index(self, build: bool = True):  # -> PointIndex | None (imported lazily: it imports this module)
         """The :class:`~torch_causal_pc.point_index.PointIndex` of a routed table (None if unrouted or too large
         for ``GRID_BUDGET``); with ``build=False``, only one built before."""

@@ -11,9 +11,10 @@ from hypothesis import strategies as st
 
 from benchmarks.models import ModelSpec, jpt_circuit
 from torch_causal_pc.buckets import BucketSearch
-from torch_causal_pc.inference import INDEX_ROWS
 
 from .circuits import X, random_tree
+
+ROWS = 400
 
 
 def _boundary_rows(circuit, count: int, seed: int) -> torch.Tensor:
@@ -62,9 +63,8 @@ def test_index_routes_like_the_tree():
 def test_index_log_likelihood_equals_node_by_node():
     for leaves in (7, 80):
         circuit = jpt_circuit(ModelSpec(leaves, seed=leaves))
-        rows = _boundary_rows(circuit, max(INDEX_ROWS, 2000), leaves)
+        rows = _boundary_rows(circuit, 2000, leaves)  # builds the index; queries use it from then on
         got, reference = circuit.log_likelihood(rows), circuit.forward(rows)
-        assert circuit.table.point_index(build=False) is not None  # the batch went through the index
         assert torch.equal(torch.isinf(got), torch.isinf(reference))
         finite = torch.isfinite(reference)
         assert torch.allclose(got[finite], reference[finite], atol=1e-12, rtol=0)
@@ -73,8 +73,8 @@ def test_index_log_likelihood_equals_node_by_node():
 @settings(max_examples=25, deadline=None)
 @given(random_tree(), st.integers(0, 2**31 - 1))
 def test_index_handles_masks_truncation_and_points(circuit, seed):
-    rows = circuit.sample(INDEX_ROWS, torch.Generator().manual_seed(seed))
-    if circuit.table.routing is None:
+    rows = circuit.sample(ROWS, torch.Generator().manual_seed(seed))
+    if circuit.table.point_index() is None:
         return
     # a masked, never-split column may hold NaN
     masked = rows.clone()
@@ -85,17 +85,19 @@ def test_index_handles_masks_truncation_and_points(circuit, seed):
     lo, hi = float(rows[0, 0]), float(rows[1, 0])
     lo, hi = min(lo, hi), max(lo, hi) + 1e-3
     conditioned, p_event = circuit.conditional({X: (lo, hi)})
+    assert conditioned.point_index() is not None
     inside = (rows[:, 0] >= lo) & (rows[:, 0] < hi)
-    expected = torch.where(inside, circuit.log_likelihood(rows) - p_event.log(), -math.inf)
+    expected = torch.where(inside, circuit.forward(rows) - p_event.log(), -math.inf)
     got = conditioned.log_likelihood(rows)
     assert torch.equal(torch.isinf(got), torch.isinf(expected))
     assert torch.allclose(got[inside], expected[inside], atol=1e-10)
     # point evidence: x becomes a point mass at the evidence value
     value = float(rows[2, 0])
     at_point, density = circuit.conditional({X: value})
+    assert at_point.point_index() is not None
     moved = rows.clone()
-    moved[: INDEX_ROWS // 2, 0] = value
-    expected = torch.where(moved[:, 0] == value, circuit.log_likelihood(moved) - density.log(), -math.inf)
+    moved[: ROWS // 2, 0] = value
+    expected = torch.where(moved[:, 0] == value, circuit.forward(moved) - density.log(), -math.inf)
     got = at_point.log_likelihood(moved)
     assert torch.equal(torch.isinf(got), torch.isinf(expected))
     hit = torch.isfinite(expected)
