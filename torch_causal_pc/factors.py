@@ -56,7 +56,7 @@ def continuous_mass(table: LeafTable, slot: int, component: Tensor | None, low: 
     low, high = low.to(table.dtype), high.to(table.dtype)
     if not bool(table.point[slot]) and component is None and (grid := table.cells.grid(slot)) is not None:
         if table.untruncated[slot]:  # no bounds to clip to, no renormalisation
-            return (grid.cdf_at(high) - grid.cdf_at(low)).clamp(0, 1)
+            return grid.mass_between(low, high).clamp(0, 1)
         # the cdf is monotone, so the cdf of a clipped bound is the clipped cdf
         lo = torch.maximum(grid.cdf_at(low), table.bound_cdf[slot, :, 0])
         hi = torch.minimum(grid.cdf_at(high), table.bound_cdf[slot, :, 1])

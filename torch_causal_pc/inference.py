@@ -13,6 +13,7 @@ from .factors import continuous_log_density, continuous_mass, symbolic_log_prob,
 from .table import LeafTable
 
 MAX_TERMS = 1 << 22  # rows x components evaluated at once on the dense path
+TABLE_BOXES = 1 << 13  # likewise for the marginal tables of event queries (~5 ms to build at 80 components)
 INDEX_ROWS = 1 << 14  # a table builds its point index once it has answered this many routed rows: the build
 # (~10 ms at 80 components) costs about what the index then saves on 20k rows
 
@@ -28,8 +29,7 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
     """
     n = x.shape[0] if x is not None else event.num_events
     if x is None:
-        x = torch.zeros(n, len(table.variables), dtype=torch.float64)
-        observed = torch.zeros_like(x, dtype=torch.bool)
+        return _event_only(table, event)
     if event is not None:
         if event.num_events not in (1, n):
             raise ShapeError(f"{event.num_events} events for {n} rows")
@@ -38,12 +38,31 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
             raise EventError(f"variables {clash} are both observed and restricted by the event")
     routed = table.routing is not None and (bool(observed.all()) or bool(observed[:, table.routing.columns].all()))
     if routed:
-        index = table.point_index(build=table.count_routed_rows(n) >= INDEX_ROWS)
+        index = table.point_index(build=table.count_uses("routed rows", n) >= INDEX_ROWS)
         if index is not None and event is None:
             return index.log_density(x, observed)
         component = table.routing.lookup(x).unsqueeze(1)
         return _log_terms(table, component, x, observed, event)
     return _dense(table, x, observed, event)
+
+
+def _event_only(table: LeafTable, event: Event) -> Tensor:
+    """``[E]`` log P(event): from the marginal tables where they answer every box of an event, else dense."""
+    boxes = event.num_events * event.num_boxes
+    tables = table.marginal_tables(build=table.count_uses("event boxes", boxes) >= TABLE_BOXES)
+    if tables is None:
+        return _dense_event(table, event)
+    probability, done = tables.box_probability(event)
+    result = probability.sum(1).log().to(table.dtype)
+    rest = torch.nonzero(~done.all(1)).flatten()
+    if rest.numel():
+        result[rest] = _dense_event(table, event[rest])
+    return result
+
+
+def _dense_event(table: LeafTable, event: Event) -> Tensor:
+    x = torch.zeros(event.num_events, len(table.variables), dtype=torch.float64)
+    return _dense(table, x, torch.zeros_like(x, dtype=torch.bool), event)
 
 
 def _dense(table: LeafTable, x: Tensor, observed: Tensor, event: Event | None) -> Tensor:

@@ -48,6 +48,16 @@ class ColumnGrid:
         g, t = self._locate(t)
         return self.cdf[g] + (t - self.lines[g]).unsqueeze(-1) * self.slope[g]
 
+    def mass_between(self, low: Tensor, high: Tensor) -> Tensor:
+        """``[..., L]`` every component's mass in ``[low, high)``. Within one grid cell it is ``(high - low)``
+        times the density, not a difference of cdfs, so narrow intervals keep their relative precision."""
+        g_low, t_low = self._locate(low)
+        g_high, t_high = self._locate(high)
+        below = self.cdf[g_low] + (t_low - self.lines[g_low]).unsqueeze(-1) * self.slope[g_low]
+        above = self.cdf[g_high] + (t_high - self.lines[g_high]).unsqueeze(-1) * self.slope[g_high]
+        inside = (t_high - t_low).unsqueeze(-1) * self.slope[g_low]
+        return torch.where((g_low == g_high).unsqueeze(-1), inside, above - below)
+
     def log_density_at(self, x: Tensor) -> Tensor:
         """``[..., L]`` every component's log density at ``x [...]``."""
         g, _ = self._locate(x)
@@ -212,21 +222,34 @@ class LeafTable(Circuit):
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
 
 
-    def count_routed_rows(self, rows: int) -> int:
-        """Adds ``rows`` to the routed point-query rows this table has answered; returns the total."""
-        self.__dict__["_routed_rows"] = self.__dict__.get("_routed_rows", 0) + rows
-        return self.__dict__["_routed_rows"]
+    # -- query accelerators, built once a table has answered enough queries to pay for them --------------
+    def count_uses(self, kind: str, amount: int) -> int:
+        """Adds ``amount`` to this table's tally of ``kind`` (e.g. routed rows); returns the new total."""
+        tallies = self.__dict__.setdefault("_tallies", {})
+        tallies[kind] = tallies.get(kind, 0) + amount
+        return tallies[kind]
 
     def point_index(self, build: bool = True):  # -> PointIndex | None (imported lazily: it imports this module)
         """The :class:`~torch_causal_pc.point_index.PointIndex` of a routed table (None if unrouted or too large
         for ``GRID_BUDGET``); with ``build=False``, only one built before."""
-        if "_point_index" not in self.__dict__:
+        from .point_index import PointIndex
+
+        return self._accelerator("point_index", build, lambda: PointIndex.build(self) if self.routing else None)
+
+    def marginal_tables(self, build: bool = True):  # -> MarginalTables | None
+        """The :class:`~torch_causal_pc.marginal_tables.MarginalTables` of this table (None for more than 62
+        variables); with ``build=False``, only ones built before."""
+        from .marginal_tables import MarginalTables
+
+        return self._accelerator("marginal_tables", build, lambda: MarginalTables.build(self))
+
+    def _accelerator(self, name: str, build: bool, make):  # noqa: ANN001 - a zero-argument factory
+        built = self.__dict__.setdefault("_accelerators", {})
+        if name not in built:
             if not build:
                 return None
-            from .point_index import PointIndex
-
-            self.__dict__["_point_index"] = PointIndex.build(self) if self.routing is not None else None
-        return self.__dict__["_point_index"]
+            built[name] = make()
+        return built[name]
 
     def __repr__(self) -> str:
         names = ", ".join(v.name for v in self.variables)

@@ -1,0 +1,193 @@
+"""Probabilities of boxes that restrict at most two variables, in O(1) per box, from cached one- and
+two-dimensional marginal tables.
+
+Per variable ``d`` a factor table ``A_d [n_d, L]`` is linear in what a box asks of it:
+
+* continuous: ``A_d[g, l]`` is component ``l``'s (truncated, renormalised) cdf at line ``g`` of the column's
+  cut points (every edge and truncation bound). Each cdf is linear between two lines, so the mass of
+  ``[a, b)`` is ``c^T A_d`` for a coefficient vector ``c`` with four entries: ``1-u_b, u_b`` at the two lines
+  around ``b`` and ``-(1-u_a), -u_a`` around ``a`` (``u`` the position between the lines);
+* symbolic: ``A_d = probs^T [V, L]`` and ``c`` is the box's value set as a 0/1 vector;
+* a virtual column ``U`` with ``A_U = 1 [1, L]`` and ``c = (1)`` stands in for "no further variable".
+
+A box restricting ``d1, d2`` (padded with ``U``) then has ``P = sum_l w_l (c1^T A_1)_l (c2^T A_2)_l
+= c1^T G c2`` with ``G = A_1 diag(w) A_2^T``, the pair's joint table, built once by a matmul: every box is a
+handful of gathers, whatever L is, and all boxes of a batch go through the same few tensor ops.
+
+The four-term differences cancel when a box is small against the mass around it, so each result comes with
+a bound on its rounding error (``(L + K^2) eps`` times the sum of the absolute terms); boxes whose bound
+exceeds ``REL_TOL`` of their value, boxes restricting more variables or a point-evidence column, and pairs
+over ``GRID_BUDGET`` are left to the general path (:mod:`.inference`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+from .buckets import BucketSearch
+from .events import Event
+from .factors import continuous_mass
+from .table import GRID_BUDGET, LeafTable
+
+REL_TOL = 1e-10  # largest relative rounding error accepted from the table path
+MAX_COLUMNS = 62  # a box's restricted columns are one int64 bitmask
+EPS = torch.finfo(torch.float64).eps
+
+
+class MarginalTables:
+    """The factor and pair tables of one leaf table (build once per table; see the module docstring)."""
+
+    def __init__(self, table: LeafTable) -> None:
+        self.table = table
+        factors = {d: _cdf_table(table, d) for d in table.continuous_columns}
+        self.interval_columns = [d for d, f in factors.items() if f is not None]
+        lines = [factors[d][0] for d in self.interval_columns]
+        self._init_search(lines)
+        matrices = [factors[d][1] for d in self.interval_columns]
+        matrices += [table.probs[table.slot[d], :, : table.variables[d].size].T.to(torch.float64)
+                     for d in table.symbolic_columns]
+        self.weights = _effective_weights(table, [factors[d][1][-1] for d in self.interval_columns])
+        matrices.append(torch.ones(1, table.num_components, dtype=torch.float64))  # U
+        self.width = max([4, *[table.variables[d].size for d in table.symbolic_columns]])
+        self._init_pairs(matrices)
+        path = self.interval_columns + table.symbolic_columns
+        self.num_columns = len(table.variables)
+        self.path_of = torch.full((self.num_columns + 1,), len(path), dtype=torch.long)  # column -> path column
+        self.path_of[torch.tensor(path, dtype=torch.long)] = torch.arange(len(path))
+        tabled = sum(1 << d for d in path)
+        self.untabled_bits = ((1 << self.num_columns) - 1) & ~tabled
+        self.rounding = (table.num_components + self.width**2) * EPS
+
+    @classmethod
+    def build(cls, table: LeafTable) -> MarginalTables | None:
+        """The tables of ``table``, or None where it has more than ``MAX_COLUMNS`` variables."""
+        return cls(table) if len(table.variables) <= MAX_COLUMNS else None
+
+    def _init_search(self, lines: list[Tensor]) -> None:
+        self.search = BucketSearch(lines)
+        self.flat_lines = torch.cat(lines) if lines else torch.zeros(0, dtype=torch.float64)
+        sizes = torch.tensor([line.numel() for line in lines], dtype=torch.long)
+        self.line_base = (sizes.cumsum(0) - sizes).unsqueeze(1)  # [C, 1]
+        self.last_cell = (sizes - 2).unsqueeze(1)
+        self.first_line = torch.tensor([float(line[0]) for line in lines], dtype=torch.float64).reshape(-1, 1)
+        self.last_line = torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64).reshape(-1, 1)
+
+    def _init_pairs(self, matrices: list[Tensor]) -> None:
+        """``G`` for every pair ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer."""
+        n = len(matrices)
+        self.pair_base = torch.full((n, n), -1, dtype=torch.long)  # -1: not tabled (over the budget)
+        self.pair_stride = torch.zeros(n, n, dtype=torch.long)
+        blocks, offset = [], 0
+        for c1 in range(n):
+            for c2 in range(c1 + 1, n) if c1 < n - 1 else [c1]:
+                a1, a2 = matrices[c1], matrices[c2]
+                if a1.shape[0] * a2.shape[0] > GRID_BUDGET:
+                    continue
+                blocks.append(((a1 * self.weights) @ a2.T).reshape(-1))
+                self.pair_base[c1, c2], self.pair_stride[c1, c2] = offset, a2.shape[0]
+                offset += blocks[-1].numel()
+        self.pair_values = torch.cat(blocks)
+
+    def box_probability(self, event: Event) -> tuple[Tensor, Tensor]:
+        """``(P [E, B], done [E, B])``: each box's probability where the table path answers it to ``REL_TOL``
+        (``done``); other entries are 0. Inactive boxes are done, with probability 0."""
+        boxes = event.num_events * event.num_boxes
+        first, second, eligible = self._restricted_pair(event)  # path columns [Q], padded with U
+        index, coefficient = self._coefficients(event)  # [P, Q, K]
+        row = torch.arange(boxes)
+        flat_index, flat_coefficient = index.flatten(0, 1), coefficient.flatten(0, 1)
+        i1, c1 = flat_index.index_select(0, first * boxes + row), flat_coefficient.index_select(0, first * boxes + row)
+        i2, c2 = flat_index.index_select(0, second * boxes + row), flat_coefficient.index_select(0, second * boxes + row)
+        base = self.pair_base[first, second]
+        eligible = eligible & (base >= 0)
+        at = base.clamp_min(0).view(-1, 1, 1) + i1.unsqueeze(2) * self.pair_stride[first, second].view(-1, 1, 1)
+        terms = self.pair_values.take(at + i2.unsqueeze(1)) * c1.unsqueeze(2) * c2.unsqueeze(1)  # [Q, K, K]
+        value = terms.sum((1, 2))
+        ok = eligible & (self.rounding * terms.abs().sum((1, 2)) <= REL_TOL * value.abs())
+        active = event.active.reshape(-1)
+        probability = torch.where(ok & active, value.clamp_min(0), 0.0).reshape(event.active.shape)
+        return probability, (ok | ~active).reshape(event.active.shape)
+
+    def _restricted_pair(self, event: Event) -> tuple[Tensor, Tensor, Tensor]:
+        """Per box: the path columns of the (up to two) variables it restricts, padded with ``U``, and whether
+        it restricts at most two, all tabled."""
+        restricted = torch.isfinite(event.low) | torch.isfinite(event.high)
+        for d, members in event.members.items():
+            restricted[..., d] = ~members.all(-1)
+        key = (restricted.reshape(-1, self.num_columns).long() << torch.arange(self.num_columns)).sum(-1)
+        low_bit = key & -key  # the lowest set bit (0 for no bit)
+        rest = key ^ low_bit
+        low = torch.where(low_bit > 0, _bit_index(low_bit), self.num_columns)
+        high = torch.where(rest > 0, _bit_index(rest), self.num_columns)
+        eligible = ((rest & (rest - 1)) == 0) & ((key & self.untabled_bits) == 0)  # <= 2 bits, all tabled
+        return self.path_of[low], self.path_of[high], eligible
+
+    def _coefficients(self, event: Event) -> tuple[Tensor, Tensor]:
+        """``(index, coefficient)``, both ``[P, Q, K]``: every box on every path column as a combination of
+        at most K rows of the column's factor table (see the module docstring)."""
+        boxes = event.num_events * event.num_boxes
+        indices, coefficients = [], []
+        if self.interval_columns:
+            columns = torch.tensor(self.interval_columns, dtype=torch.long)
+            low = event.low.reshape(boxes, -1).index_select(1, columns).T
+            high = event.high.reshape(boxes, -1).index_select(1, columns).T
+            g, u = self._locate(torch.cat([low, high], 1))  # [C, 2Q]
+            (g_low, g_high), (u_low, u_high) = g.chunk(2, 1), u.chunk(2, 1)
+            indices.append(_pad(torch.stack([g_high, g_high + 1, g_low, g_low + 1], -1), self.width))
+            coefficients.append(_pad(torch.stack([1 - u_high, u_high, u_low - 1, -u_low], -1), self.width))
+        for d in self.table.symbolic_columns:
+            members = event.members[d].reshape(1, boxes, -1)
+            indices.append(_pad(torch.arange(members.shape[-1]).expand_as(members), self.width))
+            coefficients.append(_pad(members.to(torch.float64), self.width))
+        indices.append(torch.zeros(1, boxes, self.width, dtype=torch.long))  # U: row 0 with coefficient 1
+        coefficients.append(_pad(torch.ones(1, boxes, 1, dtype=torch.float64), self.width))
+        return torch.cat(indices), torch.cat(coefficients)
+
+    def _locate(self, t: Tensor) -> tuple[Tensor, Tensor]:
+        """For ``t [C, M]``: the line ``g`` at or below each value (clamped to ``[0, n-2]``) and its position
+        ``u`` in ``[0, 1]`` towards line ``g + 1``; below the first line gives ``(0, 0)``, above the last
+        ``(n-2, 1)``."""
+        t = t.clamp(self.first_line, self.last_line)  # the same cell and position, and finite for the search
+        g = (self.search.count_le(t) - 1).clamp(min=0).minimum(self.last_cell)
+        left, right = self.flat_lines.take(self.line_base + g), self.flat_lines.take(self.line_base + g + 1)
+        return g, ((t - left) / (right - left)).clamp(0, 1)
+
+
+def _cdf_table(table: LeafTable, d: int) -> tuple[Tensor, Tensor] | None:
+    """``(lines [n], A [n, L])`` of continuous column ``d``: every component's exact truncated cdf at its cut
+    points; None for a point-evidence column or one over ``GRID_BUDGET``."""
+    slot = table.slot[d]
+    lines = torch.unique(torch.cat([table.cells.edges[slot].reshape(-1).to(torch.float64),
+                                    table.bounds[slot].reshape(-1).to(torch.float64)]))
+    lines = lines[torch.isfinite(lines)]
+    if bool(table.point[slot]) or lines.numel() < 2 or lines.numel() * table.num_components > GRID_BUDGET:
+        return None
+    every = torch.arange(table.num_components)  # the exact per-component path, not the grid
+    below = torch.full((lines.numel(), 1), -math.inf, dtype=torch.float64)
+    return lines, continuous_mass(table, slot, every, below, lines.unsqueeze(1)).to(torch.float64)
+
+
+def _effective_weights(table: LeafTable, continuous_totals: list[Tensor]) -> Tensor:
+    """``[L]`` component weights times every factor's total mass (1, or 0 for an emptied factor), so that
+    variables a box leaves free contribute their totals."""
+    weights = table.log_weights.exp().to(torch.float64)
+    for d in table.symbolic_columns:
+        weights = weights * table.probs[table.slot[d]].sum(-1).to(torch.float64)
+    for total in continuous_totals:
+        weights = weights * total
+    return weights
+
+
+def _bit_index(power_of_two: Tensor) -> Tensor:
+    """The position of the single set bit of positive int64 values (exact: powers of two are exact floats)."""
+    return torch.frexp(power_of_two.to(torch.float64)).exponent.long() - 1
+
+
+def _pad(values: Tensor, width: int) -> Tensor:
+    """``values [..., k]`` padded with zeros to ``[..., width]``."""
+    if values.shape[-1] == width:
+        return values
+    return torch.cat([values, values.new_zeros(*values.shape[:-1], width - values.shape[-1])], -1)
