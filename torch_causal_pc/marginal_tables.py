@@ -99,8 +99,9 @@ class MarginalTables:
         index, coefficient = self._coefficients(event)  # [P, Q, K]
         row = torch.arange(boxes)
         flat_index, flat_coefficient = index.flatten(0, 1), coefficient.flatten(0, 1)
-        i1, c1 = flat_index.index_select(0, first * boxes + row), flat_coefficient.index_select(0, first * boxes + row)
-        i2, c2 = flat_index.index_select(0, second * boxes + row), flat_coefficient.index_select(0, second * boxes + row)
+        at_first, at_second = first * boxes + row, second * boxes + row
+        i1, c1 = flat_index.index_select(0, at_first), flat_coefficient.index_select(0, at_first)
+        i2, c2 = flat_index.index_select(0, at_second), flat_coefficient.index_select(0, at_second)
         base = self.pair_base[first, second]
         eligible = eligible & (base >= 0)
         at = base.clamp_min(0).view(-1, 1, 1) + i1.unsqueeze(2) * self.pair_stride[first, second].view(-1, 1, 1)

@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 
 import torch
-from torch import Tensor
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from torch import Tensor
 
 from benchmarks.models import ModelSpec, jpt_circuit, random_boxes
 from torch_causal_pc import Event
