@@ -12,6 +12,7 @@ from torch import Tensor
 from .variables import Variable
 
 if TYPE_CHECKING:
+    from .conditioning import ConditionalBatch
     from .mode import Mode
     from .table import LeafTable
 
@@ -73,8 +74,9 @@ class Circuit:
 
         return conditional(self.table, evidence)
 
-    def conditional_batch(self, events: Any) -> tuple[list[LeafTable | None], Tensor]:
-        """One conditional per single-box event of a batch (``None`` where P = 0), and ``[E]`` P(event)."""
+    def conditional_batch(self, events: Any) -> tuple[ConditionalBatch, Tensor]:
+        """One conditional per single-box event of a batch (a sequence of tables, ``None`` where P = 0, each a
+        view made on access), and ``[E]`` P(event)."""
         from .conditioning import conditional_batch
 
         return conditional_batch(self.table, events)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 from typing import Any
 
@@ -58,9 +58,38 @@ def conditional(table: LeafTable, evidence: Any) -> tuple[LeafTable, Tensor]:
     return _with_weights(table, log_weights - log_total), log_total.exp()
 
 
-def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | None], Tensor]:
-    """One conditional per event of a batch of single-box events, computed at once; ``None`` marks events of
-    probability zero. Returns the tables and ``[E]`` event probabilities."""
+class ConditionalBatch(Sequence):
+    """The conditionals of a batch of single-box events: item ``i`` is the table conditioned on event ``i``
+    (``None`` where the event has probability zero), a view of the batch's tensors made on access.
+
+    Attributes:
+        log_weights: ``[E, L]`` normalised log weights of every conditional (``-inf`` rows where P = 0).
+        probability: ``[E]`` P(event).
+    """
+
+    def __init__(self, table: LeafTable, log_weights: Tensor, probability: Tensor, bounds: Tensor,
+                 bound_cdf: Tensor, probs: Tensor) -> None:
+        self.table, self.log_weights, self.probability = table, log_weights, probability
+        self._bounds, self._bound_cdf, self._probs = bounds, bound_cdf, probs
+        self._possible = (probability > 0).tolist()
+
+    def __len__(self) -> int:
+        return len(self._possible)
+
+    def __getitem__(self, index):  # noqa: ANN001, ANN204 - int -> LeafTable | None, slice -> list
+        if isinstance(index, slice):
+            return [self[i] for i in range(*index.indices(len(self)))]
+        if not self._possible[index]:
+            return None
+        child = replace(self.table, log_weights=self.log_weights[index], bounds=self._bounds[index],
+                        probs=self._probs[index])
+        child.__dict__["bound_cdf"] = self._bound_cdf[index]
+        return child
+
+
+def conditional_batch(table: LeafTable, events: Any) -> tuple[ConditionalBatch, Tensor]:
+    """One conditional per event of a batch of single-box events, computed at once (a
+    :class:`ConditionalBatch`; ``None`` marks events of probability zero), and ``[E]`` event probabilities."""
     event = as_event(table.variables, events)
     if event.num_boxes != 1:
         raise EventError("conditional_batch() takes single-box events; condition on unions one at a time")
@@ -69,18 +98,9 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[list[LeafTable | N
                           event.restricted)
     log_weights, bounds, bound_cdf, probs = truncated
     log_total = torch.logsumexp(log_weights, 1)
-    normalised = log_weights - log_total.unsqueeze(1)
-    tables: list[LeafTable | None] = []
-    rows = zip(torch.isfinite(log_total).tolist(), normalised.unbind(0), bounds.unbind(0), bound_cdf.unbind(0),
-               probs.unbind(0))
-    for possible, weights, bounds_i, cdf_i, probs_i in rows:  # only views of the batch per event
-        if not possible:
-            tables.append(None)
-            continue
-        child = replace(table, log_weights=weights, bounds=bounds_i, probs=probs_i)
-        child.__dict__["bound_cdf"] = cdf_i
-        tables.append(child)
-    return tables, log_total.exp()
+    probability = log_total.exp()
+    normalised = torch.where(torch.isfinite(log_total).unsqueeze(1), log_weights - log_total.unsqueeze(1), -math.inf)
+    return ConditionalBatch(table, normalised, probability, bounds, bound_cdf, probs), probability
 
 
 def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Tensor],
@@ -97,7 +117,7 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
     component = None if low.shape[1] == 1 else torch.arange(l_)
     if component is None:  # one box per event, for all components: the dense grid path
         low, high, members = low[:, 0], high[:, 0], {d: m[:, 0] for d, m in members.items()}
-    log_weights = table.log_weights.expand(e, l_)
+    masses = []
     # per column [E, L, ...]: views of the table's own tensors until a restriction replaces them
     bounds = list(table.bounds.expand(e, c, l_, 2).unbind(1))
     bound_cdf = list(table.bound_cdf.expand(e, c, l_, 2).unbind(1))
@@ -127,14 +147,19 @@ def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Te
                     torch.where(lo > old[:, 0], _cdf_at(table, slot, lo), table.bound_cdf[slot, :, 0]),
                     torch.where(hi < old[:, 1], _cdf_at(table, slot, hi), table.bound_cdf[slot, :, 1]),
                 ], -1)
+        masses.append(mass)
+    log_weights = table.log_weights.expand(e, l_)
+    for mass in masses:
         log_weights = log_weights + mass.log()
-    return log_weights, _stack(bounds, table.bounds, e), _stack(bound_cdf, table.bound_cdf, e), \
-        _stack(probs, table.probs, e)
+    truncated = any(d in table.continuous_columns and not bool(table.point[table.slot[d]]) for d in restricted)
+    reweighted = any(d in table.symbolic_columns for d in restricted)
+    return log_weights, _stack(bounds, table.bounds, e, truncated), _stack(bound_cdf, table.bound_cdf, e, truncated), \
+        _stack(probs, table.probs, e, reweighted)
 
 
-def _stack(columns: list[Tensor], whole: Tensor, e: int) -> Tensor:
-    """``[E, C, ...]`` from per-column ``[E, ...]`` tensors (a view of ``whole`` where none was replaced)."""
-    return torch.stack(columns, 1) if columns else whole.expand(e, *whole.shape)
+def _stack(columns: list[Tensor], whole: Tensor, e: int, replaced: bool) -> Tensor:
+    """``[E, C, ...]`` from per-column ``[E, ...]`` tensors, or a view of ``whole`` where none was replaced."""
+    return torch.stack(columns, 1) if replaced else whole.expand(e, *whole.shape)
 
 
 def _truncate_on_grid(table: LeafTable, slot: int, grid: ColumnGrid, low: Tensor,

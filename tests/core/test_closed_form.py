@@ -93,3 +93,16 @@ def test_batched_bounds_leave_the_caller_tensors_alone(tree):
     p = tree.probability(Event.from_bounds(tree.variables, low, high))
     assert float(p) == pytest.approx(0.4 * 0.3 * 0.2)
     assert torch.equal(low, before[0]) and torch.equal(high, before[1])
+
+
+def test_conditional_batch_is_a_sequence_of_views(tree):
+    events = [{X: (0.0, 0.5)}, {X: (5.0, 6.0)}, {X: (1.0, 2.0), ARM: {"left"}}]  # the second has P = 0
+    batch, probability = tree.conditional_batch(events)
+    assert len(batch) == 3 and batch[1] is None and batch[1:][0] is None
+    assert torch.allclose(probability, torch.tensor([0.4 * 0.3, 0.0, 0.6 * 0.2], dtype=torch.float64))
+    for i in (0, 2):
+        alone, p = tree.conditional(events[i])
+        assert math.isclose(float(p), float(probability[i]), rel_tol=1e-12)
+        assert torch.allclose(batch[i].probability({Y: (0.0, 1.0)}), alone.probability({Y: (0.0, 1.0)}))
+        assert torch.allclose(batch[i].log_weights.exp().sum(), torch.tensor(1.0, dtype=torch.float64))
+    assert torch.isinf(batch.log_weights[1]).all()
