@@ -24,19 +24,28 @@ def _footprint(center, half, tilt=IDENTITY):
     return Footprint.from_poses(pose, torch.zeros(1, 3, dtype=DTYPE), torch.tensor([half], dtype=DTYPE), ["body"])
 
 
-def _fcl_min_distance(center, half, box, positions, yaws, tilt=IDENTITY):
-    """Signed distance (fcl, box-box) of the footprint box at each base pose (x, y, yaw) to the world box."""
+def _fcl_poses(center, half, box, positions, yaws, tilt):
+    """``(robot, world)`` fcl objects with the footprint box at each base pose (x, y, yaw)."""
     world = fcl.CollisionObject(fcl.Box(*box.size), fcl.Transform(box.pose()[:3, :3], box.pose()[:3, 3]))
     robot = fcl.CollisionObject(fcl.Box(*(2 * np.asarray(half))))
-    request = fcl.DistanceRequest(enable_signed_distance=True)
-    out = []
     for (x, y), yaw in zip(positions, yaws, strict=True):
         c, s = math.cos(yaw), math.sin(yaw)
         rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-        offset = rotation @ np.asarray(center)
-        robot.setTransform(fcl.Transform(rotation @ tilt, np.array([x, y, 0.0]) + offset))
-        out.append(fcl.distance(robot, world, request, fcl.DistanceResult()))
-    return np.array(out)
+        robot.setTransform(fcl.Transform(rotation @ tilt, np.array([x, y, 0.0]) + rotation @ np.asarray(center)))
+        yield robot, world
+
+
+def _fcl_min_distance(center, half, box, positions, yaws, tilt=IDENTITY):
+    """Signed distance (fcl, box-box) of the footprint box at each base pose to the world box."""
+    request = fcl.DistanceRequest(enable_signed_distance=True)
+    return np.array([fcl.distance(robot, world, request, fcl.DistanceResult())
+                     for robot, world in _fcl_poses(center, half, box, positions, yaws, tilt)])
+
+
+def _fcl_collides(center, half, box, positions, yaws, tilt=IDENTITY) -> bool:
+    """Whether the footprint box collides with the world box at any of the base poses (fcl, boolean)."""
+    return any(fcl.collide(robot, world, fcl.CollisionRequest(), fcl.CollisionResult())
+               for robot, world in _fcl_poses(center, half, box, positions, yaws, tilt))
 
 
 def _rotation(rx, ry, rz):
@@ -79,6 +88,12 @@ def test_translation_sweep_matches_dense_sampling(x0, y0, x1, y1, yaw, box_yaw, 
     sampled = _fcl_min_distance(center, half, box, positions, [yaw] * len(t), tilt).min()
     resolution = math.hypot(x1 - x0, y1 - y0) / 800
     clearance = float(report.clearance[0])
+    if abs(clearance) <= 1e-9:
+        # touching: fcl's signed distance (EPA) is unreliable for contacts of zero depth (it reported -0.12
+        # for two boxes whose faces meet), so check instead that a slightly shrunk footprint never collides
+        shrunk = tuple(h - 1e-4 for h in half)
+        assert not _fcl_collides(center, shrunk, box, positions, [yaw] * len(t), tilt)
+        return
     assert clearance <= sampled + resolution + 1e-6  # a lower bound on the true distance
     if sampled < -resolution - 1e-6:  # clearly penetrating somewhere along the way
         assert bool(report.collides[0])

@@ -193,8 +193,8 @@ def _leaf_factors(
         if isinstance(var, Symbolic):
             counts = value_counts(x[:, d], leaf, num_leaves, var.size)
             counts = with_unseen_values(counts, tree.leaf_codes[:, d, : var.size])
-            for l in range(num_leaves):
-                factors[l].append(CategoricalLeaf(var, counts[l]))
+            for l, unit in enumerate(CategoricalLeaf.batch(var, counts)):
+                factors[l].append(unit)
             continue
         if d in features:  # the whole partition cell
             histograms = SortedLeaves(
@@ -205,8 +205,8 @@ def _leaf_factors(
             low, high = padded_range(lo, hi, rows, narrow[d])
             core = SortedLeaves(x[:, d], leaf, num_leaves, low, high).select(precisions[d])
             histograms = with_tails(core, root[0][d].expand(num_leaves), root[1][d].expand(num_leaves))
-        for l in range(num_leaves):
-            factors[l].append(IntervalLeaf(var, *histograms.leaf(l)))
+        for l, unit in enumerate(IntervalLeaf.batch(var, histograms.edges, histograms.counts, histograms.cells)):
+            factors[l].append(unit)
     return factors
 
 

@@ -36,7 +36,12 @@ class Unit(nn.Module, Circuit):
 
     def __init__(self) -> None:
         nn.Module.__init__(self)
-        self._compiled: tuple[Any, Any] | None = None
+        self.set_plain("_compiled", None)  # tuple (fingerprint, LeafTable) | None
+
+    def set_plain(self, name: str, value: Any) -> None:
+        """Sets an attribute that is not a parameter, buffer or submodule, skipping nn.Module's registry
+        checks (a large share of building a circuit of many small units)."""
+        object.__setattr__(self, name, value)
 
     @property
     def scope(self) -> tuple[Variable, ...]:
@@ -71,12 +76,12 @@ class Unit(nn.Module, Circuit):
             if fingerprint == self._fingerprint(table.source_buffers):
                 return table
         table = compile_unit(self)
-        self._compiled = (self._fingerprint(table.source_buffers), table)
+        self.set_plain("_compiled", (self._fingerprint(table.source_buffers), table))
         return table
 
     def invalidate(self) -> None:
         """Forget the compiled form (needed only after editing the structure, e.g. a child list, in place)."""
-        self._compiled = None
+        self.set_plain("_compiled", None)
 
     @staticmethod
     def _fingerprint(buffers: list[Tensor]) -> tuple[int, int]:
@@ -103,9 +108,24 @@ def as_float_tensor(values: Any, what: str) -> Tensor:
     tensor = values if isinstance(values, Tensor) else torch.as_tensor(values, dtype=torch.float64)
     if not tensor.is_floating_point():
         tensor = tensor.to(torch.float64)
-    if not torch.isfinite(tensor).all():
+    # x * 0 is 0 for finite x and NaN otherwise: one float reduction instead of a bool pass
+    if tensor.numel() and not float((tensor * 0).sum()) == 0:
         raise InvalidParameterError(f"{what} must be finite, got {tensor.tolist()}")
     return tensor.detach().clone()
+
+
+def batched_weights(values: Tensor, used: Tensor, what: str) -> Tensor:
+    """Rows of ``values [N, K]`` (finite) normalised over their ``used [N, K]`` entries, after checking those
+    are non-negative with a positive sum; unused entries become 0."""
+    weights = torch.where(used, values, 0.0)
+    if bool((weights < 0).any()):
+        row = int(torch.nonzero((weights < 0).any(1))[0])
+        raise InvalidParameterError(f"{what} has negative entries in row {row}: {weights[row].tolist()}")
+    total = weights.sum(1, keepdim=True)
+    if bool((total <= 0).any()):
+        row = int(torch.nonzero(total.squeeze(1) <= 0)[0])
+        raise InvalidParameterError(f"{what} are all zero in row {row}")
+    return weights / total
 
 
 def normalized_weights(values: Any, what: str, size: int) -> Tensor:

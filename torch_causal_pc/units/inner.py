@@ -40,7 +40,7 @@ class SumUnit(Unit):
                 raise StructureError(f"SumUnit is not smooth: child {i} differs from child 0 in variables {missing}")
         self.children_units = nn.ModuleList(children)
         self.register_buffer("weights", normalized_weights(weights, "SumUnit weights", len(children)))
-        self._scope = children[0].scope
+        self.set_plain("_scope", children[0].scope)
 
     @property
     def scope(self) -> tuple[Variable, ...]:
@@ -71,7 +71,7 @@ class ProductUnit(Unit):
                     )
                 owner[var.name] = i
         self.children_units = nn.ModuleList(children)
-        self._scope = tuple(v for c in children for v in c.scope)
+        self.set_plain("_scope", tuple(v for c in children for v in c.scope))
 
     @property
     def scope(self) -> tuple[Variable, ...]:

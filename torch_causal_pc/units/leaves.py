@@ -9,7 +9,28 @@ from torch import Tensor
 
 from ..errors import InvalidParameterError, VariableError
 from ..variables import Continuous, Symbolic, Variable
-from .base import Unit, as_float_tensor, normalized_weights
+from .base import Unit, as_float_tensor, batched_weights, normalized_weights
+
+
+def _require(variable: Variable, kind: type, unit: str) -> None:
+    if not isinstance(variable, Variable):
+        raise VariableError(f"a leaf needs a Variable, got {variable!r}")
+    if not isinstance(variable, kind):
+        raise VariableError(f"{unit} needs a {kind.__name__.lower()} variable, got {variable!r}")
+
+
+def _check_increasing(edges: Tensor, name: str, used: Tensor | None = None) -> None:
+    """Raises unless every row of ``edges [N, K+1]`` increases strictly over its used cells (``used [N, K]``;
+    unused edges are +inf)."""
+    steps = edges[:, 1:] - edges[:, :-1]
+    bad = ~(steps > 0) if used is None else ~(steps > 0) & used
+    if bool(bad.any()):
+        row, k = (int(i) for i in torch.nonzero(bad)[0])
+        where = f"row {row}: " if used is not None else ""
+        raise InvalidParameterError(
+            f"edges of {name!r} must increase strictly: {where}edges[{k}]={float(edges[row, k])} "
+            f">= edges[{k + 1}]={float(edges[row, k + 1])}"
+        )
 
 
 class Leaf(Unit):
@@ -19,7 +40,7 @@ class Leaf(Unit):
         super().__init__()
         if not isinstance(variable, Variable):
             raise VariableError(f"a leaf needs a Variable, got {variable!r}")
-        self.variable = variable
+        self.set_plain("variable", variable)
 
     @property
     def scope(self) -> tuple[Variable, ...]:
@@ -50,23 +71,43 @@ class IntervalLeaf(Leaf):
     """
 
     def __init__(self, variable: Continuous, edges, probs) -> None:
-        super().__init__(variable)
-        if not isinstance(variable, Continuous):
-            raise VariableError(f"IntervalLeaf needs a continuous variable, got {variable!r}")
-        edges = as_float_tensor(edges, f"edges of {variable.name!r}")
+        _require(variable, Continuous, "IntervalLeaf")
+        name = variable.name
+        edges = as_float_tensor(edges, f"edges of {name!r}")
         if edges.dim() != 1 or edges.numel() < 2:
-            raise InvalidParameterError(f"edges of {variable.name!r} must be a 1-D tensor of >= 2 values")
-        steps = edges[1:] - edges[:-1]
-        if (steps <= 0).any():
-            k = int(torch.nonzero(steps <= 0)[0])
-            raise InvalidParameterError(
-                f"edges of {variable.name!r} must increase strictly: edges[{k}]={float(edges[k])} "
-                f">= edges[{k + 1}]={float(edges[k + 1])}"
-            )
+            raise InvalidParameterError(f"edges of {name!r} must be a 1-D tensor of >= 2 values")
+        _check_increasing(edges.unsqueeze(0), name)
+        weights = normalized_weights(probs, f"probs of {name!r}", edges.numel() - 1).to(edges.dtype)
+        self._set(variable, edges, weights)
+
+    def _set(self, variable: Continuous, edges: Tensor, probs: Tensor) -> None:
+        """Stores already validated, normalised parameters."""
+        Leaf.__init__(self, variable)
         self.register_buffer("edges", edges)
-        self.register_buffer(
-            "probs", normalized_weights(probs, f"probs of {variable.name!r}", edges.numel() - 1).to(edges.dtype)
-        )
+        self.register_buffer("probs", probs)
+
+    @classmethod
+    def batch(cls, variable: Continuous, edges: Tensor, probs: Tensor,
+              cells: Tensor | None = None) -> list[IntervalLeaf]:
+        """``N`` leaves at once, validated together: leaf ``i`` has ``edges[i, :cells[i] + 1]`` and
+        ``probs[i, :cells[i]]`` (``edges [N, K+1]``, ``probs [N, K]``; ``cells [N]`` defaults to K)."""
+        _require(variable, Continuous, "IntervalLeaf")
+        name = variable.name
+        edges, probs = as_float_tensor(edges, f"edges of {name!r}"), as_float_tensor(probs, f"probs of {name!r}")
+        n, k = probs.shape if probs.dim() == 2 else (0, 0)
+        if probs.dim() != 2 or edges.shape != (n, k + 1) or k < 1:
+            raise InvalidParameterError(f"{name!r}: batched edges [N, K+1] and probs [N, K] (K >= 1) expected, "
+                                        f"got {tuple(edges.shape)} and {tuple(probs.shape)}")
+        cells = torch.full((n,), k) if cells is None else torch.as_tensor(cells, dtype=torch.long)
+        used = torch.arange(k) < cells.unsqueeze(1)  # [N, K] the cells each leaf has
+        _check_increasing(torch.where(torch.cat([used[:, :1], used], 1), edges, math.inf), name, used)
+        weights = batched_weights(probs, used, f"probs of {name!r}").to(edges.dtype)
+        leaves = []
+        for i, c in enumerate(cells.tolist()):
+            leaf = cls.__new__(cls)
+            leaf._set(variable, edges[i, : c + 1].clone(), weights[i, :c].clone())
+            leaves.append(leaf)
+        return leaves
 
     @property
     def widths(self) -> Tensor:
@@ -99,10 +140,29 @@ class CategoricalLeaf(Leaf):
     """Distribution over a symbolic variable's values; ``probs [V]`` in the variable's value order."""
 
     def __init__(self, variable: Symbolic, probs) -> None:
-        super().__init__(variable)
-        if not isinstance(variable, Symbolic):
-            raise VariableError(f"CategoricalLeaf needs a symbolic variable, got {variable!r}")
-        self.register_buffer("probs", normalized_weights(probs, f"probs of {variable.name!r}", variable.size))
+        _require(variable, Symbolic, "CategoricalLeaf")
+        self._set(variable, normalized_weights(probs, f"probs of {variable.name!r}", variable.size))
+
+    def _set(self, variable: Symbolic, probs: Tensor) -> None:
+        """Stores already validated, normalised parameters."""
+        Leaf.__init__(self, variable)
+        self.register_buffer("probs", probs)
+
+    @classmethod
+    def batch(cls, variable: Symbolic, probs: Tensor) -> list[CategoricalLeaf]:
+        """``N`` leaves at once from the rows of ``probs [N, V]``, validated together."""
+        _require(variable, Symbolic, "CategoricalLeaf")
+        probs = as_float_tensor(probs, f"probs of {variable.name!r}")
+        if probs.dim() != 2 or probs.shape[1] != variable.size:
+            raise InvalidParameterError(
+                f"probs of {variable.name!r} must be [N, {variable.size}], got {tuple(probs.shape)}")
+        weights = batched_weights(probs, torch.ones_like(probs, dtype=torch.bool), f"probs of {variable.name!r}")
+        leaves = []
+        for row in weights:
+            leaf = cls.__new__(cls)
+            leaf._set(variable, row.clone())
+            leaves.append(leaf)
+        return leaves
 
     def log_density_1d(self, values: Tensor) -> Tensor:
         codes = values.long().clamp(0, self.variable.size - 1)
