@@ -10,7 +10,6 @@ import math
 from dataclasses import dataclass
 
 import torch
-from pytorch_kinematics.transforms.rotation_conversions import matrix_to_axis_angle
 
 from robot.errors import RobotModelError
 from robot.model import RobotModel
@@ -109,8 +108,36 @@ def rigid_inverse(transform: torch.Tensor) -> torch.Tensor:
 
 def pose_error(current: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """[N, 4, 4] x2 -> [N, 6]: position difference and rotation vector taking ``current`` to ``target``."""
-    rotation = matrix_to_axis_angle(target[:, :3, :3] @ current[:, :3, :3].transpose(1, 2))
+    rotation = rotation_vector(target[:, :3, :3] @ current[:, :3, :3].transpose(1, 2))
     return torch.cat([target[:, :3, 3] - current[:, :3, 3], rotation], dim=1)
+
+
+def rotation_vector(rotation: torch.Tensor) -> torch.Tensor:
+    """[N, 3, 3] rotation matrices -> [N, 3] rotation vectors (axis times angle in [0, pi]).
+
+    The angle is atan2(|v| / 2, (trace - 1) / 2) with v the skew part (= 2 sin(angle) axis), accurate at every
+    angle; the axis is v / |v|, except near pi, where v vanishes and the axis is read off the symmetric part
+    (R + R^T) / 2 - cos(angle) I = (1 - cos(angle)) axis axis^T, signed to agree with v."""
+    v = torch.stack([rotation[:, 2, 1] - rotation[:, 1, 2], rotation[:, 0, 2] - rotation[:, 2, 0],
+                     rotation[:, 1, 0] - rotation[:, 0, 1]], 1)
+    cos = (rotation.diagonal(dim1=1, dim2=2).sum(1) - 1) / 2
+    norm = v.norm(dim=1)
+    angle = torch.atan2(norm / 2, cos)
+    sin = torch.sin(angle)
+    # angle / (2 sin(angle)) -> 1/2 + angle^2 / 12 as the angle -> 0
+    factor = torch.where(sin > 1e-8, angle / (2 * sin.clamp_min(1e-300)), 0.5 + angle * angle / 12)
+    result = factor.unsqueeze(1) * v
+    near_pi = (cos < 0) & (sin < 1e-6)
+    if bool(near_pi.any()):
+        rows = near_pi.nonzero().squeeze(1)
+        sym = (rotation[rows] + rotation[rows].transpose(1, 2)) / 2
+        outer = sym - cos[rows, None, None] * torch.eye(3, dtype=rotation.dtype)  # (1 - cos) a a^T
+        column = outer.diagonal(dim1=1, dim2=2).argmax(1)
+        axis = outer[torch.arange(len(rows)), :, column]
+        axis = axis / axis.norm(dim=1, keepdim=True)
+        sign = torch.where((axis * v[rows]).sum(1) < 0, -1.0, 1.0).to(rotation.dtype)
+        result[rows] = (sign * angle[rows]).unsqueeze(1) * axis
+    return result
 
 
 def _seed_configurations(limits: torch.Tensor, first: torch.Tensor, num_seeds: int,
