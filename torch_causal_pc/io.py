@@ -17,7 +17,7 @@ from safetensors.torch import load_file, save_file
 from .circuit import Circuit
 from .errors import CircuitError, ModelFileError
 from .table import CellTable, LeafTable
-from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, ProductUnit, SumUnit, Unit
+from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, ProductUnit, Split, SumUnit, Unit
 from .variables import Continuous, Symbolic, Variable
 
 FORMAT = "torch-causal-pc"
@@ -98,6 +98,8 @@ def _unit_records(root: Unit, tensors: dict[str, torch.Tensor]) -> list[dict[str
         record: dict[str, Any] = {"type": (leaf_type or type(unit)).__name__}
         if isinstance(unit, (SumUnit, ProductUnit)):
             record["children"] = [visit(c) for c in unit.children_units]
+            if isinstance(unit, SumUnit) and hasattr(unit, "split"):  # a JPT's split tag (None: never split)
+                record["split"] = unit.split.to_record() if unit.split is not None else None
         else:
             record["variable"] = unit.variable.name
         for name, buffer in unit.named_buffers(recurse=False):
@@ -121,6 +123,8 @@ def _units_from_records(records: list[dict[str, Any]], variables: dict[str, Vari
         kind = record["type"]
         if kind == "SumUnit":
             unit: Unit = SumUnit([built[i] for i in record["children"]], stored["weights"])
+            if "split" in record:
+                unit.split = Split.from_record(record["split"], variables) if record["split"] else None
         elif kind == "ProductUnit":
             unit = ProductUnit([built[i] for i in record["children"]])
         elif kind in leaf_types:

@@ -266,3 +266,15 @@ def test_saved_and_loaded_jpt_keeps_its_leaves(tmp_path):
     assert [l.box for l in before] == [l.box for l in after]
     assert all(torch.equal(a.widths["b"], b.widths["b"]) for a, b in zip(before, after, strict=True))
     assert loaded.table.routing is not None and loaded.table.partition == jpt.table.partition
+    assert summarize(loaded) == summarize(jpt) and summarize(jpt).depth > 0  # the split tags survive
+
+    def splits(unit):
+        tag = getattr(unit, "split", "untagged")
+        below = [s for child in getattr(unit, "children_units", []) for s in splits(child)]
+        return [tag, *below] if isinstance(unit, SumUnit) else below
+
+    assert splits(loaded) == splits(jpt)
+    by_arm = fit_jpt(frame, features=["arm"], min_samples_leaf=30)  # a symbolic split
+    by_arm.save(tmp_path / "by_arm.safetensors")
+    assert splits(load(tmp_path / "by_arm.safetensors")) == splits(by_arm) != ["untagged"]
+    assert by_arm.split.left_values in (frozenset({"left"}), frozenset({"right"}))

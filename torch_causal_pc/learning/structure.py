@@ -3,8 +3,8 @@
 A JPT is a tree of :class:`SumUnit` (one per split, children ``[left, right]``) over leaf
 :class:`ProductUnit` s holding one univariate leaf per variable. :func:`fit_jpt` tags each split SumUnit
 with a :class:`Split` in its ``split`` attribute (``None`` on a root that never split). The tags are plain
-Python attributes: they are not part of ``state_dict()`` and a saved model loads without them;
-:func:`jpt_leaves` works on any tree of sums over leaf products, tagged or not.
+Python attributes, not part of ``state_dict()``; ``save``/``load`` keep them. :func:`jpt_leaves` works on any
+tree of sums over leaf products, tagged or not.
 """
 
 from __future__ import annotations
@@ -16,22 +16,6 @@ from torch import Tensor
 
 from ..errors import StructureError
 from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
-from ..variables import Variable
-
-
-@dataclass(frozen=True)
-class Split:
-    """A split of a JPT node: rows with ``variable < threshold`` (continuous) or ``variable`` in
-    ``left_values`` (symbolic) go to ``children_units[0]``, the others to ``children_units[1]``."""
-
-    variable: Variable
-    threshold: float | None = None
-    left_values: frozenset[str] | None = None
-
-    def __str__(self) -> str:
-        if self.threshold is not None:
-            return f"{self.variable.name} < {self.threshold:.6g}"
-        return f"{self.variable.name} in {{{', '.join(sorted(self.left_values or ()))}}}"
 
 
 @dataclass

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import torch
 from torch import Tensor, nn
@@ -10,6 +12,35 @@ from torch import Tensor, nn
 from ..errors import StructureError
 from ..variables import Variable
 from .base import Unit, normalized_weights
+
+
+@dataclass(frozen=True)
+class Split:
+    """What a split sum means (the JPT learner tags its sums with one, in their ``split`` attribute): rows with
+    ``variable < threshold`` (continuous) or ``variable`` in ``left_values`` (symbolic) go to
+    ``children_units[0]``, the others to ``children_units[1]``."""
+
+    variable: Variable
+    threshold: float | None = None
+    left_values: frozenset[str] | None = None
+
+    def __str__(self) -> str:
+        if self.threshold is not None:
+            return f"{self.variable.name} < {self.threshold:.6g}"
+        return f"{self.variable.name} in {{{', '.join(sorted(self.left_values or ()))}}}"
+
+    def to_record(self) -> dict[str, Any]:
+        """A JSON-ready record (see :meth:`from_record`)."""
+        if self.threshold is not None:
+            return {"variable": self.variable.name, "threshold": self.threshold}
+        return {"variable": self.variable.name, "left_values": sorted(self.left_values or ())}
+
+    @classmethod
+    def from_record(cls, record: dict[str, Any], variables: dict[str, Variable]) -> Split:
+        variable = variables[record["variable"]]
+        if "threshold" in record:
+            return cls(variable, threshold=float(record["threshold"]))
+        return cls(variable, left_values=frozenset(record["left_values"]))
 
 
 def _check_children(children: Sequence[Unit], kind: str) -> list[Unit]:
