@@ -52,6 +52,22 @@ class BucketSearch:
         return count
 
 
+    def count_le_at(self, column: Tensor, x: Tensor) -> Tensor:
+        """``[M]`` counts for values ``x [M]`` (finite float64), each in its own ``column [M]``."""
+        if self.occupancy > MAX_OCCUPANCY:
+            counts = torch.zeros_like(column)
+            for c, line in enumerate(self.columns):
+                rows = torch.nonzero(column == c).flatten()
+                counts[rows] = torch.searchsorted(line, x[rows].contiguous(), right=True)
+            return counts
+        bucket = _bucket_of(x, self.lo.view(-1).take(column), self.scale.view(-1).take(column),
+                            self.last_bucket.view(-1).take(column)) + self.bucket_base.view(-1).take(column)
+        count = self.below.take(bucket)
+        for slot in self.inside:
+            count = count + (slot.take(bucket) <= x)
+        return count
+
+
 def _bucket_of(values: Tensor, lo: Tensor, scale: Tensor, last: Tensor) -> Tensor:
     """The monotone bucket map (the same ops for lines and queries, so both round alike)."""
     return ((values - lo) * scale).floor().clamp(min=0).minimum(last).long()

@@ -94,14 +94,9 @@ class MarginalTables:
     def box_probability(self, event: Event) -> tuple[Tensor, Tensor]:
         """``(P [E, B], done [E, B])``: each box's probability where the table path answers it to ``REL_TOL``
         (``done``); other entries are 0. Inactive boxes are done, with probability 0."""
-        boxes = event.num_events * event.num_boxes
-        first, second, eligible = self._restricted_pair(event)  # path columns [Q], padded with U
-        index, coefficient = self._coefficients(event)  # [P, Q, K]
-        row = torch.arange(boxes)
-        flat_index, flat_coefficient = index.flatten(0, 1), coefficient.flatten(0, 1)
-        at_first, at_second = first * boxes + row, second * boxes + row
-        i1, c1 = flat_index.index_select(0, at_first), flat_coefficient.index_select(0, at_first)
-        i2, c2 = flat_index.index_select(0, at_second), flat_coefficient.index_select(0, at_second)
+        (first, second), (first_column, second_column), eligible = self._restricted_pair(event)  # [Q] each
+        i1, c1 = self._coefficients(event, first, first_column)  # [Q, K]
+        i2, c2 = self._coefficients(event, second, second_column)
         base = self.pair_base[first, second]
         eligible = eligible & (base >= 0)
         at = base.clamp_min(0).view(-1, 1, 1) + i1.unsqueeze(2) * self.pair_stride[first, second].view(-1, 1, 1)
@@ -112,9 +107,9 @@ class MarginalTables:
         probability = torch.where(ok & active, value.clamp_min(0), 0.0).reshape(event.active.shape)
         return probability, (ok | ~active).reshape(event.active.shape)
 
-    def _restricted_pair(self, event: Event) -> tuple[Tensor, Tensor, Tensor]:
-        """Per box: the path columns of the (up to two) variables it restricts, padded with ``U``, and whether
-        it restricts at most two, all tabled."""
+    def _restricted_pair(self, event: Event) -> tuple[tuple[Tensor, Tensor], tuple[Tensor, Tensor], Tensor]:
+        """Per box: the path columns and the table columns (D for ``U``) of the (up to two) variables it
+        restricts, padded with ``U``, and whether it restricts at most two, all tabled."""
         restricted = torch.isfinite(event.low) | torch.isfinite(event.high)
         for d, members in event.members.items():
             restricted[..., d] = ~members.all(-1)
@@ -124,36 +119,40 @@ class MarginalTables:
         low = torch.where(low_bit > 0, _bit_index(low_bit), self.num_columns)
         high = torch.where(rest > 0, _bit_index(rest), self.num_columns)
         eligible = ((rest & (rest - 1)) == 0) & ((key & self.untabled_bits) == 0)  # <= 2 bits, all tabled
-        return self.path_of[low], self.path_of[high], eligible
+        return (self.path_of[low], self.path_of[high]), (low, high), eligible
 
-    def _coefficients(self, event: Event) -> tuple[Tensor, Tensor]:
-        """``(index, coefficient)``, both ``[P, Q, K]``: every box on every path column as a combination of
-        at most K rows of the column's factor table (see the module docstring)."""
-        boxes = event.num_events * event.num_boxes
-        indices, coefficients = [], []
-        if self.interval_columns:
-            columns = torch.tensor(self.interval_columns, dtype=torch.long)
-            low = event.low.reshape(boxes, -1).index_select(1, columns).T
-            high = event.high.reshape(boxes, -1).index_select(1, columns).T
-            g, u = self._locate(torch.cat([low, high], 1))  # [C, 2Q]
-            (g_low, g_high), (u_low, u_high) = g.chunk(2, 1), u.chunk(2, 1)
-            indices.append(_pad(torch.stack([g_high, g_high + 1, g_low, g_low + 1], -1), self.width))
-            coefficients.append(_pad(torch.stack([1 - u_high, u_high, u_low - 1, -u_low], -1), self.width))
+    def _coefficients(self, event: Event, path: Tensor, column: Tensor) -> tuple[Tensor, Tensor]:
+        """``(index, coefficient)``, both ``[Q, K]``: each box's restriction on one of its columns (path
+        column ``path``, table column ``column``, both ``[Q]``) as a combination of at most K rows of that
+        column's factor table; ``U`` is row 0 with coefficient 1 (see the module docstring)."""
+        boxes = path.numel()
+        index = torch.zeros(boxes, self.width, dtype=torch.long)
+        coefficient = torch.zeros(boxes, self.width, dtype=torch.float64)
+        coefficient[:, 0] = 1.0
+        rows = torch.nonzero(path < len(self.interval_columns)).flatten()
+        if rows.numel():
+            at = rows * self.num_columns + column[rows]
+            bounds = torch.cat([event.high.reshape(-1).take(at), event.low.reshape(-1).take(at)])
+            g, u = self._locate(path[rows].repeat(2), bounds)
+            (g_high, g_low), (u_high, u_low) = g.chunk(2), u.chunk(2)
+            index[rows, :4] = torch.stack([g_high, g_high + 1, g_low, g_low + 1], 1)
+            coefficient[rows, :4] = torch.stack([1 - u_high, u_high, u_low - 1, -u_low], 1)
         for d in self.table.symbolic_columns:
-            members = event.members[d].reshape(1, boxes, -1)
-            indices.append(_pad(torch.arange(members.shape[-1]).expand_as(members), self.width))
-            coefficients.append(_pad(members.to(torch.float64), self.width))
-        indices.append(torch.zeros(1, boxes, self.width, dtype=torch.long))  # U: row 0 with coefficient 1
-        coefficients.append(_pad(torch.ones(1, boxes, 1, dtype=torch.float64), self.width))
-        return torch.cat(indices), torch.cat(coefficients)
+            rows = torch.nonzero(column == d).flatten()
+            if rows.numel():
+                members = event.members[d].reshape(boxes, -1).index_select(0, rows)
+                index[rows, : members.shape[1]] = torch.arange(members.shape[1])
+                coefficient[rows] = _pad(members.to(torch.float64), self.width)
+        return index, coefficient
 
-    def _locate(self, t: Tensor) -> tuple[Tensor, Tensor]:
-        """For ``t [C, M]``: the line ``g`` at or below each value (clamped to ``[0, n-2]``) and its position
-        ``u`` in ``[0, 1]`` towards line ``g + 1``; below the first line gives ``(0, 0)``, above the last
-        ``(n-2, 1)``."""
-        t = t.clamp(self.first_line, self.last_line)  # the same cell and position, and finite for the search
-        g = (self.search.count_le(t) - 1).clamp(min=0).minimum(self.last_cell)
-        left, right = self.flat_lines.take(self.line_base + g), self.flat_lines.take(self.line_base + g + 1)
+    def _locate(self, path: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
+        """For values ``t [M]`` on interval columns ``path [M]``: the line ``g`` at or below each value
+        (clamped to ``[0, n-2]``) and its position ``u`` in ``[0, 1]`` towards line ``g + 1``; below the first
+        line gives ``(0, 0)``, above the last ``(n-2, 1)``."""
+        t = t.clamp(self.first_line.view(-1).take(path), self.last_line.view(-1).take(path))  # finite, same cell
+        g = (self.search.count_le_at(path, t) - 1).clamp(min=0).minimum(self.last_cell.view(-1).take(path))
+        base = self.line_base.view(-1).take(path) + g
+        left, right = self.flat_lines.take(base), self.flat_lines.take(base + 1)
         return g, ((t - left) / (right - left)).clamp(0, 1)
 
 

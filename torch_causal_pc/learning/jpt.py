@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from ..errors import InvalidParameterError
-from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
+from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, Split, SumUnit, Unit
 from ..variables import Symbolic, Variable, resolve
 from .frames import training_matrix
 from .leaf_density import (
@@ -23,7 +23,6 @@ from .leaf_density import (
     with_unseen_values,
 )
 from .splits import SplitRule, Tree, grow_tree
-from .structure import Split
 
 DEFAULT_PRECISION = 0.01
 
