@@ -15,7 +15,7 @@ from robot.errors import RobotModelError
 from robot.model import RobotModel
 
 DTYPE = torch.float64
-STALL_ITERATIONS, STALL_RATIO = 10, 0.9  # an IK seed stops when 10 iterations shrink its error by < 10%
+STALL_ITERATIONS, STALL_RATIO = 5, 0.9  # an IK seed stops when 5 iterations shrink its error by < 10%
 
 
 def check_batch(name: str, value: torch.Tensor, trailing: tuple[int, ...],
