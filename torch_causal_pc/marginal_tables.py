@@ -70,10 +70,10 @@ class MarginalTables:
         self.search = BucketSearch(lines)
         self.flat_lines = torch.cat(lines) if lines else torch.zeros(0, dtype=torch.float64)
         sizes = torch.tensor([line.numel() for line in lines], dtype=torch.long)
-        self.line_base = (sizes.cumsum(0) - sizes).unsqueeze(1)  # [C, 1]
-        self.last_cell = (sizes - 2).unsqueeze(1)
-        self.first_line = torch.tensor([float(line[0]) for line in lines], dtype=torch.float64).reshape(-1, 1)
-        self.last_line = torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64).reshape(-1, 1)
+        self.line_base = sizes.cumsum(0) - sizes  # [C] per interval column: its first line in flat_lines
+        self.last_cell = sizes - 2
+        self.first_line = torch.tensor([float(line[0]) for line in lines], dtype=torch.float64)
+        self.last_line = torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64)
 
     def _init_pairs(self, matrices: list[Tensor]) -> None:
         """``G`` for every pair ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer."""
@@ -149,9 +149,9 @@ class MarginalTables:
         """For values ``t [M]`` on interval columns ``path [M]``: the line ``g`` at or below each value
         (clamped to ``[0, n-2]``) and its position ``u`` in ``[0, 1]`` towards line ``g + 1``; below the first
         line gives ``(0, 0)``, above the last ``(n-2, 1)``."""
-        t = t.clamp(self.first_line.view(-1).take(path), self.last_line.view(-1).take(path))  # finite, same cell
-        g = (self.search.count_le_at(path, t) - 1).clamp(min=0).minimum(self.last_cell.view(-1).take(path))
-        base = self.line_base.view(-1).take(path) + g
+        t = t.clamp(self.first_line.take(path), self.last_line.take(path))  # finite, and the same cell
+        g = (self.search.count_le_at(path, t) - 1).clamp(min=0).minimum(self.last_cell.take(path))
+        base = self.line_base.take(path) + g
         left, right = self.flat_lines.take(base), self.flat_lines.take(base + 1)
         return g, ((t - left) / (right - left)).clamp(0, 1)
 

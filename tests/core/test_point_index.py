@@ -48,6 +48,8 @@ def test_bucket_search_equals_searchsorted(values, seed, cluster):
     x = torch.stack([pool, pool.flip(0) * 3])
     expected = torch.stack([torch.searchsorted(line, row.contiguous(), right=True) for line, row in zip(lines, x)])
     assert torch.equal(search.count_le(x), expected)
+    column = torch.tensor([0, 1]).repeat_interleave(x.shape[1])  # the same values, one column per entry
+    assert torch.equal(search.count_le_at(column, x.reshape(-1)), expected.reshape(-1))
 
 
 def test_index_routes_like_the_tree():
