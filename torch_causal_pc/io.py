@@ -16,6 +16,7 @@ from safetensors.torch import load_file, save_file
 
 from .circuit import Circuit
 from .errors import CircuitError, ModelFileError
+from .routing import RoutingTree
 from .table import CellTable, LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, ProductUnit, Split, SumUnit, Unit
 from .variables import Continuous, Symbolic, Variable
@@ -37,6 +38,9 @@ def save(circuit: Circuit, path: str | Path) -> None:
             tensors[name] = getattr(circuit, name)
         tensors["edges"], tensors["cdf"] = circuit.cells.edges, circuit.cells.cdf
         structure = {"kind": "table", "variables": variables, "partition": list(circuit.partition)}
+        if circuit.routing is not None:
+            arrays, structure["routing"] = circuit.routing.state()
+            tensors.update({f"routing.{name}": array for name, array in arrays.items()})
     else:
         raise ModelFileError(f"cannot save a {type(circuit).__name__}")
     metadata = {"format": FORMAT, "version": str(VERSION), "structure": json.dumps(structure)}
@@ -146,7 +150,12 @@ def _table_from_tensors(structure: dict[str, Any], variables: dict[str, Variable
     n_comp = tensors["log_weights"].numel()
     if tensors["edges"].shape[:2] != (n_cont, n_comp) or tensors["bounds"].shape != (n_cont, n_comp, 2):
         raise ModelFileError("table tensors do not match its variables and components")
+    routing = None
+    if "routing" in structure:
+        arrays = {name: tensors[f"routing.{name}"] for name in RoutingTree.ARRAYS}
+        routing = RoutingTree.from_state(arrays, structure["routing"], n_comp)
     return LeafTable(
         ordered, tensors["log_weights"], CellTable(tensors["edges"], tensors["cdf"]), tensors["bounds"],
         tensors["probs"], tensors["point"].bool(), tensors["point_value"], tuple(structure["partition"]),
+        routing=routing,
     )

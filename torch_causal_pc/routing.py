@@ -87,6 +87,33 @@ class RoutingTree:
                 self.thresholds[i, : len(node.lows) - 1] = torch.tensor(node.lows[1:], dtype=torch.float64)
         return depth
 
+    ARRAYS = ("column", "symbolic", "thresholds", "lut", "child")
+
+    def state(self) -> tuple[dict[str, Tensor], dict[str, int]]:
+        """The flat arrays and the sizes that :meth:`from_state` rebuilds the tree from (for saving)."""
+        return ({name: getattr(self, name) for name in self.ARRAYS},
+                {"num_splits": self.num_splits, "depth": self.depth, "root": self.root})
+
+    @classmethod
+    def from_state(cls, arrays: dict[str, Tensor], sizes: dict[str, int], num_components: int) -> RoutingTree:
+        """The tree saved by :meth:`state`, checked for consistency (ValueError otherwise)."""
+        tree = cls.__new__(cls)
+        for name in cls.ARRAYS:
+            setattr(tree, name, arrays[name])
+        tree.column, tree.lut, tree.child = tree.column.long(), tree.lut.long(), tree.child.long()
+        tree.symbolic, tree.thresholds = tree.symbolic.bool(), tree.thresholds.to(torch.float64)
+        tree.num_splits, tree.depth, tree.root = int(sizes["num_splits"]), int(sizes["depth"]), int(sizes["root"])
+        nodes = tree.num_splits + num_components
+        shapes_ok = (tree.column.shape == tree.symbolic.shape == (nodes,) and tree.thresholds.shape[0] == nodes
+                     and tree.lut.shape[0] == nodes and tree.child.shape[0] == nodes)
+        if not shapes_ok or not 0 <= tree.root < nodes or not 0 <= tree.depth <= nodes:
+            raise ValueError("routing arrays do not match the table's components")
+        if int(tree.child.min()) < 0 or int(tree.child.max()) >= nodes or int(tree.lut.min()) < 0 \
+                or int(tree.lut.max()) >= tree.child.shape[1]:
+            raise ValueError("routing arrays point outside the tree")
+        tree.columns = sorted(set(tree.column[: tree.num_splits].tolist()))
+        return tree
+
     def lookup(self, x: Tensor) -> Tensor:
         """``[B]`` the one component whose support can hold each row of ``x [B, D]``."""
         rows, d = x.shape

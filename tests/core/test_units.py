@@ -1,5 +1,8 @@
 """Units behave as nn.Modules: state_dict, dtype moves, and a compiled form that follows the buffers."""
 
+import json
+
+import pytest
 import torch
 
 from torch_causal_pc import LeafTable, load
@@ -46,6 +49,24 @@ def test_save_load_exact_for_units_and_tables(tmp_path):
     assert isinstance(table, LeafTable)
     assert torch.equal(table.log_likelihood(ROWS), cond.log_likelihood(ROWS))
     assert table.mode().boxes() == cond.mode().boxes()
+    assert table.routing is not None  # the routing tree is saved too: point queries stay routed
+    assert torch.equal(table.routing.lookup(ROWS), cond.routing.lookup(ROWS))
+
+
+def test_corrupt_routing_arrays_are_refused(tmp_path):
+    from safetensors.torch import load_file, save_file
+
+    from torch_causal_pc import ModelFileError
+
+    cond, _ = two_leaf_tree().conditional({X: (0.25, 1.25)})
+    cond.save(tmp_path / "cond.safetensors")
+    tensors = load_file(str(tmp_path / "cond.safetensors"))
+    with open(tmp_path / "cond.safetensors", "rb") as handle:
+        metadata = json.loads(handle.read(int.from_bytes(handle.read(8), "little")))["__metadata__"]
+    tensors["routing.child"] = tensors["routing.child"] + 99  # points outside the tree
+    save_file(tensors, str(tmp_path / "bad.safetensors"), metadata=metadata)
+    with pytest.raises(ModelFileError, match="routing"):
+        load(tmp_path / "bad.safetensors")
 
 
 def test_shared_units_stay_shared(tmp_path):
