@@ -15,7 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .errors import IntractableQueryError
+from .errors import ExpansionTooLargeError, IntractableQueryError
 from .routing import RouteNode, RoutingTree
 from .table import CellTable, LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
@@ -126,9 +126,10 @@ class _Expander:
             other = self.expand(child)
             n = result.log_weights.numel() * other.log_weights.numel()
             if n > MAX_COMPONENTS:
-                raise IntractableQueryError(
-                    f"the circuit expands to more than {MAX_COMPONENTS} product components; compiled queries "
-                    "need a smaller expansion (forward() still evaluates the log-likelihood node by node)"
+                raise ExpansionTooLargeError(
+                    f"the circuit expands to more than {MAX_COMPONENTS} product components: log_likelihood and "
+                    "probability are evaluated layer by layer; conditional, marginal, mode, sample and moments "
+                    "need a smaller expansion"
                 )
             ids = np.maximum(result.leaf_ids[:, None], other.leaf_ids[None, :]).reshape(n, -1)
             hull = np.where(result.leaf_ids[:, None, :, None] >= 0, result.hull[:, None], other.hull[None, :])

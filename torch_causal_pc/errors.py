@@ -35,6 +35,11 @@ class IntractableQueryError(CircuitError):
     """A query that has no exact tractable answer on this circuit (e.g. the mode of a non-deterministic sum)."""
 
 
+class ExpansionTooLargeError(IntractableQueryError):
+    """The circuit's expansion into a leaf table exceeds ``compile.MAX_COMPONENTS``: likelihoods and
+    probabilities are still answered (layer by layer), the queries that need the table are not."""
+
+
 class ModelFileError(CircuitError):
     """A corrupt, foreign or incompatible model file."""
 

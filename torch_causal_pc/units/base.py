@@ -10,7 +10,7 @@ import torch
 from torch import Tensor, nn
 
 from ..circuit import Circuit
-from ..errors import InvalidParameterError
+from ..errors import ExpansionTooLargeError, InvalidParameterError
 from ..variables import Variable
 
 _epoch = itertools.count()
@@ -68,16 +68,52 @@ class Unit(nn.Module, Circuit):
     # -- compiled form ---------------------------------------------------------------------------------
     @property
     def table(self):
-        """The compiled leaf table (built on first use, rebuilt when any buffer changes)."""
+        """The compiled leaf table (built on first use, rebuilt when any buffer changes); raises
+        :class:`ExpansionTooLargeError` for circuits too large to expand (see :meth:`log_likelihood`)."""
+        from ..layered import LayeredCircuit
+
+        compiled = self._compiled_form()
+        if isinstance(compiled, LayeredCircuit):
+            raise compiled.error
+        return compiled
+
+    def _compiled_form(self):  # -> LeafTable | LayeredCircuit
+        """The leaf table, or for a circuit whose expansion is too large its layered form."""
         from ..compile import compile_unit
+        from ..layered import LayeredCircuit
 
         if self._compiled is not None:
-            fingerprint, table = self._compiled
-            if fingerprint == self._fingerprint(table.source_buffers):
-                return table
-        table = compile_unit(self)
-        self.set_plain("_compiled", (self._fingerprint(table.source_buffers), table))
-        return table
+            fingerprint, compiled = self._compiled
+            if fingerprint == self._fingerprint(compiled.source_buffers):
+                return compiled
+        try:
+            compiled = compile_unit(self)
+        except ExpansionTooLargeError as error:
+            compiled = LayeredCircuit(self)
+            compiled.error = error
+        self.set_plain("_compiled", (self._fingerprint(compiled.source_buffers), compiled))
+        return compiled
+
+    def log_likelihood(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
+        """See :meth:`Circuit.log_likelihood`; evaluated layer by layer where the expansion is too large."""
+        from ..data import check_rows
+        from ..layered import LayeredCircuit
+
+        compiled = self._compiled_form()
+        if not isinstance(compiled, LayeredCircuit):
+            return super().log_likelihood(x, mask)
+        x, mask = check_rows(self.variables, x, mask)
+        return compiled.log_likelihood(x, mask)
+
+    def log_probability(self, event: Any) -> Tensor:
+        """See :meth:`Circuit.log_probability`; evaluated layer by layer where the expansion is too large."""
+        from ..events import as_event
+        from ..layered import LayeredCircuit
+
+        compiled = self._compiled_form()
+        if not isinstance(compiled, LayeredCircuit):
+            return super().log_probability(event)
+        return compiled.log_probability(as_event(self.variables, event))
 
     def invalidate(self) -> None:
         """Forget the compiled form (needed only after editing the structure, e.g. a child list, in place)."""
