@@ -135,16 +135,19 @@ class Event:
         num_boxes = max(len(e) for e in events)
         if num_boxes == 0:
             raise EventError("an event needs at least one box")
-        universe = Event.universe(variables, len(events))
-        shape = (len(events), num_boxes, len(variables))
-        low = torch.full(shape, -math.inf, dtype=torch.float64)
-        high = torch.full(shape, math.inf, dtype=torch.float64)
-        members = {d: m.expand(-1, num_boxes, -1).clone() for d, m in universe.members.items()}
-        active = torch.zeros(shape[:2], dtype=torch.bool)
+        # filled as Python lists (one tensor per field at the end: element writes into tensors cost more)
+        width = len(variables)
+        low = [[[-math.inf] * width for _ in range(num_boxes)] for _ in events]
+        high = [[[math.inf] * width for _ in range(num_boxes)] for _ in events]
+        sizes = {d: v.size for d, v in enumerate(variables) if isinstance(v, Symbolic)}
+        members = {d: [[[True] * size for _ in range(num_boxes)] for _ in events] for d, size in sizes.items()}
+        active = [[b < len(boxes) for b in range(num_boxes)] for boxes in events]
         for e, boxes in enumerate(events):
             for b, box in enumerate(boxes):
-                active[e, b] = True
-                _fill_box(variables, box, low[e, b], high[e, b], {d: m[e, b] for d, m in members.items()})
+                _fill_box(variables, box, low[e][b], high[e][b], {d: m[e][b] for d, m in members.items()})
+        low, high = torch.tensor(low, dtype=torch.float64), torch.tensor(high, dtype=torch.float64)
+        members = {d: torch.tensor(m, dtype=torch.bool) for d, m in members.items()}
+        active = torch.tensor(active, dtype=torch.bool)
         event = Event(variables, low, high, members, active)
         _check_nonempty(event)
         _check_disjoint(event)
@@ -152,7 +155,7 @@ class Event:
 
 
 def _fill_box(
-    variables: tuple[Variable, ...], box: BoxSpec, low: Tensor, high: Tensor, members: dict[int, Tensor]
+    variables: tuple[Variable, ...], box: BoxSpec, low: list[float], high: list[float], members: dict[int, list[bool]]
 ) -> None:
     if not isinstance(box, Mapping):
         raise EventError(f"a box must be a dict {{variable: (low, high) | {{values}}}}, got {box!r}")
@@ -163,9 +166,8 @@ def _fill_box(
             values = [spec] if isinstance(spec, (str, int)) else list(spec)
             if not values:
                 raise EventError(f"the value set of {var.name!r} is empty")
-            members[d].zero_()
-            for value in values:
-                members[d][var.encode(value)] = True
+            codes = {var.encode(value) for value in values}
+            members[d][:] = [code in codes for code in range(var.size)]
         else:
             lo, hi = _interval(var, spec)
             low[d], high[d] = lo, hi

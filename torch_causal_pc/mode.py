@@ -68,10 +68,10 @@ def _best_cells(table: LeafTable, d: int):
     best = log_d.max(-1).values
 
     def cells(l: int) -> list[tuple[float, float]]:
-        tied = torch.nonzero(log_d[l] >= best[l] - 1e-12 * abs(float(best[l]))).flatten().tolist()
-        return _merge(
-            [(max(float(edges[l, k]), float(lo[l])), min(float(edges[l, k + 1]), float(hi[l]))) for k in tied]
-        )
+        row, top = log_d[l].tolist(), float(best[l])
+        row_edges, low, high = edges[l].tolist(), float(lo[l]), float(hi[l])
+        tied = [k for k, value in enumerate(row) if value >= top - 1e-12 * abs(top)]
+        return _merge([(max(row_edges[k], low), min(row_edges[k + 1], high)) for k in tied])
 
     return best, cells
 
