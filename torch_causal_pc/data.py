@@ -37,18 +37,29 @@ def check_rows(variables: Sequence[Variable], x, mask=None) -> tuple[Tensor, Ten
         raise ShapeError(f"data must have shape [B, {d}] (columns {names}), got {tuple(x.shape)}")
     x = x.to(torch.float64)
     mask = _check_mask(mask, x.shape)
-    low, high, symbolic = _ranges(variables)
-    # One float pass over the rows (bool tensor ops cost several times more here): the sum below is 0 iff every
-    # entry is valid. A continuous entry contributes (x - round(x)) * 0: NaN iff x is not finite; a symbolic
-    # one its distance to the nearest code, or NaN.
     checked = x if mask is None else x.masked_fill(mask, 0.0)
-    distance = (checked - checked.round().clamp(low, high)) * symbolic.to(torch.float64)
-    if float(distance.abs().sum()) != 0:
+    if not _quick_valid(variables, checked):
+        low, high, symbolic = _ranges(variables)
         valid = (checked >= low) & (checked <= high) & ((checked.frac() == 0) | ~symbolic)
-        _raise_invalid(variables, x, valid)
+        if not bool(valid.all()):  # (the quick test also fails on a sum that overflows: then all is well)
+            _raise_invalid(variables, x, valid)
     if mask is None:
         mask = torch.zeros(x.shape, dtype=torch.bool)
     return x, mask
+
+
+def _quick_valid(variables: Sequence[Variable], x: Tensor) -> bool:
+    """True if every entry is finite and every symbolic entry an integer code in range, by float reductions
+    (bool tensor passes cost several times more here); False means "look closer": some entry is invalid, or
+    the sum of the finite entries overflowed."""
+    if not math.isfinite(float(x.sum())):  # a NaN or infinity anywhere makes the sum non-finite
+        return False
+    columns = [d for d, v in enumerate(variables) if isinstance(v, Symbolic)]
+    if not columns:
+        return True
+    codes = x.index_select(1, torch.tensor(columns))
+    top = torch.tensor([variables[d].size - 1.0 for d in columns], dtype=torch.float64)
+    return float((codes - codes.round().clamp(torch.zeros_like(top), top)).abs().sum()) == 0
 
 
 def _ranges(variables: Sequence[Variable]) -> tuple[Tensor, Tensor, Tensor]:

@@ -36,11 +36,12 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
         clash = [table.variables[d].name for d in event.restricted if bool(observed[:, d].any())]
         if clash:
             raise EventError(f"variables {clash} are both observed and restricted by the event")
-    routed = table.routing is not None and (bool(observed.all()) or bool(observed[:, table.routing.columns].all()))
+    every = bool(observed.all())
+    routed = table.routing is not None and (every or bool(observed[:, table.routing.columns].all()))
     if routed:
         index = table.point_index(build=table.count_uses("routed rows", n) >= INDEX_ROWS)
         if index is not None and event is None:
-            return index.log_density(x, observed)
+            return index.log_density(x, None if every else observed)
         component = table.routing.lookup(x).unsqueeze(1)
         return _log_terms(table, component, x, observed, event)
     return _dense(table, x, observed, event)

@@ -49,6 +49,7 @@ class PointIndex:
         self.factor_base = ((sizes.cumsum(0) - sizes) * self.num_components).unsqueeze(1)  # [D, 1]
         position = {d: i for i, d in enumerate(columns)}
         self.masks = None if masks is None else [(position[d], masks[d]) for d in table.routing.columns]
+        self.word_offsets = torch.arange(-(-self.num_components // BITS)) * BITS  # [W] first component per word
 
     @classmethod
     def build(cls, table: LeafTable) -> PointIndex | None:
@@ -74,7 +75,7 @@ class PointIndex:
 
     def cells(self, x: Tensor) -> Tensor:
         """``[D, N]`` the cell of every entry of ``x [N, D]`` (float64, validated), columns in index order."""
-        columns = x.T.contiguous().index_select(0, self.order)
+        columns = x.T.index_select(0, self.order)  # [D, N], each column's values contiguous
         c = self.num_continuous
         return torch.cat([self.search.count_le(columns[:c]), columns[c:].long()])
 
@@ -86,17 +87,14 @@ class PointIndex:
         for d, mask in self.masks:
             rows = mask.index_select(0, cells[d])  # [N, W]
             hit = rows if hit is None else hit.bitwise_and_(rows)
-        if hit.shape[1] == 1:
-            word, first = hit.squeeze(1), 0
-        else:
-            first = (hit != 0).to(torch.uint8).argmax(1)
-            word = hit.gather(1, first.unsqueeze(1)).squeeze(1)
-        bit = torch.frexp(word.to(torch.float64)).exponent.long() - 1  # word = 2^bit exactly
-        return first * BITS + bit
+        # exactly one bit is set in one word: a nonzero word is 2^bit exactly, a zero word gives exponent 0
+        exponent = torch.frexp(hit.to(torch.float64)).exponent.long()  # [N, W]
+        return (exponent - 1 + self.word_offsets).masked_fill_(exponent == 0, 0).sum(1)
 
-    def log_density(self, x: Tensor, observed: Tensor) -> Tensor:
-        """``[N]`` log density of the observed entries of ``x [N, D]`` (all split columns observed)."""
-        partial = not bool(observed.all())
+    def log_density(self, x: Tensor, observed: Tensor | None = None) -> Tensor:
+        """``[N]`` log density of the observed entries (``observed [N, D]``, None: all) of ``x [N, D]``; every
+        split column must be observed."""
+        partial = observed is not None and not bool(observed.all())
         if partial:
             x = x.masked_fill(~observed, 0.0)  # unobserved entries may hold anything, NaN included
         cells = self.cells(x)

@@ -30,9 +30,12 @@ def sample(table: LeafTable, n: int, generator: torch.Generator | None = None) -
 def _continuous(table: LeafTable, slot: int, component: Tensor, generator: torch.Generator | None) -> Tensor:
     if bool(table.point[slot]):
         return table.point_value[slot].to(torch.float64).expand(component.numel())
+    u = torch.rand(component.numel(), generator=generator, dtype=table.dtype)
+    column = torch.full_like(component, slot)
+    if table.untruncated[slot]:  # bounds are the whole line: no cdf window, nothing to clip
+        return table.cells.quantile(column, component, u).to(torch.float64)
     lo_cdf, hi_cdf = table.bound_cdf[slot, component, 0], table.bound_cdf[slot, component, 1]
-    u = torch.rand(component.numel(), generator=generator, dtype=lo_cdf.dtype)
-    x = table.cells.quantile(torch.full_like(component, slot), component, lo_cdf + u * (hi_cdf - lo_cdf))
+    x = table.cells.quantile(column, component, lo_cdf + u * (hi_cdf - lo_cdf))
     lo, hi = table.bounds[slot, component, 0], table.bounds[slot, component, 1]
     # rounding may leave x a hair outside the half-open truncation interval; put it back inside
     below = torch.nextafter(hi, torch.full_like(hi, -math.inf))

@@ -76,6 +76,15 @@ def test_data_errors_name_row_and_variable():
         tree.log_likelihood(torch.zeros(1, 3), mask=torch.zeros(3))
 
 
+def test_huge_finite_values_are_valid_data():
+    # their sum overflows to inf, which the quick validity test must not take for a non-finite entry
+    rows = torch.tensor([[1e308, 1e308, 0.0], [0.25, -1e308, 1.0]], dtype=torch.float64)
+    got = two_leaf_tree().log_likelihood(rows)
+    assert torch.isinf(got[0]) and torch.isinf(got[1])  # outside the support, but no error
+    with pytest.raises(VariableError, match="row 1.*'arm'"):
+        two_leaf_tree().log_likelihood(torch.tensor([[1e308, 1e308, 0.0], [0.2, 0.5, 0.5]], dtype=torch.float64))
+
+
 def test_nan_is_fine_where_masked():
     tree = two_leaf_tree()
     rows = torch.tensor([[0.25, math.nan, 0.0]], dtype=torch.float64)
