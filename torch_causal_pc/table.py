@@ -16,8 +16,10 @@ a truncation costs only new weights and bounds, never a copy of the cells.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
@@ -26,6 +28,10 @@ from .circuit import Circuit
 from .lookup import SortedRows
 from .routing import RoutingTree
 from .variables import Symbolic, Variable
+
+if TYPE_CHECKING:  # they import this module
+    from .marginal_tables import MarginalTables
+    from .point_index import PointIndex
 
 GRID_BUDGET = 1 << 21  # entries of one column's dense grid (lines x components)
 
@@ -221,7 +227,6 @@ class LeafTable(Circuit):
         """``[C, L]`` log of each factor's mass inside its truncation bounds."""
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
 
-
     # -- query accelerators, built once a table has answered enough queries to pay for them --------------
     def count_uses(self, kind: str, amount: int) -> int:
         """Adds ``amount`` to this table's tally of ``kind`` (e.g. routed rows); returns the new total."""
@@ -229,21 +234,21 @@ class LeafTable(Circuit):
         tallies[kind] = tallies.get(kind, 0) + amount
         return tallies[kind]
 
-    def point_index(self, build: bool = True):  # -> PointIndex | None (imported lazily: it imports this module)
+    def point_index(self, build: bool = True) -> PointIndex | None:
         """The :class:`~torch_causal_pc.point_index.PointIndex` of a routed table (None if unrouted or too large
         for ``GRID_BUDGET``); with ``build=False``, only one built before."""
         from .point_index import PointIndex
 
         return self._accelerator("point_index", build, lambda: PointIndex.build(self) if self.routing else None)
 
-    def marginal_tables(self, build: bool = True):  # -> MarginalTables | None
+    def marginal_tables(self, build: bool = True) -> MarginalTables | None:
         """The :class:`~torch_causal_pc.marginal_tables.MarginalTables` of this table (None for more than 62
         variables); with ``build=False``, only ones built before."""
         from .marginal_tables import MarginalTables
 
         return self._accelerator("marginal_tables", build, lambda: MarginalTables.build(self))
 
-    def _accelerator(self, name: str, build: bool, make):  # noqa: ANN001 - a zero-argument factory
+    def _accelerator(self, name: str, build: bool, make: Callable[[], Any]) -> Any:
         built = self.__dict__.setdefault("_accelerators", {})
         if name not in built:
             if not build:
