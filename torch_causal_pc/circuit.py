@@ -13,6 +13,7 @@ from .variables import Variable
 
 if TYPE_CHECKING:
     from .conditioning import ConditionalBatch
+    from .layered import LayeredCircuit
     from .mode import Mode
     from .table import LeafTable
 
@@ -26,14 +27,18 @@ class Circuit:
     def table(self) -> LeafTable:
         raise NotImplementedError
 
+    def evaluator(self) -> LeafTable | LayeredCircuit:
+        """What answers likelihoods and probabilities: the leaf table, or a layered form where there is none."""
+        return self.table
+
     def log_likelihood(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         """``[B]`` log density at rows ``x [B, D]`` (columns in ``variables`` order, symbolic values as codes).
         ``mask`` (``[D]`` or ``[B, D]``, True = marginalise) sums variables out per row."""
         from .data import check_rows
-        from .inference import log_joint
 
+        evaluator = self.evaluator()
         x, mask = check_rows(self.variables, x, mask)
-        return log_joint(self.table, x, ~mask)
+        return evaluator.log_likelihood_checked(x, mask)
 
     def likelihood(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         return self.log_likelihood(x, mask).exp()
@@ -41,9 +46,8 @@ class Circuit:
     def log_probability(self, event: Any) -> Tensor:
         """``[E]`` log P(event) for a box dict, a :func:`union` of boxes, a list of either, or an Event."""
         from .events import as_event
-        from .inference import log_joint
 
-        return log_joint(self.table, event=as_event(self.variables, event))
+        return self.evaluator().log_probability_of(as_event(self.variables, event))
 
     def probability(self, event: Any) -> Tensor:
         """``[E]`` P(event); see :meth:`log_probability`."""

@@ -59,11 +59,11 @@ class LayeredCircuit:
         self.layers = _layers(units, number)
 
     # -- queries ----------------------------------------------------------------------------------------
-    def log_likelihood(self, x: Tensor, mask: Tensor) -> Tensor:
+    def log_likelihood_checked(self, x: Tensor, mask: Tensor) -> Tensor:
         """``[N]`` log density at validated float64 rows ``x [N, D]``; ``mask [N, D]`` marginalises."""
         step = max(1, MAX_VALUES // self.num_nodes)
         if x.shape[0] > step:
-            return torch.cat([self.log_likelihood(x[i : i + step], mask[i : i + step])
+            return torch.cat([self.log_likelihood_checked(x[i : i + step], mask[i : i + step])
                               for i in range(0, x.shape[0], step)])
         values = torch.zeros(x.shape[0], self.num_nodes, dtype=DTYPE)
         for d, (nodes, cells) in self.cells.items():
@@ -79,11 +79,12 @@ class LayeredCircuit:
             values[:, nodes] = probs.T.log()[codes].masked_fill(mask[:, d, None], 0.0)
         return self._propagate(values)
 
-    def log_probability(self, event: Event) -> Tensor:
+    def log_probability_of(self, event: Event) -> Tensor:
         """``[E]`` log P(event) for a batch of unions of disjoint boxes."""
         step = max(1, MAX_VALUES // (self.num_nodes * event.num_boxes))
         if event.num_events > step:
-            return torch.cat([self.log_probability(event[i : i + step]) for i in range(0, event.num_events, step)])
+            return torch.cat([self.log_probability_of(event[i : i + step])
+                              for i in range(0, event.num_events, step)])
         low = event.low.reshape(-1, len(self.variables))
         high = event.high.reshape(-1, len(self.variables))
         values = torch.zeros(low.shape[0], self.num_nodes, dtype=DTYPE)

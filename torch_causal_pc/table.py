@@ -30,6 +30,7 @@ from .routing import RoutingTree
 from .variables import Symbolic, Variable
 
 if TYPE_CHECKING:  # they import this module
+    from .events import Event
     from .marginal_tables import MarginalTables
     from .point_index import PointIndex
 
@@ -226,6 +227,19 @@ class LeafTable(Circuit):
     def log_norm(self) -> Tensor:
         """``[C, L]`` log of each factor's mass inside its truncation bounds."""
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
+
+    # -- the evaluator interface (see Circuit.evaluator) ------------------------------------------------
+    def log_likelihood_checked(self, x: Tensor, mask: Tensor) -> Tensor:
+        """``[N]`` log density at validated rows ``x [N, D]`` with marginalised entries ``mask [N, D]``."""
+        from .inference import log_joint
+
+        return log_joint(self, x, ~mask)
+
+    def log_probability_of(self, event: Event) -> Tensor:
+        """``[E]`` log P(event) of a validated :class:`Event`."""
+        from .inference import log_joint
+
+        return log_joint(self, event=event)
 
     # -- query accelerators, built once a table has answered enough queries to pay for them --------------
     def count_uses(self, kind: str, amount: int) -> int:

@@ -50,12 +50,12 @@ def _check_against_table(circuit, rows: torch.Tensor) -> None:
     mask[::2, 1] = True
     for m in (torch.zeros_like(mask), mask):
         expected = circuit.log_likelihood(rows, m)
-        got = layered.log_likelihood(rows, m)
+        got = layered.log_likelihood_checked(rows, m)
         assert torch.equal(torch.isinf(got), torch.isinf(expected))
         finite = torch.isfinite(expected)
         assert torch.allclose(got[finite], expected[finite], atol=1e-12)
     event = Event.from_boxes(circuit.variables, EVENTS)
-    assert torch.allclose(layered.log_probability(event).exp(), circuit.probability(event), atol=1e-12)
+    assert torch.allclose(layered.log_probability_of(event).exp(), circuit.probability(event), atol=1e-12)
 
 
 @settings(max_examples=30, deadline=None)
@@ -74,11 +74,11 @@ def test_point_leaves():
                        ProductUnit([DiracLeaf(X, 0.5), UniformLeaf(Y, 1, 3), CategoricalLeaf(ARM, [0.1, 0.9])])],
                       [0.25, 0.75])
     rows = torch.tensor([[0.5, 0.5, 0], [0.5, 2.0, 1], [0.4, 0.5, 0]], dtype=torch.float64)
-    got = LayeredCircuit(circuit).log_likelihood(rows, torch.zeros_like(rows, dtype=torch.bool))
+    got = LayeredCircuit(circuit).log_likelihood_checked(rows, torch.zeros_like(rows, dtype=torch.bool))
     expected = torch.tensor([math.log(0.25 * 0.5), math.log(0.75 * 0.5 * 0.9), -math.inf], dtype=torch.float64)
     assert torch.allclose(got, expected)
     event = Event.from_boxes(circuit.variables, [[{X: (0.0, 0.6), Y: (0.5, 1.5)}], [{X: (0.6, 1.0)}]])
-    assert torch.allclose(LayeredCircuit(circuit).log_probability(event).exp(),
+    assert torch.allclose(LayeredCircuit(circuit).log_probability_of(event).exp(),
                           torch.tensor([0.25 * 0.5 + 0.75 * 0.25, 0.0], dtype=torch.float64))
 
 

@@ -94,26 +94,9 @@ class Unit(nn.Module, Circuit):
         self.set_plain("_compiled", (self._fingerprint(compiled.source_buffers), compiled))
         return compiled
 
-    def log_likelihood(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
-        """See :meth:`Circuit.log_likelihood`; evaluated layer by layer where the expansion is too large."""
-        from ..data import check_rows
-        from ..layered import LayeredCircuit
-
-        compiled = self._compiled_form()
-        if not isinstance(compiled, LayeredCircuit):
-            return super().log_likelihood(x, mask)
-        x, mask = check_rows(self.variables, x, mask)
-        return compiled.log_likelihood(x, mask)
-
-    def log_probability(self, event: Any) -> Tensor:
-        """See :meth:`Circuit.log_probability`; evaluated layer by layer where the expansion is too large."""
-        from ..events import as_event
-        from ..layered import LayeredCircuit
-
-        compiled = self._compiled_form()
-        if not isinstance(compiled, LayeredCircuit):
-            return super().log_probability(event)
-        return compiled.log_probability(as_event(self.variables, event))
+    def evaluator(self):  # -> LeafTable | LayeredCircuit
+        """The compiled form: the leaf table, or the layered form of a circuit too large to expand."""
+        return self._compiled_form()
 
     def invalidate(self) -> None:
         """Forget the compiled form (needed only after editing the structure, e.g. a child list, in place)."""
