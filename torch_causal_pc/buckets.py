@@ -35,6 +35,8 @@ class BucketSearch:
         self.last_bucket = torch.tensor([[c.below.numel() - 1.0] for c in columns], dtype=torch.float64).reshape(-1, 1)
         sizes = torch.tensor([c.below.numel() for c in columns], dtype=torch.long)
         self.bucket_base = (sizes.cumsum(0) - sizes).unsqueeze(1)  # [C, 1] offset of each column's buckets
+        # [C, 4] the same per column in one float64 row (offsets are exact below 2^53), for count_le_at
+        self.parameters = torch.cat([self.lo, self.scale, self.last_bucket, self.bucket_base.to(torch.float64)], 1)
         self.below = torch.cat([c.below for c in columns]) if columns else torch.zeros(0, dtype=torch.long)
         k = max(self.occupancy, 1)
         # slot j of every bucket, +inf where a bucket holds fewer lines: K arrays of [sum B]
@@ -60,8 +62,8 @@ class BucketSearch:
                 rows = torch.nonzero(column == c).flatten()
                 counts[rows] = torch.searchsorted(line, x[rows].contiguous(), right=True)
             return counts
-        bucket = _bucket_of(x, self.lo.view(-1).take(column), self.scale.view(-1).take(column),
-                            self.last_bucket.view(-1).take(column)) + self.bucket_base.view(-1).take(column)
+        lo, scale, last, base = self.parameters.index_select(0, column).unbind(1)  # each column's, per entry
+        bucket = _bucket_of(x, lo, scale, last) + base.long()
         count = self.below.take(bucket)
         for slot in self.inside:
             count = count + (slot.take(bucket) <= x)

@@ -74,6 +74,9 @@ class MarginalTables:
         self.last_cell = sizes - 2
         self.first_line = torch.tensor([float(line[0]) for line in lines], dtype=torch.float64)
         self.last_line = torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64)
+        # [C, 4] the same per column in one float64 row (counts are exact below 2^53), gathered once per entry
+        self.locate_parameters = torch.stack([self.first_line, self.last_line, self.last_cell.to(torch.float64),
+                                              self.line_base.to(torch.float64)], 1)
 
     def _init_pairs(self, matrices: list[Tensor]) -> None:
         """``G`` for every pair ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer."""
@@ -95,8 +98,10 @@ class MarginalTables:
         """``(P [E, B], done [E, B])``: each box's probability where the table path answers it to ``REL_TOL``
         (``done``); other entries are 0. Inactive boxes are done, with probability 0."""
         (first, second), (first_column, second_column), eligible = self._restricted_pair(event)  # [Q] each
-        i1, c1 = self._coefficients(event, first, first_column)  # [Q, K]
-        i2, c2 = self._coefficients(event, second, second_column)
+        boxes = first.numel()
+        index, coefficient = self._coefficients(event, torch.cat([first, second]),
+                                                torch.cat([first_column, second_column]))  # [2Q, K]
+        (i1, i2), (c1, c2) = index.split(boxes), coefficient.split(boxes)
         base = self.pair_base[first, second]
         eligible = eligible & (base >= 0)
         at = base.clamp_min(0).view(-1, 1, 1) + i1.unsqueeze(2) * self.pair_stride[first, second].view(-1, 1, 1)
@@ -122,25 +127,30 @@ class MarginalTables:
         return (self.path_of[low], self.path_of[high]), (low, high), eligible
 
     def _coefficients(self, event: Event, path: Tensor, column: Tensor) -> tuple[Tensor, Tensor]:
-        """``(index, coefficient)``, both ``[Q, K]``: each box's restriction on one of its columns (path
-        column ``path``, table column ``column``, both ``[Q]``) as a combination of at most K rows of that
+        """``(index, coefficient)``, both ``[M, K]``: box ``m % Q``'s restriction on one of its columns (path
+        column ``path``, table column ``column``, both ``[M]``) as a combination of at most K rows of that
         column's factor table; ``U`` is row 0 with coefficient 1 (see the module docstring)."""
-        boxes = path.numel()
-        index = torch.zeros(boxes, self.width, dtype=torch.long)
-        coefficient = torch.zeros(boxes, self.width, dtype=torch.float64)
-        coefficient[:, 0] = 1.0
-        rows = torch.nonzero(path < len(self.interval_columns)).flatten()
-        if rows.numel():
-            at = rows * self.num_columns + column[rows]
+        entries, boxes = path.numel(), event.num_events * event.num_boxes
+        unit = torch.zeros(self.width, dtype=torch.float64)
+        unit[0] = 1.0
+        index = torch.zeros(entries, self.width, dtype=torch.long)
+        coefficient = unit.expand(entries, -1)
+        if self.interval_columns:
+            # every entry as if on an interval column (the others on column 0, then replaced): whole-tensor ops
+            interval = (path < len(self.interval_columns)).unsqueeze(1)
+            at = torch.arange(entries) % boxes * self.num_columns + column.clamp(max=self.num_columns - 1)
             bounds = torch.cat([event.high.reshape(-1).take(at), event.low.reshape(-1).take(at)])
-            g, u = self._locate(path[rows].repeat(2), bounds)
+            g, u = self._locate(torch.where(interval.squeeze(1), path, 0).repeat(2), bounds)
             (g_high, g_low), (u_high, u_low) = g.chunk(2), u.chunk(2)
-            index[rows, :4] = torch.stack([g_high, g_high + 1, g_low, g_low + 1], 1)
-            coefficient[rows, :4] = torch.stack([1 - u_high, u_high, u_low - 1, -u_low], 1)
+            rows = _pad(torch.stack([g_high, g_high + 1, g_low, g_low + 1], 1), self.width)
+            weights = _pad(torch.stack([1 - u_high, u_high, u_low - 1, -u_low], 1), self.width)
+            index = torch.where(interval, rows, 0)
+            coefficient = torch.where(interval, weights, unit)
         for d in self.table.symbolic_columns:
             rows = torch.nonzero(column == d).flatten()
             if rows.numel():
-                members = event.members[d].reshape(boxes, -1).index_select(0, rows)
+                members = event.members[d].reshape(boxes, -1).index_select(0, rows % boxes)
+                index, coefficient = index.clone(), coefficient.clone()
                 index[rows, : members.shape[1]] = torch.arange(members.shape[1])
                 coefficient[rows] = _pad(members.to(torch.float64), self.width)
         return index, coefficient
@@ -149,9 +159,10 @@ class MarginalTables:
         """For values ``t [M]`` on interval columns ``path [M]``: the line ``g`` at or below each value
         (clamped to ``[0, n-2]``) and its position ``u`` in ``[0, 1]`` towards line ``g + 1``; below the first
         line gives ``(0, 0)``, above the last ``(n-2, 1)``."""
-        t = t.clamp(self.first_line.take(path), self.last_line.take(path))  # finite, and the same cell
-        g = (self.search.count_le_at(path, t) - 1).clamp(min=0).minimum(self.last_cell.take(path))
-        base = self.line_base.take(path) + g
+        first, last, last_cell, line_base = self.locate_parameters.index_select(0, path).unbind(1)
+        t = t.clamp(first, last)  # finite, and the same cell
+        g = (self.search.count_le_at(path, t) - 1).clamp(min=0).minimum(last_cell.long())
+        base = line_base.long() + g
         left, right = self.flat_lines.take(base), self.flat_lines.take(base + 1)
         return g, ((t - left) / (right - left)).clamp(0, 1)
 
