@@ -30,13 +30,11 @@ class BucketSearch:
         self.columns = [line.to(torch.float64).contiguous() for line in lines]
         columns = [_Buckets(line) for line in self.columns]
         self.occupancy = max((c.occupancy for c in columns), default=0)
-        self.lo = torch.tensor([[c.lo] for c in columns], dtype=torch.float64).reshape(-1, 1)  # [C, 1]
-        self.scale = torch.tensor([[c.scale] for c in columns], dtype=torch.float64).reshape(-1, 1)
-        self.last_bucket = torch.tensor([[c.below.numel() - 1.0] for c in columns], dtype=torch.float64).reshape(-1, 1)
         sizes = torch.tensor([c.below.numel() for c in columns], dtype=torch.long)
-        self.bucket_base = (sizes.cumsum(0) - sizes).unsqueeze(1)  # [C, 1] offset of each column's buckets
-        # [C, 4] the same per column in one float64 row (offsets are exact below 2^53), for count_le_at
-        self.parameters = torch.cat([self.lo, self.scale, self.last_bucket, self.bucket_base.to(torch.float64)], 1)
+        # [C, 4] per column: lo, scale, last bucket, offset of its buckets (exact in float64 below 2^53)
+        self.parameters = torch.tensor([[c.lo, c.scale, c.below.numel() - 1.0, 0.0] for c in columns],
+                                       dtype=torch.float64).reshape(-1, 4)
+        self.parameters[:, 3] = (sizes.cumsum(0) - sizes).to(torch.float64)
         self.below = torch.cat([c.below for c in columns]) if columns else torch.zeros(0, dtype=torch.long)
         k = max(self.occupancy, 1)
         # slot j of every bucket, +inf where a bucket holds fewer lines: K arrays of [sum B]
@@ -47,7 +45,8 @@ class BucketSearch:
         if self.occupancy > MAX_OCCUPANCY:
             return torch.stack([torch.searchsorted(line, x[c].contiguous(), right=True)
                                 for c, line in enumerate(self.columns)])
-        bucket = _bucket_of(x, self.lo, self.scale, self.last_bucket) + self.bucket_base
+        lo, scale, last, base = (p.unsqueeze(1) for p in self.parameters.unbind(1))  # [C, 1] each
+        bucket = _bucket_of(x, lo, scale, last) + base.long()
         count = self.below.take(bucket)
         for slot in self.inside:
             count = count + (slot.take(bucket) <= x)

@@ -70,13 +70,12 @@ class MarginalTables:
         self.search = BucketSearch(lines)
         self.flat_lines = torch.cat(lines) if lines else torch.zeros(0, dtype=torch.float64)
         sizes = torch.tensor([line.numel() for line in lines], dtype=torch.long)
-        self.line_base = sizes.cumsum(0) - sizes  # [C] per interval column: its first line in flat_lines
-        self.last_cell = sizes - 2
-        self.first_line = torch.tensor([float(line[0]) for line in lines], dtype=torch.float64)
-        self.last_line = torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64)
-        # [C, 4] the same per column in one float64 row (counts are exact below 2^53), gathered once per entry
-        self.locate_parameters = torch.stack([self.first_line, self.last_line, self.last_cell.to(torch.float64),
-                                              self.line_base.to(torch.float64)], 1)
+        # [C, 4] per interval column: first and last line, last cell, offset of its lines in flat_lines
+        # (counts are exact in float64 below 2^53), gathered once per entry by _locate
+        self.locate_parameters = torch.stack([
+            torch.tensor([float(line[0]) for line in lines], dtype=torch.float64),
+            torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64),
+            (sizes - 2).to(torch.float64), (sizes.cumsum(0) - sizes).to(torch.float64)], 1)
 
     def _init_pairs(self, matrices: list[Tensor]) -> None:
         """``G`` for every pair ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer."""
