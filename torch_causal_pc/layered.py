@@ -28,9 +28,11 @@ MAX_VALUES = 1 << 23  # rows x units held at once (64 MiB of float64): larger ba
 class LayeredCircuit:
     """The layers of a unit DAG (see the module docstring)."""
 
-    def __init__(self, root: Unit) -> None:
+    def __init__(self, root: Unit, error: Exception | None = None) -> None:
+        """``error``: why ``root`` has no leaf table (raised by the queries that need one)."""
         from .compile import _all_units, _continuous_cells
 
+        self.error = error
         self.variables = root.scope
         self.source_buffers = [b for unit in _all_units(root) for b in unit.buffers(recurse=False)]
         units = _children_first(root)

@@ -89,8 +89,7 @@ class Unit(nn.Module, Circuit):
         try:
             compiled = compile_unit(self)
         except ExpansionTooLargeError as error:
-            compiled = LayeredCircuit(self)
-            compiled.error = error
+            compiled = LayeredCircuit(self, error)
         self.set_plain("_compiled", (self._fingerprint(compiled.source_buffers), compiled))
         return compiled
 
