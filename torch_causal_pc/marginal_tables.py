@@ -17,7 +17,8 @@ handful of gathers, whatever L is, and all boxes of a batch go through the same 
 The four-term differences cancel when a box is small against the mass around it, so each result comes with
 a bound on its rounding error (``(L + K^2) eps`` times the sum of the absolute terms); boxes whose bound
 exceeds ``REL_TOL`` of their value, boxes restricting more variables or a point-evidence column, and pairs
-over ``GRID_BUDGET`` are left to the general path (:mod:`.inference`).
+over ``GRID_BUDGET`` (or beyond ``PAIR_BUDGET`` for all pairs together) are left to the general path
+(:mod:`.inference`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from .table import GRID_BUDGET, LeafTable
 
 REL_TOL = 1e-10  # largest relative rounding error accepted from the table path
 MAX_COLUMNS = 62  # a box's restricted columns are one int64 bitmask
+PAIR_BUDGET = 1 << 23  # entries of all pair tables of one leaf table together (64 MiB of float64)
 EPS = torch.finfo(torch.float64).eps
 
 
@@ -78,20 +80,23 @@ class MarginalTables:
             (sizes - 2).to(torch.float64), (sizes.cumsum(0) - sizes).to(torch.float64)], 1)
 
     def _init_pairs(self, matrices: list[Tensor]) -> None:
-        """``G`` for every pair ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer."""
+        """``G`` for the pairs ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer: the
+        smallest first, as long as each fits ``GRID_BUDGET`` and all together ``PAIR_BUDGET``."""
         n = len(matrices)
-        self.pair_base = torch.full((n, n), -1, dtype=torch.long)  # -1: not tabled (over the budget)
+        self.pair_base = torch.full((n, n), -1, dtype=torch.long)  # -1: not tabled (over the budgets)
         self.pair_stride = torch.zeros(n, n, dtype=torch.long)
+        pairs = [(c1, c2) for c1 in range(n) for c2 in (range(c1 + 1, n) if c1 < n - 1 else [c1])]
+        pairs.sort(key=lambda pair: matrices[pair[0]].shape[0] * matrices[pair[1]].shape[0])
         blocks, offset = [], 0
-        for c1 in range(n):
-            for c2 in range(c1 + 1, n) if c1 < n - 1 else [c1]:
-                a1, a2 = matrices[c1], matrices[c2]
-                if a1.shape[0] * a2.shape[0] > GRID_BUDGET:
-                    continue
-                blocks.append(((a1 * self.weights) @ a2.T).reshape(-1))
-                self.pair_base[c1, c2], self.pair_stride[c1, c2] = offset, a2.shape[0]
-                offset += blocks[-1].numel()
-        self.pair_values = torch.cat(blocks)
+        for c1, c2 in pairs:
+            a1, a2 = matrices[c1], matrices[c2]
+            size = a1.shape[0] * a2.shape[0]
+            if size > GRID_BUDGET or offset + size > PAIR_BUDGET:
+                break
+            blocks.append(((a1 * self.weights) @ a2.T).reshape(-1))
+            self.pair_base[c1, c2], self.pair_stride[c1, c2] = offset, a2.shape[0]
+            offset += size
+        self.pair_values = torch.cat(blocks) if blocks else torch.zeros(0, dtype=torch.float64)
 
     def box_probability(self, event: Event) -> tuple[Tensor, Tensor]:
         """``(P [E, B], done [E, B])``: each box's probability where the table path answers it to ``REL_TOL``

@@ -85,3 +85,20 @@ def test_benchmark_boxes_are_answered_by_tables():
     circuit.table.count_uses("event boxes", 1 << 20)
     assert torch.allclose(circuit.probability(event), _dense_event(circuit.table, event).exp(), rtol=1e-9,
                           atol=1e-15)
+
+
+def test_pairs_beyond_the_total_budget_go_to_the_general_path(monkeypatch):
+    import torch_causal_pc.marginal_tables as module
+
+    spec = ModelSpec(80)
+    circuit = jpt_circuit(spec)
+    monkeypatch.setattr(module, "PAIR_BUDGET", 2_000)  # the one-column tables fit, no continuous pair does
+    tables = module.MarginalTables(circuit.table)
+    for restrict, answered in ((1, True), (2, False)):
+        low, high = random_boxes(spec, 300, 4, restrict=restrict)
+        event = Event.from_bounds(circuit.variables, torch.from_numpy(low), torch.from_numpy(high))
+        probability, done = tables.box_probability(event)
+        assert bool(done.all()) if answered else not bool(done.any())
+        if answered:
+            reference = _dense_event(circuit.table, event).exp()
+            assert torch.allclose(probability.squeeze(1), reference, rtol=REL_TOL, atol=1e-15)
