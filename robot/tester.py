@@ -283,57 +283,60 @@ class Tester:
             rows = pending.nonzero().squeeze(1)
             if rows.numel() == 0 or not starts:
                 break
-            s = len(starts)
-            q, solved, badness, error = self._solve(starts, arm_codes[rows], target[rows], base[rows])
-            report = self.checker.check(q, base[rows].repeat_interleave(s, 0))
-            ok = (solved & ~report.in_collision).reshape(-1, s)
-            order = torch.tensor(starts, dtype=DTYPE)
-            rank = torch.where(ok, -1.0, torch.where(solved.reshape(-1, s), order, m + badness.reshape(-1, s)))
-            rank = torch.where(in_reach[rows, None] | (order == 0), rank, math.inf)  # out of reach: first start
-            round_rank, pick = rank.min(1)
-            flat = torch.arange(rows.numel()) * s + pick
+            order = torch.tensor(starts)
+            # an out-of-reach target only ever keeps its first start's attempt: the others are not solved
+            wanted = in_reach[rows, None] | (order == 0)  # [R, S]
+            row_of, start_of = wanted.nonzero(as_tuple=True)  # the (row, start) pairs solved, row-major
+            q, solved, badness, error = self._solve(row_of, order[start_of], arm_codes[rows], target[rows],
+                                                    base[rows])
+            report = self.checker.check(q, base[rows][row_of])
+            pair = torch.full(wanted.shape, -1, dtype=torch.long)
+            pair[row_of, start_of] = torch.arange(row_of.numel())
+            ok_pair = solved & ~report.in_collision
+            at = pair.clamp(min=0)
+            rank = torch.where(ok_pair[at], -1.0, torch.where(solved[at], order.to(DTYPE), m + badness[at]))
+            round_rank, pick = torch.where(wanted, rank, math.inf).min(1)
+            flat = pair[torch.arange(rows.numel()), pick]
             better = round_rank < best_rank[rows]
             chosen, flat = rows[better], flat[better]
             best_rank[chosen] = round_rank[better]
-            best.q[chosen], best.ok[chosen] = q[flat], ok.reshape(-1)[flat]
+            best.q[chosen], best.ok[chosen] = q[flat], ok_pair[flat]
             best.position_error[chosen], best.clearance[chosen] = error[flat], report.clearance[flat]
             for row, i in zip(chosen.tolist(), flat.tolist(), strict=True):
                 best.closest[row] = report.closest[i]
-            pending[rows] = ~ok.any(1) & in_reach[rows]
+            pending[rows] = ~(ok_pair[at] & wanted).any(1) & in_reach[rows]
         return best
 
-    def _solve(self, starts: list[int], arm_codes: torch.Tensor, target: torch.Tensor, base: torch.Tensor):
-        """IK of each of R rows from each start in ``starts`` (S of them) -> q [R*S, n], solved, badness,
-        position error [R*S] (row-major: the S starts of row 0 first)."""
+    def _solve(self, rows: torch.Tensor, starts: torch.Tensor, arm_codes: torch.Tensor, target: torch.Tensor,
+               base: torch.Tensor):
+        """IK of pairs (row ``rows[p]`` of the R targets, IK start ``starts[p]``) -> q [P, n], solved,
+        badness, position error [P]."""
         from robot.kinematics import solve_arm_ik
 
-        s = len(starts)
-        target, base = target.repeat_interleave(s, 0), base.repeat_interleave(s, 0)
-        codes = arm_codes.repeat_interleave(s, 0)
+        target, base, codes = target[rows], base[rows], arm_codes[rows]
         r = target.shape[0]
         q = self.carry.expand(r, -1).clone()
         solved = torch.zeros(r, dtype=torch.bool)
         badness = torch.zeros(r, dtype=DTYPE)
         error = torch.zeros(r, dtype=DTYPE)
         for code, arm in enumerate(ARMS):
-            rows = (codes == code).nonzero().squeeze(1)
-            k = rows.numel()
-            if k == 0:
+            mine = (codes == code).nonzero().squeeze(1)
+            if mine.numel() == 0:
                 continue
-            # one seed per row: each row iterates on its own, so results do not depend on the batch
+            # one seed per pair: each pair iterates on its own, so results do not depend on the batch
             result = solve_arm_ik(
                 self.model,
                 arm,
-                target[rows],
-                base[rows],
-                self._ik_starts[arm][starts].repeat(k // s, 1),
+                target[mine],
+                base[mine],
+                self._ik_starts[arm][starts[mine]],
                 seed=self.seed,
                 num_seeds=1,
                 position_tolerance=IK_POSITION_TOLERANCE,
                 orientation_tolerance=IK_ORIENTATION_TOLERANCE,
             )
-            q[rows], solved[rows], error[rows] = result.q, result.success, result.position_error
-            badness[rows] = (
+            q[mine], solved[mine], error[mine] = result.q, result.success, result.position_error
+            badness[mine] = (
                 result.position_error / IK_POSITION_TOLERANCE + result.orientation_error / IK_ORIENTATION_TOLERANCE
             )
         return q, solved, badness, error
