@@ -52,7 +52,9 @@ class ColumnGrid:
 
     def cdf_at(self, t: Tensor) -> Tensor:
         """``[..., L]`` every component's cdf at ``t [...]``."""
-        g, t = self._locate(t)
+        return self._cdf_located(*self._locate(t))
+
+    def _cdf_located(self, g: Tensor, t: Tensor) -> Tensor:
         return self.cdf[g] + (t - self.lines[g]).unsqueeze(-1) * self.slope[g]
 
     def mass_between(self, low: Tensor, high: Tensor) -> Tensor:
@@ -60,8 +62,7 @@ class ColumnGrid:
         times the density, not a difference of cdfs, so narrow intervals keep their relative precision."""
         g_low, t_low = self._locate(low)
         g_high, t_high = self._locate(high)
-        below = self.cdf[g_low] + (t_low - self.lines[g_low]).unsqueeze(-1) * self.slope[g_low]
-        above = self.cdf[g_high] + (t_high - self.lines[g_high]).unsqueeze(-1) * self.slope[g_high]
+        below, above = self._cdf_located(g_low, t_low), self._cdf_located(g_high, t_high)
         inside = (t_high - t_low).unsqueeze(-1) * self.slope[g_low]
         return torch.where((g_low == g_high).unsqueeze(-1), inside, above - below)
 

@@ -72,13 +72,13 @@ class Unit(nn.Module, Circuit):
         :class:`ExpansionTooLargeError` for circuits too large to expand (see :meth:`log_likelihood`)."""
         from ..layered import LayeredCircuit
 
-        compiled = self._compiled_form()
+        compiled = self.evaluator()
         if isinstance(compiled, LayeredCircuit):
             raise compiled.error
         return compiled
 
-    def _compiled_form(self):  # -> LeafTable | LayeredCircuit
-        """The leaf table, or for a circuit whose expansion is too large its layered form."""
+    def evaluator(self):  # -> LeafTable | LayeredCircuit
+        """The compiled form: the leaf table, or for a circuit whose expansion is too large its layered form."""
         from ..compile import compile_unit
         from ..layered import LayeredCircuit
 
@@ -92,10 +92,6 @@ class Unit(nn.Module, Circuit):
             compiled = LayeredCircuit(self, error)
         self.set_plain("_compiled", (self._fingerprint(compiled.source_buffers), compiled))
         return compiled
-
-    def evaluator(self):  # -> LeafTable | LayeredCircuit
-        """The compiled form: the leaf table, or the layered form of a circuit too large to expand."""
-        return self._compiled_form()
 
     def invalidate(self) -> None:
         """Forget the compiled form (needed only after editing the structure, e.g. a child list, in place)."""
@@ -134,15 +130,19 @@ def as_float_tensor(values: Any, what: str) -> Tensor:
 
 def batched_weights(values: Tensor, used: Tensor, what: str) -> Tensor:
     """Rows of ``values [N, K]`` (finite) normalised over their ``used [N, K]`` entries, after checking those
-    are non-negative with a positive sum; unused entries become 0."""
+    are non-negative with a positive sum; unused entries become 0. Errors name the row when N > 1."""
     weights = torch.where(used, values, 0.0)
+
+    def where(row: int) -> str:
+        return f" in row {row}" if weights.shape[0] > 1 else ""
+
     if bool((weights < 0).any()):
         row = int(torch.nonzero((weights < 0).any(1))[0])
-        raise InvalidParameterError(f"{what} has negative entries in row {row}: {weights[row].tolist()}")
+        raise InvalidParameterError(f"{what} has negative entries{where(row)}: {weights[row].tolist()}")
     total = weights.sum(1, keepdim=True)
     if bool((total <= 0).any()):
         row = int(torch.nonzero(total.squeeze(1) <= 0)[0])
-        raise InvalidParameterError(f"{what} are all zero in row {row}")
+        raise InvalidParameterError(f"{what} are all zero{where(row)}")
     return weights / total
 
 
@@ -151,9 +151,4 @@ def normalized_weights(values: Any, what: str, size: int) -> Tensor:
     weights = as_float_tensor(values, what)
     if weights.dim() != 1 or weights.numel() != size:
         raise InvalidParameterError(f"{what} must have {size} entries, got shape {tuple(weights.shape)}")
-    if (weights < 0).any():
-        raise InvalidParameterError(f"{what} has negative entries: {weights.tolist()}")
-    total = weights.sum()
-    if total <= 0:
-        raise InvalidParameterError(f"{what} are all zero")
-    return weights / total
+    return batched_weights(weights.unsqueeze(0), torch.ones(1, size, dtype=torch.bool), what)[0]

@@ -182,9 +182,8 @@ class DiracLeaf(Leaf):
     with respect to the counting measure: log 1 = 0 at the point, -inf elsewhere."""
 
     def __init__(self, variable: Continuous, value: float) -> None:
+        _require(variable, Continuous, "DiracLeaf")
         super().__init__(variable)
-        if not isinstance(variable, Continuous):
-            raise VariableError(f"DiracLeaf needs a continuous variable, got {variable!r}")
         self.register_buffer("value", as_float_tensor(float(value), f"value of {variable.name!r}"))
 
     def log_density_1d(self, values: Tensor) -> Tensor:
