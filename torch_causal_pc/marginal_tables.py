@@ -175,9 +175,7 @@ def _cdf_table(table: LeafTable, d: int) -> tuple[Tensor, Tensor] | None:
     """``(lines [n], A [n, L])`` of continuous column ``d``: every component's exact truncated cdf at its cut
     points; None for a point-evidence column or one over ``GRID_BUDGET``."""
     slot = table.slot[d]
-    lines = torch.unique(torch.cat([table.cells.edges[slot].reshape(-1).to(torch.float64),
-                                    table.bounds[slot].reshape(-1).to(torch.float64)]))
-    lines = lines[torch.isfinite(lines)]
+    lines = table.cut_points(slot)
     if bool(table.point[slot]) or lines.numel() < 2 or lines.numel() * table.num_components > GRID_BUDGET:
         return None
     every = torch.arange(table.num_components)  # the exact per-component path, not the grid

@@ -107,13 +107,11 @@ class PointIndex:
 
 def _lines(table: LeafTable, slot: int, routing: RoutingTree, column: int) -> Tensor:
     """Sorted cut points of continuous ``slot`` (see the module docstring)."""
-    parts = [table.cells.edges[slot].reshape(-1), table.bounds[slot].reshape(-1).to(torch.float64),
-             routing.thresholds_of(column)]
+    extra = [routing.thresholds_of(column)]
     if bool(table.point[slot]):
         value = float(table.point_value[slot])
-        parts.append(torch.tensor([value, math.nextafter(value, math.inf)], dtype=torch.float64))
-    line = torch.unique(torch.cat([p.to(torch.float64) for p in parts]))
-    return line[torch.isfinite(line)]
+        extra.append(torch.tensor([value, math.nextafter(value, math.inf)], dtype=torch.float64))
+    return table.cut_points(slot, *extra)
 
 
 def _pack(inside: Tensor, words: int) -> Tensor:

@@ -229,6 +229,13 @@ class LeafTable(Circuit):
         """``[C, L]`` log of each factor's mass inside its truncation bounds."""
         return (self.bound_cdf[..., 1] - self.bound_cdf[..., 0]).log()
 
+    def cut_points(self, slot: int, *extra: Tensor) -> Tensor:
+        """Sorted finite values where some factor of continuous ``slot`` can change: every component's cell
+        edges and truncation bounds, plus ``extra``; each factor's density is constant between two of them."""
+        parts = [self.cells.edges[slot].reshape(-1), self.bounds[slot].reshape(-1), *extra]
+        line = torch.unique(torch.cat([part.to(torch.float64) for part in parts]))
+        return line[torch.isfinite(line)]
+
     # -- the evaluator interface (see Circuit.evaluator) ------------------------------------------------
     def log_likelihood_checked(self, x: Tensor, mask: Tensor) -> Tensor:
         """``[N]`` log density at validated rows ``x [N, D]`` with marginalised entries ``mask [N, D]``."""
