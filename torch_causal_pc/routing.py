@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import torch
 from torch import Tensor
@@ -41,7 +42,6 @@ class RoutingTree:
         self.lut = torch.zeros(max(n, 1), max(num_codes, 1), dtype=torch.long)
         self.child = torch.zeros(max(n, 1), width, dtype=torch.long)
         self.depth = self._fill(root, nodes)
-        self.columns = sorted({node.column for node in nodes})
         self.root = self._id(root, nodes)
         self._absorb_terminals(int(self.child.max()) - n + 1)
 
@@ -111,8 +111,12 @@ class RoutingTree:
         if int(tree.child.min()) < 0 or int(tree.child.max()) >= nodes or int(tree.lut.min()) < 0 \
                 or int(tree.lut.max()) >= tree.child.shape[1]:
             raise ValueError("routing arrays point outside the tree")
-        tree.columns = sorted(set(tree.column[: tree.num_splits].tolist()))
         return tree
+
+    @cached_property
+    def columns(self) -> list[int]:
+        """The columns some split tests, sorted."""
+        return sorted(set(self.column[: self.num_splits].tolist()))
 
     def lookup(self, x: Tensor) -> Tensor:
         """``[B]`` the one component whose support can hold each row of ``x [B, D]``."""
