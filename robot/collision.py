@@ -9,8 +9,11 @@ itself, and its clearance to the world:
 - narrow phase (fcl), only for pairs whose AABB gap is below ``margin``: signed distance (negative =
   penetration depth) for primitives; for meshes the signed distance of the mesh's convex hull, and, when the
   hull touches, an exact BVH collision test of the mesh itself (a free mesh then gets clearance 0).
-- clearance = min over pairs of (narrow-phase value, AABB gap of the other pairs): exact whenever it is
-  below ``margin``, a lower bound (>= margin) otherwise.
+- fcl runs per configuration in increasing order of the pairs' lower bounds, and stops once the next bound
+  exceeds the smallest distance found (that pair can neither touch nor be the closest).
+- clearance = min over pairs of (narrow-phase value, bound of the other pairs): exact whenever the robot is
+  free and it is below ``margin``, a lower bound (>= margin) otherwise; negative in contact (a penetration
+  depth found, not necessarily the deepest).
 - self-collision: shape pairs on links that are neither adjacent (nearest geometric ancestor) nor in
   contact in the model's default configuration; AABB overlap then an exact fcl collision test.
 """
@@ -27,7 +30,7 @@ import numpy as np
 import torch
 import trimesh
 
-from robot.separation import aabb_gap, oriented_boxes, sat_separation
+from robot.separation import aabb_gap, aabb_overlaps, oriented_boxes, sat_separation
 from robot.worlds import Box
 
 DTYPE = torch.float64
@@ -250,23 +253,45 @@ class CollisionChecker:
                 center,
                 axes,
                 self._shape_half[s],
-                torch.zeros_like(center),
                 self._box_center[w],
                 self._box_axes[w],
                 self._box_half[w],
             )
             distance[near] = torch.maximum(distance[near], separation)
-        candidates = (distance < self.margin).nonzero().tolist()
-        placement, values = _Placement(self.shapes, shape_poses.numpy()), distance.numpy()  # shares memory
-        hit = np.zeros(batch, dtype=bool)
-        for b, s, w in candidates:
-            values[b, s, w], contact = _signed_distance(placement.place(s, b), self._box_objects[w])
-            hit[b] |= contact
         flat = distance.reshape(batch, -1)
+        hit = self._narrow_phase(shape_poses, flat)
         clearance, where = flat.min(dim=1)
         n_boxes = len(self.boxes)
         closest = [f"{self.shapes[i // n_boxes].link}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
         return torch.from_numpy(hit), clearance, closest
+
+    def _narrow_phase(self, shape_poses: torch.Tensor, bounds: torch.Tensor) -> np.ndarray:
+        """fcl signed distances into ``bounds`` [B, S * W] (lower bounds, updated in place) where they can
+        decide the minimum; returns [B] world contact.
+
+        Per configuration the pairs below ``margin`` are visited in increasing order of their bound; a pair
+        whose bound exceeds the smallest signed distance found so far cannot attain the minimum (nor touch),
+        so it is skipped and keeps its bound. Where the robot is free, the row minimum is then the exact
+        minimum over all pairs. In contact it is the penetration depth (fcl's estimate, negative) of the
+        penetrating pairs visited, not necessarily the deepest pair's: fcl's depths can exceed what the
+        bounds allow, so no bound orders them."""
+        batch = bounds.shape[0]
+        hit = np.zeros(batch, dtype=bool)
+        config, column = (bounds < self.margin).nonzero(as_tuple=True)
+        if config.numel() == 0:
+            return hit
+        order = bounds[config, column].argsort(stable=True)
+        order = order[config[order].argsort(stable=True)]  # by configuration, then by bound
+        placement, values = _Placement(self.shapes, shape_poses.numpy()), bounds.numpy()  # shares memory
+        best = np.full(batch, np.inf)
+        n_boxes = len(self.boxes)
+        for b, k in zip(config[order].tolist(), column[order].tolist(), strict=True):
+            if values[b, k] > best[b]:
+                continue
+            value, contact = _signed_distance(placement.place(k // n_boxes, b), self._box_objects[k % n_boxes])
+            values[b, k], hit[b] = value, hit[b] or contact
+            best[b] = min(best[b], value)
+        return hit
 
     def _self_phase(self, shape_poses, lo, hi, pair_mask: torch.Tensor | None) -> torch.Tensor:
         hit = torch.zeros(shape_poses.shape[0], dtype=torch.bool)
@@ -286,10 +311,10 @@ class CollisionChecker:
     ) -> list[tuple[int, int]]:
         """(configuration, pair row) for shape pairs [P, 2] in exact contact (AABB overlap, then fcl),
         among those with ``mask`` [B, P] set (None: all)."""
-        if pairs.numel() == 0:
+        if pairs.numel() == 0 or (mask is not None and not mask.any()):
             return []
         i, j = pairs[:, 0], pairs[:, 1]
-        overlapping = aabb_gap(lo[:, i], hi[:, i], lo[:, j], hi[:, j]) <= 0.0  # [B, P]
+        overlapping = aabb_overlaps(lo, hi, i, j)  # [B, P]
         if mask is not None:
             overlapping &= mask
         b, p = overlapping.nonzero(as_tuple=True)
@@ -300,7 +325,6 @@ class CollisionChecker:
                 first_center,
                 first_axes,
                 self._shape_half[i[p]],
-                torch.zeros_like(first_center),
                 second_center,
                 second_axes,
                 self._shape_half[j[p]],

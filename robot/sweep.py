@@ -142,9 +142,9 @@ class PathSweeper:
                 center[fp],
                 axes[fp],
                 half[fp],
-                d[fp],
                 self._box_center[box],
                 self._box_axes[box],
                 self._box_half[box],
+                motion=d[fp],
             )
         return out

@@ -197,10 +197,45 @@ def test_oriented_box_separation_is_exact_verdict_and_lower_bound(rot_a, rot_b, 
     true = fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
     t = lambda v: torch.as_tensor(np.asarray(v, dtype=float))[None]  # noqa: E731
     separation = float(
-        sat_separation(t(np.zeros(3)), t(ra.T), t(half_a), t(np.zeros(3)), t(offset), t(rb.T), t(half_b))[0]
+        sat_separation(t(np.zeros(3)), t(ra.T), t(half_a), t(offset), t(rb.T), t(half_b))[0]
     )
     assert separation <= true + 1e-6
     if abs(true) > 1e-6:
         assert (separation > 0) == (true > 0)
     if true < -1e-6:
         assert separation == pytest.approx(true, abs=1e-5)  # penetration depth
+
+
+def test_pruned_narrow_phase_finds_the_exact_minimum_of_free_configurations():
+    """With a margin that makes every pair a candidate, the clearance of a free configuration is the min of
+    fcl's distance over all shape / box pairs, and its contact verdict matches theirs."""
+    model = load_robot()
+    checker = CollisionChecker(model, load_world("open").boxes, margin=10.0)
+    generator = torch.Generator().manual_seed(11)
+    q = model.default_configuration().expand(24, -1).clone()
+    for arm in ("left", "right"):
+        joints = [model.joint_index(j) for j in model.arm_joints[arm]]
+        limits = model.joint_limits[joints]
+        q[:, joints] = limits[:, 0] + torch.rand(24, 7, generator=generator, dtype=torch.float64) * (
+            limits[:, 1] - limits[:, 0]
+        )
+    base = torch.stack([torch.linspace(1.3, 1.9, 24), torch.linspace(-0.3, 0.3, 24), torch.zeros(24)], 1)
+    report = checker.check(q, base.to(torch.float64))
+    from robot.kinematics import link_poses
+
+    poses = checker.shape_poses(link_poses(model, q, base.to(torch.float64), frames=checker.links)).numpy()
+    request = fcl.DistanceRequest(enable_signed_distance=True)
+    boxes = [fcl.CollisionObject(fcl.Box(*b.size), fcl.Transform(b.pose()[:3, :3], b.pose()[:3, 3])) for b in
+             checker.boxes]
+    free = 0
+    for b in range(24):
+        distances = []
+        for s, shape in enumerate(checker.shapes):
+            shape.convex.setTransform(fcl.Transform(poses[b, s, :3, :3], poses[b, s, :3, 3]))
+            distances += [fcl.distance(shape.convex, box, request, fcl.DistanceResult()) for box in boxes]
+        touching = min(distances) <= 0
+        assert bool(report.world_collision[b]) == touching
+        if not touching:
+            free += 1
+            assert float(report.clearance[b]) == pytest.approx(min(distances), abs=1e-9)
+    assert 0 < free < 24
