@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robot.experiment import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES
+from robot.workers import available_cores
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
 
@@ -68,6 +69,13 @@ def parser() -> argparse.ArgumentParser:
         help="SQLAlchemy URL of the episode store "
         "(default: sqlite:///OUT/episodes.sqlite; postgresql+pg8000://... works too)",
     )
+    run.add_argument(
+        "--workers",
+        type=_positive,
+        default=available_cores(),
+        help=f"worker processes (default: the cores available, here {available_cores()}); results do not "
+        "depend on it",
+    )
     run.add_argument("--resume", action="store_true", help="continue the run stored in --out / --db")
     run.add_argument("--no-progress", action="store_true", help="no progress bars")
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
@@ -110,6 +118,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         max_collect_attempts=args.max_collect_attempts,
         db_url=args.db,
         resume=args.resume,
+        workers=args.workers,
         progress=not args.no_progress,
         plots=not args.no_plots,
     )

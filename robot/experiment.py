@@ -33,6 +33,7 @@ from robot.loop import (
 )
 from robot.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
 from robot.planner import JPT_SETTINGS, training_data
+from robot.workers import WorkerPool
 
 DEFAULT_ITERATIONS = 100
 DEFAULT_SEEDS = 5
@@ -63,13 +64,14 @@ class ExperimentConfig:
     resume: bool = False
     progress: bool = True
     plots: bool = True
+    workers: int = 1
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
         unknown = [name for name in self.jpts if name not in JPT_SETTINGS]
         if unknown or not self.jpts:
             raise ExperimentError(f"unknown JPT {unknown} (choose from {sorted(JPT_SETTINGS)})")
-        for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch"):
+        for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers"):
             if getattr(self, name) < 1:
                 raise ExperimentError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not math.isfinite(self.tau):
@@ -177,34 +179,48 @@ def open_store(config: ExperimentConfig) -> EpisodeStore:
 
 
 def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
-    """Uniform plans in the open world, tested in batches, logged, until ``config.successes`` passes;
-    the batch that reaches the count is cut after its last needed success. Returns the counts."""
-    tester = parts.tester("open", config.tau)
+    """Uniform plans in the open world, tested in batches (``config.workers`` at a time), logged, until
+    ``config.successes`` passes; the batch that reaches the count is cut after its last needed success (the
+    batches tested beyond it are dropped, so the result does not depend on the number of workers).
+    Returns the counts."""
     done = store.episodes(COLLECT_RUN)
     successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
     attempts = len(done)
-    with _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar:
+    state = (parts.tester("open", config.tau), parts.uniform, config.data_seed, config.collect_batch)
+    with (
+        _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar,
+        WorkerPool(config.workers, state) as pool,
+    ):
         while successes < config.successes:
             if attempts >= config.max_collect_attempts:
                 raise ExperimentError(
                     f"collection stopped after {attempts} attempts with only {successes} "
                     f"successes (needs {config.successes})"
                 )
-            plans = parts.uniform(config.collect_batch, generator(config.data_seed, batch, 0))
-            verdicts, wall = safe_test(tester, plans)
-            keep = _cut_at(verdicts.passed, config.successes - successes)
-            attempts_batch = _attempts(plans[:keep], verdicts, wall, batch, keep)
-            store.add(
-                [
-                    attempt_row(COLLECT_RUN, "open", "uniform", None, config.data_seed, a)
-                    for a in attempts_batch
-                ]
-            )
-            gained = int(verdicts.passed[:keep].sum())
-            successes, attempts, batch = successes + gained, attempts + keep, batch + 1
-            bar.update(gained)
-            bar.set_postfix_str(f"success rate {successes / attempts:.1%}")
+            for plans, verdicts, wall in pool.map(_collect_batch, [(b,) for b in range(batch, batch + pool.workers)]):
+                keep = _cut_at(verdicts.passed, config.successes - successes)
+                attempts_batch = _attempts(plans[:keep], verdicts, wall, batch, keep)
+                store.add(
+                    [
+                        attempt_row(COLLECT_RUN, "open", "uniform", None, config.data_seed, a)
+                        for a in attempts_batch
+                    ]
+                )
+                gained = int(verdicts.passed[:keep].sum())
+                successes, attempts, batch = successes + gained, attempts + keep, batch + 1
+                bar.update(gained)
+                bar.set_postfix_str(f"success rate {successes / attempts:.1%}")
+                if successes >= config.successes or attempts >= config.max_collect_attempts:
+                    break
     return {"attempts": attempts, "successes": successes, "success_rate": successes / attempts}
+
+
+def _collect_batch(state: tuple, batch: int) -> tuple[Tensor, Verdicts, float]:
+    """Collection batch ``batch``: its uniform plans, their verdicts and the tester's wall seconds."""
+    tester, uniform, data_seed, size = state
+    plans = uniform(size, generator(data_seed, batch, 0))
+    verdicts, wall = safe_test(tester, plans)
+    return plans, verdicts, wall
 
 
 def _cut_at(passed: Tensor, needed: int) -> int:
@@ -257,35 +273,44 @@ def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, lis
 def run_experiment(
     store: EpisodeStore, config: ExperimentConfig, parts: Components, models: dict[str, dict]
 ) -> None:
-    """Both methods x every JPT x every seed in the apartment, skipping the iterations already stored."""
+    """Both methods x every JPT x every seed in the apartment, chunk by chunk on ``config.workers``
+    processes, skipping the iterations already stored. Chunks are stored whole, in a fixed order."""
+    specs = {}
+    for name in config.jpts:
+        planner = parts.planner(models[name]["circuit"], config.tau)
+        # one untimed call of each part first, so that one-off set-up costs (caches built on first
+        # use) are charged to neither method (and forked workers inherit the caches)
+        models[name]["diagnoser"].diagnose(planner.sample(2, generator(config.data_seed, 2_000)))
+        specs[name] = (planner, models[name]["diagnoser"])
     tester = parts.tester("apartment", config.tau)
+    state = {
+        (name, method, seed): LoopSpec(
+            method, seed, planner, tester, diagnoser, parts.to_world, config.max_attempts, config.chunk_size
+        )
+        for name, (planner, diagnoser) in specs.items()
+        for method in METHODS
+        for seed in range(config.seeds)
+    }
+    tasks, done_before = [], 0
+    for name, method, seed in state:
+        done = store.done_iterations(f"{name}/{method}", seed)
+        done_before += len([i for i in done if i < config.iterations])
+        tasks += [(name, method, seed, chunk, iterations) for chunk, iterations in _chunks(config, done)]
     total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
-    with _bar(config.progress, total=total, desc="experiment (iterations)") as bar:
-        for name in config.jpts:
-            planner = parts.planner(models[name]["circuit"], config.tau)
-            # one untimed call of each part first, so that one-off set-up costs (caches built on first
-            # use) are charged to neither method
-            models[name]["diagnoser"].diagnose(planner.sample(2, generator(config.data_seed, 2_000)))
-            for method in METHODS:
-                run = f"{name}/{method}"
-                for seed in range(config.seeds):
-                    done = store.done_iterations(run, seed)
-                    bar.update(len([i for i in done if i < config.iterations]))
-                    spec = LoopSpec(
-                        method,
-                        seed,
-                        planner,
-                        tester,
-                        models[name]["diagnoser"],
-                        parts.to_world,
-                        config.max_attempts,
-                        config.chunk_size,
-                    )
-                    for chunk, iterations in _chunks(config, done):
-                        attempts = run_chunk(spec, chunk, iterations)
-                        store.add([attempt_row(run, "apartment", method, name, seed, a) for a in attempts])
-                        bar.update(len(iterations))
-                        bar.set_postfix_str(f"{run} seed {seed}")
+    with (
+        _bar(config.progress, total=total, initial=done_before, desc="experiment (iterations)") as bar,
+        WorkerPool(config.workers, state) as pool,
+    ):
+        for (name, method, seed, _, iterations), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
+            store.add(rows)
+            bar.update(len(iterations))
+            bar.set_postfix_str(f"{name}/{method} seed {seed}")
+
+
+def _run_chunk(state: dict, name: str, method: str, seed: int, chunk: int, iterations: list[int]) -> list[dict]:
+    """The episode rows of one chunk of run ``name/method`` and ``seed``."""
+    attempts = run_chunk(state[name, method, seed], chunk, iterations)
+    return [attempt_row(f"{name}/{method}", "apartment", method, name, seed, a) for a in attempts]
 
 
 def summarize_runs(
@@ -309,7 +334,7 @@ def summarize_runs(
         summary[name]["certificate"] = models[name]["certificate"]
     summary["collection"] = collection
     summary["settings"] = {
-        k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url")
+        k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url", "workers")
     }
     return summary
 

@@ -144,3 +144,20 @@ def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
         for line in lines
     )
     assert (tmp_path / "pi_curves_high.png").exists()
+
+
+def test_worker_processes_give_the_same_episodes_and_summary(tmp_path):
+    def run(out, workers):
+        summary = experiment(config(out, jpts=("high",), iterations=40, workers=workers), fake_components())
+        store = open_store(config(out, jpts=("high",), resume=True))
+        frame = store.episodes().drop(columns=TIMES + ["id"], errors="ignore").reset_index(drop=True)
+        store.close()
+        return summary, frame
+
+    one, one_frame = run(tmp_path / "one", 1)
+    two, two_frame = run(tmp_path / "two", 2)
+    assert one_frame.equals(two_frame)  # the same rows in the same order
+    for method in METHODS:
+        for metric in ("total_failed_attempts", "corrected_attempts", "max_attempts", "tester_calls"):
+            assert one["high"][method][metric] == two["high"][method][metric]
+    assert one["collection"] == two["collection"]
