@@ -28,7 +28,7 @@ from robot.loop import (
     Verdicts,
     charge,
     generator,
-    run_chunk,
+    run_chunks,
     safe_test,
 )
 from robot.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
@@ -274,7 +274,8 @@ def run_experiment(
     store: EpisodeStore, config: ExperimentConfig, parts: Components, models: dict[str, dict]
 ) -> None:
     """Both methods x every JPT x every seed in the apartment, chunk by chunk on ``config.workers``
-    processes, skipping the iterations already stored. Chunks are stored whole, in a fixed order."""
+    processes, skipping the iterations already stored. A task is one chunk of one JPT and seed, both
+    methods in lockstep; chunks are stored whole, in a fixed order."""
     specs = {}
     for name in config.jpts:
         planner = parts.planner(models[name]["circuit"], config.tau)
@@ -292,25 +293,36 @@ def run_experiment(
         for seed in range(config.seeds)
     }
     tasks, done_before = [], 0
-    for name, method, seed in state:
-        done = store.done_iterations(f"{name}/{method}", seed)
-        done_before += len([i for i in done if i < config.iterations])
-        tasks += [(name, method, seed, chunk, iterations) for chunk, iterations in _chunks(config, done)]
+    for name in config.jpts:
+        for seed in range(config.seeds):
+            todo = {}
+            for method in METHODS:
+                done = store.done_iterations(f"{name}/{method}", seed)
+                done_before += len([i for i in done if i < config.iterations])
+                todo[method] = dict(_chunks(config, done))
+            for chunk in sorted(set().union(*todo.values())):
+                runs = tuple((method, todo[method][chunk]) for method in METHODS if chunk in todo[method])
+                tasks.append((name, seed, chunk, runs))
     total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
     with (
         _bar(config.progress, total=total, initial=done_before, desc="experiment (iterations)") as bar,
         WorkerPool(config.workers, state) as pool,
     ):
-        for (name, method, seed, _, iterations), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
+        for (name, seed, _, runs), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
             store.add(rows)
-            bar.update(len(iterations))
-            bar.set_postfix_str(f"{name}/{method} seed {seed}")
+            bar.update(sum(len(iterations) for _, iterations in runs))
+            bar.set_postfix_str(f"{name} seed {seed}")
 
 
-def _run_chunk(state: dict, name: str, method: str, seed: int, chunk: int, iterations: list[int]) -> list[dict]:
-    """The episode rows of one chunk of run ``name/method`` and ``seed``."""
-    attempts = run_chunk(state[name, method, seed], chunk, iterations)
-    return [attempt_row(f"{name}/{method}", "apartment", method, name, seed, a) for a in attempts]
+def _run_chunk(state: dict, name: str, seed: int, chunk: int, runs: tuple) -> list[dict]:
+    """The episode rows of one chunk of JPT ``name`` and ``seed`` for the methods in ``runs`` ((method,
+    iterations) pairs), run in lockstep (one tester call per attempt for both methods)."""
+    attempts = run_chunks([(state[name, method, seed], iterations) for method, iterations in runs], chunk)
+    return [
+        attempt_row(f"{name}/{method}", "apartment", method, name, seed, attempt)
+        for (method, _), run in zip(runs, attempts, strict=True)
+        for attempt in run
+    ]
 
 
 def summarize_runs(

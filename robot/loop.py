@@ -2,7 +2,8 @@
 and retry from a one-shot causal correction (causal), at most ``max_attempts`` times per iteration.
 
 The loop runs a chunk of iterations in lockstep (attempt 1 of every iteration as one batch, attempt 2 of
-those still failing, ...), so that the tester and the diagnosis are called on batches. Its random numbers
+those still failing, ...), so that the tester and the diagnosis are called on batches; ``run_chunks`` runs
+the same chunk of several runs (both methods of a seed) in lockstep too, one tester call per attempt. Its random numbers
 are common to both methods: attempt ``k`` of every iteration draws its unconstrained candidate from one
 generator keyed by (seed, chunk, k) over the whole chunk, so baseline and causal see the same candidate
 whenever both draw one unconstrained (in particular the same first candidate), and a correction draws from
@@ -38,6 +39,17 @@ class Verdicts:
     end_xy: Tensor  # [B, 2] float64 final xy of the object
     time_s: Tensor  # [B] float64 tester's time per plan (relative weights of the batch time)
     reason: list[str]
+
+    def rows(self, start: int, stop: int) -> Verdicts:
+        """The verdicts of plans ``start`` .. ``stop - 1``."""
+        return Verdicts(
+            self.passed[start:stop],
+            self.stage[start:stop],
+            self.z[start:stop],
+            self.end_xy[start:stop],
+            self.time_s[start:stop],
+            self.reason[start:stop],
+        )
 
     def outcome(self, j: int) -> dict[str, Any]:
         """Plan ``j``'s verdict as the matching :class:`Attempt` fields."""
@@ -204,92 +216,124 @@ def _diagnose_one(diagnoser: Diagnoser, plan: Tensor) -> Diagnosis | None:
 
 def run_chunk(spec: LoopSpec, chunk: int, iterations: Sequence[int]) -> list[Attempt]:
     """Run ``iterations`` (global indices of chunk ``chunk``, at most ``chunk_size``) to a pass or the cap."""
-    n = len(iterations)
-    if not 0 < n <= spec.chunk_size:
-        raise ValueError(f"chunk {chunk} has {n} iterations; expected 1..{spec.chunk_size}")
-    positions = [int(i) - chunk * spec.chunk_size for i in iterations]
-    if not all(0 <= p < spec.chunk_size for p in positions):
-        raise ValueError(
-            f"iterations {list(iterations)} do not all belong to chunk {chunk} (chunk size {spec.chunk_size})"
-        )
-    active = torch.ones(n, dtype=torch.bool)
-    pending: dict[int, Diagnosis] = {}  # row -> diagnosis whose correction the next attempt uses
-    carried = torch.zeros(n, dtype=torch.float64)  # diagnosis time charged to the next attempt
-    attempts: list[Attempt] = []
-    for k in range(1, spec.max_attempts + 1):
-        rows = active.nonzero().flatten().tolist()
-        if not rows:
+    return run_chunks([(spec, iterations)], chunk)[0]
+
+
+def run_chunks(runs: Sequence[tuple[LoopSpec, Sequence[int]]], chunk: int) -> list[list[Attempt]]:
+    """Chunk ``chunk`` of several runs (each a spec and its iterations) in lockstep: attempt k of every run
+    is one call of their common tester, so both methods of a seed share each batch (and its per-plan cost).
+    Returns each run's attempts; the same as running them one by one, times aside."""
+    specs = [spec for spec, _ in runs]
+    if len({id(spec.tester) for spec in specs}) > 1 or len({(s.max_attempts, s.chunk_size) for s in specs}) > 1:
+        raise ValueError("runs in lockstep need one tester, attempt cap and chunk size")
+    states = [_ChunkRun(spec, chunk, iterations) for spec, iterations in runs]
+    for k in range(1, specs[0].max_attempts + 1):
+        live = [(state, drawn) for state in states if (drawn := state.draw(k)) is not None]
+        if not live:
             break
-        plans, prep, corrected = _draw(spec, chunk, k, iterations, positions, rows, pending)
-        prep += carried[rows]
-        carried.zero_()
-        verdicts, wall = safe_test(spec.tester, spec.to_world(plans))
-        tested = charge(wall, verdicts.time_s)
+        verdicts, wall = safe_test(specs[0].tester, torch.cat([state.spec.to_world(d.plans) for state, d in live]))
+        shares = charge(wall, verdicts.time_s)
+        start = 0
+        for state, drawn in live:
+            stop = start + len(drawn.rows)
+            state.settle(k, drawn, verdicts.rows(start, stop), shares[start:stop])
+            start = stop
+    return [state.attempts for state in states]
+
+
+@dataclass
+class _Drawn:
+    """Attempt k's candidates of one run: its active ``rows``, plans ``[R, D]`` (planner coordinates), prep
+    seconds ``[R]`` and corrected ``[R]`` bool."""
+
+    rows: list[int]
+    plans: Tensor
+    prep: Tensor
+    corrected: Tensor
+
+
+class _ChunkRun:
+    """One run's state over the attempts of a chunk: iterations still failing, pending corrections, the
+    diagnosis time carried to the next attempt, and the attempts so far."""
+
+    def __init__(self, spec: LoopSpec, chunk: int, iterations: Sequence[int]):
+        n = len(iterations)
+        if not 0 < n <= spec.chunk_size:
+            raise ValueError(f"chunk {chunk} has {n} iterations; expected 1..{spec.chunk_size}")
+        self.positions = [int(i) - chunk * spec.chunk_size for i in iterations]
+        if not all(0 <= p < spec.chunk_size for p in self.positions):
+            raise ValueError(
+                f"iterations {list(iterations)} do not all belong to chunk {chunk} (chunk size {spec.chunk_size})"
+            )
+        self.spec, self.chunk, self.iterations = spec, chunk, list(iterations)
+        self.active = torch.ones(n, dtype=torch.bool)
+        self.pending: dict[int, Diagnosis] = {}  # row -> diagnosis whose correction the next attempt uses
+        self.carried = torch.zeros(n, dtype=torch.float64)  # diagnosis time charged to the next attempt
+        self.attempts: list[Attempt] = []
+
+    def draw(self, k: int) -> _Drawn | None:
+        """Attempt ``k``'s plans for the rows still failing (None: none is): the common unconstrained
+        candidates (row ``positions`` of the chunk's sample), or the correction where one is pending."""
+        rows = self.active.nonzero().flatten().tolist()
+        if not rows:
+            return None
+        spec = self.spec
+        start = time.perf_counter()
+        fresh = spec.planner.sample(spec.chunk_size, generator(spec.seed, self.chunk, k))
+        per_row = (time.perf_counter() - start) / spec.chunk_size
+        plans = fresh[[self.positions[row] for row in rows]].clone()
+        prep = torch.full((len(rows),), per_row, dtype=torch.float64) + self.carried[rows]
+        self.carried.zero_()
+        corrected = torch.zeros(len(rows), dtype=torch.bool)
+        for j, row in enumerate(rows):
+            diagnosis = self.pending.pop(row, None)
+            if diagnosis is None:
+                continue
+            start = time.perf_counter()
+            try:
+                plans[j] = spec.diagnoser.correct(diagnosis, generator(spec.seed, self.iterations[row], k, 1))
+                corrected[j] = True
+            except Exception:  # noqa: BLE001 - no correction to offer: the common unconstrained candidate
+                pass
+            prep[j] += time.perf_counter() - start
+        return _Drawn(rows, plans, prep, corrected)
+
+    def settle(self, k: int, drawn: _Drawn, verdicts: Verdicts, tested: Tensor) -> None:
+        """Record attempt ``k`` from its ``verdicts`` and tester seconds ``tested`` [R]; diagnose the
+        rejections and, for the causal method, queue their corrections."""
+        spec = self.spec
         rejected = (~verdicts.passed).nonzero().flatten().tolist()
-        diagnoses: list[Diagnosis | None] = [None] * len(rows)
+        diagnoses: list[Diagnosis | None] = [None] * len(drawn.rows)
         diagnosis_share = 0.0
         if rejected and spec.diagnoser is not None:
-            found, diagnosis_wall = safe_diagnose(spec.diagnoser, plans[rejected])
+            found, diagnosis_wall = safe_diagnose(spec.diagnoser, drawn.plans[rejected])
             diagnosis_share = diagnosis_wall / len(rejected)
             for j, found_j in zip(rejected, found, strict=True):
                 diagnoses[j] = found_j
-        world = spec.to_world(plans)
-        for j, row in enumerate(rows):
+        world = spec.to_world(drawn.plans)
+        for j, row in enumerate(drawn.rows):
             diagnosis = diagnoses[j]
             uses = (
                 spec.method == "causal"
                 and not verdicts.passed[j]
-                and not corrected[j]
+                and not drawn.corrected[j]
                 and k < spec.max_attempts
             )
             if uses:
-                carried[row] = diagnosis_share
+                self.carried[row] = diagnosis_share
                 if diagnosis is not None and not diagnosis.out_of_support:
-                    pending[row] = diagnosis
-            attempts.append(
+                    self.pending[row] = diagnosis
+            self.attempts.append(
                 Attempt(
-                    iteration=int(iterations[row]),
+                    iteration=int(self.iterations[row]),
                     attempt=k,
                     plan=world[j],
                     time_s=float(tested[j]),
-                    prep_time_s=float(prep[j]),
-                    corrected=bool(corrected[j]),
+                    prep_time_s=float(drawn.prep[j]),
+                    corrected=bool(drawn.corrected[j]),
                     out_of_support=bool(diagnosis is not None and diagnosis.out_of_support),
                     diagnosis=diagnosis.to_dict() if uses and diagnosis is not None else None,
                     **verdicts.outcome(j),
                 )
             )
-        active[[row for j, row in enumerate(rows) if verdicts.passed[j]]] = False
-    return attempts
-
-
-def _draw(
-    spec: LoopSpec,
-    chunk: int,
-    k: int,
-    iterations: Sequence[int],
-    positions: list[int],
-    rows: list[int],
-    pending: dict[int, Diagnosis],
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Attempt ``k``'s plans for ``rows``: the common unconstrained candidates (row ``positions`` of the
-    chunk's sample), or the correction where one is pending. Returns plans ``[R, D]``, prep seconds ``[R]``
-    and corrected ``[R]`` bool."""
-    start = time.perf_counter()
-    fresh = spec.planner.sample(spec.chunk_size, generator(spec.seed, chunk, k))
-    per_row = (time.perf_counter() - start) / spec.chunk_size
-    plans = fresh[[positions[row] for row in rows]].clone()
-    prep = torch.full((len(rows),), per_row, dtype=torch.float64)
-    corrected = torch.zeros(len(rows), dtype=torch.bool)
-    for j, row in enumerate(rows):
-        diagnosis = pending.pop(row, None)
-        if diagnosis is None:
-            continue
-        start = time.perf_counter()
-        try:
-            plans[j] = spec.diagnoser.correct(diagnosis, generator(spec.seed, iterations[row], k, 1))
-            corrected[j] = True
-        except Exception:  # noqa: BLE001 - no correction to offer: the common unconstrained candidate
-            pass
-        prep[j] += time.perf_counter() - start
-    return plans, prep, corrected
+        self.active[[row for j, row in enumerate(drawn.rows) if verdicts.passed[j]]] = False

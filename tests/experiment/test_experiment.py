@@ -71,9 +71,12 @@ def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         experiment(config(interrupted, jpts=("high",)), parts)
     store = open_store(config(interrupted, jpts=("high",), resume=True))
-    partial = store.count("high/baseline")
-    assert partial > 0 and store.count("high/causal") == 0
-    assert len(store.episodes("high/baseline").groupby(["seed", "iteration"])) % 16 == 0  # whole chunks only
+    stored_iterations = {
+        method: set(store.episodes(f"high/{method}").groupby(["seed", "iteration"]).groups) for method in METHODS
+    }
+    assert stored_iterations["baseline"] == stored_iterations["causal"]  # both methods of a chunk together
+    assert 0 < len(stored_iterations["baseline"]) < 5 * 40
+    assert len(stored_iterations["baseline"]) % 16 == 0  # whole chunks only
     store.close()
     experiment(config(interrupted, jpts=("high",), resume=True), fake_components())
 

@@ -1,7 +1,8 @@
+import pytest
 import torch
 from experiment_fakes import SHIFT, FakeDiagnoser, FakePlanner, FakeTester, feasible
 
-from robot.loop import TESTER_ERROR, LoopSpec, charge, generator, run_chunk, safe_test
+from robot.loop import TESTER_ERROR, LoopSpec, charge, generator, run_chunk, run_chunks, safe_test
 
 
 def spec(method, seed=0, tester=None, diagnoser=None, max_attempts=10, chunk_size=64):
@@ -142,3 +143,19 @@ def test_a_failing_correction_falls_back_to_the_unconstrained_candidate():
     for i, runs in causal.items():
         assert all(not a.corrected for a in runs)
         assert [a.plan.tolist() for a in runs] == [a.plan.tolist() for a in base[i]]
+
+
+def _outcomes(attempts):
+    return [(a.iteration, a.attempt, a.plan.tolist(), a.passed, a.corrected, a.stage) for a in attempts]
+
+
+def test_runs_in_lockstep_share_tester_calls_and_equal_separate_runs():
+    tester = FakeTester()
+    baseline, causal = spec("baseline", tester=tester), spec("causal", tester=tester)
+    together = run_chunks([(baseline, list(range(64))), (causal, list(range(10, 40)))], 0)
+    calls = tester.calls
+    alone = [run_chunk(spec("baseline"), 0, list(range(64))), run_chunk(spec("causal"), 0, list(range(10, 40)))]
+    assert [_outcomes(run) for run in together] == [_outcomes(run) for run in alone]
+    assert calls == max(a.attempt for run in together for a in run)  # one tester call per attempt round
+    with pytest.raises(ValueError, match="one tester"):
+        run_chunks([(spec("baseline"), [0]), (spec("causal"), [0])], 0)
