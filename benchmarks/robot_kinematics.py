@@ -16,7 +16,8 @@ from pathlib import Path
 
 import torch
 
-from robot.kinematics import link_poses, solve_arm_ik, solve_side_grasp_ik
+from robot.ik import solve_arm_ik, solve_side_grasp_ik
+from robot.kinematics import link_poses
 from robot.model import load_robot
 
 RESULTS = Path(__file__).resolve().parent / "results" / "robot_kinematics.json"
@@ -66,8 +67,9 @@ def main() -> None:
     arm = model.arm_chain("left")
     for batch in (1000, 10000):
         q = torch.rand(batch, 7, dtype=torch.float64)
-        rows.append({"what": "arm FK + Jacobian (fast)", "batch": batch,
-                     "seconds": median_seconds(lambda q=q: arm.kinematics.forward(q), 5)})
+        q_array = q.numpy()
+        rows.append({"what": "arm FK + Jacobian (fast, numpy)", "batch": batch,
+                     "seconds": median_seconds(lambda q=q_array: arm.kinematics.forward(q), 5)})
         seconds = median_seconds(lambda q=q: arm.serial.jacobian_tensor(q, ret_eef_pose=True), 3)
         rows.append({"what": "arm FK + Jacobian (pytorch-kinematics)", "batch": batch, "seconds": seconds})
     q = random_configurations(model, 1000, seed=1)

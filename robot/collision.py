@@ -187,6 +187,7 @@ class CollisionChecker:
             allowed_pairs = adjacent_link_pairs(model, self.links) | self._pairs_in_default_contact(model)
         self.allowed_pairs = frozenset(_ordered(a, b) for a, b in allowed_pairs)
         self._self_pairs = self._checked_self_pairs(self.allowed_pairs)
+        self._rigid: dict[bytes, tuple[dict[str, torch.Tensor], torch.Tensor]] = {}  # check_rigid's cache
 
     # ------------------------------------------------------------------ public API
     def check(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
@@ -202,6 +203,25 @@ class CollisionChecker:
         default_q, separating = self._motion
         changed = (torch.as_tensor(q, dtype=DTYPE) - default_q).abs() > 1e-12
         return self.check_link_poses(poses, pair_mask=(changed.to(DTYPE) @ separating) > 0)
+
+    def check_rigid(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
+        """One configuration q [n_joints] at B base poses (x, y, yaw) [B, 3]: ``check(q.expand(B, -1), base)``
+        with the robot's link poses computed once per configuration (cached) and only moved by the base."""
+        from robot.kinematics import base_transform, link_poses
+
+        q = torch.as_tensor(q, dtype=DTYPE)
+        key = q.numpy().tobytes()
+        if key not in self._rigid:
+            if len(self._rigid) >= 8:
+                self._rigid.clear()
+            local = link_poses(self.model, q[None], torch.zeros(1, 3, dtype=DTYPE), frames=self.links)
+            default_q, separating = self._motion
+            changed = ((q - default_q).abs() > 1e-12).to(DTYPE)[None]
+            self._rigid[key] = (local, (changed @ separating) > 0)
+        local, pair_mask = self._rigid[key]
+        world = base_transform(base)
+        poses = {link: world @ pose for link, pose in local.items()}
+        return self.check_link_poses(poses, pair_mask=pair_mask.expand(world.shape[0], -1))
 
     @cached_property
     def _motion(self) -> tuple[torch.Tensor, torch.Tensor]:

@@ -2,36 +2,49 @@
 
 Built from the arm's pytorch-kinematics ``SerialChain`` (same offsets and axes, float64). Each joint's
 transform is a constant matrix plus sin(q) (or q) and 1 - cos(q) times two more, so every joint of a batch
-is built at once and the chain is one matrix product per joint: a few dozen tensor operations per call
-instead of pytorch-kinematics' generic per-frame pipeline, which is what small IK batches pay for on a CPU.
+is built at once and the chain is one matrix product per joint. It runs on numpy arrays: the IK calls it on
+a few dozen rows per iteration, where a numpy operation costs a third of a torch one and the arithmetic is
+negligible (on thousands of rows the two are on par).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import pytorch_kinematics as pk
 import torch
 
 from robot.errors import RobotModelError
 
-DTYPE = torch.float64
 
-
-def _generators(offset: torch.Tensor, axis: torch.Tensor, prismatic: bool) -> torch.Tensor:
+def _generators(offset: np.ndarray, axis: np.ndarray, prismatic: bool) -> np.ndarray:
     """``[3, 4, 4]`` matrices ``(P, Q, S)`` with joint transform ``offset @ motion(q) = P + a(q) Q + b(q) S``:
     a revolute joint's motion is Rodrigues' ``I + sin(q) K + (1 - cos q) K^2`` (K the axis' skew matrix), a
     prismatic joint's ``I + q E`` (E the translation generator along the axis)."""
-    generator = torch.zeros(4, 4, dtype=DTYPE)
+    generator = np.zeros((4, 4))
     if prismatic:
         generator[:3, 3] = axis
-        return torch.stack([offset, offset @ generator, torch.zeros(4, 4, dtype=DTYPE)])
-    x, y, z = axis.tolist()
-    generator[:3, :3] = torch.tensor([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]], dtype=DTYPE)
-    return torch.stack([offset, offset @ generator, offset @ generator @ generator])
+        return np.stack([offset, offset @ generator, np.zeros((4, 4))])
+    x, y, z = axis
+    generator[:3, :3] = [[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]]
+    return np.stack([offset, offset @ generator, offset @ generator @ generator])
 
 
-@dataclass(frozen=True)
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products over the last axis (size 3), broadcasting; twice as fast as ``np.cross`` on small
+    batches."""
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        -1,
+    )
+
+
+@dataclass(frozen=True, eq=False)
 class SerialKinematics:
     """``offsets[i]`` [4, 4]: fixed transform from joint i-1's moving frame to joint i's frame
     (``offsets[n]``: to the end frame); ``axes[i]`` [3]: joint i's unit axis in its frame;
@@ -40,49 +53,57 @@ class SerialKinematics:
     Joint i's transform is affine in two functions of its angle (see ``_generators``), so all joints of a
     batch are built in a few broadcast operations and the chain is n matrix products."""
 
-    offsets: torch.Tensor  # [n + 1, 4, 4]
-    axes: torch.Tensor  # [n, 3]
-    prismatic: tuple[bool, ...]
-    generators: torch.Tensor = field(init=False, repr=False)  # [3, n, 4, 4]: P, Q, S of every joint
+    offsets: np.ndarray  # [n + 1, 4, 4]
+    axes: np.ndarray  # [n, 3]
+    prismatic: np.ndarray  # [n] bool
+    generators: np.ndarray = field(init=False, repr=False)  # [3, n, 4, 4]: P, Q, S of every joint
 
     def __post_init__(self) -> None:
-        parts = [_generators(o, a, p) for o, a, p in zip(self.offsets[:-1], self.axes, self.prismatic, strict=True)]
-        generators = torch.stack(parts, 1) if parts else torch.zeros(3, 0, 4, 4, dtype=DTYPE)
+        joints = zip(self.offsets[:-1], self.axes, self.prismatic, strict=True)
+        parts = [_generators(offset, axis, bool(sliding)) for offset, axis, sliding in joints]
+        generators = np.stack(parts, 1) if parts else np.zeros((3, 0, 4, 4))
         object.__setattr__(self, "generators", generators)
 
     @classmethod
     def from_serial_chain(cls, serial: pk.SerialChain) -> SerialKinematics:
-        pending = torch.eye(4, dtype=DTYPE)
+        pending = np.eye(4)
         offsets, axes, prismatic = [], [], []
         frames = serial.get_frame_names(exclude_fixed=False)[1:]  # root to tool, without the root itself
         for joint in (serial.find_frame(name).joint for name in frames):
-            pending = pending @ joint.offset.get_matrix()[0].to(DTYPE)
+            pending = pending @ joint.offset.get_matrix()[0].to(torch.float64).numpy()
             if joint.joint_type == "fixed":
                 continue
             if joint.joint_type not in ("revolute", "prismatic"):
                 raise RobotModelError(f"joint '{joint.name}' of type {joint.joint_type} is not supported")
             offsets.append(pending)
-            axes.append(joint.axis.to(DTYPE))
+            axes.append(joint.axis.to(torch.float64).numpy())
             prismatic.append(joint.joint_type == "prismatic")
-            pending = torch.eye(4, dtype=DTYPE)
-        return cls(torch.stack([*offsets, pending]), torch.stack(axes), tuple(prismatic))
+            pending = np.eye(4)
+        return cls(np.stack([*offsets, pending]), np.array(axes).reshape(-1, 3), np.array(prismatic, dtype=bool))
 
-    def forward(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    @property
+    def n_joints(self) -> int:
+        return len(self.axes)
+
+    def forward(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """q [N, n] -> end pose [N, 4, 4] and geometric Jacobian [N, 6, n] (linear; angular), root frame."""
-        sliding = torch.tensor(self.prismatic, dtype=torch.bool)
-        first = torch.where(sliding, q, torch.sin(q))[..., None, None]
-        second = torch.where(sliding, 0.0, 1.0 - torch.cos(q))[..., None, None]
+        q = np.asarray(q, dtype=np.float64)
+        if self.n_joints == 0:
+            return np.broadcast_to(self.offsets[-1], (q.shape[0], 4, 4)).copy(), np.zeros((q.shape[0], 6, 0))
+        sliding = self.prismatic
+        first = np.where(sliding, q, np.sin(q))[..., None, None]
+        second = np.where(sliding, 0.0, 1.0 - np.cos(q))[..., None, None]
         constant, linear_term, square_term = self.generators
         local = constant + first * linear_term + second * square_term  # [N, n, 4, 4]
-        frames = [local[:, 0]]
-        for i in range(1, local.shape[1]):
-            frames.append(frames[-1] @ local[:, i])
-        chain = torch.stack(frames, 1)  # [N, n, 4, 4]: joint i's frame after its motion
+        chain = np.empty_like(local)  # joint i's frame after its motion
+        chain[:, 0] = local[:, 0]
+        for i in range(1, self.n_joints):
+            np.matmul(chain[:, i - 1], local[:, i], out=chain[:, i])
         pose = chain[:, -1] @ self.offsets[-1]
         # a joint's motion keeps its axis and (revolute) its origin, so both read off the moved frame
-        z = torch.einsum("bkij,kj->bki", chain[..., :3, :3], self.axes)  # [N, n, 3]
+        z = (chain[..., :3, :3] @ self.axes[:, :, None])[..., 0]  # [N, n, 3]
         lever = pose[:, None, :3, 3] - chain[..., :3, 3]
         column = sliding[:, None]
-        linear = torch.where(column, z, torch.linalg.cross(z, lever, dim=2))
-        angular = torch.where(column, 0.0, z)
-        return pose, torch.cat([linear, angular], 2).transpose(1, 2)
+        linear = np.where(column, z, cross(z, lever))
+        angular = np.where(column, 0.0, z)
+        return pose, np.concatenate([linear, angular], 2).transpose(0, 2, 1)

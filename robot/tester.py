@@ -87,9 +87,11 @@ class TestReport:
 
 @dataclass(frozen=True)
 class _Reach:
-    """Outcome of an arm stage per plan: chosen q [B, n], ok [B], IK position error [B], clearance [B]."""
+    """Outcome of an arm stage per plan: chosen q [B, n], its tool position [B, 3], ok [B], IK position error
+    [B], clearance [B]."""
 
     q: torch.Tensor
+    tool: torch.Tensor
     ok: torch.Tensor
     position_error: torch.Tensor
     clearance: torch.Tensor
@@ -126,9 +128,9 @@ class Tester:
         self.sweeper = PathSweeper(self._carry_footprint(), self.world.boxes)
         self._object_size = torch.tensor(self.world.object.size, dtype=DTYPE)
         self._ik_starts = {arm: self._arm_starts(arm) for arm in ARMS}
-        geometry = {arm: self._arm_geometry(arm) for arm in ARMS}
-        self._arm_frames = {arm: frames for arm, (frames, _) in geometry.items()}
-        self._arm_length = {arm: length for arm, (_, length) in geometry.items()}
+        geometry = [self._arm_geometry(arm) for arm in ARMS]
+        self._shoulder = torch.stack([torch.cat([point, torch.ones(1, dtype=DTYPE)]) for point, _ in geometry])
+        self._arm_length = torch.tensor([length for _, length in geometry], dtype=DTYPE)
 
     def _carry_footprint(self) -> Footprint:
         """One box per collision shape in the carry configuration, base frame (base at the origin)."""
@@ -207,10 +209,10 @@ class Tester:
         objects = torch.cat(
             [torch.tensor(self.world.object.position, dtype=DTYPE).expand(n, 3), place_xyz.expand(n, 3)]
         )
-        parked = self.checker.check(self.carry.expand(2 * n, -1), bases)
+        parked = self.checker.check_rigid(self.carry, bases)
         reach = self._reach(arms, objects, bases)
         path = self.sweeper.check(self._waypoints(plans), bases[:n, 2], bases[n:, 2])
-        z = self._final_height(reach.q[n:], bases[n:], plans.arm)
+        z = self._final_height(reach.tool[n:])
         grasp, place = slice(0, n), slice(n, 2 * n)
         stage_passed = torch.stack(
             [
@@ -270,6 +272,7 @@ class Tester:
         in_reach = self._within_reach(arm_codes, objects, base)
         best = _Reach(
             self.carry.expand(n, -1).clone(),
+            torch.full((n, 3), math.nan, dtype=DTYPE),
             torch.zeros(n, dtype=torch.bool),
             torch.full((n,), math.nan, dtype=DTYPE),
             torch.full((n,), math.nan, dtype=DTYPE),
@@ -287,8 +290,8 @@ class Tester:
             # an out-of-reach target only ever keeps its first start's attempt: the others are not solved
             wanted = in_reach[rows, None] | (order == 0)  # [R, S]
             row_of, start_of = wanted.nonzero(as_tuple=True)  # the (row, start) pairs solved, row-major
-            q, solved, badness, error = self._solve(row_of, order[start_of], arm_codes[rows], target[rows],
-                                                    base[rows])
+            q, tool, solved, badness, error = self._solve(row_of, order[start_of], arm_codes[rows], target[rows],
+                                                          base[rows])
             report = self.checker.check(q, base[rows][row_of])
             pair = torch.full(wanted.shape, -1, dtype=torch.long)
             pair[row_of, start_of] = torch.arange(row_of.numel())
@@ -300,7 +303,7 @@ class Tester:
             better = round_rank < best_rank[rows]
             chosen, flat = rows[better], flat[better]
             best_rank[chosen] = round_rank[better]
-            best.q[chosen], best.ok[chosen] = q[flat], ok_pair[flat]
+            best.q[chosen], best.tool[chosen], best.ok[chosen] = q[flat], tool[flat], ok_pair[flat]
             best.position_error[chosen], best.clearance[chosen] = error[flat], report.clearance[flat]
             for row, i in zip(chosen.tolist(), flat.tolist(), strict=True):
                 best.closest[row] = report.closest[i]
@@ -309,13 +312,14 @@ class Tester:
 
     def _solve(self, rows: torch.Tensor, starts: torch.Tensor, arm_codes: torch.Tensor, target: torch.Tensor,
                base: torch.Tensor):
-        """IK of pairs (row ``rows[p]`` of the R targets, IK start ``starts[p]``) -> q [P, n], solved,
-        badness, position error [P]."""
-        from robot.kinematics import solve_arm_ik
+        """IK of pairs (row ``rows[p]`` of the R targets, IK start ``starts[p]``) -> q [P, n], tool position
+        [P, 3], solved, badness, position error [P]."""
+        from robot.ik import solve_arm_ik
 
         target, base, codes = target[rows], base[rows], arm_codes[rows]
         r = target.shape[0]
         q = self.carry.expand(r, -1).clone()
+        tool = torch.zeros(r, 3, dtype=DTYPE)
         solved = torch.zeros(r, dtype=torch.bool)
         badness = torch.zeros(r, dtype=DTYPE)
         error = torch.zeros(r, dtype=DTYPE)
@@ -336,18 +340,19 @@ class Tester:
                 orientation_tolerance=IK_ORIENTATION_TOLERANCE,
             )
             q[mine], solved[mine], error[mine] = result.q, result.success, result.position_error
+            tool[mine] = result.tool_pose[:, :3, 3]
             badness[mine] = (
                 result.position_error / IK_POSITION_TOLERANCE + result.orientation_error / IK_ORIENTATION_TOLERANCE
             )
-        return q, solved, badness, error
+        return q, tool, solved, badness, error
 
     def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
-        """[B] False where the target is farther from the arm's first joint than the arm's total length."""
-        frames = [self._arm_frames[arm][0] for arm in ARMS]
-        poses = self._link_poses(self.carry.expand(base.shape[0], -1), base, frames=frames)
-        shoulder = torch.stack([poses[f][:, :3, 3] for f in frames], 1)[torch.arange(base.shape[0]), arm_codes]
-        length = torch.tensor([self._arm_length[arm] for arm in ARMS], dtype=DTYPE)[arm_codes]
-        return (objects - shoulder).norm(dim=1) <= length + IK_POSITION_TOLERANCE
+        """[B] False where the target is farther from the arm's first joint (in the carry pose) than the arm's
+        total length."""
+        from robot.kinematics import base_transform
+
+        shoulder = (base_transform(base) @ self._shoulder[arm_codes, :, None])[:, :3, 0]
+        return (objects - shoulder).norm(dim=1) <= self._arm_length[arm_codes] + IK_POSITION_TOLERANCE
 
     def _arm_starts(self, arm: str) -> torch.Tensor:
         """[ik_seeds, n] IK starts: the carry pose, then its arm joints uniform in their limits."""
@@ -359,9 +364,10 @@ class Tester:
         starts[1:, indices] = limits[:, 0] + unit * (limits[:, 1] - limits[:, 0])
         return starts
 
-    def _arm_geometry(self, arm: str) -> tuple[list[str], float]:
-        """Frames from the arm's first joint to its tool frame, and the sum of the distances between them
-        (an upper bound on the reach: consecutive frame origins of revolute joints keep their distance)."""
+    def _arm_geometry(self, arm: str) -> tuple[torch.Tensor, float]:
+        """The arm's first joint's position [3] in the base frame (carry pose), and the sum of the distances
+        between the frames from it to the tool frame (an upper bound on the reach: consecutive frame origins of
+        revolute joints keep their distance)."""
         chain = self.model.chain
         ancestry = [
             chain.idx_to_frame[i]
@@ -372,13 +378,9 @@ class Tester:
         frames = ancestry[start:]
         poses = self._link_poses(self.carry[None], torch.zeros(1, 3, dtype=DTYPE), frames=frames)
         points = torch.stack([poses[f][0, :3, 3] for f in frames])
-        return frames, float((points[1:] - points[:-1]).norm(dim=1).sum())
+        return points[0], float((points[1:] - points[:-1]).norm(dim=1).sum())
 
-    def _final_height(self, q_place: torch.Tensor, base: torch.Tensor, arm_codes: torch.Tensor) -> torch.Tensor:
-        """Height of the object's centre after release from the place configuration [B]."""
-        frames = [self.model.tool_frames[arm] for arm in ARMS]
-        poses = self._link_poses(q_place, base, frames=frames)
-        tool = torch.stack([poses[f][:, :3, 3] for f in frames], 1)  # [B, 2, 3]
-        release = tool[torch.arange(len(arm_codes)), arm_codes]
+    def _final_height(self, release: torch.Tensor) -> torch.Tensor:
+        """Height of the object's centre after release at the tool positions ``release`` [B, 3]."""
         support = torch.as_tensor(self.world.support_height(release.numpy()), dtype=DTYPE)
         return support + self._object_size[2] / 2

@@ -239,3 +239,16 @@ def test_pruned_narrow_phase_finds_the_exact_minimum_of_free_configurations():
             free += 1
             assert float(report.clearance[b]) == pytest.approx(min(distances), abs=1e-9)
     assert 0 < free < 24
+
+
+def test_check_rigid_equals_check_of_the_expanded_configuration(pr2):
+    model, checker = pr2
+    q = model.default_configuration().clone()
+    q[model.joint_index("l_elbow_flex_joint")] = -0.3  # a self pair that moves
+    base = torch.tensor([[0.0, 0.0, 0.0], [2.4, 0.0, 0.3], [1.2, 0.2, -1.0]], dtype=torch.float64)
+    for configuration in (model.default_configuration(), q):
+        rigid, full = checker.check_rigid(configuration, base), checker.check(configuration.expand(3, -1), base)
+        assert rigid.in_collision.tolist() == full.in_collision.tolist()
+        assert rigid.self_collision.tolist() == full.self_collision.tolist()
+        torch.testing.assert_close(rigid.clearance, full.clearance, rtol=0, atol=1e-12)
+        assert rigid.closest == full.closest

@@ -7,7 +7,8 @@ import torch
 from model_fixtures import bundled_model
 
 from robot.errors import RobotModelError
-from robot.kinematics import link_poses, pose_error, solve_arm_ik, solve_side_grasp_ik
+from robot.ik import pose_error, solve_arm_ik, solve_side_grasp_ik
+from robot.kinematics import link_poses
 
 
 def reachable_targets(model, arm: str, batch: int, seed: int):
@@ -28,7 +29,8 @@ def test_ik_solutions_reach_their_targets_by_fk_within_the_limits(arm):
     result = solve_arm_ik(model, arm, target, base)
     assert result.success.double().mean() >= 0.97
     reached = link_poses(model, result.q, base, frames=[model.tool_frames[arm]])[model.tool_frames[arm]]
-    error = pose_error(reached, target)
+    torch.testing.assert_close(result.tool_pose, reached, rtol=0, atol=1e-12)
+    error = torch.from_numpy(pose_error(reached, target))
     torch.testing.assert_close(error[:, :3].norm(dim=1), result.position_error, rtol=0, atol=1e-9)
     torch.testing.assert_close(error[:, 3:].norm(dim=1), result.orientation_error, rtol=0, atol=1e-9)
     assert (result.position_error[result.success] <= 0.01).all()
@@ -96,9 +98,9 @@ def test_arm_fast_kinematics_equals_pytorch_kinematics():
         generator = torch.Generator().manual_seed(15)
         q = torch.rand(50, 7, generator=generator, dtype=torch.float64) * 6 - 3
         jacobian, pose = chain.serial.jacobian_tensor(q, ret_eef_pose=True)
-        fast_pose, fast_jacobian = chain.kinematics.forward(q)
-        torch.testing.assert_close(fast_pose, pose, rtol=0, atol=1e-12)
-        torch.testing.assert_close(fast_jacobian, jacobian, rtol=0, atol=1e-12)
+        fast_pose, fast_jacobian = chain.kinematics.forward(q.numpy())
+        torch.testing.assert_close(torch.from_numpy(fast_pose), pose, rtol=0, atol=1e-12)
+        torch.testing.assert_close(torch.from_numpy(fast_jacobian), jacobian, rtol=0, atol=1e-12)
 
 
 def test_bad_ik_arguments_are_named():
