@@ -130,9 +130,9 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
     default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
     all batched; every iterate is projected into the joint limits. A target is finished as soon as one of
-    its seeds is within a tenth of both tolerances (its rows then leave the batch); a seed also leaves as soon
-    as its error did not shrink by STALL_RATIO over the last STALL_ITERATIONS iterations (stuck at a limit or
-    a local minimum: what keeps unreachable targets cheap). A target succeeds when a seed meets both tolerances;
+    its seeds is within a tenth of both tolerances (its rows then leave the batch); a seed also leaves when
+    its error did not shrink by STALL_RATIO over STALL_ITERATIONS iterations (stuck at a limit or a local
+    minimum: what keeps unreachable targets cheap). A target succeeds when a seed meets both tolerances;
     among those the one closest to the start configuration is returned.
     Deterministic for a given seed.
     """
@@ -158,16 +158,16 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     position_error, orientation_error, reached = np.empty(rows), np.empty(rows), np.empty((rows, 4, 4))
     active = np.arange(rows)  # rows still iterating
     position_goal, orientation_goal = position_tolerance / 10, orientation_tolerance / 10
-    history = np.full((rows, STALL_ITERATIONS), np.inf)  # each row's badness over its last iterations
+    checkpoint = np.full(rows, np.inf)  # badness at the last progress check
     for iteration in range(max_iterations + 1):
         reached[active], jacobian, error, position_error[active], orientation_error[active] = _errors(
             chain.kinematics, q[active], local_target[active])
         tight = (position_error <= position_goal) & (orientation_error <= orientation_goal)
         done = np.repeat(tight.reshape(batch, num_seeds).any(1), num_seeds)[active]
-        badness = position_error[active] / position_tolerance + orientation_error[active] / orientation_tolerance
-        slot = iteration % STALL_ITERATIONS  # the badness of STALL_ITERATIONS iterations ago
-        done |= badness > STALL_RATIO * history[active, slot]
-        history[active, slot] = badness
+        if iteration % STALL_ITERATIONS == 0:
+            badness = position_error[active] / position_tolerance + orientation_error[active] / orientation_tolerance
+            done |= badness > STALL_RATIO * checkpoint[active]
+            checkpoint[active] = badness
         if iteration == max_iterations or done.all():
             break
         going = ~done
