@@ -34,10 +34,28 @@ def test_non_increasing_edges_named():
         IntervalLeaf(X, [0, 1, 1], [0.5, 0.5])
 
 
-@pytest.mark.parametrize("probs, message", [([-0.1, 1.1], "negative"), ([0, 0], "all zero"), ([0.5], "2 entries")])
+@pytest.mark.parametrize(
+    "probs, message",
+    [
+        ([-0.1, 1.1], "negative"),
+        ([0, 0], "all zero"),
+        ([0.5], "2 entries"),
+        ([math.inf, 1.0], "finite"),
+        ([math.nan, 1.0], "finite"),
+        ((1e308, 1e308), "finite"),  # a sum that overflows: not normalisable
+    ],
+)
 def test_bad_weights(probs, message):
     with pytest.raises(InvalidParameterError, match=message):
         CategoricalLeaf(ARM, probs)
+    with pytest.raises(InvalidParameterError, match=message):
+        CategoricalLeaf(ARM, torch.tensor(probs, dtype=torch.float64))
+
+
+@pytest.mark.parametrize("weights", [[1, 3], (0.25, 0.75), [True, 3], [torch.tensor(1.0), 3.0]])
+def test_weights_of_plain_numbers_and_tensors_normalise_alike(weights):
+    expected = torch.tensor([0.25, 0.75], dtype=torch.float64)
+    assert torch.equal(CategoricalLeaf(ARM, weights).probs, expected)
 
 
 def test_nan_parameters():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import operator
 from typing import Any
 
@@ -112,6 +113,12 @@ class Unit(nn.Module, Circuit):
         bump_epoch()
         super().register_buffer(name, tensor, persistent)
 
+    def set_buffers(self, **tensors: Tensor) -> None:
+        """Registers a constructor's own persistent buffers (fresh names, no attribute of that name) at once,
+        without ``register_buffer``'s per-call name checks: a large share of building many small units."""
+        bump_epoch()
+        self._buffers.update(tensors)
+
     def _apply(self, fn, recurse=True):  # noqa: ANN001 - nn.Module's signature
         bump_epoch()
         return super()._apply(fn, recurse)
@@ -143,12 +150,20 @@ def batched_weights(values: Tensor, used: Tensor, what: str) -> Tensor:
     if bool((total <= 0).any()):
         row = int(torch.nonzero(total.squeeze(1) <= 0)[0])
         raise InvalidParameterError(f"{what} are all zero{where(row)}")
+    if not bool(torch.isfinite(total).all()):
+        row = int(torch.nonzero(~torch.isfinite(total.squeeze(1)))[0])
+        raise InvalidParameterError(f"{what} sum to a value that is not finite{where(row)}")
     return weights / total
 
 
 def normalized_weights(values: Any, what: str, size: int) -> Tensor:
     """Checks ``values`` are ``size`` non-negative numbers with a positive sum; returns them normalised."""
-    weights = as_float_tensor(values, what)
+    if isinstance(values, (list, tuple)) and len(values) == size:  # plain numbers: checked without tensors
+        numbers = [float(v) for v in values if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        total = sum(numbers)
+        if len(numbers) == size and all(v >= 0 for v in numbers) and 0 < total < math.inf:
+            return torch.tensor([v / total for v in numbers], dtype=torch.float64)
+    weights = as_float_tensor(values, what)  # the general path, which also names what is wrong
     if weights.dim() != 1 or weights.numel() != size:
         raise InvalidParameterError(f"{what} must have {size} entries, got shape {tuple(weights.shape)}")
     return batched_weights(weights.unsqueeze(0), torch.ones(1, size, dtype=torch.bool), what)[0]

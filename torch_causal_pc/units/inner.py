@@ -43,6 +43,14 @@ class Split:
         return cls(variable, left_values=frozenset(record["left_values"]))
 
 
+def _module_list(children: list[Unit]) -> nn.ModuleList:
+    """An ``nn.ModuleList`` of checked units, filled without ``add_module``'s per-child name checks (which
+    cost more than the rest of building a small unit)."""
+    modules = nn.ModuleList()
+    modules._modules.update((str(i), child) for i, child in enumerate(children))
+    return modules
+
+
 def _check_children(children: Sequence[Unit], kind: str) -> list[Unit]:
     children = list(children)
     if not children:
@@ -69,8 +77,8 @@ class SumUnit(Unit):
             if set(child.scope) != scope:
                 missing = sorted(v.name for v in scope ^ set(child.scope))
                 raise StructureError(f"SumUnit is not smooth: child {i} differs from child 0 in variables {missing}")
-        self.children_units = nn.ModuleList(children)
-        self.register_buffer("weights", normalized_weights(weights, "SumUnit weights", len(children)))
+        self.children_units = _module_list(children)
+        self.set_buffers(weights=normalized_weights(weights, "SumUnit weights", len(children)))
         self.set_plain("_scope", children[0].scope)
 
     @property
@@ -101,7 +109,7 @@ class ProductUnit(Unit):
                         f"ProductUnit is not decomposable: children {owner[var.name]} and {i} share {var.name!r}"
                     )
                 owner[var.name] = i
-        self.children_units = nn.ModuleList(children)
+        self.children_units = _module_list(children)
         self.set_plain("_scope", tuple(v for c in children for v in c.scope))
 
     @property

@@ -83,8 +83,7 @@ class IntervalLeaf(Leaf):
     def _set(self, variable: Continuous, edges: Tensor, probs: Tensor) -> None:
         """Stores already validated, normalised parameters."""
         Leaf.__init__(self, variable)
-        self.register_buffer("edges", edges)
-        self.register_buffer("probs", probs)
+        self.set_buffers(edges=edges, probs=probs)
 
     @classmethod
     def batch(cls, variable: Continuous, edges: Tensor, probs: Tensor,
@@ -102,10 +101,13 @@ class IntervalLeaf(Leaf):
         used = torch.arange(k) < cells.unsqueeze(1)  # [N, K] the cells each leaf has
         _check_increasing(torch.where(torch.cat([used[:, :1], used], 1), edges, math.inf), name, used)
         weights = batched_weights(probs, used, f"probs of {name!r}").to(edges.dtype)
+        sizes = cells.tolist()
+        own_edges = torch.split(edges[torch.cat([used[:, :1], used], 1)], [c + 1 for c in sizes])
+        own_probs = torch.split(weights[used], sizes)
         leaves = []
-        for i, c in enumerate(cells.tolist()):
+        for leaf_edges, leaf_probs in zip(own_edges, own_probs, strict=True):
             leaf = cls.__new__(cls)
-            leaf._set(variable, edges[i, : c + 1].clone(), weights[i, :c].clone())
+            leaf._set(variable, leaf_edges.clone(), leaf_probs.clone())
             leaves.append(leaf)
         return leaves
 
@@ -146,7 +148,7 @@ class CategoricalLeaf(Leaf):
     def _set(self, variable: Symbolic, probs: Tensor) -> None:
         """Stores already validated, normalised parameters."""
         Leaf.__init__(self, variable)
-        self.register_buffer("probs", probs)
+        self.set_buffers(probs=probs)
 
     @classmethod
     def batch(cls, variable: Symbolic, probs: Tensor) -> list[CategoricalLeaf]:
@@ -184,7 +186,7 @@ class DiracLeaf(Leaf):
     def __init__(self, variable: Continuous, value: float) -> None:
         _require(variable, Continuous, "DiracLeaf")
         super().__init__(variable)
-        self.register_buffer("value", as_float_tensor(float(value), f"value of {variable.name!r}"))
+        self.set_buffers(value=as_float_tensor(float(value), f"value of {variable.name!r}"))
 
     def log_density_1d(self, values: Tensor) -> Tensor:
         hit = values.to(self.value.dtype) == self.value
