@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from torch_causal_pc import LeafTable, load
+from torch_causal_pc import LeafTable, UniformLeaf, load
 
 from .circuits import X, two_leaf_tree
 
@@ -80,3 +80,17 @@ def test_shared_units_stay_shared(tmp_path):
     loaded = load(tmp_path / "dag.safetensors")
     a, b = (p.children_units[1] for p in loaded.children_units)
     assert a is b
+
+
+def test_units_start_with_nn_modules_state_in_containers_of_their_own():
+    from torch import nn
+
+    first, second = UniformLeaf(X, 0, 1), UniformLeaf(X, 0, 2)
+    fresh = nn.Module().__dict__
+    for name, value in fresh.items():
+        assert type(getattr(first, name)) is type(value)
+        if isinstance(value, (dict, set)):
+            assert getattr(first, name) is not getattr(second, name)
+    assert set(first._buffers) == {"edges", "probs"} and set(second._buffers) == {"edges", "probs"}
+    first.register_forward_hook(lambda *args: None)
+    assert not second._forward_hooks

@@ -101,7 +101,7 @@ def _infer_variable(name: str, series: pd.Series) -> Variable:
         return Symbolic(name, ["False", "True"])
     if pd.api.types.is_numeric_dtype(series.dtype):
         return Continuous(name)
-    values = sorted({str(v) for v in series.dropna().tolist()})
+    values = sorted(series.dropna().astype(str).unique().tolist())
     if not values:
         raise InvalidDataError(
             f"column {name!r} holds no values (all missing), so its domain cannot be inferred"
@@ -116,17 +116,14 @@ def _encode(var: Symbolic, series: pd.Series) -> np.ndarray:
         codes = np.array(series.to_numpy(dtype=np.float64, na_value=np.nan), copy=True)
         _check_codes(var, torch.from_numpy(codes))
         return codes
-    lookup = {value: code for code, value in enumerate(var.values)}
-    texts = series.astype(object).to_numpy()
-    codes = np.full(len(series), np.nan)
-    for row in np.nonzero(~missing)[0]:
-        code = lookup.get(str(texts[row]))
-        if code is None:
-            raise VariableError(
-                f"row {row}: {texts[row]!r} is not a value of {var.name!r}; its values are {list(var.values)}"
-            )
-        codes[row] = code
-    return codes
+    found = pd.Index(var.values).get_indexer(series.astype(str).to_numpy(dtype=object))  # -1: not a value
+    unknown = np.flatnonzero((found < 0) & ~missing)
+    if unknown.size:
+        row = int(unknown[0])
+        raise VariableError(
+            f"row {row}: {series.iloc[row]!r} is not a value of {var.name!r}; its values are {list(var.values)}"
+        )
+    return np.where(missing, np.nan, found.astype(np.float64))
 
 
 def _numeric(var: Variable, series: pd.Series) -> np.ndarray:

@@ -84,27 +84,28 @@ class SortedLeaves:
     """
 
     def __init__(self, values: Tensor, leaf: Tensor, num_leaves: int, low: Tensor, high: Tensor) -> None:
+        # (index_select: the integer gathers of this module, 2-3x faster than t[index] on 1-D tensors)
         order = torch.sort(values, stable=True).indices
-        order = order[torch.sort(leaf[order], stable=True).indices]
-        self.v, self.owner = values[order], leaf[order]
+        order = order.index_select(0, torch.sort(leaf.index_select(0, order), stable=True).indices)
+        self.v, self.owner = values.index_select(0, order), leaf.index_select(0, order)
         self.num_leaves = num_leaves
         self.rows = torch.bincount(leaf, minlength=num_leaves)
         self.start = torch.cumsum(self.rows, 0) - self.rows
-        self.rank = torch.arange(self.v.numel()) - self.start[self.owner]
+        self.rank = torch.arange(self.v.numel()) - self.start.index_select(0, self.owner)
         self.low, self.high = low.to(values.dtype), high.to(values.dtype)
         nxt = torch.cat([self.v[1:], self.v[-1:]])
         mid = (self.v + nxt) / 2
         self.cut = torch.where(mid > self.v, mid, nxt)  # strictly above the value, at most the next one
-        self.untied = (self.v < nxt) & (self.rank + 1 < self.rows[self.owner])
+        self.untied = (self.v < nxt) & (self.rank + 1 < self.rows.index_select(0, self.owner))
 
     def histograms(self, cells: Tensor) -> Histograms:
         """Equal-frequency histograms with ``cells [L]`` (1..rows) requested cells per leaf."""
-        n, k, r = self.rows[self.owner], cells[self.owner], self.rank + 1
+        n, k, r = self.rows.index_select(0, self.owner), cells.index_select(0, self.owner), self.rank + 1
         j = r * k // n  # the only candidates j with round(j * n / k) == r are j and j + 1
         hit = (_boundary_rank(j, n, k) == r) | (_boundary_rank(j + 1, n, k) == r)
         boundary = hit & self.untied
         before = torch.cumsum(boundary.long(), 0) - boundary.long()  # boundaries strictly before each row
-        cell = before - before[self.start[self.owner]]
+        cell = before - before.index_select(0, self.start.index_select(0, self.owner))
         real = torch.bincount(self.owner[boundary], minlength=self.num_leaves) + 1
         width = int(real.max())
         counts = torch.zeros(self.num_leaves, width, dtype=self.v.dtype)
@@ -122,11 +123,11 @@ class SortedLeaves:
         while int(candidates[-1].max()) > 1:
             candidates.append((candidates[-1] // 2).clamp_min(1))
         tiled = self._tiled(len(candidates))
-        scores = loo_log_likelihood(tiled.histograms(torch.cat(candidates)), tiled.rows)
-        best = scores.reshape(len(candidates), self.num_leaves).argmax(
-            0
-        )  # first maximum: the finer K wins ties
-        return self.histograms(torch.stack(candidates).gather(0, best.unsqueeze(0)).squeeze(0))
+        scored = tiled.histograms(torch.cat(candidates))
+        scores = loo_log_likelihood(scored, tiled.rows)
+        best = scores.reshape(len(candidates), self.num_leaves).argmax(0)  # first maximum: finer K wins ties
+        pick = best * self.num_leaves + torch.arange(self.num_leaves)  # leaf l of copy best[l]
+        return Histograms(scored.edges[pick], scored.counts[pick], scored.cells[pick])
 
     def _tiled(self, copies: int) -> SortedLeaves:
         """``copies`` independent copies of these leaves (leaf ``l`` of copy ``c`` is leaf ``c * L + l``)."""

@@ -142,7 +142,8 @@ class _Grower:
             stop = torch.nonzero(~splits).flatten()
             leaf_index = torch.full((ids.numel(),), -1, dtype=torch.long)
             leaf_index[stop] = len(leaf_node) + torch.arange(stop.numel())
-            stopped = rows[~splits[node_of_row[rows]]]
+            nodes = node_of_row.index_select(0, rows)  # (index_select: 2-3x faster than t[index] on 1-D)
+            stopped = rows[~splits.index_select(0, nodes)]
             leaf_of_row[stopped] = leaf_index[node_of_row[stopped]]
             leaf_node += ids[stop].tolist()
             leaf_low.append(low[stop])
@@ -154,8 +155,8 @@ class _Grower:
             parents = torch.nonzero(splits).flatten()
             rank = torch.full((ids.numel(),), -1, dtype=torch.long)
             rank[parents] = torch.arange(parents.numel())
-            keep = splits[node_of_row[rows]]
-            child = 2 * rank[node_of_row[rows]] + (~go_left).long()
+            keep = splits.index_select(0, nodes)
+            child = 2 * rank.index_select(0, nodes) + (~go_left).long()
             child_counts = torch.bincount(child[keep], minlength=2 * parents.numel())
             first_child = len(self.count)
             self._record_splits(ids[parents], parents, best, first_child)
@@ -228,8 +229,8 @@ class _Grower:
             return orders
         alive = torch.zeros(self.x.shape[0], dtype=torch.bool)
         alive[rows[keep]] = True
-        kept = orders[alive[orders]].reshape(orders.shape[0], -1)
-        child = node_of_row[kept]
+        kept = orders[alive.index_select(0, orders.reshape(-1)).reshape(orders.shape)].reshape(orders.shape[0], -1)
+        child = node_of_row.index_select(0, kept.reshape(-1)).reshape(kept.shape)
         return kept.gather(1, torch.sort(child, dim=1, stable=True).indices)
 
     # -- split search --------------------------------------------------------------------------------
@@ -311,24 +312,25 @@ class _Grower:
         columns = torch.tensor([self.continuous[i] for i in chunk])
         values = self.x.T[columns].gather(1, orders).reshape(-1)  # [F * M], segments by (feature, node)
         order = orders.reshape(-1)
-        nodes = node_of_row[order]
+        nodes = node_of_row.index_select(0, order)
         segment = (torch.arange(f).repeat_interleave(m) * a) + nodes
         starts = torch.cumsum(counts, 0) - counts
-        base = (torch.arange(f).repeat_interleave(m) * m) + starts[nodes]
+        base = (torch.arange(f).repeat_interleave(m) * m) + starts.index_select(0, nodes)
         n_left = torch.arange(f * m) - base + 1
-        n_right = counts[nodes] - n_left
+        n_right = counts.index_select(0, nodes) - n_left
         msl = self.rule.min_samples_leaf
         nxt = torch.cat([values[1:], values[-1:]])
         at = torch.nonzero((n_left >= msl) & (n_right >= msl) & (values < nxt)).flatten()  # admissible cuts
         cumulative = torch.cat(
             [torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)]
         )
-        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base[at])  # left sums, centred
-        n_l, n_r = n_left[at].to(z.dtype), n_right[at].to(z.dtype)
-        scores = (left * left * weight.index_select(0, nodes[at])).sum(1) * (n_l + n_r) / (n_l * n_r)
+        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base.index_select(0, at))
+        n_l, n_r = n_left.index_select(0, at).to(z.dtype), n_right.index_select(0, at).to(z.dtype)
+        node_at = nodes.index_select(0, at)
+        scores = (left * left * weight.index_select(0, node_at)).sum(1) * (n_l + n_r) / (n_l * n_r)
         gain = torch.full((f * m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
         best = torch.full((f * a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, segment, gain, "amax")
-        position = torch.where(gain == best[segment], torch.arange(f * m), f * m)
+        position = torch.where(gain == best.index_select(0, segment), torch.arange(f * m), f * m)
         first = torch.full((f * a,), f * m, dtype=torch.long).scatter_reduce(0, segment, position, "amin")
         first = first.clamp(max=f * m - 2)
         lo, hi = values[first], values[first + 1]
@@ -341,8 +343,8 @@ class _Grower:
     ) -> tuple[Tensor, Tensor]:
         v = self.sizes[f]
         a = counts.numel()
-        zr = z[rows]
-        key = node_of_row[rows] * v + self.x[rows, f].long()
+        zr = z.index_select(0, rows)
+        key = node_of_row.index_select(0, rows) * v + self.x[:, f].index_select(0, rows).long()
         ones = torch.ones_like(key, dtype=zr.dtype)
         n_value = torch.zeros(a * v, dtype=zr.dtype).index_add_(0, key, ones).reshape(a, v)
         sums = torch.zeros(a * v, zr.shape[1], dtype=zr.dtype).index_add_(0, key, zr).reshape(a, v, -1)

@@ -28,6 +28,9 @@ def current_epoch() -> int:
     return _current_epoch[0]
 
 
+_MODULE_STATE = nn.Module().__dict__
+
+
 class Unit(nn.Module, Circuit):
     """A node of a circuit. Every unit is a circuit over its scope: all queries work on any unit.
 
@@ -36,7 +39,9 @@ class Unit(nn.Module, Circuit):
     """
 
     def __init__(self) -> None:
-        nn.Module.__init__(self)
+        # what nn.Module.__init__ sets, copied from a fresh module with new empty containers: one dict update
+        # instead of its 17 guarded attribute writes (circuits are made of many small units)
+        self.__dict__.update({k: type(v)() if isinstance(v, (dict, set)) else v for k, v in _MODULE_STATE.items()})
         self.set_plain("_compiled", None)  # tuple (fingerprint, LeafTable) | None
 
     def set_plain(self, name: str, value: Any) -> None:
