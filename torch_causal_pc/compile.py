@@ -42,6 +42,8 @@ class _Expander:
         self.partition: set[int] = set()
         self.splits: dict[int, tuple[int, np.ndarray]] = {}  # id(sum) -> (split column, child hulls [K, 2])
         self.memo: dict[int, _Components] = {}
+        self.free_hull = np.tile(np.array([-math.inf, math.inf]), (1, len(self.columns), 1))  # [1, D, 2]
+        self.positive: dict[int, np.ndarray] = {}  # leaf id -> codes of positive mass (categorical leaves)
 
     def expand(self, unit: Unit) -> _Components:
         if id(unit) not in self.memo:
@@ -57,9 +59,8 @@ class _Expander:
         return self.memo[id(unit)]
 
     def _leaf(self, leaf: Leaf) -> _Components:
-        d = len(self.columns)
-        ids = np.full((1, d), -1, dtype=np.int64)
-        hull = np.tile(np.array([-math.inf, math.inf]), (1, d, 1))
+        ids = np.full((1, len(self.columns)), -1, dtype=np.int64)
+        hull = self.free_hull.copy()
         col = self.columns[leaf.variable.name]
         ids[0, col] = len(self.leaves)
         hull[0, col] = leaf.support_hull()
@@ -96,10 +97,14 @@ class _Expander:
             return None
         supports = []
         for part in parts:
-            ids = np.unique(part.leaf_ids[:, col])
-            positive = np.stack([self.leaves[i].probs.numpy() > 0 for i in ids.tolist()]).any(0)
-            supports.append(np.nonzero(positive)[0].tolist())
+            ids = np.unique(part.leaf_ids[:, col]).tolist()
+            supports.append(np.unique(np.concatenate([self._positive_codes(i) for i in ids])).tolist())
         return supports
+
+    def _positive_codes(self, leaf_id: int) -> np.ndarray:
+        if leaf_id not in self.positive:
+            self.positive[leaf_id] = np.flatnonzero(self.leaves[leaf_id].probs.detach().cpu().numpy() > 0)
+        return self.positive[leaf_id]
 
     def route(self, unit: Unit, offset: int, symbolic: set[int]) -> RouteNode | int | None:
         """The split tree below ``unit`` with its components numbered from ``offset``; None if some part of
@@ -121,9 +126,11 @@ class _Expander:
         return RouteNode(col, col in symbolic, [float(hulls[k, 0]) for k in order], codes, [children[k] for k in order])
 
     def _product(self, unit: ProductUnit) -> _Components:
-        result = self.expand(unit.children_units[0])
-        for child in unit.children_units[1:]:
-            other = self.expand(child)
+        parts = [self.expand(child) for child in unit.children_units]
+        if all(part.log_weights.numel() == 1 for part in parts):  # a product of single components (a JPT leaf)
+            return self._single_product(parts)
+        result = parts[0]
+        for other in parts[1:]:
             n = result.log_weights.numel() * other.log_weights.numel()
             if n > MAX_COMPONENTS:
                 raise ExpansionTooLargeError(
@@ -136,6 +143,19 @@ class _Expander:
             log_w = (result.log_weights[:, None] + other.log_weights[None, :]).reshape(-1)
             result = _Components(log_w, ids, hull.reshape(n, -1, 2))
         return result
+
+    @staticmethod
+    def _single_product(parts: list[_Components]) -> _Components:
+        """The one component of a product of single components (children have disjoint scopes): each column
+        from the child that covers it. The same as the pairwise cross products, in one step."""
+        ids = np.concatenate([part.leaf_ids for part in parts])  # [k, D]
+        owner = (ids >= 0).argmax(0)  # covering child per column (0 where none: its free hull)
+        columns = np.arange(ids.shape[1])
+        log_w = parts[0].log_weights
+        for part in parts[1:]:  # summed in child order, as the pairwise products do
+            log_w = log_w + part.log_weights
+        hull = np.concatenate([part.hull for part in parts])[owner, columns]
+        return _Components(log_w, ids.max(0, keepdims=True), hull[None])
 
 
 def compile_unit(root: Unit) -> LeafTable:
@@ -154,7 +174,7 @@ def compile_unit(root: Unit) -> LeafTable:
     routing = RoutingTree(route, codes) if route is not None and not isinstance(route, int) else None
     l_ = comps.log_weights.numel()
     bounds = torch.tensor([-math.inf, math.inf], dtype=dtype).expand(len(continuous), l_, 2)
-    buffers = [b for leaf_or_unit in _all_units(root) for b in leaf_or_unit.buffers(recurse=False)]
+    buffers = [b for unit in _all_units(root) for b in unit._buffers.values() if b is not None]
     return LeafTable(
         variables,
         comps.log_weights.to(dtype),
@@ -181,7 +201,7 @@ def _all_units(root: Unit) -> list[Unit]:
 
 
 def _dtype(leaves: list[Leaf]) -> torch.dtype:
-    dtypes = {b.dtype for leaf in leaves for b in leaf.buffers(recurse=False)}
+    dtypes = {b.dtype for leaf in leaves for b in leaf._buffers.values() if b is not None}
     return torch.float64 if torch.float64 in dtypes or not dtypes else dtypes.pop()
 
 
@@ -191,29 +211,34 @@ def _continuous_cells(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -
     if c == 0:
         return torch.zeros(0, l_, 2, dtype=dtype), torch.zeros(0, l_, 2, dtype=dtype)
     unique, inverse = np.unique(ids, return_inverse=True)
-    rows_e, rows_c = [], []
+    rows_e, rows_p = [], []
     for leaf_id in unique.tolist():
         leaf = leaves[leaf_id]
         if isinstance(leaf, DiracLeaf):  # a point mass: one zero-width cell holding all mass
-            v = leaf.value.to(dtype)
-            rows_e.append(torch.stack([v, v]))
-            rows_c.append(torch.tensor([0.0, 1.0], dtype=dtype))
+            rows_e.append(leaf.value.to(dtype).expand(2))
+            rows_p.append(torch.ones(1, dtype=dtype))
         else:
             assert isinstance(leaf, IntervalLeaf)
             rows_e.append(leaf.edges.to(dtype))
-            cum = leaf.probs.to(dtype).cumsum(0)
-            rows_c.append(
-                torch.cat([torch.zeros(1, dtype=dtype), cum / cum[-1]])
-            )  # exactly 1 at the end, flat on empty cells
+            rows_p.append(leaf.probs.to(dtype))
     edges = _pad_repeat_last(rows_e)
-    cdf = _pad_repeat_last(rows_c)
+    cumulative = _pad_repeat_last(rows_p, pad=0.0).cumsum(1)  # row by row, as each leaf's own cumsum
+    total = cumulative.gather(1, torch.tensor([[p.numel() - 1] for p in rows_p]))
+    cdf = torch.cat([torch.zeros(len(rows_p), 1, dtype=dtype), cumulative / total], 1)  # exactly 1 at the end
     index = torch.from_numpy(inverse.reshape(l_, c).T.copy())
     return edges[index], cdf[index]
 
 
-def _pad_repeat_last(rows: list[Tensor]) -> Tensor:
-    width = max(r.numel() for r in rows)
-    return torch.stack([torch.cat([r, r[-1:].expand(width - r.numel())]) for r in rows])
+def _pad_repeat_last(rows: list[Tensor], pad: float | None = None) -> Tensor:
+    """``[R, W]``: the 1-D ``rows`` padded to the longest, with each row's last value (or ``pad``)."""
+    lengths = torch.tensor([r.numel() for r in rows])
+    flat = torch.cat(rows)
+    last = lengths.cumsum(0) - 1
+    fill = flat[last] if pad is None else torch.full((len(rows),), pad, dtype=flat.dtype)
+    out = fill.unsqueeze(1).repeat(1, int(lengths.max()))
+    row = torch.repeat_interleave(torch.arange(len(rows)), lengths)
+    out[row, torch.arange(flat.numel()) - (last + 1 - lengths)[row]] = flat
+    return out
 
 
 def _symbolic_probs(leaves: list[Leaf], ids: np.ndarray, variables: list[Symbolic], dtype: torch.dtype) -> Tensor:
