@@ -78,14 +78,17 @@ class _Expander:
             return
         scope = np.nonzero(parts[0].leaf_ids[0] >= 0)[0]
         child_hulls = np.stack([np.stack([p.hull[:, :, 0].min(0), p.hull[:, :, 1].max(0)], -1) for p in parts])
+        # every column at once: the children's hulls, sorted by their low ends, do not overlap
+        order = np.argsort(child_hulls[:, :, 0], axis=0, kind="stable")
+        lo = np.take_along_axis(child_hulls[:, :, 0], order, 0)
+        hi = np.take_along_axis(child_hulls[:, :, 1], order, 0)
+        disjoint = np.all(lo[1:] >= hi[:-1], axis=0)  # [D]
         for col in scope:
             codes = self._symbolic_supports(parts, int(col))
             if codes is not None:  # symbolic: disjoint value sets, contiguous or not ({b} vs {a, c})
                 split = all(len(set(a) & set(b)) == 0 for i, a in enumerate(codes) for b in codes[i + 1 :])
             else:
-                lo, hi = child_hulls[:, col, 0], child_hulls[:, col, 1]
-                order = np.argsort(lo, kind="stable")
-                split = bool(np.all(lo[order][1:] >= hi[order][:-1]))
+                split = bool(disjoint[col])
             if split:
                 self.partition.add(int(col))
                 self.splits.setdefault(id(unit), (int(col), child_hulls[:, col], codes))
