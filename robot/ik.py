@@ -20,6 +20,7 @@ from robot.serial_kinematics import SerialKinematics
 
 STALL_ITERATIONS, STALL_RATIO = 5, 0.9  # an IK seed stops when 5 iterations shrink its error by < 10%
 _EYE6 = np.eye(6)
+_SKEW_ROWS, _SKEW_COLS = np.array([2, 0, 1]), np.array([1, 2, 0])
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,7 @@ def rotation_vector(rotation) -> np.ndarray:
     angle; the axis is v / |v|, except near pi, where v vanishes and the axis is read off the symmetric part
     (R + R^T) / 2 - cos(angle) I = (1 - cos(angle)) axis axis^T, signed to agree with v."""
     r = np.asarray(rotation, dtype=np.float64)
-    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    v = r[:, _SKEW_ROWS, _SKEW_COLS] - r[:, _SKEW_COLS, _SKEW_ROWS]  # (r21 - r12, r02 - r20, r10 - r01)
     cos = (np.trace(r, axis1=1, axis2=2) - 1) / 2
     angle = np.arctan2(np.sqrt((v * v).sum(1)) / 2, cos)
     sin = np.sin(angle)

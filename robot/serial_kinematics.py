@@ -91,8 +91,11 @@ class SerialKinematics:
         if self.n_joints == 0:
             return np.broadcast_to(self.offsets[-1], (q.shape[0], 4, 4)).copy(), np.zeros((q.shape[0], 6, 0))
         sliding = self.prismatic
-        first = np.where(sliding, q, np.sin(q))[..., None, None]
-        second = np.where(sliding, 0.0, 1.0 - np.cos(q))[..., None, None]
+        if sliding.any():
+            first = np.where(sliding, q, np.sin(q))[..., None, None]
+            second = np.where(sliding, 0.0, 1.0 - np.cos(q))[..., None, None]
+        else:  # an arm: revolute joints only
+            first, second = np.sin(q)[..., None, None], (1.0 - np.cos(q))[..., None, None]
         constant, linear_term, square_term = self.generators
         local = constant + first * linear_term + second * square_term  # [N, n, 4, 4]
         chain = np.empty_like(local)  # joint i's frame after its motion
@@ -103,7 +106,7 @@ class SerialKinematics:
         # a joint's motion keeps its axis and (revolute) its origin, so both read off the moved frame
         z = (chain[..., :3, :3] @ self.axes[:, :, None])[..., 0]  # [N, n, 3]
         lever = pose[:, None, :3, 3] - chain[..., :3, 3]
-        column = sliding[:, None]
-        linear = np.where(column, z, cross(z, lever))
-        angular = np.where(column, 0.0, z)
+        linear, angular = cross(z, lever), z
+        if sliding.any():
+            linear, angular = np.where(sliding[:, None], z, linear), np.where(sliding[:, None], 0.0, z)
         return pose, np.concatenate([linear, angular], 2).transpose(0, 2, 1)
