@@ -6,11 +6,13 @@ itself, and its clearance to the world:
 
 - broad phase (torch, batched): every collision shape's world AABB against every box's AABB; the
   Euclidean gap between two AABBs is a lower bound on the distance between what they enclose.
-- narrow phase (fcl), only for pairs whose AABB gap is below ``margin``: signed distance (negative =
-  penetration depth) for primitives; for meshes the signed distance of the mesh's convex hull, and, when the
-  hull touches, an exact BVH collision test of the mesh itself (a free mesh then gets clearance 0).
-- fcl runs per configuration in increasing order of the pairs' lower bounds, and stops once the next bound
-  exceeds the smallest distance found (that pair can neither touch nor be the closest).
+- mid phase (torch, batched), for pairs whose AABB gap is below ``margin``: a separating-axis test of the
+  oriented boxes around the shapes, a tighter lower bound, and their overlap depth where they overlap.
+- narrow phase (fcl), for pairs still below ``margin``: fcl's collision test decides contact (for meshes the
+  convex hull, then the exact BVH); a free pair gets fcl's distance, a pair in contact the oriented boxes'
+  overlap depth (negative; exact for box shapes). fcl's penetration depths are never used (wrong on
+  touching faces, and EPA can crash the process on deep symmetric overlaps). Per configuration the pairs
+  run in increasing order of their bounds, until the next bound exceeds the smallest clearance found.
 - clearance = min over pairs of (narrow-phase value, bound of the other pairs): exact whenever the robot is
   free and it is below ``margin``, a lower bound (>= margin) otherwise; negative in contact (a penetration
   depth found, not necessarily the deepest).
@@ -35,7 +37,7 @@ from robot.worlds import Box
 
 DTYPE = torch.float64
 _UNIT_CORNERS = torch.tensor([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=DTYPE)
-_SIGNED = fcl.DistanceRequest(enable_signed_distance=True)
+_DISTANCE = fcl.DistanceRequest()
 _COLLIDE = fcl.CollisionRequest()
 
 
@@ -130,13 +132,19 @@ class _Placement:
         return shape
 
 
-def _signed_distance(shape: _Shape, other: fcl.CollisionObject) -> tuple[float, bool]:
-    """(signed distance or lower bound, in contact) of a placed shape to a placed fcl object."""
-    distance = fcl.distance(shape.convex, other, _SIGNED, fcl.DistanceResult())
-    if shape.mesh is None or distance > 0:
-        return distance, distance <= 0
-    hit = fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()) > 0
-    return (distance, True) if hit else (0.0, False)
+def _clearance(shape: _Shape, other: fcl.CollisionObject, depth: float) -> tuple[float, bool]:
+    """(clearance, in contact) of a placed shape and a placed fcl object whose enclosing oriented boxes
+    overlap by ``depth`` (<= 0; 0 where they do not overlap).
+
+    fcl's collision test decides contact (for a mesh: its hull, then its BVH); a free pair gets fcl's
+    distance (GJK), a pair in contact the enclosing boxes' penetration depth ``depth`` (exact for boxes).
+    fcl's own penetration depths (EPA) are never asked for: they disagree with the geometry (touching faces
+    read -0.12 m) and crash the process on some deep, symmetric overlaps."""
+    if fcl.collide(shape.convex, other, _COLLIDE, fcl.CollisionResult()):
+        if shape.mesh is None or fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()):
+            return depth, True
+        return 0.0, False  # the hull touches, the mesh is free: clearance 0, a lower bound
+    return fcl.distance(shape.convex, other, _DISTANCE, fcl.DistanceResult()), False
 
 
 def _shapes_touch(first: _Shape, second: _Shape) -> bool:
@@ -265,6 +273,7 @@ class CollisionChecker:
                 [""] * batch,
             )
         distance = aabb_gap(lo[:, :, None], hi[:, :, None], self._box_lo, self._box_hi)  # [B, S, W]
+        depth = torch.zeros_like(distance)  # overlap of the oriented boxes (<= 0) where they overlap
         near = (distance < self.margin).nonzero(as_tuple=True)
         if near[0].numel():  # mid phase: oriented boxes, a tighter lower bound than the AABB gap
             b, s, w = near
@@ -278,23 +287,23 @@ class CollisionChecker:
                 self._box_half[w],
             )
             distance[near] = torch.maximum(distance[near], separation)
+            depth[near] = separation.clamp(max=0.0)
         flat = distance.reshape(batch, -1)
-        hit = self._narrow_phase(shape_poses, flat)
+        hit = self._narrow_phase(shape_poses, flat, depth.reshape(batch, -1))
         clearance, where = flat.min(dim=1)
         n_boxes = len(self.boxes)
         closest = [f"{self.shapes[i // n_boxes].link}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
         return torch.from_numpy(hit), clearance, closest
 
-    def _narrow_phase(self, shape_poses: torch.Tensor, bounds: torch.Tensor) -> np.ndarray:
-        """fcl signed distances into ``bounds`` [B, S * W] (lower bounds, updated in place) where they can
-        decide the minimum; returns [B] world contact.
+    def _narrow_phase(self, shape_poses: torch.Tensor, bounds: torch.Tensor, depth: torch.Tensor) -> np.ndarray:
+        """Clearances (:func:`_clearance`) into ``bounds`` [B, S * W] (lower bounds, updated in place) where
+        they can decide the minimum; ``depth`` [B, S * W] the oriented boxes' overlaps. Returns [B] world
+        contact.
 
         Per configuration the pairs below ``margin`` are visited in increasing order of their bound; a pair
-        whose bound exceeds the smallest signed distance found so far cannot attain the minimum (nor touch),
-        so it is skipped and keeps its bound. Where the robot is free, the row minimum is then the exact
-        minimum over all pairs. In contact it is the penetration depth (fcl's estimate, negative) of the
-        penetrating pairs visited, not necessarily the deepest pair's: fcl's depths can exceed what the
-        bounds allow, so no bound orders them."""
+        whose bound exceeds the smallest clearance found so far cannot attain the minimum (nor touch), so it
+        is skipped and keeps its bound. Where the robot is free, the row minimum is then the exact minimum over
+        all pairs; in contact it is the (negative) depth of the first pair found in contact."""
         batch = bounds.shape[0]
         hit = np.zeros(batch, dtype=bool)
         config, column = (bounds < self.margin).nonzero(as_tuple=True)
@@ -302,13 +311,14 @@ class CollisionChecker:
             return hit
         order = bounds[config, column].argsort(stable=True)
         order = order[config[order].argsort(stable=True)]  # by configuration, then by bound
-        placement, values = _Placement(self.shapes, shape_poses.numpy()), bounds.numpy()  # shares memory
+        placement, values, depths = _Placement(self.shapes, shape_poses.numpy()), bounds.numpy(), depth.numpy()
         best = np.full(batch, np.inf)
         n_boxes = len(self.boxes)
         for b, k in zip(config[order].tolist(), column[order].tolist(), strict=True):
             if values[b, k] > best[b]:
                 continue
-            value, contact = _signed_distance(placement.place(k // n_boxes, b), self._box_objects[k % n_boxes])
+            shape = placement.place(k // n_boxes, b)
+            value, contact = _clearance(shape, self._box_objects[k % n_boxes], float(depths[b, k]))
             values[b, k], hit[b] = value, hit[b] or contact
             best[b] = min(best[b], value)
         return hit

@@ -81,7 +81,8 @@ def test_sphere_and_cylinder_against_closed_form(x):
         abs(x - 1.0) - 0.2 if abs(x - 1) > 0.1 else -(0.2 - abs(x - 1.0)), abs=1e-5
     )
     cylinder = _single("cylinder", (0.1, 0.4), margin=1.0).check_link_poses({"link": _pose(x, 0, 0.5)[None]})
-    assert bool(cylinder.in_collision[0]) == (abs(x - 1.0) < 0.2)
+    if abs(abs(x - 1.0) - 0.2) > 1e-9:  # exactly touching (x = 0.8) may read either way
+        assert bool(cylinder.in_collision[0]) == (abs(x - 1.0) < 0.2)
 
 
 def test_mesh_shapes_use_exact_bvh_verdict(tmp_path):
@@ -190,20 +191,35 @@ sizes = st.tuples(*[st.floats(0.05, 0.6)] * 3)
 @settings(max_examples=80, deadline=None)
 @given(angles, angles, sizes, sizes, st.tuples(*[st.floats(-0.8, 0.8)] * 3))
 def test_oriented_box_separation_is_exact_verdict_and_lower_bound(rot_a, rot_b, half_a, half_b, offset):
-    """The mid phase (static SAT) against fcl's box-box signed distance."""
+    """The mid phase (static SAT) against fcl's box-box collision test and distance (fcl's penetration
+    depths are not asked for: EPA crashes on some deep symmetric overlaps; depths are checked in closed form
+    above)."""
     ra, rb = _random_rotation(rot_a), _random_rotation(rot_b)
     a = fcl.CollisionObject(fcl.Box(*(2 * np.array(half_a))), fcl.Transform(ra, np.zeros(3)))
     b = fcl.CollisionObject(fcl.Box(*(2 * np.array(half_b))), fcl.Transform(rb, np.array(offset)))
-    true = fcl.distance(a, b, fcl.DistanceRequest(enable_signed_distance=True), fcl.DistanceResult())
     t = lambda v: torch.as_tensor(np.asarray(v, dtype=float))[None]  # noqa: E731
     separation = float(
         sat_separation(t(np.zeros(3)), t(ra.T), t(half_a), t(offset), t(rb.T), t(half_b))[0]
     )
-    assert separation <= true + 1e-6
-    if abs(true) > 1e-6:
-        assert (separation > 0) == (true > 0)
-    if true < -1e-6:
-        assert separation == pytest.approx(true, abs=1e-5)  # penetration depth
+    if fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
+        assert separation <= 1e-9
+    else:
+        true = fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())
+        assert separation <= true + 1e-6
+        if true > 1e-6:
+            assert separation > 0
+
+
+@pytest.mark.parametrize("yaw, depth", [(0.0, 0.1), (math.pi / 2, 0.65)])
+def test_deep_overlap_reports_the_boxes_penetration_depth(yaw, depth):
+    """A slab inside an equal slab (same centre): contact, clearance = minus the smallest overlap along the
+    separating axes (fcl's EPA is not asked: it crashes on some deep symmetric overlaps of rotated boxes)."""
+    model = FakeModel({"link": [Shape("box", (0.1, 1.2, 1.2))]})
+    wall = Box("slab", (1.0, 0.0, 0.5), (0.1, 1.2, 1.2))
+    checker = CollisionChecker(model, [wall], allowed_pairs=[])
+    report = checker.check_link_poses({"link": _pose(1.0, 0.0, 0.5, yaw)[None]})
+    assert bool(report.world_collision[0])
+    assert float(report.clearance[0]) == pytest.approx(-depth, abs=1e-9)
 
 
 def test_pruned_narrow_phase_finds_the_exact_minimum_of_free_configurations():
@@ -224,16 +240,16 @@ def test_pruned_narrow_phase_finds_the_exact_minimum_of_free_configurations():
     from robot.kinematics import link_poses
 
     poses = checker.shape_poses(link_poses(model, q, base.to(torch.float64), frames=checker.links)).numpy()
-    request = fcl.DistanceRequest(enable_signed_distance=True)
     boxes = [fcl.CollisionObject(fcl.Box(*b.size), fcl.Transform(b.pose()[:3, :3], b.pose()[:3, 3])) for b in
              checker.boxes]
     free = 0
     for b in range(24):
-        distances = []
+        touching, distances = False, []
         for s, shape in enumerate(checker.shapes):
             shape.convex.setTransform(fcl.Transform(poses[b, s, :3, :3], poses[b, s, :3, 3]))
-            distances += [fcl.distance(shape.convex, box, request, fcl.DistanceResult()) for box in boxes]
-        touching = min(distances) <= 0
+            for box in boxes:
+                touching |= bool(fcl.collide(shape.convex, box, fcl.CollisionRequest(), fcl.CollisionResult()))
+                distances.append(fcl.distance(shape.convex, box, fcl.DistanceRequest(), fcl.DistanceResult()))
         assert bool(report.world_collision[b]) == touching
         if not touching:
             free += 1
