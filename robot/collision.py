@@ -144,7 +144,8 @@ def _clearance(shape: _Shape, other: fcl.CollisionObject, depth: float) -> tuple
         if shape.mesh is None or fcl.collide(shape.mesh, other, _COLLIDE, fcl.CollisionResult()):
             return depth, True
         return 0.0, False  # the hull touches, the mesh is free: clearance 0, a lower bound
-    return fcl.distance(shape.convex, other, _DISTANCE, fcl.DistanceResult()), False
+    # free by the collision test; at exact touching fcl's distance may still answer its "colliding" -1
+    return max(fcl.distance(shape.convex, other, _DISTANCE, fcl.DistanceResult()), 0.0), False
 
 
 def _shapes_touch(first: _Shape, second: _Shape) -> bool:

@@ -204,7 +204,7 @@ def test_oriented_box_separation_is_exact_verdict_and_lower_bound(rot_a, rot_b, 
     if fcl.collide(a, b, fcl.CollisionRequest(), fcl.CollisionResult()):
         assert separation <= 1e-9
     else:
-        true = fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult())
+        true = max(fcl.distance(a, b, fcl.DistanceRequest(), fcl.DistanceResult()), 0.0)
         assert separation <= true + 1e-6
         if true > 1e-6:
             assert separation > 0
@@ -249,7 +249,7 @@ def test_pruned_narrow_phase_finds_the_exact_minimum_of_free_configurations():
             shape.convex.setTransform(fcl.Transform(poses[b, s, :3, :3], poses[b, s, :3, 3]))
             for box in boxes:
                 touching |= bool(fcl.collide(shape.convex, box, fcl.CollisionRequest(), fcl.CollisionResult()))
-                distances.append(fcl.distance(shape.convex, box, fcl.DistanceRequest(), fcl.DistanceResult()))
+                distances.append(max(fcl.distance(shape.convex, box, fcl.DistanceRequest(), fcl.DistanceResult()), 0.0))
         assert bool(report.world_collision[b]) == touching
         if not touching:
             free += 1

@@ -9,6 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from robot.separation import sat_separation
 from robot.sweep import TURN_STEP, Footprint, PathSweeper
 from robot.worlds import Box
 
@@ -25,27 +26,39 @@ def _footprint(center, half, tilt=IDENTITY):
 
 
 def _fcl_poses(center, half, box, positions, yaws, tilt):
-    """``(robot, world)`` fcl objects with the footprint box at each base pose (x, y, yaw)."""
+    """``(robot, world, rotation, centre)``: fcl objects with the footprint box at each base pose (x, y, yaw),
+    and the footprint box's world rotation [3, 3] and centre [3] there."""
     world = fcl.CollisionObject(fcl.Box(*box.size), fcl.Transform(box.pose()[:3, :3], box.pose()[:3, 3]))
     robot = fcl.CollisionObject(fcl.Box(*(2 * np.asarray(half))))
     for (x, y), yaw in zip(positions, yaws, strict=True):
         c, s = math.cos(yaw), math.sin(yaw)
         rotation = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-        robot.setTransform(fcl.Transform(rotation @ tilt, np.array([x, y, 0.0]) + rotation @ np.asarray(center)))
-        yield robot, world
+        where = np.array([x, y, 0.0]) + rotation @ np.asarray(center)
+        robot.setTransform(fcl.Transform(rotation @ tilt, where))
+        yield robot, world, rotation @ tilt, where
 
 
 def _fcl_min_distance(center, half, box, positions, yaws, tilt=IDENTITY):
-    """Signed distance (fcl, box-box) of the footprint box at each base pose to the world box."""
-    request = fcl.DistanceRequest(enable_signed_distance=True)
-    return np.array([fcl.distance(robot, world, request, fcl.DistanceResult())
-                     for robot, world in _fcl_poses(center, half, box, positions, yaws, tilt)])
+    """Per base pose, fcl's distance of the footprint box to the world box where they are apart, else minus
+    their penetration depth: the static separating-axis value, exact for two boxes (checked in closed form in
+    test_collision). fcl's own depths (EPA) are not asked for: they crash on some deep overlaps."""
+    t = lambda v: torch.as_tensor(np.asarray(v, dtype=float))[None]  # noqa: E731
+    out = []
+    for robot, world, rotation, where in _fcl_poses(center, half, box, positions, yaws, tilt):
+        if fcl.collide(robot, world, fcl.CollisionRequest(), fcl.CollisionResult()):
+            pose = box.pose()
+            depth = sat_separation(t(where), t(rotation.T), t(half), t(pose[:3, 3]), t(pose[:3, :3].T),
+                                   t(np.asarray(box.size) / 2))
+            out.append(min(float(depth[0]), 0.0))
+        else:  # (at exact touching fcl's distance may answer its "colliding" -1)
+            out.append(max(fcl.distance(robot, world, fcl.DistanceRequest(), fcl.DistanceResult()), 0.0))
+    return np.array(out)
 
 
 def _fcl_collides(center, half, box, positions, yaws, tilt=IDENTITY) -> bool:
     """Whether the footprint box collides with the world box at any of the base poses (fcl, boolean)."""
     return any(fcl.collide(robot, world, fcl.CollisionRequest(), fcl.CollisionResult())
-               for robot, world in _fcl_poses(center, half, box, positions, yaws, tilt))
+               for robot, world, _, _ in _fcl_poses(center, half, box, positions, yaws, tilt))
 
 
 def _rotation(rx, ry, rz):
@@ -89,8 +102,8 @@ def test_translation_sweep_matches_dense_sampling(x0, y0, x1, y1, yaw, box_yaw, 
     resolution = math.hypot(x1 - x0, y1 - y0) / 800
     clearance = float(report.clearance[0])
     if abs(clearance) <= 1e-9:
-        # touching: fcl's signed distance (EPA) is unreliable for contacts of zero depth (it reported -0.12
-        # for two boxes whose faces meet), so check instead that a slightly shrunk footprint never collides
+        # touching: fcl's verdicts at zero depth can go either way, so check instead that a slightly shrunk
+        # footprint never collides
         shrunk = tuple(h - 1e-4 for h in half)
         assert not _fcl_collides(center, shrunk, box, positions, [yaw] * len(t), tilt)
         return
