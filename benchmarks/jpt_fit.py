@@ -7,6 +7,11 @@ Data sets (synthetic, generated here with fixed seeds):
 * ``large``: 100,000 x 10 rows: a 4-component mixture of correlated Gaussians in 9 columns plus a symbolic
   column that correlates with the component.
 
+And one logged with our own robot stack:
+* ``tester``: 1,700 pick-and-place executions in the open world, tested by the PR2 tester (``robot``): plans
+  uniform over the collection ranges, ``milk_end_z`` the delivered height where the plan ran to its end and
+  0 where it stopped at a geometric stage, as the experiment's planner is trained (``robot.planner``).
+
 Metrics on a held-out set drawn from the same generator: fit time (best of ``--repeats``), mean held-out
 log-likelihood over rows every model gives positive likelihood (so the models are compared on the same rows),
 each model's own mean over its positive rows, and the held-out zero-likelihood rate.
@@ -57,6 +62,28 @@ def robot_like(n: int, seed: int) -> pd.DataFrame:
             "milk_end_z": np.where(success, on_table, on_floor),
         }
     )
+
+
+def tester_log(n: int, seed: int) -> pd.DataFrame:
+    """``n`` uniform open-world plans tested by the PR2 tester, in the paper's columns (see the module doc)."""
+    from robot.episodes import ARM_NAMES
+    from robot.experiment import uniform_plans
+    from robot.loop import generator
+    from robot.planner import training_data
+    from robot.tester_adapter import RobotTester
+
+    plans = uniform_plans(n, generator(seed, 0, 0))
+    verdicts = RobotTester("open", 0.7).test(plans)
+    columns = ["pick_approach_x", "pick_approach_y", "place_approach_x", "place_approach_y"]
+    episodes = pd.DataFrame(plans[:, :4].numpy(), columns=columns)
+    episodes["pick_arm"] = [ARM_NAMES[int(code)] for code in plans[:, 4].tolist()]
+    episodes["first_failing_stage"] = verdicts.stage
+    episodes["milk_end_z"] = verdicts.z.numpy()
+    rows = training_data(episodes).numpy()  # the effect as the planner sees it
+    frame = pd.DataFrame(rows[:, :4], columns=columns)
+    frame["arm"] = [ARM_NAMES[int(code)] for code in rows[:, 4]]
+    frame["milk_end_z"] = rows[:, 5]
+    return frame
 
 
 def large_mixture(n: int, seed: int) -> pd.DataFrame:
@@ -232,6 +259,7 @@ def main() -> None:
     peers = list(MODELS)
     results = [
         run("robot", robot_like(1700, 0), robot_like(3000, 1), peers, 25, args.precision, args.repeats),
+        run("tester", tester_log(1700, 0), tester_log(3000, 1), peers, 25, args.precision, args.repeats),
         run(
             "large",
             large_mixture(100_000, 0),
