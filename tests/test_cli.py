@@ -46,16 +46,16 @@ def test_fit_saves_a_loadable_model_and_prints_a_summary(csv, tmp_path, capsys):
     assert model.table.num_components == leaves
 
 
-def test_bad_input_exits_1_with_message_on_stderr(csv, tmp_path, capsys):
+def test_bad_input_exits_2_with_message_on_stderr(csv, tmp_path, capsys):
     path, _ = csv
     out = str(tmp_path / "m")
-    assert main(["fit", str(tmp_path / "missing.csv"), "--out", out]) == 1
+    assert main(["fit", str(tmp_path / "missing.csv"), "--out", out]) == 2
     assert "error:" in capsys.readouterr().err
-    assert main(["fit", str(path), "--out", out, "--features", "nope"]) == 1
+    assert main(["fit", str(path), "--out", out, "--features", "nope"]) == 2
     assert "unknown variable 'nope'" in capsys.readouterr().err
     nan = tmp_path / "nan.csv"
     nan.write_text("a,b\n1,2\n,3\n4,5\n")
-    assert main(["fit", str(nan), "--out", out]) == 1
+    assert main(["fit", str(nan), "--out", out]) == 2
     assert "1 of 3 rows hold NaN (in columns ['a'])" in capsys.readouterr().err
     assert main(["fit", str(nan), "--out", out, "--dropna"]) == 0
 
@@ -81,3 +81,9 @@ def test_module_entry_point_help():
     )
     assert done.returncode == 0
     assert "--min-samples-leaf" in done.stdout and "--out" in done.stdout
+
+
+def test_an_unwritable_model_path_exits_1(csv, tmp_path, capsys):
+    path, _ = csv
+    assert main(["fit", str(path), "--out", str(tmp_path / "no" / "such" / "dir" / "m")]) == 1
+    assert "error:" in capsys.readouterr().err

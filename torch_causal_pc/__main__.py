@@ -1,7 +1,7 @@
 """Command line: ``python -m torch_causal_pc fit data.csv --min-samples-leaf 25 --out model``.
 
-Exit status: 0 on success, 1 when the data or the arguments are rejected (message on stderr), 2 on a usage
-error (argparse).
+Exit status (as ``python -m robot``): 0 on success, 1 when the model cannot be written, 2 on bad usage
+(argparse) or bad input: a CSV that cannot be read, data or settings the fit rejects. Messages go to stderr.
 """
 
 from __future__ import annotations
@@ -86,21 +86,34 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+EXIT_FAILED, EXIT_USAGE = 1, 2
+
+
+class _BadInput(Exception):
+    """The CSV or the data is rejected (exit status 2)."""
+
+
 def fit_command(args: argparse.Namespace) -> None:
     from .learning import fit_jpt, summarize
 
-    frame = pd.read_csv(args.data)
+    try:
+        frame = pd.read_csv(args.data)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise _BadInput(err) from err
     start = time.perf_counter()
-    model = fit_jpt(
-        frame,
-        features=args.features,
-        targets=args.targets,
-        min_samples_leaf=args.min_samples_leaf,
-        min_impurity_improvement=args.min_impurity_improvement,
-        max_depth=args.max_depth,
-        precision=args.precision,
-        dropna=args.dropna,
-    )
+    try:
+        model = fit_jpt(
+            frame,
+            features=args.features,
+            targets=args.targets,
+            min_samples_leaf=args.min_samples_leaf,
+            min_impurity_improvement=args.min_impurity_improvement,
+            max_depth=args.max_depth,
+            precision=args.precision,
+            dropna=args.dropna,
+        )
+    except CircuitError as err:
+        raise _BadInput(err) from err
     seconds = time.perf_counter() - start
     model.save(args.out)
     print(f"fitted {args.data}: {len(frame)} rows x {len(model.variables)} variables in {seconds:.3f} s")
@@ -112,15 +125,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         fit_command(args)
-    except (
-        CircuitError,
-        OSError,
-        pd.errors.ParserError,
-        pd.errors.EmptyDataError,
-        UnicodeDecodeError,
-    ) as err:
+    except _BadInput as err:
         print(f"error: {err}", file=sys.stderr)
-        return 1
+        return EXIT_USAGE
+    except (OSError, CircuitError) as err:  # writing the model
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     return 0
 
 

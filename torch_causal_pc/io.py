@@ -44,7 +44,10 @@ def save(circuit: Circuit, path: str | Path) -> None:
     else:
         raise ModelFileError(f"cannot save a {type(circuit).__name__}")
     metadata = {"format": FORMAT, "version": str(VERSION), "structure": json.dumps(structure)}
-    save_file({k: v.detach().contiguous().clone() for k, v in tensors.items()}, str(path), metadata=metadata)
+    try:
+        save_file({k: v.detach().contiguous().clone() for k, v in tensors.items()}, str(path), metadata=metadata)
+    except (OSError, SafetensorError) as err:
+        raise ModelFileError(f"cannot write {path}: {err}") from err
 
 
 def load(path: str | Path) -> Circuit:
