@@ -292,6 +292,21 @@ def run_experiment(
         for method in METHODS
         for seed in range(config.seeds)
     }
+    tasks, done_before = _tasks(store, config)
+    total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
+    with (
+        _bar(config.progress, total=total, initial=done_before, desc="experiment (iterations)") as bar,
+        WorkerPool(config.workers, state) as pool,
+    ):
+        for (name, seed, _, runs), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
+            store.add(rows)
+            bar.update(sum(len(iterations) for _, iterations in runs))
+            bar.set_postfix_str(f"{name} seed {seed}")
+
+
+def _tasks(store: EpisodeStore, config: ExperimentConfig) -> tuple[list[tuple], int]:
+    """``(tasks, iterations already stored)``: a task ``(jpt, seed, chunk, ((method, iterations), ...))`` per
+    chunk with iterations left, in a fixed order."""
     tasks, done_before = [], 0
     for name in config.jpts:
         for seed in range(config.seeds):
@@ -303,15 +318,7 @@ def run_experiment(
             for chunk in sorted(set().union(*todo.values())):
                 runs = tuple((method, todo[method][chunk]) for method in METHODS if chunk in todo[method])
                 tasks.append((name, seed, chunk, runs))
-    total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
-    with (
-        _bar(config.progress, total=total, initial=done_before, desc="experiment (iterations)") as bar,
-        WorkerPool(config.workers, state) as pool,
-    ):
-        for (name, seed, _, runs), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
-            store.add(rows)
-            bar.update(sum(len(iterations) for _, iterations in runs))
-            bar.set_postfix_str(f"{name} seed {seed}")
+    return tasks, done_before
 
 
 def _run_chunk(state: dict, name: str, seed: int, chunk: int, runs: tuple) -> list[dict]:
