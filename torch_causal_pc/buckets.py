@@ -46,12 +46,7 @@ class BucketSearch:
             return torch.stack([torch.searchsorted(line, x[c].contiguous(), right=True)
                                 for c, line in enumerate(self.columns)])
         lo, scale, last, base = (p.unsqueeze(1) for p in self.parameters.unbind(1))  # [C, 1] each
-        bucket = _bucket_of(x, lo, scale, last) + base.long()
-        count = self.below.take(bucket)
-        for slot in self.inside:
-            count = count + (slot.take(bucket) <= x)
-        return count
-
+        return self._count(_bucket_of(x, lo, scale, last) + base.long(), x)
 
     def count_le_at(self, column: Tensor, x: Tensor) -> Tensor:
         """``[M]`` counts for values ``x [M]`` (finite float64), each in its own ``column [M]``."""
@@ -62,10 +57,13 @@ class BucketSearch:
                 counts[rows] = torch.searchsorted(line, x[rows].contiguous(), right=True)
             return counts
         lo, scale, last, base = self.parameters.index_select(0, column).unbind(1)  # each column's, per entry
-        bucket = _bucket_of(x, lo, scale, last) + base.long()
+        return self._count(_bucket_of(x, lo, scale, last) + base.long(), x)
+
+    def _count(self, bucket: Tensor, x: Tensor) -> Tensor:
+        """Lines below each value's bucket plus the lines of its bucket at or below it."""
         count = self.below.take(bucket)
         for slot in self.inside:
-            count = count + (slot.take(bucket) <= x)
+            count += slot.take(bucket) <= x
         return count
 
 
