@@ -19,6 +19,7 @@ from .errors import ExpansionTooLargeError, IntractableQueryError
 from .routing import RouteNode, RoutingTree
 from .table import CellTable, LeafTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
+from .units.base import version_sources
 from .variables import Symbolic
 
 MAX_COMPONENTS = 1_000_000
@@ -177,7 +178,7 @@ def compile_unit(root: Unit) -> LeafTable:
     routing = RoutingTree(route, codes) if route is not None and not isinstance(route, int) else None
     l_ = comps.log_weights.numel()
     bounds = torch.tensor([-math.inf, math.inf], dtype=dtype).expand(len(continuous), l_, 2)
-    buffers = [b for unit in _all_units(root) for b in unit._buffers.values() if b is not None]
+    buffers = version_sources(_all_units(root))
     return LeafTable(
         variables,
         comps.log_weights.to(dtype),

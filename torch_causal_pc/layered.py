@@ -20,6 +20,7 @@ from torch import Tensor
 from .events import Event
 from .table import CellTable
 from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
+from .units.base import version_sources
 
 DTYPE = torch.float64
 MAX_VALUES = 1 << 23  # rows x units held at once (64 MiB of float64): larger batches go in chunks
@@ -34,7 +35,7 @@ class LayeredCircuit:
 
         self.error = error
         self.variables = root.scope
-        self.source_buffers = [b for unit in _all_units(root) for b in unit.buffers(recurse=False)]
+        self.source_buffers = version_sources(_all_units(root))
         units = _children_first(root)
         number = {id(u): i for i, u in enumerate(units)}
         self.num_nodes, self.root = len(units), number[id(root)]

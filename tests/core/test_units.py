@@ -1,6 +1,7 @@
 """Units behave as nn.Modules: state_dict, dtype moves, and a compiled form that follows the buffers."""
 
 import json
+import math
 
 import pytest
 import torch
@@ -94,3 +95,21 @@ def test_units_start_with_nn_modules_state_in_containers_of_their_own():
     assert set(first._buffers) == {"edges", "probs"} and set(second._buffers) == {"edges", "probs"}
     first.register_forward_hook(lambda *args: None)
     assert not second._forward_hooks
+
+
+def test_batch_built_leaves_share_version_counters_and_still_invalidate_on_edits():
+    from torch_causal_pc import Continuous, IntervalLeaf, ProductUnit, SumUnit
+
+    x = Continuous("x")
+    leaves = IntervalLeaf.batch(x, torch.tensor([[0.0, 1.0, 2.0], [2.0, 3.0, 4.0]], dtype=torch.float64),
+                                torch.tensor([[1.0, 1.0], [1.0, 3.0]], dtype=torch.float64))
+    circuit = SumUnit([ProductUnit([leaf]) for leaf in leaves], [0.5, 0.5])
+    rows = torch.tensor([[0.5], [3.5]], dtype=torch.float64)
+    before = circuit.log_likelihood(rows)
+    assert len(circuit.evaluator().source_buffers) < 5  # two leaves' four buffers: two shared bases
+    leaves[1].probs.mul_(torch.tensor([3.0, 1.0], dtype=torch.float64))  # an in-place edit through a view
+    after = circuit.log_likelihood(rows)
+    assert after[0] == before[0]
+    assert float(after[1]) == pytest.approx(math.log(0.5 * 0.5))  # mass 3/6 on [3, 4) now: density 0.5
+    leaves[0].edges[1] = 0.25  # cells [0, 0.25) and [0.25, 2), half the mass each
+    assert float(circuit.log_likelihood(rows)[0]) == pytest.approx(math.log(0.5 * 0.5 / 1.75))

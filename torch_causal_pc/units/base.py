@@ -129,6 +129,19 @@ class Unit(nn.Module, Circuit):
         return super()._apply(fn, recurse)
 
 
+def version_sources(units) -> list[Tensor]:
+    """The tensors whose version counters cover every buffer of ``units``: a buffer that is a view shares
+    its base's counter (an in-place edit through the view bumps it), so each base is read once. Batch-built
+    leaves hold views of one tensor per batch, which is what keeps staleness checks cheap."""
+    sources: dict[int, Tensor] = {}
+    for unit in units:
+        for buffer in unit._buffers.values():
+            if buffer is not None:
+                base = buffer if buffer._base is None else buffer._base
+                sources.setdefault(id(base), base)
+    return list(sources.values())
+
+
 def as_float_tensor(values: Any, what: str) -> Tensor:
     """``values`` as a floating tensor (float64 unless already floating), checked finite."""
     tensor = values if isinstance(values, Tensor) else torch.as_tensor(values, dtype=torch.float64)

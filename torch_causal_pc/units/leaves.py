@@ -103,12 +103,14 @@ class IntervalLeaf(Leaf):
         _check_increasing(torch.where(torch.cat([used[:, :1], used], 1), edges, math.inf), name, used)
         weights = batched_weights(probs, used, f"probs of {name!r}").to(edges.dtype)
         sizes = cells.tolist()
+        # each leaf's buffers are views of two tensors of this batch (masked copies, owned by no one else):
+        # one version counter per batch and variable for the staleness checks (units.base.version_sources)
         own_edges = torch.split(edges[torch.cat([used[:, :1], used], 1)], [c + 1 for c in sizes])
         own_probs = torch.split(weights[used], sizes)
         leaves = []
         for leaf_edges, leaf_probs in zip(own_edges, own_probs, strict=True):
             leaf = cls.__new__(cls)
-            leaf._set(variable, leaf_edges.clone(), leaf_probs.clone())
+            leaf._set(variable, leaf_edges, leaf_probs)
             leaves.append(leaf)
         return leaves
 
@@ -162,9 +164,9 @@ class CategoricalLeaf(Leaf):
                 f"probs of {variable.name!r} must be [N, {variable.size}], got {tuple(probs.shape)}")
         weights = batched_weights(probs, torch.ones_like(probs, dtype=torch.bool), f"probs of {variable.name!r}")
         leaves = []
-        for row in weights:
+        for row in weights.unbind(0):  # views of this batch's weights (see IntervalLeaf.batch)
             leaf = cls.__new__(cls)
-            leaf._set(variable, row.clone())
+            leaf._set(variable, row)
             leaves.append(leaf)
         return leaves
 
