@@ -296,7 +296,7 @@ def run_experiment(
     total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
     with (
         _bar(config.progress, total=total, initial=done_before, desc="experiment (iterations)") as bar,
-        WorkerPool(config.workers, state) as pool,
+        WorkerPool(max(1, min(config.workers, len(tasks))), state) as pool,
     ):
         for (name, seed, _, runs), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
             store.add(rows)
