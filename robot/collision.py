@@ -209,9 +209,7 @@ class CollisionChecker:
         from robot.kinematics import link_poses
 
         poses = link_poses(self.model, q, base, frames=self.links)  # validates q and base
-        default_q, separating = self._motion
-        changed = (torch.as_tensor(q, dtype=DTYPE) - default_q).abs() > 1e-12
-        return self.check_link_poses(poses, pair_mask=(changed.to(DTYPE) @ separating) > 0)
+        return self.check_link_poses(poses, pair_mask=self._moved_pairs(torch.as_tensor(q, dtype=DTYPE)))
 
     def check_rigid(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
         """One configuration q [n_joints] at B base poses (x, y, yaw) [B, 3]: ``check(q.expand(B, -1), base)``
@@ -224,13 +222,17 @@ class CollisionChecker:
             if len(self._rigid) >= 8:
                 self._rigid.clear()
             local = link_poses(self.model, q[None], torch.zeros(1, 3, dtype=DTYPE), frames=self.links)
-            default_q, separating = self._motion
-            changed = ((q - default_q).abs() > 1e-12).to(DTYPE)[None]
-            self._rigid[key] = (local, (changed @ separating) > 0)
+            self._rigid[key] = (local, self._moved_pairs(q[None]))
         local, pair_mask = self._rigid[key]
         world = base_transform(base)
         poses = {link: world @ pose for link, pose in local.items()}
         return self.check_link_poses(poses, pair_mask=pair_mask.expand(world.shape[0], -1))
+
+    def _moved_pairs(self, q: torch.Tensor) -> torch.Tensor:
+        """[B, P] the self pairs of configurations q [B, n] whose relative pose differs from the default."""
+        default_q, separating = self._motion
+        changed = (q - default_q).abs() > 1e-12
+        return (changed.to(DTYPE) @ separating) > 0
 
     @cached_property
     def _motion(self) -> tuple[torch.Tensor, torch.Tensor]:
