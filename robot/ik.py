@@ -99,17 +99,21 @@ def _dls_step(jacobian: np.ndarray, error: np.ndarray, max_step: float) -> np.nd
     return step * scale[:, None]
 
 
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi)."""
+    return np.remainder(angle + math.pi, 2 * math.pi) - math.pi
+
+
 def _project(q: np.ndarray, limits: np.ndarray, continuous: np.ndarray) -> np.ndarray:
     """Wrap continuous joints into [-pi, pi), clamp the others into their limits."""
-    wrapped = np.remainder(q + math.pi, 2 * math.pi) - math.pi
-    return np.clip(np.where(continuous, wrapped, q), limits[:, 0], limits[:, 1])
+    return np.clip(np.where(continuous, _wrap(q), q), limits[:, 0], limits[:, 1])
 
 
 def _pick_seed(q: np.ndarray, reference: np.ndarray, ok: np.ndarray, badness: np.ndarray,
                continuous: np.ndarray) -> np.ndarray:
     """Per target the index of the successful seed closest to ``reference`` [B, 7], else the least bad."""
     delta = q - reference[:, None]
-    delta = np.where(continuous, np.remainder(delta + math.pi, 2 * math.pi) - math.pi, delta)
+    delta = np.where(continuous, _wrap(delta), delta)
     distance = np.sqrt((delta * delta).sum(2))
     return np.where(ok.any(1), np.where(ok, distance, np.inf).argmin(1), badness.argmin(1))
 
