@@ -68,7 +68,7 @@ def main() -> None:
     for batch in (1000, 10000):
         q = torch.rand(batch, 7, dtype=torch.float64)
         q_array = q.numpy()
-        rows.append({"what": "arm FK + Jacobian (fast, numpy)", "batch": batch,
+        rows.append({"what": "arm FK + Jacobian (SerialKinematics, compiled)", "batch": batch,
                      "seconds": median_seconds(lambda q=q_array: arm.kinematics.forward(q), 5)})
         seconds = median_seconds(lambda q=q: arm.serial.jacobian_tensor(q, ret_eef_pose=True), 3)
         rows.append({"what": "arm FK + Jacobian (pytorch-kinematics)", "batch": batch, "seconds": seconds})

@@ -1,8 +1,9 @@
 """Arm inverse kinematics of the PR2 (float64, batched): damped least squares from several starts.
 
-The public functions take and return torch tensors like the rest of ``robot``; the iterations run on numpy
-arrays (``robot.serial_kinematics``): each iteration is a few dozen operations on small arrays, where
-numpy's per-operation cost is a third of torch's, which is what a single plan test pays for.
+The public functions take and return torch tensors like the rest of ``robot``; the iterations run in a
+compiled kernel (numba, ``_iterate``), target by target: an iteration of one seed is ~1,000 flops (pose,
+Jacobian, a 6x6 Cholesky solve), far below what dispatching a batched array operation costs, and a single
+plan test has only a handful of rows per iteration.
 """
 
 from __future__ import annotations
@@ -10,17 +11,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 import torch
 
 from robot.errors import RobotModelError
 from robot.kinematics import DTYPE, approach_yaw_towards, base_transform, check_batch, side_grasp_pose
 from robot.model import RobotModel
-from robot.serial_kinematics import SerialKinematics
+from robot.serial_kinematics import chain_row
 
 STALL_ITERATIONS, STALL_RATIO = 5, 0.9  # an IK seed stops when 5 iterations shrink its error by < 10%
-_EYE6 = np.eye(6)
-_SKEW_ROWS, _SKEW_COLS = np.array([2, 0, 1]), np.array([1, 2, 0])
 
 
 @dataclass(frozen=True)
@@ -46,40 +46,6 @@ def rigid_inverse(transform: np.ndarray) -> np.ndarray:
     return out
 
 
-def pose_error(current, target) -> np.ndarray:
-    """[N, 4, 4] x2 (arrays or tensors) -> [N, 6]: position difference and rotation vector taking
-    ``current`` to ``target``."""
-    current, target = np.asarray(current, dtype=np.float64), np.asarray(target, dtype=np.float64)
-    rotation = rotation_vector(target[:, :3, :3] @ current[:, :3, :3].transpose(0, 2, 1))
-    return np.concatenate([target[:, :3, 3] - current[:, :3, 3], rotation], axis=1)
-
-
-def rotation_vector(rotation) -> np.ndarray:
-    """[N, 3, 3] rotation matrices -> [N, 3] rotation vectors (axis times angle in [0, pi]).
-
-    The angle is atan2(|v| / 2, (trace - 1) / 2) with v the skew part (= 2 sin(angle) axis), accurate at every
-    angle; the axis is v / |v|, except near pi, where v vanishes and the axis is read off the symmetric part
-    (R + R^T) / 2 - cos(angle) I = (1 - cos(angle)) axis axis^T, signed to agree with v."""
-    r = np.asarray(rotation, dtype=np.float64)
-    v = r[:, _SKEW_ROWS, _SKEW_COLS] - r[:, _SKEW_COLS, _SKEW_ROWS]  # (r21 - r12, r02 - r20, r10 - r01)
-    cos = (np.trace(r, axis1=1, axis2=2) - 1) / 2
-    angle = np.arctan2(np.sqrt((v * v).sum(1)) / 2, cos)
-    sin = np.sin(angle)
-    # angle / (2 sin(angle)) -> 1/2 + angle^2 / 12 as the angle -> 0
-    factor = np.where(sin > 1e-8, angle / (2 * np.maximum(sin, 1e-300)), 0.5 + angle * angle / 12)
-    result = factor[:, None] * v
-    near_pi = np.flatnonzero((cos < 0) & (sin < 1e-6))
-    if near_pi.size:
-        sym = (r[near_pi] + r[near_pi].transpose(0, 2, 1)) / 2
-        outer = sym - cos[near_pi, None, None] * np.eye(3)  # (1 - cos) a a^T
-        column = outer.diagonal(axis1=1, axis2=2).argmax(1)
-        axis = outer[np.arange(near_pi.size), :, column]
-        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-        sign = np.where((axis * v[near_pi]).sum(1) < 0, -1.0, 1.0)
-        result[near_pi] = (sign * angle[near_pi])[:, None] * axis
-    return result
-
-
 def _seed_configurations(limits: np.ndarray, first: np.ndarray, num_seeds: int, seed: int) -> np.ndarray:
     """[B, 7] first seeds (clamped into limits) + uniform random ones (torch's generator, seeded) -> [B, M, 7]."""
     generator = torch.Generator().manual_seed(seed)
@@ -89,24 +55,9 @@ def _seed_configurations(limits: np.ndarray, first: np.ndarray, num_seeds: int, 
     return np.concatenate([first, random], axis=1)
 
 
-def _dls_step(jacobian: np.ndarray, error: np.ndarray, max_step: float) -> np.ndarray:
-    """Damped least squares: [N, 6, 7], [N, 6] -> [N, 7] joint step, capped at ``max_step`` (rad or m)."""
-    damping = 1e-4 + 1e-2 * (error * error).sum(1)
-    jacobian_t = jacobian.transpose(0, 2, 1)
-    gram = jacobian @ jacobian_t + damping[:, None, None] * _EYE6
-    step = (jacobian_t @ np.linalg.solve(gram, error[..., None]))[..., 0]
-    scale = np.minimum(max_step / np.maximum(np.abs(step).max(1), 1e-12), 1.0)
-    return step * scale[:, None]
-
-
 def _wrap(angle: np.ndarray) -> np.ndarray:
     """Angles into [-pi, pi)."""
     return np.remainder(angle + math.pi, 2 * math.pi) - math.pi
-
-
-def _project(q: np.ndarray, limits: np.ndarray, continuous: np.ndarray) -> np.ndarray:
-    """Wrap continuous joints into [-pi, pi), clamp the others into their limits."""
-    return np.clip(np.where(continuous, _wrap(q), q), limits[:, 0], limits[:, 1])
 
 
 def _pick_seed(q: np.ndarray, reference: np.ndarray, ok: np.ndarray, badness: np.ndarray,
@@ -118,12 +69,143 @@ def _pick_seed(q: np.ndarray, reference: np.ndarray, ok: np.ndarray, badness: np
     return np.where(ok.any(1), np.where(ok, distance, np.inf).argmin(1), badness.argmin(1))
 
 
-def _errors(kinematics: SerialKinematics, q: np.ndarray, target: np.ndarray):
-    """-> tool pose [N, 4, 4], jacobian [N, 6, 7], pose error [N, 6], position error [N], orientation error
-    [N]."""
-    pose, jacobian = kinematics.forward(q)
-    error = pose_error(pose, target)
-    return pose, jacobian, error, np.sqrt((error[:, :3] ** 2).sum(1)), np.sqrt((error[:, 3:] ** 2).sum(1))
+@numba.njit(cache=True)
+def _rotation_vector(r, out):
+    """One rotation matrix ``r`` [3, 3] -> its rotation vector (axis times angle in [0, pi]) into ``out`` [3].
+
+    The angle is atan2(|v| / 2, (trace - 1) / 2) with v the skew part (= 2 sin(angle) axis), accurate at every
+    angle; the axis is v / |v|, except near pi, where v vanishes and the axis is read off the symmetric part
+    (R + R^T) / 2 - cos(angle) I = (1 - cos(angle)) axis axis^T, signed to agree with v."""
+    v0, v1, v2 = r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]
+    cos = (r[0, 0] + r[1, 1] + r[2, 2] - 1.0) / 2.0
+    angle = np.arctan2(np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / 2.0, cos)
+    sin = np.sin(angle)
+    if cos < 0.0 and sin < 1e-6:
+        column = 0
+        for k in range(1, 3):
+            if r[k, k] > r[column, column]:
+                column = k
+        axis = np.empty(3)
+        for k in range(3):
+            axis[k] = (r[k, column] + r[column, k]) / 2.0 - (cos if k == column else 0.0)
+        norm = np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+        sign = -1.0 if axis[0] * v0 + axis[1] * v1 + axis[2] * v2 < 0.0 else 1.0
+        for k in range(3):
+            out[k] = sign * angle * axis[k] / norm
+        return
+    # angle / (2 sin(angle)) -> 1/2 + angle^2 / 12 as the angle -> 0
+    factor = angle / (2.0 * sin) if sin > 1e-8 else 0.5 + angle * angle / 12.0
+    out[0], out[1], out[2] = factor * v0, factor * v1, factor * v2
+
+
+@numba.njit(cache=True)
+def _pose_error(current, target, out):
+    """[4, 4] x2 -> ``out`` [6]: position difference and rotation vector taking ``current`` to ``target``."""
+    relative = np.empty((3, 3))
+    for i in range(3):
+        out[i] = target[i, 3] - current[i, 3]
+        for j in range(3):
+            relative[i, j] = target[i, 0] * current[j, 0] + target[i, 1] * current[j, 1] + target[i, 2] * current[j, 2]
+    _rotation_vector(relative, out[3:])
+
+
+@numba.njit(cache=True)
+def _pose_errors(current, target, out):
+    for row in range(current.shape[0]):
+        _pose_error(current[row], target[row], out[row])
+
+
+def pose_error(current, target) -> np.ndarray:
+    """[N, 4, 4] x2 (arrays or tensors) -> [N, 6]: position difference and rotation vector taking
+    ``current`` to ``target``."""
+    current = np.ascontiguousarray(current, dtype=np.float64)
+    target = np.ascontiguousarray(target, dtype=np.float64)
+    out = np.empty((current.shape[0], 6))
+    _pose_errors(current, target, out)
+    return out
+
+
+@numba.njit(cache=True)
+def _dls_step(jacobian, error, max_step, step):
+    """Damped least squares: ``jacobian`` [6, n], ``error`` [6] -> joint ``step`` [n] (in place), capped at
+    ``max_step`` (rad or m): step = J^T (J J^T + d I)^-1 e, d = 1e-4 + 1e-2 |e|^2, solved by Cholesky."""
+    n = jacobian.shape[1]
+    damping = 1e-4 + 1e-2 * (error ** 2).sum()
+    factor = np.zeros((6, 6))  # lower Cholesky factor of J J^T + d I
+    for i in range(6):
+        for j in range(i + 1):
+            total = damping if i == j else 0.0
+            for k in range(n):
+                total += jacobian[i, k] * jacobian[j, k]
+            for k in range(j):
+                total -= factor[i, k] * factor[j, k]
+            factor[i, j] = np.sqrt(total) if i == j else total / factor[j, j]
+    y = np.empty(6)
+    for i in range(6):  # forward then backward substitution
+        total = error[i]
+        for k in range(i):
+            total -= factor[i, k] * y[k]
+        y[i] = total / factor[i, i]
+    for i in range(5, -1, -1):
+        total = y[i]
+        for k in range(i + 1, 6):
+            total -= factor[k, i] * y[k]
+        y[i] = total / factor[i, i]
+    largest = 0.0
+    for k in range(n):
+        step[k] = 0.0
+        for i in range(6):
+            step[k] += jacobian[i, k] * y[i]
+        largest = max(largest, abs(step[k]))
+    scale = min(max_step / max(largest, 1e-12), 1.0)
+    for k in range(n):
+        step[k] *= scale
+
+
+@numba.njit(cache=True)
+def _project(q, limits, continuous):
+    """In place: wrap continuous joints into [-pi, pi), clamp the others into their limits."""
+    for k in range(q.shape[0]):
+        value = (q[k] + np.pi) % (2.0 * np.pi) - np.pi if continuous[k] else q[k]
+        q[k] = min(max(value, limits[k, 0]), limits[k, 1])
+
+
+@numba.njit(cache=True)
+def _iterate(generators, end, axes, prismatic, targets, q, limits, continuous, goals, tolerances,
+             max_iterations, max_step, reached, position_error, orientation_error):
+    """Damped-least-squares iterations, target by target, in place: ``q`` [T, S, n] starts -> final
+    iterates; ``reached`` [T, S, 4, 4] their poses, ``position_error`` / ``orientation_error`` [T, S].
+    ``targets`` [T, 4, 4] in the chain's root frame; ``goals`` / ``tolerances`` (m, rad): a target stops
+    when a seed is within the goals; a seed stops when its badness (errors over tolerances) shrank by less
+    than STALL_RATIO over the last STALL_ITERATIONS iterations (checked every STALL_ITERATIONS)."""
+    n_targets, n_seeds, n = q.shape
+    jacobian, error = np.empty((n_seeds, 6, n)), np.empty((n_seeds, 6))
+    active, checkpoint, step = np.empty(n_seeds, np.bool_), np.empty(n_seeds), np.empty(n)
+    for t in range(n_targets):
+        active[:], checkpoint[:] = True, np.inf
+        for iteration in range(max_iterations + 1):
+            tight = False
+            for s in range(n_seeds):
+                if active[s]:
+                    chain_row(generators, end, axes, prismatic, q[t, s], reached[t, s], jacobian[s])
+                    _pose_error(reached[t, s], targets[t], error[s])
+                    position_error[t, s] = np.sqrt((error[s, :3] ** 2).sum())
+                    orientation_error[t, s] = np.sqrt((error[s, 3:] ** 2).sum())
+                tight |= position_error[t, s] <= goals[0] and orientation_error[t, s] <= goals[1]
+            checking = iteration % STALL_ITERATIONS == 0
+            for s in range(n_seeds):
+                if active[s] and checking:
+                    badness = position_error[t, s] / tolerances[0] + orientation_error[t, s] / tolerances[1]
+                    active[s] = not badness > STALL_RATIO * checkpoint[s]
+                    checkpoint[s] = badness
+                active[s] &= not tight
+            if iteration == max_iterations or not active.any():
+                break
+            for s in range(n_seeds):
+                if active[s]:
+                    _dls_step(jacobian[s], error[s], max_step, step)
+                    q[t, s] += step
+                    _project(q[t, s], limits, continuous)
 
 
 def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.Tensor,
@@ -135,7 +217,7 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
     default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
     all batched; every iterate is projected into the joint limits. A target is finished as soon as one of
-    its seeds is within a tenth of both tolerances (its rows then leave the batch); a seed also leaves when
+    its seeds is within a tenth of both tolerances (its other seeds stop there); a seed also stops when
     its error did not shrink by STALL_RATIO over STALL_ITERATIONS iterations (stuck at a limit or a local
     minimum: what keeps unreachable targets cheap). A target succeeds when a seed meets both tolerances;
     among those the one closest to the start configuration is returned.
@@ -157,37 +239,23 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
 
     mount = q_start[:, [model.joint_index(n) for n in chain.mount_joints]].numpy()
     torso = base_transform(base).numpy() @ chain.mount.forward(mount)[0]  # world pose of the arm chain's root
-    local_target = np.repeat(rigid_inverse(torso) @ target.numpy(), num_seeds, axis=0)
-    q = _seed_configurations(limits, start, num_seeds, seed).reshape(-1, len(indices))
-    rows = q.shape[0]
-    position_error, orientation_error, reached = np.empty(rows), np.empty(rows), np.empty((rows, 4, 4))
-    active = np.arange(rows)  # rows still iterating
-    position_goal, orientation_goal = position_tolerance / 10, orientation_tolerance / 10
-    checkpoint = np.full(rows, np.inf)  # badness at the last progress check
-    for iteration in range(max_iterations + 1):
-        reached[active], jacobian, error, position_error[active], orientation_error[active] = _errors(
-            chain.kinematics, q[active], local_target[active])
-        tight = (position_error <= position_goal) & (orientation_error <= orientation_goal)
-        done = np.repeat(tight.reshape(batch, num_seeds).any(1), num_seeds)[active]
-        if iteration % STALL_ITERATIONS == 0:
-            badness = position_error[active] / position_tolerance + orientation_error[active] / orientation_tolerance
-            done |= badness > STALL_RATIO * checkpoint[active]
-            checkpoint[active] = badness
-        if iteration == max_iterations or done.all():
-            break
-        going = ~done
-        jacobian, error, active = jacobian[going], error[going], active[going]
-        q[active] = _project(q[active] + _dls_step(jacobian, error, max_step), limits, continuous)
-    position_error = position_error.reshape(batch, num_seeds)
-    orientation_error = orientation_error.reshape(batch, num_seeds)
+    local_target = np.ascontiguousarray(rigid_inverse(torso) @ target.numpy())
+    q = np.ascontiguousarray(_seed_configurations(limits, start, num_seeds, seed))
+    position_error, orientation_error = np.empty((batch, num_seeds)), np.empty((batch, num_seeds))
+    reached = np.empty((batch, num_seeds, 4, 4))
+    kinematics = chain.kinematics
+    goals = np.array([position_tolerance, orientation_tolerance]) / 10
+    tolerances = np.array([position_tolerance, orientation_tolerance])
+    _iterate(kinematics.generators, kinematics.end, kinematics.axes, kinematics.prismatic, local_target, q,
+             limits, continuous, goals, tolerances, max_iterations, max_step, reached, position_error,
+             orientation_error)
     ok = (position_error <= position_tolerance) & (orientation_error <= orientation_tolerance)
     badness = position_error / position_tolerance + orientation_error / orientation_tolerance
-    q = q.reshape(batch, num_seeds, -1)
     best = _pick_seed(q, start, ok, badness, continuous)
     pick = np.arange(batch), best
     q_full = q_start.clone()
     q_full[:, indices] = torch.from_numpy(q[pick])
-    tool_pose = torso @ reached.reshape(batch, num_seeds, 4, 4)[pick]
+    tool_pose = torso @ reached[pick]
     return IKResult(q_full, torch.from_numpy(ok[pick]), torch.from_numpy(position_error[pick]),
                     torch.from_numpy(orientation_error[pick]), torch.from_numpy(tool_pose))
 

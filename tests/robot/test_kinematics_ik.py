@@ -2,9 +2,13 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
+from hypothesis import given
+from hypothesis import strategies as st
 from model_fixtures import bundled_model
+from scipy.spatial.transform import Rotation
 
 from robot.errors import RobotModelError
 from robot.ik import pose_error, solve_arm_ik, solve_side_grasp_ik
@@ -101,6 +105,28 @@ def test_arm_fast_kinematics_equals_pytorch_kinematics():
         fast_pose, fast_jacobian = chain.kinematics.forward(q.numpy())
         torch.testing.assert_close(torch.from_numpy(fast_pose), pose, rtol=0, atol=1e-12)
         torch.testing.assert_close(torch.from_numpy(fast_jacobian), jacobian, rtol=0, atol=1e-12)
+
+
+unit = st.tuples(*[st.floats(-1, 1)] * 3).filter(lambda v: sum(x * x for x in v) > 1e-2)
+angles = st.one_of(st.floats(0, math.pi), st.sampled_from([0.0, 1e-9, 1e-5, math.pi - 1e-5, math.pi - 1e-9]))
+
+
+@given(unit, angles, unit, st.floats(0, math.pi))
+def test_pose_error_rotation_is_the_log_map_taking_current_to_target(axis, angle, other_axis, other_angle):
+    axis, other_axis = np.array(axis) / np.linalg.norm(axis), np.array(other_axis) / np.linalg.norm(other_axis)
+    current = np.eye(4)[None].copy()
+    current[0, :3, :3] = Rotation.from_rotvec(other_axis * other_angle).as_matrix()
+    target = current.copy()
+    target[0, :3, :3] = Rotation.from_rotvec(axis * angle).as_matrix() @ current[0, :3, :3]
+    target[0, :3, 3] = [0.1, -0.2, 0.3]
+    error = pose_error(current, target)[0]
+    np.testing.assert_allclose(error[:3], [0.1, -0.2, 0.3], rtol=0, atol=1e-15)
+    assert np.linalg.norm(error[3:]) == pytest.approx(angle, abs=1e-7)
+    # exp(error) @ current = target (both signs of the axis are right at exactly pi)
+    np.testing.assert_allclose(Rotation.from_rotvec(error[3:]).as_matrix() @ current[0, :3, :3], target[0, :3, :3],
+                               rtol=0, atol=1e-7)
+    if angle < math.pi - 1e-3:
+        np.testing.assert_allclose(error[3:], axis * angle, rtol=0, atol=1e-9)
 
 
 def test_bad_ik_arguments_are_named():
