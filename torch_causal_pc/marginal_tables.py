@@ -12,7 +12,9 @@ Per variable ``d`` a factor table ``A_d [n_d, L]`` is linear in what a box asks 
 
 A box restricting ``d1, d2`` (padded with ``U``) then has ``P = sum_l w_l (c1^T A_1)_l (c2^T A_2)_l
 = c1^T G c2`` with ``G = A_1 diag(w) A_2^T``, the pair's joint table, built once by a matmul: every box is a
-handful of gathers, whatever L is, and all boxes of a batch go through the same few tensor ops.
+binary search per bound and at most K^2 lookups, whatever L is. The boxes of a batch run through one compiled
+loop (numba, ``_box_probabilities``): per box this is ~100 flops and a few branches, where a chain of
+whole-batch tensor ops spends its time writing and rereading intermediates.
 
 The four-term differences cancel when a box is small against the mass around it, so each result comes with
 a bound on its rounding error (``(L + K^2) eps`` times the sum of the absolute terms); boxes whose bound
@@ -25,16 +27,17 @@ from __future__ import annotations
 
 import math
 
+import numba
+import numpy as np
 import torch
 from torch import Tensor
 
-from .buckets import BucketSearch
+from .buckets import BucketSearch, count_le_in
 from .events import Event
 from .factors import continuous_mass
 from .table import GRID_BUDGET, LeafTable
 
 REL_TOL = 1e-10  # largest relative rounding error accepted from the table path
-MAX_COLUMNS = 62  # a box's restricted columns are one int64 bitmask
 PAIR_BUDGET = 1 << 23  # entries of all pair tables of one leaf table together (64 MiB of float64)
 EPS = torch.finfo(torch.float64).eps
 
@@ -46,8 +49,8 @@ class MarginalTables:
         self.table = table
         factors = {d: _cdf_table(table, d) for d in table.continuous_columns}
         self.interval_columns = [d for d, f in factors.items() if f is not None]
-        lines = [factors[d][0] for d in self.interval_columns]
-        self._init_search(lines)
+        self.num_columns = len(table.variables)
+        self._init_columns([factors[d][0].to(torch.float64).contiguous() for d in self.interval_columns])
         matrices = [factors[d][1] for d in self.interval_columns]
         matrices += [table.probs[table.slot[d], :, : table.variables[d].size].T.to(torch.float64)
                      for d in table.symbolic_columns]
@@ -55,36 +58,26 @@ class MarginalTables:
         matrices.append(torch.ones(1, table.num_components, dtype=torch.float64))  # U
         self.width = max([4, *[table.variables[d].size for d in table.symbolic_columns]])
         self._init_pairs(matrices)
-        path = self.interval_columns + table.symbolic_columns
-        self.num_columns = len(table.variables)
-        self.path_of = torch.full((self.num_columns + 1,), len(path), dtype=torch.long)  # column -> path column
-        self.path_of[torch.tensor(path, dtype=torch.long)] = torch.arange(len(path))
-        tabled = sum(1 << d for d in path)
-        self.untabled_bits = ((1 << self.num_columns) - 1) & ~tabled
         self.rounding = (table.num_components + self.width**2) * EPS
 
-    @classmethod
-    def build(cls, table: LeafTable) -> MarginalTables | None:
-        """The tables of ``table``, or None where it has more than ``MAX_COLUMNS`` variables."""
-        return cls(table) if len(table.variables) <= MAX_COLUMNS else None
-
-    def _init_search(self, lines: list[Tensor]) -> None:
+    def _init_columns(self, lines: list[Tensor]) -> None:
+        """What the kernel needs per table column: its path column (-1: not tabled), a search over the cut
+        points of the interval columns, and where each symbolic column's value set lies in a packed row."""
+        path = self.interval_columns + self.table.symbolic_columns
+        self.path_of = np.full(self.num_columns, -1, dtype=np.int64)
+        self.path_of[path] = np.arange(len(path))
         self.search = BucketSearch(lines)
-        self.flat_lines = torch.cat(lines) if lines else torch.zeros(0, dtype=torch.float64)
-        sizes = torch.tensor([line.numel() for line in lines], dtype=torch.long)
-        # [C, 4] per interval column: first and last line, last cell, offset of its lines in flat_lines
-        # (counts are exact in float64 below 2^53), gathered once per entry by _locate
-        self.locate_parameters = torch.stack([
-            torch.tensor([float(line[0]) for line in lines], dtype=torch.float64),
-            torch.tensor([float(line[-1]) for line in lines], dtype=torch.float64),
-            (sizes - 2).to(torch.float64), (sizes.cumsum(0) - sizes).to(torch.float64)], 1)
+        self.member_count = np.zeros(self.num_columns, dtype=np.int64)
+        for d in self.table.symbolic_columns:
+            self.member_count[d] = self.table.variables[d].size
+        self.member_start = np.cumsum(self.member_count) - self.member_count
 
     def _init_pairs(self, matrices: list[Tensor]) -> None:
         """``G`` for the pairs ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer: the
         smallest first, as long as each fits ``GRID_BUDGET`` and all together ``PAIR_BUDGET``."""
         n = len(matrices)
-        self.pair_base = torch.full((n, n), -1, dtype=torch.long)  # -1: not tabled (over the budgets)
-        self.pair_stride = torch.zeros(n, n, dtype=torch.long)
+        self.pair_base = np.full((n, n), -1, dtype=np.int64)  # -1: not tabled (over the budgets)
+        self.pair_stride = np.zeros((n, n), dtype=np.int64)
         pairs = [(c1, c2) for c1 in range(n) for c2 in (range(c1 + 1, n) if c1 < n - 1 else [c1])]
         pairs.sort(key=lambda pair: matrices[pair[0]].shape[0] * matrices[pair[1]].shape[0])
         blocks, offset = [], 0
@@ -96,79 +89,102 @@ class MarginalTables:
             blocks.append(((a1 * self.weights) @ a2.T).reshape(-1))
             self.pair_base[c1, c2], self.pair_stride[c1, c2] = offset, a2.shape[0]
             offset += size
-        self.pair_values = torch.cat(blocks) if blocks else torch.zeros(0, dtype=torch.float64)
+        self.pair_values = torch.cat(blocks).numpy() if blocks else np.zeros(0)
 
     def box_probability(self, event: Event) -> tuple[Tensor, Tensor]:
         """``(P [E, B], done [E, B])``: each box's probability where the table path answers it to ``REL_TOL``
         (``done``); other entries are 0. Inactive boxes are done, with probability 0."""
-        (first, second), (first_column, second_column), eligible = self._restricted_pair(event)  # [Q] each
-        boxes = first.numel()
-        index, coefficient = self._coefficients(event, torch.cat([first, second]),
-                                                torch.cat([first_column, second_column]))  # [2Q, K]
-        (i1, i2), (c1, c2) = index.split(boxes), coefficient.split(boxes)
-        base = self.pair_base[first, second]
-        eligible = eligible & (base >= 0)
-        at = base.clamp_min(0).view(-1, 1, 1) + i1.unsqueeze(2) * self.pair_stride[first, second].view(-1, 1, 1)
-        terms = self.pair_values.take(at + i2.unsqueeze(1)) * c1.unsqueeze(2) * c2.unsqueeze(1)  # [Q, K, K]
-        value = terms.sum((1, 2))
-        ok = eligible & (self.rounding * terms.abs().sum((1, 2)) <= REL_TOL * value.abs())
-        active = event.active.reshape(-1)
-        probability = torch.where(ok & active, value.clamp_min(0), 0.0).reshape(event.active.shape)
-        return probability, (ok | ~active).reshape(event.active.shape)
+        shape, boxes = event.active.shape, event.num_events * event.num_boxes
+        low = event.low.reshape(boxes, self.num_columns).contiguous().numpy()
+        high = event.high.reshape(boxes, self.num_columns).contiguous().numpy()
+        sets = [event.members[d].reshape(boxes, -1) for d in self.table.symbolic_columns]
+        members = torch.cat(sets, 1).numpy() if sets else np.zeros((boxes, 0), dtype=np.bool_)
+        probability, done = np.empty(boxes), np.empty(boxes, dtype=np.bool_)
+        search = self.search
+        _box_probabilities(low, high, members, event.active.reshape(-1).numpy(), self.path_of, self.member_start,
+                           self.member_count, search.lines, search.line_start, search.lo, search.scale,
+                           search.first, search.bucket_start, search.buckets, self.pair_base, self.pair_stride,
+                           self.pair_values, self.rounding, REL_TOL, probability, done)
+        return torch.from_numpy(probability).reshape(shape), torch.from_numpy(done).reshape(shape)
 
-    def _restricted_pair(self, event: Event) -> tuple[tuple[Tensor, Tensor], tuple[Tensor, Tensor], Tensor]:
-        """Per box: the path columns and the table columns (D for ``U``) of the (up to two) variables it
-        restricts, padded with ``U``, and whether it restricts at most two, all tabled."""
-        restricted = torch.isfinite(event.low) | torch.isfinite(event.high)
-        for d, members in event.members.items():
-            restricted[..., d] = ~members.all(-1)
-        key = (restricted.reshape(-1, self.num_columns).long() << torch.arange(self.num_columns)).sum(-1)
-        low_bit = key & -key  # the lowest set bit (0 for no bit)
-        rest = key ^ low_bit
-        low = torch.where(low_bit > 0, _bit_index(low_bit), self.num_columns)
-        high = torch.where(rest > 0, _bit_index(rest), self.num_columns)
-        eligible = ((rest & (rest - 1)) == 0) & ((key & self.untabled_bits) == 0)  # <= 2 bits, all tabled
-        return (self.path_of[low], self.path_of[high]), (low, high), eligible
 
-    def _coefficients(self, event: Event, path: Tensor, column: Tensor) -> tuple[Tensor, Tensor]:
-        """``(index, coefficient)``, both ``[M, K]``: box ``m % Q``'s restriction on one of its columns (path
-        column ``path``, table column ``column``, both ``[M]``) as a combination of at most K rows of that
-        column's factor table; ``U`` is row 0 with coefficient 1 (see the module docstring)."""
-        entries, boxes = path.numel(), event.num_events * event.num_boxes
-        unit = torch.zeros(self.width, dtype=torch.float64)
-        unit[0] = 1.0
-        index = torch.zeros(entries, self.width, dtype=torch.long)
-        coefficient = unit.expand(entries, -1)
-        if self.interval_columns:
-            # every entry as if on an interval column (the others on column 0, then replaced): whole-tensor ops
-            interval = (path < len(self.interval_columns)).unsqueeze(1)
-            at = torch.arange(entries) % boxes * self.num_columns + column.clamp(max=self.num_columns - 1)
-            bounds = torch.cat([event.high.reshape(-1).take(at), event.low.reshape(-1).take(at)])
-            g, u = self._locate(torch.where(interval.squeeze(1), path, 0).repeat(2), bounds)
-            (g_high, g_low), (u_high, u_low) = g.chunk(2), u.chunk(2)
-            rows = _pad(torch.stack([g_high, g_high + 1, g_low, g_low + 1], 1), self.width)
-            weights = _pad(torch.stack([1 - u_high, u_high, u_low - 1, -u_low], 1), self.width)
-            index = torch.where(interval, rows, 0)
-            coefficient = torch.where(interval, weights, unit)
-        for d in self.table.symbolic_columns:
-            rows = torch.nonzero(column == d).flatten()
-            if rows.numel():
-                members = event.members[d].reshape(boxes, -1).index_select(0, rows % boxes)
-                index, coefficient = index.clone(), coefficient.clone()
-                index[rows, : members.shape[1]] = torch.arange(members.shape[1])
-                coefficient[rows] = _pad(members.to(torch.float64), self.width)
-        return index, coefficient
+@numba.njit(cache=True)
+def _interval_coefficients(lines, first, line_start, bucket_start, lo, scale, last, low, high, rows, weights, k):
+    """``[low, high)`` on one interval column (its cut points' search as in ``count_le_in``) -> 4 rows and
+    weights of its factor table in ``rows[k]`` / ``weights[k]``: the cut points around each bound (clamped
+    to the first / last cell), weighted by the bound's position between them."""
+    count = first[bucket_start + last + 1]
+    for side in range(2):
+        t = min(max(high if side == 0 else low, lines[line_start]), lines[line_start + count - 1])
+        g = min(max(count_le_in(lines, first, line_start, bucket_start, lo, scale, last, t) - 1, 0), count - 2)
+        left, right = lines[line_start + g], lines[line_start + g + 1]
+        u = min(max((t - left) / (right - left), 0.0), 1.0)
+        rows[k, 2 * side], rows[k, 2 * side + 1] = g, g + 1
+        if side == 0:
+            weights[k, 0], weights[k, 1] = 1.0 - u, u
+        else:
+            weights[k, 2], weights[k, 3] = u - 1.0, -u
+    return 4
 
-    def _locate(self, path: Tensor, t: Tensor) -> tuple[Tensor, Tensor]:
-        """For values ``t [M]`` on interval columns ``path [M]``: the line ``g`` at or below each value
-        (clamped to ``[0, n-2]``) and its position ``u`` in ``[0, 1]`` towards line ``g + 1``; below the first
-        line gives ``(0, 0)``, above the last ``(n-2, 1)``."""
-        first, last, last_cell, line_base = self.locate_parameters.index_select(0, path).unbind(1)
-        t = t.clamp(first, last)  # finite, and the same cell
-        g = (self.search.count_le_at(path, t) - 1).clamp(min=0).minimum(last_cell.long())
-        base = line_base.long() + g
-        left, right = self.flat_lines.take(base), self.flat_lines.take(base + 1)
-        return g, ((t - left) / (right - left)).clamp(0, 1)
+
+@numba.njit(cache=True)
+def _box_probabilities(low, high, members, active, path_of, member_start, member_count, lines, line_start, lo, scale,
+                       first, bucket_start, buckets, pair_base, pair_stride, pair_values, rounding, tolerance,
+                       probability, done):
+    """Per box (rows of ``low`` / ``high`` [N, D] and of ``members`` [N, M], the value sets of the symbolic
+    columns packed side by side): ``probability`` [N] and ``done`` [N] as in ``box_probability``.
+    Per table column: its path column ``path_of`` (-1: not tabled), the start and size of its value set in
+    ``members`` (size 0: continuous); the cut points' search of each interval path column as in
+    :class:`BucketSearch`; the pair tables ``pair_base``, ``pair_stride``, ``pair_values``."""
+    n_boxes, n_columns = low.shape
+    unit = pair_base.shape[0] - 1  # the path index of U
+    width = max(4, member_count.max()) if n_columns else 4
+    rows, weights = np.zeros((2, width), np.int64), np.zeros((2, width))
+    column, path, size = np.empty(2, np.int64), np.empty(2, np.int64), np.empty(2, np.int64)
+    for box in range(n_boxes):
+        probability[box], done[box] = 0.0, True
+        if not active[box]:
+            continue
+        restricted, tabled = 0, True  # the (up to two) restricted columns, padded with U
+        column[:], path[:] = -1, unit
+        for d in range(n_columns):
+            if member_count[d]:
+                hit = False
+                for v in range(member_count[d]):
+                    hit |= not members[box, member_start[d] + v]
+            else:
+                hit = low[box, d] > -np.inf or high[box, d] < np.inf
+            if hit:
+                if restricted < 2:
+                    column[restricted], path[restricted] = d, path_of[d]
+                restricted += 1
+                tabled &= path_of[d] >= 0
+        if path[0] > path[1]:  # pair tables hold path columns in increasing order
+            column[0], column[1], path[0], path[1] = column[1], column[0], path[1], path[0]
+        if restricted > 2 or not tabled or pair_base[path[0], path[1]] < 0:
+            done[box] = False
+            continue
+        for k in range(2):  # each column's restriction as a combination of rows of its factor table
+            d, p = column[k], path[k]
+            if d < 0:  # U
+                rows[k, 0], weights[k, 0], size[k] = 0, 1.0, 1
+            elif member_count[d] == 0:
+                size[k] = _interval_coefficients(lines, first, line_start[p], bucket_start[p], lo[p], scale[p],
+                                                 buckets[p] - 1, low[box, d], high[box, d], rows, weights, k)
+            else:
+                for v in range(member_count[d]):
+                    rows[k, v], weights[k, v] = v, 1.0 if members[box, member_start[d] + v] else 0.0
+                size[k] = member_count[d]
+        base, stride = pair_base[path[0], path[1]], pair_stride[path[0], path[1]]
+        value, absolute = 0.0, 0.0
+        for i in range(size[0]):
+            at = base + rows[0, i] * stride
+            for j in range(size[1]):
+                term = pair_values[at + rows[1, j]] * weights[0, i] * weights[1, j]
+                value += term
+                absolute += abs(term)
+        done[box] = rounding * absolute <= tolerance * abs(value)
+        probability[box] = max(value, 0.0) if done[box] else 0.0
 
 
 def _cdf_table(table: LeafTable, d: int) -> tuple[Tensor, Tensor] | None:
@@ -192,15 +208,3 @@ def _effective_weights(table: LeafTable, continuous_totals: list[Tensor]) -> Ten
     for total in continuous_totals:
         weights = weights * total
     return weights
-
-
-def _bit_index(power_of_two: Tensor) -> Tensor:
-    """The position of the single set bit of positive int64 values (exact: powers of two are exact floats)."""
-    return torch.frexp(power_of_two.to(torch.float64)).exponent.long() - 1
-
-
-def _pad(values: Tensor, width: int) -> Tensor:
-    """``values [..., k]`` padded with zeros to ``[..., width]``."""
-    if values.shape[-1] == width:
-        return values
-    return torch.cat([values, values.new_zeros(*values.shape[:-1], width - values.shape[-1])], -1)

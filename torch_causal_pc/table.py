@@ -264,11 +264,11 @@ class LeafTable(Circuit):
         return self._accelerator("point_index", build, lambda: PointIndex.build(self) if self.routing else None)
 
     def marginal_tables(self, build: bool = True) -> MarginalTables | None:
-        """The :class:`~torch_causal_pc.marginal_tables.MarginalTables` of this table (None for more than 62
-        variables); with ``build=False``, only ones built before."""
+        """The :class:`~torch_causal_pc.marginal_tables.MarginalTables` of this table; with ``build=False``,
+        only ones built before (else None)."""
         from .marginal_tables import MarginalTables
 
-        return self._accelerator("marginal_tables", build, lambda: MarginalTables.build(self))
+        return self._accelerator("marginal_tables", build, lambda: MarginalTables(self))
 
     def _accelerator(self, name: str, build: bool, make: Callable[[], Any]) -> Any:
         built = self.__dict__.setdefault("_accelerators", {})

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from torch import Tensor
 
 from benchmarks.models import ModelSpec, jpt_circuit, random_boxes
-from torch_causal_pc import Event
+from torch_causal_pc import CategoricalLeaf, Event, IntervalLeaf, ProductUnit, SumUnit
 from torch_causal_pc.inference import _dense_event
 from torch_causal_pc.marginal_tables import REL_TOL
 
@@ -102,3 +102,17 @@ def test_pairs_beyond_the_total_budget_go_to_the_general_path(monkeypatch):
         if answered:
             reference = _dense_event(circuit.table, event).exp()
             assert torch.allclose(probability.squeeze(1), reference, rtol=REL_TOL, atol=1e-15)
+
+
+def test_a_symbolic_column_before_an_interval_column_is_answered_by_the_tables():
+    def leaf(lo: float) -> ProductUnit:
+        return ProductUnit([CategoricalLeaf(ARM, [0.2, 0.8]), IntervalLeaf(X, [lo, lo + 0.5, lo + 1.0], [0.3, 0.7])])
+
+    circuit = SumUnit([leaf(0.0), leaf(1.0)], [0.4, 0.6])
+    assert circuit.variables == (ARM, X)  # the pair (arm, x) runs against the tables' column order (x, arm)
+    event = Event.from_boxes(circuit.variables, [[{ARM: {"left"}, X: (0.25, 1.5)}], [{X: (0.25, 1.5)}]])
+    probability, done = circuit.table.marginal_tables().box_probability(event)
+    assert bool(done.all())
+    # left: 0.2 x (0.4 x (0.3 / 2 + 0.7) + 0.6 x 0.3); any arm: the same without the 0.2
+    torch.testing.assert_close(probability[:, 0], torch.tensor([0.104, 0.52], dtype=torch.float64), rtol=1e-14,
+                               atol=0)
