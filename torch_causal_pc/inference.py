@@ -48,12 +48,17 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
 
 
 def _event_only(table: LeafTable, event: Event) -> Tensor:
-    """``[E]`` log P(event): from the marginal tables where they answer every box of an event, else dense."""
+    """``[E]`` log P(event): each box from the marginal tables, else from the component sums, where they
+    certify it; events with a box neither does go dense."""
     boxes = event.num_events * event.num_boxes
-    tables = table.marginal_tables(build=table.count_uses("event boxes", boxes) >= TABLE_BOXES)
+    build = table.count_uses("event boxes", boxes) >= TABLE_BOXES
+    tables = table.marginal_tables(build=build)
     if tables is None:
         return _dense_event(table, event)
     probability, done = tables.box_probability(event)
+    if not bool(done.all()):
+        summed, certified = table.component_sums().box_probability(event, ~done)
+        probability, done = torch.where(done, probability, summed), done | certified
     result = probability.sum(1).log().to(table.dtype)
     rest = torch.nonzero(~done.all(1)).flatten()
     if rest.numel():

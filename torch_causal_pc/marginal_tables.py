@@ -54,23 +54,19 @@ class MarginalTables:
         matrices = [factors[d][1] for d in self.interval_columns]
         matrices += [table.probs[table.slot[d], :, : table.variables[d].size].T.to(torch.float64)
                      for d in table.symbolic_columns]
-        self.weights = _effective_weights(table, [factors[d][1][-1] for d in self.interval_columns])
+        self.weights = effective_weights(table, [factors[d][1][-1] for d in self.interval_columns])
         matrices.append(torch.ones(1, table.num_components, dtype=torch.float64))  # U
         self.width = max([4, *[table.variables[d].size for d in table.symbolic_columns]])
         self._init_pairs(matrices)
         self.rounding = (table.num_components + self.width**2) * EPS
 
     def _init_columns(self, lines: list[Tensor]) -> None:
-        """What the kernel needs per table column: its path column (-1: not tabled), a search over the cut
-        points of the interval columns, and where each symbolic column's value set lies in a packed row."""
+        """What the kernel needs per table column: its path column (-1: not tabled), and a search over the
+        cut points of the interval columns."""
         path = self.interval_columns + self.table.symbolic_columns
         self.path_of = np.full(self.num_columns, -1, dtype=np.int64)
         self.path_of[path] = np.arange(len(path))
         self.search = BucketSearch(lines)
-        self.member_count = np.zeros(self.num_columns, dtype=np.int64)
-        for d in self.table.symbolic_columns:
-            self.member_count[d] = self.table.variables[d].size
-        self.member_start = np.cumsum(self.member_count) - self.member_count
 
     def _init_pairs(self, matrices: list[Tensor]) -> None:
         """``G`` for the pairs ``c1 < c2`` of path columns and for ``(U, U)``, flattened into one buffer: the
@@ -97,12 +93,11 @@ class MarginalTables:
         shape, boxes = event.active.shape, event.num_events * event.num_boxes
         low = event.low.reshape(boxes, self.num_columns).contiguous().numpy()
         high = event.high.reshape(boxes, self.num_columns).contiguous().numpy()
-        sets = [event.members[d].reshape(boxes, -1) for d in self.table.symbolic_columns]
-        members = torch.cat(sets, 1).numpy() if sets else np.zeros((boxes, 0), dtype=np.bool_)
+        members, member_start, member_count = packed_members(self.table, event)
         probability, done = np.empty(boxes), np.empty(boxes, dtype=np.bool_)
         search = self.search
-        _box_probabilities(low, high, members, event.active.reshape(-1).numpy(), self.path_of, self.member_start,
-                           self.member_count, search.lines, search.line_start, search.lo, search.scale,
+        _box_probabilities(low, high, members, event.active.reshape(-1).numpy(), self.path_of, member_start,
+                           member_count, search.lines, search.line_start, search.lo, search.scale,
                            search.first, search.bucket_start, search.buckets, self.pair_base, self.pair_stride,
                            self.pair_values, self.rounding, REL_TOL, probability, done)
         return torch.from_numpy(probability).reshape(shape), torch.from_numpy(done).reshape(shape)
@@ -199,7 +194,19 @@ def _cdf_table(table: LeafTable, d: int) -> tuple[Tensor, Tensor] | None:
     return lines, continuous_mass(table, slot, every, below, lines.unsqueeze(1)).to(torch.float64)
 
 
-def _effective_weights(table: LeafTable, continuous_totals: list[Tensor]) -> Tensor:
+def packed_members(table: LeafTable, event: Event) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The value sets of every box on the symbolic columns side by side, for the kernels: ``members``
+    [E * B, M] bool, and per column of the table where its set starts in a row and its size (0: continuous)."""
+    boxes = event.num_events * event.num_boxes
+    count = np.zeros(len(table.variables), dtype=np.int64)
+    for d in table.symbolic_columns:
+        count[d] = table.variables[d].size
+    sets = [event.members[d].reshape(boxes, -1) for d in table.symbolic_columns]
+    members = torch.cat(sets, 1).numpy() if sets else np.zeros((boxes, 0), dtype=np.bool_)
+    return members, np.cumsum(count) - count, count
+
+
+def effective_weights(table: LeafTable, continuous_totals: list[Tensor]) -> Tensor:
     """``[L]`` component weights times every factor's total mass (1, or 0 for an emptied factor), so that
     variables a box leaves free contribute their totals."""
     weights = table.log_weights.exp().to(torch.float64)

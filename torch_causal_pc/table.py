@@ -30,6 +30,7 @@ from .routing import RoutingTree
 from .variables import Symbolic, Variable
 
 if TYPE_CHECKING:  # they import this module
+    from .component_sums import ComponentSums
     from .events import Event
     from .marginal_tables import MarginalTables
     from .point_index import PointIndex
@@ -269,6 +270,13 @@ class LeafTable(Circuit):
         from .marginal_tables import MarginalTables
 
         return self._accelerator("marginal_tables", build, lambda: MarginalTables(self))
+
+    def component_sums(self, build: bool = True) -> ComponentSums | None:
+        """The :class:`~torch_causal_pc.component_sums.ComponentSums` of this table; with ``build=False``,
+        only ones built before (else None)."""
+        from .component_sums import ComponentSums
+
+        return self._accelerator("component_sums", build, lambda: ComponentSums(self))
 
     def _accelerator(self, name: str, build: bool, make: Callable[[], Any]) -> Any:
         built = self.__dict__.setdefault("_accelerators", {})

@@ -1,0 +1,172 @@
+"""Probabilities of boxes restricting any number of variables: one sum over the components per box, in a
+compiled loop, for what the marginal tables (:mod:`.marginal_tables`) do not answer.
+
+``P(box) = sum_l w_l prod_d m_ld`` with ``m_ld`` the mass component ``l``'s factor gives the box's restriction
+on variable ``d`` (variables the box leaves free contribute their total, folded into ``w``). A continuous
+factor's truncated, renormalised cdf is linear between its own *knots* (its cell edges and truncation bounds),
+0 below them and its total above, so it is stored as its values at those knots, computed once by the exact
+factor code (:func:`~.factors.continuous_mass`); a mass is then a scan over a handful of knots and an
+interpolation, and a box within one knot segment takes ``width x slope`` (no cancellation). A component whose
+cdf is constant over a box's interval (beyond its knots, or where it has no mass) contributes exactly 0 and
+is skipped. A symbolic factor's mass is the sum of its
+probabilities over the value set.
+
+Each result comes with a bound on its rounding error (``(L + 16 D) eps`` times the sum of the absolute
+terms); boxes whose bound exceeds ``REL_TOL`` of their value, and boxes restricting a point-evidence column,
+are left to the general path (:mod:`.inference`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+import torch
+from torch import Tensor
+
+from .events import Event
+from .factors import continuous_mass
+from .marginal_tables import EPS, REL_TOL, effective_weights, packed_members
+from .table import LeafTable
+
+CONTINUOUS, SYMBOLIC, POINT = 0, 1, 2  # column kinds
+
+
+class ComponentSums:
+    """Every component's factors of one leaf table in kernel form (see the module docstring)."""
+
+    def __init__(self, table: LeafTable) -> None:
+        self.table = table
+        continuous, point = set(table.continuous_columns), table.point.tolist()
+        columns = range(len(table.variables))
+        self.kind = np.array([SYMBOLIC if d not in continuous else POINT if point[table.slot[d]] else CONTINUOUS
+                              for d in columns], dtype=np.int64)
+        self.slot = np.array([table.slot[d] for d in columns], dtype=np.int64)
+        self.knots, self.cdf, self.slope = _knots(table)
+        self.probs = table.probs.to(torch.float64).contiguous().numpy()
+        totals = [torch.from_numpy(self.cdf[slot, :, -1]) for slot in range(self.cdf.shape[0])
+                  if self.kind[table.continuous_columns[slot]] == CONTINUOUS]
+        self.weights = effective_weights(table, totals).numpy()
+        self.rounding = (table.num_components + 16 * len(table.variables)) * EPS
+
+    def box_probability(self, event: Event, todo: Tensor) -> tuple[Tensor, Tensor]:
+        """``(P [E, B], done [E, B])`` for the boxes marked in ``todo [E, B]`` (the others: 0, not done);
+        ``done`` where the sum is certified to ``REL_TOL``. Inactive boxes are done, with probability 0."""
+        shape, boxes = event.active.shape, event.num_events * event.num_boxes
+        low = event.low.reshape(boxes, -1).contiguous().numpy()
+        high = event.high.reshape(boxes, -1).contiguous().numpy()
+        members, member_start, member_count = packed_members(self.table, event)
+        probability, done = np.zeros(boxes), np.zeros(boxes, dtype=np.bool_)
+        _box_sums(low, high, members, member_start, member_count, event.active.reshape(-1).numpy(),
+                  todo.reshape(-1).contiguous().numpy(), self.kind, self.slot, self.knots, self.cdf, self.slope,
+                  self.probs, self.weights, self.rounding, REL_TOL, probability, done)
+        return torch.from_numpy(probability).reshape(shape), torch.from_numpy(done).reshape(shape)
+
+
+def _knots(table: LeafTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(knots, cdf, slope)``, each ``[C, L, K + 3]``: per continuous factor its sorted knots (cell edges and
+    truncation bounds clamped to them), its truncated, renormalised cdf there, and the cdf's slope from each
+    knot to the next (0 on zero-width segments and after the last)."""
+    edges = table.cells.edges.to(torch.float64)  # [C, L, K + 1]
+    if edges.shape[0] == 0:
+        return (np.zeros((0, table.num_components, 1)),) * 3
+    bounds = table.bounds.to(torch.float64).clamp(edges[..., :1], edges[..., -1:])  # [C, L, 2]
+    knots = torch.cat([edges, bounds], -1).sort(-1).values
+    below = torch.full_like(knots, -math.inf)
+    every = torch.arange(table.num_components).unsqueeze(1)
+    cdf = torch.stack([continuous_mass(table, slot, every, below[slot], knots[slot]).to(torch.float64)
+                       if not bool(table.point[slot]) else torch.zeros_like(knots[slot])
+                       for slot in range(knots.shape[0])])
+    knots, cdf = knots.contiguous().numpy(), cdf.contiguous().numpy()
+    width, rise = np.diff(knots, axis=-1), np.diff(cdf, axis=-1)
+    slope = np.divide(rise, width, out=np.zeros_like(rise), where=width > 0)
+    return knots, cdf, np.concatenate([slope, np.zeros_like(slope[..., :1])], -1)
+
+
+@numba.njit(cache=True, inline="always")
+def _knot_mass(knots, cdf, slope, s, l, low, high):
+    """Mass of ``[low, high)`` under the cdf of factor ``(s, l)``: its values ``cdf[s, l]`` at its sorted
+    ``knots[s, l]``, linear in between with ``slope[s, l]``, 0 below, its last value above -> ``(mass, sum
+    of the absolute terms)``; ``(0, 0)`` exactly where the cdf is constant over the interval (beyond the
+    knots, or where the factor has no mass). Rows are indexed in place (an array view per call costs
+    reference counting in the inner loop)."""
+    last = knots.shape[2] - 1
+    g_low, g_high = -1, -1  # the knot segment of each bound: knots[g] <= t < knots[g + 1] (-1 below, last above)
+    for j in range(last + 1):  # counted without branches: a search would mispredict on every step
+        g_low += knots[s, l, j] <= low
+        g_high += knots[s, l, j] <= high
+    left = 0.0 if g_low < 0 else cdf[s, l, g_low]  # the cdf at the ends of the segments spanned
+    right = cdf[s, l, last] if g_high >= last else cdf[s, l, g_high + 1]
+    if left == right:  # a monotone cdf, constant over the interval: an exact zero
+        return 0.0, 0.0
+    if g_low == g_high:  # one segment: width x slope
+        mass = (high - low) * slope[s, l, g_low]
+        return mass, abs(mass)
+    below = left if g_low < 0 else left + (low - knots[s, l, g_low]) * slope[s, l, g_low]
+    above = right if g_high >= last else cdf[s, l, g_high] + (high - knots[s, l, g_high]) * slope[s, l, g_high]
+    return above - below, abs(above) + abs(below)
+
+
+@numba.njit(cache=True)
+def _box_sums(low, high, members, member_start, member_count, active, todo, kind, slot, knots, cdf, slope, probs,
+              weights, rounding, tolerance, probability, done):
+    """Per box (rows of ``low`` / ``high`` [N, D] and of the packed value sets ``members`` [N, M]) in
+    ``todo``: ``probability`` and ``done`` [N] as in ``ComponentSums.box_probability``."""
+    n_boxes, n_columns = low.shape
+    restricted = np.empty(n_columns, np.int64)
+    first, last = knots[:, :, 0].copy(), knots[:, :, -1].copy()  # [C, L] each factor's knot span
+    n_components = weights.shape[0]
+    zero_weight, miss = weights == 0.0, np.empty(n_components, np.bool_)
+    for box in range(n_boxes):
+        if not todo[box]:
+            continue
+        if not active[box]:
+            done[box] = True
+            continue
+        count, point = 0, False
+        for d in range(n_columns):
+            if kind[d] == SYMBOLIC:
+                hit = False
+                for v in range(member_count[d]):
+                    hit |= not members[box, member_start[d] + v]
+            else:
+                hit = low[box, d] > -np.inf or high[box, d] < np.inf
+            if hit:
+                restricted[count] = d
+                count += 1
+                point |= kind[d] == POINT
+        if point:
+            continue
+        value, absolute = 0.0, 0.0
+        miss[:] = zero_weight  # first, column by column (vectorised): which components' knot spans it misses
+        for k in range(count):
+            d = restricted[k]
+            if kind[d] == CONTINUOUS:
+                s, a, b = slot[d], low[box, d], high[box, d]
+                for component in range(n_components):
+                    miss[component] |= (b <= first[s, component]) | (a >= last[s, component])
+        for component in range(n_components):
+            if miss[component]:
+                continue
+            term, bound = weights[component], weights[component]
+            for k in range(count):
+                if bound == 0.0:  # an exact zero: the component's factor misses the box
+                    break
+                d = restricted[k]
+                s = slot[d]
+                if kind[d] == CONTINUOUS:
+                    mass, size = _knot_mass(knots, cdf, slope, s, component, low[box, d], high[box, d])
+                else:
+                    mass = 0.0
+                    for v in range(member_count[d]):
+                        if members[box, member_start[d] + v]:
+                            mass += probs[s, component, v]
+                    size = mass
+                term *= mass
+                bound *= size
+            if bound != 0.0:
+                value += term
+                absolute += bound
+        done[box] = rounding * absolute <= tolerance * abs(value)
+        probability[box] = max(value, 0.0) if done[box] else 0.0
