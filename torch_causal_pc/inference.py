@@ -51,12 +51,13 @@ def _event_only(table: LeafTable, event: Event) -> Tensor:
     """``[E]`` log P(event): each box from the marginal tables, else from the component sums, where they
     certify it; events with a box neither does go dense."""
     boxes = event.num_events * event.num_boxes
-    build = table.count_uses("event boxes", boxes) >= TABLE_BOXES
-    tables = table.marginal_tables(build=build)
+    tables = table.marginal_tables(build=table.count_uses("event boxes", boxes) >= TABLE_BOXES)
     if tables is None:
-        return _dense_event(table, event)
-    probability, done = tables.box_probability(event)
-    if not bool(done.all()):
+        probability = torch.zeros(event.active.shape, dtype=torch.float64)
+        done = torch.zeros(event.active.shape, dtype=torch.bool)
+    else:
+        probability, done = tables.box_probability(event)
+    if not bool(done.all()):  # built on first use: it costs about what a dense query of a dozen boxes does
         summed, certified = table.component_sums().box_probability(event, ~done)
         probability, done = torch.where(done, probability, summed), done | certified
     result = probability.sum(1).log().to(table.dtype)
