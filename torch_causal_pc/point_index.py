@@ -11,7 +11,8 @@ continuous column at once, and
   evaluated once at build time by the exact factor functions at the cell's left end;
 * the component the routing tree picks is the one component whose routing box holds the row's cell in every
   split column: per column a ``[cells, W]`` table of component bitmasks (62 components per int64 word), ANDed
-  over the split columns (used while ``W`` is small; deeper trees are walked instead).
+  over the split columns row by row in a compiled loop (used while ``W`` is small; deeper trees are walked
+  instead).
 
 So a routed log-likelihood costs a search, a few gathers and a sum per row, with no per-column factor code.
 """
@@ -19,7 +20,10 @@ So a routed log-likelihood costs a search, a few gathers and a sum per row, with
 from __future__ import annotations
 
 import math
+from functools import cached_property
 
+import numba
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -49,7 +53,6 @@ class PointIndex:
         self.factor_base = ((sizes.cumsum(0) - sizes) * self.num_components).unsqueeze(1)  # [D, 1]
         position = {d: i for i, d in enumerate(columns)}
         self.masks = None if masks is None else [(position[d], masks[d]) for d in table.routing.columns]
-        self.word_offsets = torch.arange(-(-self.num_components // BITS)) * BITS  # [W] first component per word
 
     @classmethod
     def build(cls, table: LeafTable) -> PointIndex | None:
@@ -83,13 +86,18 @@ class PointIndex:
         """``[N]`` the component the routing tree picks for each row (the same as ``routing.lookup(x)``)."""
         if self.masks is None:
             return self.table.routing.lookup(x)
-        hit = None
-        for d, mask in self.masks:
-            rows = mask.index_select(0, cells[d])  # [N, W]
-            hit = rows if hit is None else hit.bitwise_and_(rows)
-        # exactly one bit is set in one word: a nonzero word is 2^bit exactly, a zero word gives exponent 0
-        exponent = torch.frexp(hit.to(torch.float64)).exponent.long()  # [N, W]
-        return (exponent - 1 + self.word_offsets).masked_fill_(exponent == 0, 0).sum(1)
+        positions, offsets, masks = self._mask_arrays
+        out = np.empty(cells.shape[1], dtype=np.int64)
+        _routed_components(np.ascontiguousarray(cells.numpy()), positions, offsets, masks, out)
+        return torch.from_numpy(out)
+
+    @cached_property
+    def _mask_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The split columns' masks for the kernel: index positions [R], first row of each [R], rows [sum, W]."""
+        positions = np.array([position for position, _ in self.masks], dtype=np.int64)
+        sizes = np.array([mask.shape[0] for _, mask in self.masks], dtype=np.int64)
+        masks = np.ascontiguousarray(torch.cat([mask for _, mask in self.masks]).numpy())
+        return positions, np.cumsum(sizes) - sizes, masks
 
     def log_density(self, x: Tensor, observed: Tensor | None = None) -> Tensor:
         """``[N]`` log density of the observed entries (``observed [N, D]``, None: all) of ``x [N, D]``; every
@@ -112,6 +120,22 @@ def _lines(table: LeafTable, slot: int, routing: RoutingTree, column: int) -> Te
         value = float(table.point_value[slot])
         extra.append(torch.tensor([value, math.nextafter(value, math.inf)], dtype=torch.float64))
     return table.cut_points(slot, *extra)
+
+
+@numba.njit(cache=True)
+def _routed_components(cells, positions, offsets, masks, out):
+    """Per row ``i`` of ``cells [D, N]``: AND of its cells' component masks over the split columns; exactly one
+    bit is left, in one word, and its index is the component (0 where none is: a row outside every box)."""
+    words = masks.shape[1]
+    for i in range(cells.shape[1]):
+        out[i] = 0
+        for w in range(words):
+            hit = -1  # all bits
+            for r in range(positions.shape[0]):
+                hit &= masks[offsets[r] + cells[positions[r], i], w]
+            if hit != 0:  # a power of two below 2^62: exact as a float
+                out[i] = w * BITS + math.frexp(float(hit))[1] - 1
+                break
 
 
 def _pack(inside: Tensor, words: int) -> Tensor:
