@@ -16,6 +16,7 @@ says on how many).
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import os
@@ -90,18 +91,26 @@ QUICK = Plan(
 def median_ms(fn: Callable[[], object], repeats: int, budget_s: float = math.inf) -> dict[str, object]:
     """Median wall and process-CPU time of ``fn`` in ms after one warm-up call; calls slower than
     ``budget_s / repeats`` are repeated fewer times (at least once) so that a slow query does not take
-    minutes. On a loaded machine the CPU time (of one thread) is the steadier figure."""
+    minutes. On a loaded machine the CPU time (of one thread) is the steadier figure. As in ``timeit``, the
+    cyclic garbage collector is off during the timed calls (it runs once before them): with the peers' large
+    object graphs in the process, a collection inside a millisecond query times the collector and leaves
+    the caches cold."""
     start = time.perf_counter()
     fn()
     warm = time.perf_counter() - start
     if math.isfinite(budget_s):
         repeats = max(1, min(repeats, int(budget_s / max(warm, 1e-9))))
     wall, cpu = [], []
-    for _ in range(repeats):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        fn()
-        cpu.append((time.process_time() - start_cpu) * 1e3)
-        wall.append((time.perf_counter() - start) * 1e3)
+    gc.collect()
+    gc.disable()
+    try:
+        for _ in range(repeats):
+            start, start_cpu = time.perf_counter(), time.process_time()
+            fn()
+            cpu.append((time.process_time() - start_cpu) * 1e3)
+            wall.append((time.perf_counter() - start) * 1e3)
+    finally:
+        gc.enable()
     return {"wall_ms": statistics.median(wall), "cpu_ms": statistics.median(cpu), "times_ms": wall}
 
 
