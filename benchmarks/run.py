@@ -88,21 +88,23 @@ QUICK = Plan(
 )
 
 
-WARMUPS = 3  # the point index is built on the second 10k-row call of a log-likelihood
+WARMUPS = 3  # e.g. the point index is built on the second 10k-row call of a log-likelihood
 
 
 def median_ms(fn: Callable[[], object], repeats: int, budget_s: float = math.inf) -> dict[str, object]:
-    """Median wall and process-CPU time of ``fn`` in ms after ``WARMUPS`` warm-up calls (one for a query
-    slower than ``budget_s / repeats``, which is also repeated fewer times, at least once, so that it does
-    not take minutes). On a loaded machine the CPU time (of one thread) is the steadier figure. As in
-    ``timeit``, the cyclic garbage collector is off during the timed calls (it runs once before them): with
-    the peers' large object graphs in the process, a collection inside a millisecond query times the
-    collector and leaves the caches cold."""
-    for _ in range(WARMUPS):  # accelerators built after some use (point index, tables) land in the warm-up
+    """Median wall and process-CPU time of ``fn`` in ms after ``WARMUPS`` warm-up calls (fewer once they
+    took ``budget_s``); a query whose last warm-up call was slower than ``budget_s / repeats`` is repeated
+    fewer times, at least once, so that it does not take minutes. On a loaded machine the CPU time (of one
+    thread) is the steadier figure. As in ``timeit``, the cyclic garbage collector is off during the timed
+    calls (it runs once before them): with the peers' large object graphs in the process, a collection
+    inside a millisecond query times the collector and leaves the caches cold."""
+    spent = 0.0
+    for _ in range(WARMUPS):  # one-time costs (kernels loaded, accelerators built after some use) land here
         start = time.perf_counter()
         fn()
         warm = time.perf_counter() - start
-        if warm * repeats > budget_s:
+        spent += warm
+        if spent > budget_s:
             break  # a slow query: no further warm-up
     if math.isfinite(budget_s):
         repeats = max(1, min(repeats, int(budget_s / max(warm, 1e-9))))
