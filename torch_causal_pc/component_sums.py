@@ -27,7 +27,7 @@ from torch import Tensor
 
 from .events import Event
 from .factors import continuous_mass
-from .marginal_tables import EPS, REL_TOL, effective_weights, packed_members
+from .marginal_tables import EPS, REL_TOL, box_restricts, effective_weights, packed_members
 from .table import LeafTable
 
 CONTINUOUS, SYMBOLIC, POINT = 0, 1, 2  # column kinds
@@ -58,9 +58,11 @@ class ComponentSums:
         high = event.high.reshape(boxes, -1).contiguous().numpy()
         members, member_start, member_count = packed_members(self.table, event)
         probability, done = np.zeros(boxes), np.zeros(boxes, dtype=np.bool_)
-        _box_sums(low, high, members, member_start, member_count, event.active.reshape(-1).numpy(),
-                  todo.reshape(-1).contiguous().numpy(), self.kind, self.slot, self.knots, self.cdf, self.slope,
-                  self.probs, self.weights, self.rounding, REL_TOL, probability, done)
+        restricts = box_restricts(low, high, members, member_start, member_count)
+        _box_sums(low, high, members, restricts, member_start, member_count,
+                  event.active.reshape(-1).numpy(), todo.reshape(-1).contiguous().numpy(), self.kind, self.slot,
+                  self.knots, self.cdf, self.slope, self.probs, self.weights, self.rounding, REL_TOL, probability,
+                  done)
         return torch.from_numpy(probability).reshape(shape), torch.from_numpy(done).reshape(shape)
 
 
@@ -109,10 +111,11 @@ def _knot_mass(knots, cdf, slope, s, l, low, high):
 
 
 @numba.njit(cache=True)
-def _box_sums(low, high, members, member_start, member_count, active, todo, kind, slot, knots, cdf, slope, probs,
-              weights, rounding, tolerance, probability, done):
-    """Per box (rows of ``low`` / ``high`` [N, D] and of the packed value sets ``members`` [N, M]) in
-    ``todo``: ``probability`` and ``done`` [N] as in ``ComponentSums.box_probability``."""
+def _box_sums(low, high, members, restricts, member_start, member_count, active, todo, kind, slot, knots, cdf,
+              slope, probs, weights, rounding, tolerance, probability, done):
+    """Per box (rows of ``low`` / ``high`` [N, D], of the packed value sets ``members`` [N, M] and of
+    ``restricts`` [N, D], the columns it restricts) in ``todo``: ``probability`` and ``done`` [N] as in
+    ``ComponentSums.box_probability``."""
     n_boxes, n_columns = low.shape
     restricted = np.empty(n_columns, np.int64)
     first, last = knots[:, :, 0].copy(), knots[:, :, -1].copy()  # [C, L] each factor's knot span
@@ -126,13 +129,7 @@ def _box_sums(low, high, members, member_start, member_count, active, todo, kind
             continue
         count, point = 0, False
         for d in range(n_columns):
-            if kind[d] == SYMBOLIC:
-                hit = False
-                for v in range(member_count[d]):
-                    hit |= not members[box, member_start[d] + v]
-            else:
-                hit = low[box, d] > -np.inf or high[box, d] < np.inf
-            if hit:
+            if restricts[box, d]:
                 restricted[count] = d
                 count += 1
                 point |= kind[d] == POINT

@@ -96,10 +96,11 @@ class MarginalTables:
         members, member_start, member_count = packed_members(self.table, event)
         probability, done = np.empty(boxes), np.empty(boxes, dtype=np.bool_)
         search = self.search
-        _box_probabilities(low, high, members, event.active.reshape(-1).numpy(), self.path_of, member_start,
-                           member_count, search.lines, search.line_start, search.lo, search.scale,
-                           search.first, search.bucket_start, search.buckets, self.pair_base, self.pair_stride,
-                           self.pair_values, self.rounding, REL_TOL, probability, done)
+        restricts = box_restricts(low, high, members, member_start, member_count)
+        _box_probabilities(low, high, members, restricts, event.active.reshape(-1).numpy(),
+                           self.path_of, member_start, member_count, search.lines, search.line_start, search.lo,
+                           search.scale, search.first, search.bucket_start, search.buckets, self.pair_base,
+                           self.pair_stride, self.pair_values, self.rounding, REL_TOL, probability, done)
         return torch.from_numpy(probability).reshape(shape), torch.from_numpy(done).reshape(shape)
 
 
@@ -123,11 +124,12 @@ def _interval_coefficients(lines, first, line_start, bucket_start, lo, scale, la
 
 
 @numba.njit(cache=True)
-def _box_probabilities(low, high, members, active, path_of, member_start, member_count, lines, line_start, lo, scale,
-                       first, bucket_start, buckets, pair_base, pair_stride, pair_values, rounding, tolerance,
-                       probability, done):
-    """Per box (rows of ``low`` / ``high`` [N, D] and of ``members`` [N, M], the value sets of the symbolic
-    columns packed side by side): ``probability`` [N] and ``done`` [N] as in ``box_probability``.
+def _box_probabilities(low, high, members, restricts, active, path_of, member_start, member_count, lines,
+                       line_start, lo, scale, first, bucket_start, buckets, pair_base, pair_stride, pair_values,
+                       rounding, tolerance, probability, done):
+    """Per box (rows of ``low`` / ``high`` [N, D], of ``members`` [N, M], the value sets of the symbolic
+    columns packed side by side, and of ``restricts`` [N, D], the columns it restricts): ``probability``
+    [N] and ``done`` [N] as in ``box_probability``.
     Per table column: its path column ``path_of`` (-1: not tabled), the start and size of its value set in
     ``members`` (size 0: continuous); the cut points' search of each interval path column as in
     :class:`BucketSearch`; the pair tables ``pair_base``, ``pair_stride``, ``pair_values``."""
@@ -143,13 +145,7 @@ def _box_probabilities(low, high, members, active, path_of, member_start, member
         restricted, tabled = 0, True  # the (up to two) restricted columns, padded with U
         column[:], path[:] = -1, unit
         for d in range(n_columns):
-            if member_count[d]:
-                hit = False
-                for v in range(member_count[d]):
-                    hit |= not members[box, member_start[d] + v]
-            else:
-                hit = low[box, d] > -np.inf or high[box, d] < np.inf
-            if hit:
+            if restricts[box, d]:
                 if restricted < 2:
                     column[restricted], path[restricted] = d, path_of[d]
                 restricted += 1
@@ -192,6 +188,28 @@ def _cdf_table(table: LeafTable, d: int) -> tuple[Tensor, Tensor] | None:
     every = torch.arange(table.num_components)  # the exact per-component path, not the grid
     below = torch.full((lines.numel(), 1), -math.inf, dtype=torch.float64)
     return lines, continuous_mass(table, slot, every, below, lines.unsqueeze(1)).to(torch.float64)
+
+
+def box_restricts(low: np.ndarray, high: np.ndarray, members: np.ndarray, member_start: np.ndarray,
+                  member_count: np.ndarray) -> np.ndarray:
+    """``[N, D]`` bool, for the kernels: which columns each box restricts (a finite bound, or a value set
+    without some value), from its bounds ``[N, D]`` and its packed value sets (:func:`packed_members`)."""
+    restricts = np.empty(low.shape, dtype=np.bool_)
+    _box_restricts(low, high, members, member_start, member_count, restricts)
+    return restricts
+
+
+@numba.njit(cache=True)
+def _box_restricts(low, high, members, member_start, member_count, restricts):
+    for box in range(low.shape[0]):
+        for d in range(low.shape[1]):
+            if member_count[d]:
+                hit = False
+                for v in range(member_count[d]):
+                    hit |= not members[box, member_start[d] + v]
+            else:
+                hit = low[box, d] > -np.inf or high[box, d] < np.inf
+            restricts[box, d] = hit
 
 
 def packed_members(table: LeafTable, event: Event) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
