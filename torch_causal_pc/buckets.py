@@ -35,13 +35,12 @@ class BucketSearch:
     def __init__(self, lines: list[Tensor]) -> None:
         self.columns = [line.to(torch.float64).contiguous() for line in lines]
         maps = [_bucket_map(line) for line in self.columns]
-        self.occupancy = max((occupancy for *_, occupancy in maps), default=0)
         counts = np.array([line.numel() for line in self.columns], dtype=np.int64)
         self.lines = np.concatenate([line.numpy() for line in self.columns]) if lines else np.zeros(0)
         self.line_start = np.cumsum(counts) - counts
         self.lo = np.array([lo for lo, *_ in maps], dtype=np.float64)
-        self.scale = np.array([scale for _, scale, *_ in maps], dtype=np.float64)
-        firsts = [first for *_, first, _ in maps]
+        self.scale = np.array([scale for _, scale, _ in maps], dtype=np.float64)
+        firsts = [first for *_, first in maps]
         sizes = np.array([first.size for first in firsts], dtype=np.int64)
         self.first = np.concatenate(firsts) if firsts else np.zeros(0, dtype=np.int64)
         self.bucket_start, self.buckets = np.cumsum(sizes) - sizes, sizes - 1
@@ -63,9 +62,9 @@ class BucketSearch:
         return torch.from_numpy(out)
 
 
-def _bucket_map(line: Tensor) -> tuple[float, float, np.ndarray, int]:
-    """One sorted column -> ``(lo, scale, first [B + 1], occupancy)``: the bucket map and each bucket's first
-    line (then the line count)."""
+def _bucket_map(line: Tensor) -> tuple[float, float, np.ndarray]:
+    """One sorted column -> ``(lo, scale, first [B + 1])``: the bucket map and each bucket's first line (then
+    the line count)."""
     if line.numel() < 2:  # one bucket; lo = 0 with scale 0 maps every finite value to it
         lo, scale, count = 0.0, 0.0, 1
         bucket = np.zeros(line.numel(), dtype=np.int64)
@@ -80,8 +79,7 @@ def _bucket_map(line: Tensor) -> tuple[float, float, np.ndarray, int]:
                 break
             count *= 2
     first = np.searchsorted(bucket, np.arange(count + 1))  # bucket `count` starts after the last line
-    occupancy = int(np.bincount(bucket, minlength=count).max()) if line.numel() else 0
-    return lo, scale, first.astype(np.int64), occupancy
+    return lo, scale, first.astype(np.int64)
 
 
 @numba.njit(cache=True)
