@@ -10,6 +10,8 @@ from .causal import (
     SupportDeterminismVerificationResult,
 )
 from .circuit import Circuit
+from .core.events import Event, union
+from .core.variables import Continuous, Symbolic, Variable
 from .errors import (
     CausalQueryError,
     CircuitError,
@@ -23,13 +25,22 @@ from .errors import (
     StructureError,
     VariableError,
 )
-from .events import Event, union
 from .io import load, save
 from .learning import fit_jpt, jpt_leaves, summarize
-from .mode import Mode
+from .queries.mode import Mode
 from .table import LeafTable
-from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, UniformLeaf, Unit
-from .variables import Continuous, Symbolic, Variable
+from .units import (
+    CategoricalLeaf,
+    DiracLeaf,
+    IntervalLeaf,
+    Leaf,
+    ProductUnit,
+    SumUnit,
+    UniformLeaf,
+    Unit,
+    leaf_kinds,
+    register_leaf,
+)
 
 __all__ = [
     "CausalCircuit",
@@ -49,6 +60,8 @@ __all__ = [
     "DiracLeaf",
     "SumUnit",
     "ProductUnit",
+    "register_leaf",
+    "leaf_kinds",
     "Variable",
     "Continuous",
     "Symbolic",

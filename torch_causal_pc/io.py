@@ -1,7 +1,9 @@
 """Saving and loading circuits: one safetensors file, structure as JSON metadata, no pickle, no code.
 
-A unit DAG keeps its sharing (a unit used twice is stored once); a leaf table is stored as its tensors.
-Loading rebuilds everything through the ordinary constructors, so a tampered file fails their checks.
+A unit DAG keeps its sharing (a unit used twice is stored once); a leaf table is stored as its tensors. Leaves
+are stored by their registered kind (:mod:`torch_causal_pc.units.registry`) and their ``state()``, and read back
+with that kind's ``from_state``. Loading rebuilds everything through the ordinary constructors, so a tampered
+file fails their checks.
 """
 
 from __future__ import annotations
@@ -15,15 +17,15 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from .circuit import Circuit
+from .compiled.cells import CellTable
+from .compiled.routing import RoutingTree
+from .core.variables import Continuous, Symbolic, Variable
 from .errors import CircuitError, ModelFileError
-from .routing import RoutingTree
-from .table import CellTable, LeafTable
-from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, ProductUnit, Split, SumUnit, Unit
-from .variables import Continuous, Symbolic, Variable
+from .table import LeafTable
+from .units import Leaf, ProductUnit, Split, SumUnit, Unit, leaf_kind
 
 FORMAT = "torch-causal-pc"
 VERSION = 1
-_LEAF_BUFFERS = {IntervalLeaf: ("edges", "probs"), CategoricalLeaf: ("probs",), DiracLeaf: ("value",)}
 _TABLE_TENSORS = ("log_weights", "bounds", "probs", "point", "point_value")
 
 
@@ -101,15 +103,15 @@ def _unit_records(root: Unit, tensors: dict[str, torch.Tensor]) -> list[dict[str
     def visit(unit: Unit) -> int:
         if id(unit) in position:
             return position[id(unit)]
-        leaf_type = next((cls for cls in _LEAF_BUFFERS if isinstance(unit, cls)), None)  # UniformLeaf -> IntervalLeaf
-        record: dict[str, Any] = {"type": (leaf_type or type(unit)).__name__}
-        if isinstance(unit, (SumUnit, ProductUnit)):
-            record["children"] = [visit(c) for c in unit.children_units]
+        if isinstance(unit, Leaf):
+            record: dict[str, Any] = {"type": unit.kind, "variable": unit.variable.name}
+            buffers = unit.state()
+        else:
+            record = {"type": type(unit).__name__, "children": [visit(c) for c in unit.children_units]}
             if isinstance(unit, SumUnit) and hasattr(unit, "split"):  # a JPT's split tag (None: never split)
                 record["split"] = unit.split.to_record() if unit.split is not None else None
-        else:
-            record["variable"] = unit.variable.name
-        for name, buffer in unit.named_buffers(recurse=False):
+            buffers = dict(unit.named_buffers(recurse=False))
+        for name, buffer in buffers.items():
             key = f"n{len(records)}.{name}"
             tensors[key] = buffer
             record.setdefault("tensors", {})[name] = key
@@ -124,7 +126,6 @@ def _unit_records(root: Unit, tensors: dict[str, torch.Tensor]) -> list[dict[str
 def _units_from_records(records: list[dict[str, Any]], variables: dict[str, Variable],
                         tensors: dict[str, torch.Tensor]) -> Unit:
     built: list[Unit] = []
-    leaf_types = {cls.__name__: cls for cls in _LEAF_BUFFERS}
     for record in records:
         stored = {name: tensors[key] for name, key in record.get("tensors", {}).items()}
         kind = record["type"]
@@ -134,12 +135,12 @@ def _units_from_records(records: list[dict[str, Any]], variables: dict[str, Vari
                 unit.split = Split.from_record(record["split"], variables) if record["split"] else None
         elif kind == "ProductUnit":
             unit = ProductUnit([built[i] for i in record["children"]])
-        elif kind in leaf_types:
-            cls = leaf_types[kind]
-            args = [stored[name] for name in _LEAF_BUFFERS[cls]]
-            unit = cls(variables[record["variable"]], *args)
         else:
-            raise ModelFileError(f"unknown unit type {kind!r}")
+            try:
+                cls = leaf_kind(kind)
+            except KeyError:
+                raise ModelFileError(f"unknown unit type {kind!r}") from None
+            unit = cls.from_state(variables[record["variable"]], stored)
         built.append(unit)
     if not built:
         raise ModelFileError("the file holds no units")

@@ -22,7 +22,7 @@ from torch_causal_pc import (
     load,
     union,
 )
-from torch_causal_pc.conditioning import ZeroProbabilityError
+from torch_causal_pc.queries.conditioning import ZeroProbabilityError
 
 from .circuits import ARM, X, Y, two_leaf_tree
 

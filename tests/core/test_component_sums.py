@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 
 from benchmarks.models import ModelSpec, jpt_circuit, random_boxes
 from torch_causal_pc import Event
-from torch_causal_pc.component_sums import ComponentSums
-from torch_causal_pc.inference import _dense_event
-from torch_causal_pc.marginal_tables import REL_TOL
+from torch_causal_pc.accel.component_sums import ComponentSums
+from torch_causal_pc.accel.marginal_tables import REL_TOL
+from torch_causal_pc.queries.inference import _dense_event
 
 from .circuits import ARM, X, Y, random_tree, two_leaf_tree
 

@@ -9,7 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import torch_causal_pc.compile as compile_module
+import torch_causal_pc.lowering.compile as compile_module
 from torch_causal_pc import (
     CategoricalLeaf,
     DiracLeaf,
@@ -20,7 +20,7 @@ from torch_causal_pc import (
     SumUnit,
     UniformLeaf,
 )
-from torch_causal_pc.layered import LayeredCircuit
+from torch_causal_pc.lowering.layered import LayeredCircuit
 
 from .circuits import ARM, X, Y, random_mixture, random_tree
 

@@ -12,8 +12,8 @@ from torch import Tensor
 
 from benchmarks.models import ModelSpec, jpt_circuit, random_boxes
 from torch_causal_pc import CategoricalLeaf, Event, IntervalLeaf, ProductUnit, SumUnit
-from torch_causal_pc.inference import _dense_event
-from torch_causal_pc.marginal_tables import REL_TOL
+from torch_causal_pc.accel.marginal_tables import REL_TOL
+from torch_causal_pc.queries.inference import _dense_event
 
 from .circuits import ARM, X, Y, random_tree, two_leaf_tree
 
@@ -88,7 +88,7 @@ def test_benchmark_boxes_are_answered_by_tables():
 
 
 def test_pairs_beyond_the_total_budget_go_to_the_general_path(monkeypatch):
-    import torch_causal_pc.marginal_tables as module
+    import torch_causal_pc.accel.marginal_tables as module
 
     spec = ModelSpec(80)
     circuit = jpt_circuit(spec)

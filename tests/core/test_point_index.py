@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from benchmarks.models import ModelSpec, jpt_circuit
-from torch_causal_pc.buckets import BucketSearch
+from torch_causal_pc.accel.buckets import BucketSearch
 
 from .circuits import X, random_tree
 

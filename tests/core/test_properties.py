@@ -154,19 +154,19 @@ def test_batched_bounds_equal_dict_events(circuit, bx):
 @SETTINGS
 @given(circuits, boxes, st.integers(0, 2**31 - 1))
 def test_dense_grid_and_pairwise_paths_agree(circuit, bx, seed):
-    import torch_causal_pc.table as table_module
+    import torch_causal_pc.compiled.cells as cells_module
 
     rows = circuit.sample(100, torch.Generator().manual_seed(seed))
     mask = torch.tensor([False, True, False])  # y summed out: no routing, the dense path runs
     event = [{X: bx}, {Y: bx, ARM: {"left"}}]
     with_grid = circuit.log_likelihood(rows, mask), circuit.probability(event)
-    budget = table_module.GRID_BUDGET
+    budget = cells_module.GRID_BUDGET
     try:
-        table_module.GRID_BUDGET = 0
+        cells_module.GRID_BUDGET = 0
         circuit.invalidate()
         without = circuit.log_likelihood(rows, mask), circuit.probability(event)
     finally:
-        table_module.GRID_BUDGET = budget
+        cells_module.GRID_BUDGET = budget
         circuit.invalidate()
     assert circuit.table.cells.grid(0) is not None
     for a, b in zip(with_grid, without):

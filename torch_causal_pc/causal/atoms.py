@@ -15,9 +15,9 @@ from functools import cached_property
 import torch
 from torch import Tensor
 
+from ..core.variables import Symbolic, Variable
 from ..errors import CausalQueryError
 from ..table import LeafTable
-from ..variables import Symbolic, Variable
 
 
 @dataclass(frozen=True, eq=False)

@@ -9,10 +9,10 @@ from typing import Any
 from torch import Tensor
 
 from ..circuit import Circuit
+from ..core.variables import Variable, resolve
 from ..errors import CausalQueryError, IntractableQueryError
 from ..table import LeafTable
 from ..units import SumUnit, Unit
-from ..variables import Variable, resolve
 from .atoms import Atoms, atoms_of, leaf_cells
 from .backdoor import BackdoorAdjustment
 from .diagnosis import diagnose

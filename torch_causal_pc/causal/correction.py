@@ -14,9 +14,9 @@ import torch
 from torch import Tensor
 
 from ..circuit import Circuit
+from ..core.variables import Symbolic, resolve
 from ..errors import CausalQueryError
 from ..table import LeafTable
-from ..variables import Symbolic, resolve
 from .diagnosis_result import FailureDiagnosisResult
 
 

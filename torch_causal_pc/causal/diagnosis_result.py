@@ -9,7 +9,7 @@ from typing import Any
 
 from torch import Tensor
 
-from ..variables import Symbolic, Variable
+from ..core.variables import Symbolic, Variable
 from .profile import Profile
 
 

@@ -11,11 +11,11 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from ..compiled.factors import continuous_mass, symbolic_mass
+from ..core.events import as_event
+from ..core.variables import Symbolic, Variable
 from ..errors import CausalQueryError, InvalidDataError, ShapeError, VariableError
-from ..events import as_event
-from ..factors import continuous_mass, symbolic_mass
 from ..table import LeafTable
-from ..variables import Symbolic, Variable
 
 
 def as_values(variable: Variable, values: Any, what: str = "value") -> Tensor:

@@ -10,7 +10,7 @@ from functools import cached_property
 import torch
 from torch import Tensor
 
-from ..variables import Symbolic, Variable
+from ..core.variables import Symbolic, Variable
 from .atoms import Atoms
 
 

@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from ..compile import MAX_COMPONENTS
+from ..compiled.forms import Categorical
+from ..core.variables import Symbolic, Variable
 from ..errors import IntractableQueryError
+from ..lowering.compile import MAX_COMPONENTS
 from ..table import LeafTable
-from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
-from ..variables import Symbolic, Variable
+from ..units import Leaf, ProductUnit, SumUnit, Unit
 from .vtree import MdVtree
 
 PROMISE = (
@@ -157,20 +158,8 @@ class _LeafSupports:
 
     def support(self, i: int) -> np.ndarray:
         """Symbolic: ``[V]`` bool; continuous: ``[P, 2]`` disjoint positive intervals."""
-        leaf = self.leaves[i]
-        if isinstance(leaf, CategoricalLeaf):
-            return leaf.probs.numpy() > 0
-        if isinstance(leaf, IntervalLeaf):
-            edges, positive = leaf.edges.numpy(), leaf.probs.numpy() > 0
-            runs, start = [], None
-            for k, pos in enumerate(list(positive) + [False]):
-                if pos and start is None:
-                    start = k
-                elif not pos and start is not None:
-                    runs.append((edges[start], edges[k]))
-                    start = None
-            return np.array(runs, dtype=np.float64)
-        return np.array([leaf.support_hull()], dtype=np.float64)
+        form = self.leaves[i].lowered()
+        return form.positive() if isinstance(form, Categorical) else form.positive_runs()
 
     def overlap(self) -> np.ndarray:
         """``[n, n]`` bool: the supports of two leaves intersect."""

@@ -12,8 +12,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
+from ..core.variables import Variable
 from ..errors import CausalQueryError
-from ..variables import Variable
 
 
 @dataclass(frozen=True)

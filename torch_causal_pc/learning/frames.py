@@ -11,9 +11,9 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from ..data import as_real_tensor
+from ..core.data import as_real_tensor
+from ..core.variables import Continuous, Symbolic, Variable, check_unique
 from ..errors import InvalidDataError, ShapeError, VariableError
-from ..variables import Continuous, Symbolic, Variable, check_unique
 
 
 def training_matrix(

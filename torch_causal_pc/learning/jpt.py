@@ -9,9 +9,9 @@ from collections.abc import Iterable, Mapping, Sequence
 import torch
 from torch import Tensor
 
+from ..core.variables import Symbolic, Variable, resolve
 from ..errors import InvalidParameterError
 from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, Split, SumUnit, Unit
-from ..variables import Symbolic, Variable, resolve
 from .frames import training_matrix
 from .leaf_density import (
     SortedLeaves,

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 
 from torch import Tensor
 
+from ..compiled.forms import Categorical, Cells
 from ..errors import StructureError
-from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
+from ..units import Leaf, ProductUnit, SumUnit, Unit
 
 
 @dataclass
@@ -63,16 +64,14 @@ def _leaf_record(component: int, unit: ProductUnit, weight: float, depth: int) -
     edges: dict[str, Tensor] = {}
     widths: dict[str, Tensor] = {}
     for leaf in unit.children_units:
-        name = leaf.variable.name
-        if isinstance(leaf, IntervalLeaf):
-            box[name] = leaf.support_hull()
-            edges[name] = leaf.edges
-            widths[name] = leaf.widths
-        elif isinstance(leaf, CategoricalLeaf):
-            pairs = zip(leaf.variable.values, leaf.probs.tolist(), strict=True)
-            box[name] = frozenset(v for v, p in pairs if p > 0)
+        name, form = leaf.variable.name, leaf.lowered()
+        if isinstance(form, Categorical):
+            box[name] = frozenset(v for v, p in zip(leaf.variable.values, form.probs.tolist(), strict=True) if p > 0)
         else:
-            box[name] = leaf.support_hull()
+            box[name] = form.hull()
+            if isinstance(form, Cells):
+                edges[name] = form.edges
+                widths[name] = form.edges[1:] - form.edges[:-1]
     return JPTLeaf(component, weight, unit, box, edges, widths, depth)
 
 

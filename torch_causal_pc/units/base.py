@@ -11,8 +11,13 @@ import torch
 from torch import Tensor, nn
 
 from ..circuit import Circuit
+from ..core.data import check_rows
+from ..core.variables import Variable
 from ..errors import ExpansionTooLargeError, InvalidParameterError
-from ..variables import Variable
+from ..lowering.compile import compile_unit
+from ..lowering.layered import LayeredCircuit
+from ..lowering.nodes import NodeKind
+from ..table import LeafTable
 
 _epoch = itertools.count()
 _VERSION = operator.attrgetter("_version")
@@ -35,8 +40,11 @@ class Unit(nn.Module, Circuit):
     """A node of a circuit. Every unit is a circuit over its scope: all queries work on any unit.
 
     Parameters live in buffers, so ``state_dict()``, ``load_state_dict()`` and ``.to(dtype)`` work; the compiled
-    form that queries use is rebuilt when a buffer changes (in place or by assignment).
+    form that queries use is rebuilt when a buffer changes (in place or by assignment). ``node_kind`` says what
+    lowering reads of the unit (:mod:`torch_causal_pc.lowering.nodes`).
     """
+
+    node_kind: NodeKind
 
     def __init__(self) -> None:
         # what nn.Module.__init__ sets, copied from a fresh module with new empty containers: one dict update
@@ -61,8 +69,6 @@ class Unit(nn.Module, Circuit):
     def forward(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
         """Reference node-by-node log-likelihood of rows ``x [B, D]`` (D = ``len(self.variables)``); ``mask``
         ``[B, D]`` or ``[D]`` marks entries to marginalise. Queries use the compiled form instead."""
-        from ..data import check_rows
-
         x, mask = check_rows(self.variables, x, mask)
         columns = {v.name: i for i, v in enumerate(self.variables)}
         return self.log_density(x, mask, columns, {})
@@ -73,21 +79,19 @@ class Unit(nn.Module, Circuit):
 
     # -- compiled form ---------------------------------------------------------------------------------
     @property
-    def table(self):
-        """The compiled leaf table (built on first use, rebuilt when any buffer changes); raises
-        :class:`ExpansionTooLargeError` for circuits too large to expand (see :meth:`log_likelihood`)."""
-        from ..layered import LayeredCircuit
+    def table(self) -> LeafTable:
+        """The compiled leaf table (built on first use, rebuilt when any buffer changes).
 
+        Raises:
+            ExpansionTooLargeError: the circuit is too large to expand (see :meth:`log_likelihood`).
+        """
         compiled = self.evaluator()
         if isinstance(compiled, LayeredCircuit):
             raise compiled.error
         return compiled
 
-    def evaluator(self):  # -> LeafTable | LayeredCircuit
+    def evaluator(self) -> LeafTable | LayeredCircuit:
         """The compiled form: the leaf table, or for a circuit whose expansion is too large its layered form."""
-        from ..compile import compile_unit
-        from ..layered import LayeredCircuit
-
         if self._compiled is not None:
             fingerprint, compiled = self._compiled
             if fingerprint == self._fingerprint(compiled.source_buffers):
@@ -127,19 +131,6 @@ class Unit(nn.Module, Circuit):
     def _apply(self, fn, recurse=True):  # noqa: ANN001 - nn.Module's signature
         bump_epoch()
         return super()._apply(fn, recurse)
-
-
-def version_sources(units) -> list[Tensor]:
-    """The tensors whose version counters cover every buffer of ``units``: a buffer that is a view shares
-    its base's counter (an in-place edit through the view bumps it), so each base is read once. Batch-built
-    leaves hold views of one tensor per batch, which is what keeps staleness checks cheap."""
-    sources: dict[int, Tensor] = {}
-    for unit in units:
-        for buffer in unit._buffers.values():
-            if buffer is not None:
-                base = buffer if buffer._base is None else buffer._base
-                sources.setdefault(id(base), base)
-    return list(sources.values())
 
 
 def as_float_tensor(values: Any, what: str) -> Tensor:

@@ -9,8 +9,9 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from ..core.variables import Variable
 from ..errors import StructureError
-from ..variables import Variable
+from ..lowering.nodes import NodeKind
 from .base import Unit, normalized_weights
 
 
@@ -69,6 +70,8 @@ class SumUnit(Unit):
         weights: ``[K]`` non-negative, positive sum (normalised here).
     """
 
+    node_kind = NodeKind.SUM
+
     def __init__(self, children: Sequence[Unit], weights) -> None:
         super().__init__()
         children = _check_children(children, "SumUnit")
@@ -97,6 +100,8 @@ class SumUnit(Unit):
 
 class ProductUnit(Unit):
     """A factorisation ``prod_k children[k]``. Decomposable: children have pairwise disjoint scopes."""
+
+    node_kind = NodeKind.PRODUCT
 
     def __init__(self, children: Sequence[Unit]) -> None:
         super().__init__()

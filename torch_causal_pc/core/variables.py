@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
-from .errors import VariableError
+from ..errors import VariableError
 
 
 @dataclass(frozen=True)

@@ -15,12 +15,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .errors import ExpansionTooLargeError, IntractableQueryError
-from .routing import RouteNode, RoutingTree
-from .table import CellTable, LeafTable
-from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
-from .units.base import version_sources
-from .variables import Symbolic
+from ..compiled.cells import CellTable, stack_factors
+from ..compiled.forms import Categorical, LeafForm, Point
+from ..compiled.routing import RouteNode, RoutingTree
+from ..core.variables import Symbolic
+from ..errors import ExpansionTooLargeError
+from ..table import LeafTable
+from .nodes import LeafNode, Node, NodeKind, ProductNode, SumNode, all_nodes, version_sources
 
 MAX_COMPONENTS = 1_000_000
 
@@ -36,45 +37,44 @@ class _Components:
 
 
 class _Expander:
-    def __init__(self, root: Unit) -> None:
+    def __init__(self, root: Node) -> None:
         self.columns = {v.name: d for d, v in enumerate(root.scope)}
-        self.leaves: list[Leaf] = []
-        self.leaf_hull: list[tuple[float, float]] = []
+        self.forms: list[LeafForm] = []  # per leaf id, the leaf's lowered form
         self.partition: set[int] = set()
         self.splits: dict[int, tuple[int, np.ndarray]] = {}  # id(sum) -> (split column, child hulls [K, 2])
         self.memo: dict[int, _Components] = {}
         self.free_hull = np.tile(np.array([-math.inf, math.inf]), (1, len(self.columns), 1))  # [1, D, 2]
         self.positive: dict[int, np.ndarray] = {}  # leaf id -> codes of positive mass (categorical leaves)
 
-    def expand(self, unit: Unit) -> _Components:
+    def expand(self, unit: Node) -> _Components:
         if id(unit) not in self.memo:
-            if isinstance(unit, Leaf):
+            kind = unit.node_kind
+            if kind is NodeKind.LEAF:
                 result = self._leaf(unit)
-            elif isinstance(unit, SumUnit):
+            elif kind is NodeKind.SUM:
                 result = self._sum(unit)
-            elif isinstance(unit, ProductUnit):
-                result = self._product(unit)
             else:
-                raise IntractableQueryError(f"cannot compile unit of type {type(unit).__name__}")
+                result = self._product(unit)
             self.memo[id(unit)] = result
         return self.memo[id(unit)]
 
-    def _leaf(self, leaf: Leaf) -> _Components:
+    def _leaf(self, leaf: LeafNode) -> _Components:
+        form = leaf.lowered()
         ids = np.full((1, len(self.columns)), -1, dtype=np.int64)
         hull = self.free_hull.copy()
         col = self.columns[leaf.variable.name]
-        ids[0, col] = len(self.leaves)
-        hull[0, col] = leaf.support_hull()
-        self.leaves.append(leaf)
+        ids[0, col] = len(self.forms)
+        hull[0, col] = form.hull()
+        self.forms.append(form)
         return _Components(torch.zeros(1, dtype=torch.float64), ids, hull)
 
-    def _sum(self, unit: SumUnit) -> _Components:
+    def _sum(self, unit: SumNode) -> _Components:
         parts = [self.expand(c) for c in unit.children_units]
         self._detect_split(unit, parts)
         log_w = torch.cat([p.log_weights + w.log().double() for p, w in zip(parts, unit.weights)])
         return _Components(log_w, np.concatenate([p.leaf_ids for p in parts]), np.concatenate([p.hull for p in parts]))
 
-    def _detect_split(self, unit: SumUnit, parts: list[_Components]) -> None:
+    def _detect_split(self, unit: SumNode, parts: list[_Components]) -> None:
         if len(parts) < 2:
             return
         scope = np.nonzero(parts[0].leaf_ids[0] >= 0)[0]
@@ -96,8 +96,7 @@ class _Expander:
 
     def _symbolic_supports(self, parts: list[_Components], col: int) -> list[list[int]] | None:
         """Per child, the codes of positive mass in column ``col``; None for a continuous column."""
-        leaf = self.leaves[int(parts[0].leaf_ids[0, col])]
-        if not isinstance(leaf, CategoricalLeaf):
+        if not isinstance(self.forms[int(parts[0].leaf_ids[0, col])], Categorical):
             return None
         supports = []
         for part in parts:
@@ -107,10 +106,10 @@ class _Expander:
 
     def _positive_codes(self, leaf_id: int) -> np.ndarray:
         if leaf_id not in self.positive:
-            self.positive[leaf_id] = np.flatnonzero(self.leaves[leaf_id].probs.detach().cpu().numpy() > 0)
+            self.positive[leaf_id] = np.flatnonzero(self.forms[leaf_id].positive())
         return self.positive[leaf_id]
 
-    def route(self, unit: Unit, offset: int, symbolic: set[int]) -> RouteNode | int | None:
+    def route(self, unit: Node, offset: int, symbolic: set[int]) -> RouteNode | int | None:
         """The split tree below ``unit`` with its components numbered from ``offset``; None if some part of
         it holds several components that no split separates."""
         size = self.memo[id(unit)].log_weights.numel()
@@ -129,7 +128,7 @@ class _Expander:
         codes = [child_codes[k] for k in order] if child_codes is not None else [[] for _ in order]
         return RouteNode(col, col in symbolic, [float(hulls[k, 0]) for k in order], codes, [children[k] for k in order])
 
-    def _product(self, unit: ProductUnit) -> _Components:
+    def _product(self, unit: ProductNode) -> _Components:
         parts = [self.expand(child) for child in unit.children_units]
         if all(part.log_weights.numel() == 1 for part in parts):  # a product of single components (a JPT leaf)
             return self._single_product(parts)
@@ -162,23 +161,28 @@ class _Expander:
         return _Components(log_w, ids.max(0, keepdims=True), hull[None])
 
 
-def compile_unit(root: Unit) -> LeafTable:
-    """The leaf table of ``root``."""
+def compile_unit(root: Node) -> LeafTable:
+    """The leaf table of the DAG below ``root``.
+
+    Raises:
+        ExpansionTooLargeError: the expansion exceeds ``MAX_COMPONENTS`` components.
+    """
     expander = _Expander(root)
     comps = expander.expand(root)
     variables = root.scope
-    dtype = _dtype(expander.leaves)
+    nodes = all_nodes(root)
+    dtype = _dtype(nodes)
     continuous = [d for d, v in enumerate(variables) if not isinstance(v, Symbolic)]
     symbolic = [d for d, v in enumerate(variables) if isinstance(v, Symbolic)]
-    edges, cdf = _continuous_cells(expander.leaves, comps.leaf_ids[:, continuous], dtype)
-    probs = _symbolic_probs(expander.leaves, comps.leaf_ids[:, symbolic], [variables[d] for d in symbolic], dtype)
-    point, point_value = _points(expander.leaves, comps.leaf_ids[:, continuous], dtype)
+    edges, cdf = stack_factors(expander.forms, comps.leaf_ids[:, continuous], dtype)
+    probs = _symbolic_probs(expander.forms, comps.leaf_ids[:, symbolic], [variables[d] for d in symbolic], dtype)
+    point, point_value = _points(expander.forms, comps.leaf_ids[:, continuous], dtype)
     route = expander.route(root, 0, set(symbolic))
     codes = max([v.size for v in variables if isinstance(v, Symbolic)], default=1)
     routing = RoutingTree(route, codes) if route is not None and not isinstance(route, int) else None
     l_ = comps.log_weights.numel()
     bounds = torch.tensor([-math.inf, math.inf], dtype=dtype).expand(len(continuous), l_, 2)
-    buffers = version_sources(_all_units(root))
+    buffers = version_sources(nodes)
     return LeafTable(
         variables,
         comps.log_weights.to(dtype),
@@ -193,82 +197,37 @@ def compile_unit(root: Unit) -> LeafTable:
     )
 
 
-def _all_units(root: Unit) -> list[Unit]:
-    seen: dict[int, Unit] = {}
-    stack = [root]
-    while stack:
-        unit = stack.pop()
-        if id(unit) not in seen:
-            seen[id(unit)] = unit
-            stack.extend(getattr(unit, "children_units", []))
-    return list(seen.values())
-
-
-def _dtype(leaves: list[Leaf]) -> torch.dtype:
-    dtypes = {b.dtype for leaf in leaves for b in leaf._buffers.values() if b is not None}
+def _dtype(nodes: list[Node]) -> torch.dtype:
+    """float64 if any leaf holds float64 tensors (or none holds any), else the leaves' one dtype."""
+    dtypes = {b.dtype for node in nodes if node.node_kind is NodeKind.LEAF
+              for b in node._buffers.values() if b is not None}
     return torch.float64 if torch.float64 in dtypes or not dtypes else dtypes.pop()
 
 
-def _continuous_cells(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
-    """``[C, L, K+1]`` padded edges and cdf of every component's continuous factors."""
-    c, l_ = ids.shape[1], ids.shape[0]
-    if c == 0:
-        return torch.zeros(0, l_, 2, dtype=dtype), torch.zeros(0, l_, 2, dtype=dtype)
-    unique, inverse = np.unique(ids, return_inverse=True)
-    rows_e, rows_p = [], []
-    for leaf_id in unique.tolist():
-        leaf = leaves[leaf_id]
-        if isinstance(leaf, DiracLeaf):  # a point mass: one zero-width cell holding all mass
-            rows_e.append(leaf.value.to(dtype).expand(2))
-            rows_p.append(torch.ones(1, dtype=dtype))
-        else:
-            assert isinstance(leaf, IntervalLeaf)
-            rows_e.append(leaf.edges.to(dtype))
-            rows_p.append(leaf.probs.to(dtype))
-    edges = _pad_repeat_last(rows_e)
-    cumulative = _pad_repeat_last(rows_p, pad=0.0).cumsum(1)  # row by row, as each leaf's own cumsum
-    total = cumulative.gather(1, torch.tensor([[p.numel() - 1] for p in rows_p]))
-    cdf = torch.cat([torch.zeros(len(rows_p), 1, dtype=dtype), cumulative / total], 1)  # exactly 1 at the end
-    index = torch.from_numpy(inverse.reshape(l_, c).T.copy())
-    return edges[index], cdf[index]
-
-
-def _pad_repeat_last(rows: list[Tensor], pad: float | None = None) -> Tensor:
-    """``[R, W]``: the 1-D ``rows`` padded to the longest, with each row's last value (or ``pad``)."""
-    lengths = torch.tensor([r.numel() for r in rows])
-    flat = torch.cat(rows)
-    last = lengths.cumsum(0) - 1
-    fill = flat[last] if pad is None else torch.full((len(rows),), pad, dtype=flat.dtype)
-    out = fill.unsqueeze(1).repeat(1, int(lengths.max()))
-    row = torch.repeat_interleave(torch.arange(len(rows)), lengths)
-    out[row, torch.arange(flat.numel()) - (last + 1 - lengths)[row]] = flat
-    return out
-
-
-def _symbolic_probs(leaves: list[Leaf], ids: np.ndarray, variables: list[Symbolic], dtype: torch.dtype) -> Tensor:
+def _symbolic_probs(forms: list[LeafForm], ids: np.ndarray, variables: list[Symbolic], dtype: torch.dtype) -> Tensor:
     l_ = ids.shape[0]
     width = max([v.size for v in variables], default=1)
     probs = torch.zeros(len(variables), l_, width, dtype=dtype)
     for s, var in enumerate(variables):
         unique, inverse = np.unique(ids[:, s], return_inverse=True)
-        rows = torch.stack([_categorical(leaves[i]).probs.to(dtype) for i in unique.tolist()])
+        rows = torch.stack([_categorical(forms[i], var).probs.to(dtype) for i in unique.tolist()])
         probs[s, :, : var.size] = rows[torch.from_numpy(inverse.reshape(-1))]
     return probs
 
 
-def _categorical(leaf: Leaf) -> CategoricalLeaf:
-    assert isinstance(leaf, CategoricalLeaf)
-    return leaf
+def _categorical(form: LeafForm, variable: Symbolic) -> Categorical:
+    assert isinstance(form, Categorical), f"a leaf over symbolic {variable.name!r} lowers to Categorical, got {form!r}"
+    return form
 
 
-def _points(leaves: list[Leaf], ids: np.ndarray, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
+def _points(forms: list[LeafForm], ids: np.ndarray, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
     """Columns whose every factor is the same point mass become table-level point columns."""
     c = ids.shape[1]
     point = torch.zeros(c, dtype=torch.bool)
     value = torch.zeros(c, dtype=dtype)
     for col in range(c):
-        factors = {leaves[i] for i in np.unique(ids[:, col]).tolist()}
-        values = {float(f.value) for f in factors if isinstance(f, DiracLeaf)}
-        if len(values) == 1 and all(isinstance(f, DiracLeaf) for f in factors):
+        factors = [forms[i] for i in np.unique(ids[:, col]).tolist()]
+        values = {float(f.value) for f in factors if isinstance(f, Point)}
+        if len(values) == 1 and all(isinstance(f, Point) for f in factors):
             point[col], value[col] = True, values.pop()
     return point, value

@@ -17,7 +17,7 @@ from typing import Any, Union
 import torch
 from torch import Tensor
 
-from .errors import EventError, ShapeError
+from ..errors import EventError, ShapeError
 from .variables import Symbolic, Variable, resolve
 
 BoxSpec = Mapping[Variable | str, Any]

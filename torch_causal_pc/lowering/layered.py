@@ -1,12 +1,13 @@
 """Layered evaluation of any smooth, decomposable circuit, for DAGs whose expansion into a leaf table would
-exceed ``compile.MAX_COMPONENTS`` (products of sums multiply their component counts).
+exceed ``lowering.compile.MAX_COMPONENTS`` (products of sums multiply their component counts).
 
 The units are numbered children first and grouped into layers by depth; a layer's products are one
 ``index_add`` of their children's log values, its sums one weighted log-sum-exp (a ``scatter_reduce`` max,
-an ``index_add`` of the shifted exponentials). The leaves of a variable are evaluated together: interval
-leaves through the same :class:`~torch_causal_pc.table.CellTable` the leaf tables use, categorical leaves
-by a gather or a matrix product. Point and event queries (``log_likelihood`` with a mask, ``log_probability``
-of unions of boxes) are exact, in ``O(rows x edges)`` per query.
+an ``index_add`` of the shifted exponentials). The leaves of a variable are evaluated together, by their
+lowered form: cells through the same :class:`~torch_causal_pc.compiled.cells.CellTable` the leaf tables use,
+categorical leaves by a gather or a matrix product, point masses by a comparison. Point and event queries
+(``log_likelihood`` with a mask, ``log_probability`` of unions of boxes) are exact, in ``O(rows x edges)``
+per query.
 """
 
 from __future__ import annotations
@@ -17,10 +18,10 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .events import Event
-from .table import CellTable
-from .units import CategoricalLeaf, DiracLeaf, IntervalLeaf, Leaf, ProductUnit, SumUnit, Unit
-from .units.base import version_sources
+from ..compiled.cells import CellTable, stack_factors
+from ..compiled.forms import Categorical, Cells, Point
+from ..core.events import Event
+from .nodes import Node, NodeKind, all_nodes, children_first, version_sources
 
 DTYPE = torch.float64
 MAX_VALUES = 1 << 23  # rows x units held at once (64 MiB of float64): larger batches go in chunks
@@ -29,36 +30,34 @@ MAX_VALUES = 1 << 23  # rows x units held at once (64 MiB of float64): larger ba
 class LayeredCircuit:
     """The layers of a unit DAG (see the module docstring)."""
 
-    def __init__(self, root: Unit, error: Exception | None = None) -> None:
+    def __init__(self, root: Node, error: Exception | None = None) -> None:
         """``error``: why ``root`` has no leaf table (raised by the queries that need one)."""
-        from .compile import _all_units, _continuous_cells
-
         self.error = error
         self.variables = root.scope
-        self.source_buffers = version_sources(_all_units(root))
-        units = _children_first(root)
+        self.source_buffers = version_sources(all_nodes(root))
+        units = children_first(root)
         number = {id(u): i for i, u in enumerate(units)}
         self.num_nodes, self.root = len(units), number[id(root)]
         column = {v.name: d for d, v in enumerate(self.variables)}
-        leaves = [(i, u) for i, u in enumerate(units) if isinstance(u, Leaf)]
+        forms = {kind: [[] for _ in self.variables] for kind in (Cells, Point, Categorical)}  # (node, form) per column
+        for i, unit in enumerate(units):
+            if unit.node_kind is NodeKind.LEAF:
+                form = unit.lowered()
+                forms[type(form)][column[unit.variable.name]].append((i, form))
         self.cells: dict[int, tuple[Tensor, CellTable]] = {}
         self.points: dict[int, tuple[Tensor, Tensor]] = {}
         self.categorical: dict[int, tuple[Tensor, Tensor]] = {}
         for d in range(len(self.variables)):
-            mine = [(i, u) for i, u in leaves if column[u.variable.name] == d]
-            nodes = {kind: torch.tensor([i for i, u in mine if isinstance(u, kind)], dtype=torch.long)
-                     for kind in (IntervalLeaf, DiracLeaf, CategoricalLeaf)}
-            if nodes[IntervalLeaf].numel():
-                interval = [u for _, u in mine if isinstance(u, IntervalLeaf)]
-                ids = np.arange(len(interval)).reshape(-1, 1)
-                edges, cdf = _continuous_cells(interval, ids, DTYPE)
-                self.cells[d] = (nodes[IntervalLeaf], CellTable(edges, cdf))
-            if nodes[DiracLeaf].numel():
-                values = torch.stack([u.value.to(DTYPE) for _, u in mine if isinstance(u, DiracLeaf)])
-                self.points[d] = (nodes[DiracLeaf], values)
-            if nodes[CategoricalLeaf].numel():
-                probs = torch.stack([u.probs.to(DTYPE) for _, u in mine if isinstance(u, CategoricalLeaf)])
-                self.categorical[d] = (nodes[CategoricalLeaf], probs)
+            nodes = {kind: torch.tensor([i for i, _ in forms[kind][d]], dtype=torch.long) for kind in forms}
+            if forms[Cells][d]:
+                ids = np.arange(len(forms[Cells][d])).reshape(-1, 1)
+                edges, cdf = stack_factors([form for _, form in forms[Cells][d]], ids, DTYPE)
+                self.cells[d] = (nodes[Cells], CellTable(edges, cdf))
+            if forms[Point][d]:
+                self.points[d] = (nodes[Point], torch.stack([form.value.to(DTYPE) for _, form in forms[Point][d]]))
+            if forms[Categorical][d]:
+                probs = torch.stack([form.probs.to(DTYPE) for _, form in forms[Categorical][d]])
+                self.categorical[d] = (nodes[Categorical], probs)
         self.layers = _layers(units, number)
 
     # -- queries ----------------------------------------------------------------------------------------
@@ -126,40 +125,23 @@ class LayeredCircuit:
         return values[:, self.root]
 
 
-def _children_first(root: Unit) -> list[Unit]:
-    """Every unit once, each after all of its children (iterative post-order)."""
-    order: list[Unit] = []
-    seen: set[int] = set()
-    stack: list[tuple[Unit, bool]] = [(root, False)]
-    while stack:
-        unit, expanded = stack.pop()
-        if id(unit) in seen:
-            continue
-        if expanded or isinstance(unit, Leaf):
-            seen.add(id(unit))
-            order.append(unit)
-            continue
-        stack.append((unit, True))
-        stack.extend((child, False) for child in reversed(list(unit.children_units)) if id(child) not in seen)
-    return order
-
-
-def _layers(units: list[Unit], number: dict[int, int]) -> list[tuple]:
+def _layers(units: list[Node], number: dict[int, int]) -> list[tuple]:
     """Per depth (leaves are depth 0): ``(products, sums)``, each None or the parents' node ids, each edge's
     parent position among them, the edges' child ids (and, for sums, the log weights)."""
     depth = [0] * len(units)
     for i, unit in enumerate(units):
-        if not isinstance(unit, Leaf):
+        if unit.node_kind is not NodeKind.LEAF:
             depth[i] = 1 + max(depth[number[id(c)]] for c in unit.children_units)
     layers = []
     for level in range(1, max(depth, default=0) + 1):
         members = [i for i, d in enumerate(depth) if d == level]
-        layers.append((_edges(units, number, [i for i in members if isinstance(units[i], ProductUnit)], False),
-                       _edges(units, number, [i for i in members if isinstance(units[i], SumUnit)], True)))
+        kinds = [units[i].node_kind for i in members]
+        layers.append((_edges(units, number, [i for i, k in zip(members, kinds) if k is NodeKind.PRODUCT], False),
+                       _edges(units, number, [i for i, k in zip(members, kinds) if k is NodeKind.SUM], True)))
     return layers
 
 
-def _edges(units: list[Unit], number: dict[int, int], parents: list[int], weighted: bool):
+def _edges(units: list[Node], number: dict[int, int], parents: list[int], weighted: bool):
     if not parents:
         return None
     local, children, log_weights = [], [], []

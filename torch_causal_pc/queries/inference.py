@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
-from .errors import EventError, ShapeError
-from .events import Event
-from .factors import continuous_log_density, continuous_mass, symbolic_log_prob, symbolic_mass
-from .table import LeafTable
+from ..compiled.factors import continuous_log_density, continuous_mass, symbolic_log_prob, symbolic_mass
+from ..core.events import Event
+from ..errors import EventError, ShapeError
+
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
 
 MAX_TERMS = 1 << 22  # rows x components evaluated at once on the dense path
 TABLE_BOXES = 1 << 13  # likewise for the marginal tables of event queries (~5 ms to build at 80 components)

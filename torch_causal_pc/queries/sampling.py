@@ -3,11 +3,14 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
-from .table import LeafTable
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
+
 
 
 def sample(table: LeafTable, n: int, generator: torch.Generator | None = None) -> Tensor:

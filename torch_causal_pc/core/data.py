@@ -9,7 +9,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .errors import InvalidDataError, ShapeError, VariableError
+from ..errors import InvalidDataError, ShapeError, VariableError
 from .variables import Symbolic, Variable
 
 

@@ -26,16 +26,20 @@ over ``GRID_BUDGET`` (or beyond ``PAIR_BUDGET`` for all pairs together) are left
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 import torch
 from torch import Tensor
 
+from ..compiled.cells import GRID_BUDGET
+from ..compiled.factors import continuous_mass
+from ..core.events import Event
 from .buckets import BucketSearch, count_le_in
-from .events import Event
-from .factors import continuous_mass
-from .table import GRID_BUDGET, LeafTable
+
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
 
 REL_TOL = 1e-10  # largest relative rounding error accepted from the table path
 PAIR_BUDGET = 1 << 23  # entries of all pair tables of one leaf table together (64 MiB of float64)

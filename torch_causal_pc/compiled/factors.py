@@ -8,11 +8,14 @@ truncation bounds and point evidence, so the query modules never see those detai
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
-from .table import LeafTable
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
+
 
 
 def _flat(*tensors: Tensor) -> tuple[tuple[int, ...], list[Tensor]]:

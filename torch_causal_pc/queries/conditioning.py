@@ -5,16 +5,19 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torch import Tensor
 
-from .errors import EventError
-from .events import Event, as_event
-from .factors import continuous_log_density, continuous_mass, symbolic_mass
-from .table import CellTable, ColumnGrid, LeafTable
-from .variables import Continuous, Variable, resolve
+from ..compiled.cells import CellTable, ColumnGrid
+from ..compiled.factors import continuous_log_density, continuous_mass, symbolic_mass
+from ..core.events import Event, as_event
+from ..core.variables import Continuous, Variable, resolve
+from ..errors import EventError
+
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
 
 
 class ZeroProbabilityError(EventError):
@@ -218,9 +221,10 @@ def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tens
 
 def _repeat_components(table: LeafTable, times: int) -> LeafTable:
     cells = CellTable(table.cells.edges.repeat_interleave(times, 1), table.cells.cdf.repeat_interleave(times, 1))
-    return LeafTable(
-        table.variables, table.log_weights.repeat_interleave(times), cells, table.bounds.repeat_interleave(times, 1),
-        table.probs.repeat_interleave(times, 1), table.point, table.point_value, table.partition,
+    return replace(
+        table, log_weights=table.log_weights.repeat_interleave(times), cells=cells,
+        bounds=table.bounds.repeat_interleave(times, 1), probs=table.probs.repeat_interleave(times, 1),
+        source_buffers=[], routing=None,
     )
 
 
@@ -240,8 +244,9 @@ def marginal(table: LeafTable, variables: Iterable[Variable | str]) -> LeafTable
     cont = [table.slot[d] for d in keep if d in table.continuous_columns]
     sym = [table.slot[d] for d in keep if d in table.symbolic_columns]
     position = {d: i for i, d in enumerate(keep)}
-    return LeafTable(
-        tuple(table.variables[d] for d in keep), table.log_weights, table.cells.select_columns(cont),
-        table.bounds[cont], table.probs[sym], table.point[cont], table.point_value[cont],
-        tuple(position[d] for d in table.partition if d in position),
+    return replace(
+        table, variables=tuple(table.variables[d] for d in keep), cells=table.cells.select_columns(cont),
+        bounds=table.bounds[cont], probs=table.probs[sym], point=table.point[cont],
+        point_value=table.point_value[cont], partition=tuple(position[d] for d in table.partition if d in position),
+        source_buffers=[], routing=None,
     )

@@ -5,12 +5,15 @@ from __future__ import annotations
 import itertools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 
-from .errors import IntractableQueryError
-from .events import Event
-from .table import LeafTable
+from ..core.events import Event
+from ..errors import IntractableQueryError
+
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
 
 MAX_MODE_BOXES = 10_000
 

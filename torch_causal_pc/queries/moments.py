@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import Tensor
 
-from .table import LeafTable
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
+
 
 
 def moments(table: LeafTable) -> tuple[dict[str, float], dict[str, float]]:

@@ -21,16 +21,20 @@ from __future__ import annotations
 
 import math
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 import torch
 from torch import Tensor
 
+from ..compiled.cells import GRID_BUDGET
+from ..compiled.factors import continuous_log_density, symbolic_log_prob
+from ..compiled.routing import RoutingTree
 from .buckets import BucketSearch
-from .factors import continuous_log_density, symbolic_log_prob
-from .routing import RoutingTree
-from .table import GRID_BUDGET, LeafTable
+
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
 
 BITS = 62  # components per int64 mask word (bits 0..61: positive words, exact powers of two as float64)
 MAX_MASK_WORDS = 16

@@ -19,16 +19,19 @@ are left to the general path (:mod:`.inference`).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 import torch
 from torch import Tensor
 
-from .events import Event
-from .factors import continuous_mass
+from ..compiled.factors import continuous_mass
+from ..core.events import Event
 from .marginal_tables import EPS, REL_TOL, box_restricts, effective_weights, packed_members
-from .table import LeafTable
+
+if TYPE_CHECKING:  # annotations only: the table module sits above this one
+    from ..table import LeafTable
 
 CONTINUOUS, SYMBOLIC, POINT = 0, 1, 2  # column kinds
 

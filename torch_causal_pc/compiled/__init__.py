@@ -1,0 +1,1 @@
+"""The parts of a compiled table: leaf forms, cells, the routing tree, per-factor evaluation."""

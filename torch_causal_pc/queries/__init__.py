@@ -1,0 +1,1 @@
+"""The query algorithms on a leaf table: likelihoods and probabilities, conditioning, mode, sampling, moments."""
