@@ -14,6 +14,7 @@ from collections.abc import Sequence
 import pandas as pd
 
 from .errors import CircuitError
+from .learning import fit_jpt, summarize
 
 
 def _samples(text: str) -> int | float:
@@ -94,8 +95,6 @@ class _BadInput(Exception):
 
 
 def fit_command(args: argparse.Namespace) -> None:
-    from .learning import fit_jpt, summarize
-
     try:
         frame = pd.read_csv(args.data)
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
