@@ -23,12 +23,18 @@ if TYPE_CHECKING:  # they are circuits: both import this module
 
 
 class Circuit:
-    """Exact, batched queries. Subclasses provide ``variables`` and ``table`` (the compiled leaf table)."""
+    """Exact, batched queries. Subclasses provide ``variables`` and ``table`` (the compiled leaf table).
+
+    Shapes: ``D`` variables (columns in ``variables`` order, symbolic values as integer codes), ``B`` rows,
+    ``E`` events. Every query raises a subclass of :class:`~torch_causal_pc.errors.CircuitError` that names
+    the variable, row or event at fault.
+    """
 
     variables: tuple[Variable, ...]
 
     @property
     def table(self) -> LeafTable:
+        """The compiled leaf table."""
         raise NotImplementedError
 
     def evaluator(self) -> LeafTable | LayeredCircuit:
@@ -36,17 +42,42 @@ class Circuit:
         return self.table
 
     def log_likelihood(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
-        """``[B]`` log density at rows ``x [B, D]`` (columns in ``variables`` order, symbolic values as codes).
-        ``mask`` (``[D]`` or ``[B, D]``, True = marginalise) sums variables out per row."""
+        """Log density at rows of data, with variables summed out per row where ``mask`` says so.
+
+        Args:
+            x: ``[B, D]`` rows (any real dtype; symbolic columns hold codes).
+            mask: ``[D]`` or ``[B, D]`` bool, True = marginalise that entry (its value is ignored).
+
+        Returns:
+            ``[B]`` float64 log densities (``-inf`` outside the support).
+
+        Raises:
+            ShapeError: ``x`` or ``mask`` has the wrong shape.
+            InvalidDataError: a NaN or infinite entry that is not masked (names the row and variable).
+            VariableError: a symbolic code outside the variable's values.
+        """
         evaluator = self.evaluator()
         x, mask = check_rows(self.variables, x, mask)
         return evaluator.log_likelihood_checked(x, mask)
 
     def likelihood(self, x: Tensor, mask: Tensor | None = None) -> Tensor:
+        """``[B]`` density at rows ``x [B, D]``; see :meth:`log_likelihood`."""
         return self.log_likelihood(x, mask).exp()
 
     def log_probability(self, event: Any) -> Tensor:
-        """``[E]`` log P(event) for a box dict, a :func:`union` of boxes, a list of either, or an Event."""
+        """Log probability of events.
+
+        Args:
+            event: a box ``{variable: (low, high) | {values}}`` (half-open intervals), a :func:`union` of
+                boxes, a list of either (one result each), or an :class:`~torch_causal_pc.Event`.
+
+        Returns:
+            ``[E]`` log P(event).
+
+        Raises:
+            EventError: an ill-formed event (empty interval, unknown value, NaN bound), naming the variable.
+            VariableError: an unknown variable.
+        """
         return self.evaluator().log_probability_of(as_event(self.variables, event))
 
     def probability(self, event: Any) -> Tensor:
@@ -54,45 +85,89 @@ class Circuit:
         return self.log_probability(event).exp()
 
     def conditional_probability(self, event: Any, x: Tensor, observed: Tensor) -> Tensor:
-        """``[B]`` P(event | the observed entries of rows ``x [B, D]``); ``observed`` is ``[D]`` or ``[B, D]``
-        bool, and the event may restrict only unobserved variables. Rows of zero density give NaN."""
+        """P(event | the observed entries of each row).
+
+        Args:
+            event: as for :meth:`log_probability` (one event, or one per row); it may restrict only unobserved
+                variables.
+            x: ``[B, D]`` rows; only the observed entries are read.
+            observed: ``[D]`` or ``[B, D]`` bool, the entries that are evidence.
+
+        Returns:
+            ``[B]`` probabilities; NaN for rows whose evidence has density zero.
+
+        Raises:
+            EventError: the event restricts an observed variable, or is ill-formed.
+            ShapeError, InvalidDataError: as for :meth:`log_likelihood`.
+        """
         x, unobserved = check_rows(self.variables, x, ~torch.as_tensor(observed, dtype=torch.bool))
         seen, event = ~unobserved, as_event(self.variables, event)
         joint, evidence = inference.log_joint(self.table, x, seen, event), inference.log_joint(self.table, x, seen)
         return torch.where(torch.isfinite(evidence), (joint - evidence).exp(), torch.nan)
 
     def marginal(self, variables: Iterable[Variable | str]) -> LeafTable:
-        """The circuit over ``variables`` alone (the others summed out)."""
+        """The circuit over ``variables`` alone (the others summed out), in this circuit's column order.
+
+        Raises:
+            VariableError: an unknown variable. EventError: no variable given.
+        """
         return conditioning.marginal(self.table, variables)
 
     def conditional(self, evidence: Any) -> tuple[LeafTable, Tensor]:
-        """``(circuit | evidence, p(evidence))``. Evidence is an event (intervals, value sets, unions) and/or
-        points ``{x: 0.3}``; a point's density enters ``p(evidence)``."""
+        """The circuit given evidence.
+
+        Args:
+            evidence: an event (intervals, value sets, unions) and/or points ``{x: 0.3}``; a point's density
+                enters the returned ``p(evidence)``, and the variable becomes a point mass.
+
+        Returns:
+            ``(circuit | evidence, p(evidence))``, the second a 0-d tensor.
+
+        Raises:
+            ZeroProbabilityError: the evidence has probability (or density) zero.
+            EventError: ill-formed evidence, naming the variable.
+        """
         return conditioning.conditional(self.table, evidence)
 
     def conditional_batch(self, events: Any) -> tuple[ConditionalBatch, Tensor]:
-        """One conditional per single-box event of a batch (a sequence of tables, ``None`` where P = 0, each a
-        view made on access), and ``[E]`` P(event)."""
+        """One conditional per single-box event of a batch, computed together.
+
+        Returns:
+            ``(tables, p)``: a sequence of ``E`` leaf tables (``None`` where P = 0), each a view made on access,
+            and ``[E]`` P(event).
+
+        Raises:
+            EventError: an event that is a union of several boxes, or ill-formed.
+        """
         return conditioning.conditional_batch(self.table, events)
 
     def mode(self) -> Mode:
-        """The most probable region and its log density (exact for deterministic circuits)."""
+        """The most probable region and its log density.
+
+        Raises:
+            IntractableQueryError: the circuit is not deterministic (components with overlapping supports).
+        """
         return mode_query.mode(self.table)
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
-        """``[n, D]`` exact samples; pass a seeded ``torch.Generator`` for reproducibility."""
+        """``[n, D]`` exact samples (symbolic columns as codes); pass a seeded ``torch.Generator`` for
+        reproducibility."""
         return sampling.sample(self.table, n, generator)
 
     def expectation(self) -> dict[str, float]:
-        """Mean of each continuous variable."""
+        """Mean of each continuous variable, by name."""
         return moments.moments(self.table)[0]
 
     def variance(self) -> dict[str, float]:
-        """Variance of each continuous variable."""
+        """Variance of each continuous variable, by name."""
         return moments.moments(self.table)[1]
 
     def save(self, path: str | Path) -> None:
-        """Writes structure and tensors to one safetensors file (no pickle); read back with ``load``."""
+        """Writes structure and tensors to one safetensors file (no pickle); read back with ``load``.
+
+        Raises:
+            ModelFileError: the file cannot be written (names it).
+        """
         from .io import save  # lazy: io reads the unit classes, which are circuits (it sits above them)
 
         save(self, path)

@@ -36,7 +36,7 @@ class IntractableQueryError(CircuitError):
 
 
 class ExpansionTooLargeError(IntractableQueryError):
-    """The circuit's expansion into a leaf table exceeds ``compile.MAX_COMPONENTS``: likelihoods and
+    """The circuit's expansion into a leaf table exceeds ``lowering.compile.MAX_COMPONENTS``: likelihoods and
     probabilities are still answered (layer by layer), the queries that need the table are not."""
 
 

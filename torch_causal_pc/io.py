@@ -30,7 +30,11 @@ _TABLE_TENSORS = ("log_weights", "bounds", "probs", "point", "point_value")
 
 
 def save(circuit: Circuit, path: str | Path) -> None:
-    """Writes ``circuit`` (a unit or a leaf table) to ``path``."""
+    """Writes ``circuit`` (a unit or a leaf table) to ``path``.
+
+    Raises:
+        ModelFileError: ``circuit`` is neither, or the file cannot be written (names it).
+    """
     tensors: dict[str, torch.Tensor] = {}
     variables = [_variable_record(v) for v in circuit.variables]
     if isinstance(circuit, Unit):
@@ -53,7 +57,11 @@ def save(circuit: Circuit, path: str | Path) -> None:
 
 
 def load(path: str | Path) -> Circuit:
-    """Reads a circuit written by :func:`save`; a corrupt or foreign file raises :class:`ModelFileError`."""
+    """Reads a circuit written by :func:`save`, rebuilding every unit through its constructor's checks.
+
+    Raises:
+        ModelFileError: a missing, corrupt, foreign or tampered file, or an unknown leaf kind (names the file).
+    """
     path = Path(path)
     try:
         tensors = load_file(str(path))

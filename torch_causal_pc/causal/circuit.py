@@ -38,6 +38,11 @@ class CausalCircuit:
     The default adjustment set of cause X is the other causes: valid (backdoor criterion) when no cause is
     a descendant of another and the causes together block every backdoor path, as for plan parameters
     drawn jointly by a planner. Pass ``adjustment`` explicitly otherwise (e.g. ``[]`` for a randomised X).
+
+    Raises:
+        CausalQueryError: no cause, a cause listed twice, the effect among the causes, or ``circuit`` not a
+            circuit.
+        VariableError: an unknown cause or effect name.
     """
 
     def __init__(
@@ -193,7 +198,14 @@ class CausalCircuit:
             adjustment: the adjustment set Z (default: the other causes).
             given: observed values ``{z: value or [N] values}`` of variables of Z (the c-specific effect
                 P(E | do(x), z)); the rest of Z is adjusted for.
-        Returns NaN where the value lies outside the cause's support.
+
+        Returns:
+            ``[N]`` probabilities; NaN where the value lies outside the cause's support.
+
+        Raises:
+            CausalQueryError: ``do`` names no cause or several, the adjustment set holds the cause or the
+                effect, or the circuit is not marginal-deterministic on the groups the adjustment needs.
+            VariableError: an unknown variable or symbolic value.
         """
         self._refresh()
         if not isinstance(do, Mapping) or len(do) != 1:
@@ -275,7 +287,14 @@ class CausalCircuit:
         self._vtree = vtree
 
     def verify(self) -> SupportDeterminismVerificationResult:
-        """Checks marginal determinism on the causes (see :mod:`.verification`); never raises on failure."""
+        """Checks marginal determinism on the causes (see :mod:`.verification`); never raises on failure.
+
+        Returns:
+            The certificate (``passed``, the violations found, the circuit's fingerprint); ``to_json()``.
+
+        Raises:
+            IntractableQueryError: the circuit's expansion is too large to check.
+        """
         self._refresh()
         if isinstance(self.circuit, Unit):
             return verify_units(self.circuit, self.causes, self.effect, lambda: self.mdvtree, self.table)
@@ -285,10 +304,22 @@ class CausalCircuit:
     def diagnose(
         self, plans: Any, effect_event: Any = None, eps: Mapping[str, float] | None = None
     ) -> FailureDiagnosisResult:
-        """Diagnosis of one plan (a dict ``{cause: value}``) or a batch (list of dicts, DataFrame, a
-        ``[B, C]`` tensor in ``causes`` order, or ``[B, D]`` rows of all the circuit's variables, e.g.
-        samples).
-        ``eps`` overrides rho's half-width per cause name."""
+        """Diagnosis of rejected plans: per cause, interventional success probabilities, the primary cause,
+        its corrective region, and whether the plan lies outside the training support.
+
+        Args:
+            plans: one plan (a dict ``{cause: value}``) or a batch: a list of dicts, a DataFrame, a ``[B, C]``
+                tensor in ``causes`` order, or ``[B, D]`` rows of all the circuit's variables (e.g. samples).
+            effect_event: the success event (default: the one given at construction).
+            eps: rho's half-width per cause name (default: half the cause's median cell width).
+
+        Returns:
+            A :class:`FailureDiagnosisResult` over the ``B`` plans.
+
+        Raises:
+            CausalQueryError: no effect event, or a plan missing a cause.
+            InvalidDataError, ShapeError, VariableError: a malformed plan (names the cause and row).
+        """
         self._refresh()
         rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
         event = self.effect_event if effect_event is None else effect_event

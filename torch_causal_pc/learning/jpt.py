@@ -64,6 +64,12 @@ def fit_jpt(
         IntervalLeaf / CategoricalLeaf per variable. A leaf covers its whole partition cell on the continuous
         features (the root cell is the data range padded by :func:`.leaf_density.padded_range`); on the other
         continuous variables it covers its rows' padded range.
+
+    Raises:
+        InvalidDataError: NaN or infinite values (without ``dropna``), naming the column and row.
+        ShapeError, VariableError: data of the wrong shape or type, unknown or duplicate variables.
+        InvalidParameterError: a setting out of range (e.g. ``min_samples_leaf`` < 1, ``precision`` not in
+            (0, 1]), naming it.
     """
     variables, x = training_matrix(data, variables, dropna=dropna)
     n = x.shape[0]
