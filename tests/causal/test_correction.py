@@ -29,12 +29,14 @@ def test_continuous_primary_cause(confounded):
 
 def test_window_is_cut_to_the_cause_range(confounded):
     cc, _, _ = confounded
-    d = cc.diagnose({"x": 1.75, "z1": 0.5}, eps={"x": 0.01, "z1": 10.0})  # x primary: rho_x smaller
+    # x primary: rho_x smaller
+    d = cc.diagnose({"x": 1.75, "z1": 0.5}, eps={"x": 0.01, "z1": 10.0}, typicality="window")
     correction = CausalSamplingCorrection(d, cc)
     assert correction.cause.name == "x"
     # the best x cell given z1 = 0.5 is x0's dense cell [0.5, 1): window [0.25, 1.25]
     assert correction.window == (0.25, 1.25)
-    d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 10.0, "z1": 0.01})  # z1 primary, best cell [0, 1)
+    # z1 primary, best cell [0, 1)
+    d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 10.0, "z1": 0.01}, typicality="window")
     correction = CausalSamplingCorrection(d, cc)
     assert correction.cause.name == "z1" and correction.window == (0.0, 1.5)
 

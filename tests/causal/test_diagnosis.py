@@ -16,7 +16,7 @@ from .models import as_tensor
 
 def test_single_plan_closed_form(confounded):
     cc, joint, success = confounded
-    d = cc.diagnose({"x": 0.25, "z1": 1.5})
+    d = cc.diagnose({"x": 0.25, "z1": 1.5}, typicality="window")
     px, pz = joint.sum(1), joint.sum(0)
     assert len(d) == 1
     assert d.plan_probability.item() == pytest.approx(success[0, 1], abs=1e-12)
@@ -72,7 +72,7 @@ def test_out_of_support_plan(confounded):
 
 def test_symbolic_cause_is_diagnosable(arm_model):
     cc, m = arm_model
-    d = cc.diagnose({"arm": "left", "w": 1.5})
+    d = cc.diagnose({"arm": "left", "w": 1.5}, typicality="window")
     assert d.primary_cause.name == "arm"
     assert d.observed_value == "left"
     assert d.observed_probability == pytest.approx(m["s"][0][1], abs=1e-12)
@@ -120,7 +120,7 @@ def test_reports(confounded):
 
 def test_custom_eps(confounded):
     cc, joint, _ = confounded
-    d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 0.05})
+    d = cc.diagnose({"x": 0.25, "z1": 1.5}, eps={"x": 0.05}, typicality="window")
     assert d.rho[0, 0].item() == pytest.approx(0.1 * 0.3 / 0.5 * joint.sum(1)[0], abs=1e-12)
 
 

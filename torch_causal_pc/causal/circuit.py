@@ -15,7 +15,7 @@ from ..table import LeafTable
 from ..units import SumUnit, Unit
 from .atoms import Atoms, atoms_of, leaf_cells
 from .backdoor import BackdoorAdjustment
-from .diagnosis import diagnose
+from .diagnosis import diagnose, plan_success
 from .diagnosis_result import FailureDiagnosisResult
 from .inputs import as_plans, as_values, effect_masses
 from .interventional import interventional_circuit
@@ -301,8 +301,24 @@ class CausalCircuit:
         overlap = joint_overlap([self.atoms(d) for d in self._cause_columns]).numpy()
         return verify_table(self.table, self.causes, self.effect, overlap)
 
+    def success_probability(self, plans: Any, effect_event: Any = None) -> Tensor:
+        """What the circuit predicts for whole plans: ``[B]`` P(effect_event | plan), NaN where a plan has
+        zero density. ``plans`` as for :meth:`diagnose`.
+
+        Raises:
+            CausalQueryError: no effect event, or a plan missing a cause.
+        """
+        self._refresh()
+        rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
+        return plan_success(self, rows, self.effect_masses(effect_event))
+
     def diagnose(
-        self, plans: Any, effect_event: Any = None, eps: Mapping[str, float] | None = None
+        self,
+        plans: Any,
+        effect_event: Any = None,
+        eps: Mapping[str, float] | None = None,
+        rule: str = "paper",
+        typicality: str = "density",
     ) -> FailureDiagnosisResult:
         """Diagnosis of rejected plans: per cause, interventional success probabilities, the primary cause,
         its corrective region, and whether the plan lies outside the training support.
@@ -311,19 +327,24 @@ class CausalCircuit:
             plans: one plan (a dict ``{cause: value}``) or a batch: a list of dicts, a DataFrame, a ``[B, C]``
                 tensor in ``causes`` order, or ``[B, D]`` rows of all the circuit's variables (e.g. samples).
             effect_event: the success event (default: the one given at construction).
-            eps: rho's half-width per cause name (default: half the cause's median cell width).
+            eps: the window typicality's half-width per cause name (default: half the cause's median cell
+                width).
+            rule: ``"paper"`` (lowest pi at the observed value) or ``"gain"`` (largest repair gain) picks the
+                primary cause; see :mod:`.diagnosis`.
+            typicality: what rho is: ``"density"`` (P(p(X) <= p(x)), scale-free) or ``"window"`` (the
+                paper's mass within eps).
 
         Returns:
             A :class:`FailureDiagnosisResult` over the ``B`` plans.
 
         Raises:
-            CausalQueryError: no effect event, or a plan missing a cause.
+            CausalQueryError: no effect event, a plan missing a cause, or an unknown rule / typicality.
             InvalidDataError, ShapeError, VariableError: a malformed plan (names the cause and row).
         """
         self._refresh()
         rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
         event = self.effect_event if effect_event is None else effect_event
-        return diagnose(self, rows, self.effect_masses(event), _describe(event), eps)
+        return diagnose(self, rows, self.effect_masses(event), _describe(event), eps, rule, typicality)
 
     def __repr__(self) -> str:
         return f"CausalCircuit(causes={[c.name for c in self.causes]}, effect={self.effect.name!r})"

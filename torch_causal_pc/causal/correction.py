@@ -4,11 +4,17 @@ The primary cause is drawn uniformly from [v* - delta, v* + delta] (v* the centr
 cell, delta its width), cut to the range the circuit supports for that cause; every other variable is
 drawn from the circuit's conditional p(x_-i | x_i = v*), so the planner's learned correlations survive.
 One-shot and non-chaining: it corrects one diagnosed plan and is not itself diagnosed or corrected again.
+
+What a corrected plan achieves is not pi at v*: the primary cause is drawn around v*, and the other causes are
+redrawn too. :meth:`CausalSamplingCorrection.predicted_success` is the circuit's own prediction for the
+corrected plans as they are sampled: the mean of P(E | plan) over draws of the correction.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
@@ -18,6 +24,23 @@ from ..core.variables import Symbolic, resolve
 from ..errors import CausalQueryError
 from ..table import LeafTable
 from .diagnosis_result import FailureDiagnosisResult
+
+if TYPE_CHECKING:  # the causal circuit builds corrections' inputs; annotations only
+    from .circuit import CausalCircuit
+
+PREDICTION_DRAWS = 4096  # corrected plans averaged by predicted_success by default
+
+
+@dataclass(frozen=True)
+class PredictedSuccess:
+    """The circuit's prediction for corrected plans: ``mean`` P(E | plan) over ``draws`` corrected plans
+    (plans of zero density count as failures), its Monte Carlo standard error, and the share of plans of
+    zero density (the circuit cannot predict those)."""
+
+    mean: float
+    stderr: float
+    undefined_share: float
+    draws: int
 
 
 class CausalSamplingCorrection:
@@ -64,6 +87,24 @@ class CausalSamplingCorrection:
             self.window = (max(self.center - delta, support[0]), min(self.center + delta, support[1]))
             evidence = {self.cause: self.center}
         self.conditional, _ = base.conditional(evidence)
+
+    def predicted_success(
+        self, causal: CausalCircuit, n: int = PREDICTION_DRAWS, generator: torch.Generator | None = None,
+        effect_event=None,  # noqa: ANN001 - an event, as for CausalCircuit
+    ) -> PredictedSuccess:
+        """The circuit's predicted success of this correction as it is sampled: the mean over ``n`` draws of
+        :meth:`sample` of P(effect_event | plan) under ``causal`` (its effect event by default).
+
+        Raises:
+            CausalQueryError: ``causal`` is over other variables than this correction's circuit.
+        """
+        if tuple(causal.variables) != tuple(self.variables):
+            raise CausalQueryError("predicted_success needs the CausalCircuit over this correction's circuit")
+        p = causal.success_probability(self.sample(n, generator), effect_event)
+        undefined = torch.isnan(p)
+        p = torch.where(undefined, 0.0, p)
+        return PredictedSuccess(float(p.mean()), float(p.std() / math.sqrt(n)) if n > 1 else math.nan,
+                                float(undefined.double().mean()), n)
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
         """``[n, D]`` corrected plans over ``variables`` (all the circuit's columns, symbolic as codes)."""

@@ -9,7 +9,23 @@ the population-level P(E | do(x_i = v)) (backdoor adjustment over the other caus
 The recommended cell of x_i is the leaf cell with the highest pi_i, ties broken by the plan density. On a
 circuit that is marginal-deterministic on the causes, the components active given x_hat_-i have disjoint
 x_i supports, so pi_i is the effect probability h_l of one component per cell and the search costs O(B L);
-otherwise every atom is scored.
+otherwise every atom is scored. The repair gain of x_i is pi_i(best cell) - pi_i(x_hat_i).
+
+rho_i, how typical x_hat_i is, is one of (``TYPICALITY``):
+
+* ``"density"`` (default): P(p(X_i) <= p(x_hat_i)), the population mass of the values at most as dense as the
+  observed one (for a symbolic cause, of the values at most as probable). It depends on the distribution
+  only, not on its units or on how finely the leaves cut it, so it compares across causes: a rescaled cause
+  keeps its rho, and two causes with the same distribution have the same rho.
+* ``"window"`` (the paper's): P(x_i in [x_hat_i - eps_i, x_hat_i + eps_i]), eps_i half the median width of
+  the cause's leaf cells (or given), P(x_i = x_hat_i) for a symbolic cause. It grows with eps_i, so causes
+  with finer cells look less typical.
+
+Either is 0 exactly where x_hat_i lies outside the support of its population marginal.
+
+The primary cause (``RULES``) is, by the paper's rule ``"paper"``, the cause of lowest pi_i(x_hat_i)
+(undefined counts lowest), ties broken by the lowest rho_i, then by md-vtree order; by ``"gain"``, the cause
+of largest repair gain (undefined pi at x_hat_i counts as 0), ties broken by the paper's order.
 """
 
 from __future__ import annotations
@@ -21,6 +37,7 @@ from typing import TYPE_CHECKING
 import torch
 from torch import Tensor
 
+from ..errors import CausalQueryError
 from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
@@ -31,6 +48,9 @@ if TYPE_CHECKING:
 
 TIE = 1e-12  # pi values within this are equal when choosing the recommended cell
 CHUNK = 256  # plans scored at once on the atom-by-atom path
+SAME_DENSITY = 1e-9  # relative: densities this close are the same level (the same density cut into cells)
+RULES = ("paper", "gain")
+TYPICALITY = ("density", "window")
 
 
 def leaf_precision(cc: CausalCircuit, atoms: Atoms) -> float:
@@ -55,6 +75,25 @@ def _marginal_mass_around(atoms: Atoms, cdf: Tensor, x: Tensor, eps: float) -> T
     frac = ((t - atoms.edges[k]) / atoms.widths[k]).clamp(0, 1)
     at = cdf[k] + frac * (cdf[k + 1] - cdf[k])
     return (at[1] - at[0]).clamp_min(0)
+
+
+def _density_levels(atoms: Atoms, marginal: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """For the cause's population marginal ``marginal [J]`` (mass per atom): each atom's density ``[J]``,
+    the distinct densities sorted ``[K]``, and the cumulative mass of the atoms at or below each ``[K]``."""
+    density = marginal / atoms.widths
+    levels, order = density.sort()
+    cumulative = marginal[order].cumsum(0)
+    return density, levels, cumulative
+
+
+def _density_typicality(atoms: Atoms, levels: tuple[Tensor, Tensor, Tensor], x: Tensor) -> Tensor:
+    """``[B]`` P(p(X) <= p(x)) under the population marginal (0 outside its support)."""
+    density, sorted_density, cumulative = levels
+    atom = atoms.locate(x)
+    at = torch.where(atom >= 0, density[atom.clamp_min(0)], 0.0)
+    count = torch.searchsorted(sorted_density, (at * (1 + SAME_DENSITY)).contiguous(), right=True)
+    mass = torch.where(count > 0, cumulative[(count - 1).clamp_min(0)], 0.0)
+    return torch.where(at > 0, mass.clamp(0, 1), 0.0)
 
 
 def _best_by_atoms(
@@ -131,6 +170,22 @@ def _recommend(cc: CausalCircuit, atoms: list[Atoms], rest: Tensor, h: Tensor) -
     return torch.stack(cells), torch.stack(values)
 
 
+def _success_given(log_joint: Tensor, h: Tensor) -> Tensor:
+    """``[B]`` P(E | plan) from each plan's log weight-times-density per component ``log_joint [B, L]``
+    (NaN where the plan has zero density)."""
+    full = _normalised_exp(log_joint)
+    total = full.sum(1)
+    return torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
+
+
+def plan_success(cc: CausalCircuit, plans: Tensor, h: Tensor) -> Tensor:
+    """``[B]`` P(E | plan) of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``:
+    what the circuit predicts for each plan as a whole (NaN where the plan has zero density)."""
+    atoms = [cc.atoms(cc.column(c)) for c in cc.causes]
+    log_f = sum(a.log_density_at(plans[:, i]) for i, a in enumerate(atoms))
+    return _success_given(cc.table.log_weights + log_f, h)
+
+
 def _leave_one_out(log_f: Tensor) -> Tensor:
     """``[C, B, L]``: entry i is the sum over j != i of ``log_f [C, B, L]`` (entries may be -inf)."""
     infinite = torch.isinf(log_f)
@@ -140,17 +195,26 @@ def _leave_one_out(log_f: Tensor) -> Tensor:
 
 
 def diagnose(
-    cc: CausalCircuit, plans: Tensor, h: Tensor, event: str, eps: Mapping[str, float] | None = None
+    cc: CausalCircuit,
+    plans: Tensor,
+    h: Tensor,
+    event: str,
+    eps: Mapping[str, float] | None = None,
+    rule: str = "paper",
+    typicality: str = "density",
 ) -> FailureDiagnosisResult:
-    """Diagnosis of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``."""
+    """Diagnosis of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``; ``rule`` and
+    ``typicality`` as in the module docstring (``eps`` applies to the ``"window"`` typicality)."""
+    if rule not in RULES:
+        raise CausalQueryError(f"rule must be one of {RULES}, got {rule!r}")
+    if typicality not in TYPICALITY:
+        raise CausalQueryError(f"typicality must be one of {TYPICALITY}, got {typicality!r}")
     b, causes = plans.shape[0], cc.causes
     atoms = [cc.atoms(cc.column(c)) for c in causes]
     log_weights = cc.table.log_weights
     weights = log_weights.exp()
     log_f = torch.stack([a.log_density_at(plans[:, i]) for i, a in enumerate(atoms)])  # [C, B, L]
-    full = _normalised_exp(log_weights + log_f.sum(0))
-    total = full.sum(1)
-    plan_probability = torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
+    plan_probability = _success_given(log_weights + log_f.sum(0), h)
     eps_values = [
         (eps or {}).get(c.name, cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a)))
         for c, a in zip(causes, atoms, strict=True)
@@ -173,14 +237,18 @@ def diagnose(
             atom = a.locate(plans[:, i])
             at_observed = torch.where(atom >= 0, population[atom.clamp_min(0)], math.nan)
             observed[i] = torch.where(in_support[i], plan_probability, at_observed)
-        cdf = cc.cached(
-            ("cdf", a.column), lambda a=a: torch.cat([weights.new_zeros(1), (weights @ a.mass).cumsum(0)])
-        )
-        rho[i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
+        marginal = cc.cached(("marginal", a.column), lambda a=a: weights @ a.mass)
+        if typicality == "density":
+            levels = cc.cached(("density levels", a.column), lambda a=a, m=marginal: _density_levels(a, m))
+            rho[i] = _density_typicality(a, levels, plans[:, i])
+        else:
+            cdf = cc.cached(("cdf", a.column), lambda m=marginal: torch.cat([m.new_zeros(1), m.cumsum(0)]))
+            rho[i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
         profiles[cause.name] = Profile(a, rest[i], h, population, ~in_support[i])
     observed, rho, rest_ok, bounds, best_pi = observed.T, rho.T, in_support.T, cells.transpose(0, 1), values.T
 
-    primary = _primary(observed, rho, [cc.mdvtree.order.index(c.name) for c in causes])
+    order = [cc.mdvtree.order.index(c.name) for c in causes]
+    primary = _primary_paper(observed, rho, order) if rule == "paper" else _primary_gain(observed, rho, best_pi, order)
     return FailureDiagnosisResult(
         causes=causes,
         effect_event=event,
@@ -194,13 +262,34 @@ def diagnose(
         recommended_probabilities=best_pi,
         plan_probability=plan_probability,
         profile=profiles,
+        rule=rule,
+        typicality=typicality,
     )
 
 
-def _primary(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:
-    """``[B]`` the cause of lowest pi at its observed value (undefined counts lowest), ties broken by the
-    lowest rho, then by md-vtree order."""
+def _paper_order(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:
+    """``[B, C]`` the causes of each plan by the paper's rule: lowest pi at the observed value first
+    (undefined counts lowest), ties broken by the lowest rho, then by md-vtree order."""
     order = torch.tensor(rank).expand_as(observed).argsort(dim=1, stable=True)
     for key in (rho, torch.nan_to_num(observed, nan=-1.0)):
         order = order.gather(1, key.gather(1, order).argsort(dim=1, stable=True))
-    return order[:, 0]
+    return order
+
+
+def _primary_paper(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:
+    """``[B]`` the primary cause by the paper's rule."""
+    return _paper_order(observed, rho, rank)[:, 0]
+
+
+def _primary_gain(observed: Tensor, rho: Tensor, best: Tensor, rank: list[int]) -> Tensor:
+    """``[B]`` the cause of largest repair gain (see :func:`repair_gain`), ties broken by the paper's order."""
+    order = _paper_order(observed, rho, rank)
+    gain = repair_gain(observed, best)
+    key = -(torch.nan_to_num(gain, nan=-2.0) / TIE).round().gather(1, order)  # gains within TIE are ties
+    return order.gather(1, key.argsort(dim=1, stable=True))[:, :1].squeeze(1)
+
+
+def repair_gain(observed: Tensor, best: Tensor) -> Tensor:
+    """``[B, C]`` pi at the best cell minus pi at the observed value (an undefined observed pi counts as 0;
+    NaN where the best is undefined)."""
+    return best - torch.nan_to_num(observed, nan=0.0)

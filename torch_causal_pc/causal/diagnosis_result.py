@@ -30,6 +30,8 @@ class FailureDiagnosisResult:
         recommended_probabilities: ``[B, C]`` pi_i on that cell.
         plan_probability: ``[B]`` P(E | plan) (NaN where the plan has zero density).
         profile: per cause name, its :class:`Profile` (the pi_i curves).
+        rule: how the primary cause was chosen (``"paper"`` or ``"gain"``, see :mod:`.diagnosis`).
+        typicality: what rho is (``"density"`` or ``"window"``, see :mod:`.diagnosis`).
     """
 
     causes: tuple[Variable, ...]
@@ -44,6 +46,8 @@ class FailureDiagnosisResult:
     recommended_probabilities: Tensor
     plan_probability: Tensor
     profile: dict[str, Profile]
+    rule: str = "paper"
+    typicality: str = "density"
 
     def __len__(self) -> int:
         return self.plans.shape[0]
@@ -66,7 +70,15 @@ class FailureDiagnosisResult:
             self.recommended_probabilities[sl],
             self.plan_probability[sl],
             {k: p[plan % len(self)] for k, p in self.profile.items()},
+            self.rule,
+            self.typicality,
         )
+
+    @property
+    def repair_gains(self) -> Tensor:
+        """``[B, C]`` pi_i on the recommended cell minus pi_i at the observed value (an undefined observed
+        pi counts as 0; NaN where no cell is recommended)."""
+        return self.recommended_probabilities - self.probabilities.nan_to_num(0.0)
 
     @property
     def out_of_support_mask(self) -> Tensor:
@@ -143,11 +155,14 @@ class FailureDiagnosisResult:
                     if region is None
                     else {k: sorted(v) if isinstance(v, set) else list(v) for k, v in region.items()},
                     "recommended_probability": _num(self.recommended_probabilities[plan, i]),
+                    "repair_gain": _num(self.repair_gains[plan, i]),
                     **({"profile": self.profile[var.name].to_dict(plan)} if include_profiles else {}),
                 }
             )
         return {
             "effect_event": self.effect_event,
+            "rule": self.rule,
+            "typicality": self.typicality,
             "plan_probability": _num(self.plan_probability[plan]),
             "primary_cause": self.causes[primary].name,
             "out_of_support": bool(self.out_of_support_mask[plan]),
@@ -185,7 +200,10 @@ class FailureDiagnosisResult:
             f"  recommended region     {self._region_text(int(self.primary_index[0]))}",
             f"  P(success | do(rec))   {_fmt(self.recommended_probability)}",
             "",
-            f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<26}{'pi(best)':>9}",
+            f"  primary-cause rule     {self.rule} (rho: {self.typicality})",
+            "",
+            f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<26}{'pi(best)':>9}"
+            f"{'gain':>9}",
         ]
         for i, c in enumerate(d["causes"]):
             mark = " <- PRIMARY" if i == int(self.primary_index[0]) else ""
@@ -193,7 +211,7 @@ class FailureDiagnosisResult:
             lines.append(
                 f"  {c['cause']:<24}{_show(c['observed_value']):>12}{_fmt(self.probabilities[0, i]):>10}"
                 f"{_fmt(self.rho[0, i]):>10}  {self._region_text(i):<26}"
-                f"{_fmt(self.recommended_probabilities[0, i]):>9}{mark}{note}"
+                f"{_fmt(self.recommended_probabilities[0, i]):>9}{_fmt(self.repair_gains[0, i]):>9}{mark}{note}"
             )
         return "\n".join(lines)
 

@@ -19,6 +19,7 @@ from .leaf_density import (
     narrow_width,
     padded_range,
     value_counts,
+    with_cuts,
     with_tails,
     with_unseen_values,
 )
@@ -41,6 +42,7 @@ def fit_jpt(
     min_impurity_improvement: float = 0.0,
     max_depth: int | None = None,
     precision: float | Mapping[Variable | str, float] | None = None,
+    effect_events: Mapping[Variable | str, float | Sequence[float]] | None = None,
     dropna: bool = False,
 ) -> SumUnit:
     """Fits a Joint Probability Tree to ``data``; returns its root, an ordinary circuit.
@@ -56,6 +58,10 @@ def fit_jpt(
         max_depth: most splits on a root-to-leaf path (None: unlimited).
         precision: finest leaf histogram resolution p in (0, 1]: a cell holds at least about a fraction p
             of its leaf's rows (one float, or a dict per variable; default 0.01). See :mod:`.leaf_density`.
+        effect_events: thresholds ``{z: tau}`` (or ``{z: [tau_1, ...]}``) of continuous variables whose events
+            ``z >= tau`` must stay exact: each leaf's density of ``z`` gets a cell edge at every ``tau`` and
+            P(z >= tau | leaf) is the leaf's share of rows with ``z >= tau`` (with the pseudo-row rule of
+            symbolic values; see :mod:`.leaf_density`).
         dropna: drop rows holding NaN instead of raising InvalidDataError.
 
     Returns:
@@ -79,6 +85,7 @@ def fit_jpt(
         _rows_per_leaf(min_samples_leaf, n), _improvement(min_impurity_improvement), _depth(max_depth)
     )
     precisions = _precisions(variables, precision)
+    thresholds = _thresholds(variables, effect_events)
     if n < 2 * rule.min_samples_leaf:
         warnings.warn(
             f"{n} rows are fewer than 2 x min_samples_leaf ({rule.min_samples_leaf}): "
@@ -91,7 +98,7 @@ def fit_jpt(
     root_low, root_high = _root_cell(x, sizes, narrow)
     tree = grow_tree(x, sizes, feature_cols, target_cols, rule, root_low, root_high)
     root = (root_low, root_high)
-    factors = _leaf_factors(x, variables, tree, set(feature_cols), precisions, narrow, root)
+    factors = _leaf_factors(x, variables, tree, set(feature_cols), precisions, narrow, root, thresholds)
     return _assemble(variables, tree, factors)
 
 
@@ -161,6 +168,30 @@ def _precisions(variables: tuple[Variable, ...], precision) -> list[float]:
     return values
 
 
+def _thresholds(
+    variables: tuple[Variable, ...], effect_events: Mapping[Variable | str, float | Sequence[float]] | None
+) -> dict[int, Tensor]:
+    """Column -> sorted distinct finite thresholds ``[T]`` (float64)."""
+    if effect_events is None:
+        return {}
+    if not isinstance(effect_events, Mapping):
+        raise InvalidParameterError(
+            f"effect_events must be a dict {{variable: threshold(s)}}, got {type(effect_events).__name__}")
+    out: dict[int, Tensor] = {}
+    for key, value in effect_events.items():
+        (col,) = resolve(variables, [key])
+        name = variables[col].name
+        if isinstance(variables[col], Symbolic):
+            raise InvalidParameterError(
+                f"effect_events: {name!r} is symbolic; its values are exact already (fit on the column itself)")
+        taus = [value] if isinstance(value, (int, float)) else list(value) if isinstance(value, Sequence) else None
+        if not taus or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)
+                           for v in taus):
+            raise InvalidParameterError(f"effect_events of {name!r} must be finite numbers, got {value!r}")
+        out[col] = torch.tensor(sorted({float(v) for v in taus}), dtype=torch.float64)
+    return out
+
+
 def _check_precision(value, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 < value <= 1:
         raise InvalidParameterError(f"{what} must be a number in (0, 1], got {value!r}")
@@ -189,6 +220,7 @@ def _leaf_factors(
     precisions: list[float],
     narrow: list[float],
     root: tuple[Tensor, Tensor],
+    thresholds: dict[int, Tensor],
 ) -> list[list[Leaf]]:
     """``factors[l][d]``: the univariate leaf of variable ``d`` in JPT leaf ``l``."""
     num_leaves = len(tree.leaf_node)
@@ -210,6 +242,8 @@ def _leaf_factors(
             low, high = padded_range(lo, hi, rows, narrow[d])
             core = SortedLeaves(x[:, d], leaf, num_leaves, low, high).select(precisions[d])
             histograms = with_tails(core, root[0][d].expand(num_leaves), root[1][d].expand(num_leaves))
+        if d in thresholds:
+            histograms = with_cuts(histograms, thresholds[d], x[:, d], leaf)
         for l, unit in enumerate(IntervalLeaf.batch(var, histograms.edges, histograms.counts, histograms.cells)):
             factors[l].append(unit)
     return factors

@@ -20,6 +20,14 @@ Continuous variables get piecewise-uniform densities made of equal-frequency cel
 Symbolic variables get the leaf's value counts, plus one pseudo-row shared equally by the values of the leaf's
 cell (all values, or on a split variable those routed to the leaf) that none of its rows has: the same rule of
 succession as the tails, so no value routed to a leaf has probability zero there.
+
+Effect thresholds (``fit_jpt(..., effect_events={z: tau})``) keep events ``z >= tau`` exact: every leaf's
+cells of ``z`` get an edge at each ``tau`` inside its range (a cell holding ``tau`` is cut in two, its mass
+split by width), which cuts the range into *sides*. Each side's mass is then set by the rule of the symbolic
+values, as if the side were a value: its share of the leaf's rows, plus an equal part of one pseudo-row
+shared by the sides none of its rows falls in; within a side the cells keep their relative masses (tails
+included). So P(z >= tau | leaf) is what a symbolic column ``z >= tau`` fitted on the same leaves would give:
+the leaf's share of rows with ``z >= tau``, or the pseudo-row's part where the leaf has none or only such rows.
 """
 
 from __future__ import annotations
@@ -200,3 +208,57 @@ def value_counts(codes: Tensor, leaf: Tensor, num_leaves: int, size: int) -> Ten
     counts = torch.zeros(num_leaves * size, dtype=torch.float64)
     counts.index_add_(0, leaf * size + codes.long(), torch.ones(codes.numel(), dtype=torch.float64))
     return counts.reshape(num_leaves, size)
+
+
+def with_cuts(hist: Histograms, thresholds: Tensor, values: Tensor, leaf: Tensor) -> Histograms:
+    """Edges at the sorted ``thresholds [T]`` in every leaf whose range holds them, and side masses by the
+    symbolic rule (see the module docstring); ``values [N]`` and ``leaf [N]`` are the training rows."""
+    for tau in thresholds.tolist():
+        hist = _cut_at(hist, tau)
+    num_leaves, width = hist.counts.shape
+    sides = thresholds.numel() + 1
+    real = torch.arange(width).unsqueeze(0) < hist.cells.unsqueeze(1)  # [L, K]
+    side_of_cell = torch.searchsorted(thresholds.to(hist.edges.dtype), hist.edges[:, :-1].contiguous(), right=True)
+    flat = (torch.arange(num_leaves).unsqueeze(1) * sides + side_of_cell)[real]
+    present = torch.zeros(num_leaves * sides, dtype=torch.bool).index_fill_(0, flat, True).reshape(-1, sides)
+    cell_total = torch.zeros(num_leaves * sides, dtype=hist.counts.dtype).index_add_(0, flat, hist.counts[real])
+    side_of_row = torch.searchsorted(thresholds.to(values.dtype), values.contiguous(), right=True)
+    rows = torch.bincount(leaf * sides + side_of_row, minlength=num_leaves * sides).reshape(-1, sides)
+    rows = rows.to(hist.counts.dtype)
+    mass = with_unseen_values(rows, present)  # [L, sides], in rows (pseudo-rows included)
+    scale = torch.where(cell_total > 0, mass.reshape(-1) / cell_total.clamp_min(1e-300), 0.0)
+    counts = hist.counts.clone()
+    counts[real] = hist.counts[real] * scale[flat]
+    return Histograms(hist.edges, counts, hist.cells)
+
+
+def _cut_at(hist: Histograms, tau: float) -> Histograms:
+    """``hist`` with an edge at ``tau`` in every leaf whose cells hold it strictly inside one cell; that cell's
+    count is split in proportion to the two parts' widths."""
+    num_leaves, width = hist.counts.shape
+    edges, counts, cells = hist.edges, hist.counts, hist.cells
+    first = edges[:, 0]
+    last = edges.gather(1, cells.unsqueeze(1)).squeeze(1)
+    k = (edges[:, 1:] <= tau).sum(1).clamp(max=width - 1)  # the cell [e_k, e_k+1) holding tau, if inside
+    lo = edges.gather(1, k.unsqueeze(1)).squeeze(1)
+    cut = (first < tau) & (tau < last) & (lo < tau)  # strictly inside a cell (not on an edge)
+    if not bool(cut.any()):
+        return hist
+    column = torch.arange(width + 2).unsqueeze(0)  # new edge positions 0 .. width + 1
+    kk = k.unsqueeze(1)
+    shifted = torch.cat([edges, edges[:, -1:]], 1)  # [L, K+2]: room for one more edge
+    source = torch.where(column <= kk, column, column - 1).clamp(max=width)
+    new_edges = shifted.gather(1, source)
+    new_edges = torch.where(column == kk + 1, torch.full_like(new_edges, tau), new_edges)
+    new_edges = torch.where(cut.unsqueeze(1), new_edges, shifted)
+    hi = edges.gather(1, (k + 1).unsqueeze(1)).squeeze(1)
+    share = ((tau - lo) / torch.where(cut, hi - lo, 1.0)).to(counts.dtype)  # part of cell k below tau
+    padded = torch.cat([counts, torch.zeros(num_leaves, 1, dtype=counts.dtype)], 1)  # [L, K+1]
+    cell_col = column[:, : width + 1]
+    source_c = torch.where(cell_col <= kk, cell_col, cell_col - 1)
+    new_counts = padded.gather(1, source_c)
+    c_k = counts.gather(1, kk).squeeze(1)
+    new_counts = torch.where(cell_col == kk, (c_k * share).unsqueeze(1), new_counts)
+    new_counts = torch.where(cell_col == kk + 1, (c_k * (1 - share)).unsqueeze(1), new_counts)
+    new_counts = torch.where(cut.unsqueeze(1), new_counts, padded)
+    return Histograms(new_edges, new_counts, cells + cut.long())
