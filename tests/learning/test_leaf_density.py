@@ -3,9 +3,11 @@
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
+from torch_causal_pc import InvalidParameterError, fit_jpt, jpt_leaves
 from torch_causal_pc.learning.leaf_density import (
     SortedLeaves,
     leaf_extremes,
@@ -164,3 +166,80 @@ def test_unseen_values_of_the_cell_share_one_pseudo_row():
     cell = torch.tensor([[True, True, True, True], [False, True, True, False], [True, True, False, True]])
     out = with_unseen_values(counts, cell)
     assert out.tolist() == [[3.0, 0.5, 0.5, 1.0], [0.0, 2.0, 2.0, 0.0], [1.0, 1.0, 0.0, 1.0]]
+
+
+# -- effect thresholds: events z >= tau stay exact ------------------------------------------------------
+def _point_mass_and_cluster(seed: int, n: int = 3000):
+    """a, b uniform; success with probability depending on a; z = 0 on failure (many tied values), a
+    cluster in [0.8, 0.9] on success; ``success`` the same outcome as a symbolic column."""
+    rng = np.random.default_rng(seed)
+    a, b = rng.uniform(0, 1, n), rng.uniform(0, 1, n)
+    ok = rng.uniform(size=n) < 0.1 + 0.7 * (a > 0.6) + 0.1 * (b > 0.5)
+    z = np.where(ok, rng.uniform(0.8, 0.9, n), 0.0)
+    return pd.DataFrame({"a": a, "b": b, "z": z, "success": np.where(ok, "yes", "no")})
+
+
+def _rows_in(frame, leaf):
+    inside = True
+    for name in ("a", "b"):
+        low, high = leaf.box[name]
+        inside = inside & (frame[name] >= low) & (frame[name] < high)
+    return frame[inside]
+
+
+@pytest.mark.parametrize("precision", [0.01, 0.1, 0.5, 1.0])
+@pytest.mark.parametrize("taus", [[0.7], [0.5], [0.3, 0.7, 0.85], [0.0, 0.85]])
+def test_effect_events_are_exact_per_leaf(precision, taus):
+    frame = _point_mass_and_cluster(7)
+    model = fit_jpt(frame, features=["a", "b"], min_samples_leaf=100, precision=precision,
+                    effect_events={"z": taus})
+    leaves = jpt_leaves(model)
+    assert len(leaves) > 4
+    for leaf in leaves:
+        z = next(u for u in leaf.unit.children_units if u.variable.name == "z")
+        rows = _rows_in(frame, leaf)["z"].to_numpy()
+        # the sides cut by the thresholds inside the leaf's range, their rows, and the pseudo-row rule
+        low, high = leaf.box["z"]
+        cuts = [t for t in taus if low < t < high]
+        bounds = [low, *cuts, high]
+        counts = [((rows >= lo) & (rows < hi)).sum() for lo, hi in zip(bounds[:-1], bounds[1:])]
+        unseen = sum(c == 0 for c in counts)
+        mass = [(c + (1 / unseen if c == 0 else 0)) / (len(rows) + (unseen > 0)) for c in counts]
+        for k, tau in enumerate(cuts):
+            p = float(z.probability({z.variable: (tau, math.inf)})[0])
+            assert p == pytest.approx(sum(mass[k + 1:]), abs=1e-12), (leaf.box, tau)
+
+
+def test_effect_event_agrees_with_a_symbolic_success_column():
+    """On one tree (same leaves), P(z >= tau | leaf) and P(success | leaf) agree to 1e-9 in every leaf."""
+    frame = _point_mass_and_cluster(8)
+    model = fit_jpt(frame, features=["a", "b"], min_samples_leaf=50, effect_events={"z": 0.7})
+    shares = []
+    for leaf in jpt_leaves(model):
+        units = {u.variable.name: u for u in leaf.unit.children_units}
+        p_z = float(units["z"].probability({units["z"].variable: (0.7, math.inf)})[0])
+        p_success = float(units["success"].probability({units["success"].variable: {"yes"}})[0])
+        assert p_z == pytest.approx(p_success, abs=1e-9)
+        shares.append(p_z)
+    assert len(set(round(s, 6) for s in shares)) > 3  # the leaves see distinct success rates
+
+
+def test_without_effect_events_a_wide_cell_hides_success():
+    """What the thresholds fix: with coarse cells, P(z >= tau | leaf) is the same in leaves of different
+    success shares."""
+    frame = _point_mass_and_cluster(8)
+    model = fit_jpt(frame, features=["a", "b"], min_samples_leaf=50, precision=1.0)
+    gaps = []
+    for leaf in jpt_leaves(model):
+        units = {u.variable.name: u for u in leaf.unit.children_units}
+        p_z = float(units["z"].probability({units["z"].variable: (0.7, math.inf)})[0])
+        p_success = float(units["success"].probability({units["success"].variable: {"yes"}})[0])
+        gaps.append(abs(p_z - p_success))
+    assert max(gaps) > 0.1
+
+
+def test_effect_events_are_checked():
+    frame = _point_mass_and_cluster(9, n=200)
+    for bad in ({"success": 0.5}, {"z": float("nan")}, {"z": []}, {"z": "high"}, [0.7]):
+        with pytest.raises(InvalidParameterError):
+            fit_jpt(frame, effect_events=bad)
