@@ -32,6 +32,7 @@ import numpy as np
 import torch
 import trimesh
 
+from robot.errors import CollisionGeometryError
 from robot.separation import aabb_gap, aabb_overlaps, oriented_boxes, sat_separation
 from robot.worlds import Box
 
@@ -39,10 +40,6 @@ DTYPE = torch.float64
 _UNIT_CORNERS = torch.tensor([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=DTYPE)
 _DISTANCE = fcl.DistanceRequest()
 _COLLIDE = fcl.CollisionRequest()
-
-
-class CollisionGeometryError(ValueError):
-    """A collision shape cannot be turned into fcl geometry (names the link and the shape)."""
 
 
 @dataclass(frozen=True)

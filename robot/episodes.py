@@ -18,6 +18,8 @@ from typing import Any
 import pandas as pd
 import sqlalchemy as sa
 
+from robot.errors import EpisodeStoreError
+
 PAPER_COLUMNS = (
     "plan_id",
     "pick_arm",
@@ -67,10 +69,6 @@ META = sa.Table(
     sa.Column("value", sa.Text, nullable=False),
 )
 COLUMNS = tuple(c.name for c in EPISODES.columns if c.name != "id")
-
-
-class EpisodeStoreError(ValueError):
-    """A bad episode row, CSV file or store URL (the message names the row, column or file)."""
 
 
 def sqlite_url(path: str | Path) -> str:

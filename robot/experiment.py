@@ -20,6 +20,7 @@ from torch import Tensor
 from tqdm import tqdm
 
 from robot.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, sqlite_url
+from robot.errors import ExperimentError
 from robot.loop import (
     METHODS,
     Attempt,
@@ -41,10 +42,6 @@ PAPER_SUCCESSES = 1742
 COLLECT_RUN = "collect"
 OPEN_RANGES = ((1.2, 1.8), (-0.4, 0.4), (3.2, 3.8), (-0.4, 0.4))  # counter x, y; table x, y (m)
 RESUME_KEYS = ("successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch")
-
-
-class ExperimentError(RuntimeError):
-    """The experiment cannot go on (failed certificate, inconsistent resume, ...); the message says why."""
 
 
 @dataclass

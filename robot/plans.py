@@ -14,14 +14,12 @@ from dataclasses import dataclass
 
 import torch
 
+from robot.errors import PlanError
+
 DTYPE = torch.float64
 ARMS = ("left", "right")
 UNKNOWN_ARM = -1
 COLUMNS = ("counter_x", "counter_y", "table_x", "table_y", "arm")
-
-
-class PlanError(ValueError):
-    """Plans cannot be built from the given data (wrong shape, missing column, non-numeric value)."""
 
 
 def arm_code(label: object) -> int:

@@ -24,11 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from robot.errors import WorldFileError
+
 WORLDS_DIR = Path(__file__).resolve().parent / "worlds"
-
-
-class WorldFileError(ValueError):
-    """A world file is missing, malformed, or holds an implausible value (names file and field)."""
 
 
 @dataclass(frozen=True)
