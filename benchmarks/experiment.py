@@ -20,10 +20,10 @@ from pathlib import Path
 
 import torch
 
-import robot.experiment as pipeline
-from robot.experiment import ExperimentConfig, default_components
-from robot.loop import Verdicts
-from robot.report import write_reports
+import robot.experiment.pipeline as pipeline
+from robot.experiment.loop import Verdicts
+from robot.experiment.pipeline import ExperimentConfig, default_components
+from robot.experiment.report import write_reports
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -66,11 +66,11 @@ def robot_like(n: int, seed: int) -> pd.DataFrame:
 
 def tester_log(n: int, seed: int) -> pd.DataFrame:
     """``n`` uniform open-world plans tested by the PR2 tester, in the paper's columns (see the module doc)."""
-    from robot.episodes import ARM_NAMES
-    from robot.experiment import uniform_plans
-    from robot.loop import generator
-    from robot.planner import training_data
-    from robot.tester_adapter import RobotTester
+    from robot.experiment.episodes import ARM_NAMES
+    from robot.experiment.loop import generator
+    from robot.experiment.pipeline import uniform_plans
+    from robot.experiment.planner import training_data
+    from robot.experiment.tester_judge import RobotTester
 
     plans = uniform_plans(n, generator(seed, 0, 0))
     verdicts = RobotTester("open", 0.7).test(plans)

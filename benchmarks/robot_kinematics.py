@@ -16,9 +16,9 @@ from pathlib import Path
 
 import torch
 
-from robot.ik import solve_arm_ik, solve_side_grasp_ik
-from robot.kinematics import link_poses
-from robot.model import load_robot
+from robot.model.ik import solve_arm_ik, solve_side_grasp_ik
+from robot.model.kinematics import link_poses
+from robot.model.pr2 import load_robot
 
 RESULTS = Path(__file__).resolve().parent / "results" / "robot_kinematics.json"
 REAL_URDF = Path(__file__).resolve().parents[1].parent / "shared" / "pr2_description" / "pr2.urdf"

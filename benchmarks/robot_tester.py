@@ -20,12 +20,12 @@ from pathlib import Path
 
 import torch
 
-from robot.collision import CollisionChecker
-from robot.model import load_robot
-from robot.plans import OPEN_PLAN_SPACE, remap
-from robot.render import render_panels
-from robot.tester import STAGES, Tester
-from robot.worlds import load_world
+from robot.geometry.collision import CollisionChecker
+from robot.model.pr2 import load_robot
+from robot.tester.plans import OPEN_PLAN_SPACE, remap
+from robot.tester.render import render_panels
+from robot.tester.tester import STAGES, Tester
+from robot.worlds.loader import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
 REAL_URDF = ROOT.parent / "shared" / "pr2_description" / "pr2.urdf"

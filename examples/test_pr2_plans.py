@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 import math
 
-from robot.plans import OPEN_PLAN_SPACE, Plans, remap
-from robot.render import render
-from robot.tester import STAGES, Tester
+from robot.tester.plans import OPEN_PLAN_SPACE, Plans, remap
+from robot.tester.render import render
+from robot.tester.tester import STAGES, Tester
 
 
 def main() -> None:

@@ -12,8 +12,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from robot.experiment import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES
-from robot.workers import available_cores
+from robot.experiment.pipeline import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES
+from robot.experiment.workers import available_cores
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
 
@@ -103,8 +103,8 @@ def parser() -> argparse.ArgumentParser:
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    from robot.experiment import ExperimentConfig, experiment
-    from robot.report import tables
+    from robot.experiment.pipeline import ExperimentConfig, experiment
+    from robot.experiment.report import tables
 
     config = ExperimentConfig(
         out=args.out,
@@ -134,7 +134,7 @@ def run_experiment(args: argparse.Namespace) -> int:
 
 
 def test_plans(args: argparse.Namespace) -> int:
-    from robot.verdicts import check_plan_file
+    from robot.experiment.plan_file import check_plan_file
 
     counts = check_plan_file(
         args.file,
@@ -155,8 +155,8 @@ def test_plans(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from robot.episodes import EpisodeStoreError
-    from robot.experiment import ExperimentError
+    from robot.experiment.episodes import EpisodeStoreError
+    from robot.experiment.pipeline import ExperimentError
 
     args = parser().parse_args(argv)
     try:

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
 EXPECTED = {  # a line fragment each script must print
     "compose_circuit.py": "round trip exact: True",
     "confounded_scm.py": "primary cause",
@@ -23,8 +25,10 @@ def test_every_example_is_checked():
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_example_runs(name, tmp_path):
     arguments = ["--out", str(tmp_path / "plans.png")] if name == "test_pr2_plans.py" else []
+    # this checkout's packages, not whichever copy the environment has installed
+    environment = {**os.environ, "PYTHONPATH": str(ROOT)}
     done = subprocess.run([sys.executable, str(EXAMPLES / name), *arguments], capture_output=True, text=True,
-                          timeout=300, cwd=tmp_path)
+                          timeout=300, cwd=tmp_path, env=environment)
     assert done.returncode == 0, done.stderr
     assert EXPECTED[name] in done.stdout
     if name == "test_pr2_plans.py":

@@ -1,4 +1,4 @@
-"""Author the bundled PR2 model ``robot/assets/pr2.urdf`` from the real PR2 description.
+"""Author the bundled PR2 model ``robot/model/assets/pr2.urdf`` from the real PR2 description.
 
 Run once by hand (it needs the real URDF and its meshes, which the project does not ship):
 
@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from robot.urdf_cleanup import origin_matrix
+from robot.model.urdf_cleanup import origin_matrix
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_REAL = REPO.parent / "shared" / "pr2_description" / "pr2.urdf"
-OUTPUT = REPO / "robot" / "assets" / "pr2.urdf"
+OUTPUT = REPO / "robot" / "model" / "assets" / "pr2.urdf"
 
 MARGIN_M = 1e-4  # inflation of every fitted primitive: covers rounding of the printed numbers
 FINGER_OPENING_RAD = 0.548  # all four finger joints at their upper limit: the gripper fully open

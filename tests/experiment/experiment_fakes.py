@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from robot.experiment import Components, uniform_plans
-from robot.loop import Verdicts
+from robot.experiment.loop import Verdicts
+from robot.experiment.pipeline import Components, uniform_plans
 
 SHIFT = torch.tensor([0.0, 2.5, 0.9, 4.0, 0.0], dtype=torch.float64)
 FEASIBLE = {0: (1.35, 1.8), 3: (-0.4, 0.1)}  # cause column -> feasible interval

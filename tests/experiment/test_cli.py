@@ -5,9 +5,9 @@ from pathlib import Path
 import pandas as pd
 from experiment_fakes import FakeTester, fake_components
 
-import robot.experiment
+import robot.experiment.pipeline
 from robot.__main__ import main
-from robot.verdicts import VERDICT_COLUMNS, check_plan_file
+from robot.experiment.plan_file import VERDICT_COLUMNS, check_plan_file
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -36,7 +36,7 @@ def test_help_and_usage_errors(capsys):
 
 
 def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(robot.experiment, "default_components", fake_components)
+    monkeypatch.setattr(robot.experiment.pipeline, "default_components", fake_components)
     argv = [
         "experiment",
         "--out",

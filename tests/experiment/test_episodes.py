@@ -9,7 +9,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from robot.episodes import (
+from robot.experiment.episodes import (
     COLUMNS,
     PAPER_COLUMNS,
     EpisodeStore,

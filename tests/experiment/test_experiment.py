@@ -3,9 +3,9 @@ import json
 import pytest
 from experiment_fakes import FakeTester, fake_components
 
-from robot.experiment import ExperimentConfig, ExperimentError, experiment, open_store
-from robot.loop import METHODS
-from robot.metrics import METRICS
+from robot.experiment.loop import METHODS
+from robot.experiment.metrics import METRICS
+from robot.experiment.pipeline import ExperimentConfig, ExperimentError, experiment, open_store
 
 TIMES = ["time_s", "prep_time_s"]
 
@@ -128,7 +128,7 @@ def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
 
 
 def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
-    from robot.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt
+    from robot.experiment.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt
 
     parts = fake_components()
     parts.fit = lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen)

@@ -2,7 +2,7 @@ import pytest
 import torch
 from experiment_fakes import SHIFT, FakeDiagnoser, FakePlanner, FakeTester, feasible
 
-from robot.loop import TESTER_ERROR, LoopSpec, charge, generator, run_chunk, run_chunks, safe_test
+from robot.experiment.loop import TESTER_ERROR, LoopSpec, charge, generator, run_chunk, run_chunks, safe_test
 
 
 def spec(method, seed=0, tester=None, diagnoser=None, max_attempts=10, chunk_size=64):

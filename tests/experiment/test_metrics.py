@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.metrics import METRICS, retry_reduction_pct, seed_metrics, summarize, t_quantile
+from robot.experiment.metrics import METRICS, retry_reduction_pct, seed_metrics, summarize, t_quantile
 
 scipy_stats = pytest.importorskip("scipy.stats")
 

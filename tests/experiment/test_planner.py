@@ -5,9 +5,9 @@ import pytest
 import torch
 from experiment_fakes import FEASIBLE, feasible
 
-from robot.experiment import uniform_plans
-from robot.loop import generator
-from robot.planner import CAUSES, JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt, training_data
+from robot.experiment.loop import generator
+from robot.experiment.pipeline import uniform_plans
+from robot.experiment.planner import CAUSES, JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt, training_data
 
 TAU = 0.7
 

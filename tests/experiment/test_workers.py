@@ -4,7 +4,7 @@ import os
 
 import pytest
 
-from robot.workers import WorkerPool, can_fork
+from robot.experiment.workers import WorkerPool, can_fork
 
 
 def _scaled(state, value):

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from robot.model import RobotModel, load_robot
+from robot.model.pr2 import RobotModel, load_robot
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 REAL_URDF = SHARED / "pr2_description" / "pr2.urdf"

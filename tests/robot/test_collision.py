@@ -12,10 +12,11 @@ import trimesh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.collision import CollisionChecker, CollisionGeometryError
-from robot.model import load_robot
-from robot.separation import aabb_gap, sat_separation
-from robot.worlds import Box, load_world
+from robot.geometry.boxes import Box
+from robot.geometry.collision import CollisionChecker, CollisionGeometryError
+from robot.geometry.separation import aabb_gap, sat_separation
+from robot.model.pr2 import load_robot
+from robot.worlds.loader import load_world
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 
@@ -237,7 +238,7 @@ def test_pruned_narrow_phase_finds_the_exact_minimum_of_free_configurations():
         )
     base = torch.stack([torch.linspace(1.3, 1.9, 24), torch.linspace(-0.3, 0.3, 24), torch.zeros(24)], 1)
     report = checker.check(q, base.to(torch.float64))
-    from robot.kinematics import link_poses
+    from robot.model.kinematics import link_poses
 
     poses = checker.shape_poses(link_poses(model, q, base.to(torch.float64), frames=checker.links)).numpy()
     boxes = [fcl.CollisionObject(fcl.Box(*b.size), fcl.Transform(b.pose()[:3, :3], b.pose()[:3, 3])) for b in

@@ -9,9 +9,9 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.separation import sat_separation
-from robot.sweep import TURN_STEP, Footprint, PathSweeper
-from robot.worlds import Box
+from robot.geometry.boxes import Box
+from robot.geometry.separation import sat_separation
+from robot.geometry.sweep import TURN_STEP, Footprint, PathSweeper
 
 DTYPE = torch.float64
 IDENTITY = np.eye(3)

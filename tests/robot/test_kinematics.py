@@ -7,7 +7,7 @@ import torch
 from model_fixtures import bundled_model
 
 from robot.errors import RobotModelError
-from robot.kinematics import approach_yaw_towards, base_transform, link_poses, pose_frames, side_grasp_pose
+from robot.model.kinematics import approach_yaw_towards, base_transform, link_poses, pose_frames, side_grasp_pose
 
 
 def random_configurations(model, batch: int, seed: int) -> torch.Tensor:

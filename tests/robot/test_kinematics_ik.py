@@ -11,8 +11,8 @@ from model_fixtures import bundled_model
 from scipy.spatial.transform import Rotation
 
 from robot.errors import RobotModelError
-from robot.ik import pose_error, solve_arm_ik, solve_side_grasp_ik
-from robot.kinematics import link_poses
+from robot.model.ik import pose_error, solve_arm_ik, solve_side_grasp_ik
+from robot.model.kinematics import link_poses
 
 
 def reachable_targets(model, arm: str, batch: int, seed: int):

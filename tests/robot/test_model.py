@@ -9,8 +9,8 @@ import torch
 from model_fixtures import bundled_model, needs_real_pr2, real_model
 
 from robot.errors import MalformedURDFError, MissingMeshError, RobotModelError
-from robot.model import BUNDLED_URDF, PLAN_TORSO_HEIGHT, load_robot
-from robot.urdf_cleanup import resolve_mesh_path
+from robot.model.pr2 import BUNDLED_URDF, PLAN_TORSO_HEIGHT, load_robot
+from robot.model.urdf_cleanup import resolve_mesh_path
 
 ARM_JOINTS = ["shoulder_pan", "shoulder_lift", "upper_arm_roll", "elbow_flex", "forearm_roll", "wrist_flex",
               "wrist_roll"]

@@ -7,7 +7,7 @@ import torch
 import trimesh
 from model_fixtures import bundled_model, needs_real_pr2, real_model
 
-from robot.kinematics import link_poses
+from robot.model.kinematics import link_poses
 
 pytestmark = needs_real_pr2
 FINGERS = ("l_finger", "r_finger", "l_finger_tip", "r_finger_tip")

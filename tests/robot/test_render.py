@@ -4,10 +4,10 @@ import matplotlib.image as mpimg
 import numpy as np
 import torch
 
-from robot.plans import OPEN_PLAN_SPACE
-from robot.render import render, render_panels
-from robot.tester import STAGES, TestReport
-from robot.worlds import load_world
+from robot.tester.plans import OPEN_PLAN_SPACE
+from robot.tester.render import render, render_panels
+from robot.tester.tester import STAGES, TestReport
+from robot.worlds.loader import load_world
 
 
 def _report(passed):

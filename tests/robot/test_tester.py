@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 import torch
 
-from robot.model import load_robot
-from robot.plans import OPEN_PLAN_SPACE, Plans, remap
-from robot.tester import STAGES, Tester
-from robot.worlds import load_world
+from robot.model.pr2 import load_robot
+from robot.tester.plans import OPEN_PLAN_SPACE, Plans, remap
+from robot.tester.tester import STAGES, Tester
+from robot.worlds.loader import load_world
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 REAL_URDF = SHARED / "pr2_description" / "pr2.urdf"

@@ -7,7 +7,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.plans import COLUMNS, OPEN_PLAN_SPACE, UNKNOWN_ARM, PlanError, Plans, remap
+from robot.tester.plans import COLUMNS, OPEN_PLAN_SPACE, UNKNOWN_ARM, PlanError, Plans, remap
 
 finite = st.floats(-10, 10, allow_nan=False)
 

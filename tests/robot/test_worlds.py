@@ -9,8 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.plans import REMAPS
-from robot.worlds import Box, WorldFileError, available_worlds, load_world
+from robot.errors import WorldFileError
+from robot.geometry.boxes import Box
+from robot.tester.plans import REMAPS
+from robot.worlds.loader import available_worlds, load_world
 
 
 @pytest.fixture(scope="module", params=["open", "apartment"])

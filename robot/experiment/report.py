@@ -11,8 +11,8 @@ from typing import Any
 
 import pandas as pd
 
-from robot.loop import METHODS
-from robot.planner import JPT_SETTINGS
+from robot.experiment.loop import METHODS
+from robot.experiment.planner import JPT_SETTINGS
 
 ROWS = (  # (metric, label, digits) in the order of the paper's tables
     ("successful_plans", "Successful plans", 1),
@@ -190,7 +190,7 @@ def write_reports(
     store: Any, config: Any, summary: dict[str, Any], models: dict[str, dict]
 ) -> dict[str, Path]:
     """Every output file into ``config.out``; returns their paths by kind."""
-    from robot.worlds import load_world
+    from robot.worlds.loader import load_world
 
     out = Path(config.out)
     paths = {"summary": out / "summary.json", "tables": out / "tables.md"}

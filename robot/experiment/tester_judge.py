@@ -8,8 +8,8 @@ import math
 import torch
 from torch import Tensor
 
-from robot.loop import Verdicts
-from robot.plans import Plans, remap
+from robot.experiment.loop import Verdicts
+from robot.tester.plans import Plans, remap
 
 INVALID_PLAN = "invalid_plan"
 
@@ -18,7 +18,7 @@ class RobotTester:
     """``test(plans [B, 5]) -> Verdicts`` with the PR2 tester of world ``world`` (name or path)."""
 
     def __init__(self, world: str, tau: float):
-        from robot.tester import Tester
+        from robot.tester.tester import Tester
 
         self.tester = Tester(world, tau=tau)
 

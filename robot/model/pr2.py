@@ -1,7 +1,7 @@
 """The PR2 robot model: kinematic chain, joint limits, arms, tool frames and collision shapes.
 
-``load_robot()`` loads the bundled model ``robot/assets/pr2.urdf`` (primitives only, see
-``robot/assets/README.md``); ``load_robot(path)`` loads any PR2 URDF, e.g. the real one with its meshes.
+``load_robot()`` loads the bundled model ``robot/model/assets/pr2.urdf`` (primitives only, see
+``robot/model/assets/README.md``); ``load_robot(path)`` loads any PR2 URDF, e.g. the real one with its meshes.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ import pytorch_kinematics as pk
 import torch
 
 from robot.errors import MalformedURDFError, RobotModelError
-from robot.serial_kinematics import SerialKinematics
-from robot.urdf_cleanup import CleanURDF, clean_urdf, origin_matrix
+from robot.model.serial_kinematics import SerialKinematics
+from robot.model.urdf_cleanup import CleanURDF, clean_urdf, origin_matrix
 
 BUNDLED_URDF = Path(__file__).resolve().parent / "assets" / "pr2.urdf"
 ARMS = ("left", "right")

@@ -17,9 +17,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
-from robot.plans import Plans  # noqa: E402
-from robot.tester import STAGES, TestReport  # noqa: E402
-from robot.worlds import World  # noqa: E402
+from robot.tester.plans import Plans  # noqa: E402
+from robot.tester.tester import STAGES, TestReport  # noqa: E402
+from robot.worlds.loader import World  # noqa: E402
 
 PASS_COLOR, FAIL_COLOR = "#1a9850", "#d73027"
 FOOTPRINT = 0.668  # m, PR2 base square, drawn at the robot start

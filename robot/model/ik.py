@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from robot.errors import RobotModelError
-from robot.kinematics import DTYPE, approach_yaw_towards, base_transform, check_batch, side_grasp_pose
-from robot.model import RobotModel
-from robot.serial_kinematics import chain_row
+from robot.model.kinematics import DTYPE, approach_yaw_towards, base_transform, check_batch, side_grasp_pose
+from robot.model.pr2 import RobotModel
+from robot.model.serial_kinematics import chain_row
 
 STALL_ITERATIONS, STALL_RATIO = 5, 0.9  # an IK seed stops when 5 iterations shrink its error by < 10%
 

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robot.separation import aabb_gap, oriented_boxes, sat_separation
-from robot.worlds import Box
+from robot.geometry.boxes import Box
+from robot.geometry.separation import aabb_gap, oriented_boxes, sat_separation
 
 DTYPE = torch.float64
 TURN_STEP = math.radians(5.0)

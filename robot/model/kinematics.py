@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 
 from robot.errors import RobotModelError
-from robot.model import RobotModel
+from robot.model.pr2 import RobotModel
 
 DTYPE = torch.float64
 

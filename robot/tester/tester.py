@@ -30,10 +30,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from robot.collision import CollisionChecker
-from robot.plans import ARMS, Plans
-from robot.sweep import Footprint, PathSweeper
-from robot.worlds import World, load_world
+from robot.geometry.collision import CollisionChecker
+from robot.geometry.sweep import Footprint, PathSweeper
+from robot.tester.plans import ARMS, Plans
+from robot.worlds.loader import World, load_world
 
 DTYPE = torch.float64
 STAGES = ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
@@ -118,7 +118,7 @@ class Tester:
         if ik_seeds < 1:
             raise ValueError(f"ik_seeds must be >= 1, got {ik_seeds}")
         if model is None:
-            from robot.model import load_robot
+            from robot.model.pr2 import load_robot
 
             model = load_robot()
         self.world = world if isinstance(world, World) else load_world(world)
@@ -142,7 +142,7 @@ class Tester:
         return Footprint.from_poses(poses, center, half, [s.link for s in shapes])
 
     def _link_poses(self, q, base, frames=None):
-        from robot.kinematics import link_poses
+        from robot.model.kinematics import link_poses
 
         return link_poses(self.model, q, base, frames=self.checker.links if frames is None else frames)
 
@@ -265,7 +265,7 @@ class Tester:
         of its link lengths) then try all other starts at once. The stage passes when some start gives a
         collision-free IK solution; kept per plan is the first such solution, else the first IK solution,
         else the least bad attempt (its tool position decides where the object is released)."""
-        from robot.kinematics import approach_yaw_towards, side_grasp_pose
+        from robot.model.kinematics import approach_yaw_towards, side_grasp_pose
 
         n, m = base.shape[0], self.ik_seeds
         target = side_grasp_pose(objects, approach_yaw_towards(base, objects))
@@ -314,7 +314,7 @@ class Tester:
                base: torch.Tensor):
         """IK of pairs (row ``rows[p]`` of the R targets, IK start ``starts[p]``) -> q [P, n], tool position
         [P, 3], solved, badness, position error [P]."""
-        from robot.ik import solve_arm_ik
+        from robot.model.ik import solve_arm_ik
 
         target, base, codes = target[rows], base[rows], arm_codes[rows]
         r = target.shape[0]
@@ -349,7 +349,7 @@ class Tester:
     def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
         """[B] False where the target is farther from the arm's first joint (in the carry pose) than the arm's
         total length."""
-        from robot.kinematics import base_transform
+        from robot.model.kinematics import base_transform
 
         shoulder = (base_transform(base) @ self._shoulder[arm_codes, :, None])[:, :3, 0]
         return (objects - shoulder).norm(dim=1) <= self._arm_length[arm_codes] + IK_POSITION_TOLERANCE

@@ -19,9 +19,9 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from robot.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, sqlite_url
 from robot.errors import ExperimentError
-from robot.loop import (
+from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, sqlite_url
+from robot.experiment.loop import (
     METHODS,
     Attempt,
     LoopSpec,
@@ -32,9 +32,9 @@ from robot.loop import (
     run_chunks,
     safe_test,
 )
-from robot.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
-from robot.planner import JPT_SETTINGS, training_data
-from robot.workers import WorkerPool
+from robot.experiment.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
+from robot.experiment.planner import JPT_SETTINGS, training_data
+from robot.experiment.workers import WorkerPool
 
 DEFAULT_ITERATIONS = 100
 DEFAULT_SEEDS = 5
@@ -357,8 +357,8 @@ def summarize_runs(
 
 def default_components() -> Components:
     """The real parts: the PR2 tester, fit_jpt, the JPT planner and causal diagnoser, the apartment remap."""
-    from robot.planner import CausalDiagnoser, JptPlanner, fit_planner_jpt
-    from robot.tester_adapter import RobotTester, to_apartment
+    from robot.experiment.planner import CausalDiagnoser, JptPlanner, fit_planner_jpt
+    from robot.experiment.tester_judge import RobotTester, to_apartment
 
     return Components(
         tester=lambda world, tau: RobotTester(world, tau),
@@ -371,7 +371,7 @@ def default_components() -> Components:
 
 def experiment(config: ExperimentConfig, parts: Components | None = None) -> dict[str, Any]:
     """The whole pipeline; writes the reports into ``config.out`` and returns the summary."""
-    from robot.report import write_reports
+    from robot.experiment.report import write_reports
 
     parts = parts or default_components()
     store = open_store(config)

@@ -9,9 +9,9 @@ import pandas as pd
 import torch
 from tqdm import tqdm
 
-from robot.episodes import PLAN_FIELDS, read_csv
-from robot.loop import PlanTester, safe_test
-from robot.plans import Plans, remap
+from robot.experiment.episodes import PLAN_FIELDS, read_csv
+from robot.experiment.loop import PlanTester, safe_test
+from robot.tester.plans import Plans, remap
 
 VERDICT_COLUMNS = ("plan_id", "passed", "first_failing_stage", "milk_end_z", "reason")
 
@@ -42,7 +42,7 @@ def check_plan_file(
     (stage ``tester_error``)."""
     frame = read_csv(path)
     if tester is None:
-        from robot.tester_adapter import RobotTester
+        from robot.experiment.tester_judge import RobotTester
 
         tester = RobotTester(world, tau)
     plans = plans_of(frame)
