@@ -1,7 +1,9 @@
 """Command line: ``python -m robot experiment ...`` (the paper's experiment) and ``python -m robot test-plans
-FILE.csv --world open|apartment --out verdicts.csv`` (test logged plans).
+FILE.csv --world WORLD --out verdicts.csv`` (test logged plans; WORLD: a bundled world's name or a world
+file's path).
 
-Exit codes: 0 done, 1 the run failed (certificate, tester setup, store), 2 bad usage or bad input file.
+Exit codes: 0 done, 1 the run failed (certificate, tester setup, store), 2 bad usage or a bad input file
+(plans CSV, world file).
 """
 
 from __future__ import annotations
@@ -12,8 +14,18 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from robot.experiment.pipeline import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES
+from robot.errors import EpisodeStoreError, ExperimentError, RemapError, WorldFileError
+from robot.experiment.pipeline import (
+    DEFAULT_ITERATIONS,
+    DEFAULT_SEEDS,
+    PAPER_SUCCESSES,
+    ExperimentConfig,
+    experiment,
+)
+from robot.experiment.plan_file import check_plan_file
+from robot.experiment.report import tables
 from robot.experiment.workers import available_cores
+from robot.worlds.loader import available_worlds
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
 
@@ -23,6 +35,16 @@ def _positive(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+def _world(text: str) -> str:
+    """A bundled world's name (one of ``available_worlds()``) or the path of an existing world file."""
+    if text in available_worlds() or (text.endswith(".json") and Path(text).is_file()):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"invalid choice: {text!r} (choose from {', '.join(available_worlds())}, or the path of a world file "
+        "WORLD.json)"
+    )
 
 
 def parser() -> argparse.ArgumentParser:
@@ -88,10 +110,12 @@ def parser() -> argparse.ArgumentParser:
     plans.add_argument(
         "file", type=Path, help="CSV with plan_id, pick_arm, arm_encoded, pick_approach_x, ..."
     )
-    plans.add_argument("--world", choices=("open", "apartment"), required=True)
+    worlds = "{" + ",".join(available_worlds()) + "}|WORLD.json"
+    plans.add_argument("--world", type=_world, required=True, metavar=worlds, help="the world to test in")
     plans.add_argument(
         "--coordinates",
-        choices=("open", "apartment"),
+        type=_world,
+        metavar=worlds,
         help="the world whose frame the file's approaches are in (default: --world); e.g. open-world logs "
         "tested in the apartment: --world apartment --coordinates open",
     )
@@ -103,9 +127,6 @@ def parser() -> argparse.ArgumentParser:
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    from robot.experiment.pipeline import ExperimentConfig, experiment
-    from robot.experiment.report import tables
-
     config = ExperimentConfig(
         out=args.out,
         iterations=args.iterations,
@@ -134,8 +155,6 @@ def run_experiment(args: argparse.Namespace) -> int:
 
 
 def test_plans(args: argparse.Namespace) -> int:
-    from robot.experiment.plan_file import check_plan_file
-
     counts = check_plan_file(
         args.file,
         args.world,
@@ -155,13 +174,10 @@ def test_plans(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from robot.experiment.episodes import EpisodeStoreError
-    from robot.experiment.pipeline import ExperimentError
-
     args = parser().parse_args(argv)
     try:
         return run_experiment(args) if args.command == "experiment" else test_plans(args)
-    except EpisodeStoreError as error:
+    except (EpisodeStoreError, WorldFileError, RemapError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except ExperimentError as error:

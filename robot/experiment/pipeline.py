@@ -358,14 +358,15 @@ def summarize_runs(
 def default_components() -> Components:
     """The real parts: the PR2 tester, fit_jpt, the JPT planner and causal diagnoser, the apartment remap."""
     from robot.experiment.planner import CausalDiagnoser, JptPlanner, fit_planner_jpt
-    from robot.experiment.tester_judge import RobotTester, to_apartment
+    from robot.experiment.tester_judge import RobotTester
+    from robot.tester.plans import transfer
 
     return Components(
         tester=lambda world, tau: RobotTester(world, tau),
         fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen),
         planner=JptPlanner,
         diagnoser=CausalDiagnoser,
-        to_world=to_apartment,
+        to_world=transfer("open", "apartment"),
     )
 
 

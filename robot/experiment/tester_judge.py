@@ -1,5 +1,4 @@
-"""The PR2 tester (``robot.tester``) behind the loop's small :class:`robot.loop.PlanTester` interface, and
-the open -> apartment transfer of plan tensors (``robot.plans`` remapping)."""
+"""The PR2 tester (``robot.tester``) behind the loop's small :class:`robot.loop.PlanTester` interface."""
 
 from __future__ import annotations
 
@@ -9,7 +8,7 @@ import torch
 from torch import Tensor
 
 from robot.experiment.loop import Verdicts
-from robot.tester.plans import Plans, remap
+from robot.tester.plans import Plans
 
 INVALID_PLAN = "invalid_plan"
 
@@ -41,13 +40,3 @@ class RobotTester:
             time_s=torch.full((n,), report.seconds_per_plan, dtype=torch.float64),
             reason=reasons,
         )
-
-
-def to_apartment(plans: Tensor) -> Tensor:
-    """Open-world plans ``[B, 5]`` in apartment coordinates (counter y + 2.5, table x + 0.9, y + 4.0)."""
-    return remap(Plans.from_tensor(plans), "open", "apartment").to_tensor()
-
-
-def from_apartment(plans: Tensor) -> Tensor:
-    """The inverse of :func:`to_apartment`."""
-    return remap(Plans.from_tensor(plans), "apartment", "open").to_tensor()

@@ -1,4 +1,5 @@
-"""Pick-and-place plan parameters: the ``Plans`` batch type, the sampling space and world remappings.
+"""Pick-and-place plan parameters: the ``Plans`` batch type, the sampling space, and moving plans between
+worlds (the remap itself follows from the world files, ``robot.worlds.remap``).
 
 A plan is (counter approach x, y; table approach x, y; arm), metres in the world frame, arm in
 {"left", "right"} (codes 0, 1). ``Plans`` holds a batch as float64 tensors and converts to and from a
@@ -9,12 +10,15 @@ each such plan with a reason.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
 from robot.errors import PlanError
+from robot.worlds.loader import World, as_world
+from robot.worlds.remap import Remap
 
 DTYPE = torch.float64
 ARMS = ("left", "right")
@@ -106,6 +110,17 @@ class Plans:
     def arm_labels(self) -> list[str]:
         return self.to_columns()["arm"]
 
+    def translated(self, remap: Remap) -> Plans:
+        """The plans with ``remap``'s offsets added to the counter and table approaches (self if it is no
+        move)."""
+        if remap.is_identity:
+            return self
+        return Plans(
+            self.counter_xy + torch.tensor(remap.counter_offset, dtype=DTYPE),
+            self.table_xy + torch.tensor(remap.table_offset, dtype=DTYPE),
+            self.arm.clone(),
+        )
+
 
 def _arm_value(value: object) -> int:
     if isinstance(value, str):
@@ -138,34 +153,29 @@ class PlanSpace:
 OPEN_PLAN_SPACE = PlanSpace(counter_x=(1.2, 1.8), counter_y=(-0.4, 0.4), table_x=(3.2, 3.8), table_y=(-0.4, 0.4))
 
 
-@dataclass(frozen=True)
-class Remap:
-    """Translation of plan coordinates from one world to another: counter and table offsets (m)."""
+def remap(plans: Plans, source: World | str | Path, target: World | str | Path) -> Plans:
+    """Plans given in world ``source`` expressed in world ``target``.
 
-    counter_offset: tuple[float, float]
-    table_offset: tuple[float, float]
+    Args:
+        plans: B plans in ``source``'s coordinates.
+        source, target: worlds (a :class:`World`, a bundled world's name or a world file's path).
 
-    def apply(self, plans: Plans) -> Plans:
-        return Plans(
-            plans.counter_xy + torch.tensor(self.counter_offset, dtype=DTYPE),
-            plans.table_xy + torch.tensor(self.table_offset, dtype=DTYPE),
-            plans.arm.clone(),
-        )
+    Returns:
+        The plans moved by ``Remap.between(source, target)`` (``plans`` itself when that is no move).
 
-    def inverse(self) -> Remap:
-        return Remap(tuple(-v for v in self.counter_offset), tuple(-v for v in self.table_offset))
-
-
-# (source world, target world) -> remap. Both worlds use the same headings, so translations suffice.
-REMAPS: dict[tuple[str, str], Remap] = {("open", "apartment"): Remap((0.0, 2.5), (0.9, 4.0))}
+    Raises:
+        WorldFileError: a world cannot be loaded.
+        RemapError: the worlds' approach headings differ.
+    """
+    return plans.translated(Remap.between(as_world(source), as_world(target)))
 
 
-def remap(plans: Plans, source: str, target: str) -> Plans:
-    """Plans from world ``source`` expressed in world ``target`` (identity when they are the same)."""
-    if source == target:
-        return plans
-    if (source, target) in REMAPS:
-        return REMAPS[(source, target)].apply(plans)
-    if (target, source) in REMAPS:
-        return REMAPS[(target, source)].inverse().apply(plans)
-    raise PlanError(f"no remapping between worlds '{source}' and '{target}' (known: {sorted(REMAPS)})")
+def transfer(source: World | str | Path, target: World | str | Path) -> Callable[[torch.Tensor], torch.Tensor]:
+    """The map of plan tensors ``[B, 5]`` (``COLUMNS`` order) from ``source``'s coordinates into ``target``'s,
+    with the remap computed once (same arguments and errors as :func:`remap`)."""
+    offsets = Remap.between(as_world(source), as_world(target))
+
+    def moved(plans: torch.Tensor) -> torch.Tensor:
+        return Plans.from_tensor(plans).translated(offsets).to_tensor()
+
+    return moved

@@ -33,7 +33,7 @@ import torch
 from robot.geometry.collision import CollisionChecker
 from robot.geometry.sweep import Footprint, PathSweeper
 from robot.tester.plans import ARMS, Plans
-from robot.worlds.loader import World, load_world
+from robot.worlds.loader import World, as_world
 
 DTYPE = torch.float64
 STAGES = ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
@@ -121,7 +121,7 @@ class Tester:
             from robot.model.pr2 import load_robot
 
             model = load_robot()
-        self.world = world if isinstance(world, World) else load_world(world)
+        self.world = as_world(world)
         self.model, self.tau, self.seed, self.ik_seeds = model, float(tau), seed, ik_seeds
         self.checker = CollisionChecker(model, self.world.boxes, margin=margin)
         self.carry = model.default_configuration().to(DTYPE)

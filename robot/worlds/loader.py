@@ -1,6 +1,7 @@
 """Worlds as data: JSON files of named upright boxes plus robot start, object, target and base route.
 
-A world file (see ``robot/worlds/*.json``) holds::
+Every JSON file in ``robot/worlds/`` is a bundled world, named by its file stem (:func:`available_worlds`);
+the path of a world file anywhere is a world too. A world file holds::
 
     name, description
     bounds:        {"x": [lo, hi], "y": [lo, hi]}   region where plan coordinates are valid (m)
@@ -80,15 +81,34 @@ class World:
 
 
 def available_worlds() -> list[str]:
-    """Names of the bundled worlds."""
+    """The bundled worlds: the names (file stems) of the JSON files in this folder, sorted.
+
+    Adding a world is adding a file here; a world file anywhere else is used by its path instead."""
     return sorted(p.stem for p in WORLDS_DIR.glob("*.json"))
 
 
-def load_world(name_or_path: str | Path) -> World:
-    """Load and validate a bundled world by name (e.g. ``"open"``) or a world file by path."""
+def world_path(name_or_path: str | Path) -> Path:
+    """The file of a world: ``robot/worlds/<name>.json`` for a bundled world's name, else the path itself
+    (anything ending in ``.json``). The file need not exist (:func:`load_world` says so)."""
     path = Path(name_or_path)
-    if path.suffix != ".json":
-        path = WORLDS_DIR / f"{name_or_path}.json"
+    return path if path.suffix == ".json" else WORLDS_DIR / f"{name_or_path}.json"
+
+
+def load_world(name_or_path: str | Path) -> World:
+    """Load and validate a world.
+
+    Args:
+        name_or_path: a bundled world's name (one of :func:`available_worlds`, e.g. ``"open"``) or the path
+            of a world file (``*.json``, format in the module docstring).
+
+    Returns:
+        The validated :class:`World`.
+
+    Raises:
+        WorldFileError: the file does not exist, is not JSON, or a field is missing or implausible (the
+            message names the file and the field).
+    """
+    path = world_path(name_or_path)
     if not path.is_file():
         raise WorldFileError(f"{path}: no such world file (bundled worlds: {available_worlds()})")
     try:
@@ -96,6 +116,11 @@ def load_world(name_or_path: str | Path) -> World:
     except json.JSONDecodeError as exc:
         raise WorldFileError(f"{path}: not valid JSON ({exc})") from exc
     return _parse_world(data, str(path))
+
+
+def as_world(world: World | str | Path) -> World:
+    """``world`` itself if it is a :class:`World`, else :func:`load_world` of it (same errors)."""
+    return world if isinstance(world, World) else load_world(world)
 
 
 class _Fields:

@@ -91,3 +91,7 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
     plans.drop(columns="pick_arm").to_csv(bad, index=False)
     assert main(["test-plans", str(bad), "--world", "open", "--out", str(out)]) == 2
     assert "missing columns ['pick_arm']" in capsys.readouterr().err
+    broken_world = tmp_path / "broken.json"
+    broken_world.write_text('{"name": "broken"}')
+    assert main(["test-plans", str(path), "--world", str(broken_world), "--out", str(out)]) == 2
+    assert "broken.json: field 'bounds': missing" in capsys.readouterr().err

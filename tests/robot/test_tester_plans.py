@@ -7,7 +7,8 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.tester.plans import COLUMNS, OPEN_PLAN_SPACE, UNKNOWN_ARM, PlanError, Plans, remap
+from robot.errors import PlanError, WorldFileError
+from robot.tester.plans import COLUMNS, OPEN_PLAN_SPACE, UNKNOWN_ARM, Plans, remap, transfer
 
 finite = st.floats(-10, 10, allow_nan=False)
 
@@ -73,7 +74,8 @@ def test_remap_offsets_and_inverse():
     assert torch.equal(moved.arm, plans.arm)
     assert torch.allclose(remap(moved, "apartment", "open").to_tensor(), plans.to_tensor())
     assert remap(plans, "open", "open") is plans
-    with pytest.raises(PlanError, match="no remapping"):
+    assert torch.equal(transfer("open", "apartment")(plans.to_tensor()), moved.to_tensor())
+    with pytest.raises(WorldFileError, match="moon.json: no such world file"):
         remap(plans, "open", "moon")
 
 

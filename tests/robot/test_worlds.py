@@ -1,4 +1,5 @@
-"""Bundled worlds: physical plausibility, consistency with the plan remapping, and loader errors."""
+"""Worlds: the bundled files (every one a world), physical plausibility, the remap computed from two files,
+and loader errors."""
 
 import json
 import math
@@ -9,10 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.errors import WorldFileError
+from robot.errors import RemapError, WorldFileError
 from robot.geometry.boxes import Box
-from robot.tester.plans import REMAPS
-from robot.worlds.loader import available_worlds, load_world
+from robot.worlds.loader import WORLDS_DIR, available_worlds, load_world, world_path
+from robot.worlds.remap import Remap
 
 
 @pytest.fixture(scope="module", params=["open", "apartment"])
@@ -22,6 +23,17 @@ def world(request):
 
 def test_bundled_worlds_are_listed():
     assert {"open", "apartment"} <= set(available_worlds())
+
+
+@pytest.mark.parametrize("name", available_worlds())
+def test_every_bundled_world_file_is_a_world(name):
+    """The contract of the worlds folder: each JSON file there loads by its name, calls itself by that name,
+    and takes the training world's plans by a remap computed from the two files."""
+    world = load_world(name)
+    assert world.name == name and world_path(name) == WORLDS_DIR / f"{name}.json" == Path(world.source)
+    assert load_world(world.source) == world  # by path too
+    remap = Remap.between(load_world("open"), world)
+    assert np.allclose(np.add(load_world("open").object.position[:2], remap.counter_offset), world.object.position[:2])
 
 
 def test_furniture_has_real_world_dimensions(world):
@@ -56,10 +68,17 @@ def test_apartment_doorway_is_the_only_passage():
     assert world.object.position == (2.4, 2.5, 1.01) and world.target == (5.0, 4.0, 0.80)
 
 
+def test_remap_follows_from_the_files_exactly():
+    open_world, apartment = load_world("open"), load_world("apartment")
+    assert Remap.between(open_world, apartment) == Remap((0.0, 2.5), (0.9, 4.0))  # exact, not 5.0 - 4.1
+    assert Remap.between(apartment, open_world) == Remap((0.0, -2.5), (-0.9, -4.0))
+    assert Remap.between(open_world, open_world).is_identity
+
+
 def test_remapping_preserves_geometry_around_object_and_target():
     """Transferred plans see the same counter and table relative to the object / target."""
     open_world, apartment = load_world("open"), load_world("apartment")
-    remap = REMAPS[("open", "apartment")]
+    remap = Remap.between(open_world, apartment)
     assert (open_world.counter_yaw, open_world.table_yaw) == (apartment.counter_yaw, apartment.table_yaw)
     shift_c = np.r_[remap.counter_offset, 0.0]
     shift_t = np.r_[remap.table_offset, 0.0]
@@ -68,6 +87,13 @@ def test_remapping_preserves_geometry_around_object_and_target():
     assert np.allclose(open_world.box("counter").corners() + shift_c, apartment.box("counter").corners())
     for name in ["table_top", "table_leg_sw", "table_leg_nw", "table_leg_se", "table_leg_ne"]:
         assert np.allclose(open_world.box(name).corners() + shift_t, apartment.box(name).corners())
+
+
+def test_worlds_with_other_approach_headings_have_no_remap(tmp_path, open_data):
+    open_data["approach_yaw_deg"]["table"] = 90.0
+    turned = load_world(_write(tmp_path, open_data))
+    with pytest.raises(RemapError, match="'open'.*counter, table yaw"):
+        Remap.between(turned, load_world("apartment"))
 
 
 def test_support_height_lands_on_table_or_floor():
