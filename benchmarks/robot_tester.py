@@ -24,7 +24,8 @@ from robot.geometry.collision import CollisionChecker
 from robot.model.pr2 import load_robot
 from robot.tester.plans import OPEN_PLAN_SPACE, remap
 from robot.tester.render import render_panels
-from robot.tester.tester import STAGES, Tester
+from robot.tester.scene import PlanBatch
+from robot.tester.tester import Tester
 from robot.worlds.loader import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,7 +49,7 @@ def grasp_configurations(tester: Tester, n: int) -> tuple[torch.Tensor, torch.Te
     plans = OPEN_PLAN_SPACE.sample(n, seed=7)
     base = torch.cat([plans.counter_xy, torch.zeros(n, 1, dtype=DTYPE)], 1)
     milk = torch.tensor(tester.world.object.position, dtype=DTYPE).expand(n, 3)
-    reach = tester._reach(plans.arm, milk, base)
+    reach = tester.scene.reach.solve(plans.arm, milk, base)
     return reach.q, base
 
 
@@ -77,7 +78,7 @@ def collision_rates(model, world, q, base) -> dict:
 
 
 def stage_rates(report) -> dict:
-    rates = {s: report.stage_passed[:, k].double().mean().item() for k, s in enumerate(STAGES)}
+    rates = {s: report.stage_passed[:, k].double().mean().item() for k, s in enumerate(report.stage_names)}
     rates["passed"] = report.passed.double().mean().item()
     return rates
 
@@ -100,16 +101,16 @@ def main() -> None:
         "timing": "CPU time of the process (one torch thread), best of 3 where repeated",
         "collision": {"bundled": collision_rates(bundled, open_world, q, base)},
     }
-    carry = tester.carry.expand(500, -1)
+    carry = tester.scene.carry.expand(500, -1)
     results["collision"]["bundled_carry_pose"] = collision_rates(bundled, open_world, carry, base)
     if REAL_URDF.is_file():
         real = load_robot(REAL_URDF)
         results["collision"]["real_meshes"] = collision_rates(real, open_world, transfer(q, bundled, real), base)
 
     plans = OPEN_PLAN_SPACE.sample(args.plans, seed=0)
-    waypoints = tester._waypoints(plans)
+    waypoints = PlanBatch(plans, tester.scene).waypoints
     yaw = torch.zeros(len(plans), dtype=DTYPE)
-    sweep = _timed(lambda: tester.sweeper.check(waypoints, yaw, yaw))
+    sweep = _timed(lambda: tester.scene.sweeper.check(waypoints, yaw, yaw))
     results["path_sweeps_per_s"] = len(plans) / sweep
 
     singles = [_timed(lambda i=i: tester.test(plans[i]), repeat=1) for i in range(20)]
@@ -140,7 +141,7 @@ def main() -> None:
             "verdict_agreement": same_verdict,
             "passed_bundled": report.passed[: args.crosscheck].double().mean().item(),
             "passed_real": real_report.passed.double().mean().item(),
-            "stage_agreement": dict(zip(STAGES, per_stage.tolist(), strict=True)),
+            "stage_agreement": dict(zip(report.stage_names, per_stage.tolist(), strict=True)),
             "first_failing_stage_agreement": same_stage / len(subset),
             "real_mesh_batch_ms_per_plan": 1e3 * real_report.seconds_per_plan,
         }

@@ -14,7 +14,7 @@ import math
 
 from robot.tester.plans import OPEN_PLAN_SPACE, Plans, remap
 from robot.tester.render import render
-from robot.tester.tester import STAGES, Tester
+from robot.tester.tester import Tester
 
 
 def main() -> None:
@@ -36,12 +36,14 @@ def main() -> None:
         if report.reason[i] is not None:
             print(f"  rejected: {report.reason[i]}")
             continue
-        clearance = ", ".join(f"{stage} {float(c):+.3f} m" for stage, c in zip(STAGES, report.clearance[i]))
+        clearance = ", ".join(
+            f"{stage} {float(c):+.3f} m" for stage, c in zip(report.clearance_stages, report.clearance[i], strict=True)
+        )
         print(f"  {verdict}; clearances {clearance}; final height z = {float(report.z[i]):.2f} m")
 
     sampled = remap(OPEN_PLAN_SPACE.sample(500, seed=0), "open", "apartment")
     batch = tester.test(sampled)
-    counts = {stage: batch.first_failing_stage.count(stage) for stage in STAGES}
+    counts = {stage: batch.first_failing_stage.count(stage) for stage in batch.stage_names}
     print(f"\n500 sampled plans: {int(batch.passed.sum())} passed in {batch.seconds:.2f} s "
           f"({1e3 * batch.seconds_per_plan:.1f} ms per plan); first failing stage: {counts}")
     shown = sampled[:60]  # a readable picture: 60 of them, same verdicts (a plan's verdict is batch-independent)

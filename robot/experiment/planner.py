@@ -3,8 +3,9 @@ its planning distribution p(C | Y >= tau), and the causal diagnosis / correction
 
 Variables, in column order: ``counter_x, counter_y, table_x, table_y`` (m, planner = open-world frame),
 ``arm`` (symbolic left / right), ``z`` (the effect). The effect of an attempt is the object's final height
-where the plan ran to its end (it passed, or failed only at ``placed_height``), and 0 where it stopped at a
-geometric stage (the object was not delivered), so that ``z >= tau`` holds exactly for passing plans.
+where the plan ran to its end (it passed, or failed only at a stage judged on the delivered object,
+``Stage.judges_outcome``: ``placed_height``), and 0 where it stopped at a geometric stage (the object was not
+delivered), so that ``z >= tau`` holds exactly for passing plans.
 """
 
 from __future__ import annotations
@@ -17,13 +18,13 @@ import pandas as pd
 import torch
 from torch import Tensor
 
+from robot.tester.stages import STAGES
 from torch_causal_pc import Continuous, Symbolic
 from torch_causal_pc.causal.correction import support_range
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
 EFFECT = "z"
 APPROACH = CAUSES[:4]
-COMPLETED_STAGES = (None, "placed_height")  # first failing stage of attempts that ran to the end
 
 
 def plan_variables() -> tuple:
@@ -46,9 +47,10 @@ def training_data(episodes: pd.DataFrame) -> Tensor:
         ),
         dtype=torch.float64,
     )
+    outcome_stages = [stage.name for stage in STAGES if stage.judges_outcome]
     completed = (
         episodes["first_failing_stage"].isna().to_numpy()
-        | (episodes["first_failing_stage"] == "placed_height").to_numpy()
+        | episodes["first_failing_stage"].isin(outcome_stages).to_numpy()
     )
     z = pd.to_numeric(episodes["milk_end_z"], errors="coerce").fillna(0.0).to_numpy()
     effect = torch.tensor(np.where(completed, z, 0.0), dtype=torch.float64)

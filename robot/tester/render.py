@@ -3,7 +3,8 @@
 Boxes are filled by height (furniture light, walls dark) with their names; the object, the target, the
 robot start and the route are marked. Each plan is drawn as its counter approach (circle), its table
 approach (square) and the straight segment between them, green when it passed, red when it failed, with
-the first failing stage's number (1-6) written next to the approach where it failed.
+the first failing stage's number (1, 2, ... in the report's stage order) written next to the approach the
+stage is judged at (``Stage.approach``).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
 from robot.tester.plans import Plans  # noqa: E402
-from robot.tester.tester import STAGES, TestReport  # noqa: E402
+from robot.tester.tester import TestReport  # noqa: E402
 from robot.worlds.loader import World  # noqa: E402
 
 PASS_COLOR, FAIL_COLOR = "#1a9850", "#d73027"
@@ -82,19 +83,20 @@ def draw_plans(
         ax.plot(counter[group, 0], counter[group, 1], ls="none", marker="o", ms=size, color=color, alpha=0.8)
         ax.plot(table[group, 0], table[group, 1], ls="none", marker="s", ms=size, color=color, alpha=0.8)
     if report is not None:
+        names = report.stage_names
         for i in np.flatnonzero(~passed):
             stage = report.first_failing_stage[i]
             if stage is not None:
-                number = STAGES.index(stage) + 1
+                number = names.index(stage) + 1
                 ax.text(
-                    *(counter[i] if number <= 2 else table[i]),
+                    *(counter[i] if report.stages[number - 1].approach == "counter" else table[i]),
                     str(number),
                     fontsize=5,
                     color="black",
                     ha="center",
                     va="center",
                 )
-        key = ", ".join(f"{k + 1} {name}" for k, name in enumerate(STAGES))
+        key = ", ".join(f"{k + 1} {name}" for k, name in enumerate(names))
         ax.set_title(
             f"{ax.get_title()}: {int(passed.sum())}/{len(passed)} passed\nfirst failing stage: {key}",
             fontsize=8,

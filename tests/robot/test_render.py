@@ -6,7 +6,8 @@ import torch
 
 from robot.tester.plans import OPEN_PLAN_SPACE
 from robot.tester.render import render, render_panels
-from robot.tester.tester import STAGES, TestReport
+from robot.tester.stages import STAGES
+from robot.tester.tester import TestReport
 from robot.worlds.loader import load_world
 
 
@@ -17,16 +18,17 @@ def _report(passed):
     stages[~torch.tensor(passed), 1:] = False
     nan = torch.full((n,), float("nan"), dtype=torch.float64)
     return TestReport(
-        torch.tensor(passed),
-        first,
-        stages,
-        torch.zeros(n, 5, dtype=torch.float64),
-        [[""] * 5] * n,
-        torch.zeros(n, 2, dtype=torch.float64),
-        nan,
-        [None] * n,
-        0.0,
-        0.0,
+        passed=torch.tensor(passed),
+        first_failing_stage=first,
+        stage_passed=stages,
+        clearance=torch.zeros(n, 5, dtype=torch.float64),
+        closest=[[""] * 5] * n,
+        ik_position_error=torch.zeros(n, 2, dtype=torch.float64),
+        z=nan,
+        reason=[None] * n,
+        seconds=0.0,
+        seconds_per_plan=0.0,
+        stages=tuple(STAGES),
     )
 
 

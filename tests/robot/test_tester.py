@@ -9,7 +9,7 @@ import torch
 
 from robot.model.pr2 import load_robot
 from robot.tester.plans import OPEN_PLAN_SPACE, Plans, remap
-from robot.tester.tester import STAGES, Tester
+from robot.tester.tester import Tester
 from robot.worlds.loader import load_world
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
@@ -49,7 +49,9 @@ def test_stage_bookkeeping(report):
     assert report.passed.tolist() == report.stage_passed.all(1).tolist()
     for i, stage in enumerate(report.first_failing_stage):
         failed = (~report.stage_passed[i]).nonzero().flatten().tolist()
-        assert stage == (STAGES[failed[0]] if failed else None)
+        assert stage == (report.stage_names[failed[0]] if failed else None)
+    assert report.stage_names == ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
+    assert report.clearance_stages == report.stage_names[:5]  # every stage but placed_height measures one
     assert report.clearance.shape == (len(report), 5) and torch.isfinite(report.clearance).all()
     assert all(r is None for r in report.reason)
     assert report.seconds > 0 and report.seconds_per_plan == pytest.approx(report.seconds / len(report))

@@ -1,0 +1,171 @@
+"""The arm stages' IK: side grasps of either arm from fixed IK starts, each candidate checked for collision.
+
+IK starts have a fixed order: the carry pose's arm, then uniform samples of the arm's joint limits drawn
+from ``seed``, the same for every plan, so that a plan's result never depends on its batch. Targets farther
+from the arm's first joint than the sum of its link lengths (a strict bound on its reach) get only the first
+start.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from robot.geometry.collision import CollisionChecker
+from robot.model.ik import solve_arm_ik
+from robot.model.kinematics import approach_yaw_towards, base_transform, link_poses, side_grasp_pose
+from robot.model.pr2 import RobotModel
+from robot.tester.plans import ARMS
+
+DTYPE = torch.float64
+IK_POSITION_TOLERANCE = 0.01  # m
+IK_ORIENTATION_TOLERANCE = 0.1  # rad
+SMALL_BATCH_ROWS = 64  # IK rows up to which all starts are solved in one round
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Outcome of reaching R targets: chosen q [R, n], its tool position [R, 3], ok [R] (a collision-free IK
+    solution), IK position error [R] (m), robot-world clearance [R] (m) and closest pair [R] ("link/box") of
+    the chosen configuration."""
+
+    q: torch.Tensor
+    tool: torch.Tensor
+    ok: torch.Tensor
+    position_error: torch.Tensor
+    clearance: torch.Tensor
+    closest: list[str]
+
+
+class ArmReach:
+    """``solve(arm codes [R], object centres [R, 3], bases [R, 3]) -> Reach`` for ``model``, checked by
+    ``checker``, from ``ik_seeds`` IK starts (the carry pose ``carry`` [n] first, then samples drawn from
+    ``seed``)."""
+
+    def __init__(self, model: RobotModel, checker: CollisionChecker, carry: torch.Tensor, *, seed: int,
+                 ik_seeds: int):
+        self.model, self.checker, self.carry, self.seed, self.ik_seeds = model, checker, carry, seed, ik_seeds
+        self._starts = {arm: self._arm_starts(arm) for arm in ARMS}
+        geometry = [self._arm_geometry(arm) for arm in ARMS]
+        self._shoulder = torch.stack([torch.cat([point, torch.ones(1, dtype=DTYPE)]) for point, _ in geometry])
+        self._arm_length = torch.tensor([length for _, length in geometry], dtype=DTYPE)
+
+    def solve(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> Reach:
+        """Side-grasp IK of arm ``arm_codes`` [R] for object centres ``objects`` [R, 3] from ``base`` [R, 3].
+
+        IK starts have a fixed order: the carry pose's arm, then uniform samples drawn from ``seed`` (the same
+        for every plan, so a plan's result never depends on its batch). On large batches round 1 solves from
+        the first start; plans without a collision-free solution whose target is within the arm's reach (sum
+        of its link lengths) then try all other starts at once. The stage passes when some start gives a
+        collision-free IK solution; kept per plan is the first such solution, else the first IK solution,
+        else the least bad attempt (its tool position decides where the object is released)."""
+        n, m = base.shape[0], self.ik_seeds
+        target = side_grasp_pose(objects, approach_yaw_towards(base, objects))
+        in_reach = self._within_reach(arm_codes, objects, base)
+        best = Reach(
+            self.carry.expand(n, -1).clone(),
+            torch.full((n, 3), math.nan, dtype=DTYPE),
+            torch.zeros(n, dtype=torch.bool),
+            torch.full((n,), math.nan, dtype=DTYPE),
+            torch.full((n,), math.nan, dtype=DTYPE),
+            [""] * n,
+        )
+        best_rank = torch.full((n,), math.inf, dtype=DTYPE)  # -1: ok, k: solved from start k, m + badness
+        pending = torch.ones(n, dtype=torch.bool)
+        # the same results either way; two rounds save work on large batches, one saves calls on small ones
+        rounds = [list(range(m))] if n * m <= SMALL_BATCH_ROWS else [[0], list(range(1, m))]
+        for starts in rounds:
+            rows = pending.nonzero().squeeze(1)
+            if rows.numel() == 0 or not starts:
+                break
+            order = torch.tensor(starts)
+            # an out-of-reach target only ever keeps its first start's attempt: the others are not solved
+            wanted = in_reach[rows, None] | (order == 0)  # [R, S]
+            row_of, start_of = wanted.nonzero(as_tuple=True)  # the (row, start) pairs solved, row-major
+            q, tool, solved, badness, error = self._solve(row_of, order[start_of], arm_codes[rows], target[rows],
+                                                          base[rows])
+            report = self.checker.check(q, base[rows][row_of])
+            pair = torch.full(wanted.shape, -1, dtype=torch.long)
+            pair[row_of, start_of] = torch.arange(row_of.numel())
+            ok_pair = solved & ~report.in_collision
+            at = pair.clamp(min=0)
+            rank = torch.where(ok_pair[at], -1.0, torch.where(solved[at], order.to(DTYPE), m + badness[at]))
+            round_rank, pick = torch.where(wanted, rank, math.inf).min(1)
+            flat = pair[torch.arange(rows.numel()), pick]
+            better = round_rank < best_rank[rows]
+            chosen, flat = rows[better], flat[better]
+            best_rank[chosen] = round_rank[better]
+            best.q[chosen], best.tool[chosen], best.ok[chosen] = q[flat], tool[flat], ok_pair[flat]
+            best.position_error[chosen], best.clearance[chosen] = error[flat], report.clearance[flat]
+            for row, i in zip(chosen.tolist(), flat.tolist(), strict=True):
+                best.closest[row] = report.closest[i]
+            pending[rows] = ~(ok_pair[at] & wanted).any(1) & in_reach[rows]
+        return best
+
+    def _solve(self, rows: torch.Tensor, starts: torch.Tensor, arm_codes: torch.Tensor, target: torch.Tensor,
+               base: torch.Tensor):
+        """IK of pairs (row ``rows[p]`` of the R targets, IK start ``starts[p]``) -> q [P, n], tool position
+        [P, 3], solved, badness, position error [P]."""
+        target, base, codes = target[rows], base[rows], arm_codes[rows]
+        r = target.shape[0]
+        q = self.carry.expand(r, -1).clone()
+        tool = torch.zeros(r, 3, dtype=DTYPE)
+        solved = torch.zeros(r, dtype=torch.bool)
+        badness = torch.zeros(r, dtype=DTYPE)
+        error = torch.zeros(r, dtype=DTYPE)
+        for code, arm in enumerate(ARMS):
+            mine = (codes == code).nonzero().squeeze(1)
+            if mine.numel() == 0:
+                continue
+            # one seed per pair: each pair iterates on its own, so results do not depend on the batch
+            result = solve_arm_ik(
+                self.model,
+                arm,
+                target[mine],
+                base[mine],
+                self._starts[arm][starts[mine]],
+                seed=self.seed,
+                num_seeds=1,
+                position_tolerance=IK_POSITION_TOLERANCE,
+                orientation_tolerance=IK_ORIENTATION_TOLERANCE,
+            )
+            q[mine], solved[mine], error[mine] = result.q, result.success, result.position_error
+            tool[mine] = result.tool_pose[:, :3, 3]
+            badness[mine] = (
+                result.position_error / IK_POSITION_TOLERANCE + result.orientation_error / IK_ORIENTATION_TOLERANCE
+            )
+        return q, tool, solved, badness, error
+
+    def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
+        """[B] False where the target is farther from the arm's first joint (in the carry pose) than the arm's
+        total length."""
+        shoulder = (base_transform(base) @ self._shoulder[arm_codes, :, None])[:, :3, 0]
+        return (objects - shoulder).norm(dim=1) <= self._arm_length[arm_codes] + IK_POSITION_TOLERANCE
+
+    def _arm_starts(self, arm: str) -> torch.Tensor:
+        """[ik_seeds, n] IK starts: the carry pose, then its arm joints uniform in their limits."""
+        indices = [self.model.joint_index(joint) for joint in self.model.arm_joints[arm]]
+        limits = self.model.joint_limits[indices].to(DTYPE)
+        generator = torch.Generator().manual_seed(self.seed)
+        unit = torch.rand(self.ik_seeds - 1, len(indices), generator=generator, dtype=DTYPE)
+        starts = self.carry.expand(self.ik_seeds, -1).clone()
+        starts[1:, indices] = limits[:, 0] + unit * (limits[:, 1] - limits[:, 0])
+        return starts
+
+    def _arm_geometry(self, arm: str) -> tuple[torch.Tensor, float]:
+        """The arm's first joint's position [3] in the base frame (carry pose), and the sum of the distances
+        between the frames from it to the tool frame (an upper bound on the reach: consecutive frame origins of
+        revolute joints keep their distance)."""
+        chain = self.model.chain
+        ancestry = [
+            chain.idx_to_frame[i]
+            for i in chain.parents_indices[chain.frame_to_idx[self.model.tool_frames[arm]]].tolist()
+        ]
+        first_joint = self.model.arm_joints[arm][0]
+        start = next(i for i, f in enumerate(ancestry) if chain.find_frame(f).joint.name == first_joint)
+        frames = ancestry[start:]
+        poses = link_poses(self.model, self.carry[None], torch.zeros(1, 3, dtype=DTYPE), frames=frames)
+        points = torch.stack([poses[f][0, :3, 3] for f in frames])
+        return points[0], float((points[1:] - points[:-1]).norm(dim=1).sum())

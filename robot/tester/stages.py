@@ -1,0 +1,176 @@
+"""The tester's stages: each a ``Stage`` subclass plus one registration in ``STAGES``, whose order is the
+order in which a plan's first failing stage is named.
+
+Registered here, in order:
+
+1. ``counter_base``: the robot in the carry pose at the counter approach is collision-free;
+2. ``grasp``: the plan's arm reaches the side grasp of the object (IK) and that configuration is
+   collision-free (world and self);
+3. ``path``: the carry-pose footprint swept along counter approach -> world route -> table approach
+   (see ``robot.geometry.sweep``) is collision-free;
+4. ``table_base``: the robot in the carry pose at the table approach is collision-free;
+5. ``place``: the arm reaches the place pose (object centre ``RELEASE_GAP`` above resting on the target)
+   and that configuration is collision-free;
+6. ``placed_height``: the object's final height z >= tau (``PlanBatch.z``).
+
+A new stage: subclass :class:`Stage` (``name``, ``approach``, whether it ``reports_clearance``, ``check``
+of a :class:`~robot.tester.scene.PlanBatch`), then ``STAGES.register(MyStage())`` (``before="..."`` to put
+it earlier). Testers built afterwards run it; their reports get its verdict column, and its clearance
+column where it reports one.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+
+from robot.errors import RegistryError, StageError
+from robot.registry import Registry
+from robot.tester.scene import PlanBatch
+
+APPROACHES = ("counter", "table")
+
+
+@dataclass(frozen=True)
+class StageResult:
+    """A stage's verdict on a batch of B plans: ``passed`` [B] bool; for a stage that reports clearance,
+    ``clearance`` [B] float64 (signed robot-world clearance, m; negative in contact) and ``closest`` [B]
+    ("link/box" of the closest pair), else None for both."""
+
+    passed: torch.Tensor
+    clearance: torch.Tensor | None = None
+    closest: list[str] | None = None
+
+
+class Stage(ABC):
+    """One check of the tester. Class attributes: ``name`` (unique), ``approach`` ("counter" or "table": where
+    the stage is judged; the render writes its number there), ``reports_clearance`` (whether ``check`` returns
+    a clearance and closest pair per plan) and ``judges_outcome`` (True for a stage judged on the delivered
+    object rather than on a geometric precondition: a plan failing only there ran to its end)."""
+
+    name: ClassVar[str]
+    approach: ClassVar[str]
+    reports_clearance: ClassVar[bool] = True
+    judges_outcome: ClassVar[bool] = False
+
+    @abstractmethod
+    def check(self, batch: PlanBatch) -> StageResult:
+        """The verdict on every plan of ``batch`` (B valid plans)."""
+
+    def checked(self, batch: PlanBatch) -> StageResult:
+        """:meth:`check`, with the result's shapes and types verified.
+
+        Raises:
+            StageError: ``passed`` is not a [B] bool tensor, or the clearance is not a [B] float64 tensor with
+                B closest pairs where the stage reports clearance (None where it does not).
+        """
+        result = self.check(batch)
+        n = len(batch.plans)
+        problems = []
+        if not isinstance(result, StageResult):
+            raise StageError(f"stage {self.name!r} returned {type(result).__name__}, not a StageResult")
+        if not _is_tensor(result.passed, (n,), torch.bool):
+            problems.append(f"passed must be a [{n}] bool tensor, got {_describe(result.passed)}")
+        if self.reports_clearance:
+            if not _is_tensor(result.clearance, (n,), torch.float64):
+                problems.append(f"clearance must be a [{n}] float64 tensor, got {_describe(result.clearance)}")
+            if not isinstance(result.closest, list) or len(result.closest) != n:
+                problems.append(f"closest must be a list of {n} pair names, got {_describe(result.closest)}")
+        elif result.clearance is not None or result.closest is not None:
+            problems.append("reports_clearance is False, so clearance and closest must be None")
+        if problems:
+            raise StageError(f"stage {self.name!r}: " + "; ".join(problems))
+        return result
+
+
+def _is_tensor(value: object, shape: tuple[int, ...], dtype: torch.dtype) -> bool:
+    return isinstance(value, torch.Tensor) and tuple(value.shape) == shape and value.dtype == dtype
+
+
+def _describe(value: object) -> str:
+    if isinstance(value, torch.Tensor):
+        return f"{value.dtype} tensor of shape {list(value.shape)}"
+    return f"{type(value).__name__} of length {len(value)}" if isinstance(value, list) else repr(value)
+
+
+def _declared(stage: Stage) -> None:
+    if not isinstance(stage, Stage):
+        raise RegistryError(f"a tester stage must be a Stage instance, got {type(stage).__name__}")
+    if getattr(stage, "approach", None) not in APPROACHES:
+        raise RegistryError(f"stage {getattr(stage, 'name', None)!r}: approach must be one of {APPROACHES}")
+
+
+STAGES: Registry[Stage] = Registry("tester stage", _declared)
+
+
+class CounterBase(Stage):
+    """The carry pose at the counter approach is collision-free."""
+
+    name, approach = "counter_base", "counter"
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        parked = batch.parked
+        return StageResult(~parked.in_collision[batch.counter], parked.clearance[batch.counter],
+                           parked.closest[batch.counter])
+
+
+class Grasp(Stage):
+    """The plan's arm has a collision-free IK solution for the side grasp of the object."""
+
+    name, approach = "grasp", "counter"
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        reach = batch.reach
+        return StageResult(reach.ok[batch.counter], reach.clearance[batch.counter], reach.closest[batch.counter])
+
+
+class PathSweep(Stage):
+    """The carry-pose footprint sweeps the base path without collision."""
+
+    name, approach = "path", "table"
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        path = batch.path
+        return StageResult(~path.collides, path.clearance, path.closest)
+
+
+class TableBase(Stage):
+    """The carry pose at the table approach is collision-free."""
+
+    name, approach = "table_base", "table"
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        parked = batch.parked
+        return StageResult(~parked.in_collision[batch.table], parked.clearance[batch.table],
+                           parked.closest[batch.table])
+
+
+class Place(Stage):
+    """The plan's arm has a collision-free IK solution for the place pose."""
+
+    name, approach = "place", "table"
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        reach = batch.reach
+        return StageResult(reach.ok[batch.table], reach.clearance[batch.table], reach.closest[batch.table])
+
+
+class PlacedHeight(Stage):
+    """The object ends at least ``tau`` high: z >= tau."""
+
+    name, approach = "placed_height", "table"
+    reports_clearance, judges_outcome = False, True
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        return StageResult(batch.z >= batch.scene.tau)
+
+
+STAGES.register(CounterBase())
+STAGES.register(Grasp())
+STAGES.register(PathSweep())
+STAGES.register(TableBase())
+STAGES.register(Place())
+STAGES.register(PlacedHeight())

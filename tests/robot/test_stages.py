@@ -1,0 +1,99 @@
+"""The stage registry: every registered stage keeps the contract of a stage, the tester runs them in the
+registry's order, and registrations are checked and reversible."""
+
+import pytest
+import torch
+
+from robot.errors import RegistryError, StageError
+from robot.model.pr2 import load_robot
+from robot.tester.plans import OPEN_PLAN_SPACE, Plans
+from robot.tester.scene import PlanBatch
+from robot.tester.stages import APPROACHES, STAGES, Stage, StageResult
+from robot.tester.tester import Tester
+
+BUILT_IN = ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
+
+
+@pytest.fixture(scope="module")
+def tester():
+    return Tester("open", load_robot())
+
+
+@pytest.fixture(scope="module")
+def batch(tester):
+    handpicked = Plans.from_records(
+        [
+            {"counter_x": 2.0, "counter_y": 0.0, "table_x": 3.3, "table_y": 0.0, "arm": "left"},
+            {"counter_x": 1.55, "counter_y": 0.1, "table_x": 3.25, "table_y": 0.0, "arm": "right"},
+        ]
+    )
+    plans = torch.cat([handpicked.to_tensor(), OPEN_PLAN_SPACE.sample(6, seed=5).to_tensor()])
+    return PlanBatch(Plans.from_tensor(plans), tester.scene)
+
+
+@pytest.mark.parametrize("stage", list(STAGES), ids=lambda stage: stage.name)
+def test_every_registered_stage_keeps_the_stage_contract(stage, batch):
+    n = len(batch.plans)
+    result = stage.checked(batch)  # raises StageError on a malformed result
+    assert isinstance(result, StageResult) and stage.approach in APPROACHES
+    assert result.passed.dtype == torch.bool and result.passed.shape == (n,)
+    if stage.reports_clearance:
+        assert result.clearance.dtype == torch.float64 and result.clearance.shape == (n,)
+        assert torch.isfinite(result.clearance).all()
+        assert len(result.closest) == n and all(isinstance(pair, str) and "/" in pair for pair in result.closest)
+    else:
+        assert result.clearance is None and result.closest is None
+    # a stage's verdict on a plan does not depend on the other plans of the batch
+    alone = stage.checked(PlanBatch(batch.plans[torch.tensor([1, 4])], batch.scene))
+    assert torch.equal(alone.passed, result.passed[torch.tensor([1, 4])])
+
+
+def test_the_tester_runs_the_registered_stages_in_order(tester, batch):
+    assert STAGES.names() == BUILT_IN and tester.stages == tuple(STAGES)
+    report = tester.test(batch.plans)
+    assert report.stage_names == BUILT_IN
+    assert report.clearance_stages == tuple(stage.name for stage in STAGES if stage.reports_clearance)
+    assert [stage.name for stage in STAGES if stage.judges_outcome] == ["placed_height"]
+
+
+class Never(Stage):
+    """Rejects every plan; reports a clearance of -1 m."""
+
+    name, approach = "never", "table"
+
+    def check(self, batch):
+        n = len(batch.plans)
+        return StageResult(torch.zeros(n, dtype=torch.bool), torch.full((n,), -1.0, dtype=torch.float64), ["x/y"] * n)
+
+
+class Malformed(Stage):
+    name, approach, reports_clearance = "malformed", "counter", False
+
+    def check(self, batch):
+        return StageResult(torch.zeros(len(batch.plans), 1))
+
+
+def test_registration_is_checked_and_reversible(tester, batch):
+    with STAGES.registered(Never(), before="grasp"):
+        assert STAGES.names() == ("counter_base", "never", *BUILT_IN[1:])
+        with pytest.raises(RegistryError, match="'never' is already registered"):
+            STAGES.register(Never())
+        report = Tester(tester.world, tester.model).test(batch.plans)
+        assert report.stage_names[1] == "never" and report.clearance_stages[1] == "never"
+        assert report.clearance.shape == (len(batch.plans), 6) and (report.clearance[:, 1] == -1.0).all()
+        first = [stage for stage in report.first_failing_stage]
+        assert all(stage in ("counter_base", "never") for stage in first)
+    assert STAGES.names() == BUILT_IN
+    assert tester.test(batch.plans).stage_names == BUILT_IN  # a tester keeps the stages it was built with
+    with pytest.raises(RegistryError, match="'nowhere' is not registered"):
+        STAGES.register(Never(), before="nowhere")
+    with pytest.raises(RegistryError, match="must be a Stage"):
+        STAGES.register(Plans)
+    with pytest.raises(RegistryError, match="approach must be one of"):
+        STAGES.register(type("Sideways", (Never,), {"name": "sideways", "approach": "up"})())
+    assert STAGES.names() == BUILT_IN
+
+
+def test_a_malformed_stage_result_names_the_stage(tester, batch):
+    with pytest.raises(StageError, match=r"stage 'malformed': passed must be a \[8\] bool tensor"):
+        Tester(tester.world, tester.model, stages=[Malformed()]).test(batch.plans)
