@@ -2,7 +2,7 @@
 
 Two modes:
 - ``--tester robot`` (default): the real pipeline (PR2 tester, JPTs, causal diagnosis) at the given size;
-- ``--tester stub``: the same pipeline with a stub tester (a fixed rule on the plan coordinates, ~0 s per
+- ``--tester stub``: the same pipeline with a stub judge (a fixed rule on the plan coordinates, ~0 s per
   plan), which measures everything but the tester: fitting, certificates, sampling, diagnosis,
   corrections, the store and the reports. Total time = this + tester calls x the tester's time per plan.
 
@@ -21,14 +21,16 @@ from pathlib import Path
 import torch
 
 import robot.experiment.pipeline as pipeline
-from robot.experiment.loop import Verdicts
-from robot.experiment.pipeline import ExperimentConfig, default_components
+from robot.experiment.config import ExperimentConfig
+from robot.experiment.methods import METHODS
+from robot.experiment.pipeline import default_components
 from robot.experiment.report import write_reports
+from robot.experiment.verdicts import Verdicts
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
 
-class StubTester:
+class StubJudge:
     """Passes plans with counter x > 1.35 and table y < 0.1 (planner frame; apartment shifted back)."""
 
     def __init__(self, world: str, tau: float):
@@ -65,7 +67,7 @@ def timed_pipeline(config: ExperimentConfig, parts) -> dict[str, float]:
     stages["experiment_tester_calls"] = sum(
         sum(summary[name][method]["tester_calls"]["per_seed"])
         for name in config.jpts
-        for method in ("baseline", "causal")
+        for method in METHODS.names()
     )
     store.close()
     return stages
@@ -80,7 +82,7 @@ def main() -> None:
     args = cli.parse_args()
     parts = default_components()
     if args.tester == "stub":
-        parts.tester = StubTester
+        parts.judge = StubJudge
     rows = []
     for iterations in args.iterations:
         with tempfile.TemporaryDirectory() as out:

@@ -70,10 +70,10 @@ def tester_log(n: int, seed: int) -> pd.DataFrame:
     from robot.experiment.loop import generator
     from robot.experiment.pipeline import uniform_plans
     from robot.experiment.planner import training_data
-    from robot.experiment.tester_judge import RobotTester
+    from robot.experiment.tester_judge import TesterJudge
 
     plans = uniform_plans(n, generator(seed, 0, 0))
-    verdicts = RobotTester("open", 0.7).test(plans)
+    verdicts = TesterJudge("open", 0.7).test(plans)
     columns = ["pick_approach_x", "pick_approach_y", "place_approach_x", "place_approach_y"]
     episodes = pd.DataFrame(plans[:, :4].numpy(), columns=columns)
     episodes["pick_arm"] = [ARM_NAMES[int(code)] for code in plans[:, 4].tolist()]

@@ -15,13 +15,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError, RemapError, WorldFileError
-from robot.experiment.pipeline import (
-    DEFAULT_ITERATIONS,
-    DEFAULT_SEEDS,
-    PAPER_SUCCESSES,
-    ExperimentConfig,
-    experiment,
-)
+from robot.experiment.config import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES, TRAINING_WORLD, ExperimentConfig
+from robot.experiment.pipeline import experiment
 from robot.experiment.plan_file import check_plan_file
 from robot.experiment.report import tables
 from robot.experiment.workers import available_cores
@@ -55,7 +50,7 @@ def parser() -> argparse.ArgumentParser:
     commands = main.add_subparsers(dest="command", required=True, metavar="COMMAND")
     run = commands.add_parser(
         "experiment",
-        help="collect, fit, verify, transfer, run both methods, report",
+        help="collect, fit, verify, transfer, run every method, report",
         description="Run the whole pipeline and write summary.json, tables.md, the "
         "causal reports and plots into --out.",
     )
@@ -74,7 +69,7 @@ def parser() -> argparse.ArgumentParser:
         "--successes",
         type=_positive,
         default=PAPER_SUCCESSES,
-        help=f"open-world successes to collect (default {PAPER_SUCCESSES})",
+        help=f"successes to collect in the {TRAINING_WORLD} world (default {PAPER_SUCCESSES})",
     )
     run.add_argument("--tau", type=float, default=0.7, help="success threshold on the final height z (m)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
@@ -146,7 +141,7 @@ def run_experiment(args: argparse.Namespace) -> int:
     summary = experiment(config)
     collection = summary["collection"]
     print(
-        f"uniform sampling in the open world: {collection['successes']} successes in "
+        f"uniform sampling in the {TRAINING_WORLD} world: {collection['successes']} successes in "
         f"{collection['attempts']} attempts ({collection['success_rate']:.1%})"
     )
     print(tables(summary))

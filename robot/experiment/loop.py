@@ -1,17 +1,18 @@
-"""The hypothesize-test-debug loop: sample a plan, test it, and on rejection retry (baseline) or diagnose
-and retry from a one-shot causal correction (causal), at most ``max_attempts`` times per iteration.
+"""The hypothesize-test-debug loop: sample a plan, test it, and on rejection retry, as the run's method
+(``robot.experiment.methods``) says: from the next unconstrained candidate, or once from the causal
+correction of the rejection's diagnosis; at most ``max_attempts`` times per iteration.
 
 The loop runs a chunk of iterations in lockstep (attempt 1 of every iteration as one batch, attempt 2 of
-those still failing, ...), so that the tester and the diagnosis are called on batches; ``run_chunks`` runs
-the same chunk of several runs (both methods of a seed) in lockstep too, one tester call per attempt. Its random numbers
-are common to both methods: attempt ``k`` of every iteration draws its unconstrained candidate from one
-generator keyed by (seed, chunk, k) over the whole chunk, so baseline and causal see the same candidate
-whenever both draw one unconstrained (in particular the same first candidate), and a correction draws from
+those still failing, ...), so that the judge and the diagnosis are called on batches; ``run_chunks`` runs the
+same chunk of several runs (every method of a seed) in lockstep too, one judge call per attempt. Its random
+numbers are common to all methods: attempt ``k`` of every iteration draws its unconstrained candidate from
+one generator keyed by (seed, chunk, k) over the whole chunk, so every method sees the same candidate
+whenever it draws one unconstrained (in particular the same first candidate), and a correction draws from
 a generator keyed by (seed, iteration, k). The difference between the methods is then the recovery alone.
 
-Time is measured with one clock (``time.perf_counter``) for both methods: each attempt is charged its
-share of the batched tester call, of the planner's sampling, and (causal only) of the diagnosis of the
-rejection before it and of its correction.
+Time is measured with one clock (``time.perf_counter``) for all methods: each attempt is charged its share
+of the batched judge call, of the planner's sampling, and (for a method that acts on diagnoses) of the
+diagnosis of the rejection before it and of its correction.
 """
 
 from __future__ import annotations
@@ -25,65 +26,13 @@ import numpy as np
 import torch
 from torch import Tensor
 
-METHODS = ("baseline", "causal")
-TESTER_ERROR = "tester_error"
-
-
-@dataclass
-class Verdicts:
-    """The tester's answer for a batch of B plans. ``z`` / ``end_xy``: NaN where unknown."""
-
-    passed: Tensor  # [B] bool
-    stage: list[str | None]  # first failing stage, None where passed
-    z: Tensor  # [B] float64 final height of the object
-    end_xy: Tensor  # [B, 2] float64 final xy of the object
-    time_s: Tensor  # [B] float64 tester's time per plan (relative weights of the batch time)
-    reason: list[str]
-
-    def rows(self, start: int, stop: int) -> Verdicts:
-        """The verdicts of plans ``start`` .. ``stop - 1``."""
-        return Verdicts(
-            self.passed[start:stop],
-            self.stage[start:stop],
-            self.z[start:stop],
-            self.end_xy[start:stop],
-            self.time_s[start:stop],
-            self.reason[start:stop],
-        )
-
-    def outcome(self, j: int) -> dict[str, Any]:
-        """Plan ``j``'s verdict as the matching :class:`Attempt` fields."""
-        return {
-            "passed": bool(self.passed[j]),
-            "stage": self.stage[j],
-            "z": float(self.z[j]),
-            "end_xy": (float(self.end_xy[j, 0]), float(self.end_xy[j, 1])),
-            "reason": self.reason[j],
-        }
-
-
-class PlanTester(Protocol):
-    def test(self, plans: Tensor) -> Verdicts:
-        """Verdicts for plans ``[B, D]`` in world coordinates."""
+from robot.experiment.methods import Diagnoser, Diagnosis, Method
+from robot.experiment.verdicts import Judge, Verdicts, safe_test
 
 
 class Planner(Protocol):
     def sample(self, n: int, generator: torch.Generator) -> Tensor:
         """``[n, D]`` plans (planner coordinates) from the planning distribution."""
-
-
-class Diagnosis(Protocol):
-    out_of_support: bool
-
-    def to_dict(self) -> dict[str, Any]: ...
-
-
-class Diagnoser(Protocol):
-    def diagnose(self, plans: Tensor) -> list[Diagnosis]:
-        """One diagnosis per rejected plan ``[B, D]`` (planner coordinates)."""
-
-    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
-        """``[D]`` one plan from the one-shot correction of ``diagnosis``."""
 
 
 @dataclass
@@ -107,22 +56,21 @@ class Attempt:
 
 @dataclass
 class LoopSpec:
-    """What a run needs: the method, its seed and the parts it calls."""
+    """What a run needs: the method (a registered :class:`Method`), its seed and the parts it calls. Plans
+    are drawn in planner coordinates and judged after ``to_world``."""
 
-    method: str
+    method: Method
     seed: int
     planner: Planner
-    tester: PlanTester
+    judge: Judge
     diagnoser: Diagnoser | None
     to_world: Callable[[Tensor], Tensor] = field(default=lambda plans: plans)
     max_attempts: int = 10
     chunk_size: int = 256
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise ValueError(f"method {self.method!r} is not one of {METHODS}")
-        if self.method == "causal" and self.diagnoser is None:
-            raise ValueError("the causal method needs a diagnoser")
+        if self.method.diagnoses and self.diagnoser is None:
+            raise ValueError(f"the {self.method.name} method needs a diagnoser")
         if self.max_attempts < 1 or self.chunk_size < 1:
             raise ValueError(
                 f"max_attempts ({self.max_attempts}) and chunk_size ({self.chunk_size}) must be >= 1"
@@ -133,59 +81,6 @@ def generator(*key: int) -> torch.Generator:
     """A torch generator seeded from an integer key, well mixed (numpy SeedSequence)."""
     state = np.random.SeedSequence([int(k) for k in key]).generate_state(2, dtype=np.uint32)
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
-
-
-def safe_test(tester: PlanTester, plans: Tensor) -> tuple[Verdicts, float]:
-    """``(verdicts, wall seconds)``. A tester exception fails the plans it concerns (found by retesting one
-    by one) with stage ``tester_error`` and the exception as reason; it never propagates."""
-    start = time.perf_counter()
-    try:
-        verdicts = tester.test(plans)
-        _check_length(verdicts, len(plans))
-    except Exception:  # noqa: BLE001 - any tester fault becomes a failed attempt
-        verdicts = _concat([_test_one(tester, plan) for plan in plans])
-    return verdicts, time.perf_counter() - start
-
-
-def _test_one(tester: PlanTester, plan: Tensor) -> Verdicts:
-    try:
-        verdicts = tester.test(plan[None])
-        _check_length(verdicts, 1)
-        return verdicts
-    except Exception as error:  # noqa: BLE001
-        nan = torch.tensor([float("nan")], dtype=torch.float64)
-        return Verdicts(
-            torch.tensor([False]),
-            [TESTER_ERROR],
-            nan,
-            nan.repeat(1, 2),
-            torch.zeros(1, dtype=torch.float64),
-            [f"{type(error).__name__}: {error}"],
-        )
-
-
-def _check_length(verdicts: Verdicts, n: int) -> None:
-    sizes = {
-        len(verdicts.passed),
-        len(verdicts.stage),
-        len(verdicts.z),
-        len(verdicts.end_xy),
-        len(verdicts.time_s),
-        len(verdicts.reason),
-    }
-    if sizes != {n}:
-        raise ValueError(f"tester returned verdicts of sizes {sorted(sizes)} for {n} plans")
-
-
-def _concat(parts: Sequence[Verdicts]) -> Verdicts:
-    return Verdicts(
-        torch.cat([p.passed for p in parts]),
-        [s for p in parts for s in p.stage],
-        torch.cat([p.z for p in parts]),
-        torch.cat([p.end_xy for p in parts]),
-        torch.cat([p.time_s for p in parts]),
-        [r for p in parts for r in p.reason],
-    )
 
 
 def charge(wall: float, weights: Tensor) -> Tensor:
@@ -220,18 +115,29 @@ def run_chunk(spec: LoopSpec, chunk: int, iterations: Sequence[int]) -> list[Att
 
 
 def run_chunks(runs: Sequence[tuple[LoopSpec, Sequence[int]]], chunk: int) -> list[list[Attempt]]:
-    """Chunk ``chunk`` of several runs (each a spec and its iterations) in lockstep: attempt k of every run
-    is one call of their common tester, so both methods of a seed share each batch (and its per-plan cost).
-    Returns each run's attempts; the same as running them one by one, times aside."""
+    """Chunk ``chunk`` of several runs in lockstep: attempt k of every run is one call of their common judge,
+    so all methods of a seed share each batch (and its per-plan cost).
+
+    Args:
+        runs: (spec, iterations) per run; the specs share one judge, attempt cap and chunk size, and the
+            iterations (global indices) of each lie in chunk ``chunk``.
+        chunk: the chunk's index (keys the common random numbers).
+
+    Returns:
+        Each run's attempts; the same as running the runs one by one, times aside.
+
+    Raises:
+        ValueError: the specs differ in judge, cap or chunk size, or iterations lie outside the chunk.
+    """
     specs = [spec for spec, _ in runs]
-    if len({id(spec.tester) for spec in specs}) > 1 or len({(s.max_attempts, s.chunk_size) for s in specs}) > 1:
-        raise ValueError("runs in lockstep need one tester, attempt cap and chunk size")
+    if len({id(spec.judge) for spec in specs}) > 1 or len({(s.max_attempts, s.chunk_size) for s in specs}) > 1:
+        raise ValueError("runs in lockstep need one judge, attempt cap and chunk size")
     states = [_ChunkRun(spec, chunk, iterations) for spec, iterations in runs]
     for k in range(1, specs[0].max_attempts + 1):
         live = [(state, drawn) for state in states if (drawn := state.draw(k)) is not None]
         if not live:
             break
-        verdicts, wall = safe_test(specs[0].tester, torch.cat([state.spec.to_world(d.plans) for state, d in live]))
+        verdicts, wall = safe_test(specs[0].judge, torch.cat([state.spec.to_world(d.plans) for state, d in live]))
         shares = charge(wall, verdicts.time_s)
         start = 0
         for state, drawn in live:
@@ -299,8 +205,8 @@ class _ChunkRun:
         return _Drawn(rows, plans, prep, corrected)
 
     def settle(self, k: int, drawn: _Drawn, verdicts: Verdicts, tested: Tensor) -> None:
-        """Record attempt ``k`` from its ``verdicts`` and tester seconds ``tested`` [R]; diagnose the
-        rejections and, for the causal method, queue their corrections."""
+        """Record attempt ``k`` from its ``verdicts`` and judge seconds ``tested`` [R]; diagnose the
+        rejections and, where the method acts on a diagnosis, queue the correction it chooses."""
         spec = self.spec
         rejected = (~verdicts.passed).nonzero().flatten().tolist()
         diagnoses: list[Diagnosis | None] = [None] * len(drawn.rows)
@@ -313,16 +219,12 @@ class _ChunkRun:
         world = spec.to_world(drawn.plans)
         for j, row in enumerate(drawn.rows):
             diagnosis = diagnoses[j]
-            uses = (
-                spec.method == "causal"
-                and not verdicts.passed[j]
-                and not drawn.corrected[j]
-                and k < spec.max_attempts
-            )
+            uses = not verdicts.passed[j] and k < spec.max_attempts and spec.method.acts_on(bool(drawn.corrected[j]))
             if uses:
                 self.carried[row] = diagnosis_share
-                if diagnosis is not None and not diagnosis.out_of_support:
-                    self.pending[row] = diagnosis
+                correction = spec.method.correction(diagnosis)
+                if correction is not None:
+                    self.pending[row] = correction
             self.attempts.append(
                 Attempt(
                     iteration=int(self.iterations[row]),

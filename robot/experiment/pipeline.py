@@ -1,5 +1,5 @@
-"""The paper's experiment end to end: collect in the open world, fit two JPTs, verify them, transfer to the
-apartment, run baseline and causal with the same seeds, and compute the metrics.
+"""The paper's experiment end to end: collect in the training world, fit two JPTs, verify them, transfer to
+the deployment world, run every registered method with the same seeds, and compute the metrics.
 
 Every attempt is logged in the episode store; the store holds whole chunks only, so ``resume=True``
 continues an interrupted run where it stopped (the random numbers are keyed by seed, chunk, iteration and
@@ -8,11 +8,11 @@ attempt, so a resumed run gives the same plans as an uninterrupted one).
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable, Iterator
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Any
 
 import torch
@@ -20,86 +20,40 @@ from torch import Tensor
 from tqdm import tqdm
 
 from robot.errors import ExperimentError
-from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, sqlite_url
-from robot.experiment.loop import (
-    METHODS,
-    Attempt,
-    LoopSpec,
-    PlanTester,
-    Verdicts,
-    charge,
-    generator,
-    run_chunks,
-    safe_test,
-)
+from robot.experiment.config import DEPLOYMENT_WORLD, RESUME_KEYS, TRAINING_WORLD, ExperimentConfig
+from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore
+from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
+from robot.experiment.methods import METHODS
 from robot.experiment.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
-from robot.experiment.planner import JPT_SETTINGS, training_data
+from robot.experiment.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt, training_data
+from robot.experiment.report import write_reports
+from robot.experiment.tester_judge import TesterJudge
+from robot.experiment.verdicts import Judge, Verdicts, safe_test
 from robot.experiment.workers import WorkerPool
+from robot.tester.plans import OPEN_PLAN_SPACE, transfer
 
-DEFAULT_ITERATIONS = 100
-DEFAULT_SEEDS = 5
-PAPER_SUCCESSES = 1742
 COLLECT_RUN = "collect"
-OPEN_RANGES = ((1.2, 1.8), (-0.4, 0.4), (3.2, 3.8), (-0.4, 0.4))  # counter x, y; table x, y (m)
-RESUME_KEYS = ("successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch")
-
-
-@dataclass
-class ExperimentConfig:
-    out: Path
-    iterations: int = DEFAULT_ITERATIONS
-    seeds: int = DEFAULT_SEEDS
-    jpts: tuple[str, ...] = ("high", "degraded")
-    successes: int = PAPER_SUCCESSES
-    data_seed: int = 0
-    max_attempts: int = 10
-    tau: float = 0.7
-    chunk_size: int = 256
-    collect_batch: int = 256
-    max_collect_attempts: int = 200_000
-    db_url: str | None = None
-    resume: bool = False
-    progress: bool = True
-    plots: bool = True
-    workers: int = 1
-
-    def __post_init__(self) -> None:
-        self.out = Path(self.out)
-        unknown = [name for name in self.jpts if name not in JPT_SETTINGS]
-        if unknown or not self.jpts:
-            raise ExperimentError(f"unknown JPT {unknown} (choose from {sorted(JPT_SETTINGS)})")
-        for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers"):
-            if getattr(self, name) < 1:
-                raise ExperimentError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if not math.isfinite(self.tau):
-            raise ExperimentError(f"tau must be finite, got {self.tau}")
-
-    @property
-    def url(self) -> str:
-        return self.db_url or sqlite_url(self.out / "episodes.sqlite")
 
 
 def uniform_plans(n: int, gen: torch.Generator) -> Tensor:
-    """``[n, 5]`` plans uniform in the open world's sampling box, arm uniform."""
-    bounds = torch.tensor(OPEN_RANGES, dtype=torch.float64)
-    xy = bounds[:, 0] + torch.rand(n, 4, generator=gen, dtype=torch.float64) * (bounds[:, 1] - bounds[:, 0])
-    arm = torch.randint(0, 2, (n, 1), generator=gen).to(torch.float64)
-    return torch.cat([xy, arm], dim=1)
+    """``[n, 5]`` plans uniform in the training world's sampling box (``OPEN_PLAN_SPACE``), arm uniform."""
+    return OPEN_PLAN_SPACE.draw(n, gen).to_tensor()
 
 
 @dataclass
 class Components:
     """The parts the pipeline calls (real robot and circuits by default; tests pass fakes).
 
-    ``tester(world, tau)``; ``fit(data [N, 6], jpt name, generator)``; ``planner(circuit, tau)``;
-    ``diagnoser(circuit, tau)`` with ``verify()``; ``to_world`` maps plans [B, 5] from the open (planner)
-    frame into the apartment; ``uniform(n, generator)`` draws the collection plans."""
+    ``judge(world, tau)`` the judge of a world (name or path); ``fit(data [N, 6], jpt name, generator)``;
+    ``planner(circuit, tau)``; ``diagnoser(circuit, tau)`` with ``verify()``; ``transfer(source, target)``
+    the map of plans [B, 5] from world ``source``'s coordinates (the planner's) into ``target``'s;
+    ``uniform(n, generator)`` draws the collection plans."""
 
-    tester: Callable[[str, float], PlanTester]
+    judge: Callable[[str, float], Judge]
     fit: Callable[[Tensor, str, torch.Generator], Any]
     planner: Callable[[Any, float], Any]
     diagnoser: Callable[[Any, float], Any]
-    to_world: Callable[[Tensor], Tensor]
+    transfer: Callable[[str, str], Callable[[Tensor], Tensor]]
     uniform: Callable[[int, torch.Generator], Tensor] = uniform_plans
 
 
@@ -136,8 +90,6 @@ def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, a
 
 
 def _json(value: Any) -> str:
-    import json
-
     return json.dumps(value, default=float)
 
 
@@ -176,14 +128,14 @@ def open_store(config: ExperimentConfig) -> EpisodeStore:
 
 
 def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
-    """Uniform plans in the open world, tested in batches (``config.workers`` at a time), logged, until
+    """Uniform plans in the training world, tested in batches (``config.workers`` at a time), logged, until
     ``config.successes`` passes; the batch that reaches the count is cut after its last needed success (the
     batches tested beyond it are dropped, so the result does not depend on the number of workers).
     Returns the counts."""
     done = store.episodes(COLLECT_RUN)
     successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
     attempts = len(done)
-    state = (parts.tester("open", config.tau), parts.uniform, config.data_seed, config.collect_batch)
+    state = (parts.judge(TRAINING_WORLD, config.tau), parts.uniform, config.data_seed, config.collect_batch)
     with (
         _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar,
         WorkerPool(config.workers, state) as pool,
@@ -199,7 +151,7 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
                 attempts_batch = _attempts(plans[:keep], verdicts, wall, batch, keep)
                 store.add(
                     [
-                        attempt_row(COLLECT_RUN, "open", "uniform", None, config.data_seed, a)
+                        attempt_row(COLLECT_RUN, TRAINING_WORLD, "uniform", None, config.data_seed, a)
                         for a in attempts_batch
                     ]
                 )
@@ -214,9 +166,9 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
 
 def _collect_batch(state: tuple, batch: int) -> tuple[Tensor, Verdicts, float]:
     """Collection batch ``batch``: its uniform plans, their verdicts and the tester's wall seconds."""
-    tester, uniform, data_seed, size = state
+    judge, uniform, data_seed, size = state
     plans = uniform(size, generator(data_seed, batch, 0))
-    verdicts, wall = safe_test(tester, plans)
+    verdicts, wall = safe_test(judge, plans)
     return plans, verdicts, wall
 
 
@@ -270,9 +222,9 @@ def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, lis
 def run_experiment(
     store: EpisodeStore, config: ExperimentConfig, parts: Components, models: dict[str, dict]
 ) -> None:
-    """Both methods x every JPT x every seed in the apartment, chunk by chunk on ``config.workers``
-    processes, skipping the iterations already stored. A task is one chunk of one JPT and seed, both
-    methods in lockstep; chunks are stored whole, in a fixed order."""
+    """Every registered method x every JPT x every seed in the deployment world, chunk by chunk on
+    ``config.workers`` processes, skipping the iterations already stored. A task is one chunk of one JPT and
+    seed, all methods in lockstep; chunks are stored whole, in a fixed order."""
     specs = {}
     for name in config.jpts:
         planner = parts.planner(models[name]["circuit"], config.tau)
@@ -280,10 +232,11 @@ def run_experiment(
         # use) are charged to neither method (and forked workers inherit the caches)
         models[name]["diagnoser"].diagnose(planner.sample(2, generator(config.data_seed, 2_000)))
         specs[name] = (planner, models[name]["diagnoser"])
-    tester = parts.tester("apartment", config.tau)
+    judge = parts.judge(DEPLOYMENT_WORLD, config.tau)
+    to_world = parts.transfer(TRAINING_WORLD, DEPLOYMENT_WORLD)
     state = {
-        (name, method, seed): LoopSpec(
-            method, seed, planner, tester, diagnoser, parts.to_world, config.max_attempts, config.chunk_size
+        (name, method.name, seed): LoopSpec(
+            method, seed, planner, judge, diagnoser, to_world, config.max_attempts, config.chunk_size
         )
         for name, (planner, diagnoser) in specs.items()
         for method in METHODS
@@ -308,22 +261,22 @@ def _tasks(store: EpisodeStore, config: ExperimentConfig) -> tuple[list[tuple], 
     for name in config.jpts:
         for seed in range(config.seeds):
             todo = {}
-            for method in METHODS:
+            for method in METHODS.names():
                 done = store.done_iterations(f"{name}/{method}", seed)
                 done_before += len([i for i in done if i < config.iterations])
                 todo[method] = dict(_chunks(config, done))
             for chunk in sorted(set().union(*todo.values())):
-                runs = tuple((method, todo[method][chunk]) for method in METHODS if chunk in todo[method])
+                runs = tuple((method, todo[method][chunk]) for method in METHODS.names() if chunk in todo[method])
                 tasks.append((name, seed, chunk, runs))
     return tasks, done_before
 
 
 def _run_chunk(state: dict, name: str, seed: int, chunk: int, runs: tuple) -> list[dict]:
     """The episode rows of one chunk of JPT ``name`` and ``seed`` for the methods in ``runs`` ((method,
-    iterations) pairs), run in lockstep (one tester call per attempt for both methods)."""
+    iterations) pairs), run in lockstep (one judge call per attempt for all of them)."""
     attempts = run_chunks([(state[name, method, seed], iterations) for method, iterations in runs], chunk)
     return [
-        attempt_row(f"{name}/{method}", "apartment", method, name, seed, attempt)
+        attempt_row(f"{name}/{method}", DEPLOYMENT_WORLD, method, name, seed, attempt)
         for (method, _), run in zip(runs, attempts, strict=True)
         for attempt in run
     ]
@@ -333,20 +286,23 @@ def summarize_runs(
     store: EpisodeStore, config: ExperimentConfig, collection: dict[str, float], models: dict[str, dict]
 ) -> dict[str, Any]:
     """``summary.json``'s content: per JPT and method every metric's mean, 95% CI and per-seed values, the
-    retry reduction, the certificate; plus the collection counts and the settings."""
+    retry reduction of every method with a ``reference`` (under its ``reduction_key``), the certificate;
+    plus the collection counts and the settings."""
     summary: dict[str, Any] = {}
     for name in config.jpts:
         per_method = {}
-        for method in METHODS:
+        for method in METHODS.names():
             episodes = store.episodes(f"{name}/{method}")
             episodes = episodes[episodes["iteration"] < config.iterations]
             per_method[method] = [seed_metrics(episodes[episodes["seed"] == s]) for s in range(config.seeds)]
-        reductions = [
-            retry_reduction_pct(b["total_failed_attempts"], c["total_failed_attempts"])
-            for b, c in zip(per_method["baseline"], per_method["causal"], strict=True)
-        ]
-        summary[name] = {method: run_summary(per_method[method]) for method in METHODS}
-        summary[name]["retry_reduction_pct"] = summarize(reductions)
+        summary[name] = {method: run_summary(runs) for method, runs in per_method.items()}
+        for method in METHODS:
+            if method.reference is not None:
+                reductions = [
+                    retry_reduction_pct(reference["total_failed_attempts"], own["total_failed_attempts"])
+                    for reference, own in zip(per_method[method.reference], per_method[method.name], strict=True)
+                ]
+                summary[name][method.reduction_key] = summarize(reductions)
         summary[name]["certificate"] = models[name]["certificate"]
     summary["collection"] = collection
     summary["settings"] = {
@@ -356,24 +312,32 @@ def summarize_runs(
 
 
 def default_components() -> Components:
-    """The real parts: the PR2 tester, fit_jpt, the JPT planner and causal diagnoser, the apartment remap."""
-    from robot.experiment.planner import CausalDiagnoser, JptPlanner, fit_planner_jpt
-    from robot.experiment.tester_judge import RobotTester
-    from robot.tester.plans import transfer
-
+    """The real parts: the PR2 tester, fit_jpt, the JPT planner and causal diagnoser, the remap of the world
+    files."""
     return Components(
-        tester=lambda world, tau: RobotTester(world, tau),
+        judge=TesterJudge,
         fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen),
         planner=JptPlanner,
         diagnoser=CausalDiagnoser,
-        to_world=transfer("open", "apartment"),
+        transfer=transfer,
     )
 
 
 def experiment(config: ExperimentConfig, parts: Components | None = None) -> dict[str, Any]:
-    """The whole pipeline; writes the reports into ``config.out`` and returns the summary."""
-    from robot.experiment.report import write_reports
+    """The whole pipeline.
 
+    Args:
+        config: the run's settings.
+        parts: what the pipeline calls (default: :func:`default_components`, the real robot and circuits).
+
+    Returns:
+        The summary (``summary.json``'s content); the reports are written into ``config.out``.
+
+    Raises:
+        ExperimentError: a failed certificate, a store holding another run, settings that differ on resume,
+            or a collection that cannot reach the successes asked for.
+        EpisodeStoreError: the episode store cannot be opened or written.
+    """
     parts = parts or default_components()
     store = open_store(config)
     try:

@@ -10,8 +10,10 @@ import torch
 from tqdm import tqdm
 
 from robot.experiment.episodes import PLAN_FIELDS, read_csv
-from robot.experiment.loop import PlanTester, safe_test
+from robot.experiment.tester_judge import TesterJudge
+from robot.experiment.verdicts import Judge, safe_test
 from robot.tester.plans import Plans, remap
+from robot.worlds.loader import World
 
 VERDICT_COLUMNS = ("plan_id", "passed", "first_failing_stage", "milk_end_z", "reason")
 
@@ -26,25 +28,38 @@ def plans_of(frame: pd.DataFrame) -> torch.Tensor:
 
 def check_plan_file(
     path: str | Path,
-    world: str,
+    world: World | str | Path,
     out: str | Path,
     *,
     tau: float = 0.7,
     batch: int = 256,
     progress: bool = True,
-    tester: PlanTester | None = None,
-    coordinates: str | None = None,
+    judge: Judge | None = None,
+    coordinates: World | str | Path | None = None,
 ) -> collections.Counter:
-    """Test every plan of ``path`` in world ``world`` in batches of ``batch``; write the verdicts CSV
-    (:data:`VERDICT_COLUMNS`) to ``out``; return the count per first failing stage (None = passed).
-    ``coordinates`` names the world whose frame the file's approaches are given in (default: ``world``);
-    plans are remapped from it (``robot.plans.remap``). A tester fault fails only the plans it concerns
-    (stage ``tester_error``)."""
-    frame = read_csv(path)
-    if tester is None:
-        from robot.experiment.tester_judge import RobotTester
+    """Test every plan of a CSV file and write one verdict per plan.
 
-        tester = RobotTester(world, tau)
+    Args:
+        path: plans in the paper's column format (``robot.experiment.episodes.read_csv``).
+        world: the world to test them in (a World, a bundled world's name or a world file's path).
+        out: the verdicts CSV to write (:data:`VERDICT_COLUMNS`).
+        tau: success threshold (m) on the final height z.
+        batch: plans per judge call.
+        progress: show a progress bar.
+        judge: who gives the verdicts (default: ``TesterJudge(world, tau)``, the PR2 tester).
+        coordinates: the world whose frame the file's approaches are given in (default: ``world``); the
+            plans are remapped from it (``robot.tester.plans.remap``).
+
+    Returns:
+        The count of plans per first failing stage (None = passed). A fault of the judge fails only the
+        plans it concerns (stage ``tester_error``).
+
+    Raises:
+        EpisodeStoreError: the file is not a valid plans CSV (names the file, column and rows).
+        WorldFileError, RemapError: a world cannot be loaded, or the file's plans cannot be remapped.
+    """
+    frame = read_csv(path)
+    judge = TesterJudge(world, tau) if judge is None else judge
     plans = plans_of(frame)
     if coordinates is not None and coordinates != world:
         plans = remap(Plans.from_tensor(plans), coordinates, world).to_tensor()
@@ -52,7 +67,7 @@ def check_plan_file(
     for start in tqdm(
         range(0, len(plans), batch), desc=f"testing {Path(path).name}", disable=not progress, unit="batch"
     ):
-        verdicts, _ = safe_test(tester, plans[start : start + batch])
+        verdicts, _ = safe_test(judge, plans[start : start + batch])
         for j in range(len(verdicts.passed)):
             rows.append(
                 {

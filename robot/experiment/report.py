@@ -1,6 +1,7 @@
-"""The experiment's outputs: ``summary.json``, the two result tables in the paper's format (Markdown), the
-causal report (one JSON line per diagnosed rejection) and PNG plots (pi_i(v) curves per cause, a top-down
-map of the attempted plans, attempts per iteration)."""
+"""The experiment's outputs: ``summary.json``, the result tables in the paper's format (Markdown; one column
+per registered method), the report of each method that acts on diagnoses (one JSON line per diagnosed
+rejection, ``<method>_report_<jpt>.jsonl``) and PNG plots (pi_i(v) curves per cause, a top-down map of the
+attempted plans in the deployment world, attempts per iteration)."""
 
 from __future__ import annotations
 
@@ -11,8 +12,11 @@ from typing import Any
 
 import pandas as pd
 
-from robot.experiment.loop import METHODS
+from robot.experiment.config import DEPLOYMENT_WORLD, ExperimentConfig
+from robot.experiment.episodes import EpisodeStore
+from robot.experiment.methods import METHODS
 from robot.experiment.planner import JPT_SETTINGS
+from robot.worlds.loader import World, load_world
 
 ROWS = (  # (metric, label, digits) in the order of the paper's tables
     ("successful_plans", "Successful plans", 1),
@@ -39,25 +43,31 @@ def _cell(stat: dict[str, Any], digits: int, scale: float = 1.0) -> str:
     return text
 
 
+def _row(cells: list[str]) -> str:
+    """A Markdown table row; an empty cell is written as a single space."""
+    return "|" + "|".join(f" {cell} " if cell else " " for cell in cells) + "|"
+
+
 def table(summary: dict[str, Any], name: str) -> str:
-    """The Markdown table of one JPT: metric | baseline | causal, means with [95% CI] over seeds, and the
-    retry-attempt reduction."""
+    """The Markdown table of one JPT: a metric per row, a column per registered method (means with [95% CI]
+    over seeds), and the retry-attempt reduction of each method that has a reference."""
     setting = JPT_SETTINGS[name]
     runs = summary[name]
-    n_seeds = runs["baseline"]["tester_calls"]["n_seeds"]
+    methods = list(METHODS)
+    n_seeds = runs[methods[0].name]["tester_calls"]["n_seeds"]
     lines = [
         f"**{TITLES[name]}** (precision {setting.precision}, min_samples_leaf {setting.min_samples_leaf}, "
         f"training noise sigma {setting.noise} m; {summary['settings']['iterations']} iterations, "
         f"mean [95% CI] over {n_seeds} seeds)",
         "",
-        "| Metric | Baseline | Causal |",
-        "| --- | ---: | ---: |",
+        _row(["Metric", *(method.label for method in methods)]),
+        _row(["---", *("---:" for _ in methods)]),
     ]
     for metric, label, digits in ROWS:
         scale = 1000.0 if metric.endswith("_s") else 1.0
-        cells = [_cell(runs[method][metric], digits, scale) for method in METHODS]
-        lines.append(f"| {label} | {cells[0]} | {cells[1]} |")
-    lines.append(f"| Retry-attempt reduction (%) | | {_cell(runs['retry_reduction_pct'], 1)} |")
+        lines.append(_row([label, *(_cell(runs[method.name][metric], digits, scale) for method in methods)]))
+    reductions = [_cell(runs[m.reduction_key], 1) if m.reference is not None else "" for m in methods]
+    lines.append(_row(["Retry-attempt reduction (%)", *reductions]))
     return "\n".join(lines)
 
 
@@ -80,8 +90,9 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def write_causal_report(episodes: pd.DataFrame, path: Path) -> int:
-    """One JSON line per rejection the causal loop diagnosed; returns the line count."""
+def write_diagnosis_report(episodes: pd.DataFrame, path: Path) -> int:
+    """One JSON line per rejection of ``episodes`` (one method's) that carries a diagnosis; returns the line
+    count."""
     diagnosed = episodes[episodes["diagnosis"].notna()]
     with path.open("w") as stream:
         for row in diagnosed.itertuples(index=False):
@@ -110,10 +121,10 @@ def write_causal_report(episodes: pd.DataFrame, path: Path) -> int:
 
 
 def _pyplot():
-    import matplotlib
+    import matplotlib  # lazy: matplotlib only when plots are drawn (--no-plots runs never load it)
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: as above, after choosing the Agg backend
 
     return plt
 
@@ -135,7 +146,7 @@ def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path
     plt.close(figure)
 
 
-def plot_plan_map(per_method: dict[str, pd.DataFrame], world: Any, path: Path, title: str) -> None:
+def plot_plan_map(per_method: dict[str, pd.DataFrame], world: World, path: Path, title: str) -> None:
     """Top-down maps (one panel per method) of the world's boxes and every attempted plan's two approach
     points (circles: counter, squares: table): passed green, failed red, corrected outlined blue."""
     plt = _pyplot()
@@ -173,8 +184,9 @@ def plot_attempts(per_method: dict[str, pd.DataFrame], path: Path, title: str, m
     """Histogram of attempts per iteration, methods side by side."""
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(6, 3.5))
-    width = 0.4
-    for offset, (method, episodes) in zip((-width / 2, width / 2), per_method.items(), strict=True):
+    width = 0.8 / len(per_method)
+    offsets = [(k - (len(per_method) - 1) / 2) * width for k in range(len(per_method))]
+    for offset, (method, episodes) in zip(offsets, per_method.items(), strict=True):
         attempts = episodes.groupby(["seed", "iteration"]).size()
         counts = attempts.value_counts().reindex(range(1, max_attempts + 1), fill_value=0)
         axis.bar([k + offset for k in counts.index], counts.to_numpy(), width=width, label=method)
@@ -187,23 +199,24 @@ def plot_attempts(per_method: dict[str, pd.DataFrame], path: Path, title: str, m
 
 
 def write_reports(
-    store: Any, config: Any, summary: dict[str, Any], models: dict[str, dict]
+    store: EpisodeStore, config: ExperimentConfig, summary: dict[str, Any], models: dict[str, dict]
 ) -> dict[str, Path]:
     """Every output file into ``config.out``; returns their paths by kind."""
-    from robot.worlds.loader import load_world
-
     out = Path(config.out)
     paths = {"summary": out / "summary.json", "tables": out / "tables.md"}
     write_summary(summary, paths["summary"])
     paths["tables"].write_text(tables(summary))
-    world = load_world("apartment")
+    world = load_world(DEPLOYMENT_WORLD)
     for name in config.jpts:
-        runs = {m: store.episodes(f"{name}/{m}") for m in METHODS}
+        runs = {m: store.episodes(f"{name}/{m}") for m in METHODS.names()}
         runs = {
             m: e[(e["iteration"] < config.iterations) & (e["seed"] < config.seeds)] for m, e in runs.items()
         }
-        paths[f"causal_report_{name}"] = out / f"causal_report_{name}.jsonl"
-        write_causal_report(runs["causal"], paths[f"causal_report_{name}"])
+        for method in METHODS:
+            if method.diagnoses:
+                key = f"{method.name}_report_{name}"
+                paths[key] = out / f"{key}.jsonl"
+                write_diagnosis_report(runs[method.name], paths[key])
         if not config.plots:
             continue
         curves = getattr(models[name]["diagnoser"], "curves", None)
@@ -212,7 +225,7 @@ def write_reports(
             plot_curves(curves(), paths[f"pi_curves_{name}"], f"{TITLES[name]}: interventional success")
         paths[f"plan_map_{name}"] = out / f"plan_map_{name}.png"
         plot_plan_map(
-            runs, world, paths[f"plan_map_{name}"], f"{TITLES[name]}: attempted plans in the apartment"
+            runs, world, paths[f"plan_map_{name}"], f"{TITLES[name]}: attempted plans in the {world.name}"
         )
         paths[f"attempts_{name}"] = out / f"attempts_{name}.png"
         plot_attempts(

@@ -1,24 +1,26 @@
-"""The PR2 tester (``robot.tester``) behind the loop's small :class:`robot.loop.PlanTester` interface."""
+"""The PR2 tester (``robot.tester``) as the experiment's judge: plan tensors in, the loop's ``Verdicts`` out."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import torch
 from torch import Tensor
 
-from robot.experiment.loop import Verdicts
+from robot.experiment.verdicts import Verdicts
 from robot.tester.plans import Plans
+from robot.tester.tester import Tester
+from robot.worlds.loader import World
 
-INVALID_PLAN = "invalid_plan"
+INVALID_PLAN = "invalid_plan"  # the stage of a plan the tester rejected as input (its reason says why)
 
 
-class RobotTester:
-    """``test(plans [B, 5]) -> Verdicts`` with the PR2 tester of world ``world`` (name or path)."""
+class TesterJudge:
+    """``test(plans [B, 5]) -> Verdicts`` with the PR2 tester of ``world`` (a World, a bundled world's name or
+    a world file's path) at success threshold ``tau`` (m)."""
 
-    def __init__(self, world: str, tau: float):
-        from robot.tester.tester import Tester
-
+    def __init__(self, world: World | str | Path, tau: float):
         self.tester = Tester(world, tau=tau)
 
     def test(self, plans: Tensor) -> Verdicts:

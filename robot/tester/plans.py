@@ -141,7 +141,10 @@ class PlanSpace:
 
     def sample(self, n: int, seed: int = 0) -> Plans:
         """n plans uniform in the box, arm uniform in {left, right}; deterministic for a seed."""
-        generator = torch.Generator().manual_seed(seed)
+        return self.draw(n, torch.Generator().manual_seed(seed))
+
+    def draw(self, n: int, generator: torch.Generator) -> Plans:
+        """n plans uniform in the box, arm uniform in {left, right}, drawn from ``generator``."""
         bounds = torch.tensor([self.counter_x, self.counter_y, self.table_x, self.table_y], dtype=DTYPE)
         unit = torch.rand(n, 4, generator=generator, dtype=DTYPE)
         xy = bounds[:, 0] + unit * (bounds[:, 1] - bounds[:, 0])

@@ -1,4 +1,4 @@
-"""Small fakes of the tester, planner and diagnoser with a known feasible region, for the loop and pipeline
+"""Small fakes of the judge, planner and diagnoser with a known feasible region, for the loop and pipeline
 tests. Planner frame = open world; the "apartment" is the open world shifted by SHIFT.
 
 A plan passes iff counter_x > 1.35 and table_y < 0.1 (in planner coordinates); the diagnoser names the
@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 
 import torch
 
-from robot.experiment.loop import Verdicts
 from robot.experiment.pipeline import Components, uniform_plans
+from robot.experiment.verdicts import Verdicts
 
 SHIFT = torch.tensor([0.0, 2.5, 0.9, 4.0, 0.0], dtype=torch.float64)
 FEASIBLE = {0: (1.35, 1.8), 3: (-0.4, 0.1)}  # cause column -> feasible interval
@@ -24,7 +24,7 @@ def feasible(plans: torch.Tensor) -> torch.Tensor:
     return (plans[:, 0] > FEASIBLE[0][0]) & (plans[:, 3] < FEASIBLE[3][1])
 
 
-class FakeTester:
+class FakeJudge:
     """Feasibility rule above; ``explode``: a plan whose counter_y exceeds it raises (batch or alone)."""
 
     def __init__(self, world: str = "apartment", explode: float | None = None):
@@ -123,11 +123,16 @@ class FakeDiagnoser:
         }
 
 
+def shifted(plans: torch.Tensor) -> torch.Tensor:
+    """Planner (open-world) plans in the fake apartment."""
+    return plans + SHIFT
+
+
 def fake_components(certificate_passes: bool = True, explode: float | None = None) -> Components:
     return Components(
-        tester=lambda world, tau: FakeTester(world, explode),
+        judge=lambda world, tau: FakeJudge(world, explode),
         fit=lambda data, name, gen: ("circuit", name, len(data)),
         planner=lambda circuit, tau: FakePlanner(),
         diagnoser=lambda circuit, tau: FakeDiagnoser(FakeCertificate(certificate_passes)),
-        to_world=lambda plans: plans + SHIFT,
+        transfer=lambda source, target: shifted,
     )

@@ -3,7 +3,7 @@ import sys
 from pathlib import Path
 
 import pandas as pd
-from experiment_fakes import FakeTester, fake_components
+from experiment_fakes import FakeJudge, fake_components
 
 import robot.experiment.pipeline
 from robot.__main__ import main
@@ -75,10 +75,10 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
     )
     path, out = tmp_path / "plans.csv", tmp_path / "verdicts.csv"
     plans.to_csv(path, index=False)
-    counts = check_plan_file(path, "open", out, batch=2, progress=False, tester=FakeTester("open"))
+    counts = check_plan_file(path, "open", out, batch=2, progress=False, judge=FakeJudge("open"))
     assert counts == {None: 1, "grasp": 1, "path": 1}
     remapped = check_plan_file(
-        path, "apartment", out, progress=False, tester=FakeTester("apartment"), coordinates="open"
+        path, "apartment", out, progress=False, judge=FakeJudge("apartment"), coordinates="open"
     )
     assert remapped == counts  # open-world coordinates, tested in the apartment after the remap
     verdicts = pd.read_csv(out)

@@ -1,11 +1,13 @@
 import json
 
 import pytest
-from experiment_fakes import FakeTester, fake_components
+from experiment_fakes import FakeJudge, fake_components
 
-from robot.experiment.loop import METHODS
+from robot.errors import ExperimentError
+from robot.experiment.config import ExperimentConfig
+from robot.experiment.methods import METHODS
 from robot.experiment.metrics import METRICS
-from robot.experiment.pipeline import ExperimentConfig, ExperimentError, experiment, open_store
+from robot.experiment.pipeline import experiment, open_store
 
 TIMES = ["time_s", "prep_time_s"]
 
@@ -31,7 +33,7 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
     assert on_disk.keys() == summary.keys() >= {"high", "degraded", "collection", "settings"}
     for name in ("high", "degraded"):
         assert on_disk[name].keys() == {"baseline", "causal", "retry_reduction_pct", "certificate"}
-        for method in METHODS:
+        for method in METHODS.names():
             assert set(on_disk[name][method]) == set(METRICS)
             stat = on_disk[name][method]["total_failed_attempts"]
             assert stat["n_seeds"] == 5 and stat["ci95"][0] <= stat["mean"] <= stat["ci95"][1]
@@ -59,7 +61,7 @@ def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
     reference = tmp_path / "reference"
     experiment(config(reference, jpts=("high",)), fake_components())
 
-    class Interrupting(FakeTester):
+    class Interrupting(FakeJudge):
         def test(self, plans):
             if self.calls == 7:
                 raise KeyboardInterrupt
@@ -67,12 +69,13 @@ def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
 
     interrupted = tmp_path / "interrupted"
     parts = fake_components()
-    parts.tester = lambda world, tau: Interrupting(world) if world == "apartment" else FakeTester(world)
+    parts.judge = lambda world, tau: Interrupting(world) if world == "apartment" else FakeJudge(world)
     with pytest.raises(KeyboardInterrupt):
         experiment(config(interrupted, jpts=("high",)), parts)
     store = open_store(config(interrupted, jpts=("high",), resume=True))
     stored_iterations = {
-        method: set(store.episodes(f"high/{method}").groupby(["seed", "iteration"]).groups) for method in METHODS
+        method: set(store.episodes(f"high/{method}").groupby(["seed", "iteration"]).groups)
+        for method in METHODS.names()
     }
     assert stored_iterations["baseline"] == stored_iterations["causal"]  # both methods of a chunk together
     assert 0 < len(stored_iterations["baseline"]) < 5 * 40
@@ -160,7 +163,7 @@ def test_worker_processes_give_the_same_episodes_and_summary(tmp_path):
     one, one_frame = run(tmp_path / "one", 1)
     two, two_frame = run(tmp_path / "two", 2)
     assert one_frame.equals(two_frame)  # the same rows in the same order
-    for method in METHODS:
+    for method in METHODS.names():
         for metric in ("total_failed_attempts", "corrected_attempts", "max_attempts", "tester_calls"):
             assert one["high"][method][metric] == two["high"][method][metric]
     assert one["collection"] == two["collection"]

@@ -1,18 +1,20 @@
 import pytest
 import torch
-from experiment_fakes import SHIFT, FakeDiagnoser, FakePlanner, FakeTester, feasible
+from experiment_fakes import SHIFT, FakeDiagnoser, FakeJudge, FakePlanner, feasible, shifted
 
-from robot.experiment.loop import TESTER_ERROR, LoopSpec, charge, generator, run_chunk, run_chunks, safe_test
+from robot.experiment.loop import LoopSpec, charge, generator, run_chunk, run_chunks
+from robot.experiment.methods import METHODS
+from robot.experiment.verdicts import TESTER_ERROR, safe_test
 
 
-def spec(method, seed=0, tester=None, diagnoser=None, max_attempts=10, chunk_size=64):
+def spec(method, seed=0, judge=None, diagnoser=None, max_attempts=10, chunk_size=64):
     return LoopSpec(
-        method,
+        METHODS.get(method),
         seed,
         FakePlanner(),
-        tester or FakeTester(),
+        judge or FakeJudge(),
         diagnoser or FakeDiagnoser(),
-        to_world=lambda plans: plans + SHIFT,
+        to_world=shifted,
         max_attempts=max_attempts,
         chunk_size=chunk_size,
     )
@@ -25,16 +27,29 @@ def by_iteration(attempts):
     return out
 
 
-def test_methods_share_first_candidates_and_baseline_attempts():
+def assert_common_random_numbers(method):
+    """The contract of every method: it sees the baseline's first candidate in every iteration, and each of
+    its unconstrained attempts is the baseline's attempt of the same index."""
     base = by_iteration(run_chunk(spec("baseline"), 0, list(range(64))))
-    causal = by_iteration(run_chunk(spec("causal"), 0, list(range(64))))
-    assert base.keys() == causal.keys() == set(range(64))
+    runs = by_iteration(run_chunk(spec(method), 0, list(range(64))))
+    assert base.keys() == runs.keys() == set(range(64))
     for i in range(64):
-        assert torch.equal(base[i][0].plan, causal[i][0].plan)
-        # every unconstrained causal attempt is the baseline's attempt of the same index
-        for a in causal[i]:
+        assert torch.equal(base[i][0].plan, runs[i][0].plan)
+        for a in runs[i]:
             if not a.corrected and a.attempt <= len(base[i]):
                 assert torch.equal(a.plan, base[i][a.attempt - 1].plan)
+
+
+@pytest.mark.parametrize("method", METHODS.names())
+def test_every_registered_method_draws_the_common_random_numbers(method):
+    assert_common_random_numbers(method)
+
+
+def test_the_registered_methods():
+    assert METHODS.names() == ("baseline", "causal")
+    baseline, causal = METHODS
+    assert not baseline.diagnoses and causal.diagnoses
+    assert (causal.reference, causal.reduction_key) == ("baseline", "retry_reduction_pct")
 
 
 def test_each_iteration_ends_at_a_pass_or_the_cap_and_verdicts_follow_the_rule():
@@ -92,10 +107,10 @@ def test_results_do_not_depend_on_how_a_chunk_is_split():
     assert key == sorted((a.iteration, a.attempt, tuple(a.plan.tolist()), a.passed) for a in parts)
 
 
-def test_a_tester_exception_fails_only_its_plan_with_the_reason():
-    tester = FakeTester(explode=0.3)
+def test_a_judge_exception_fails_only_its_plan_with_the_reason():
+    judge = FakeJudge(explode=0.3)
     verdicts, wall = safe_test(
-        tester,
+        judge,
         torch.tensor(
             [[1.5, 2.5 + 0.0, 4.3, 4.0, 0.0], [1.5, 2.5 + 0.39, 4.3, 4.0, 1.0]], dtype=torch.float64
         ),
@@ -103,7 +118,7 @@ def test_a_tester_exception_fails_only_its_plan_with_the_reason():
     assert verdicts.passed.tolist() == [True, False]
     assert verdicts.stage == [None, TESTER_ERROR] and "IK solver crashed" in verdicts.reason[1]
     assert wall >= 0
-    attempts = run_chunk(spec("causal", tester=FakeTester(explode=0.3)), 0, list(range(64)))
+    attempts = run_chunk(spec("causal", judge=FakeJudge(explode=0.3)), 0, list(range(64)))
     errors = [a for a in attempts if a.stage == TESTER_ERROR]
     assert errors and all(not a.passed and "RuntimeError" in a.reason for a in errors)
 
@@ -123,12 +138,10 @@ def test_time_charging_and_generators():
 
 
 def test_bad_loop_settings_are_rejected():
-    import pytest
-
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(ValueError, match="method 'random' is not registered"):
         spec("random")
     with pytest.raises(ValueError, match="diagnoser"):
-        LoopSpec("causal", 0, FakePlanner(), FakeTester(), None)
+        LoopSpec(METHODS.get("causal"), 0, FakePlanner(), FakeJudge(), None)
     with pytest.raises(ValueError, match="chunk 0 has 65"):
         run_chunk(spec("baseline"), 0, list(range(65)))
 
@@ -149,13 +162,13 @@ def _outcomes(attempts):
     return [(a.iteration, a.attempt, a.plan.tolist(), a.passed, a.corrected, a.stage) for a in attempts]
 
 
-def test_runs_in_lockstep_share_tester_calls_and_equal_separate_runs():
-    tester = FakeTester()
-    baseline, causal = spec("baseline", tester=tester), spec("causal", tester=tester)
+def test_runs_in_lockstep_share_judge_calls_and_equal_separate_runs():
+    judge = FakeJudge()
+    baseline, causal = spec("baseline", judge=judge), spec("causal", judge=judge)
     together = run_chunks([(baseline, list(range(64))), (causal, list(range(10, 40)))], 0)
-    calls = tester.calls
+    calls = judge.calls
     alone = [run_chunk(spec("baseline"), 0, list(range(64))), run_chunk(spec("causal"), 0, list(range(10, 40)))]
     assert [_outcomes(run) for run in together] == [_outcomes(run) for run in alone]
-    assert calls == max(a.attempt for run in together for a in run)  # one tester call per attempt round
-    with pytest.raises(ValueError, match="one tester"):
+    assert calls == max(a.attempt for run in together for a in run)  # one judge call per attempt round
+    with pytest.raises(ValueError, match="one judge"):
         run_chunks([(spec("baseline"), [0]), (spec("causal"), [0])], 0)

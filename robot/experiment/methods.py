@@ -1,0 +1,110 @@
+"""The experiment's methods: what a method does after one of its attempts is rejected. Each is a ``Method``
+subclass plus one registration in ``METHODS``, whose order is the order of the methods in the episode store,
+the summary and the report's columns.
+
+Every method draws the same unconstrained candidates (common random numbers, ``robot.experiment.loop``);
+methods differ in whether the diagnosis of a rejection draws the next attempt instead:
+
+- ``baseline``: never; the next attempt is the next unconstrained candidate.
+- ``causal``: the rejection of an unconstrained attempt is diagnosed and, where the diagnosis finds the plan
+  in the planner's support, the next attempt is drawn once from its correction. A corrected attempt's
+  rejection is not acted on (corrections do not refine each other): the attempt after it is unconstrained.
+
+Every rejection of every method is diagnosed when a diagnoser is given (the out-of-support count is the same
+measurement for all); a method that does not act on the diagnosis is neither charged for it nor stores it.
+
+A method's retry-attempt reduction is measured against its ``reference`` method. The causal method's
+reference is the baseline, by choice: the experiment asks whether the causal correction beats resampling.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Protocol
+
+import torch
+from torch import Tensor
+
+from robot.errors import RegistryError
+from robot.registry import Registry
+
+
+class Diagnosis(Protocol):
+    """The diagnosis of one rejected plan, as the loop sees it."""
+
+    out_of_support: bool
+
+    def to_dict(self) -> dict[str, Any]: ...
+
+
+class Diagnoser(Protocol):
+    def diagnose(self, plans: Tensor) -> list[Diagnosis]:
+        """One diagnosis per rejected plan ``[B, D]`` (planner coordinates)."""
+
+    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
+        """``[D]`` one plan from the one-shot correction of ``diagnosis``."""
+
+
+class Method(ABC):
+    """An experiment method. Class attributes: ``name`` (unique; the episode store's ``method``), ``label``
+    (the report's column header), ``diagnoses`` (whether it acts on diagnoses: it then needs a diagnoser,
+    and the rejections it acted on are written to ``<name>_report_<jpt>.jsonl``), and, to be compared,
+    ``reference`` (the name of a registered method) with ``reduction_key`` (the summary key of its
+    retry-attempt reduction against the reference)."""
+
+    name: ClassVar[str]
+    label: ClassVar[str]
+    diagnoses: ClassVar[bool] = False
+    reference: ClassVar[str | None] = None
+    reduction_key: ClassVar[str | None] = None
+
+    @abstractmethod
+    def acts_on(self, corrected: bool) -> bool:
+        """Whether the method acts on the diagnosis of a rejected attempt that has a next attempt
+        (``corrected``: the rejected attempt was drawn from a correction). Acting means: the diagnosis time
+        is charged to the next attempt, the diagnosis is stored with the rejected attempt, and
+        :meth:`correction` says how the next attempt is drawn."""
+
+    def correction(self, diagnosis: Diagnosis | None) -> Diagnosis | None:
+        """The diagnosis whose one-shot correction draws the next attempt, or None for the common
+        unconstrained candidate. ``diagnosis`` is None where the diagnoser failed on the plan. Default: the
+        diagnosis, unless it calls the plan out of support."""
+        return diagnosis if diagnosis is not None and not diagnosis.out_of_support else None
+
+
+def _declared(method: Method) -> None:
+    if not isinstance(method, Method):
+        raise RegistryError(f"an experiment method must be a Method instance, got {type(method).__name__}")
+    name = getattr(method, "name", None)
+    if not isinstance(getattr(method, "label", None), str) or not method.label:
+        raise RegistryError(f"method {name!r} needs a non-empty string label")
+    if (method.reference is None) != (method.reduction_key is None):
+        raise RegistryError(f"method {name!r}: reference and reduction_key go together")
+    if method.reference is not None and method.reference not in METHODS.names():
+        raise RegistryError(f"method {name!r}: reference {method.reference!r} is not registered ({METHODS.names()})")
+
+
+METHODS: Registry[Method] = Registry("experiment method", _declared)
+
+
+class Baseline(Method):
+    """Resample: every attempt is the common unconstrained candidate."""
+
+    name, label = "baseline", "Baseline"
+
+    def acts_on(self, corrected: bool) -> bool:
+        return False
+
+
+class Causal(Method):
+    """Diagnose an unconstrained rejection and draw the next attempt once from its correction."""
+
+    name, label, diagnoses = "causal", "Causal", True
+    reference, reduction_key = "baseline", "retry_reduction_pct"
+
+    def acts_on(self, corrected: bool) -> bool:
+        return not corrected
+
+
+METHODS.register(Baseline())
+METHODS.register(Causal())
