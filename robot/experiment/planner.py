@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 from robot.tester.stages import STAGES
-from torch_causal_pc import Continuous, Symbolic
+from torch_causal_pc import CausalCircuit, CausalSamplingCorrection, CircuitError, Continuous, Symbolic, fit_jpt
 from torch_causal_pc.causal.correction import support_range
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
@@ -73,8 +73,6 @@ JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15,
 def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator):
     """A JPT over :func:`plan_variables` that splits on the causes only (so it is marginal-deterministic on
     them); ``setting.noise`` is added to the approach coordinates first."""
-    from torch_causal_pc.learning import fit_jpt
-
     data = data.clone()
     if setting.noise > 0:
         data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
@@ -125,8 +123,6 @@ class CausalDiagnoser:
     among successful plans survive; where that conditional has no mass it falls back to the circuit's."""
 
     def __init__(self, circuit, tau: float):
-        from torch_causal_pc.causal import CausalCircuit
-
         self.circuit = circuit
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
@@ -149,9 +145,6 @@ class CausalDiagnoser:
     def sampler(self, diagnosis: Diagnosis):
         """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
         cell, so samplers are cached by that key."""
-        from torch_causal_pc.causal import CausalSamplingCorrection
-        from torch_causal_pc.errors import CircuitError
-
         primary = int(diagnosis.batch.primary_index[diagnosis.index])
         key = (primary, *diagnosis.batch.recommended_bounds[diagnosis.index, primary].tolist())
         if key not in self._corrections:

@@ -14,6 +14,8 @@ import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+import torch
+
 _STATE: Any = None  # what forked workers inherit
 
 
@@ -27,8 +29,6 @@ def can_fork() -> bool:
 
 
 def _start_worker() -> None:
-    import torch
-
     torch.set_num_threads(1)
 
 

@@ -35,6 +35,7 @@ import trimesh
 from robot.errors import CollisionGeometryError
 from robot.geometry.boxes import Box
 from robot.geometry.separation import aabb_gap, aabb_overlaps, oriented_boxes, sat_separation
+from robot.model.kinematics import base_transform, link_poses
 
 DTYPE = torch.float64
 _UNIT_CORNERS = torch.tensor([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=DTYPE)
@@ -203,16 +204,12 @@ class CollisionChecker:
         differs from the default configuration: otherwise the two keep their default relative pose, in which
         they are free or allowed.
         """
-        from robot.model.kinematics import link_poses
-
         poses = link_poses(self.model, q, base, frames=self.links)  # validates q and base
         return self.check_link_poses(poses, pair_mask=self._moved_pairs(torch.as_tensor(q, dtype=DTYPE)))
 
     def check_rigid(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
         """One configuration q [n_joints] at B base poses (x, y, yaw) [B, 3]: ``check(q.expand(B, -1), base)``
         with the robot's link poses computed once per configuration (cached) and only moved by the base."""
-        from robot.model.kinematics import base_transform, link_poses
-
         q = torch.as_tensor(q, dtype=DTYPE)
         key = q.numpy().tobytes()
         if key not in self._rigid:
@@ -385,8 +382,6 @@ class CollisionChecker:
 
     def _pairs_in_default_contact(self, model) -> set[tuple[str, str]]:
         """Link pairs whose shapes touch in the model's default configuration (base at the origin)."""
-        from robot.model.kinematics import link_poses
-
         q = model.default_configuration().reshape(1, -1)
         shape_poses = self.shape_poses(link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links))
         lo, hi = self.shape_aabbs(shape_poses)
