@@ -1,0 +1,147 @@
+"""Adding a stage, a world or a method, each in this one file and run end to end: a toy stage that rejects
+table approaches beyond x = 3.5 m, run by the tester; a toy world written to a file, used by its path by the
+tester and the command line, with its remap computed from the files; a toy method that chains corrections,
+run by the loop and by the whole pipeline (with the fakes). Each registration is undone when its test ends."""
+
+import json
+import math
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+from experiment_fakes import fake_components
+from test_experiment import config
+from test_loop import assert_common_random_numbers, by_iteration, spec
+
+from robot.__main__ import main
+from robot.experiment.loop import run_chunk
+from robot.experiment.methods import METHODS, Method
+from robot.experiment.pipeline import experiment
+from robot.model.pr2 import load_robot
+from robot.tester.plans import OPEN_PLAN_SPACE, remap
+from robot.tester.render import render
+from robot.tester.scene import PlanBatch
+from robot.tester.stages import STAGES, Stage, StageResult
+from robot.tester.tester import Tester
+from robot.worlds.loader import load_world
+from robot.worlds.remap import Remap
+
+
+class TableXLimit(Stage):
+    """Rejects plans whose table approach lies beyond x = ``LIMIT``; clearance = LIMIT - x."""
+
+    name, approach = "table_x_limit", "table"
+    LIMIT = 3.5
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        room = self.LIMIT - batch.plans.table_xy[:, 0]
+        return StageResult(room >= 0, room, ["table approach/x limit"] * len(batch.plans))
+
+
+@pytest.fixture(scope="module")
+def model():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def plans():
+    return OPEN_PLAN_SPACE.sample(24, seed=8)
+
+
+def test_a_toy_stage_is_one_class_and_one_registration(model, plans, tmp_path):
+    plain = Tester("open", model).test(plans)
+    with STAGES.registered(TableXLimit(), before="counter_base"):
+        report = Tester("open", model).test(plans)
+    assert STAGES.names()[0] == "counter_base"  # undone
+    beyond = plans.table_xy[:, 0] > TableXLimit.LIMIT
+    assert beyond.any() and (~beyond).any()
+    assert report.stage_names == ("table_x_limit", *plain.stage_names)
+    assert report.clearance_stages == ("table_x_limit", *plain.clearance_stages)
+    assert torch.equal(report.stage_passed[:, 0], ~beyond)
+    assert torch.equal(report.stage_passed[:, 1:], plain.stage_passed)  # the other stages judge as before
+    assert torch.equal(report.clearance[:, 0], TableXLimit.LIMIT - plans.table_xy[:, 0])
+    assert torch.equal(report.passed, plain.passed & ~beyond)
+    for i in range(len(plans)):
+        expected = "table_x_limit" if beyond[i] else plain.first_failing_stage[i]
+        assert report.first_failing_stage[i] == expected
+    assert report.to_records()[0]["clearance_table_x_limit"] == pytest.approx(float(report.clearance[0, 0]))
+    assert render(load_world("open"), tmp_path / "toy_stage.png", plans, report).stat().st_size > 10_000
+
+
+def shifted_world(path, dx, dy):
+    """The open world moved by (dx, dy), written to ``path`` as a world file."""
+    data = json.loads(Path(load_world("open").source).read_text())
+    data["name"] = "toy"
+    data["bounds"] = {"x": [v + dx for v in data["bounds"]["x"]], "y": [v + dy for v in data["bounds"]["y"]]}
+    data["robot_start"].update(x=data["robot_start"]["x"] + dx, y=data["robot_start"]["y"] + dy)
+    points = [(data["object"], "position"), (data["target"], "position"), *((b, "center") for b in data["boxes"])]
+    for entry, key in points:
+        entry[key] = [entry[key][0] + dx, entry[key][1] + dy, *entry[key][2:]]
+    data["route"] = [[x + dx, y + dy] for x, y in data["route"]]
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_a_toy_world_is_one_file_used_by_its_path(model, plans, tmp_path):
+    path = shifted_world(tmp_path / "toy.json", 1.0, 0.5)
+    assert Remap.between(load_world("open"), load_world(path)) == Remap((1.0, 0.5), (1.0, 0.5))
+    moved = remap(plans, "open", path)
+    assert torch.allclose(moved.counter_xy, plans.counter_xy + torch.tensor([1.0, 0.5], dtype=torch.float64))
+    report = Tester(path, model).test(moved)
+    plain = Tester("open", model).test(plans)
+    assert all(reason is None for reason in report.reason)
+    assert report.first_failing_stage == plain.first_failing_stage  # the same world, moved
+    assert torch.allclose(report.z, plain.z)
+    # and on the command line, as a path: open-world plans tested in the toy world
+    frame = pd.DataFrame(
+        {
+            "plan_id": [f"p{i}" for i in range(4)],
+            "pick_arm": ["LEFT" if code == 0 else "RIGHT" for code in plans.arm[:4].tolist()],
+            "arm_encoded": plans.arm[:4].tolist(),
+            "pick_approach_x": plans.counter_xy[:4, 0].tolist(),
+            "pick_approach_y": plans.counter_xy[:4, 1].tolist(),
+            "place_approach_x": plans.table_xy[:4, 0].tolist(),
+            "place_approach_y": plans.table_xy[:4, 1].tolist(),
+            "milk_end_x": [math.nan] * 4,
+            "milk_end_y": [math.nan] * 4,
+            "milk_end_z": [math.nan] * 4,
+        }
+    )
+    frame.to_csv(tmp_path / "plans.csv", index=False)
+    argv = ["test-plans", str(tmp_path / "plans.csv"), "--world", str(path), "--coordinates", "open",
+            "--out", str(tmp_path / "verdicts.csv"), "--no-progress"]
+    assert main(argv) == 0
+    verdicts = pd.read_csv(tmp_path / "verdicts.csv")
+    assert verdicts["passed"].tolist() == plain.passed[:4].tolist()
+
+
+class Chained(Method):
+    """Acts on every rejection, corrected or not: corrections refine each other."""
+
+    name, label, diagnoses = "chained", "Chained", True
+    reference, reduction_key = "baseline", "retry_reduction_pct_chained"
+
+    def acts_on(self, corrected: bool) -> bool:
+        return True
+
+
+def test_a_toy_method_is_one_class_and_one_registration(tmp_path):
+    without = experiment(config(tmp_path / "two", jpts=("high",)), fake_components())
+    with METHODS.registered(Chained()):
+        assert_common_random_numbers("chained")  # the contract of every method
+        runs = by_iteration(run_chunk(spec("chained"), 0, list(range(64))))
+        chained = [b for a in runs.values() for b, c in zip(a, a[1:], strict=False) if b.corrected and c.corrected]
+        assert chained  # a corrected rejection was corrected again
+        summary = experiment(config(tmp_path / "three", jpts=("high",)), fake_components())
+    assert METHODS.names() == ("baseline", "causal")  # undone
+    assert list(summary["high"]) == [
+        "baseline", "causal", "chained", "retry_reduction_pct", "retry_reduction_pct_chained", "certificate"
+    ]
+    for method in ("baseline", "causal"):  # the same common random numbers: the other methods are unchanged
+        for metric in ("total_failed_attempts", "corrected_attempts", "successful_plans"):
+            assert summary["high"][method][metric] == without["high"][method][metric]
+    assert summary["high"]["chained"]["corrected_attempts"]["mean"] > 0
+    table = (tmp_path / "three" / "tables.md").read_text()
+    assert "| Metric | Baseline | Causal | Chained |" in table and "| Retry-attempt reduction (%) | |" in table
+    assert (tmp_path / "three" / "chained_report_high.jsonl").read_text().count("\n") > 0
