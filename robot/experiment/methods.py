@@ -20,7 +20,7 @@ reference is the baseline, by choice: the experiment asks whether the causal cor
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import Any, ClassVar, Protocol
+from typing import Any, Protocol
 
 import torch
 from torch import Tensor
@@ -46,17 +46,17 @@ class Diagnoser(Protocol):
 
 
 class Method(ABC):
-    """An experiment method. Class attributes: ``name`` (unique; the episode store's ``method``), ``label``
+    """An experiment method. Attributes: ``name`` (unique; the episode store's ``method``), ``label``
     (the report's column header), ``diagnoses`` (whether it acts on diagnoses: it then needs a diagnoser,
     and the rejections it acted on are written to ``<name>_report_<jpt>.jsonl``), and, to be compared,
     ``reference`` (the name of a registered method) with ``reduction_key`` (the summary key of its
     retry-attempt reduction against the reference)."""
 
-    name: ClassVar[str]
-    label: ClassVar[str]
-    diagnoses: ClassVar[bool] = False
-    reference: ClassVar[str | None] = None
-    reduction_key: ClassVar[str | None] = None
+    name: str
+    label: str
+    diagnoses: bool = False
+    reference: str | None = None
+    reduction_key: str | None = None
 
     @abstractmethod
     def acts_on(self, corrected: bool) -> bool:

@@ -70,6 +70,10 @@ class PlanBatch:
         n = len(plans)
         self.counter, self.table = slice(0, n), slice(n, 2 * n)
 
+    def rows(self, approach: str) -> slice:
+        """The 2B-row quantities' rows of ``approach`` ("counter" or "table")."""
+        return {"counter": self.counter, "table": self.table}[approach]
+
     @cached_property
     def bases(self) -> torch.Tensor:
         """[2B, 3] base poses (x, y, yaw): the counter approaches at the world's counter heading, then the

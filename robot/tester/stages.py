@@ -23,7 +23,6 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar
 
 import torch
 
@@ -46,15 +45,16 @@ class StageResult:
 
 
 class Stage(ABC):
-    """One check of the tester. Class attributes: ``name`` (unique), ``approach`` ("counter" or "table": where
-    the stage is judged; the render writes its number there), ``reports_clearance`` (whether ``check`` returns
-    a clearance and closest pair per plan) and ``judges_outcome`` (True for a stage judged on the delivered
-    object rather than on a geometric precondition: a plan failing only there ran to its end)."""
+    """One check of the tester. Attributes (set on the class, or by the instance for a stage class that
+    serves several stages): ``name`` (unique), ``approach`` ("counter" or "table": where the stage is judged;
+    the render writes its number there), ``reports_clearance`` (whether ``check`` returns a clearance and
+    closest pair per plan) and ``judges_outcome`` (True for a stage judged on the delivered object rather
+    than on a geometric precondition: a plan failing only there ran to its end)."""
 
-    name: ClassVar[str]
-    approach: ClassVar[str]
-    reports_clearance: ClassVar[bool] = True
-    judges_outcome: ClassVar[bool] = False
+    name: str
+    approach: str
+    reports_clearance: bool = True
+    judges_outcome: bool = False
 
     @abstractmethod
     def check(self, batch: PlanBatch) -> StageResult:
@@ -106,25 +106,27 @@ def _declared(stage: Stage) -> None:
 STAGES: Registry[Stage] = Registry("tester stage", _declared)
 
 
-class CounterBase(Stage):
-    """The carry pose at the counter approach is collision-free."""
+class CarryPoseFree(Stage):
+    """The robot in the carry pose at ``approach`` is collision-free (world and self)."""
 
-    name, approach = "counter_base", "counter"
-
-    def check(self, batch: PlanBatch) -> StageResult:
-        parked = batch.parked
-        return StageResult(~parked.in_collision[batch.counter], parked.clearance[batch.counter],
-                           parked.closest[batch.counter])
-
-
-class Grasp(Stage):
-    """The plan's arm has a collision-free IK solution for the side grasp of the object."""
-
-    name, approach = "grasp", "counter"
+    def __init__(self, name: str, approach: str):
+        self.name, self.approach = name, approach
 
     def check(self, batch: PlanBatch) -> StageResult:
-        reach = batch.reach
-        return StageResult(reach.ok[batch.counter], reach.clearance[batch.counter], reach.closest[batch.counter])
+        rows, parked = batch.rows(self.approach), batch.parked
+        return StageResult(~parked.in_collision[rows], parked.clearance[rows], parked.closest[rows])
+
+
+class ArmReaches(Stage):
+    """The plan's arm has a collision-free IK solution for its target at ``approach``: the side grasp of the
+    object at the counter approach, the place pose at the table approach."""
+
+    def __init__(self, name: str, approach: str):
+        self.name, self.approach = name, approach
+
+    def check(self, batch: PlanBatch) -> StageResult:
+        rows, reach = batch.rows(self.approach), batch.reach
+        return StageResult(reach.ok[rows], reach.clearance[rows], reach.closest[rows])
 
 
 class PathSweep(Stage):
@@ -137,27 +139,6 @@ class PathSweep(Stage):
         return StageResult(~path.collides, path.clearance, path.closest)
 
 
-class TableBase(Stage):
-    """The carry pose at the table approach is collision-free."""
-
-    name, approach = "table_base", "table"
-
-    def check(self, batch: PlanBatch) -> StageResult:
-        parked = batch.parked
-        return StageResult(~parked.in_collision[batch.table], parked.clearance[batch.table],
-                           parked.closest[batch.table])
-
-
-class Place(Stage):
-    """The plan's arm has a collision-free IK solution for the place pose."""
-
-    name, approach = "place", "table"
-
-    def check(self, batch: PlanBatch) -> StageResult:
-        reach = batch.reach
-        return StageResult(reach.ok[batch.table], reach.clearance[batch.table], reach.closest[batch.table])
-
-
 class PlacedHeight(Stage):
     """The object ends at least ``tau`` high: z >= tau."""
 
@@ -168,9 +149,9 @@ class PlacedHeight(Stage):
         return StageResult(batch.z >= batch.scene.tau)
 
 
-STAGES.register(CounterBase())
-STAGES.register(Grasp())
+STAGES.register(CarryPoseFree("counter_base", "counter"))
+STAGES.register(ArmReaches("grasp", "counter"))
 STAGES.register(PathSweep())
-STAGES.register(TableBase())
-STAGES.register(Place())
+STAGES.register(CarryPoseFree("table_base", "table"))
+STAGES.register(ArmReaches("place", "table"))
 STAGES.register(PlacedHeight())
