@@ -10,7 +10,7 @@ Data sets (synthetic, generated here with fixed seeds):
 And one logged with our own robot stack:
 * ``tester``: 1,700 pick-and-place executions in the open world, tested by the PR2 tester (``robot``): plans
   uniform over the collection ranges, ``milk_end_z`` the delivered height where the plan ran to its end and
-  0 where it stopped at a geometric stage, as the experiment's planner is trained (``robot.planner``).
+  0 where it stopped at a geometric stage, as the experiment's planner is trained (``robot.experiment.planner``).
 
 Metrics on a held-out set drawn from the same generator: fit time (best of ``--repeats``), mean held-out
 log-likelihood over rows every model gives positive likelihood (so the models are compared on the same rows),

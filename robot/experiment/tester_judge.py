@@ -1,4 +1,4 @@
-"""The PR2 tester (``robot.tester``) as the experiment's judge: plan tensors in, the loop's ``Verdicts`` out."""
+"""The PR2 tester (``robot.tester.tester``) as the experiment's judge: plan tensors in, the loop's ``Verdicts`` out."""
 
 from __future__ import annotations
 

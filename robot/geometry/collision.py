@@ -157,7 +157,19 @@ def _shapes_touch(first: _Shape, second: _Shape) -> bool:
 
 
 class CollisionChecker:
-    """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations."""
+    """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations.
+
+    Args:
+        model: the robot; its collision shapes are turned into fcl geometry once.
+        boxes: the world's upright boxes.
+        margin: pairs closer than this (m) get exact distances; farther ones a lower bound.
+        allowed_pairs: link pairs never tested for self-collision (default: adjacent links and links in
+            contact in the default configuration).
+
+    Raises:
+        ValueError: ``margin`` < 0.
+        CollisionGeometryError: a collision shape cannot be built (names the link and the shape).
+    """
 
     def __init__(
         self,
@@ -198,7 +210,8 @@ class CollisionChecker:
 
     # ------------------------------------------------------------------ public API
     def check(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
-        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport.
+        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport of B rows
+        (RobotModelError for a bad shape or a non-finite value).
 
         A self-collision pair is only tested where some joint between the two shapes in the kinematic tree
         differs from the default configuration: otherwise the two keep their default relative pose, in which

@@ -85,7 +85,7 @@ class PathSweeper:
 
     def check(self, waypoints: torch.Tensor, start_yaw: torch.Tensor, end_yaw: torch.Tensor) -> SweepReport:
         """Paths through waypoints [B, P, 2] (P >= 1) at heading start_yaw [B], then a turn in place at the
-        last waypoint to end_yaw [B] -> SweepReport."""
+        last waypoint to end_yaw [B] -> SweepReport of B rows."""
         clearance, closest = [], []
         for i in range(0, len(waypoints), self.chunk):
             part = slice(i, i + self.chunk)

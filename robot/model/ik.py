@@ -212,7 +212,8 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
                  q_start: torch.Tensor | None = None, *, seed: int = 0, position_tolerance: float = 0.01,
                  orientation_tolerance: float = 0.1, num_seeds: int = 8, max_iterations: int = 60,
                  max_step: float = 0.4) -> IKResult:
-    """Tool-frame IK for one arm: world targets [B, 4, 4] with the base at ``base`` [B, 3].
+    """Tool-frame IK for one arm: world targets ``target`` [B, 4, 4] with the base at ``base`` [B, 3] (x, y,
+    yaw), from ``q_start`` [B, n_joints]; returns an :class:`IKResult` of B rows.
 
     Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
     default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
@@ -222,6 +223,10 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     minimum: what keeps unreachable targets cheap). A target succeeds when a seed meets both tolerances;
     among those the one closest to the start configuration is returned.
     Deterministic for a given seed.
+
+    Raises:
+        RobotModelError: ``arm`` is not "left" or "right", a shape is wrong, a value is not finite, or
+            ``num_seeds`` < 1.
     """
     target = check_batch("target", target, (4, 4))
     batch = target.shape[0]
@@ -274,7 +279,8 @@ def solve_side_grasp_ik(model: RobotModel, arm: str, object_xyz: torch.Tensor, b
                         **ik_options) -> SideGraspIK:
     """Side grasps of objects at ``object_xyz`` [B, 3] with yaw freedom: the approach heading is the
     base->object direction plus the first of ``yaw_offsets`` (radians, tried in order, each only for the
-    objects still unsolved) for which ``solve_arm_ik`` succeeds. Unsolved objects report the first offset."""
+    objects still unsolved) for which ``solve_arm_ik`` succeeds. Unsolved objects report the first offset.
+    Returns a :class:`SideGraspIK` of B rows; raises RobotModelError as :func:`solve_arm_ik`."""
     object_xyz = check_batch("object_xyz", object_xyz, (3,))
     base = check_batch("base", base, (3,), object_xyz.shape[0])
     if q_start is None:

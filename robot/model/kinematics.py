@@ -1,4 +1,4 @@
-"""Batched PR2 kinematics (float64): world-frame link poses and side-grasp poses (the arm IK: ``robot.ik``).
+"""Batched PR2 kinematics (float64): world-frame link poses and side-grasp poses (the arm IK: ``robot.model.ik``).
 
 The base pose is ``(x, y, yaw)`` of ``base_footprint`` on the floor (z = 0). All functions take batches:
 ``q`` is ``[B, n_joints]`` ordered as ``model.joint_names``.
@@ -46,7 +46,20 @@ def pose_frames(model: RobotModel) -> list[str]:
 
 def link_poses(model: RobotModel, q: torch.Tensor, base: torch.Tensor,
                frames: list[str] | None = None) -> dict[str, torch.Tensor]:
-    """World poses [B, 4, 4] of ``frames`` (default: ``pose_frames(model)``); q [B, n_joints], base [B, 3]."""
+    """Forward kinematics of the whole robot.
+
+    Args:
+        model: the robot.
+        q: ``[B, n_joints]`` configurations (``model.joint_names`` order).
+        base: ``[B, 3]`` base poses (x, y, yaw).
+        frames: the frames to report (default: ``pose_frames(model)``).
+
+    Returns:
+        ``{frame: [B, 4, 4]}`` world poses.
+
+    Raises:
+        RobotModelError: a shape is wrong, a value is not finite, or a frame is not one of the model's.
+    """
     q = check_batch("q", q, (model.n_joints,))
     world_base = base_transform(check_batch("base", base, (3,), q.shape[0]))
     frames = pose_frames(model) if frames is None else frames

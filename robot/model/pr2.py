@@ -165,7 +165,19 @@ def _build_chain(clean: CleanURDF) -> pk.Chain:
 
 
 def load_robot(urdf: str | Path | None = None) -> RobotModel:
-    """Load a PR2 URDF (None: the bundled model). Raises RobotModelError subclasses naming the culprit."""
+    """Load a PR2 model from its URDF.
+
+    Args:
+        urdf: the URDF's path; None: the bundled model ``robot/model/assets/pr2.urdf``.
+
+    Returns:
+        The :class:`RobotModel`; joint tensors are ``[n_joints]`` in ``joint_names`` order.
+
+    Raises:
+        MalformedURDFError: the file is not a valid URDF (names the file and the element).
+        MissingMeshError: a collision mesh it names does not exist (names the link and the file).
+        RobotModelError: the URDF is valid but not a PR2 (names the missing joint or frame).
+    """
     path = BUNDLED_URDF if urdf is None else Path(urdf)
     clean = clean_urdf(path)
     chain = _build_chain(clean)

@@ -55,7 +55,8 @@ class Plans:
 
     @classmethod
     def from_tensor(cls, values: torch.Tensor) -> Plans:
-        """[B, 5] in COLUMNS order (arm as its code; non-integer codes count as unknown)."""
+        """Plans from ``values`` [B, 5] in COLUMNS order (arm as its code; codes other than 0 and 1 count as
+        unknown). Raises PlanError for another shape."""
         values = torch.as_tensor(values)
         if values.dim() != 2 or values.shape[1] != len(COLUMNS):
             raise PlanError(f"plan tensor must be [B, {len(COLUMNS)}] ({', '.join(COLUMNS)}), got {list(values.shape)}")
@@ -71,7 +72,8 @@ class Plans:
 
     @classmethod
     def from_columns(cls, columns: Mapping[str, Sequence]) -> Plans:
-        """{"counter_x": [...], ..., "arm": ["left" | "right" | code, ...]} -> Plans."""
+        """{"counter_x": [...], ..., "arm": ["left" | "right" | code, ...]} -> Plans. Raises PlanError for a
+        missing column, columns of different lengths or a coordinate that is not a number."""
         missing = [c for c in COLUMNS if c not in columns]
         if missing:
             raise PlanError(f"plan columns missing: {missing} (expected {list(COLUMNS)})")

@@ -111,7 +111,8 @@ def render(
     *,
     dpi: int = 120,
 ) -> Path:
-    """Write a top-down PNG of ``world`` (with ``plans`` and their ``report`` if given) to ``path``."""
+    """Write a top-down PNG of ``world`` to ``path`` (folders created); with ``plans`` (B plans) and their
+    ``report`` (B rows, in the same order) drawn on it if given. Returns the path."""
     return render_panels([(world, plans, report)], path, dpi=dpi)
 
 
