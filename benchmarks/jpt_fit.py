@@ -10,7 +10,7 @@ Data sets (synthetic, generated here with fixed seeds):
 And one logged with our own robot stack:
 * ``tester``: 1,700 pick-and-place executions in the open world, tested by the PR2 tester (``robot``): plans
   uniform over the collection ranges, ``milk_end_z`` the delivered height where the plan ran to its end and
-  0 where it stopped at a geometric stage, as the experiment's planner is trained (``robot.planner``).
+  0 where it stopped at a geometric stage, as the experiment's planner is trained (``robot.experiment.planner``).
 
 Metrics on a held-out set drawn from the same generator: fit time (best of ``--repeats``), mean held-out
 log-likelihood over rows every model gives positive likelihood (so the models are compared on the same rows),
@@ -66,14 +66,14 @@ def robot_like(n: int, seed: int) -> pd.DataFrame:
 
 def tester_log(n: int, seed: int) -> pd.DataFrame:
     """``n`` uniform open-world plans tested by the PR2 tester, in the paper's columns (see the module doc)."""
-    from robot.episodes import ARM_NAMES
-    from robot.experiment import uniform_plans
-    from robot.loop import generator
-    from robot.planner import training_data
-    from robot.tester_adapter import RobotTester
+    from robot.experiment.episodes import ARM_NAMES
+    from robot.experiment.loop import generator
+    from robot.experiment.pipeline import uniform_plans
+    from robot.experiment.planner import training_data
+    from robot.experiment.tester_judge import TesterJudge
 
     plans = uniform_plans(n, generator(seed, 0, 0))
-    verdicts = RobotTester("open", 0.7).test(plans)
+    verdicts = TesterJudge("open", 0.7).test(plans)
     columns = ["pick_approach_x", "pick_approach_y", "place_approach_x", "place_approach_y"]
     episodes = pd.DataFrame(plans[:, :4].numpy(), columns=columns)
     episodes["pick_arm"] = [ARM_NAMES[int(code)] for code in plans[:, 4].tolist()]

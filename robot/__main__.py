@@ -1,7 +1,9 @@
 """Command line: ``python -m robot experiment ...`` (the paper's experiment) and ``python -m robot test-plans
-FILE.csv --world open|apartment --out verdicts.csv`` (test logged plans).
+FILE.csv --world WORLD --out verdicts.csv`` (test logged plans; WORLD: a bundled world's name or a world
+file's path).
 
-Exit codes: 0 done, 1 the run failed (certificate, tester setup, store), 2 bad usage or bad input file.
+Exit codes: 0 done, 1 the run failed (certificate, tester setup, store), 2 bad usage or a bad input file
+(plans CSV, world file).
 """
 
 from __future__ import annotations
@@ -12,8 +14,13 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from robot.experiment import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES
-from robot.workers import available_cores
+from robot.errors import EpisodeStoreError, ExperimentError, RemapError, WorldFileError
+from robot.experiment.config import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES, TRAINING_WORLD, ExperimentConfig
+from robot.experiment.pipeline import experiment
+from robot.experiment.plan_file import check_plan_file
+from robot.experiment.report import tables
+from robot.experiment.workers import available_cores
+from robot.worlds.loader import available_worlds
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
 
@@ -25,6 +32,16 @@ def _positive(text: str) -> int:
     return value
 
 
+def _world(text: str) -> str:
+    """A bundled world's name (one of ``available_worlds()``) or the path of an existing world file."""
+    if text in available_worlds() or (text.endswith(".json") and Path(text).is_file()):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"invalid choice: {text!r} (choose from {', '.join(available_worlds())}, or the path of a world file "
+        "WORLD.json)"
+    )
+
+
 def parser() -> argparse.ArgumentParser:
     main = argparse.ArgumentParser(
         prog="python -m robot",
@@ -33,7 +50,7 @@ def parser() -> argparse.ArgumentParser:
     commands = main.add_subparsers(dest="command", required=True, metavar="COMMAND")
     run = commands.add_parser(
         "experiment",
-        help="collect, fit, verify, transfer, run both methods, report",
+        help="collect, fit, verify, transfer, run every method, report",
         description="Run the whole pipeline and write summary.json, tables.md, the "
         "causal reports and plots into --out.",
     )
@@ -52,7 +69,7 @@ def parser() -> argparse.ArgumentParser:
         "--successes",
         type=_positive,
         default=PAPER_SUCCESSES,
-        help=f"open-world successes to collect (default {PAPER_SUCCESSES})",
+        help=f"successes to collect in the {TRAINING_WORLD} world (default {PAPER_SUCCESSES})",
     )
     run.add_argument("--tau", type=float, default=0.7, help="success threshold on the final height z (m)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
@@ -88,10 +105,12 @@ def parser() -> argparse.ArgumentParser:
     plans.add_argument(
         "file", type=Path, help="CSV with plan_id, pick_arm, arm_encoded, pick_approach_x, ..."
     )
-    plans.add_argument("--world", choices=("open", "apartment"), required=True)
+    worlds = "{" + ",".join(available_worlds()) + "}|WORLD.json"
+    plans.add_argument("--world", type=_world, required=True, metavar=worlds, help="the world to test in")
     plans.add_argument(
         "--coordinates",
-        choices=("open", "apartment"),
+        type=_world,
+        metavar=worlds,
         help="the world whose frame the file's approaches are in (default: --world); e.g. open-world logs "
         "tested in the apartment: --world apartment --coordinates open",
     )
@@ -103,9 +122,6 @@ def parser() -> argparse.ArgumentParser:
 
 
 def run_experiment(args: argparse.Namespace) -> int:
-    from robot.experiment import ExperimentConfig, experiment
-    from robot.report import tables
-
     config = ExperimentConfig(
         out=args.out,
         iterations=args.iterations,
@@ -125,7 +141,7 @@ def run_experiment(args: argparse.Namespace) -> int:
     summary = experiment(config)
     collection = summary["collection"]
     print(
-        f"uniform sampling in the open world: {collection['successes']} successes in "
+        f"uniform sampling in the {TRAINING_WORLD} world: {collection['successes']} successes in "
         f"{collection['attempts']} attempts ({collection['success_rate']:.1%})"
     )
     print(tables(summary))
@@ -134,8 +150,6 @@ def run_experiment(args: argparse.Namespace) -> int:
 
 
 def test_plans(args: argparse.Namespace) -> int:
-    from robot.verdicts import check_plan_file
-
     counts = check_plan_file(
         args.file,
         args.world,
@@ -155,13 +169,10 @@ def test_plans(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from robot.episodes import EpisodeStoreError
-    from robot.experiment import ExperimentError
-
     args = parser().parse_args(argv)
     try:
         return run_experiment(args) if args.command == "experiment" else test_plans(args)
-    except EpisodeStoreError as error:
+    except (EpisodeStoreError, WorldFileError, RemapError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except ExperimentError as error:

@@ -3,11 +3,11 @@ import sys
 from pathlib import Path
 
 import pandas as pd
-from experiment_fakes import FakeTester, fake_components
+from experiment_fakes import FakeJudge, fake_components
 
-import robot.experiment
+import robot.experiment.pipeline
 from robot.__main__ import main
-from robot.verdicts import VERDICT_COLUMNS, check_plan_file
+from robot.experiment.plan_file import VERDICT_COLUMNS, check_plan_file
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -36,7 +36,7 @@ def test_help_and_usage_errors(capsys):
 
 
 def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(robot.experiment, "default_components", fake_components)
+    monkeypatch.setattr(robot.experiment.pipeline, "default_components", fake_components)
     argv = [
         "experiment",
         "--out",
@@ -75,10 +75,10 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
     )
     path, out = tmp_path / "plans.csv", tmp_path / "verdicts.csv"
     plans.to_csv(path, index=False)
-    counts = check_plan_file(path, "open", out, batch=2, progress=False, tester=FakeTester("open"))
+    counts = check_plan_file(path, "open", out, batch=2, progress=False, judge=FakeJudge("open"))
     assert counts == {None: 1, "grasp": 1, "path": 1}
     remapped = check_plan_file(
-        path, "apartment", out, progress=False, tester=FakeTester("apartment"), coordinates="open"
+        path, "apartment", out, progress=False, judge=FakeJudge("apartment"), coordinates="open"
     )
     assert remapped == counts  # open-world coordinates, tested in the apartment after the remap
     verdicts = pd.read_csv(out)
@@ -91,3 +91,7 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
     plans.drop(columns="pick_arm").to_csv(bad, index=False)
     assert main(["test-plans", str(bad), "--world", "open", "--out", str(out)]) == 2
     assert "missing columns ['pick_arm']" in capsys.readouterr().err
+    broken_world = tmp_path / "broken.json"
+    broken_world.write_text('{"name": "broken"}')
+    assert main(["test-plans", str(path), "--world", str(broken_world), "--out", str(out)]) == 2
+    assert "broken.json: field 'bounds': missing" in capsys.readouterr().err

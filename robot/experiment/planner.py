@@ -3,8 +3,9 @@ its planning distribution p(C | Y >= tau), and the causal diagnosis / correction
 
 Variables, in column order: ``counter_x, counter_y, table_x, table_y`` (m, planner = open-world frame),
 ``arm`` (symbolic left / right), ``z`` (the effect). The effect of an attempt is the object's final height
-where the plan ran to its end (it passed, or failed only at ``placed_height``), and 0 where it stopped at a
-geometric stage (the object was not delivered), so that ``z >= tau`` holds exactly for passing plans.
+where the plan ran to its end (it passed, or failed only at a stage judged on the delivered object,
+``Stage.judges_outcome``: ``placed_height``), and 0 where it stopped at a geometric stage (the object was not
+delivered), so that ``z >= tau`` holds exactly for passing plans.
 """
 
 from __future__ import annotations
@@ -17,13 +18,13 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from torch_causal_pc import Continuous, Symbolic
+from robot.tester.stages import STAGES
+from torch_causal_pc import CausalCircuit, CausalSamplingCorrection, CircuitError, Continuous, Symbolic, fit_jpt
 from torch_causal_pc.causal.correction import support_range
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
 EFFECT = "z"
 APPROACH = CAUSES[:4]
-COMPLETED_STAGES = (None, "placed_height")  # first failing stage of attempts that ran to the end
 
 
 def plan_variables() -> tuple:
@@ -46,9 +47,10 @@ def training_data(episodes: pd.DataFrame) -> Tensor:
         ),
         dtype=torch.float64,
     )
+    outcome_stages = [stage.name for stage in STAGES if stage.judges_outcome]
     completed = (
         episodes["first_failing_stage"].isna().to_numpy()
-        | (episodes["first_failing_stage"] == "placed_height").to_numpy()
+        | episodes["first_failing_stage"].isin(outcome_stages).to_numpy()
     )
     z = pd.to_numeric(episodes["milk_end_z"], errors="coerce").fillna(0.0).to_numpy()
     effect = torch.tensor(np.where(completed, z, 0.0), dtype=torch.float64)
@@ -71,8 +73,6 @@ JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15,
 def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator):
     """A JPT over :func:`plan_variables` that splits on the causes only (so it is marginal-deterministic on
     them); ``setting.noise`` is added to the approach coordinates first."""
-    from torch_causal_pc.learning import fit_jpt
-
     data = data.clone()
     if setting.noise > 0:
         data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
@@ -123,8 +123,6 @@ class CausalDiagnoser:
     among successful plans survive; where that conditional has no mass it falls back to the circuit's."""
 
     def __init__(self, circuit, tau: float):
-        from torch_causal_pc.causal import CausalCircuit
-
         self.circuit = circuit
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
@@ -147,9 +145,6 @@ class CausalDiagnoser:
     def sampler(self, diagnosis: Diagnosis):
         """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
         cell, so samplers are cached by that key."""
-        from torch_causal_pc.causal import CausalSamplingCorrection
-        from torch_causal_pc.errors import CircuitError
-
         primary = int(diagnosis.batch.primary_index[diagnosis.index])
         key = (primary, *diagnosis.batch.recommended_bounds[diagnosis.index, primary].tolist())
         if key not in self._corrections:

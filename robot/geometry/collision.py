@@ -32,17 +32,15 @@ import numpy as np
 import torch
 import trimesh
 
-from robot.separation import aabb_gap, aabb_overlaps, oriented_boxes, sat_separation
-from robot.worlds import Box
+from robot.errors import CollisionGeometryError
+from robot.geometry.boxes import Box
+from robot.geometry.separation import aabb_gap, aabb_overlaps, oriented_boxes, sat_separation
+from robot.model.kinematics import base_transform, link_poses
 
 DTYPE = torch.float64
 _UNIT_CORNERS = torch.tensor([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=DTYPE)
 _DISTANCE = fcl.DistanceRequest()
 _COLLIDE = fcl.CollisionRequest()
-
-
-class CollisionGeometryError(ValueError):
-    """A collision shape cannot be turned into fcl geometry (names the link and the shape)."""
 
 
 @dataclass(frozen=True)
@@ -159,7 +157,19 @@ def _shapes_touch(first: _Shape, second: _Shape) -> bool:
 
 
 class CollisionChecker:
-    """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations."""
+    """Robot (any ``RobotModel``) against a fixed set of world boxes, batched over configurations.
+
+    Args:
+        model: the robot; its collision shapes are turned into fcl geometry once.
+        boxes: the world's upright boxes.
+        margin: pairs closer than this (m) get exact distances; farther ones a lower bound.
+        allowed_pairs: link pairs never tested for self-collision (default: adjacent links and links in
+            contact in the default configuration).
+
+    Raises:
+        ValueError: ``margin`` < 0.
+        CollisionGeometryError: a collision shape cannot be built (names the link and the shape).
+    """
 
     def __init__(
         self,
@@ -200,22 +210,19 @@ class CollisionChecker:
 
     # ------------------------------------------------------------------ public API
     def check(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
-        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport.
+        """Configurations q [B, n_joints] with the base at (x, y, yaw) [B, 3] -> CollisionReport of B rows
+        (RobotModelError for a bad shape or a non-finite value).
 
         A self-collision pair is only tested where some joint between the two shapes in the kinematic tree
         differs from the default configuration: otherwise the two keep their default relative pose, in which
         they are free or allowed.
         """
-        from robot.kinematics import link_poses
-
         poses = link_poses(self.model, q, base, frames=self.links)  # validates q and base
         return self.check_link_poses(poses, pair_mask=self._moved_pairs(torch.as_tensor(q, dtype=DTYPE)))
 
     def check_rigid(self, q: torch.Tensor, base: torch.Tensor) -> CollisionReport:
         """One configuration q [n_joints] at B base poses (x, y, yaw) [B, 3]: ``check(q.expand(B, -1), base)``
         with the robot's link poses computed once per configuration (cached) and only moved by the base."""
-        from robot.kinematics import base_transform, link_poses
-
         q = torch.as_tensor(q, dtype=DTYPE)
         key = q.numpy().tobytes()
         if key not in self._rigid:
@@ -388,8 +395,6 @@ class CollisionChecker:
 
     def _pairs_in_default_contact(self, model) -> set[tuple[str, str]]:
         """Link pairs whose shapes touch in the model's default configuration (base at the origin)."""
-        from robot.kinematics import link_poses
-
         q = model.default_configuration().reshape(1, -1)
         shape_poses = self.shape_poses(link_poses(model, q, torch.zeros(1, 3, dtype=DTYPE), frames=self.links))
         lo, hi = self.shape_aabbs(shape_poses)

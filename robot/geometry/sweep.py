@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from robot.separation import aabb_gap, oriented_boxes, sat_separation
-from robot.worlds import Box
+from robot.geometry.boxes import Box
+from robot.geometry.separation import aabb_gap, oriented_boxes, sat_separation
 
 DTYPE = torch.float64
 TURN_STEP = math.radians(5.0)
@@ -85,7 +85,7 @@ class PathSweeper:
 
     def check(self, waypoints: torch.Tensor, start_yaw: torch.Tensor, end_yaw: torch.Tensor) -> SweepReport:
         """Paths through waypoints [B, P, 2] (P >= 1) at heading start_yaw [B], then a turn in place at the
-        last waypoint to end_yaw [B] -> SweepReport."""
+        last waypoint to end_yaw [B] -> SweepReport of B rows."""
         clearance, closest = [], []
         for i in range(0, len(waypoints), self.chunk):
             part = slice(i, i + self.chunk)

@@ -1,25 +1,26 @@
-"""The PR2 tester (``robot.tester``) behind the loop's small :class:`robot.loop.PlanTester` interface, and
-the open -> apartment transfer of plan tensors (``robot.plans`` remapping)."""
+"""The PR2 tester (``robot.tester.tester``) as the experiment's judge: plan tensors in, the loop's ``Verdicts`` out."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import torch
 from torch import Tensor
 
-from robot.loop import Verdicts
-from robot.plans import Plans, remap
+from robot.experiment.verdicts import Verdicts
+from robot.tester.plans import Plans
+from robot.tester.tester import Tester
+from robot.worlds.loader import World
 
-INVALID_PLAN = "invalid_plan"
+INVALID_PLAN = "invalid_plan"  # the stage of a plan the tester rejected as input (its reason says why)
 
 
-class RobotTester:
-    """``test(plans [B, 5]) -> Verdicts`` with the PR2 tester of world ``world`` (name or path)."""
+class TesterJudge:
+    """``test(plans [B, 5]) -> Verdicts`` with the PR2 tester of ``world`` (a World, a bundled world's name or
+    a world file's path) at success threshold ``tau`` (m)."""
 
-    def __init__(self, world: str, tau: float):
-        from robot.tester import Tester
-
+    def __init__(self, world: World | str | Path, tau: float):
         self.tester = Tester(world, tau=tau)
 
     def test(self, plans: Tensor) -> Verdicts:
@@ -41,13 +42,3 @@ class RobotTester:
             time_s=torch.full((n,), report.seconds_per_plan, dtype=torch.float64),
             reason=reasons,
         )
-
-
-def to_apartment(plans: Tensor) -> Tensor:
-    """Open-world plans ``[B, 5]`` in apartment coordinates (counter y + 2.5, table x + 0.9, y + 4.0)."""
-    return remap(Plans.from_tensor(plans), "open", "apartment").to_tensor()
-
-
-def from_apartment(plans: Tensor) -> Tensor:
-    """The inverse of :func:`to_apartment`."""
-    return remap(Plans.from_tensor(plans), "apartment", "open").to_tensor()
