@@ -120,10 +120,12 @@ class CausalDiagnoser:
 
     The correction draws the primary cause around the recommended cell and the other causes from the
     planning distribution p(C | z >= tau) given that value, so that the planner's learned correlations
-    among successful plans survive; where that conditional has no mass it falls back to the circuit's."""
+    among successful plans survive; where that conditional has no mass it falls back to the circuit's.
+    ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``)."""
 
-    def __init__(self, circuit, tau: float):
+    def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density"):
         self.circuit = circuit
+        self.rule, self.typicality = rule, typicality
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
         effect = circuit.variables[names.index(EFFECT)]
@@ -136,7 +138,7 @@ class CausalDiagnoser:
         return self.causal.verify()
 
     def diagnose(self, plans: Tensor) -> list[Diagnosis]:
-        batch = self.causal.diagnose(plans)
+        batch = self.causal.diagnose(plans, rule=self.rule, typicality=self.typicality)
         return [Diagnosis(batch, k) for k in range(len(plans))]
 
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:

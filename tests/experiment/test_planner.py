@@ -46,8 +46,12 @@ def test_planning_distribution_conditions_on_success(circuit):
     assert planner.success_probability == pytest.approx(0.75 * 0.625, abs=0.05)
 
 
-def test_diagnosis_names_the_violated_cause_and_the_correction_repairs_it(circuit):
-    diagnoser = CausalDiagnoser(circuit, TAU)
+@pytest.mark.parametrize("rule, typicality", [("gain", "density"), ("paper", "window")])
+def test_diagnosis_names_the_violated_cause_and_the_correction_repairs_it(circuit, rule, typicality):
+    """The gain rule names the one cause that can repair; on this planner so does the paper's rule with the
+    paper's rho (with the density typicality it need not: within the support every pi at the observed value
+    is the same, and the paper's rule names the least typical value)."""
+    diagnoser = CausalDiagnoser(circuit, TAU, rule, typicality)
     assert diagnoser.verify().passed
     plans = uniform_plans(400, generator(3))
     only_table = plans[(plans[:, 0] > 1.45) & (plans[:, 3] > 0.2)]  # feasible but for table_y
