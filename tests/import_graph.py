@@ -16,7 +16,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @dataclass
 class ImportGraph:
     """``edges[module]``: the package's modules it imports at module level; ``lazy``: function-local imports as
-    ``(module, line number, source line)``."""
+    ``(module, line number, source text of the statement)``."""
 
     package: str
     edges: dict[str, set[str]] = field(default_factory=dict)
@@ -91,7 +91,7 @@ def _read_module(graph: ImportGraph, name: str, path: Path, modules: set[str]) -
                 if top:
                     graph.edges[name] |= targets(node)
                 else:
-                    graph.lazy.append((name, node.lineno, lines[node.lineno - 1]))
+                    graph.lazy.append((name, node.lineno, " ".join(lines[node.lineno - 1 : node.end_lineno])))
             elif isinstance(node, ast.If) and top and _is_type_checking(node):
                 continue
             elif isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
