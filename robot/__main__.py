@@ -10,14 +10,28 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError, RemapError, WorldFileError
-from robot.experiment.config import DEFAULT_ITERATIONS, DEFAULT_SEEDS, PAPER_SUCCESSES, TRAINING_WORLD, ExperimentConfig
+from robot.experiment.config import (
+    DEFAULT_ITERATIONS,
+    DEFAULT_SEEDS,
+    DEPLOYMENT_WORLD,
+    PAPER_SUCCESSES,
+    PROTOCOLS,
+    RULES,
+    TRAINING_WORLD,
+    TYPICALITIES,
+    ExperimentConfig,
+    Protocol,
+)
+from robot.experiment.methods import METHODS
 from robot.experiment.pipeline import experiment
 from robot.experiment.plan_file import check_plan_file
+from robot.experiment.planner import EFFECTS
 from robot.experiment.report import tables
 from robot.experiment.workers import available_cores
 from robot.worlds.loader import available_worlds
@@ -40,6 +54,38 @@ def _world(text: str) -> str:
         f"invalid choice: {text!r} (choose from {', '.join(available_worlds())}, or the path of a world file "
         "WORLD.json)"
     )
+
+
+def _methods(text: str) -> tuple[str, ...]:
+    """A comma-separated list of registered method names."""
+    names = tuple(name.strip() for name in text.split(",") if name.strip())
+    unknown = [name for name in names if name not in METHODS.names()]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(f"unknown methods {unknown} (choose from {', '.join(METHODS.names())})")
+    return names
+
+
+def _finite(text: str) -> float:
+    value = float(text)
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
+    return value
+
+
+def _non_negative(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
+
+
+SWITCHES = {  # Protocol field -> (flag, help)
+    "successes_only": ("--successes-only", "fit the JPTs on the collected successes only"),
+    "clamp": ("--clamp", "clamp plans into the published feasible boxes before testing"),
+    "snap": ("--snap", "move colliding approach points to the nearest free point"),
+    "midpoint": ("--midpoint", "correct to the recommended region's midpoint, the rest an unconditioned sample"),
+    "diagnose_arm": ("--diagnose-arm", "diagnose the arm too (the published code never does)"),
+}
 
 
 def parser() -> argparse.ArgumentParser:
@@ -71,9 +117,26 @@ def parser() -> argparse.ArgumentParser:
         default=PAPER_SUCCESSES,
         help=f"successes to collect in the {TRAINING_WORLD} world (default {PAPER_SUCCESSES})",
     )
-    run.add_argument("--tau", type=float, default=0.7, help="success threshold on the final height z (m)")
+    run.add_argument("--tau", type=_finite, default=0.7, help="success threshold on the final height z (m)")
+    run.add_argument("--methods", type=_methods, default=METHODS.names(), metavar="A,B,...",
+                     help=f"methods to run (default all: {','.join(METHODS.names())})")
+    worlds = "{" + ",".join(available_worlds()) + "}|WORLD.json"
+    run.add_argument("--train-world", type=_world, default=TRAINING_WORLD, metavar=worlds,
+                     help=f"world of the data collection and the JPTs' frame (default {TRAINING_WORLD})")
+    run.add_argument("--deploy-world", type=_world, default=DEPLOYMENT_WORLD, metavar=worlds,
+                     help=f"world the methods run in (default {DEPLOYMENT_WORLD})")
+    run.add_argument("--protocol", choices=tuple(PROTOCOLS), default="paper-text",
+                     help="paper-text: the paper's text; paper-code: every choice of its published code "
+                     "(each also a switch below, which overrides the protocol)")
+    for field, (flag, text) in SWITCHES.items():
+        run.add_argument(flag, dest=field, action=argparse.BooleanOptionalAction, default=None, help=text)
+    run.add_argument("--effect", choices=EFFECTS, default="z", help="the planner's effect variable")
+    run.add_argument("--rule", choices=RULES, default="paper", help="primary-cause rule of the diagnosis")
+    run.add_argument("--typicality", choices=TYPICALITIES, default="density", help="what rho is")
+    run.add_argument("--refit-every", type=_positive, default=1024,
+                     help="adaptive methods refit their JPT every this many iterations (default 1024)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
-    run.add_argument("--data-seed", type=int, default=0, help="seed of the data collection")
+    run.add_argument("--data-seed", type=_non_negative, default=0, help="seed of the data collection")
     run.add_argument(
         "--max-collect-attempts",
         type=_positive,
@@ -105,7 +168,6 @@ def parser() -> argparse.ArgumentParser:
     plans.add_argument(
         "file", type=Path, help="CSV with plan_id, pick_arm, arm_encoded, pick_approach_x, ..."
     )
-    worlds = "{" + ",".join(available_worlds()) + "}|WORLD.json"
     plans.add_argument("--world", type=_world, required=True, metavar=worlds, help="the world to test in")
     plans.add_argument(
         "--coordinates",
@@ -115,10 +177,16 @@ def parser() -> argparse.ArgumentParser:
         "tested in the apartment: --world apartment --coordinates open",
     )
     plans.add_argument("--out", type=Path, required=True, help="verdicts CSV to write")
-    plans.add_argument("--tau", type=float, default=0.7, help="success threshold on z (m)")
+    plans.add_argument("--tau", type=_finite, default=0.7, help="success threshold on z (m)")
     plans.add_argument("--batch", type=_positive, default=256, help="plans per tester call")
     plans.add_argument("--no-progress", action="store_true")
     return main
+
+
+def protocol(args: argparse.Namespace) -> Protocol:
+    """The protocol named by ``--protocol`` with the switches given on the command line."""
+    chosen = {field: getattr(args, field) for field in SWITCHES if getattr(args, field) is not None}
+    return dataclasses.replace(PROTOCOLS[args.protocol], **chosen)
 
 
 def run_experiment(args: argparse.Namespace) -> int:
@@ -127,6 +195,14 @@ def run_experiment(args: argparse.Namespace) -> int:
         iterations=args.iterations,
         seeds=args.seeds,
         jpts=("high", "degraded") if args.jpt == "both" else (args.jpt,),
+        methods=args.methods,
+        train_world=args.train_world,
+        deploy_world=args.deploy_world,
+        protocol=protocol(args),
+        effect=args.effect,
+        rule=args.rule,
+        typicality=args.typicality,
+        refit_every=args.refit_every,
         successes=args.successes,
         tau=args.tau,
         max_attempts=args.max_attempts,
@@ -141,7 +217,7 @@ def run_experiment(args: argparse.Namespace) -> int:
     summary = experiment(config)
     collection = summary["collection"]
     print(
-        f"uniform sampling in the {TRAINING_WORLD} world: {collection['successes']} successes in "
+        f"uniform sampling in the {config.train_world} world: {collection['successes']} successes in "
         f"{collection['attempts']} attempts ({collection['success_rate']:.1%})"
     )
     print(tables(summary))

@@ -1,47 +1,97 @@
-"""What one experiment run is: its settings and defaults, and the two worlds it runs in.
+"""What one experiment run is: its settings and defaults, the two worlds it runs in, and its protocol.
 
 The plans are collected, and the JPTs fitted, in the training world; the methods run in the deployment
 world, where plans drawn in the training world's coordinates are carried by the remap the two world files
 imply (``robot.worlds.remap``). Both are world names (files in ``robot/worlds``) or world file paths.
+
+The protocol (:class:`Protocol`) says which of the paper's published code's choices the run makes, each a
+switch: ``paper-text`` (the pipeline the paper's text describes) makes none, ``paper-code`` all of them.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from robot.errors import ExperimentError
 from robot.experiment.episodes import sqlite_url
-from robot.experiment.planner import JPT_SETTINGS
+from robot.experiment.methods import METHODS
+from robot.experiment.planner import EFFECTS, JPT_SETTINGS
 
 TRAINING_WORLD = "open"
 DEPLOYMENT_WORLD = "apartment"
 DEFAULT_ITERATIONS = 100
 DEFAULT_SEEDS = 5
 PAPER_SUCCESSES = 1742
-RESUME_KEYS = ("successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch")
+RULES = ("paper", "gain")
+TYPICALITIES = ("density", "window")
+RESUME_KEYS = (
+    "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
+    "protocol", "effect", "rule", "typicality", "refit_every",
+)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """Which choices of the paper's published code a run makes (all off: the paper's text).
+
+    Attributes:
+        successes_only: fit the JPTs on the collected successes only (not on every attempt).
+        clamp: clamp every plan into the hand-set feasible boxes of the deployment world before testing
+            (``robot.experiment.protocol.CLAMP_BOXES``).
+        snap: move an approach point whose base footprint collides to the nearest free point (radial
+            search, ``robot.experiment.protocol``).
+        midpoint: the correction sets the primary cause to the midpoint of its recommended region (at most
+            0.05 from the observed value, inside the boxes) and draws the rest as an unconditioned JPT sample,
+            instead of drawing around the region with the rest conditioned on it.
+        diagnose_arm: the arm is among the diagnosed causes (the published code never diagnoses it).
+    """
+
+    successes_only: bool = False
+    clamp: bool = False
+    snap: bool = False
+    midpoint: bool = False
+    diagnose_arm: bool = True
+
+
+PROTOCOLS = {
+    "paper-text": Protocol(),
+    "paper-code": Protocol(successes_only=True, clamp=True, snap=True, midpoint=True, diagnose_arm=False),
+}
 
 
 @dataclass
 class ExperimentConfig:
     """The settings of a run: ``iterations`` per method, JPT and seed; ``seeds`` (0 .. seeds - 1); the
-    JPTs (names of ``JPT_SETTINGS``); ``successes`` to collect in the training world; the attempt cap
-    ``max_attempts``; the success threshold ``tau`` (m); chunk and collection batch sizes; where to write
-    (``out``, ``db_url``); ``resume``, ``progress``, ``plots``, ``workers``.
+    JPTs (names of ``JPT_SETTINGS``); the ``methods`` (names of registered methods, default all);
+    ``successes`` to collect in the training world; the attempt cap ``max_attempts``; the success threshold
+    ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
+    diagnosis' primary-cause ``rule`` and ``typicality``; how often adaptive methods refit
+    (``refit_every`` iterations); chunk and collection batch sizes; where to write (``out``, ``db_url``);
+    ``resume``, ``progress``, ``plots``, ``workers``.
 
     Raises:
-        ExperimentError: an unknown JPT, a count below 1 or a non-finite tau.
+        ExperimentError: an unknown JPT, method, effect, rule or typicality, a count below 1 or a non-finite
+            tau.
     """
 
     out: Path
     iterations: int = DEFAULT_ITERATIONS
     seeds: int = DEFAULT_SEEDS
     jpts: tuple[str, ...] = ("high", "degraded")
+    methods: tuple[str, ...] = field(default_factory=lambda: METHODS.names())
     successes: int = PAPER_SUCCESSES
     data_seed: int = 0
     max_attempts: int = 10
     tau: float = 0.7
+    train_world: str = TRAINING_WORLD
+    deploy_world: str = DEPLOYMENT_WORLD
+    protocol: Protocol = field(default_factory=Protocol)
+    effect: str = "z"
+    rule: str = "paper"
+    typicality: str = "density"
+    refit_every: int = 1024
     chunk_size: int = 256
     collect_batch: int = 256
     max_collect_attempts: int = 200_000
@@ -56,11 +106,29 @@ class ExperimentConfig:
         unknown = [name for name in self.jpts if name not in JPT_SETTINGS]
         if unknown or not self.jpts:
             raise ExperimentError(f"unknown JPT {unknown} (choose from {sorted(JPT_SETTINGS)})")
-        for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers"):
+        self.methods = tuple(self.methods)
+        unknown = [name for name in self.methods if name not in METHODS.names()]
+        if unknown or not self.methods:
+            raise ExperimentError(f"unknown method {unknown} (choose from {list(METHODS.names())})")
+        for name, value, allowed in (("effect", self.effect, EFFECTS), ("rule", self.rule, RULES),
+                                     ("typicality", self.typicality, TYPICALITIES)):
+            if value not in allowed:
+                raise ExperimentError(f"{name} must be one of {allowed}, got {value!r}")
+        for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers",
+                     "refit_every"):
             if getattr(self, name) < 1:
                 raise ExperimentError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not math.isfinite(self.tau):
             raise ExperimentError(f"tau must be finite, got {self.tau}")
+
+    def resume_settings(self) -> dict:
+        """The settings a resumed run must share with the stored one (JSON-ready)."""
+        return {key: asdict(value) if key == "protocol" else value
+                for key, value in ((key, getattr(self, key)) for key in RESUME_KEYS)}
+
+    def selected(self) -> list:
+        """The run's methods, in registry order."""
+        return [method for method in METHODS if method.name in self.methods]
 
     @property
     def url(self) -> str:

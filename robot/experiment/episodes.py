@@ -57,6 +57,7 @@ EPISODES = sa.Table(
     sa.Column("milk_end_z", sa.Float),
     sa.Column("time_s", sa.Float, nullable=False),  # tester time charged to this attempt
     sa.Column("prep_time_s", sa.Float, nullable=False),  # sampling + diagnosis + correction before it
+    sa.Column("learn_time_s", sa.Float, nullable=False),  # an adaptive planner learning from this verdict
     sa.Column("corrected", sa.Boolean, nullable=False),
     sa.Column("out_of_support", sa.Boolean, nullable=False),
     sa.Column("reason", sa.Text, nullable=False),
@@ -83,8 +84,14 @@ class EpisodeStore:
         try:
             self.engine = sa.create_engine(url, future=True)
             _metadata.create_all(self.engine)
+            stored = {column["name"] for column in sa.inspect(self.engine).get_columns("episodes")}
         except (sa.exc.ArgumentError, sa.exc.NoSuchModuleError, sa.exc.OperationalError) as error:
             raise EpisodeStoreError(f"cannot open episode store {url!r}: {error}") from error
+        missing = [name for name in COLUMNS if name not in stored]
+        if missing:
+            raise EpisodeStoreError(
+                f"episode store {url!r} was written by an older version (no columns {missing}); use a new --out"
+            )
         self.url = url
 
     def close(self) -> None:
@@ -166,7 +173,7 @@ def _checked(row: Mapping[str, Any], k: int) -> dict[str, Any]:
         record[name] = bool(record[name])
     for name in ("seed", "iteration", "attempt"):
         record[name] = int(record[name])
-    for name in ("time_s", "prep_time_s"):
+    for name in ("time_s", "prep_time_s", "learn_time_s"):
         record[name] = float(record[name])
     return record
 

@@ -12,7 +12,12 @@ a generator keyed by (seed, iteration, k). The difference between the methods is
 
 Time is measured with one clock (``time.perf_counter``) for all methods: each attempt is charged its share
 of the batched judge call, of the planner's sampling, and (for a method that acts on diagnoses) of the
-diagnosis of the rejection before it and of its correction.
+diagnosis of the rejection before it and of its correction. A run with a ``learner`` (an adaptive method's
+planner) lets it learn from every batch of verdicts before its next draw; the learning time is charged to
+the attempts it learned from (``learn_time_s``).
+
+A run's ``prepare`` (the protocol's plan fixes, ``robot.experiment.protocol``) turns every drawn plan into
+the plan that is tested; the tested plan is what is diagnosed, learned from and stored.
 """
 
 from __future__ import annotations
@@ -35,6 +40,11 @@ class Planner(Protocol):
         """``[n, D]`` plans (planner coordinates) from the planning distribution."""
 
 
+class Learner(Protocol):
+    def observe_verdicts(self, plans: Tensor, verdicts: Verdicts) -> None:
+        """Learn from tested plans ``[B, D]`` (planner coordinates) and their verdicts."""
+
+
 @dataclass
 class Attempt:
     """One executed attempt of one iteration (plan in world coordinates)."""
@@ -52,12 +62,14 @@ class Attempt:
     out_of_support: bool
     reason: str
     diagnosis: dict[str, Any] | None = None
+    learn_time_s: float = 0.0
 
 
 @dataclass
 class LoopSpec:
     """What a run needs: the method (a registered :class:`Method`), its seed and the parts it calls. Plans
-    are drawn in planner coordinates and judged after ``to_world``."""
+    are drawn in planner coordinates, turned into the tested plans by ``prepare`` (planner coordinates too)
+    and judged after ``to_world``; a ``learner`` learns from every batch of verdicts."""
 
     method: Method
     seed: int
@@ -67,6 +79,8 @@ class LoopSpec:
     to_world: Callable[[Tensor], Tensor] = field(default=lambda plans: plans)
     max_attempts: int = 10
     chunk_size: int = 256
+    prepare: Callable[[Tensor], Tensor] = field(default=lambda plans: plans)
+    learner: Learner | None = None
 
     def __post_init__(self) -> None:
         if self.method.diagnoses and self.diagnoser is None:
@@ -143,6 +157,7 @@ def run_chunks(runs: Sequence[tuple[LoopSpec, Sequence[int]]], chunk: int) -> li
         for state, drawn in live:
             stop = start + len(drawn.rows)
             state.settle(k, drawn, verdicts.rows(start, stop), shares[start:stop])
+            state.learn(drawn, verdicts.rows(start, stop))
             start = stop
     return [state.attempts for state in states]
 
@@ -202,6 +217,9 @@ class _ChunkRun:
             except Exception:  # noqa: BLE001 - no correction to offer: the common unconstrained candidate
                 pass
             prep[j] += time.perf_counter() - start
+        start = time.perf_counter()
+        plans = spec.prepare(plans)
+        prep += (time.perf_counter() - start) / len(rows)
         return _Drawn(rows, plans, prep, corrected)
 
     def settle(self, k: int, drawn: _Drawn, verdicts: Verdicts, tested: Tensor) -> None:
@@ -239,3 +257,14 @@ class _ChunkRun:
                 )
             )
         self.active[[row for j, row in enumerate(drawn.rows) if verdicts.passed[j]]] = False
+
+    def learn(self, drawn: _Drawn, verdicts: Verdicts) -> None:
+        """Let the run's learner learn from attempt ``drawn``'s verdicts; its time is shared by those
+        attempts (the last ``len(drawn.rows)`` recorded)."""
+        if self.spec.learner is None:
+            return
+        start = time.perf_counter()
+        self.spec.learner.observe_verdicts(drawn.plans, verdicts)
+        share = (time.perf_counter() - start) / len(drawn.rows)
+        for attempt in self.attempts[-len(drawn.rows):]:
+            attempt.learn_time_s = share

@@ -1,20 +1,26 @@
-"""The experiment's methods: what a method does after one of its attempts is rejected. Each is a ``Method``
-subclass plus one registration in ``METHODS``, whose order is the order of the methods in the episode store,
-the summary and the report's columns.
+"""The experiment's methods: how a method draws its next attempt after a rejection, and whether it learns
+from the tester. Each is a ``Method`` subclass plus one registration in ``METHODS``, whose order is the order
+of the methods in the episode store, the summary and the report's columns.
 
 Every method draws the same unconstrained candidates (common random numbers, ``robot.experiment.loop``);
-methods differ in whether the diagnosis of a rejection draws the next attempt instead:
+methods differ in whether the diagnosis of a rejection draws the next attempt instead, and in whether the
+planner learns from the verdicts:
 
-- ``baseline``: never; the next attempt is the next unconstrained candidate.
+- ``baseline``: never diagnoses; the next attempt is the next unconstrained candidate.
 - ``causal``: the rejection of an unconstrained attempt is diagnosed and, where the diagnosis finds the plan
   in the planner's support, the next attempt is drawn once from its correction. A corrected attempt's
   rejection is not acted on (corrections do not refine each other): the attempt after it is unconstrained.
+- ``adaptive-baseline``: the baseline with a planner that learns from every verdict
+  (``robot.experiment.adaptive``).
+- ``adaptive-causal``: the causal method on that learning planner (the diagnosis and correction are
+  computed on the updated circuit).
 
 Every rejection of every method is diagnosed when a diagnoser is given (the out-of-support count is the same
 measurement for all); a method that does not act on the diagnosis is neither charged for it nor stores it.
 
-A method's retry-attempt reduction is measured against its ``reference`` method. The causal method's
-reference is the baseline, by choice: the experiment asks whether the causal correction beats resampling.
+A method's retry-attempt reduction is measured against each of its ``references``, by choice: the causal
+method against the baseline (does the correction beat resampling?), the adaptive ones against the baseline
+and, for adaptive-causal, against adaptive-baseline too (the causal part's own contribution).
 """
 
 from __future__ import annotations
@@ -48,15 +54,15 @@ class Diagnoser(Protocol):
 class Method(ABC):
     """An experiment method. Attributes: ``name`` (unique; the episode store's ``method``), ``label``
     (the report's column header), ``diagnoses`` (whether it acts on diagnoses: it then needs a diagnoser,
-    and the rejections it acted on are written to ``<name>_report_<jpt>.jsonl``), and, to be compared,
-    ``reference`` (the name of a registered method) with ``reduction_key`` (the summary key of its
-    retry-attempt reduction against the reference)."""
+    and the rejections it acted on are written to ``<name>_report_<jpt>.jsonl``), ``adapts`` (whether its
+    planner learns from its verdicts), and ``references``: the names of the registered methods its
+    retry-attempt reduction is measured against (summary key ``reduction_vs_<reference>_pct``)."""
 
     name: str
     label: str
     diagnoses: bool = False
-    reference: str | None = None
-    reduction_key: str | None = None
+    adapts: bool = False
+    references: tuple[str, ...] = ()
 
     @abstractmethod
     def acts_on(self, corrected: bool) -> bool:
@@ -78,10 +84,9 @@ def _declared(method: Method) -> None:
     name = getattr(method, "name", None)
     if not isinstance(getattr(method, "label", None), str) or not method.label:
         raise RegistryError(f"method {name!r} needs a non-empty string label")
-    if (method.reference is None) != (method.reduction_key is None):
-        raise RegistryError(f"method {name!r}: reference and reduction_key go together")
-    if method.reference is not None and method.reference not in METHODS.names():
-        raise RegistryError(f"method {name!r}: reference {method.reference!r} is not registered ({METHODS.names()})")
+    unknown = [r for r in method.references if r not in METHODS.names()]
+    if unknown:
+        raise RegistryError(f"method {name!r}: references {unknown} are not registered ({METHODS.names()})")
 
 
 METHODS: Registry[Method] = Registry("experiment method", _declared)
@@ -100,11 +105,32 @@ class Causal(Method):
     """Diagnose an unconstrained rejection and draw the next attempt once from its correction."""
 
     name, label, diagnoses = "causal", "Causal", True
-    reference, reduction_key = "baseline", "retry_reduction_pct"
+    references = ("baseline",)
 
     def acts_on(self, corrected: bool) -> bool:
         return not corrected
 
 
+class AdaptiveBaseline(Baseline):
+    """Resample from a planner that learns from every verdict."""
+
+    name, label, adapts = "adaptive-baseline", "Adaptive baseline", True
+    references = ("baseline",)
+
+
+class AdaptiveCausal(Causal):
+    """The causal correction, on a planner that learns from every verdict."""
+
+    name, label, adapts = "adaptive-causal", "Adaptive causal", True
+    references = ("baseline", "adaptive-baseline")
+
+
+def reduction_key(reference: str) -> str:
+    """The summary key of a method's retry-attempt reduction against ``reference``."""
+    return f"reduction_vs_{reference}_pct"
+
+
 METHODS.register(Baseline())
 METHODS.register(Causal())
+METHODS.register(AdaptiveBaseline())
+METHODS.register(AdaptiveCausal())

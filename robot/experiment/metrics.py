@@ -11,14 +11,16 @@ Per seed, from the episodes of one run (one row per attempt, with ``iteration``,
 - ``corrected_attempts``: attempts drawn from a causal correction;
 - ``avg_attempts_per_recovery``: recovery attempts per iteration whose first attempt failed;
 - ``avg_time_per_recovery_s``: over those iterations, seconds from the first rejection to the pass (or the
-  cap): tester, sampling, diagnosis and correction time of every later attempt, diagnosis of the first
-  rejection included;
+  cap): tester, sampling, diagnosis, correction and learning time of every later attempt, diagnosis of the
+  first rejection included;
+- ``learning_time_s``: seconds an adaptive planner spent learning from the verdicts (updates, refits,
+  re-certification), over all attempts (0 for the other methods);
 - ``max_attempts``: most attempts in one iteration;
 - ``tester_calls``: plans submitted to the tester (= attempts);
 - ``out_of_support``: rejected attempts whose plan lies outside the planner's support (every cause has
   zero interventional mass around its value).
 
-``retry_reduction_pct`` = 100 (1 - causal / baseline total failed attempts), per seed.
+``retry_reduction_pct`` = 100 (1 - method / reference total failed attempts), per seed.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ METRICS = (
     "corrected_attempts",
     "avg_attempts_per_recovery",
     "avg_time_per_recovery_s",
+    "learning_time_s",
     "max_attempts",
     "tester_calls",
     "out_of_support",
@@ -54,7 +57,8 @@ def seed_metrics(episodes: pd.DataFrame) -> dict[str, float]:
     passed = groups["passed"].any()
     first_failed = ~groups["passed"].first()
     later = ordered[ordered["attempt"] > 1]
-    recovery_time = (later["time_s"] + later["prep_time_s"]).groupby(later["iteration"]).sum()
+    learning = ordered["learn_time_s"] if "learn_time_s" in ordered else pd.Series(0.0, index=ordered.index)
+    recovery_time = (later["time_s"] + later["prep_time_s"] + learning[later.index]).groupby(later["iteration"]).sum()
     recovering = first_failed[first_failed].index
     n_recovering = len(recovering)
     recovery_attempts = float((attempts[recovering] - 1).sum())
@@ -70,15 +74,16 @@ def seed_metrics(episodes: pd.DataFrame) -> dict[str, float]:
             if n_recovering
             else math.nan
         ),
+        "learning_time_s": float(learning.sum()),
         "max_attempts": float(attempts.max()),
         "tester_calls": float(len(ordered)),
         "out_of_support": float((ordered["out_of_support"] & ~ordered["passed"]).sum()),
     }
 
 
-def retry_reduction_pct(baseline_failed: float, causal_failed: float) -> float:
-    """100 (1 - causal / baseline) failed attempts; NaN when the baseline has none."""
-    return 100.0 * (1.0 - causal_failed / baseline_failed) if baseline_failed > 0 else math.nan
+def retry_reduction_pct(reference_failed: float, method_failed: float) -> float:
+    """100 (1 - method / reference) failed attempts; NaN when the reference has none."""
+    return 100.0 * (1.0 - method_failed / reference_failed) if reference_failed > 0 else math.nan
 
 
 def t_quantile(probability: float, dof: int) -> float:
@@ -106,9 +111,31 @@ def t_quantile(probability: float, dof: int) -> float:
     return (low + high) / 2
 
 
-def summarize(values: Sequence[float]) -> dict[str, object]:
+def metric_ranges(iterations: int, max_attempts: int) -> dict[str, tuple[float, float]]:
+    """The possible range of each metric of a run of ``iterations`` per seed with at most ``max_attempts``
+    attempts per iteration (a confidence interval is cut to it)."""
+    attempts = float(iterations * max_attempts)
+    return {
+        "successful_plans": (0.0, float(iterations)),
+        "failed_iterations": (0.0, float(iterations)),
+        "total_failed_attempts": (0.0, attempts),
+        "recovery_attempts": (0.0, attempts),
+        "corrected_attempts": (0.0, attempts),
+        "avg_attempts_per_recovery": (1.0, float(max(max_attempts - 1, 1))),
+        "avg_time_per_recovery_s": (0.0, math.inf),
+        "learning_time_s": (0.0, math.inf),
+        "max_attempts": (1.0, float(max_attempts)),
+        "tester_calls": (float(iterations), attempts),
+        "out_of_support": (0.0, attempts),
+    }
+
+
+REDUCTION_RANGE = (-math.inf, 100.0)  # a retry reduction in percent: at most 100 (no failed attempt left)
+
+
+def summarize(values: Sequence[float], bounds: tuple[float, float] = (-math.inf, math.inf)) -> dict[str, object]:
     """Mean and 95% t confidence interval of per-seed ``values`` (NaN seeds left out; the interval is None
-    with fewer than two finite values)."""
+    with fewer than two finite values), the interval cut to the metric's possible range ``bounds``."""
     per_seed = [float(v) for v in values]
     finite = np.array([v for v in per_seed if math.isfinite(v)], dtype=np.float64)
     result: dict[str, object] = {
@@ -125,10 +152,14 @@ def summarize(values: Sequence[float]) -> dict[str, object]:
             * float(finite.std(ddof=1))
             / math.sqrt(len(finite))
         )
-        result["ci95"] = [float(finite.mean()) - half, float(finite.mean()) + half]
+        low, high = bounds
+        result["ci95"] = [max(float(finite.mean()) - half, low), min(float(finite.mean()) + half, high)]
     return result
 
 
-def run_summary(per_seed: Sequence[dict[str, float]]) -> dict[str, dict[str, object]]:
-    """``{metric: summarize(...)}`` over the per-seed metric dicts of one run."""
-    return {name: summarize([seed[name] for seed in per_seed]) for name in METRICS}
+def run_summary(per_seed: Sequence[dict[str, float]],
+                ranges: dict[str, tuple[float, float]] | None = None) -> dict[str, dict[str, object]]:
+    """``{metric: summarize(...)}`` over the per-seed metric dicts of one run, intervals cut to ``ranges``."""
+    ranges = ranges or {}
+    return {name: summarize([seed[name] for seed in per_seed], ranges.get(name, (-math.inf, math.inf)))
+            for name in METRICS}

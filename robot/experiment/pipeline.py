@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Callable, Iterator
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -20,12 +22,29 @@ from torch import Tensor
 from tqdm import tqdm
 
 from robot.errors import ExperimentError
-from robot.experiment.config import DEPLOYMENT_WORLD, RESUME_KEYS, TRAINING_WORLD, ExperimentConfig
+from robot.experiment.adaptive import AdaptiveJpt
+from robot.experiment.anatomy import pass_rates, single_cause, stage_failures
+from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
-from robot.experiment.methods import METHODS
-from robot.experiment.metrics import retry_reduction_pct, run_summary, seed_metrics, summarize
-from robot.experiment.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt, training_data
+from robot.experiment.methods import METHODS, Method, reduction_key
+from robot.experiment.metrics import (
+    REDUCTION_RANGE,
+    metric_ranges,
+    retry_reduction_pct,
+    run_summary,
+    seed_metrics,
+    summarize,
+)
+from robot.experiment.planner import (
+    CAUSES,
+    JPT_SETTINGS,
+    CausalDiagnoser,
+    JptPlanner,
+    fit_planner_jpt,
+    training_data,
+)
+from robot.experiment.protocol import clamp, clamp_boxes, snap
 from robot.experiment.report import write_reports
 from robot.experiment.tester_judge import TesterJudge
 from robot.experiment.verdicts import Judge, Verdicts, safe_test
@@ -47,7 +66,9 @@ class Components:
     ``judge(world, tau)`` the judge of a world (name or path); ``fit(data [N, 6], jpt name, generator)``;
     ``planner(circuit, tau)``; ``diagnoser(circuit, tau)`` with ``verify()``; ``transfer(source, target)``
     the map of plans [B, 5] from world ``source``'s coordinates (the planner's) into ``target``'s;
-    ``uniform(n, generator)`` draws the collection plans."""
+    ``uniform(n, generator)`` draws the collection plans; ``learner(circuit, training rows [N, 6], build,
+    refit)`` the learning planner of the adaptive methods (``build(circuit)`` gives its planner and
+    diagnoser, ``refit(rows, k)`` its k-th refit)."""
 
     judge: Callable[[str, float], Judge]
     fit: Callable[[Tensor, str, torch.Generator], Any]
@@ -55,9 +76,10 @@ class Components:
     diagnoser: Callable[[Any, float], Any]
     transfer: Callable[[str, str], Callable[[Tensor], Tensor]]
     uniform: Callable[[int, torch.Generator], Tensor] = uniform_plans
+    learner: Callable[..., Any] | None = None
 
 
-def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, attempt: Attempt) -> dict:
+def attempt_row(run: str, world: str | Path, method: str, jpt: str | None, seed: int, attempt: Attempt) -> dict:
     """The episode-store row of one attempt."""
     plan = attempt.plan.tolist()
     if plan[4] not in (0.0, 1.0):
@@ -67,7 +89,7 @@ def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, a
     return {
         "run": run,
         "plan_id": f"{run}/s{seed}/i{attempt.iteration}/a{attempt.attempt}",
-        "world": world,
+        "world": str(world),
         "method": method,
         "jpt": jpt,
         "seed": seed,
@@ -82,6 +104,7 @@ def attempt_row(run: str, world: str, method: str, jpt: str | None, seed: int, a
         "milk_end_z": attempt.z,
         "time_s": attempt.time_s,
         "prep_time_s": attempt.prep_time_s,
+        "learn_time_s": attempt.learn_time_s,
         "corrected": attempt.corrected,
         "out_of_support": attempt.out_of_support,
         "reason": attempt.reason,
@@ -109,7 +132,7 @@ def open_store(config: ExperimentConfig) -> EpisodeStore:
     """The run's store; refuses to mix runs: an existing store needs ``resume`` and the same settings."""
     config.out.mkdir(parents=True, exist_ok=True)
     store = EpisodeStore(config.url)
-    settings = {key: getattr(config, key) for key in RESUME_KEYS}
+    settings = config.resume_settings()
     stored = store.get_meta("settings")
     if stored is None:
         if store.count():
@@ -135,7 +158,7 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
     done = store.episodes(COLLECT_RUN)
     successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
     attempts = len(done)
-    state = (parts.judge(TRAINING_WORLD, config.tau), parts.uniform, config.data_seed, config.collect_batch)
+    state = (parts.judge(config.train_world, config.tau), parts.uniform, config.data_seed, config.collect_batch)
     with (
         _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar,
         WorkerPool(config.workers, state) as pool,
@@ -151,7 +174,7 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
                 attempts_batch = _attempts(plans[:keep], verdicts, wall, batch, keep)
                 store.add(
                     [
-                        attempt_row(COLLECT_RUN, TRAINING_WORLD, "uniform", None, config.data_seed, a)
+                        attempt_row(COLLECT_RUN, config.train_world, "uniform", None, config.data_seed, a)
                         for a in attempts_batch
                     ]
                 )
@@ -197,9 +220,14 @@ def _attempts(plans: Tensor, verdicts: Verdicts, wall: float, batch: int, keep: 
 
 
 def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, dict]:
-    """Fit each configured JPT on the collected episodes and verify it; a failed certificate raises
-    :class:`ExperimentError` with the violations. Returns ``{jpt: {circuit, diagnoser, certificate}}``."""
-    data = training_data(store.episodes(COLLECT_RUN))
+    """Fit each configured JPT on the collected episodes (the successes only, with
+    ``config.protocol.successes_only``) and verify it; a failed certificate raises :class:`ExperimentError`
+    with the violations. Returns ``{jpt: {circuit, diagnoser, certificate, training}}`` (``training``: the
+    rows ``[N, 6]`` it was fitted on, before the setting's noise)."""
+    episodes = store.episodes(COLLECT_RUN)
+    if config.protocol.successes_only:
+        episodes = episodes[episodes["passed"]]
+    data = training_data(episodes, config.effect)
     models = {}
     for index, name in enumerate(config.jpts):
         circuit = parts.fit(data, name, generator(config.data_seed, 1_000 + index))
@@ -207,7 +235,8 @@ def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Compon
         certificate = diagnoser.verify()
         if not certificate.passed:
             raise ExperimentError(f"the {name} JPT fails the support-determinism certificate:\n{certificate}")
-        models[name] = {"circuit": circuit, "diagnoser": diagnoser, "certificate": certificate.to_dict()}
+        models[name] = {"circuit": circuit, "diagnoser": diagnoser, "certificate": certificate.to_dict(),
+                        "training": data}
     return models
 
 
@@ -219,91 +248,209 @@ def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, lis
             yield chunk, todo
 
 
+def refits_before(chunk: int, config: ExperimentConfig) -> bool:
+    """Whether an adaptive run refits before chunk ``chunk``: an iteration count that is a multiple of
+    ``refit_every`` falls in the chunks before it, after the previous chunk's start."""
+    size = config.chunk_size
+    return chunk > 0 and (chunk * size) // config.refit_every > ((chunk - 1) * size) // config.refit_every
+
+
+def prepare_plans(config: ExperimentConfig, judge: Judge, parts: Components) -> Callable[[Tensor], Tensor]:
+    """The protocol's plan fixes as a map of planner-frame plans ``[B, 5]`` (identity for paper-text)."""
+    protocol = config.protocol
+    if not (protocol.clamp or protocol.snap):
+        return _unchanged
+    to_world = parts.transfer(config.train_world, config.deploy_world)
+    back = parts.transfer(config.deploy_world, config.train_world)
+    boxes = clamp_boxes(config.deploy_world) if protocol.clamp else None
+    free = getattr(judge, "carry_pose_free", None)
+    if protocol.snap and free is None:
+        raise ExperimentError("the snap switch needs a judge that checks carry poses (the PR2 tester)")
+
+    def prepare(plans: Tensor) -> Tensor:
+        world = to_world(plans)
+        if boxes is not None:
+            world = clamp(world, boxes)
+        if protocol.snap:
+            world = snap(world, free)
+        return back(world)
+
+    return prepare
+
+
+def _unchanged(plans: Tensor) -> Tensor:
+    return plans
+
+
 def run_experiment(
     store: EpisodeStore, config: ExperimentConfig, parts: Components, models: dict[str, dict]
 ) -> None:
-    """Every registered method x every JPT x every seed in the deployment world, chunk by chunk on
-    ``config.workers`` processes, skipping the iterations already stored. A task is one chunk of one JPT and
-    seed, all methods in lockstep; chunks are stored whole, in a fixed order."""
-    specs = {}
+    """Every selected method x every JPT x every seed in the deployment world, skipping the iterations
+    already stored, on ``config.workers`` processes. The methods that do not adapt run as one task per chunk
+    of one JPT and seed, in lockstep; the adaptive ones as one task per JPT and seed (their planners learn
+    across its chunks, in order), in lockstep with each other. A task stores each chunk when it is done."""
+    methods = config.selected()
+    if any(m.adapts for m in methods) and parts.learner is None:
+        raise ExperimentError("the adaptive methods need a learner component")
+    shared = {}
     for name in config.jpts:
         planner = parts.planner(models[name]["circuit"], config.tau)
         # one untimed call of each part first, so that one-off set-up costs (caches built on first
         # use) are charged to neither method (and forked workers inherit the caches)
         models[name]["diagnoser"].diagnose(planner.sample(2, generator(config.data_seed, 2_000)))
-        specs[name] = (planner, models[name]["diagnoser"])
-    judge = parts.judge(DEPLOYMENT_WORLD, config.tau)
-    to_world = parts.transfer(TRAINING_WORLD, DEPLOYMENT_WORLD)
+        shared[name] = (planner, models[name]["diagnoser"])
+    judge = parts.judge(config.deploy_world, config.tau)
     state = {
-        (name, method.name, seed): LoopSpec(
-            method, seed, planner, judge, diagnoser, to_world, config.max_attempts, config.chunk_size
-        )
-        for name, (planner, diagnoser) in specs.items()
-        for method in METHODS
-        for seed in range(config.seeds)
+        "config": config, "parts": parts, "models": models, "shared": shared, "judge": judge,
+        "to_world": parts.transfer(config.train_world, config.deploy_world),
+        "from_world": parts.transfer(config.deploy_world, config.train_world),
+        "prepare": prepare_plans(config, judge, parts),
     }
-    tasks, done_before = _tasks(store, config)
-    total = len(config.jpts) * len(METHODS) * config.seeds * config.iterations
+    tasks, done_before = _tasks(store, config, methods)
+    total = len(config.jpts) * len(methods) * config.seeds * config.iterations
     with (
         _bar(config.progress, total=total, initial=done_before, desc="experiment (iterations)") as bar,
         WorkerPool(max(1, min(config.workers, len(tasks))), state) as pool,
     ):
-        for (name, seed, _, runs), rows in zip(tasks, pool.map(_run_chunk, tasks), strict=True):
-            store.add(rows)
-            bar.update(sum(len(iterations) for _, iterations in runs))
+        for (name, seed, *_), done in zip(tasks, pool.map(_run_task, tasks), strict=True):
+            bar.update(done)
             bar.set_postfix_str(f"{name} seed {seed}")
 
 
-def _tasks(store: EpisodeStore, config: ExperimentConfig) -> tuple[list[tuple], int]:
-    """``(tasks, iterations already stored)``: a task ``(jpt, seed, chunk, ((method, iterations), ...))`` per
-    chunk with iterations left, in a fixed order."""
+def _tasks(store: EpisodeStore, config: ExperimentConfig, methods: list[Method]) -> tuple[list[tuple], int]:
+    """``(tasks, iterations already stored)``: a task is ``(jpt, seed, ((chunk, ((method, iterations),
+    ...)), ...), history)``: one chunk of the methods that do not adapt, or every remaining chunk of the
+    adaptive ones; ``history``: per adaptive method, its stored episodes (to rebuild its planner)."""
     tasks, done_before = [], 0
+    groups = [[m for m in methods if not m.adapts], [m for m in methods if m.adapts]]
     for name in config.jpts:
         for seed in range(config.seeds):
-            todo = {}
-            for method in METHODS.names():
-                done = store.done_iterations(f"{name}/{method}", seed)
-                done_before += len([i for i in done if i < config.iterations])
-                todo[method] = dict(_chunks(config, done))
-            for chunk in sorted(set().union(*todo.values())):
-                runs = tuple((method, todo[method][chunk]) for method in METHODS.names() if chunk in todo[method])
-                tasks.append((name, seed, chunk, runs))
+            for group in groups:
+                todo = {}
+                for method in group:
+                    done = store.done_iterations(f"{name}/{method.name}", seed)
+                    done_before += len([i for i in done if i < config.iterations])
+                    todo[method.name] = dict(_chunks(config, done))
+                chunks = [
+                    (chunk, tuple((m.name, todo[m.name][chunk]) for m in group if chunk in todo[m.name]))
+                    for chunk in sorted(set().union(*todo.values()))
+                ] if group else []
+                if not chunks:
+                    continue
+                if group[0].adapts:
+                    history = {m.name: store.episodes(f"{name}/{m.name}", seed) for m in group}
+                    tasks.append((name, seed, tuple(chunks), history))
+                else:
+                    tasks.extend((name, seed, (chunk,), {}) for chunk in chunks)
     return tasks, done_before
 
 
-def _run_chunk(state: dict, name: str, seed: int, chunk: int, runs: tuple) -> list[dict]:
-    """The episode rows of one chunk of JPT ``name`` and ``seed`` for the methods in ``runs`` ((method,
-    iterations) pairs), run in lockstep (one judge call per attempt for all of them)."""
-    attempts = run_chunks([(state[name, method, seed], iterations) for method, iterations in runs], chunk)
-    return [
-        attempt_row(f"{name}/{method}", DEPLOYMENT_WORLD, method, name, seed, attempt)
-        for (method, _), run in zip(runs, attempts, strict=True)
-        for attempt in run
-    ]
+def _run_task(state: dict, name: str, seed: int, chunks: tuple, history: dict) -> int:
+    """Run and store the chunks of one task (JPT ``name``, ``seed``; see :func:`_tasks`), each chunk's
+    methods in lockstep (one judge call per attempt for all of them); adaptive runs first rebuild their
+    planner from ``history``, then learn across the chunks. Returns the iterations done."""
+    config = state["config"]
+    specs = {}
+    for method_name in {m for _, runs in chunks for m, _ in runs}:
+        method = METHODS.get(method_name)
+        planner, diagnoser = state["shared"][name]
+        learner = None
+        if method.adapts:
+            learner = _learner(state, name, seed, config.methods.index(method_name))
+            _replay(learner, history[method_name], state, config, chunks[0][0])
+            planner = diagnoser = learner
+        specs[method_name] = LoopSpec(
+            method, seed, planner, state["judge"], diagnoser, state["to_world"], config.max_attempts,
+            config.chunk_size, state["prepare"], learner,
+        )
+    store, done = EpisodeStore(config.url), 0
+    try:
+        for chunk, runs in chunks:
+            refit_seconds = {}
+            for method_name, _ in runs:
+                learner = specs[method_name].learner
+                if learner is not None and refits_before(chunk, config):
+                    start = time.perf_counter()
+                    learner.refit()
+                    refit_seconds[method_name] = time.perf_counter() - start
+            attempts = run_chunks([(specs[method_name], iterations) for method_name, iterations in runs], chunk)
+            rows = []
+            for (method_name, iterations), run in zip(runs, attempts, strict=True):
+                if method_name in refit_seconds and run:
+                    run[0].learn_time_s += refit_seconds[method_name]  # a refit is charged to the chunk's first
+                rows.extend(attempt_row(f"{name}/{method_name}", config.deploy_world, method_name, name, seed, a)
+                            for a in run)
+                done += len(iterations)
+            store.add(rows)
+    finally:
+        store.close()
+    return done
+
+
+def _learner(state: dict, name: str, seed: int, index: int):
+    """A fresh learning planner for JPT ``name``, ``seed`` and the ``index``-th method."""
+    config, parts, models = state["config"], state["parts"], state["models"]
+    jpt = config.jpts.index(name)
+
+    def build(circuit):
+        return parts.planner(circuit, config.tau), parts.diagnoser(circuit, config.tau)
+
+    def refit(rows: Tensor, k: int):
+        return parts.fit(rows, name, generator(config.data_seed, 3_000 + jpt, seed, index, k))
+
+    return parts.learner(models[name]["circuit"], models[name]["training"], build, refit)
+
+
+def _replay(learner, episodes, state: dict, config: ExperimentConfig, first_chunk: int) -> None:
+    """Rebuild a learner's state from its run's stored episodes of the chunks before ``first_chunk``."""
+    if episodes is None or not len(episodes) or first_chunk == 0:
+        return
+    rows = training_data(episodes, config.effect)
+    rows[:, :5] = state["from_world"](rows[:, :5])
+    chunk_of = torch.as_tensor(episodes["iteration"].to_numpy()) // config.chunk_size
+    learner.replay([rows[chunk_of == c] for c in range(first_chunk)],
+                   [refits_before(c, config) for c in range(first_chunk)])
 
 
 def summarize_runs(
-    store: EpisodeStore, config: ExperimentConfig, collection: dict[str, float], models: dict[str, dict]
+    store: EpisodeStore, config: ExperimentConfig, collection: dict[str, float], models: dict[str, dict],
+    parts: Components,
 ) -> dict[str, Any]:
-    """``summary.json``'s content: per JPT and method every metric's mean, 95% CI and per-seed values, the
-    retry reduction of every method with a ``reference`` (under its ``reduction_key``), the certificate;
-    plus the collection counts and the settings."""
+    """``summary.json``'s content: per JPT and method every metric's mean, 95% CI and per-seed values, and
+    its retry reduction against each of its references that ran (``reduction_vs_<reference>_pct``); per JPT
+    the certificate and the anatomy (``robot.experiment.anatomy``); the collection counts and the settings."""
     summary: dict[str, Any] = {}
+    methods = config.selected()
+    judge = parts.judge(config.deploy_world, config.tau)
+    to_world = parts.transfer(config.train_world, config.deploy_world)
+    from_world = parts.transfer(config.deploy_world, config.train_world)
     for name in config.jpts:
-        per_method = {}
-        for method in METHODS.names():
-            episodes = store.episodes(f"{name}/{method}")
-            episodes = episodes[episodes["iteration"] < config.iterations]
-            per_method[method] = [seed_metrics(episodes[episodes["seed"] == s]) for s in range(config.seeds)]
-        summary[name] = {method: run_summary(runs) for method, runs in per_method.items()}
-        for method in METHODS:
-            if method.reference is not None:
-                reductions = [
-                    retry_reduction_pct(reference["total_failed_attempts"], own["total_failed_attempts"])
-                    for reference, own in zip(per_method[method.reference], per_method[method.name], strict=True)
-                ]
-                summary[name][method.reduction_key] = summarize(reductions)
+        per_method, runs = {}, {}
+        for method in methods:
+            episodes = store.episodes(f"{name}/{method.name}")
+            episodes = episodes[(episodes["iteration"] < config.iterations) & (episodes["seed"] < config.seeds)]
+            runs[method.name] = episodes
+            per_method[method.name] = [seed_metrics(episodes[episodes["seed"] == s]) for s in range(config.seeds)]
+        ranges = metric_ranges(config.iterations, config.max_attempts)
+        summary[name] = {method: run_summary(runs, ranges) for method, runs in per_method.items()}
+        for method in methods:
+            for reference in method.references:
+                if reference in per_method:
+                    reductions = [
+                        retry_reduction_pct(ref["total_failed_attempts"], own["total_failed_attempts"])
+                        for ref, own in zip(per_method[reference], per_method[method.name], strict=True)
+                    ]
+                    summary[name][method.name][reduction_key(reference)] = summarize(reductions, REDUCTION_RANGE)
         summary[name]["certificate"] = models[name]["certificate"]
+        reference = runs["baseline"] if "baseline" in runs else runs[methods[0].name]
+        rejected = reference[~reference["passed"] & ~reference["corrected"]]
+        summary[name]["anatomy"] = {
+            "stages": {m: stage_failures(e, config.seeds) for m, e in runs.items()},
+            "pass_rates": {m: pass_rates(e) for m, e in runs.items()},
+            "single_cause": single_cause(
+                models[name]["diagnoser"], judge, from_world(_plan_tensor(rejected)), to_world
+            ),
+        }
     summary["collection"] = collection
     summary["settings"] = {
         k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url", "workers")
@@ -311,15 +458,26 @@ def summarize_runs(
     return summary
 
 
-def default_components() -> Components:
-    """The real parts: the PR2 tester, fit_jpt, the JPT planner and causal diagnoser, the remap of the world
-    files."""
+def _plan_tensor(episodes) -> Tensor:
+    """``[N, 5]`` the plans of episode rows (arm as its code)."""
+    return training_data(episodes)[:, :5]
+
+
+def default_components(config: ExperimentConfig) -> Components:
+    """The real parts for ``config``: the PR2 tester, fit_jpt with the run's effect, the JPT planner, the
+    causal diagnoser with the run's rule, typicality and protocol, the remap of the world files, and the
+    adaptive JPT."""
+    protocol = config.protocol
+    causes = CAUSES if protocol.diagnose_arm else tuple(c for c in CAUSES if c != "arm")
     return Components(
         judge=TesterJudge,
-        fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen),
+        fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen, config.effect, config.tau),
         planner=JptPlanner,
-        diagnoser=CausalDiagnoser,
+        diagnoser=lambda circuit, tau: CausalDiagnoser(
+            circuit, tau, config.rule, config.typicality, causes, protocol.midpoint
+        ),
         transfer=transfer,
+        learner=lambda circuit, training, build, refit: AdaptiveJpt(circuit, training, config.tau, build, refit),
     )
 
 
@@ -338,13 +496,13 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
             or a collection that cannot reach the successes asked for.
         EpisodeStoreError: the episode store cannot be opened or written.
     """
-    parts = parts or default_components()
+    parts = parts or default_components(config)
     store = open_store(config)
     try:
         collection = collect(store, config, parts)
         models = fit_and_certify(store, config, parts)
         run_experiment(store, config, parts, models)
-        summary = summarize_runs(store, config, collection, models)
+        summary = summarize_runs(store, config, collection, models, parts)
         write_reports(store, config, summary, models)
     finally:
         store.close()

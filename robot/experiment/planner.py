@@ -1,15 +1,24 @@
-"""The learned planner: a JPT over the plan parameters (the causes) and the delivered height (the effect),
-its planning distribution p(C | Y >= tau), and the causal diagnosis / correction built on it.
+"""The learned planner: a JPT over the plan parameters (the causes) and the effect, its planning
+distribution p(C | success), and the causal diagnosis / correction built on it.
 
 Variables, in column order: ``counter_x, counter_y, table_x, table_y`` (m, planner = open-world frame),
-``arm`` (symbolic left / right), ``z`` (the effect). The effect of an attempt is the object's final height
-where the plan ran to its end (it passed, or failed only at a stage judged on the delivered object,
-``Stage.judges_outcome``: ``placed_height``), and 0 where it stopped at a geometric stage (the object was not
-delivered), so that ``z >= tau`` holds exactly for passing plans.
+``arm`` (symbolic left / right), and the effect, one of (``EFFECTS``):
+
+* ``z``: the delivered height: the object's final height where the plan ran to its end (it passed, or
+  failed only at a stage judged on the delivered object, ``Stage.judges_outcome``: ``placed_height``), 0
+  where it stopped at a geometric stage (the object was not delivered), so that ``z >= tau`` holds exactly
+  for passing plans. The JPT is fitted with an effect threshold at tau (``fit_jpt(effect_events=...)``), so
+  that P(z >= tau | leaf) is each leaf's share of passing plans.
+* ``success``: the verdict itself, a symbolic column (``failure`` / ``success``); success is
+  ``success = success``.
+
+The episode store keeps what happened (the tester's z and the first failing stage); the effect column is
+derived from it when a JPT is fitted.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,17 +32,30 @@ from torch_causal_pc import CausalCircuit, CausalSamplingCorrection, CircuitErro
 from torch_causal_pc.causal.correction import support_range
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
-EFFECT = "z"
+MIDPOINT_STEP = 0.05  # m: how far the paper's published correction moves the primary cause at most
 APPROACH = CAUSES[:4]
+EFFECTS = ("z", "success")
+SUCCESS_VALUES = ("failure", "success")
 
 
-def plan_variables() -> tuple:
-    """The JPT's variables: four continuous approach coordinates, the symbolic arm, the effect z."""
-    return (*(Continuous(name) for name in APPROACH), Symbolic("arm", ["left", "right"]), Continuous(EFFECT))
+def plan_variables(effect: str = "z") -> tuple:
+    """The JPT's variables: four continuous approach coordinates, the symbolic arm, the effect."""
+    if effect not in EFFECTS:
+        raise ValueError(f"effect must be one of {EFFECTS}, got {effect!r}")
+    last = Continuous("z") if effect == "z" else Symbolic("success", list(SUCCESS_VALUES))
+    return (*(Continuous(name) for name in APPROACH), Symbolic("arm", ["left", "right"]), last)
 
 
-def training_data(episodes: pd.DataFrame) -> Tensor:
-    """``[N, 6]`` float64 rows (:func:`plan_variables` order) from open-world episode rows."""
+def success_event(circuit, tau: float) -> dict:
+    """The success event on ``circuit``'s effect (its last variable): ``z >= tau`` or ``success``."""
+    effect = circuit.variables[-1]
+    if isinstance(effect, Symbolic):
+        return {effect: {SUCCESS_VALUES[1]}}
+    return {effect: (tau, float("inf"))}
+
+
+def training_data(episodes: pd.DataFrame, effect: str = "z") -> Tensor:
+    """``[N, 6]`` float64 rows (:func:`plan_variables` order) from episode rows (planner frame)."""
     plans = torch.tensor(
         np.stack(
             [
@@ -47,14 +69,28 @@ def training_data(episodes: pd.DataFrame) -> Tensor:
         ),
         dtype=torch.float64,
     )
-    outcome_stages = [stage.name for stage in STAGES if stage.judges_outcome]
-    completed = (
-        episodes["first_failing_stage"].isna().to_numpy()
-        | episodes["first_failing_stage"].isin(outcome_stages).to_numpy()
+    values = effect_column(
+        episodes["passed"].to_numpy(dtype=bool),
+        completed(episodes["passed"].to_numpy(dtype=bool), episodes["first_failing_stage"].tolist()),
+        pd.to_numeric(episodes["milk_end_z"], errors="coerce").to_numpy(dtype=float),
+        effect,
     )
-    z = pd.to_numeric(episodes["milk_end_z"], errors="coerce").fillna(0.0).to_numpy()
-    effect = torch.tensor(np.where(completed, z, 0.0), dtype=torch.float64)
-    return torch.cat([plans, effect[:, None]], dim=1)
+    return torch.cat([plans, torch.tensor(values, dtype=torch.float64)[:, None]], dim=1)
+
+
+def completed(passed: np.ndarray, stages: list[str | None]) -> np.ndarray:
+    """``[N]`` bool: the attempt ran to its end (it passed, or failed at a stage judged on the delivered
+    object, ``Stage.judges_outcome``)."""
+    outcome = {stage.name for stage in STAGES if stage.judges_outcome}
+    return passed | np.array([stage in outcome for stage in stages], dtype=bool)
+
+
+def effect_column(passed: np.ndarray, ran_to_end: np.ndarray, z: np.ndarray, effect: str) -> np.ndarray:
+    """``[N]`` the effect of attempts: ``success`` -> 1.0 / 0.0 (the code of ``success`` / ``failure``);
+    ``z`` -> the final height where the attempt ran to its end, else 0."""
+    if effect == "success":
+        return passed.astype(float)
+    return np.where(ran_to_end, np.nan_to_num(z, nan=0.0), 0.0)
 
 
 @dataclass(frozen=True)
@@ -70,29 +106,31 @@ class JptSetting:
 JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15, 600, 0.18)}
 
 
-def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator):
+def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator, effect: str = "z",
+                    tau: float = 0.7):
     """A JPT over :func:`plan_variables` that splits on the causes only (so it is marginal-deterministic on
-    them); ``setting.noise`` is added to the approach coordinates first."""
+    them); ``setting.noise`` is added to the approach coordinates first. With the ``z`` effect, events
+    ``z >= tau`` stay exact per leaf (an effect threshold at ``tau``)."""
     data = data.clone()
     if setting.noise > 0:
         data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
     return fit_jpt(
         data,
-        plan_variables(),
+        plan_variables(effect),
         features=list(CAUSES),
         min_samples_leaf=setting.min_samples_leaf,
         precision=setting.precision,
+        effect_events={"z": tau} if effect == "z" else None,
     )
 
 
 class JptPlanner:
-    """Samples plans ``[n, 5]`` from p(C | z >= tau) of a circuit over :func:`plan_variables`."""
+    """Samples plans ``[n, 5]`` from p(C | success) of a circuit over :func:`plan_variables`."""
 
     def __init__(self, circuit, tau: float):
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
-        effect = circuit.variables[names.index(EFFECT)]
-        self.distribution, probability = circuit.conditional({effect: (tau, float("inf"))})
+        self.distribution, probability = circuit.conditional(success_event(circuit, tau))
         self.success_probability = float(probability)
 
     def sample(self, n: int, generator: torch.Generator) -> Tensor:
@@ -119,18 +157,22 @@ class CausalDiagnoser:
     """Failure diagnosis of rejected plans on a JPT, and the one-shot causal sampling correction.
 
     The correction draws the primary cause around the recommended cell and the other causes from the
-    planning distribution p(C | z >= tau) given that value, so that the planner's learned correlations
+    planning distribution p(C | success) given that value, so that the planner's learned correlations
     among successful plans survive; where that conditional has no mass it falls back to the circuit's.
-    ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``)."""
+    With ``midpoint`` (the paper's published code) it sets the primary cause to the midpoint of the
+    recommended cell, moved at most ``MIDPOINT_STEP`` from the observed value, and draws the other causes
+    as one unconditioned sample of the circuit. ``rule`` and ``typicality`` choose the primary cause (see
+    ``torch_causal_pc.causal.diagnosis``); ``causes`` are the diagnosed causes."""
 
-    def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density"):
+    def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density",
+                 causes: tuple[str, ...] = CAUSES, midpoint: bool = False):
         self.circuit = circuit
-        self.rule, self.typicality = rule, typicality
+        self.rule, self.typicality, self.midpoint = rule, typicality, midpoint
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
-        effect = circuit.variables[names.index(EFFECT)]
-        self.effect_event = {effect: (tau, float("inf"))}
-        self.causal = CausalCircuit(circuit, list(CAUSES), effect, effect_event=self.effect_event)
+        self.effect_event = success_event(circuit, tau)
+        self.causal = CausalCircuit(circuit, list(causes), circuit.variables[-1], effect_event=self.effect_event)
+        self.diagnosed = [CAUSES.index(cause) for cause in causes]  # plan columns of the diagnosed causes
         self.planning, _ = circuit.conditional(self.effect_event)
         self._corrections: dict[tuple, Any] = {}
 
@@ -138,11 +180,50 @@ class CausalDiagnoser:
         return self.causal.verify()
 
     def diagnose(self, plans: Tensor) -> list[Diagnosis]:
-        batch = self.causal.diagnose(plans, rule=self.rule, typicality=self.typicality)
+        batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality)
         return [Diagnosis(batch, k) for k in range(len(plans))]
 
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
+        if self.midpoint:
+            return self._midpoint(diagnosis, generator)
         return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
+
+    def _midpoint(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
+        batch, b = diagnosis.batch, diagnosis.index
+        primary = int(batch.primary_index[b])
+        low, high = batch.recommended_bounds[b, primary].tolist()
+        if math.isnan(low):
+            raise CircuitError(f"no recommended region for {batch.causes[primary].name!r}")
+        plan = self.circuit.sample(1, generator=generator)[0, self.columns]
+        column = self.diagnosed[primary]
+        if isinstance(batch.causes[primary], Symbolic):
+            plan[column] = low
+        else:
+            observed = float(batch.plans[b, primary])
+            plan[column] = min(max((low + high) / 2, observed - MIDPOINT_STEP), observed + MIDPOINT_STEP)
+        return plan
+
+    def single_cause_moves(self, plans: Tensor) -> dict[str, Tensor]:
+        """What moving one diagnosed cause alone would do, for rejected plans ``[B, 5]``: ``moved [B, C, 5]``
+        (plan b with cause i at the centre of its recommended cell, the recommended value if symbolic;
+        ``valid [B, C]`` False where cause i has none), the repair gains ``[B, C]``, and the primary cause
+        ``[B]`` by each rule (``primary_paper``, ``primary_gain``); ``causes`` names the C diagnosed causes."""
+        rows = plans[:, self.diagnosed]
+        by_rule = {rule: self.causal.diagnose(rows, rule=rule, typicality=self.typicality)
+                   for rule in ("paper", "gain")}
+        result = by_rule["paper"]
+        bounds = result.recommended_bounds
+        moved = plans[:, None].repeat(1, len(self.diagnosed), 1)
+        for i, column in enumerate(self.diagnosed):
+            low, high = bounds[:, i, 0], bounds[:, i, 1]
+            moved[:, i, column] = low if isinstance(result.causes[i], Symbolic) else (low + high) / 2
+        return {
+            "causes": [cause.name for cause in result.causes],
+            "moved": moved,
+            "valid": ~torch.isnan(bounds[..., 0]),
+            "gains": result.repair_gains,
+            **{f"primary_{rule}": r.primary_index for rule, r in by_rule.items()},
+        }
 
     def sampler(self, diagnosis: Diagnosis):
         """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
@@ -161,7 +242,7 @@ class CausalDiagnoser:
         """Population-level pi_i(v) = P(z >= tau | do(cause_i = v)) on a grid over each cause's support:
         ``{cause: (values [V], probabilities [V], value names or None)}``."""
         out = {}
-        for k in self.columns:
+        for k in [self.columns[i] for i in self.diagnosed]:
             variable = self.circuit.variables[k]
             names = list(variable.values) if isinstance(variable, Symbolic) else None
             if names is not None:

@@ -1,7 +1,8 @@
 """The experiment's outputs: ``summary.json``, the result tables in the paper's format (Markdown; one column
-per registered method), the report of each method that acts on diagnoses (one JSON line per diagnosed
-rejection, ``<method>_report_<jpt>.jsonl``) and PNG plots (pi_i(v) curves per cause, a top-down map of the
-attempted plans in the deployment world, attempts per iteration)."""
+per method of the run) with the anatomy tables, the report of each method that acts on diagnoses (one JSON
+line per diagnosed rejection, ``<method>_report_<jpt>.jsonl``) and PNG plots (pi_i(v) curves per cause, a
+top-down map of the attempted plans in the deployment world, attempts per iteration, failed attempts per
+100 iterations over the run)."""
 
 from __future__ import annotations
 
@@ -12,11 +13,11 @@ from typing import Any
 
 import pandas as pd
 
-from robot.experiment.config import DEPLOYMENT_WORLD, ExperimentConfig
+from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
-from robot.experiment.methods import METHODS
+from robot.experiment.methods import METHODS, reduction_key
 from robot.experiment.planner import JPT_SETTINGS
-from robot.worlds.loader import World, load_world
+from robot.worlds.loader import World, as_world
 
 ROWS = (  # (metric, label, digits) in the order of the paper's tables
     ("successful_plans", "Successful plans", 1),
@@ -26,6 +27,7 @@ ROWS = (  # (metric, label, digits) in the order of the paper's tables
     ("corrected_attempts", "Corrected attempts", 1),
     ("avg_attempts_per_recovery", "Avg. attempts per recovery", 2),
     ("avg_time_per_recovery_s", "Avg. time per recovery (ms)", 1),
+    ("learning_time_s", "Learning time (ms)", 1),
     ("max_attempts", "Max attempts in one iteration", 1),
     ("tester_calls", "Tester calls", 1),
     ("out_of_support", "Out-of-support rejections", 1),
@@ -49,11 +51,11 @@ def _row(cells: list[str]) -> str:
 
 
 def table(summary: dict[str, Any], name: str) -> str:
-    """The Markdown table of one JPT: a metric per row, a column per registered method (means with [95% CI]
-    over seeds), and the retry-attempt reduction of each method that has a reference."""
+    """The Markdown table of one JPT: a metric per row, a column per method of the run (means with [95% CI]
+    over seeds), a row per reference method with the retry-attempt reduction against it, then the anatomy."""
     setting = JPT_SETTINGS[name]
     runs = summary[name]
-    methods = list(METHODS)
+    methods = [m for m in METHODS if m.name in summary["settings"]["methods"]]
     n_seeds = runs[methods[0].name]["tester_calls"]["n_seeds"]
     lines = [
         f"**{TITLES[name]}** (precision {setting.precision}, min_samples_leaf {setting.min_samples_leaf}, "
@@ -66,8 +68,44 @@ def table(summary: dict[str, Any], name: str) -> str:
     for metric, label, digits in ROWS:
         scale = 1000.0 if metric.endswith("_s") else 1.0
         lines.append(_row([label, *(_cell(runs[method.name][metric], digits, scale) for method in methods)]))
-    reductions = [_cell(runs[m.reduction_key], 1) if m.reference is not None else "" for m in methods]
-    lines.append(_row(["Retry-attempt reduction (%)", *reductions]))
+    for reference in [m for m in methods if any(m.name in other.references for other in methods)]:
+        key = reduction_key(reference.name)
+        cells = [_cell(runs[m.name][key], 1) if key in runs[m.name] else "" for m in methods]
+        lines.append(_row([f"Retry-attempt reduction vs {reference.label} (%)", *cells]))
+    anatomy = runs.get("anatomy")
+    if anatomy:
+        lines += ["", anatomy_tables(anatomy, methods)]
+    return "\n".join(lines)
+
+
+def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
+    """The anatomy (``robot.experiment.anatomy``) as Markdown: failed attempts by stage and pass rates per
+    method, and what one cause alone would have fixed."""
+    stages = sorted({s for m in methods for s in anatomy["stages"][m.name]},
+                    key=lambda s: -max(anatomy["stages"][m.name].get(s, 0.0) for m in methods))
+    lines = ["*Failed attempts by first failing stage (mean per seed)*", "",
+             _row(["Stage", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
+    lines += [_row([s, *(f"{anatomy['stages'][m.name].get(s, 0.0):.1f}" for m in methods)]) for s in stages]
+    lines += ["", "*Pass rate by kind of attempt (attempts)*", "",
+              _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
+    for kind, label in (("first", "First attempts"), ("retry", "Unconstrained retries"), ("corrected", "Corrected")):
+        cells = []
+        for m in methods:
+            rate = anatomy["pass_rates"][m.name][kind]
+            cells.append("n/a" if rate["pass_rate"] is None else f"{100 * rate['pass_rate']:.1f}% ({rate['attempts']})")
+        lines.append(_row([label, *cells]))
+    single = anatomy.get("single_cause")
+    if single:
+        lines += ["", f"*One cause moved alone to the centre of its recommended cell, the rest kept "
+                      f"({single['plans']} rejected unconstrained plans)*", "",
+                  _row(["Moved cause", "Fixed"]), _row(["---", "---:"])]
+        lines += [_row([c, f"{100 * share:.1f}%"]) for c, share in single["fixed_by_cause"].items()]
+        lines.append(_row(["the best single cause", f"{100 * single['fixed_by_best_cause']:.1f}%"]))
+        for rule in ("paper", "gain"):
+            named = single[rule]
+            gain = "n/a" if named["mean_repair_gain"] is None else f"{named['mean_repair_gain']:.3f}"
+            lines.append(_row([f"the primary cause, rule {rule} (mean predicted gain {gain})",
+                               f"{100 * named['fixed_by_named_cause']:.1f}%"]))
     return "\n".join(lines)
 
 
@@ -129,8 +167,10 @@ def _pyplot():
     return plt
 
 
-def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path, title: str) -> None:
-    """pi_i(v) = P(success | do(cause_i = v)), one panel per cause (bars for a symbolic cause)."""
+def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path, title: str, tau: float,
+                frame: str) -> None:
+    """pi_i(v) = P(success | do(cause_i = v)), one panel per cause (bars for a symbolic cause); values in
+    ``frame``'s coordinates (m), success = z >= ``tau``."""
     plt = _pyplot()
     figure, axes = plt.subplots(1, len(curves), figsize=(3.2 * len(curves), 3.0), squeeze=False)
     for axis, (cause, (values, probability, names)) in zip(axes[0], curves.items(), strict=True):
@@ -138,8 +178,9 @@ def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path
             axis.bar(names, probability.tolist(), color="tab:blue")
         else:
             axis.plot(values.tolist(), probability.tolist(), color="tab:blue")
-        axis.set(title=cause, xlabel="v", ylim=(0, 1.05))
-    axes[0][0].set_ylabel("P(z >= tau | do(cause = v))")
+        axis.set(title=cause, xlabel=f"{cause} ({frame} frame)" + ("" if names is not None else ", m"),
+                 ylim=(0, 1.05))
+    axes[0][0].set_ylabel(f"P(success | do(cause = v)), tau = {tau} m")
     figure.suptitle(title)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
@@ -148,9 +189,12 @@ def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path
 
 def plot_plan_map(per_method: dict[str, pd.DataFrame], world: World, path: Path, title: str) -> None:
     """Top-down maps (one panel per method) of the world's boxes and every attempted plan's two approach
-    points (circles: counter, squares: table): passed green, failed red, corrected outlined blue."""
+    points (circles: counter approach, squares: table approach): passed green, failed red; corrected
+    attempts are drawn larger, in a darker shade of their verdict's colour."""
     plt = _pyplot()
-    figure, axes = plt.subplots(1, len(per_method), figsize=(6.5 * len(per_method), 6), squeeze=False)
+    figure, axes = plt.subplots(1, len(per_method), figsize=(6.5 * len(per_method), 6.4), squeeze=False)
+    colours = {(True, False): "tab:green", (False, False): "tab:red", (True, True): "darkgreen",
+               (False, True): "darkred"}
     for axis, (method, episodes) in zip(axes[0], per_method.items(), strict=True):
         for box in world.boxes:
             corners = box.corners()[[0, 2, 6, 4, 0], :2]
@@ -158,41 +202,58 @@ def plot_plan_map(per_method: dict[str, pd.DataFrame], world: World, path: Path,
         passed, corrected = episodes["passed"].to_numpy(), episodes["corrected"].to_numpy()
         for prefix, marker in (("pick", "o"), ("place", "s")):
             x, y = episodes[f"{prefix}_approach_x"].to_numpy(), episodes[f"{prefix}_approach_y"].to_numpy()
-            axis.scatter(x[~passed], y[~passed], s=6, marker=marker, color="tab:red", alpha=0.5, linewidths=0)
-            axis.scatter(x[passed], y[passed], s=6, marker=marker, color="tab:green", alpha=0.5, linewidths=0)
-            axis.scatter(
-                x[corrected],
-                y[corrected],
-                s=14,
-                marker=marker,
-                facecolors="none",
-                edgecolors="tab:blue",
-                linewidths=0.6,
-            )
-        axis.scatter([], [], color="tab:green", label="passed")
-        axis.scatter([], [], color="tab:red", label="failed")
-        axis.scatter([], [], facecolors="none", edgecolors="tab:blue", label="corrected")
+            for (ok, fixed), colour in colours.items():
+                keep = (passed == ok) & (corrected == fixed)
+                axis.scatter(x[keep], y[keep], s=16 if fixed else 6, marker=marker, color=colour,
+                             alpha=0.8 if fixed else 0.45, linewidths=0)
+        for (ok, fixed), colour in colours.items():
+            label = ("passed" if ok else "failed") + (", corrected" if fixed else "")
+            axis.scatter([], [], color=colour, s=16 if fixed else 8, label=label)
+        axis.scatter([], [], marker="o", color="0.3", s=8, label="counter approach")
+        axis.scatter([], [], marker="s", color="0.3", s=8, label="table approach")
         axis.set(title=f"{method}: {len(episodes)} attempts", xlabel="x (m)", ylabel="y (m)", aspect="equal")
-        axis.legend(loc="upper left", fontsize=8)
+        axis.legend(loc="upper left", fontsize=7)
     figure.suptitle(title)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(figure)
+
+
+def plot_attempts(per_method: dict[str, pd.DataFrame], path: Path, title: str, max_attempts: int) -> None:
+    """Iterations by number of attempts, methods side by side; the last bar is split into iterations that
+    passed at the cap's attempt (solid) and those that reached the cap without a pass (hatched)."""
+    plt = _pyplot()
+    figure, axis = plt.subplots(figsize=(6.5, 3.6))
+    width = 0.8 / len(per_method)
+    offsets = [(k - (len(per_method) - 1) / 2) * width for k in range(len(per_method))]
+    for offset, (method, episodes) in zip(offsets, per_method.items(), strict=True):
+        groups = episodes.groupby(["seed", "iteration"])
+        attempts, passed = groups.size(), groups["passed"].any()
+        counts = attempts[passed].value_counts().reindex(range(1, max_attempts + 1), fill_value=0)
+        bars = axis.bar([k + offset for k in counts.index], counts.to_numpy(), width=width, label=method)
+        capped = int((~passed).sum())
+        axis.bar(max_attempts + offset, capped, width=width, bottom=counts[max_attempts], hatch="///",
+                 color=bars.patches[0].get_facecolor(), edgecolor="black", linewidth=0.5)
+    axis.bar([], [], hatch="///", color="white", edgecolor="black", label=f"cap reached ({max_attempts}, no pass)")
+    axis.set(title=title, xlabel="attempts in the iteration", ylabel="iterations (all seeds)")
+    axis.set_xticks(range(1, max_attempts + 1))
+    axis.legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
 
 
-def plot_attempts(per_method: dict[str, pd.DataFrame], path: Path, title: str, max_attempts: int) -> None:
-    """Histogram of attempts per iteration, methods side by side."""
+def plot_learning_curves(per_method: dict[str, pd.DataFrame], path: Path, title: str, window: int = 100) -> None:
+    """Failed attempts per ``window`` iterations over the run, per method (mean over seeds)."""
     plt = _pyplot()
-    figure, axis = plt.subplots(figsize=(6, 3.5))
-    width = 0.8 / len(per_method)
-    offsets = [(k - (len(per_method) - 1) / 2) * width for k in range(len(per_method))]
-    for offset, (method, episodes) in zip(offsets, per_method.items(), strict=True):
-        attempts = episodes.groupby(["seed", "iteration"]).size()
-        counts = attempts.value_counts().reindex(range(1, max_attempts + 1), fill_value=0)
-        axis.bar([k + offset for k in counts.index], counts.to_numpy(), width=width, label=method)
-    axis.set(title=title, xlabel="attempts in the iteration", ylabel="iterations (all seeds)")
-    axis.set_xticks(range(1, max_attempts + 1))
-    axis.legend()
+    figure, axis = plt.subplots(figsize=(6.5, 3.6))
+    for method, episodes in per_method.items():
+        failed = episodes.assign(block=episodes["iteration"] // window)
+        per_block = (~failed["passed"]).groupby([failed["seed"], failed["block"]]).sum().groupby("block").mean()
+        axis.plot((per_block.index * window + window / 2).to_numpy(), per_block.to_numpy(), marker="o",
+                  markersize=3, label=method)
+    axis.set(title=title, xlabel="iteration", ylabel=f"failed attempts per {window} iterations", ylim=(0, None))
+    axis.legend(fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
@@ -206,13 +267,14 @@ def write_reports(
     paths = {"summary": out / "summary.json", "tables": out / "tables.md"}
     write_summary(summary, paths["summary"])
     paths["tables"].write_text(tables(summary))
-    world = load_world(DEPLOYMENT_WORLD)
+    world = as_world(config.deploy_world)
+    methods = config.selected()
     for name in config.jpts:
-        runs = {m: store.episodes(f"{name}/{m}") for m in METHODS.names()}
+        runs = {m.name: store.episodes(f"{name}/{m.name}") for m in methods}
         runs = {
             m: e[(e["iteration"] < config.iterations) & (e["seed"] < config.seeds)] for m, e in runs.items()
         }
-        for method in METHODS:
+        for method in methods:
             if method.diagnoses:
                 key = f"{method.name}_report_{name}"
                 paths[key] = out / f"{key}.jsonl"
@@ -222,7 +284,8 @@ def write_reports(
         curves = getattr(models[name]["diagnoser"], "curves", None)
         if curves is not None:
             paths[f"pi_curves_{name}"] = out / f"pi_curves_{name}.png"
-            plot_curves(curves(), paths[f"pi_curves_{name}"], f"{TITLES[name]}: interventional success")
+            plot_curves(curves(), paths[f"pi_curves_{name}"], f"{TITLES[name]}: interventional success",
+                        config.tau, Path(str(config.train_world)).stem)
         paths[f"plan_map_{name}"] = out / f"plan_map_{name}.png"
         plot_plan_map(
             runs, world, paths[f"plan_map_{name}"], f"{TITLES[name]}: attempted plans in the {world.name}"
@@ -231,4 +294,6 @@ def write_reports(
         plot_attempts(
             runs, paths[f"attempts_{name}"], f"{TITLES[name]}: attempts per iteration", config.max_attempts
         )
+        paths[f"learning_{name}"] = out / f"learning_{name}.png"
+        plot_learning_curves(runs, paths[f"learning_{name}"], f"{TITLES[name]}: failed attempts over the run")
     return paths

@@ -23,6 +23,14 @@ class TesterJudge:
     def __init__(self, world: World | str | Path, tau: float):
         self.tester = Tester(world, tau=tau)
 
+    def carry_pose_free(self, xy: Tensor, approach: str) -> Tensor:
+        """``[N]`` bool: the robot in its carry pose at base positions ``xy [N, 2]`` facing ``approach``'s
+        heading ("counter" or "table") collides with nothing (the ``counter_base`` / ``table_base`` test)."""
+        scene = self.tester.scene
+        yaw = scene.world.counter_yaw if approach == "counter" else scene.world.table_yaw
+        bases = torch.cat([xy.to(torch.float64), torch.full((len(xy), 1), yaw, dtype=torch.float64)], 1)
+        return ~scene.checker.check_rigid(scene.carry, bases).in_collision
+
     def test(self, plans: Tensor) -> Verdicts:
         report = self.tester.test(Plans.from_tensor(plans))
         n = len(report)

@@ -123,9 +123,55 @@ class FakeDiagnoser:
         }
 
 
+class FakeLearner:
+    """A learning planner that learns the fake's table_y rule: once it has seen a rejected plan with
+    table_y >= 0.1, it draws table_y below 0.1 (uniform in [-0.4, 0.1)). It counts what it observed and how
+    often it refitted, and rebuilds both from a replay."""
+
+    def __init__(self, circuit, training, build, refit):
+        self.planner, self.diagnoser = build(circuit)
+        self.refit_with, self.training = refit, training
+        self.observed, self.refits, self.learned = 0, 0, False
+
+    def observe_verdicts(self, plans: torch.Tensor, verdicts: Verdicts) -> None:
+        self.observed += len(plans)
+        self.learned |= bool(((plans[:, 3] >= FEASIBLE[3][1]) & ~verdicts.passed).any())
+
+    def refit(self) -> None:
+        self.refits += 1
+        self.refit_with(self.training, self.refits)
+
+    def replay(self, chunks, refit_at) -> None:
+        for rows, refit in zip(chunks, refit_at, strict=True):
+            if refit:
+                self.refit()
+            self.observed += len(rows)
+            self.learned |= bool(((rows[:, 3] >= FEASIBLE[3][1]) & (rows[:, 5] < 0.5)).any())
+
+    def sample(self, n: int, generator: torch.Generator) -> torch.Tensor:
+        plans = self.planner.sample(n, generator)
+        if self.learned:
+            plans[:, 3] = -0.4 + 0.5 * torch.rand(n, generator=generator, dtype=torch.float64)
+        return plans
+
+    def diagnose(self, plans):
+        return self.diagnoser.diagnose(plans)
+
+    def correct(self, diagnosis, generator):
+        return self.diagnoser.correct(diagnosis, generator)
+
+    def verify(self):
+        return self.diagnoser.verify()
+
+
 def shifted(plans: torch.Tensor) -> torch.Tensor:
     """Planner (open-world) plans in the fake apartment."""
     return plans + SHIFT
+
+
+def unshifted(plans: torch.Tensor) -> torch.Tensor:
+    """Fake-apartment plans in the planner's frame."""
+    return plans - SHIFT
 
 
 def fake_components(certificate_passes: bool = True, explode: float | None = None) -> Components:
@@ -134,5 +180,6 @@ def fake_components(certificate_passes: bool = True, explode: float | None = Non
         fit=lambda data, name, gen: ("circuit", name, len(data)),
         planner=lambda circuit, tau: FakePlanner(),
         diagnoser=lambda circuit, tau: FakeDiagnoser(FakeCertificate(certificate_passes)),
-        transfer=lambda source, target: shifted,
+        transfer=lambda source, target: shifted if target == "apartment" else unshifted,
+        learner=FakeLearner,
     )

@@ -36,7 +36,7 @@ def test_help_and_usage_errors(capsys):
 
 
 def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(robot.experiment.pipeline, "default_components", fake_components)
+    monkeypatch.setattr(robot.experiment.pipeline, "default_components", lambda config: fake_components())
     argv = [
         "experiment",
         "--out",

@@ -42,6 +42,7 @@ def row(k, **overrides):
         "milk_end_z": 0.9 if k % 3 == 0 else 0.1,
         "time_s": 0.01,
         "prep_time_s": 0.0,
+        "learn_time_s": 0.0,
         "corrected": False,
         "out_of_support": False,
         "reason": "r",

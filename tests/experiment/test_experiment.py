@@ -9,7 +9,7 @@ from robot.experiment.methods import METHODS
 from robot.experiment.metrics import METRICS
 from robot.experiment.pipeline import experiment, open_store
 
-TIMES = ["time_s", "prep_time_s"]
+TIMES = ["time_s", "prep_time_s", "learn_time_s"]
 
 
 def config(out, **overrides):
@@ -32,9 +32,10 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk.keys() == summary.keys() >= {"high", "degraded", "collection", "settings"}
     for name in ("high", "degraded"):
-        assert on_disk[name].keys() == {"baseline", "causal", "retry_reduction_pct", "certificate"}
+        assert on_disk[name].keys() == {*METHODS.names(), "certificate", "anatomy"}
         for method in METHODS.names():
-            assert set(on_disk[name][method]) == set(METRICS)
+            references = {f"reduction_vs_{r}_pct" for r in METHODS.get(method).references}
+            assert set(on_disk[name][method]) == set(METRICS) | references
             stat = on_disk[name][method]["total_failed_attempts"]
             assert stat["n_seeds"] == 5 and stat["ci95"][0] <= stat["mean"] <= stat["ci95"][1]
             assert (
@@ -43,11 +44,17 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
                 == 40
             )
         assert on_disk[name]["baseline"]["corrected_attempts"]["mean"] == 0
-        assert on_disk[name]["retry_reduction_pct"]["mean"] > 0  # the fake's corrections do help
+        assert on_disk[name]["causal"]["reduction_vs_baseline_pct"]["mean"] > 0  # the fake's corrections help
+        # the fake learner learns the table_y rule, so the adaptive baseline beats the baseline
+        assert on_disk[name]["adaptive-baseline"]["reduction_vs_baseline_pct"]["mean"] > 0
+        anatomy = on_disk[name]["anatomy"]
+        assert set(anatomy["stages"]["baseline"]) <= {"grasp", "path"}
+        assert anatomy["pass_rates"]["causal"]["corrected"]["attempts"] == on_disk[name]["causal"][
+            "corrected_attempts"]["mean"] * 5
         assert on_disk[name]["certificate"]["passed"] is True
         lines = (tmp_path / f"causal_report_{name}.jsonl").read_text().splitlines()
         assert lines and all(json.loads(line)["diagnosis"]["primary_cause"] in (0, 3) for line in lines)
-        for plot in ("pi_curves", "plan_map", "attempts"):
+        for plot in ("pi_curves", "plan_map", "attempts", "learning"):
             assert (tmp_path / f"{plot}_{name}.png").read_bytes()[:4] == b"\x89PNG"
     collection = on_disk["collection"]
     assert collection["successes"] == 30 and collection["success_rate"] == pytest.approx(
@@ -156,13 +163,14 @@ def test_worker_processes_give_the_same_episodes_and_summary(tmp_path):
     def run(out, workers):
         summary = experiment(config(out, jpts=("high",), iterations=40, workers=workers), fake_components())
         store = open_store(config(out, jpts=("high",), resume=True))
-        frame = store.episodes().drop(columns=TIMES + ["id"], errors="ignore").reset_index(drop=True)
+        frame = store.episodes().drop(columns=TIMES + ["id"], errors="ignore")
+        frame = frame.sort_values("plan_id").reset_index(drop=True)  # workers store chunks as they finish
         store.close()
         return summary, frame
 
     one, one_frame = run(tmp_path / "one", 1)
     two, two_frame = run(tmp_path / "two", 2)
-    assert one_frame.equals(two_frame)  # the same rows in the same order
+    assert one_frame.equals(two_frame)  # the same rows
     for method in METHODS.names():
         for metric in ("total_failed_attempts", "corrected_attempts", "max_attempts", "tester_calls"):
             assert one["high"][method][metric] == two["high"][method][metric]

@@ -120,7 +120,7 @@ class Chained(Method):
     """Acts on every rejection, corrected or not: corrections refine each other."""
 
     name, label, diagnoses = "chained", "Chained", True
-    reference, reduction_key = "baseline", "retry_reduction_pct_chained"
+    references = ("baseline",)
 
     def acts_on(self, corrected: bool) -> bool:
         return True
@@ -134,14 +134,13 @@ def test_a_toy_method_is_one_class_and_one_registration(tmp_path):
         chained = [b for a in runs.values() for b, c in zip(a, a[1:], strict=False) if b.corrected and c.corrected]
         assert chained  # a corrected rejection was corrected again
         summary = experiment(config(tmp_path / "three", jpts=("high",)), fake_components())
-    assert METHODS.names() == ("baseline", "causal")  # undone
-    assert list(summary["high"]) == [
-        "baseline", "causal", "chained", "retry_reduction_pct", "retry_reduction_pct_chained", "certificate"
-    ]
+    assert "chained" not in METHODS.names()  # undone
+    assert list(summary["high"]) == [*METHODS.names(), "chained", "certificate", "anatomy"]
+    assert "reduction_vs_baseline_pct" in summary["high"]["chained"]
     for method in ("baseline", "causal"):  # the same common random numbers: the other methods are unchanged
         for metric in ("total_failed_attempts", "corrected_attempts", "successful_plans"):
             assert summary["high"][method][metric] == without["high"][method][metric]
     assert summary["high"]["chained"]["corrected_attempts"]["mean"] > 0
     table = (tmp_path / "three" / "tables.md").read_text()
-    assert "| Metric | Baseline | Causal | Chained |" in table and "| Retry-attempt reduction (%) | |" in table
+    assert "| Chained |" in table and "| Retry-attempt reduction vs Baseline (%) |" in table
     assert (tmp_path / "three" / "chained_report_high.jsonl").read_text().count("\n") > 0

@@ -46,10 +46,12 @@ def test_every_registered_method_draws_the_common_random_numbers(method):
 
 
 def test_the_registered_methods():
-    assert METHODS.names() == ("baseline", "causal")
-    baseline, causal = METHODS
-    assert not baseline.diagnoses and causal.diagnoses
-    assert (causal.reference, causal.reduction_key) == ("baseline", "retry_reduction_pct")
+    assert METHODS.names() == ("baseline", "causal", "adaptive-baseline", "adaptive-causal")
+    baseline, causal, adaptive_baseline, adaptive_causal = METHODS
+    assert not baseline.diagnoses and causal.diagnoses and adaptive_causal.diagnoses
+    assert not baseline.adapts and not causal.adapts and adaptive_baseline.adapts and adaptive_causal.adapts
+    assert causal.references == ("baseline",)
+    assert adaptive_causal.references == ("baseline", "adaptive-baseline")
 
 
 def test_each_iteration_ends_at_a_pass_or_the_cap_and_verdicts_follow_the_rule():

@@ -27,6 +27,7 @@ def test_training_effect_is_the_height_only_where_the_plan_ran_to_its_end():
             "place_approach_x": [3.5] * 3,
             "place_approach_y": [0.0] * 3,
             "pick_arm": ["LEFT", "RIGHT", "LEFT"],
+            "passed": [True, False, False],
             "first_failing_stage": [None, "grasp", "placed_height"],
             "milk_end_z": [0.9, 0.9, 0.1],
         }
@@ -34,6 +35,7 @@ def test_training_effect_is_the_height_only_where_the_plan_ran_to_its_end():
     data = training_data(episodes)
     assert data[:, 4].tolist() == [0.0, 1.0, 0.0]
     assert data[:, 5].tolist() == [0.9, 0.0, 0.1]  # a geometric failure delivers nothing
+    assert training_data(episodes, "success")[:, 5].tolist() == [1.0, 0.0, 0.0]
 
 
 def test_planning_distribution_conditions_on_success(circuit):

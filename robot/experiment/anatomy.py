@@ -1,0 +1,78 @@
+"""Why each number is what it is: the anatomy of a run, per JPT.
+
+* ``stages``: per method, the failed attempts by first failing stage (mean per seed);
+* ``pass_rates``: per method, the pass rate of first attempts, of unconstrained retries (later attempts not
+  drawn from a correction) and of corrected attempts, over all seeds (None where there are none);
+* ``single_cause``: for rejected unconstrained plans (the baseline's rejections, which every method shares
+  through the common random numbers; at most ``MAX_DIAGNOSED`` of them, evenly spaced, seeds pooled), what
+  moving one diagnosed cause alone (the others kept) to the centre of its recommended cell does, tested with
+  the judge: per cause the share of plans it would have fixed, the share the best single cause would have
+  fixed, and per primary-cause rule (``paper``, ``gain``) the share its named cause would have fixed and the
+  mean repair gain the model predicted for it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import Tensor
+
+from robot.experiment.verdicts import Judge, safe_test
+
+MAX_DIAGNOSED = 1000
+RULES = ("paper", "gain")
+
+
+def stage_failures(episodes: pd.DataFrame, seeds: int) -> dict[str, float]:
+    """Failed attempts by first failing stage, mean per seed (most frequent first)."""
+    failed = episodes[~episodes["passed"]]
+    counts = failed["first_failing_stage"].fillna("unknown").value_counts()
+    return {str(stage): float(count) / seeds for stage, count in counts.items()}
+
+
+def pass_rates(episodes: pd.DataFrame) -> dict[str, dict[str, float | int | None]]:
+    """Pass rate and count of first attempts, unconstrained retries and corrected attempts."""
+    first = episodes["attempt"] == 1
+    kinds = {"first": first, "retry": ~first & ~episodes["corrected"], "corrected": episodes["corrected"]}
+    out: dict[str, dict[str, float | int | None]] = {}
+    for kind, mask in kinds.items():
+        n = int(mask.sum())
+        out[kind] = {"attempts": n, "pass_rate": float(episodes.loc[mask, "passed"].mean()) if n else None}
+    return out
+
+
+def single_cause(diagnoser: Any, judge: Judge, rejected: Tensor,
+                 to_world: Callable[[Tensor], Tensor]) -> dict[str, Any] | None:
+    """The single-cause anatomy of rejected plans ``[B, 5]`` (planner frame); None where the diagnoser cannot
+    say what moving one cause does (it has no ``single_cause_moves``) or there is nothing to diagnose."""
+    moves = getattr(diagnoser, "single_cause_moves", None)
+    if moves is None or not len(rejected):
+        return None
+    if len(rejected) > MAX_DIAGNOSED:
+        rejected = rejected[np.linspace(0, len(rejected) - 1, MAX_DIAGNOSED).round().astype(int)]
+    found = moves(rejected)
+    valid, causes = found["valid"], found["causes"]
+    verdicts, _ = safe_test(judge, to_world(found["moved"][valid]))
+    fixed = torch.zeros_like(valid)
+    fixed[valid] = verdicts.passed
+    rows = torch.arange(len(rejected))
+    out: dict[str, Any] = {
+        "plans": len(rejected),
+        "fixed_by_cause": {cause: float(fixed[:, i].double().mean()) for i, cause in enumerate(causes)},
+        "fixed_by_best_cause": float(fixed.any(1).double().mean()),
+    }
+    gains = found["gains"]
+    for rule in RULES:
+        primary = found[f"primary_{rule}"]
+        named_gain = gains[rows, primary]
+        defined = ~torch.isnan(named_gain)
+        out[rule] = {
+            "fixed_by_named_cause": float(fixed[rows, primary].double().mean()),
+            "mean_repair_gain": float(named_gain[defined].mean()) if bool(defined.any()) else None,
+            "named": {cause: float((primary == i).double().mean()) for i, cause in enumerate(causes)},
+        }
+    return out
