@@ -107,7 +107,7 @@ def test_batch_built_leaves_share_version_counters_and_still_invalidate_on_edits
     rows = torch.tensor([[0.5], [3.5]], dtype=torch.float64)
     before = circuit.log_likelihood(rows)
     assert len(circuit.evaluator().source_buffers) < 5  # two leaves' four buffers: two shared bases
-    leaves[1].probs.mul_(torch.tensor([3.0, 1.0], dtype=torch.float64))  # an in-place edit through a view
+    leaves[1].probs.copy_(torch.tensor([0.5, 0.5], dtype=torch.float64))  # an in-place edit through a view
     after = circuit.log_likelihood(rows)
     assert after[0] == before[0]
     assert float(after[1]) == pytest.approx(math.log(0.5 * 0.5))  # mass 3/6 on [3, 4) now: density 0.5

@@ -5,6 +5,10 @@ set of its md-vtree node), are pairwise disjoint. Supports are exact: a leaf's s
 cells of positive mass, a sub-circuit's support the union over its product components of the boxes of its
 leaves' supports. Two children overlap jointly iff some component of one and some component of the other
 intersect on every query variable.
+
+The check is bounded: the expansion is counted first (:func:`~torch_causal_pc.lowering.compile.check_expansion`),
+and the pair test of a sum runs over its children's *distinct* components on the query set (a shared child's
+copies are tested once), in blocks, refused past ``MAX_PAIR_TESTS`` pairs with an ``IntractableQueryError``.
 """
 
 from __future__ import annotations
@@ -22,7 +26,8 @@ import numpy as np
 from ..compiled.forms import Categorical
 from ..core.variables import Symbolic, Variable
 from ..errors import IntractableQueryError
-from ..lowering.compile import MAX_COMPONENTS
+from ..lowering.compile import check_expansion
+from ..lowering.nodes import first_paths, render_path, run_recursion
 from ..table import LeafTable
 from ..units import Leaf, ProductUnit, SumUnit, Unit
 from .vtree import MdVtree
@@ -142,6 +147,10 @@ def fingerprint(table: LeafTable) -> str:
     return digest.hexdigest()
 
 
+MAX_PAIR_TESTS = 1 << 30  # component pairs one sum's check may test
+BLOCK = 1 << 22  # pair tests held in memory at once
+
+
 class _LeafSupports:
     """Exact supports of the leaves over one variable: merged positive intervals or value masks."""
 
@@ -196,14 +205,16 @@ class _Checker:
         self.vtree: MdVtree | None = None
         self.all_causes = {c.name for c in causes}
         self.supports = [_LeafSupports(v) for v in self.variables]
-        self.paths = _first_paths(root)
+        check_expansion(root)
+        self.paths = first_paths(root)
         self.memo: dict[int, np.ndarray] = {}
         self.sums: list[tuple[SumUnit, list[np.ndarray]]] = []
-        self.expand(root)
+        run_recursion(self.expand(root))
         self.overlaps = {d: self.supports[d].overlap() for d in self.cause_columns if self.supports[d].leaves}
 
-    def expand(self, unit: Unit) -> np.ndarray:
-        """``[n, D]`` leaf ids (per column, -1 outside the scope) of the unit's product components."""
+    def expand(self, unit: Unit):  # noqa: ANN201 - a recursive walk (see run_recursion)
+        """``[n, D]`` leaf ids (per column, -1 outside the scope) of the unit's product components; a
+        recursive walk, run with :func:`~torch_causal_pc.lowering.nodes.run_recursion`."""
         if id(unit) in self.memo:
             return self.memo[id(unit)]
         if isinstance(unit, Leaf):
@@ -211,21 +222,16 @@ class _Checker:
             ids = np.full((1, len(self.variables)), -1, dtype=np.int64)
             ids[0, d] = self.supports[d].add(unit)
         elif isinstance(unit, SumUnit):
-            parts = [
-                self.expand(c)
-                for c, w in zip(unit.children_units, unit.weights.tolist(), strict=False)
-                if w > 0
-            ]
+            parts = []
+            for c, w in zip(unit.children_units, unit.weights.tolist(), strict=False):
+                if w > 0:
+                    parts.append((yield self.expand(c)))
             self.sums.append((unit, parts))
             ids = np.concatenate(parts)
         elif isinstance(unit, ProductUnit):
-            ids = self.expand(unit.children_units[0])
+            ids = yield self.expand(unit.children_units[0])
             for child in unit.children_units[1:]:
-                other = self.expand(child)
-                if ids.shape[0] * other.shape[0] > MAX_COMPONENTS:
-                    raise IntractableQueryError(
-                        f"verify(): the circuit expands to more than {MAX_COMPONENTS} product components"
-                    )
+                other = yield self.expand(child)
                 ids = np.maximum(ids[:, None], other[None, :]).reshape(-1, ids.shape[1])
         else:
             raise IntractableQueryError(f"verify() cannot read units of type {type(unit).__name__}")
@@ -258,13 +264,31 @@ class _Checker:
     ) -> DeterminismViolation | None:
         ids = np.concatenate(parts)
         child = np.concatenate([np.full(p.shape[0], k) for k, p in enumerate(parts)])
-        overlap = child[:, None] < child[None, :]
-        for d in query:
-            overlap &= self.overlaps[d][ids[:, d]][:, ids[:, d]]
-        if not overlap.any():
+        # a component that repeats an earlier one (same child, same leaves on the query set) overlaps exactly
+        # what that one overlaps: test each distinct one once, in order of first appearance, so the first
+        # overlapping pair (the witness) is the one the full test would find first
+        keys = np.concatenate([child[:, None], ids[:, query]], 1)
+        _, first_seen = np.unique(keys, axis=0, return_index=True)
+        rows = np.sort(first_seen)
+        if rows.size * (rows.size - 1) // 2 > MAX_PAIR_TESTS:
+            raise IntractableQueryError(
+                f"verify(): {render_path(self.paths[id(unit)])} has {rows.size} distinct components on the "
+                f"causes; checking their pairs exceeds {MAX_PAIR_TESTS} tests"
+            )
+        hits: list[tuple[np.ndarray, np.ndarray]] = []
+        step = max(1, BLOCK // rows.size)
+        for start in range(0, rows.size, step):
+            block = rows[start : start + step]
+            overlap = child[block][:, None] < child[rows][None, :]
+            for d in query:
+                overlap &= self.overlaps[d][ids[block, d]][:, ids[rows, d]]
+            a, b = np.nonzero(overlap)
+            if a.size:
+                hits.append((block[a], rows[b]))
+        if not hits:
             return None
-        a, b = np.nonzero(overlap)
-        pairs = sorted({(int(child[i]), int(child[j])) for i, j in zip(a, b, strict=False)})
+        a, b = np.concatenate([h[0] for h in hits]), np.concatenate([h[1] for h in hits])
+        pairs = sorted((int(p), int(q)) for p, q in np.unique(np.stack([child[a], child[b]], 1), axis=0))
         first, second = ids[a[0]], ids[b[0]]
         witness = {self.variables[d].name: self.supports[d].intersection(first[d], second[d]) for d in query}
         scope = [d for d in range(len(self.variables)) if first[d] >= 0]
@@ -275,31 +299,13 @@ class _Checker:
         )
         index_path = self.paths[id(unit)]
         return DeterminismViolation(
-            _render(index_path),
+            render_path(index_path),
             index_path,
             tuple(pairs),
             tuple(self.variables[d].name for d in query),
             separated,
             witness,
         )
-
-
-def _first_paths(root: Unit) -> dict[int, tuple[int, ...]]:
-    """Breadth-first: the shortest child-index path from the root to every unit."""
-    paths, frontier = {id(root): ()}, [root]
-    while frontier:
-        nxt = []
-        for unit in frontier:
-            for k, child in enumerate(getattr(unit, "children_units", [])):
-                if id(child) not in paths:
-                    paths[id(child)] = (*paths[id(unit)], k)
-                    nxt.append(child)
-        frontier = nxt
-    return paths
-
-
-def _render(index_path: tuple[int, ...]) -> str:
-    return "root" + "".join(f".children[{k}]" for k in index_path)
 
 
 def verify_units(

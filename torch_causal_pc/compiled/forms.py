@@ -13,9 +13,11 @@ reader work with; none of them needs to know the leaf's class. A form holds the 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 from torch import Tensor
 
 
@@ -74,3 +76,102 @@ class Point:
 
 
 LeafForm = Cells | Categorical | Point
+
+
+def mass_tolerance(dtype: torch.dtype) -> float:
+    """How far from 1 a normalised distribution of ``dtype`` may sum (4 sqrt(eps): rounding of a
+    normalisation, never a real change of mass)."""
+    return 4 * math.sqrt(torch.finfo(dtype).eps) if dtype.is_floating_point else 0.0
+
+
+def first_invalid_form(forms: Sequence[LeafForm]) -> tuple[int, str] | None:
+    """``(position, reason)`` of the first form that is not what its class promises (``Cells``: 1-D edges
+    ``[K+1]`` finite and strictly increasing, probs ``[K]`` finite, non-negative, summing to 1;
+    ``Categorical``: probs 1-D finite, non-negative, summing to 1; ``Point``: one finite value), or None.
+
+    Checked all at once (one concatenation per kind), so the check costs a few tensor passes however many
+    forms there are: compilation calls it on every leaf of a circuit whenever a parameter changed.
+    """
+    bad: list[int] = []
+    cells = [i for i, f in enumerate(forms) if isinstance(f, Cells)]
+    categorical = [i for i, f in enumerate(forms) if isinstance(f, Categorical)]
+    points = [i for i, f in enumerate(forms) if isinstance(f, Point)]
+    bad += [i for i, f in enumerate(forms) if not isinstance(f, (Cells, Categorical, Point))]
+    shaped = []
+    for i in cells:
+        f = forms[i]
+        ok = (f.edges.dim() == 1 and f.probs.dim() == 1 and f.probs.numel() >= 1
+              and f.edges.numel() == f.probs.numel() + 1 and f.edges.is_floating_point()
+              and f.probs.is_floating_point())
+        (shaped if ok else bad).append(i)
+    if shaped:
+        edges = [forms[i].edges for i in shaped]
+        bad += [shaped[k] for k in invalid_distributions([forms[i].probs for i in shaped]).tolist()]
+        lengths = torch.tensor([e.numel() for e in edges])
+        flat = torch.cat([e.detach().to(torch.float64) for e in edges])
+        steps_ok = (flat[1:] - flat[:-1]) > 0
+        steps_ok[(lengths.cumsum(0) - 1)[:-1]] = True  # from one form's last edge to the next one's first
+        owner = torch.repeat_interleave(torch.arange(len(shaped)), lengths)
+        wrong = ~torch.isfinite(flat)
+        wrong[:-1] |= ~steps_ok
+        bad += [shaped[k] for k in torch.unique(owner[wrong]).tolist()]
+    if categorical:
+        probs = [forms[i].probs for i in categorical]
+        shaped = [k for k, p in enumerate(probs) if p.dim() == 1 and p.numel() >= 1 and p.is_floating_point()]
+        bad += [categorical[k] for k in set(range(len(probs))) - set(shaped)]
+        if shaped:
+            bad += [categorical[shaped[k]] for k in invalid_distributions([probs[k] for k in shaped]).tolist()]
+    for i in points:
+        value = forms[i].value
+        if value.numel() != 1 or not value.is_floating_point() or not math.isfinite(float(value)):
+            bad.append(i)
+    if not bad:
+        return None
+    first = min(bad)
+    return first, _reason(forms[first])
+
+
+def invalid_distributions(rows: list[Tensor]) -> Tensor:
+    """Positions of the 1-D ``rows`` (floating, any lengths) that hold a non-finite or negative entry or do
+    not sum to 1 (within :func:`mass_tolerance`), checked in one pass over their concatenation."""
+    lengths = torch.tensor([r.numel() for r in rows])
+    flat = torch.cat([r.detach().to(torch.float64) for r in rows])
+    owner = torch.repeat_interleave(torch.arange(len(rows)), lengths)
+    entry_bad = torch.zeros(len(rows), dtype=torch.bool)
+    entry_bad[owner[~(torch.isfinite(flat) & (flat >= 0))]] = True
+    total = torch.zeros(len(rows), dtype=torch.float64).index_add_(0, owner, torch.nan_to_num(flat))
+    tolerance = torch.tensor([mass_tolerance(r.dtype) for r in rows], dtype=torch.float64)
+    return torch.nonzero(entry_bad | ~((total - 1).abs() <= tolerance)).flatten()
+
+
+def _reason(form: LeafForm) -> str:
+    """What is wrong with one invalid form, for the error message."""
+    if isinstance(form, Point):
+        return f"its point value {form.value.tolist()} is not one finite number"
+    if not isinstance(form, (Cells, Categorical)):
+        return f"it lowers to {type(form).__name__}, which is not a leaf form"
+    probs = form.probs
+    if isinstance(form, Cells):
+        edges = form.edges
+        if edges.dim() != 1 or probs.dim() != 1 or edges.numel() != probs.numel() + 1 or probs.numel() < 1:
+            return (f"edges {tuple(edges.shape)} and probs {tuple(probs.shape)} do not have the shapes [K+1] "
+                    "and [K], K >= 1")
+        if not bool(torch.isfinite(edges).all()):
+            return f"its edges are not all finite: {edges.tolist()}"
+        steps = edges[1:] - edges[:-1]
+        if not bool((steps > 0).all()):
+            k = int(torch.nonzero(~(steps > 0))[0])
+            return f"its edges do not increase strictly: edges[{k}]={float(edges[k])} >= edges[{k + 1}]={float(edges[k + 1])}"
+    if probs.dim() != 1 or probs.numel() < 1 or not probs.is_floating_point():
+        return f"its probs (shape {tuple(probs.shape)}, {probs.dtype}) are not a 1-D floating tensor"
+    return f"its probs {distribution_problem(probs)}"
+
+
+def distribution_problem(values: Tensor) -> str:
+    """What keeps the 1-D ``values`` from being a distribution (for messages): "are not all finite: [...]",
+    "have negative entries: [...]" or "sum to s, not 1"."""
+    if not bool(torch.isfinite(values).all()):
+        return f"are not all finite: {values.tolist()}"
+    if bool((values < 0).any()):
+        return f"have negative entries: {values.tolist()}"
+    return f"sum to {float(values.double().sum())}, not 1"

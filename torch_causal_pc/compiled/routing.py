@@ -55,11 +55,14 @@ class RoutingTree:
         self.lut = torch.cat([self.lut, torch.zeros(num_components, self.lut.shape[1], dtype=torch.long)])
         self.child = torch.cat([self.child, terminals.unsqueeze(1).expand(-1, width)])
 
-    def _number(self, node: RouteNode | int, nodes: list[RouteNode]) -> None:
-        if isinstance(node, RouteNode):
-            nodes.append(node)
-            for child in node.children:
-                self._number(child, nodes)
+    def _number(self, root: RouteNode | int, nodes: list[RouteNode]) -> None:
+        """Appends the splits below ``root`` in depth-first preorder (iteratively: trees may be deep)."""
+        stack = [root]
+        while stack:
+            node = stack.pop()
+            if isinstance(node, RouteNode):
+                nodes.append(node)
+                stack.extend(reversed(node.children))
 
     def _id(self, node: RouteNode | int, nodes: list[RouteNode]) -> int:
         if isinstance(node, RouteNode):

@@ -1,14 +1,19 @@
 """Compilation of a unit DAG into its leaf table.
 
 Sums concatenate their children's components, products take the cross product, so the table is exact for
-any smooth, decomposable circuit; the expansion is refused past ``MAX_COMPONENTS``. A sum whose children have
-pairwise disjoint supports on a variable makes that variable a partition variable (a JPT's split variables),
-which gives the table its partition index.
+any smooth, decomposable circuit. The expansion is counted before anything is allocated and refused past
+``MAX_COMPONENTS`` components (sums count their children's components, shared children as often as they are
+used: 80 sums with children ``[prev, prev]`` expand to 2^80) or ``MAX_EXPANSION_ENTRIES`` entries held by all
+sub-circuits together; such circuits are evaluated layer by layer instead (:mod:`.layered`). The parameters
+are checked as they are read (:mod:`.parameters`). A sum whose children have pairwise disjoint supports on a
+variable makes that variable a partition variable (a JPT's split variables), which gives the table its
+partition index.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Generator
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,9 +26,46 @@ from ..compiled.routing import RouteNode, RoutingTree
 from ..core.variables import Symbolic
 from ..errors import ExpansionTooLargeError
 from ..table import LeafTable
-from .nodes import LeafNode, Node, NodeKind, ProductNode, SumNode, all_nodes, version_sources
+from .nodes import LeafNode, Node, NodeKind, ProductNode, SumNode, children_first, run_recursion, version_sources
+from .parameters import checked_parameters
 
 MAX_COMPONENTS = 1_000_000
+MAX_EXPANSION_ENTRIES = 1 << 26  # components x columns held by the expansions of all sub-circuits (~24 bytes each)
+
+
+def check_expansion(root: Node) -> list[Node]:
+    """The nodes below ``root``, children first, after counting the expansion without building it.
+
+    Raises:
+        ExpansionTooLargeError: the root expands to more than ``MAX_COMPONENTS`` components, or the
+            expansions of all sub-circuits together would hold more than ``MAX_EXPANSION_ENTRIES`` entries.
+    """
+    order = children_first(root)
+    cap = MAX_COMPONENTS + 1  # counts saturate here: 2^80 is never computed
+    width = max(len(root.scope), 1)
+    count: dict[int, int] = {}
+    entries = 0
+    for node in order:
+        kind = node.node_kind
+        if kind is NodeKind.LEAF:
+            n = 1
+        elif kind is NodeKind.SUM:
+            n = min(cap, sum(count[id(c)] for c in node.children_units))  # type: ignore[attr-defined]
+        else:
+            n = 1
+            for child in node.children_units:  # type: ignore[attr-defined]
+                n = min(cap, n * count[id(child)])
+        count[id(node)] = n
+        entries += n * width
+    if count[id(root)] > MAX_COMPONENTS or entries > MAX_EXPANSION_ENTRIES:
+        size = (f"more than {MAX_COMPONENTS} product components" if count[id(root)] > MAX_COMPONENTS
+                else f"{entries} entries (components x {width} columns) over its sub-circuits, more than "
+                     f"{MAX_EXPANSION_ENTRIES}")
+        raise ExpansionTooLargeError(
+            f"the circuit expands to {size} (counted before expanding): log_likelihood and probability are "
+            "evaluated layer by layer; conditional, marginal, mode, sample and moments need a smaller expansion"
+        )
+    return order
 
 
 @dataclass
@@ -37,8 +79,9 @@ class _Components:
 
 
 class _Expander:
-    def __init__(self, root: Node) -> None:
+    def __init__(self, root: Node, lowered: dict[int, LeafForm]) -> None:
         self.columns = {v.name: d for d, v in enumerate(root.scope)}
+        self.lowered = lowered  # id(leaf) -> its (checked) lowered form
         self.forms: list[LeafForm] = []  # per leaf id, the leaf's lowered form
         self.partition: set[int] = set()
         self.splits: dict[int, tuple[int, np.ndarray]] = {}  # id(sum) -> (split column, child hulls [K, 2])
@@ -46,8 +89,9 @@ class _Expander:
         self.free_hull = np.tile(np.array([-math.inf, math.inf]), (1, len(self.columns), 1))  # [1, D, 2]
         self.positive: dict[int, np.ndarray] = {}  # leaf id -> codes of positive mass (categorical leaves)
 
-    def expand(self, unit: Node) -> _Components:
-        if id(unit) not in self.memo:
+    def expand_all(self, order: list[Node]) -> _Components:
+        """Expands every node of ``order`` (children first); returns the last one's (the root's) components."""
+        for unit in order:
             kind = unit.node_kind
             if kind is NodeKind.LEAF:
                 result = self._leaf(unit)
@@ -56,10 +100,13 @@ class _Expander:
             else:
                 result = self._product(unit)
             self.memo[id(unit)] = result
+        return result
+
+    def expand(self, unit: Node) -> _Components:
         return self.memo[id(unit)]
 
     def _leaf(self, leaf: LeafNode) -> _Components:
-        form = leaf.lowered()
+        form = self.lowered[id(leaf)]
         ids = np.full((1, len(self.columns)), -1, dtype=np.int64)
         hull = self.free_hull.copy()
         col = self.columns[leaf.variable.name]
@@ -109,9 +156,10 @@ class _Expander:
             self.positive[leaf_id] = np.flatnonzero(self.forms[leaf_id].positive())
         return self.positive[leaf_id]
 
-    def route(self, unit: Node, offset: int, symbolic: set[int]) -> RouteNode | int | None:
+    def route(self, unit: Node, offset: int, symbolic: set[int]) -> Generator:
         """The split tree below ``unit`` with its components numbered from ``offset``; None if some part of
-        it holds several components that no split separates."""
+        it holds several components that no split separates. A recursive walk: run it with
+        :func:`~.nodes.run_recursion`."""
         size = self.memo[id(unit)].log_weights.numel()
         if size == 1:
             return offset
@@ -120,7 +168,7 @@ class _Expander:
         col, hulls, child_codes = self.splits[id(unit)]
         children, start = [], offset
         for child in unit.children_units:
-            children.append(self.route(child, start, symbolic))
+            children.append((yield self.route(child, start, symbolic)))
             start += self.memo[id(child)].log_weights.numel()
         if any(c is None for c in children):
             return None
@@ -134,13 +182,7 @@ class _Expander:
             return self._single_product(parts)
         result = parts[0]
         for other in parts[1:]:
-            n = result.log_weights.numel() * other.log_weights.numel()
-            if n > MAX_COMPONENTS:
-                raise ExpansionTooLargeError(
-                    f"the circuit expands to more than {MAX_COMPONENTS} product components: log_likelihood and "
-                    "probability are evaluated layer by layer; conditional, marginal, mode, sample and moments "
-                    "need a smaller expansion"
-                )
+            n = result.log_weights.numel() * other.log_weights.numel()  # counted by check_expansion
             ids = np.maximum(result.leaf_ids[:, None], other.leaf_ids[None, :]).reshape(n, -1)
             hull = np.where(result.leaf_ids[:, None, :, None] >= 0, result.hull[:, None], other.hull[None, :])
             log_w = (result.log_weights[:, None] + other.log_weights[None, :]).reshape(-1)
@@ -165,19 +207,22 @@ def compile_unit(root: Node) -> LeafTable:
     """The leaf table of the DAG below ``root``.
 
     Raises:
-        ExpansionTooLargeError: the expansion exceeds ``MAX_COMPONENTS`` components.
+        ExpansionTooLargeError: the expansion would exceed ``MAX_COMPONENTS`` components (or
+            ``MAX_EXPANSION_ENTRIES``), found before anything is expanded.
+        InvalidParameterError: a leaf's form or a sum's weights are not a distribution (e.g. edited in place
+            since construction), naming the unit.
     """
-    expander = _Expander(root)
-    comps = expander.expand(root)
+    nodes = check_expansion(root)
+    expander = _Expander(root, checked_parameters(root, nodes))
+    comps = expander.expand_all(nodes)
     variables = root.scope
-    nodes = all_nodes(root)
     dtype = _dtype(nodes)
     continuous = [d for d, v in enumerate(variables) if not isinstance(v, Symbolic)]
     symbolic = [d for d, v in enumerate(variables) if isinstance(v, Symbolic)]
     edges, cdf = stack_factors(expander.forms, comps.leaf_ids[:, continuous], dtype)
     probs = _symbolic_probs(expander.forms, comps.leaf_ids[:, symbolic], [variables[d] for d in symbolic], dtype)
     point, point_value = _points(expander.forms, comps.leaf_ids[:, continuous], dtype)
-    route = expander.route(root, 0, set(symbolic))
+    route = run_recursion(expander.route(root, 0, set(symbolic)))
     codes = max([v.size for v in variables if isinstance(v, Symbolic)], default=1)
     routing = RoutingTree(route, codes) if route is not None and not isinstance(route, int) else None
     l_ = comps.log_weights.numel()

@@ -7,7 +7,9 @@ an ``index_add`` of the shifted exponentials). The leaves of a variable are eval
 lowered form: cells through the same :class:`~torch_causal_pc.compiled.cells.CellTable` the leaf tables use,
 categorical leaves by a gather or a matrix product, point masses by a comparison. Point and event queries
 (``log_likelihood`` with a mask, ``log_probability`` of unions of boxes) are exact, in ``O(rows x edges)``
-per query.
+per query, in memory linear in the number of units (a DAG of 80 sums with children ``[prev, prev]``, which
+expands to 2^80 components, is 81 units here). Parameters are checked as compilation checks them
+(:mod:`.parameters`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from ..compiled.cells import CellTable, stack_factors
 from ..compiled.forms import Categorical, Cells, Point
 from ..core.events import Event
 from .nodes import Node, NodeKind, all_nodes, children_first, version_sources
+from .parameters import checked_parameters
 
 DTYPE = torch.float64
 MAX_VALUES = 1 << 23  # rows x units held at once (64 MiB of float64): larger batches go in chunks
@@ -31,18 +34,23 @@ class LayeredCircuit:
     """The layers of a unit DAG (see the module docstring)."""
 
     def __init__(self, root: Node, error: Exception | None = None) -> None:
-        """``error``: why ``root`` has no leaf table (raised by the queries that need one)."""
+        """``error``: why ``root`` has no leaf table (raised by the queries that need one).
+
+        Raises:
+            InvalidParameterError: a leaf form or sum weights that are not a distribution, naming the unit.
+        """
         self.error = error
         self.variables = root.scope
         self.source_buffers = version_sources(all_nodes(root))
         units = children_first(root)
+        lowered = checked_parameters(root, units)
         number = {id(u): i for i, u in enumerate(units)}
         self.num_nodes, self.root = len(units), number[id(root)]
         column = {v.name: d for d, v in enumerate(self.variables)}
         forms = {kind: [[] for _ in self.variables] for kind in (Cells, Point, Categorical)}  # (node, form) per column
         for i, unit in enumerate(units):
             if unit.node_kind is NodeKind.LEAF:
-                form = unit.lowered()
+                form = lowered[id(unit)]
                 forms[type(form)][column[unit.variable.name]].append((i, form))
         self.cells: dict[int, tuple[Tensor, CellTable]] = {}
         self.points: dict[int, tuple[Tensor, Tensor]] = {}

@@ -8,8 +8,8 @@ which they are with ``node_kind``; lowering never tests their classes, so a new 
 from __future__ import annotations
 
 import enum
-from collections.abc import Iterable, Sequence
-from typing import Protocol
+from collections.abc import Generator, Iterable, Sequence
+from typing import Any, Protocol
 
 from torch import Tensor
 
@@ -102,3 +102,49 @@ def version_sources(nodes: Iterable[Node]) -> list[Tensor]:
                 base = buffer if buffer._base is None else buffer._base
                 sources.setdefault(id(base), base)
     return list(sources.values())
+
+
+def first_paths(root: Node) -> dict[int, tuple[int, ...]]:
+    """Breadth first: the shortest child-index path from ``root`` to every node (by ``id``)."""
+    paths, frontier = {id(root): ()}, [root]
+    while frontier:
+        following = []
+        for node in frontier:
+            for k, child in enumerate(children(node)):
+                if id(child) not in paths:
+                    paths[id(child)] = (*paths[id(node)], k)
+                    following.append(child)
+        frontier = following
+    return paths
+
+
+def render_path(index_path: tuple[int, ...]) -> str:
+    """``root.children[1].children[0]`` for the index path ``(1, 0)``."""
+    return "root" + "".join(f".children[{k}]" for k in index_path)
+
+
+def describe(root: Node, node: Node) -> str:
+    """A node named for an error message: its class and its child-index path from ``root``, e.g.
+    ``SumUnit root.children[0]`` (computed on demand: only errors need it)."""
+    path = first_paths(root).get(id(node))
+    where = render_path(path) if path is not None else "(not below the root)"
+    variable = getattr(node, "variable", None) if node.node_kind is NodeKind.LEAF else None
+    over = f" over {variable.name!r}" if variable is not None else ""
+    return f"{type(node).__name__}{over} {where}"
+
+
+def run_recursion(walk: Generator[Any, Any, Any]) -> Any:
+    """Runs a recursive walk written as a generator, without Python recursion (so a DAG thousands of units
+    deep cannot raise RecursionError): the walk yields the generator of each recursive call and receives
+    its result, ``result = yield self.walk(child)``; its ``return`` value is the result of the call."""
+    stack, value = [walk], None
+    while stack:
+        try:
+            call = stack[-1].send(value)
+        except StopIteration as done:
+            stack.pop()
+            value = done.value
+        else:
+            stack.append(call)
+            value = None
+    return value
