@@ -151,7 +151,11 @@ class Circuit:
 
     def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
         """``[n, D]`` exact samples (symbolic columns as codes); pass a seeded ``torch.Generator`` for
-        reproducibility."""
+        reproducibility.
+
+        Raises:
+            InvalidParameterError: ``n`` is not a non-negative int (names it).
+        """
         return sampling.sample(self.table, n, generator)
 
     def expectation(self) -> dict[str, float]:

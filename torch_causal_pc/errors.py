@@ -46,3 +46,9 @@ class ModelFileError(CircuitError):
 
 class CausalQueryError(CircuitError):
     """An ill-posed causal query: the effect among the causes, an adjustment set containing the cause, ..."""
+
+
+class OutputPathError(CircuitError):
+    """An output path that is not a regular file or a new path (a directory, device node, FIFO or socket):
+    writing there would replace or feed something that is not a file, so it is refused
+    (:func:`torch_causal_pc.core.files.atomic_write`)."""

@@ -161,7 +161,8 @@ def _reason(form: LeafForm) -> str:
         steps = edges[1:] - edges[:-1]
         if not bool((steps > 0).all()):
             k = int(torch.nonzero(~(steps > 0))[0])
-            return f"its edges do not increase strictly: edges[{k}]={float(edges[k])} >= edges[{k + 1}]={float(edges[k + 1])}"
+            return (f"its edges do not increase strictly: edges[{k}]={float(edges[k])} >= "
+                    f"edges[{k + 1}]={float(edges[k + 1])}")
     if probs.dim() != 1 or probs.numel() < 1 or not probs.is_floating_point():
         return f"its probs (shape {tuple(probs.shape)}, {probs.dtype}) are not a 1-D floating tensor"
     return f"its probs {distribution_problem(probs)}"

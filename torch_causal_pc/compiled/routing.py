@@ -7,11 +7,14 @@ The tree is stored as flat arrays and walked level by level with batched gathers
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
 import torch
 from torch import Tensor
+
+from ..errors import InvalidParameterError
 
 
 @dataclass
@@ -98,23 +101,99 @@ class RoutingTree:
                 {"num_splits": self.num_splits, "depth": self.depth, "root": self.root})
 
     @classmethod
-    def from_state(cls, arrays: dict[str, Tensor], sizes: dict[str, int], num_components: int) -> RoutingTree:
-        """The tree saved by :meth:`state`, checked for consistency (ValueError otherwise)."""
+    def from_state(cls, arrays: dict[str, Tensor], sizes: dict[str, int], num_components: int,
+                   symbolic_columns: Sequence[bool]) -> RoutingTree:
+        """The tree saved by :meth:`state`, checked by :meth:`check` (``symbolic_columns[d]``: whether column
+        d is symbolic).
+
+        Raises:
+            InvalidParameterError: arrays that are not a routing tree over these columns, naming the array.
+        """
         tree = cls.__new__(cls)
         for name in cls.ARRAYS:
-            setattr(tree, name, arrays[name])
+            array = arrays[name]
+            if not isinstance(array, Tensor) or array.is_complex() or (
+                    array.is_floating_point() != (name == "thresholds")):
+                kind = "floating" if name == "thresholds" else "integer or bool"
+                raise InvalidParameterError(f"routing.{name} must be an {kind} tensor, got "
+                                            f"{getattr(array, 'dtype', type(array).__name__)}")
+            setattr(tree, name, array)
         tree.column, tree.lut, tree.child = tree.column.long(), tree.lut.long(), tree.child.long()
         tree.symbolic, tree.thresholds = tree.symbolic.bool(), tree.thresholds.to(torch.float64)
-        tree.num_splits, tree.depth, tree.root = int(sizes["num_splits"]), int(sizes["depth"]), int(sizes["root"])
-        nodes = tree.num_splits + num_components
-        shapes_ok = (tree.column.shape == tree.symbolic.shape == (nodes,) and tree.thresholds.shape[0] == nodes
-                     and tree.lut.shape[0] == nodes and tree.child.shape[0] == nodes)
-        if not shapes_ok or not 0 <= tree.root < nodes or not 0 <= tree.depth <= nodes:
-            raise ValueError("routing arrays do not match the table's components")
-        if int(tree.child.min()) < 0 or int(tree.child.max()) >= nodes or int(tree.lut.min()) < 0 \
-                or int(tree.lut.max()) >= tree.child.shape[1]:
-            raise ValueError("routing arrays point outside the tree")
+        for name in ("num_splits", "depth", "root"):
+            if isinstance(sizes[name], bool) or not isinstance(sizes[name], int):
+                raise InvalidParameterError(f"routing {name} must be an int, got {sizes[name]!r}")
+        tree.num_splits, tree.depth, tree.root = sizes["num_splits"], sizes["depth"], sizes["root"]
+        tree.check(symbolic_columns, num_components)
         return tree
+
+    def check(self, symbolic_columns: Sequence[bool], num_components: int) -> None:
+        """Checks that the arrays are a routing tree over columns whose kinds are ``symbolic_columns`` and
+        ``num_components`` terminals: shapes; split columns in range and of the kind the split says; sorted
+        thresholds, no NaN; lut entries that name a child slot; every split's children numbered after it, every
+        node but the root (node 0) the child of exactly one split, terminals that route to themselves; and
+        ``depth`` the tree's depth. (That each component lies in the region routed to it is a property of the
+        table: :meth:`LeafTable.validate` checks it with :meth:`regions`.)
+
+        Raises:
+            InvalidParameterError: naming the array at fault.
+        """
+        n, nodes = self.num_splits, self.num_splits + num_components
+        width = self.child.shape[1] if self.child.dim() == 2 else 0
+        shapes_ok = (self.column.shape == self.symbolic.shape == (nodes,) and self.child.dim() == 2
+                     and self.child.shape[0] == nodes and width >= 1 and self.lut.dim() == 2
+                     and self.lut.shape[0] == nodes and self.lut.shape[1] >= 1
+                     and self.thresholds.shape == (nodes, max(width - 1, 1)))
+        if not shapes_ok or n < 1:
+            raise InvalidParameterError(
+                f"routing arrays (column {tuple(self.column.shape)}, symbolic {tuple(self.symbolic.shape)}, "
+                f"thresholds {tuple(self.thresholds.shape)}, lut {tuple(self.lut.shape)}, child "
+                f"{tuple(self.child.shape)}) do not describe {n} splits over {num_components} components")
+        if self.root != 0:
+            raise InvalidParameterError(f"routing root must be node 0 (splits are numbered from it), got {self.root}")
+        column, thresholds = self.column[:n], self.thresholds[:n]
+        if bool(((column < 0) | (column >= len(symbolic_columns))).any()):
+            raise InvalidParameterError(f"routing.column names columns outside 0..{len(symbolic_columns) - 1}")
+        kinds = torch.tensor(list(symbolic_columns), dtype=torch.bool)
+        if not torch.equal(kinds[column], self.symbolic[:n]):
+            raise InvalidParameterError("routing.symbolic disagrees with the kinds of the columns the splits test")
+        padded = torch.cat([thresholds, torch.full((n, 1), math.inf, dtype=thresholds.dtype)], 1)
+        if bool(torch.isnan(thresholds).any()) or bool((thresholds == -math.inf).any()) \
+                or bool((padded[:, 1:] < padded[:, :-1]).any()):
+            raise InvalidParameterError("routing.thresholds must be sorted, finite ones first, no NaN")
+        if bool(((self.lut < 0) | (self.lut >= width)).any()):
+            raise InvalidParameterError(f"routing.lut names child slots outside 0..{width - 1}")
+        terminals = torch.arange(n, nodes).unsqueeze(1)
+        if not bool((self.child[n:] == terminals).all()):
+            raise InvalidParameterError("routing.child: a terminal does not route to itself")
+        used = self.used_slots()
+        parent = torch.arange(n).unsqueeze(1).expand(n, width)
+        targets = self.child[:n][used]
+        if bool(((targets <= parent[used]) | (targets >= nodes)).any()):
+            raise InvalidParameterError("routing.child: a split's child is not a node numbered after it")
+        indegree = torch.bincount(targets, minlength=nodes)
+        if int(indegree[0]) != 0 or not bool((indegree[1:] == 1).all()):
+            raise InvalidParameterError("routing.child: the splits do not form a tree (a node is reached twice "
+                                        "or never)")
+        depth, frontier = 0, torch.tensor([0])
+        while True:  # levels of a tree: each step goes to higher node numbers, so this ends
+            frontier = frontier[frontier < n]
+            if not frontier.numel():
+                break
+            frontier = self.child[frontier][used[frontier]]
+            depth += 1
+        if self.depth != depth:
+            raise InvalidParameterError(f"routing depth is {self.depth}, the tree's is {depth}")
+
+    def used_slots(self) -> Tensor:
+        """``[splits, width]`` bool: the child slots a split routes some value to (a continuous split's first
+        ``finite thresholds + 1`` slots, a symbolic split's slots named in its lut)."""
+        n, width = self.num_splits, self.child.shape[1]
+        slots = torch.arange(width)
+        finite = torch.isfinite(self.thresholds[:n]).long().cumprod(1).sum(1)  # leading finite thresholds
+        continuous = slots <= finite.unsqueeze(1)
+        symbolic = (self.lut[:n].unsqueeze(-1) == slots).any(1)
+        return torch.where(self.symbolic[:n].unsqueeze(1), symbolic, continuous)
 
     @cached_property
     def columns(self) -> list[int]:
@@ -149,35 +228,35 @@ class RoutingTree:
     def regions(self, num_columns: int) -> tuple[Tensor, Tensor, Tensor]:
         """Each component's routing box: ``low, high [L, D]`` (continuous columns, ``[low, high)``) and
         ``codes [L, D, K]`` (symbolic columns: the codes routed there), exactly the rows :meth:`lookup` sends to
-        it. A component no row reaches gets an empty box."""
-        num_components, width = self.child.shape[0] - self.num_splits, self.lut.shape[1]
-        low = [[math.inf] * num_columns for _ in range(num_components)]  # unreachable: empty
-        high = [[-math.inf] * num_columns for _ in range(num_components)]
-        allowed_bits = [[0] * num_columns for _ in range(num_components)]  # bit v: code v routed here
-        column, symbolic = self.column.tolist(), self.symbolic.tolist()
-        thresholds, children, lut = self.thresholds.tolist(), self.child.tolist(), self.lut.tolist()
-        everything = (1 << width) - 1
-        stack = [(self.root, [-math.inf] * num_columns, [math.inf] * num_columns, [everything] * num_columns)]
-        while stack:
-            node, lo, hi, allowed = stack.pop()
-            if node >= self.num_splits:
-                component = node - self.num_splits
-                low[component], high[component], allowed_bits[component] = lo, hi, allowed
-                continue
-            d = column[node]
-            if symbolic[node]:
-                for position in sorted(set(lut[node])):
-                    routed = sum(1 << v for v, p in enumerate(lut[node]) if p == position)
-                    stack.append((children[node][position], lo, hi,
-                                  [bits & routed if c == d else bits for c, bits in enumerate(allowed)]))
-                continue
-            cuts = [-math.inf, *thresholds[node], math.inf]
-            for k, child in enumerate(children[node]):
-                if cuts[k] == math.inf:  # padding of a node with fewer children than the widest
-                    break
-                child_lo, child_hi = list(lo), list(hi)
-                child_lo[d], child_hi[d] = max(lo[d], cuts[k]), min(hi[d], cuts[k + 1])
-                stack.append((child, child_lo, child_hi, allowed))
-        codes = (torch.tensor(allowed_bits).reshape(num_components, num_columns, 1) >> torch.arange(width)) & 1
-        return (torch.tensor(low, dtype=torch.float64).reshape(num_components, num_columns),
-                torch.tensor(high, dtype=torch.float64).reshape(num_components, num_columns), codes.bool())
+        it. A component no row reaches gets an empty box. Computed one tree level at a time (a tree checked by
+        :meth:`check`)."""
+        n, num_components, k = self.num_splits, self.child.shape[0] - self.num_splits, self.lut.shape[1]
+        low = torch.full((num_components, num_columns), math.inf, dtype=torch.float64)  # unreachable: empty
+        high = torch.full((num_components, num_columns), -math.inf, dtype=torch.float64)
+        codes = torch.zeros(num_components, num_columns, k, dtype=torch.bool)
+        used = self.used_slots()
+        node = torch.tensor([self.root])
+        lo = torch.full((1, num_columns), -math.inf, dtype=torch.float64)
+        hi = torch.full((1, num_columns), math.inf, dtype=torch.float64)
+        allowed = torch.ones(1, num_columns, k, dtype=torch.bool)
+        for _ in range(self.child.shape[0] + 1):  # a tree has fewer levels than nodes
+            terminal = node >= n
+            component = node[terminal] - n
+            low[component], high[component], codes[component] = lo[terminal], hi[terminal], allowed[terminal]
+            node, lo, hi, allowed = node[~terminal], lo[~terminal], hi[~terminal], allowed[~terminal]
+            if not node.numel():
+                break
+            parent, slot = torch.nonzero(used[node], as_tuple=True)
+            split = node[parent]
+            d = self.column[split]
+            rows = torch.arange(parent.numel())
+            lo, hi, allowed = lo[parent].clone(), hi[parent].clone(), allowed[parent].clone()
+            cuts = torch.cat([torch.full((split.numel(), 1), -math.inf, dtype=torch.float64), self.thresholds[split],
+                              torch.full((split.numel(), 1), math.inf, dtype=torch.float64)], 1)
+            continuous = ~self.symbolic[split]
+            lo[rows, d] = torch.where(continuous, torch.maximum(lo[rows, d], cuts[rows, slot]), lo[rows, d])
+            hi[rows, d] = torch.where(continuous, torch.minimum(hi[rows, d], cuts[rows, slot + 1]), hi[rows, d])
+            routed = self.lut[split] == slot.unsqueeze(1)  # [rows, K]: the codes a symbolic split sends here
+            allowed[rows, d] = torch.where(continuous.unsqueeze(1), allowed[rows, d], allowed[rows, d] & routed)
+            node = self.child[split, slot]
+        return low, high, codes

@@ -1,6 +1,7 @@
 """Events: batches of unions of disjoint boxes, the one form every query takes.
 
-A box gives each variable a half-open interval ``[low, high)`` (continuous) or a set of values (symbolic).
+A box gives each variable a half-open interval ``[low, high)`` (continuous) or a set of values (symbolic: a
+value name, or a set or list of names; codes are accepted in their place, tuples are refused as intervals).
 Users write events as dicts, ``{x: (0.0, 1.0), arm: {"left"}}`` (variables or their names as keys; a missing
 variable is unrestricted), build unions with :func:`union`, or pass batched bound tensors to
 :meth:`Event.from_bounds`. Internally an :class:`Event` holds E events of B boxes each.
@@ -163,7 +164,7 @@ def _fill_box(
         (d,) = resolve(variables, [key])
         var = variables[d]
         if isinstance(var, Symbolic):
-            values = [spec] if isinstance(spec, (str, int)) else list(spec)
+            values = _value_set(var, spec)
             if not values:
                 raise EventError(f"the value set of {var.name!r} is empty")
             codes = {var.encode(value) for value in values}
@@ -171,6 +172,23 @@ def _fill_box(
         else:
             lo, hi = _interval(var, spec)
             low[d], high[d] = lo, hi
+
+
+def _value_set(var: Symbolic, spec: Any) -> list:
+    """The values a box gives symbolic ``var``: one value, or a set / list / frozenset of values (names, or
+    codes); a tuple is refused, since ``(0, 1)`` reads as an interval, which a symbolic variable has not."""
+    if isinstance(spec, (str, int)) and not isinstance(spec, bool):
+        return [spec]
+    if isinstance(spec, tuple):
+        raise EventError(
+            f"{var.name!r} is symbolic: give its values as a set or list of names, e.g. {{{var.values[0]!r}}}, "
+            f"not a tuple {spec!r} (an interval has no meaning on its values {list(var.values)})"
+        )
+    if not isinstance(spec, (set, frozenset, list)):
+        raise EventError(
+            f"{var.name!r} is symbolic: give a value name or a set or list of them, got {spec!r}"
+        )
+    return list(spec)
 
 
 def _interval(var: Variable, spec: Any) -> tuple[float, float]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -58,8 +59,14 @@ class Symbolic(Variable):
             if value not in self.values:
                 raise VariableError(f"{value!r} is not a value of {self.name!r}; its values are {self.values}")
             return self.values.index(value)
-        code = int(value)
-        if code != value or not 0 <= code < self.size:
+        number = value.item() if hasattr(value, "item") else value  # a tensor or numpy scalar
+        if isinstance(number, float) and not math.isfinite(number):
+            raise VariableError(f"code {value!r} is outside the domain of {self.name!r} (0..{self.size - 1})")
+        try:
+            code = int(number)
+        except (TypeError, ValueError, RuntimeError) as err:  # not a number (RuntimeError: a tensor of many)
+            raise VariableError(f"{value!r} is neither a value nor a code of {self.name!r}") from err
+        if code != number or not 0 <= code < self.size:
             raise VariableError(f"code {value!r} is outside the domain of {self.name!r} (0..{self.size - 1})")
         return code
 

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+import numbers
 from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
+
+from ..errors import InvalidParameterError
 
 if TYPE_CHECKING:  # annotations only: the table module sits above this one
     from ..table import LeafTable
@@ -15,8 +18,9 @@ if TYPE_CHECKING:  # annotations only: the table module sits above this one
 
 def sample(table: LeafTable, n: int, generator: torch.Generator | None = None) -> Tensor:
     """``[n, D]`` float64 samples (symbolic columns as integer codes)."""
-    if not isinstance(n, int) or n < 0:
-        raise ValueError(f"the number of samples must be a non-negative int, got {n!r}")
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
+        raise InvalidParameterError(f"n, the number of samples, must be a non-negative int, got {n!r}")
+    n = int(n)
     out = torch.empty(n, len(table.variables), dtype=torch.float64)
     if n == 0:
         return out

@@ -135,7 +135,13 @@ class Unit(nn.Module, Circuit):
 
 def as_float_tensor(values: Any, what: str) -> Tensor:
     """``values`` as a floating tensor (float64 unless already floating), checked finite."""
-    tensor = values if isinstance(values, Tensor) else torch.as_tensor(values, dtype=torch.float64)
+    if isinstance(values, Tensor):
+        tensor = values
+    else:
+        try:
+            tensor = torch.as_tensor(values, dtype=torch.float64)
+        except (TypeError, ValueError, RuntimeError) as err:
+            raise InvalidParameterError(f"{what} must be numbers, got {values!r}") from err
     if not tensor.is_floating_point():
         tensor = tensor.to(torch.float64)
     # x * 0 is 0 for finite x and NaN otherwise: one float reduction instead of a bool pass
