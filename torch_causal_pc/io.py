@@ -85,8 +85,8 @@ def load(path: str | Path) -> Circuit:
         tensors = load_file(str(path))
     except ModelFileError as exc:
         raise ModelFileError(f"{path}: {exc}") from exc
-    except (OSError, SafetensorError, ValueError, RecursionError) as exc:
-        raise ModelFileError(f"{path}: not a readable safetensors file ({exc})") from exc
+    except (OSError, SafetensorError, ValueError, TypeError, RecursionError) as exc:
+        raise ModelFileError(f"{path}: not a readable safetensors file ({type(exc).__name__}: {exc})") from exc
     if not isinstance(metadata, dict) or metadata.get("format") != FORMAT:
         raise ModelFileError(f"{path}: not a {FORMAT} model file")
     if metadata.get("version") != str(VERSION):
@@ -131,7 +131,7 @@ def _checked_header(path: Path) -> dict[str, Any]:
             if not isinstance(entry, dict) or not all(isinstance(v, str) for v in entry.values()):
                 raise ModelFileError("the header's __metadata__ is not a map of strings")
             continue
-        if not isinstance(entry, dict) or entry.get("dtype") not in _ITEM_BYTES:
+        if not isinstance(entry, dict) or not isinstance(entry.get("dtype"), str) or entry["dtype"] not in _ITEM_BYTES:
             raise ModelFileError(f"tensor {name!r}: no known dtype in {entry!r}")
         shape, offsets = entry.get("shape"), entry.get("data_offsets")
         if not isinstance(shape, list) or len(shape) > 8 or not all(_count(n) for n in shape):

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import pytest
 import torch
 
@@ -52,10 +55,35 @@ def test_symbolic_primary_cause(arm_model):
     assert abs(share - p_w0) < 4 * (p_w0 * (1 - p_w0) / 20000) ** 0.5
 
 
-def test_refuses_out_of_support_and_batches(confounded):
+@pytest.mark.parametrize("plan", [{"x": 9.0, "z1": 9.0}, {"x": 5.0, "z1": 0.5}, {"x": 1e308, "z1": -1e308},
+                                  {"x": 1e308, "z1": 0.5}])
+def test_an_out_of_support_plan_is_corrected_into_the_support(confounded, plan):
     cc, _, _ = confounded
-    with pytest.raises(CausalQueryError, match="out of support"):
-        CausalSamplingCorrection(cc.diagnose({"x": 9.0, "z1": 9.0}), cc)
+    d = cc.diagnose(plan)
+    assert d.out_of_support and math.isnan(d.plan_probability.item())
+    primary = d.primary_cause.name
+    assert math.isnan(d.observed_probability)  # the redrawn cause is one the circuit does not support here
+    assert math.isfinite(d.recommended_probability)
+    correction = CausalSamplingCorrection(d, cc)
+    assert correction.cause.name == primary
+    assert "the correction redraws it" in str(d)
+    rows = correction.sample(500, torch.Generator().manual_seed(0))
+    assert torch.isfinite(cc.circuit.log_likelihood(rows)).all()  # every corrected plan lies in the support
+    assert not cc.diagnose(rows).out_of_support_mask.any()
+
+
+def test_no_correction_is_issued_from_an_undefined_recommendation(confounded):
+    cc, _, _ = confounded
+    d = cc.diagnose({"x": 5.0, "z1": 0.5})
+    undefined = dataclasses.replace(d, recommended_bounds=torch.full_like(d.recommended_bounds, math.nan),
+                                    recommended_probabilities=torch.full_like(d.recommended_probabilities, math.nan))
+    with pytest.raises(CausalQueryError, match="no recommended region for 'x'"):
+        CausalSamplingCorrection(undefined, cc)
+    assert "no correction" in str(undefined)
+
+
+def test_refuses_batches_and_non_circuits(confounded):
+    cc, _, _ = confounded
     with pytest.raises(CausalQueryError, match="one plan"):
         CausalSamplingCorrection(cc.diagnose([{"x": 0.2, "z1": 0.2}, {"x": 1.2, "z1": 0.2}]), cc)
     with pytest.raises(CausalQueryError, match="needs a circuit"):

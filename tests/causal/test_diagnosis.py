@@ -57,8 +57,11 @@ def test_rest_out_of_support_falls_back_to_the_population_level(confounded):
     assert d.probabilities[0, 1].item() == pytest.approx((px * success[:, 0]).sum(), abs=1e-12)
     assert torch.allclose(d.profile["z1"].values[0], as_tensor((px[:, None] * success).sum(0)), atol=1e-12)
     assert d.profile["z1"].population.tolist() == [True]
-    assert d.primary_cause.name == "x" and d.rho[0, 0] == 0 and not d.out_of_support
-    assert "population level" in str(d)
+    # the plan itself has density zero (x = 5 is outside every component): out of support, though z1 is not
+    assert d.primary_cause.name == "x" and d.rho[0, 0] == 0 and d.out_of_support
+    assert math.isnan(d.plan_probability.item())
+    assert d.recommended_region == {"x": (0.5, 1.0)}  # given z1 = 0.5: defined, inside the support
+    assert "population level" in str(d) and "undefined: the plan lies outside" in str(d)
 
 
 def test_out_of_support_plan(confounded):

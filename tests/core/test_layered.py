@@ -94,3 +94,70 @@ def test_too_large_circuits_answer_likelihoods_and_probabilities(monkeypatch):
         circuit.conditional({X: (0.0, 1.0)})
     with pytest.raises(ExpansionTooLargeError):
         circuit.mode()
+
+
+def _shared_chain(depth: int):
+    """``depth`` sums, each over ``[prev, prev, U(0, 1 + k/10)]``: 2^depth-ish components, ``depth + ...`` units.
+    Returns the root and the exact P(x < 0.5) and density at 0.25 (the recurrence, level by level)."""
+    prev = IntervalLeaf(X, [0.0, 0.5, 2.0], [0.3, 0.7])
+    p, density = 0.3, 0.6  # P(x < 0.5), density at 0.25 of the first leaf
+    for k in range(depth):
+        width = 1.0 + k / 10
+        prev = SumUnit([prev, prev, UniformLeaf(X, 0.0, width)], [0.25, 0.35, 0.4])
+        p = 0.6 * p + 0.4 * 0.5 / width
+        density = 0.6 * density + 0.4 / width
+    return prev, p, density
+
+
+def test_shared_sums_are_counted_before_expanding_and_answered_layer_by_layer():
+    import resource
+    import time
+
+    start, peak = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    circuit, p, density = _shared_chain(80)  # 2^81 - 1 components; a few KB as units
+    assert isinstance(circuit.evaluator(), LayeredCircuit)
+    with pytest.raises(ExpansionTooLargeError, match="more than 1000000 product components \\(counted before"):
+        _ = circuit.table
+    assert float(circuit.probability({X: (-math.inf, 0.5)})) == pytest.approx(p, rel=1e-12)
+    assert float(circuit.likelihood(torch.tensor([[0.25]]))) == pytest.approx(density, rel=1e-12)
+    assert time.perf_counter() - start < 30
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - peak < 200 * 1024  # KiB: nothing expanded
+
+
+def test_a_small_file_of_shared_sums_loads_and_answers(tmp_path):
+    from torch_causal_pc import load
+
+    prev = IntervalLeaf(X, [0.0, 1.0, 2.0], [0.5, 0.5])
+    for _ in range(80):
+        prev = SumUnit([prev, prev], [0.5, 0.5])
+    path = tmp_path / "shared.safetensors"
+    prev.save(path)
+    assert path.stat().st_size < 20_000
+    loaded = load(path)
+    assert float(loaded.probability({X: (0.0, 1.0)})) == pytest.approx(0.5, rel=1e-12)
+    with pytest.raises(ExpansionTooLargeError):
+        loaded.sample(1)
+
+
+def test_the_expansion_is_also_capped_in_entries(monkeypatch):
+    circuit = _region(torch.Generator().manual_seed(2), 3)
+    monkeypatch.setattr(compile_module, "MAX_EXPANSION_ENTRIES", 10)
+    circuit.invalidate()
+    with pytest.raises(ExpansionTooLargeError, match="entries .* over its sub-circuits, more than 10"):
+        _ = circuit.table
+    assert torch.isfinite(circuit.probability({X: (0.0, 0.5)})).all()
+
+
+def test_deep_circuits_need_no_recursion(tmp_path):
+    from torch_causal_pc import load
+
+    circuit = ProductUnit([IntervalLeaf(X, [0.0, 0.5, 1.0], [0.25, 0.75]), UniformLeaf(Y, 0, 1)])
+    for k in range(1200):  # deeper than Python's recursion limit (1000); a split every level keeps it routed
+        circuit = SumUnit([circuit, ProductUnit([UniformLeaf(X, 1.0 + k, 2.0 + k), UniformLeaf(Y, 0, 1)])],
+                          [0.999, 0.001])
+    assert circuit.table.routing is not None and circuit.table.routing.depth == 1200
+    expected = 0.999**1200 * 0.25
+    assert float(circuit.probability({X: (0.0, 0.5)})) == pytest.approx(expected, rel=1e-9)
+    path = tmp_path / "deep.safetensors"
+    circuit.save(path)
+    assert float(load(path).probability({X: (0.0, 0.5)})) == pytest.approx(expected, rel=1e-9)

@@ -302,7 +302,7 @@ class CausalCircuit:
         return verify_table(self.table, self.causes, self.effect, overlap)
 
     def diagnose(
-        self, plans: Any, effect_event: Any = None, eps: Mapping[str, float] | None = None
+        self, plans: Any, effect_event: Any = None, eps: Mapping[str | Variable, float] | None = None
     ) -> FailureDiagnosisResult:
         """Diagnosis of rejected plans: per cause, interventional success probabilities, the primary cause,
         its corrective region, and whether the plan lies outside the training support.
@@ -311,13 +311,18 @@ class CausalCircuit:
             plans: one plan (a dict ``{cause: value}``) or a batch: a list of dicts, a DataFrame, a ``[B, C]``
                 tensor in ``causes`` order, or ``[B, D]`` rows of all the circuit's variables (e.g. samples).
             effect_event: the success event (default: the one given at construction).
-            eps: rho's half-width per cause name (default: half the cause's median cell width).
+            eps: rho's half-width per continuous cause (name or variable): a positive finite number (default:
+                half the cause's median cell width).
 
         Returns:
-            A :class:`FailureDiagnosisResult` over the ``B`` plans.
+            A :class:`FailureDiagnosisResult` over the ``B`` plans. A plan whose causes have density zero is
+            flagged ``out_of_support`` (its P(success | plan) is undefined, NaN); its primary cause is one whose
+            value the circuit does not support, with a recommended region inside the support.
 
         Raises:
-            CausalQueryError: no effect event, or a plan missing a cause.
+            CausalQueryError: no effect event, a plan missing a cause, or ``eps`` naming a variable that is not
+                a continuous cause.
+            InvalidParameterError: an ``eps`` that is NaN, infinite, zero or negative (names the cause).
             InvalidDataError, ShapeError, VariableError: a malformed plan (names the cause and row).
         """
         self._refresh()

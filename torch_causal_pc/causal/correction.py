@@ -4,6 +4,12 @@ The primary cause is drawn uniformly from [v* - delta, v* + delta] (v* the centr
 cell, delta its width), cut to the range the circuit supports for that cause; every other variable is
 drawn from the circuit's conditional p(x_-i | x_i = v*), so the planner's learned correlations survive.
 One-shot and non-chaining: it corrects one diagnosed plan and is not itself diagnosed or corrected again.
+
+A plan out of support (its causes have density zero) is corrected the same way: its primary cause is then one
+whose value the circuit does not support given the rest (an undefined pi ranks lowest), and redrawing it
+around its recommended cell, with the rest from p(x_-i | x_i = v*), gives plans inside the support. A
+correction is only ever issued from a defined recommendation: where the primary cause's recommended region
+or its probability is undefined (NaN), the constructor raises ``CausalQueryError``.
 """
 
 from __future__ import annotations
@@ -37,18 +43,13 @@ class CausalSamplingCorrection:
                 f"a correction is for one plan; this diagnosis holds {len(diagnosis)} "
                 "(index it: diagnosis[b])"
             )
-        if diagnosis.out_of_support:
-            raise CausalQueryError(
-                "the plan is out of support (rho = 0 for every cause): the circuit has no "
-                "data near it, so there is no correction to propose"
-            )
         base = getattr(circuit, "circuit", circuit)
         if not isinstance(base, Circuit):
             raise CausalQueryError(f"a correction needs a circuit, got {type(circuit).__name__}")
         self.cause = diagnosis.primary_cause
         (self.column,) = resolve(base.variables, [self.cause])
         low, high = (float(t) for t in diagnosis.recommended_bounds[0, diagnosis.primary_index[0]])
-        if math.isnan(low):
+        if not (math.isfinite(low) and math.isfinite(high) and math.isfinite(diagnosis.recommended_probability)):
             raise CausalQueryError(
                 f"no recommended region for {self.cause.name!r}: its success probability is nowhere defined"
             )

@@ -21,6 +21,8 @@ from typing import TYPE_CHECKING
 import torch
 from torch import Tensor
 
+from ..core.variables import Variable
+from ..errors import CausalQueryError, InvalidParameterError
 from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
@@ -140,7 +142,7 @@ def _leave_one_out(log_f: Tensor) -> Tensor:
 
 
 def diagnose(
-    cc: CausalCircuit, plans: Tensor, h: Tensor, event: str, eps: Mapping[str, float] | None = None
+    cc: CausalCircuit, plans: Tensor, h: Tensor, event: str, eps: Mapping[str | Variable, float] | None = None
 ) -> FailureDiagnosisResult:
     """Diagnosis of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``."""
     b, causes = plans.shape[0], cc.causes
@@ -151,8 +153,9 @@ def diagnose(
     full = _normalised_exp(log_weights + log_f.sum(0))
     total = full.sum(1)
     plan_probability = torch.where(total > 0, (full @ h) / torch.where(total > 0, total, 1.0), math.nan)
+    given = checked_eps(causes, eps)
     eps_values = [
-        (eps or {}).get(c.name, cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a)))
+        given[c.name] if c.name in given else cc.cached(("eps", a.column), lambda a=a: leaf_precision(cc, a))
         for c, a in zip(causes, atoms, strict=True)
     ]
     rest = _normalised_exp(log_weights + _leave_one_out(log_f))  # [C, B, L]
@@ -195,6 +198,34 @@ def diagnose(
         plan_probability=plan_probability,
         profile=profiles,
     )
+
+
+def checked_eps(causes: tuple[Variable, ...], eps: Mapping[str | Variable, float] | None) -> dict[str, float]:
+    """``eps`` by cause name, after checking it names continuous causes and gives each a positive finite
+    half-width (rho of a symbolic cause is P(x_i = value): no width enters it).
+
+    Raises:
+        CausalQueryError: ``eps`` is not a mapping, or names a variable that is not a continuous cause.
+        InvalidParameterError: a half-width that is not a positive finite number, naming the cause.
+    """
+    if eps is None:
+        return {}
+    if not isinstance(eps, Mapping):
+        raise CausalQueryError(f"eps must be a dict {{cause: half-width}}, got {type(eps).__name__}")
+    by_name = {c.name: c for c in causes}
+    out = {}
+    for key, value in eps.items():
+        name = key.name if isinstance(key, Variable) else key
+        if name not in by_name:
+            raise CausalQueryError(f"eps names {name!r}, which is not a cause; the causes are {list(by_name)}")
+        if by_name[name].is_symbolic:
+            raise CausalQueryError(f"eps of {name!r}: a symbolic cause has no half-width (its rho is P({name} = "
+                                   "the plan's value))")
+        number = value.item() if isinstance(value, Tensor) and value.numel() == 1 else value
+        if isinstance(number, bool) or not isinstance(number, (int, float)) or not (0 < number < math.inf):
+            raise InvalidParameterError(f"eps of {name!r} must be a positive finite number, got {value!r}")
+        out[name] = float(number)
+    return out
 
 
 def _primary(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:

@@ -7,6 +7,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import torch
 from torch import Tensor
 
 from ..core.variables import Symbolic, Variable
@@ -28,7 +29,7 @@ class FailureDiagnosisResult:
         recommended_bounds: ``[B, C, 2]`` the leaf cell [low, high) of cause i with the highest pi_i
             (a code range [c, c+1) for a symbolic cause; NaN if pi_i is nowhere defined).
         recommended_probabilities: ``[B, C]`` pi_i on that cell.
-        plan_probability: ``[B]`` P(E | plan) (NaN where the plan has zero density).
+        plan_probability: ``[B]`` P(E | plan) (NaN where the plan has zero density: out of support).
         profile: per cause name, its :class:`Profile` (the pi_i curves).
     """
 
@@ -70,8 +71,9 @@ class FailureDiagnosisResult:
 
     @property
     def out_of_support_mask(self) -> Tensor:
-        """``[B]`` True where rho_i = 0 for every cause."""
-        return (self.rho == 0).all(1)
+        """``[B]`` True where the plan lies outside the circuit's support: its causes have density zero (no
+        component covers the plan), so P(success | plan) is undefined (``plan_probability`` is NaN)."""
+        return torch.isnan(self.plan_probability)
 
     # -- single-plan view ------------------------------------------------------------------------------
     def _single(self) -> None:
@@ -175,11 +177,14 @@ class FailureDiagnosisResult:
 
     def _report(self) -> str:
         d = self.plan_dict(0, include_profiles=False)
+        outside = "   (plan OUT OF SUPPORT: the correction redraws it)" if self.recommended_region is not None \
+            else "   (plan OUT OF SUPPORT: no correction)"
+        plan_probability = ("undefined: the plan lies outside the circuit's support" if d["out_of_support"]
+                            else _fmt(self.plan_probability[0]))
         lines = [
             f"Failure diagnosis for {self.effect_event}",
-            f"  P(success | plan)      {_fmt(self.plan_probability[0])}",
-            f"  primary cause          {d['primary_cause']}"
-            + ("   (plan OUT OF SUPPORT: no correction)" if d["out_of_support"] else ""),
+            f"  P(success | plan)      {plan_probability}",
+            f"  primary cause          {d['primary_cause']}" + (outside if d["out_of_support"] else ""),
             f"  observed value         {_show(self.observed_value)}",
             f"  P(success | do(obs))   {_fmt(self.observed_probability)}",
             f"  recommended region     {self._region_text(int(self.primary_index[0]))}",
