@@ -1,5 +1,7 @@
 """The command line: fit a CSV, save, summary, exit codes, errors on stderr."""
 
+import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -87,3 +89,73 @@ def test_an_unwritable_model_path_exits_1(csv, tmp_path, capsys):
     path, _ = csv
     assert main(["fit", str(path), "--out", str(tmp_path / "no" / "such" / "dir" / "m")]) == 1
     assert "error:" in capsys.readouterr().err
+
+
+def _fifo(tmp_path):
+    path = tmp_path / "fifo"
+    os.mkfifo(path)
+    return path
+
+
+def _directory(tmp_path):
+    path = tmp_path / "a_directory"
+    path.mkdir()
+    return path
+
+
+def _device(tmp_path):
+    path = tmp_path / "null"  # a copy of /dev/null's node: if it were replaced, nothing of the machine's is lost
+    try:
+        os.mknod(path, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except (PermissionError, OSError):
+        pytest.skip("creating a device node needs privileges")
+    return path
+
+
+def _link_to_fifo(tmp_path):
+    link = tmp_path / "link"
+    link.symlink_to(_fifo(tmp_path))
+    return link
+
+
+@pytest.mark.parametrize("make, kind", [(_fifo, "a FIFO"), (_directory, "a directory"),
+                                        (_device, "a character device"), (_link_to_fifo, "a FIFO")])
+def test_out_must_be_a_regular_file_or_a_new_path(csv, tmp_path, capsys, make, kind):
+    path, _ = csv
+    target = make(tmp_path)
+    before = os.lstat(target)
+    assert main(["fit", str(path), "--out", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and f"is {kind}; refusing to write over it" in err and err.count("\n") == 1
+    after = os.lstat(target)
+    assert (after.st_ino, after.st_mode) == (before.st_ino, before.st_mode)  # untouched
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file was made
+
+
+def test_saved_models_get_ordinary_permissions(csv, tmp_path):
+    path, _ = csv
+    old = os.umask(0o022)
+    try:
+        out = tmp_path / "new.safetensors"
+        assert main(["fit", str(path), "--out", str(out), "--max-depth", "1"]) == 0
+        assert stat.S_IMODE(os.stat(out).st_mode) == 0o644
+        os.umask(0o077)
+        private = tmp_path / "private.safetensors"
+        assert main(["fit", str(path), "--out", str(private), "--max-depth", "1"]) == 0
+        assert stat.S_IMODE(os.stat(private).st_mode) == 0o600
+        os.chmod(out, 0o640)  # replacing a file keeps its permissions
+        assert main(["fit", str(path), "--out", str(out), "--max-depth", "1"]) == 0
+        assert stat.S_IMODE(os.stat(out).st_mode) == 0o640
+        load(out)
+    finally:
+        os.umask(old)
+
+
+def test_a_symlink_to_a_file_writes_the_file(csv, tmp_path):
+    path, _ = csv
+    real = tmp_path / "real.safetensors"
+    real.write_bytes(b"old")
+    link = tmp_path / "model.safetensors"
+    link.symlink_to(real)
+    assert main(["fit", str(path), "--out", str(link), "--max-depth", "1"]) == 0
+    assert link.is_symlink() and load(real).variables == load(link).variables

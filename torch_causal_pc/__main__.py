@@ -1,7 +1,9 @@
 """Command line: ``python -m torch_causal_pc fit data.csv --min-samples-leaf 25 --out model``.
 
 Exit status (as ``python -m robot``): 0 on success, 1 when the model cannot be written, 2 on bad usage
-(argparse) or bad input: a CSV that cannot be read, data or settings the fit rejects. Messages go to stderr.
+(argparse) or bad input: a CSV that cannot be read, data or settings the fit rejects, an ``--out`` that is a
+directory, device node, FIFO or socket (checked before fitting). Messages go to stderr, one line each. The
+model is written atomically (a temporary file in the target directory, renamed onto ``--out``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,8 @@ from collections.abc import Sequence
 
 import pandas as pd
 
-from .errors import CircuitError
+from .core.files import check_output_path
+from .errors import CircuitError, OutputPathError
 from .learning import fit_jpt, summarize
 
 
@@ -95,6 +98,10 @@ class _BadInput(Exception):
 
 
 def fit_command(args: argparse.Namespace) -> None:
+    try:
+        check_output_path(args.out)  # before the fit: a bad --out should not cost one
+    except OutputPathError as err:
+        raise _BadInput(err) from err
     try:
         frame = pd.read_csv(args.data)
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:

@@ -1,12 +1,14 @@
 """Training-data handling: inference of variables, encoding, and the bad-input errors."""
 
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
 import torch
 
-from torch_causal_pc import Continuous, InvalidDataError, ShapeError, Symbolic, VariableError
-from torch_causal_pc.learning.frames import training_matrix
+from torch_causal_pc import Continuous, InvalidDataError, ShapeError, Symbolic, VariableError, fit_jpt
+from torch_causal_pc.learning.frames import MAX_MAGNITUDE, training_matrix
 
 
 def test_dataframe_columns_become_variables_with_codes():
@@ -105,4 +107,59 @@ def test_missing_column_and_non_numeric_continuous():
     with pytest.raises(VariableError, match=r"\['b'\] are not columns"):
         training_matrix(frame, [Continuous("b")])
     with pytest.raises(VariableError, match="'a' is not numeric"):
+        training_matrix(frame, [Continuous("a")])
+
+
+@pytest.mark.parametrize("value", [1.5e154, 1e308, -1e308, 1.1e100])
+def test_magnitudes_the_fit_cannot_carry_are_refused_naming_row_and_column(value):
+    frame = pd.DataFrame({"a": np.linspace(0, 1, 50), "arm": ["L", "R"] * 25})
+    frame.loc[17, "a"] = value
+    with pytest.raises(InvalidDataError, match=r"beyond \+-1e\+100, first in row 17, variable 'a'.*<= 1e\+100"):
+        training_matrix(frame)
+    with pytest.raises(InvalidDataError, match="first in row 17, variable 'x0'"):
+        training_matrix(torch.tensor(frame[["a"]].to_numpy()))
+
+
+def test_rows_in_messages_count_the_input_rows_after_dropna():
+    x = torch.tensor([[math.nan, 0.0], [0.0, 0.0], [1e300, 0.0]], dtype=torch.float64)
+    with pytest.raises(InvalidDataError, match="first in row 2, variable 'x0'"):
+        training_matrix(x, dropna=True)
+    x[2, 0] = math.inf
+    with pytest.raises(InvalidDataError, match="first in row 2, variable 'x0'"):
+        training_matrix(x, dropna=True)
+
+
+def test_the_magnitude_limit_is_what_the_fit_handles():
+    rng = np.random.default_rng(0)
+    frame = pd.DataFrame({"a": rng.uniform(0, 1, 400), "arm": rng.choice(["L", "R"], 400)})
+    frame["z"] = np.where((frame.a > 0.5) & (frame.arm == "L"), 1.0, 0.0) + rng.normal(0, 0.01, 400)
+    clean = fit_jpt(frame, min_samples_leaf=25)
+    frame.loc[3, "z"] = MAX_MAGNITUDE  # one extreme value at the limit: still a working tree
+    extreme = fit_jpt(frame, min_samples_leaf=25)
+    event = {"a": (0.5, 1.0), "arm": {"L"}, "z": (0.7, 2.0)}
+    assert extreme.table.num_components > 1
+    assert float(extreme.probability(event)) == pytest.approx(float(clean.probability(event)), abs=0.02)
+    assert torch.isfinite(extreme.table.cells.edges).all()
+
+
+@pytest.mark.parametrize("dtype", [object, "str"])
+def test_a_stray_string_in_a_numeric_column_names_the_row(dtype):
+    frame = pd.DataFrame({"a": np.linspace(0, 1, 2000), "b": ["L", "R"] * 1000})
+    frame["a"] = frame["a"].astype(dtype)
+    frame.loc[1234, "a"] = "abc"
+    with pytest.raises(InvalidDataError, match=r"column 'a' holds numbers, but row 1234 holds 'abc'"):
+        training_matrix(frame)
+    with pytest.raises(InvalidDataError, match="row 1234 holds 'abc'"):
+        fit_jpt(frame)
+
+
+def test_columns_of_names_stay_symbolic():
+    frame = pd.DataFrame({"arm": ["L", "R", "1", "L"], "codes": ["1", "2", "2", "1"], "a": [0.0, 1.0, 2.0, 3.0]})
+    variables, _ = training_matrix(frame)  # mostly names (arm), or all numbers as strings (codes): symbolic
+    assert variables[0] == Symbolic("arm", ["1", "L", "R"]) and variables[1] == Symbolic("codes", ["1", "2"])
+
+
+def test_a_continuous_variable_names_the_row_that_is_not_a_number():
+    frame = pd.DataFrame({"a": [0.5, "oops", 1.5]})
+    with pytest.raises(VariableError, match=r"'a' is not numeric \(row 1 holds 'oops'\)"):
         training_matrix(frame, [Continuous("a")])

@@ -1,6 +1,21 @@
 """Training data in, one float64 matrix out: tensors, numpy arrays and pandas DataFrames, with variable
 inference (numeric columns -> Continuous, object / string / category / bool columns -> Symbolic), symbolic
-encoding, and the NaN / empty-data checks the learner needs."""
+encoding, and the NaN / empty-data / magnitude checks the learner needs.
+
+Two inputs would otherwise go silently wrong, and are refused naming the column and the row:
+
+* **A stray non-number in a numeric column.** An object or string column most of whose values parse as
+  numbers, but not all, is a numeric column with a typo (``"abc"`` among 2,000 numbers), not a symbolic
+  variable of 2,000 values: :class:`InvalidDataError` names the first row that does not parse. A column of
+  names (none, or at most half of its values numbers) is still symbolic.
+* **Magnitudes the arithmetic cannot carry.** The fit squares sums of centred values (the impurity of a
+  split), takes differences of extremes (ranges, pads, cell widths) and divides masses by widths. With
+  ``|value| <= MAX_MAGNITUDE`` (1e100) every such quantity stays far inside float64 for any realistic row
+  count (a square of a sum of N values stays below 4e200 N^2, finite up to N ~ 1e53; a width stays below
+  3e100, so a density above 1e-100 / N). Beyond it, squares overflow (from ~1.3e154), ``max - min``
+  overflows (from ~9e307), and the fit would return a wrong one-leaf model or non-finite edges; so larger
+  values are refused with the limit stated: rescale such a column first.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +30,8 @@ from ..core.data import as_real_tensor
 from ..core.variables import Continuous, Symbolic, Variable, check_unique
 from ..errors import InvalidDataError, ShapeError, VariableError
 
+MAX_MAGNITUDE = 1e100  # largest |value| of a continuous column fit_jpt accepts (see the module docstring)
+
 
 def training_matrix(
     data, variables: Sequence[Variable] | None = None, *, dropna: bool = False
@@ -28,8 +45,11 @@ def training_matrix(
         dropna: drop rows holding NaN instead of raising.
 
     Raises:
-        InvalidDataError: empty data, NaN rows (unless ``dropna``), infinite values.
-        VariableError: a variable missing from a DataFrame, a value outside a symbolic domain.
+        InvalidDataError: empty data, NaN rows (unless ``dropna``), infinite values, values beyond
+            ``MAX_MAGNITUDE`` in a continuous column, a stray non-number in an otherwise numeric object or
+            string column (each naming the column and the row).
+        VariableError: a variable missing from a DataFrame, a value outside a symbolic domain, a value that is
+            not a number for a continuous variable (naming the row).
         ShapeError: data that is not 2-D or whose width differs from ``len(variables)``.
     """
     if isinstance(data, np.ndarray) and (data.dtype.kind in "OUS"):
@@ -38,8 +58,8 @@ def training_matrix(
         variables, x = _from_frame(data, variables)
     else:
         variables, x = _from_numeric(data, variables)
-    x = _handle_missing(variables, x, dropna)
-    _check_finite(variables, x)
+    x, rows = _handle_missing(variables, x, dropna)
+    _check_values(variables, x, rows)
     return variables, x
 
 
@@ -101,12 +121,31 @@ def _infer_variable(name: str, series: pd.Series) -> Variable:
         return Symbolic(name, ["False", "True"])
     if pd.api.types.is_numeric_dtype(series.dtype):
         return Continuous(name)
+    _refuse_stray_text(name, series)
     values = sorted(series.dropna().astype(str).unique().tolist())
     if not values:
         raise InvalidDataError(
             f"column {name!r} holds no values (all missing), so its domain cannot be inferred"
         )
     return Symbolic(name, values)
+
+
+def _refuse_stray_text(name: str, series: pd.Series) -> None:
+    """Raises if most present values of an object / string column parse as numbers but some do not (see the
+    module docstring). Parses the distinct values only, so a column of a few names costs a few parses."""
+    present = series.notna().to_numpy()
+    uniques = pd.unique(series[present].to_numpy(dtype=object))
+    parsed = pd.to_numeric(pd.Series(uniques, dtype=object), errors="coerce").notna().to_numpy()
+    if parsed.all() or not parsed.any():
+        return
+    bad = series.isin(uniques[~parsed]).to_numpy() & present
+    if 2 * int(bad.sum()) < int(present.sum()):  # most values are numbers: the others are strays
+        row = int(np.flatnonzero(bad)[0])
+        raise InvalidDataError(
+            f"column {name!r} holds numbers, but row {row} holds {series.iloc[row]!r}, which is not a number "
+            f"({int(bad.sum())} of {int(present.sum())} values do not parse); fix or drop those rows (a column "
+            "of names, mostly not numbers, is read as symbolic)"
+        )
 
 
 def _encode(var: Symbolic, series: pd.Series) -> np.ndarray:
@@ -130,7 +169,10 @@ def _numeric(var: Variable, series: pd.Series) -> np.ndarray:
     try:
         return np.array(series.to_numpy(dtype=np.float64, na_value=np.nan), copy=True)
     except (TypeError, ValueError) as err:
-        raise VariableError(f"column {var.name!r} is not numeric, but {var!r} is continuous") from err
+        parsed = pd.to_numeric(series, errors="coerce").notna().to_numpy() | series.isna().to_numpy()
+        row = int(np.flatnonzero(~parsed)[0]) if not parsed.all() else 0
+        raise VariableError(f"column {var.name!r} is not numeric (row {row} holds {series.iloc[row]!r}), but "
+                            f"{var!r} is continuous") from err
 
 
 def _check_codes(var: Symbolic, codes: Tensor) -> None:
@@ -148,28 +190,43 @@ def _check_empty(x: Tensor) -> None:
         raise InvalidDataError(f"empty data: {x.shape[0]} rows x {x.shape[1]} columns")
 
 
-def _handle_missing(variables: tuple[Variable, ...], x: Tensor, dropna: bool) -> Tensor:
+def _handle_missing(variables: tuple[Variable, ...], x: Tensor, dropna: bool) -> tuple[Tensor, Tensor]:
+    """``(x without NaN rows, [N'] their row numbers in the input)``."""
     nan = torch.isnan(x)
     bad_rows = nan.any(1)
     if not bad_rows.any():
-        return x
+        return x, torch.arange(x.shape[0])
     if not dropna:
         columns = [variables[c].name for c in torch.nonzero(nan.any(0)).flatten().tolist()]
         raise InvalidDataError(
             f"{int(bad_rows.sum())} of {x.shape[0]} rows hold NaN (in columns {columns}); "
             "drop them first or pass dropna=True (--dropna on the command line)"
         )
-    x = x[~bad_rows]
+    x, rows = x[~bad_rows], torch.nonzero(~bad_rows).flatten()
     if x.shape[0] == 0:
         raise InvalidDataError("empty data: every row holds NaN")
-    return x
+    return x, rows
 
 
-def _check_finite(variables: tuple[Variable, ...], x: Tensor) -> None:
+def _check_values(variables: tuple[Variable, ...], x: Tensor, rows: Tensor) -> None:
+    """Infinite values anywhere, and continuous values beyond ``MAX_MAGNITUDE``, naming the row (its number in
+    the input) and the variable. One reduction when all is well."""
+    magnitude = x.abs()
+    if float(magnitude.max()) <= MAX_MAGNITUDE:
+        return
     infinite = torch.isinf(x)
     if infinite.any():
         row, col = (int(i) for i in torch.nonzero(infinite)[0])
         raise InvalidDataError(
-            f"{int(infinite.any(1).sum())} rows hold infinite values, first in row {row}, "
+            f"{int(infinite.any(1).sum())} rows hold infinite values, first in row {int(rows[row])}, "
             f"variable {variables[col].name!r}"
+        )
+    continuous = torch.tensor([not v.is_symbolic for v in variables])
+    huge = (magnitude > MAX_MAGNITUDE) & continuous
+    if huge.any():
+        row, col = (int(i) for i in torch.nonzero(huge)[0])
+        raise InvalidDataError(
+            f"{int(huge.any(1).sum())} rows hold values beyond +-{MAX_MAGNITUDE:g}, first in row {int(rows[row])}, "
+            f"variable {variables[col].name!r}: {float(x[row, col]):g}; fit_jpt accepts |value| <= "
+            f"{MAX_MAGNITUDE:g} (its squares, ranges and densities must stay finite): rescale the column"
         )
