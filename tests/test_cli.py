@@ -159,3 +159,19 @@ def test_a_symlink_to_a_file_writes_the_file(csv, tmp_path):
     link.symlink_to(real)
     assert main(["fit", str(path), "--out", str(link), "--max-depth", "1"]) == 0
     assert link.is_symlink() and load(real).variables == load(link).variables
+
+
+@pytest.mark.parametrize("option", [["--min-samples-leaf", "inf"], ["--min-samples-leaf", "1e400"],
+                                    ["--min-samples-leaf", "nan"], ["--precision", "nan"], ["--max-depth", "-1"]])
+def test_out_of_range_settings_exit_2_without_a_traceback(csv, tmp_path, capsys, option):
+    path, _ = csv
+    assert main(["fit", str(path), "--out", str(tmp_path / "m"), *option]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err
+
+
+def test_unreadable_csv_names_the_file(tmp_path, capsys):
+    bad = tmp_path / "latin.csv"
+    bad.write_bytes(b"a,b\n1,x\n\xff\xfe,y\n")
+    assert main(["fit", str(bad), "--out", str(tmp_path / "m")]) == 2
+    assert f"error: cannot read {bad}: " in capsys.readouterr().err

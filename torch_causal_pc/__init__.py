@@ -21,9 +21,11 @@ from .errors import (
     InvalidDataError,
     InvalidParameterError,
     ModelFileError,
+    OutputPathError,
     ShapeError,
     StructureError,
     VariableError,
+    ZeroProbabilityError,
 )
 from .io import load, save
 from .learning import fit_jpt, jpt_leaves, summarize
@@ -84,5 +86,7 @@ __all__ = [
     "IntractableQueryError",
     "ModelFileError",
     "CausalQueryError",
+    "OutputPathError",
+    "ZeroProbabilityError",
 ]
 __version__ = "0.1.0"

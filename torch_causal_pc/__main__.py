@@ -9,6 +9,7 @@ model is written atomically (a temporary file in the target directory, renamed o
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -26,7 +27,7 @@ def _samples(text: str) -> int | float:
         value = float(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
-    return int(value) if value >= 1 and value == int(value) else value
+    return int(value) if math.isfinite(value) and value >= 1 and value == int(value) else value
 
 
 def _names(text: str) -> list[str]:
@@ -105,7 +106,7 @@ def fit_command(args: argparse.Namespace) -> None:
     try:
         frame = pd.read_csv(args.data)
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
-        raise _BadInput(err) from err
+        raise _BadInput(f"cannot read {args.data}: {err}") from err
     start = time.perf_counter()
     try:
         model = fit_jpt(

@@ -31,6 +31,10 @@ class EventError(CircuitError):
     """An ill-formed event: low > high, an empty set, an unknown variable."""
 
 
+class ZeroProbabilityError(EventError):
+    """Conditioning on evidence of probability (or density) zero: the conditional is undefined."""
+
+
 class IntractableQueryError(CircuitError):
     """A query that has no exact tractable answer on this circuit (e.g. the mode of a non-deterministic sum)."""
 

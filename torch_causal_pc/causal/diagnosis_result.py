@@ -11,6 +11,7 @@ import torch
 from torch import Tensor
 
 from ..core.variables import Symbolic, Variable
+from ..errors import CausalQueryError
 from .profile import Profile
 
 
@@ -78,7 +79,7 @@ class FailureDiagnosisResult:
     # -- single-plan view ------------------------------------------------------------------------------
     def _single(self) -> None:
         if len(self) != 1:
-            raise ValueError(f"this diagnosis holds {len(self)} plans; index it first (diagnosis[b])")
+            raise CausalQueryError(f"this diagnosis holds {len(self)} plans; index it first (diagnosis[b])")
 
     @property
     def primary_cause(self) -> Variable:

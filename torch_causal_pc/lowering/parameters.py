@@ -36,10 +36,16 @@ def checked_parameters(root: Node, order: Sequence[Node]) -> dict[int, LeafForm]
 
 
 def _wrong_size(leaves: list[LeafNode], forms: list[LeafForm]) -> tuple[int, str] | None:
+    """The first leaf whose form does not fit its variable: a symbolic variable lowers to Categorical over its
+    values, a continuous one to Cells or Point."""
     for i, (leaf, form) in enumerate(zip(leaves, forms, strict=True)):
-        size = getattr(leaf.variable, "size", None)
-        if isinstance(form, Categorical) and form.probs.numel() != size:
-            return i, f"its probs have {form.probs.numel()} entries, {leaf.variable.name!r} has {size} values"
+        symbolic = leaf.variable.is_symbolic
+        if symbolic != isinstance(form, Categorical):
+            return i, f"it lowers to {type(form).__name__}, which a {'symbolic' if symbolic else 'continuous'} " \
+                      f"variable cannot take"
+        if symbolic and form.probs.numel() != leaf.variable.size:
+            return i, f"its probs have {form.probs.numel()} entries, {leaf.variable.name!r} has " \
+                      f"{leaf.variable.size} values"
     return None
 
 

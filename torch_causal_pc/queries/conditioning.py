@@ -14,14 +14,13 @@ from ..compiled.cells import CellTable, ColumnGrid
 from ..compiled.factors import continuous_log_density, continuous_mass, symbolic_mass
 from ..core.events import Event, as_event
 from ..core.variables import Continuous, Variable, resolve
-from ..errors import EventError
+from ..errors import EventError, ZeroProbabilityError
 
 if TYPE_CHECKING:  # annotations only: the table module sits above this one
     from ..table import LeafTable
 
-
-class ZeroProbabilityError(EventError):
-    """Conditioning on evidence of probability (or density) zero: the conditional is undefined."""
+__all__ = ["ConditionalBatch", "ZeroProbabilityError", "conditional", "conditional_batch", "marginal",
+           "split_evidence"]  # ZeroProbabilityError lives in errors.py; importable here as before
 
 
 def split_evidence(table: LeafTable, evidence: Any) -> tuple[dict[int, float], Event | None]:
