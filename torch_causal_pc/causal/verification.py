@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from ..compiled.forms import Categorical
+from ..core.files import atomic_write
 from ..core.variables import Symbolic, Variable
 from ..errors import IntractableQueryError
 from ..lowering.compile import check_expansion
@@ -97,10 +98,11 @@ class SupportDeterminismVerificationResult:
         return out
 
     def to_json(self, path: str | Path | None = None) -> str:
-        """The certificate as JSON text (written to ``path`` too when given)."""
+        """The certificate as JSON text (written to ``path`` too when given, atomically: see
+        :func:`~torch_causal_pc.core.files.atomic_write`, whose errors it raises)."""
         text = json.dumps(self.to_dict(), indent=2, sort_keys=True)
         if path is not None:
-            Path(path).write_text(text)
+            atomic_write(path, lambda temporary: temporary.write_text(text))
         return text
 
     @staticmethod

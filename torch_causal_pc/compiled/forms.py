@@ -78,52 +78,51 @@ class Point:
 LeafForm = Cells | Categorical | Point
 
 
+_TOLERANCES: dict[torch.dtype, float] = {}
+
+
 def mass_tolerance(dtype: torch.dtype) -> float:
     """How far from 1 a normalised distribution of ``dtype`` may sum (4 sqrt(eps): rounding of a
-    normalisation, never a real change of mass)."""
-    return 4 * math.sqrt(torch.finfo(dtype).eps) if dtype.is_floating_point else 0.0
+    normalisation, never a real change of mass); 0 for integer dtypes."""
+    if dtype not in _TOLERANCES:
+        _TOLERANCES[dtype] = 4 * math.sqrt(torch.finfo(dtype).eps) if dtype.is_floating_point else 0.0
+    return _TOLERANCES[dtype]
 
 
 def first_invalid_form(forms: Sequence[LeafForm]) -> tuple[int, str] | None:
     """``(position, reason)`` of the first form that is not what its class promises (``Cells``: 1-D edges
     ``[K+1]`` finite and strictly increasing, probs ``[K]`` finite, non-negative, summing to 1;
-    ``Categorical``: probs 1-D finite, non-negative, summing to 1; ``Point``: one finite value), or None.
+    ``Categorical``: 1-D probs, finite, non-negative, summing to 1; ``Point``: one finite value), or None.
 
     Checked all at once (one concatenation per kind), so the check costs a few tensor passes however many
     forms there are: compilation calls it on every leaf of a circuit whenever a parameter changed.
     """
-    bad: list[int] = []
+    bad: list[int] = [i for i, f in enumerate(forms) if not isinstance(f, (Cells, Categorical, Point))]
     cells = [i for i, f in enumerate(forms) if isinstance(f, Cells)]
+    if cells:
+        edges, probs = [forms[i].edges for i in cells], [forms[i].probs for i in cells]
+        shaped = _concatenated(edges, probs)
+        if shaped is None:  # some form is not 1-D or has edges of the wrong length: find them one by one
+            bad += [i for i in cells if _reason(forms[i]).startswith("edges ")]
+        else:
+            flat, lengths = shaped
+            bad += [cells[k] for k in invalid_distributions(probs).tolist()]
+            steps_ok = (flat[1:] - flat[:-1]) > 0
+            steps_ok[(lengths.cumsum(0) - 1)[:-1]] = True  # from one form's last edge to the next one's first
+            wrong = ~torch.isfinite(flat)
+            wrong[:-1] |= ~steps_ok
+            if bool(wrong.any()):
+                owner = torch.repeat_interleave(torch.arange(len(cells)), lengths)
+                bad += [cells[k] for k in torch.unique(owner[wrong]).tolist()]
     categorical = [i for i, f in enumerate(forms) if isinstance(f, Categorical)]
-    points = [i for i, f in enumerate(forms) if isinstance(f, Point)]
-    bad += [i for i, f in enumerate(forms) if not isinstance(f, (Cells, Categorical, Point))]
-    shaped = []
-    for i in cells:
-        f = forms[i]
-        ok = (f.edges.dim() == 1 and f.probs.dim() == 1 and f.probs.numel() >= 1
-              and f.edges.numel() == f.probs.numel() + 1 and f.edges.is_floating_point()
-              and f.probs.is_floating_point())
-        (shaped if ok else bad).append(i)
-    if shaped:
-        edges = [forms[i].edges for i in shaped]
-        bad += [shaped[k] for k in invalid_distributions([forms[i].probs for i in shaped]).tolist()]
-        lengths = torch.tensor([e.numel() for e in edges])
-        flat = torch.cat([e.detach().to(torch.float64) for e in edges])
-        steps_ok = (flat[1:] - flat[:-1]) > 0
-        steps_ok[(lengths.cumsum(0) - 1)[:-1]] = True  # from one form's last edge to the next one's first
-        owner = torch.repeat_interleave(torch.arange(len(shaped)), lengths)
-        wrong = ~torch.isfinite(flat)
-        wrong[:-1] |= ~steps_ok
-        bad += [shaped[k] for k in torch.unique(owner[wrong]).tolist()]
     if categorical:
         probs = [forms[i].probs for i in categorical]
-        shaped = [k for k, p in enumerate(probs) if p.dim() == 1 and p.numel() >= 1 and p.is_floating_point()]
+        shaped = [k for k, p in enumerate(probs) if p.dim() == 1 and p.numel() >= 1]
         bad += [categorical[k] for k in set(range(len(probs))) - set(shaped)]
         if shaped:
             bad += [categorical[shaped[k]] for k in invalid_distributions([probs[k] for k in shaped]).tolist()]
-    for i in points:
-        value = forms[i].value
-        if value.numel() != 1 or not value.is_floating_point() or not math.isfinite(float(value)):
+    for i, f in enumerate(forms):
+        if isinstance(f, Point) and (f.value.numel() != 1 or not math.isfinite(float(f.value))):
             bad.append(i)
     if not bad:
         return None
@@ -131,16 +130,35 @@ def first_invalid_form(forms: Sequence[LeafForm]) -> tuple[int, str] | None:
     return first, _reason(forms[first])
 
 
+def _concatenated(edges: list[Tensor], probs: list[Tensor]) -> tuple[Tensor, Tensor] | None:
+    """``(all edges as one float64 tensor, [F] edges per form)`` if every form has 1-D edges ``[K+1]`` and
+    probs ``[K]``, K >= 1; None otherwise."""
+    try:
+        edge_counts, prob_counts = [len(e) for e in edges], [len(p) for p in probs]  # TypeError: 0-d
+        flat = torch.cat(edges).to(torch.float64)
+    except (TypeError, RuntimeError):
+        return None
+    lengths = torch.tensor(edge_counts)
+    if flat.dim() != 1 or flat.numel() != int(lengths.sum()) or any(p.dim() != 1 for p in probs) \
+            or not bool((lengths == torch.tensor(prob_counts) + 1).all()) or min(prob_counts) < 1:
+        return None
+    return flat, lengths
+
+
 def invalid_distributions(rows: list[Tensor]) -> Tensor:
-    """Positions of the 1-D ``rows`` (floating, any lengths) that hold a non-finite or negative entry or do
-    not sum to 1 (within :func:`mass_tolerance`), checked in one pass over their concatenation."""
-    lengths = torch.tensor([r.numel() for r in rows])
-    flat = torch.cat([r.detach().to(torch.float64) for r in rows])
+    """Positions of the 1-D ``rows`` (any lengths) that hold a non-finite or negative entry or do not sum to 1
+    (within :func:`mass_tolerance`), checked in one pass over their concatenation."""
+    lengths = torch.tensor([len(r) for r in rows])
+    flat = torch.cat(rows).to(torch.float64)
     owner = torch.repeat_interleave(torch.arange(len(rows)), lengths)
     entry_bad = torch.zeros(len(rows), dtype=torch.bool)
-    entry_bad[owner[~(torch.isfinite(flat) & (flat >= 0))]] = True
+    broken = ~(torch.isfinite(flat) & (flat >= 0))
+    if bool(broken.any()):
+        entry_bad[owner[broken]] = True
     total = torch.zeros(len(rows), dtype=torch.float64).index_add_(0, owner, torch.nan_to_num(flat))
-    tolerance = torch.tensor([mass_tolerance(r.dtype) for r in rows], dtype=torch.float64)
+    dtypes = {r.dtype for r in rows}
+    tolerance = (mass_tolerance(dtypes.pop()) if len(dtypes) == 1
+                 else torch.tensor([mass_tolerance(r.dtype) for r in rows], dtype=torch.float64))
     return torch.nonzero(entry_bad | ~((total - 1).abs() <= tolerance)).flatten()
 
 
@@ -163,8 +181,8 @@ def _reason(form: LeafForm) -> str:
             k = int(torch.nonzero(~(steps > 0))[0])
             return (f"its edges do not increase strictly: edges[{k}]={float(edges[k])} >= "
                     f"edges[{k + 1}]={float(edges[k + 1])}")
-    if probs.dim() != 1 or probs.numel() < 1 or not probs.is_floating_point():
-        return f"its probs (shape {tuple(probs.shape)}, {probs.dtype}) are not a 1-D floating tensor"
+    if probs.dim() != 1 or probs.numel() < 1:
+        return f"its probs (shape {tuple(probs.shape)}) are not a 1-D tensor of at least one entry"
     return f"its probs {distribution_problem(probs)}"
 
 

@@ -44,19 +44,25 @@ def check_expansion(root: Node) -> list[Node]:
     cap = MAX_COMPONENTS + 1  # counts saturate here: 2^80 is never computed
     width = max(len(root.scope), 1)
     count: dict[int, int] = {}
-    entries = 0
+    total = 0  # components over all nodes
+    leaf, add = NodeKind.LEAF, NodeKind.SUM
     for node in order:
         kind = node.node_kind
-        if kind is NodeKind.LEAF:
+        if kind is leaf:
             n = 1
-        elif kind is NodeKind.SUM:
-            n = min(cap, sum(count[id(c)] for c in node.children_units))  # type: ignore[attr-defined]
+        elif kind is add:
+            n = sum([count[id(c)] for c in node.children_units])  # type: ignore[attr-defined]
         else:
             n = 1
             for child in node.children_units:  # type: ignore[attr-defined]
-                n = min(cap, n * count[id(child)])
+                n *= count[id(child)]
+                if n > cap:
+                    n = cap
+        if n > cap:
+            n = cap
         count[id(node)] = n
-        entries += n * width
+        total += n
+    entries = total * width
     if count[id(root)] > MAX_COMPONENTS or entries > MAX_EXPANSION_ENTRIES:
         size = (f"more than {MAX_COMPONENTS} product components" if count[id(root)] > MAX_COMPONENTS
                 else f"{entries} entries (components x {width} columns) over its sub-circuits, more than "
