@@ -12,6 +12,7 @@ from torch import Tensor
 from .core.data import check_rows
 from .core.events import as_event
 from .core.variables import Variable
+from .errors import ShapeError
 from .queries import conditioning, inference, moments, sampling
 from .queries import mode as mode_query
 from .queries.conditioning import ConditionalBatch
@@ -100,7 +101,11 @@ class Circuit:
             EventError: the event restricts an observed variable, or is ill-formed.
             ShapeError, InvalidDataError: as for :meth:`log_likelihood`.
         """
-        x, unobserved = check_rows(self.variables, x, ~torch.as_tensor(observed, dtype=torch.bool))
+        try:
+            observed = torch.as_tensor(observed, dtype=torch.bool)
+        except (TypeError, ValueError, RuntimeError) as err:
+            raise ShapeError(f"observed must be a bool tensor [D] or [B, D], got {observed!r}") from err
+        x, unobserved = check_rows(self.variables, x, ~observed)
         seen, event = ~unobserved, as_event(self.variables, event)
         joint, evidence = inference.log_joint(self.table, x, seen, event), inference.log_joint(self.table, x, seen)
         return torch.where(torch.isfinite(evidence), (joint - evidence).exp(), torch.nan)

@@ -76,6 +76,10 @@ def test_queries(confounded):
         cc.interventional_probability(SUCCESS, do={"x": 0.5, "z1": 0.5})
     with pytest.raises(InvalidDataError, match="'x'"):
         cc.interventional_probability(SUCCESS, do={"x": [0.5, math.nan]})
+    with pytest.raises(InvalidDataError, match="do value 'x': 'a' is not a number"):
+        cc.interventional_probability(SUCCESS, do={"x": "a"})
+    with pytest.raises(InvalidDataError, match="plan 0: 'x': 'a' is not a number"):
+        cc.diagnose({"x": "a", "z1": 0.5})
     with pytest.raises(CausalQueryError, match="not in the adjustment set"):
         cc.interventional_probability(SUCCESS, do={"x": 0.5}, adjustment=[], given={"z1": 0.5})
     with pytest.raises(CausalQueryError, match="only the effect"):

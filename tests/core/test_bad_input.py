@@ -8,6 +8,8 @@ import torch
 from torch_causal_pc import (
     CategoricalLeaf,
     Continuous,
+    DiracLeaf,
+    Event,
     EventError,
     InvalidDataError,
     InvalidParameterError,
@@ -239,8 +241,6 @@ def test_in_place_leaf_edits_are_checked_by_compile_and_by_the_layered_evaluator
 
 
 def test_an_in_place_dirac_value_must_stay_finite():
-    from torch_causal_pc import DiracLeaf
-
     circuit = ProductUnit([DiracLeaf(X, 0.5), UniformLeaf(Y, 0, 1)])
     circuit.children_units[0].value.fill_(math.nan)
     with pytest.raises(InvalidParameterError, match="DiracLeaf over 'x' root.children\\[0\\]: its point value"):
@@ -453,3 +453,20 @@ def test_header_sizes_are_checked_against_the_file_before_reading(tmp_path):
     path.write_bytes((10**12).to_bytes(8, "little") + data[8:])  # a header longer than the file
     with pytest.raises(ModelFileError, match="the header declares"):
         load(path)
+
+
+@pytest.mark.parametrize("call, error", [
+    (lambda t: t.log_likelihood(torch.zeros(2, 3), mask="x"), ShapeError),
+    (lambda t: t.conditional_probability({X: (0, 1)}, torch.zeros(1, 3), "x"), ShapeError),
+    (lambda t: Event.from_bounds(t.variables, "a", "b"), ShapeError),
+    (lambda t: UniformLeaf(X, "a", 1), InvalidParameterError),
+    (lambda t: DiracLeaf(X, "a"), InvalidParameterError),
+    (lambda t: DiracLeaf(X, [0.1, 0.2]), InvalidParameterError),
+    (lambda t: CategoricalLeaf(ARM, {"left": 1}), InvalidParameterError),
+    (lambda t: t.marginal(None), EventError),
+    (lambda t: SumUnit(5, [1.0]), StructureError),
+    (lambda t: ProductUnit(None), StructureError),
+])
+def test_values_of_the_wrong_type_get_typed_errors(call, error):
+    with pytest.raises(error):
+        call(two_leaf_tree())

@@ -28,7 +28,10 @@ def as_values(variable: Variable, values: Any, what: str = "value") -> Tensor:
                 raise InvalidDataError(f"{what} of {variable.name!r} is NaN")
             codes.append(variable.encode(item if isinstance(item, str) else _exact_int(item, variable)))
         return torch.tensor(codes, dtype=torch.float64)
-    tensor = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+    try:
+        tensor = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
+    except (TypeError, ValueError, RuntimeError) as err:
+        raise InvalidDataError(f"{what} {variable.name!r}: {values!r} is not a number") from err
     bad = ~torch.isfinite(tensor)
     if bad.any():
         i = int(torch.nonzero(bad)[0])

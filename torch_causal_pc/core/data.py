@@ -88,7 +88,10 @@ def _raise_invalid(variables: Sequence[Variable], x: Tensor, valid: Tensor) -> N
 def _check_mask(mask, shape: torch.Size) -> Tensor | None:
     if mask is None:
         return None
-    mask = torch.as_tensor(mask)
+    try:
+        mask = torch.as_tensor(mask)
+    except (TypeError, ValueError, RuntimeError) as err:
+        raise ShapeError(f"mask must be a bool tensor, got {mask!r}") from err
     if mask.dtype != torch.bool:
         raise ShapeError(f"mask must be a bool tensor, got {mask.dtype}")
     if mask.shape == shape[1:]:

@@ -107,8 +107,11 @@ class Event:
 
         Symbolic columns take half-open code ranges: ``[1, 3)`` is the set of codes {1, 2}.
         """
-        low = torch.as_tensor(low, dtype=torch.float64).clone()  # symbolic columns are rewritten below
-        high = torch.as_tensor(high, dtype=torch.float64).clone()
+        try:
+            low = torch.as_tensor(low, dtype=torch.float64).clone()  # symbolic columns are rewritten below
+            high = torch.as_tensor(high, dtype=torch.float64).clone()
+        except (TypeError, ValueError, RuntimeError) as err:
+            raise ShapeError(f"bounds must be numeric tensors [E, D] or [E, B, D], got {low!r} and {high!r}") from err
         if low.shape != high.shape:
             raise ShapeError(f"low {tuple(low.shape)} and high {tuple(high.shape)} differ in shape")
         if low.dim() == 2:

@@ -237,6 +237,8 @@ def _with_weights(table: LeafTable, log_weights: Tensor) -> LeafTable:
 
 def marginal(table: LeafTable, variables: Iterable[Variable | str]) -> LeafTable:
     """The table over the given variables (kept in the circuit's column order), the others summed out."""
+    if isinstance(variables, (str, Variable)) or not isinstance(variables, Iterable):
+        raise EventError(f"marginal() takes a list of variables or names, got {variables!r}")
     keep = sorted(set(resolve(table.variables, variables)))
     if not keep:
         raise EventError("marginal() needs at least one variable")

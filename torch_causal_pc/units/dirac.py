@@ -9,6 +9,7 @@ from torch import Tensor
 
 from ..compiled.forms import Point
 from ..core.variables import Continuous
+from ..errors import InvalidParameterError
 from .base import as_float_tensor
 from .leaf import Leaf, require_variable
 from .registry import register_leaf
@@ -22,7 +23,10 @@ class DiracLeaf(Leaf):
     def __init__(self, variable: Continuous, value: float) -> None:
         require_variable(variable, Continuous, "DiracLeaf")
         super().__init__(variable)
-        self.set_buffers(value=as_float_tensor(float(value), f"value of {variable.name!r}"))
+        value = as_float_tensor(value, f"value of {variable.name!r}")
+        if value.numel() != 1:
+            raise InvalidParameterError(f"value of {variable.name!r} must be one number, got {value.tolist()}")
+        self.set_buffers(value=value.reshape(()))
 
     def log_density_1d(self, values: Tensor) -> Tensor:
         hit = values.to(self.value.dtype) == self.value

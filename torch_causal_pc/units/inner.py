@@ -53,7 +53,10 @@ def _module_list(children: list[Unit]) -> nn.ModuleList:
 
 
 def _check_children(children: Sequence[Unit], kind: str) -> list[Unit]:
-    children = list(children)
+    try:
+        children = list(children)
+    except TypeError as err:
+        raise StructureError(f"a {kind} takes a list of child units, got {children!r}") from err
     if not children:
         raise StructureError(f"a {kind} needs at least one child")
     for i, child in enumerate(children):

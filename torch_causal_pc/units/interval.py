@@ -106,6 +106,6 @@ class UniformLeaf(IntervalLeaf):
     """Uniform density on ``[low, high)``."""
 
     def __init__(self, variable: Continuous, low: float, high: float) -> None:
-        super().__init__(variable, [float(low), float(high)], [1.0])
+        super().__init__(variable, [low, high], [1.0])
 
 
