@@ -31,6 +31,10 @@ class EventError(CircuitError):
     """An ill-formed event: low > high, an empty set, an unknown variable."""
 
 
+class ZeroProbabilityError(EventError):
+    """Conditioning on evidence of probability (or density) zero: the conditional is undefined."""
+
+
 class IntractableQueryError(CircuitError):
     """A query that has no exact tractable answer on this circuit (e.g. the mode of a non-deterministic sum)."""
 
@@ -46,3 +50,9 @@ class ModelFileError(CircuitError):
 
 class CausalQueryError(CircuitError):
     """An ill-posed causal query: the effect among the causes, an adjustment set containing the cause, ..."""
+
+
+class OutputPathError(CircuitError):
+    """An output path that is not a regular file or a new path (a directory, device node, FIFO or socket):
+    writing there would replace or feed something that is not a file, so it is refused
+    (:func:`torch_causal_pc.core.files.atomic_write`)."""

@@ -316,7 +316,7 @@ class CausalCircuit:
         self,
         plans: Any,
         effect_event: Any = None,
-        eps: Mapping[str, float] | None = None,
+        eps: Mapping[str | Variable, float] | None = None,
         rule: str = "paper",
         typicality: str = "density",
     ) -> FailureDiagnosisResult:
@@ -327,18 +327,22 @@ class CausalCircuit:
             plans: one plan (a dict ``{cause: value}``) or a batch: a list of dicts, a DataFrame, a ``[B, C]``
                 tensor in ``causes`` order, or ``[B, D]`` rows of all the circuit's variables (e.g. samples).
             effect_event: the success event (default: the one given at construction).
-            eps: the window typicality's half-width per cause name (default: half the cause's median cell
-                width).
+            eps: the window typicality's half-width per continuous cause (name or variable): a positive
+                finite number (default: half the cause's median cell width).
             rule: ``"paper"`` (lowest pi at the observed value) or ``"gain"`` (largest repair gain) picks the
                 primary cause; see :mod:`.diagnosis`.
             typicality: what rho is: ``"density"`` (P(p(X) <= p(x)), scale-free) or ``"window"`` (the
                 paper's mass within eps).
 
         Returns:
-            A :class:`FailureDiagnosisResult` over the ``B`` plans.
+            A :class:`FailureDiagnosisResult` over the ``B`` plans. A plan whose causes have density zero is
+            flagged ``out_of_support`` (its P(success | plan) is undefined, NaN); its primary cause is one whose
+            value the circuit does not support, with a recommended region inside the support.
 
         Raises:
-            CausalQueryError: no effect event, a plan missing a cause, or an unknown rule / typicality.
+            CausalQueryError: no effect event, a plan missing a cause, an unknown rule / typicality, or
+                ``eps`` naming a variable that is not a continuous cause.
+            InvalidParameterError: an ``eps`` that is NaN, infinite, zero or negative (names the cause).
             InvalidDataError, ShapeError, VariableError: a malformed plan (names the cause and row).
         """
         self._refresh()
