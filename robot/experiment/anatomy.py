@@ -3,6 +3,9 @@
 * ``stages``: per method, the failed attempts by first failing stage (mean per seed);
 * ``pass_rates``: per method, the pass rate of first attempts, of unconstrained retries (later attempts not
   drawn from a correction) and of corrected attempts, over all seeds (None where there are none);
+* ``predicted_correction_success``: per method that corrects with the training JPT, the model's mean
+  predicted success of its corrections as they are sampled (to set against the corrected attempts' pass
+  rate: what the model promised, what the tester granted);
 * ``single_cause``: for rejected unconstrained plans (the baseline's rejections, which every method shares
   through the common random numbers; at most ``MAX_DIAGNOSED`` of them, evenly spaced, seeds pooled), what
   moving one diagnosed cause alone (the others kept) to the centre of its recommended cell does, tested with
@@ -21,6 +24,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
+from robot.experiment.planner import training_data
 from robot.experiment.verdicts import Judge, safe_test
 
 MAX_DIAGNOSED = 1000
@@ -43,6 +47,22 @@ def pass_rates(episodes: pd.DataFrame) -> dict[str, dict[str, float | int | None
         n = int(mask.sum())
         out[kind] = {"attempts": n, "pass_rate": float(episodes.loc[mask, "passed"].mean()) if n else None}
     return out
+
+
+def predicted_correction_success(diagnoser: Any, episodes: pd.DataFrame,
+                                 from_world: Callable[[Tensor], Tensor]) -> float | None:
+    """The mean predicted success of the corrections a method drew (its diagnosed rejections), or None."""
+    predict = getattr(diagnoser, "predicted_success", None)
+    diagnosed = episodes[episodes["diagnosis"].notna()]
+    if predict is None or not len(diagnosed):
+        return None
+    values = np.array(predict(from_world(plan_tensor(diagnosed))), dtype=float)
+    return float(np.nanmean(values)) if np.isfinite(values).any() else None
+
+
+def plan_tensor(episodes: pd.DataFrame) -> Tensor:
+    """``[N, 5]`` the plans of episode rows (world frame; arm as its code)."""
+    return training_data(episodes)[:, :5]
 
 
 def single_cause(diagnoser: Any, judge: Judge, rejected: Tensor,

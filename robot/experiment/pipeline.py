@@ -23,7 +23,13 @@ from tqdm import tqdm
 
 from robot.errors import ExperimentError
 from robot.experiment.adaptive import AdaptiveJpt
-from robot.experiment.anatomy import pass_rates, single_cause, stage_failures
+from robot.experiment.anatomy import (
+    pass_rates,
+    plan_tensor,
+    predicted_correction_success,
+    single_cause,
+    stage_failures,
+)
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
@@ -235,8 +241,9 @@ def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Compon
         certificate = diagnoser.verify()
         if not certificate.passed:
             raise ExperimentError(f"the {name} JPT fails the support-determinism certificate:\n{certificate}")
+        check = getattr(diagnoser, "leaf_success", None)
         models[name] = {"circuit": circuit, "diagnoser": diagnoser, "certificate": certificate.to_dict(),
-                        "training": data}
+                        "training": data, "leaves": check(data) if check is not None else None}
     return models
 
 
@@ -442,13 +449,18 @@ def summarize_runs(
                     ]
                     summary[name][method.name][reduction_key(reference)] = summarize(reductions, REDUCTION_RANGE)
         summary[name]["certificate"] = models[name]["certificate"]
+        summary[name]["leaves"] = models[name]["leaves"]
         reference = runs["baseline"] if "baseline" in runs else runs[methods[0].name]
         rejected = reference[~reference["passed"] & ~reference["corrected"]]
         summary[name]["anatomy"] = {
             "stages": {m: stage_failures(e, config.seeds) for m, e in runs.items()},
             "pass_rates": {m: pass_rates(e) for m, e in runs.items()},
+            "predicted_correction_success": {
+                m.name: predicted_correction_success(models[name]["diagnoser"], runs[m.name], from_world)
+                for m in methods if m.diagnoses and not m.adapts
+            },
             "single_cause": single_cause(
-                models[name]["diagnoser"], judge, from_world(_plan_tensor(rejected)), to_world
+                models[name]["diagnoser"], judge, from_world(plan_tensor(rejected)), to_world
             ),
         }
     summary["collection"] = collection
@@ -456,11 +468,6 @@ def summarize_runs(
         k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url", "workers")
     }
     return summary
-
-
-def _plan_tensor(episodes) -> Tensor:
-    """``[N, 5]`` the plans of episode rows (arm as its code)."""
-    return training_data(episodes)[:, :5]
 
 
 def default_components(config: ExperimentConfig) -> Components:

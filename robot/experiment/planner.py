@@ -27,8 +27,17 @@ import pandas as pd
 import torch
 from torch import Tensor
 
+from robot.experiment.loop import generator
 from robot.tester.stages import STAGES
-from torch_causal_pc import CausalCircuit, CausalSamplingCorrection, CircuitError, Continuous, Symbolic, fit_jpt
+from torch_causal_pc import (
+    CausalCircuit,
+    CausalSamplingCorrection,
+    CircuitError,
+    Continuous,
+    Symbolic,
+    fit_jpt,
+    jpt_leaves,
+)
 from torch_causal_pc.causal.correction import support_range
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
@@ -124,6 +133,32 @@ def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generato
     )
 
 
+def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
+    """How each leaf of a planner JPT sees success, against its training rows ``data [N, 6]``: the number of
+    leaves, the largest difference between a leaf's P(success | leaf) and its rows' share of successes (0 up
+    to rounding when the effect keeps success exact, besides the pseudo-row a leaf without one side gets),
+    and the range and number of distinct values of P(success | leaf)."""
+    event = success_event(circuit, tau)
+    effect = circuit.variables[-1]
+    success = data[:, -1] == 1 if isinstance(effect, Symbolic) else data[:, -1] >= tau
+    leaf_of_row = circuit.table.routing.lookup(data)
+    shares, gaps = [], []
+    for k, leaf in enumerate(jpt_leaves(circuit)):
+        unit = next(u for u in leaf.unit.children_units if u.variable.name == effect.name)
+        p = float(unit.probability(event)[0])
+        rows = success[leaf_of_row == k]
+        shares.append(p)
+        if len(rows) and 0 < float(rows.double().mean()) < 1:  # both sides seen: no pseudo-row
+            gaps.append(abs(p - float(rows.double().mean())))
+    return {
+        "leaves": len(shares),
+        "max_gap_to_success_share": max(gaps, default=0.0),
+        "success_min": min(shares),
+        "success_max": max(shares),
+        "distinct_success": len({round(s, 9) for s in shares}),
+    }
+
+
 class JptPlanner:
     """Samples plans ``[n, 5]`` from p(C | success) of a circuit over :func:`plan_variables`."""
 
@@ -166,7 +201,7 @@ class CausalDiagnoser:
 
     def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density",
                  causes: tuple[str, ...] = CAUSES, midpoint: bool = False):
-        self.circuit = circuit
+        self.circuit, self.tau = circuit, tau
         self.rule, self.typicality, self.midpoint = rule, typicality, midpoint
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
@@ -175,9 +210,14 @@ class CausalDiagnoser:
         self.diagnosed = [CAUSES.index(cause) for cause in causes]  # plan columns of the diagnosed causes
         self.planning, _ = circuit.conditional(self.effect_event)
         self._corrections: dict[tuple, Any] = {}
+        self._predictions: dict[tuple, float] = {}
 
     def verify(self):
         return self.causal.verify()
+
+    def leaf_success(self, data: Tensor) -> dict[str, float | int]:
+        """:func:`leaf_success` of this diagnoser's circuit against its training rows ``data [N, 6]``."""
+        return leaf_success(self.circuit, data, self.tau)
 
     def diagnose(self, plans: Tensor) -> list[Diagnosis]:
         batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality)
@@ -225,11 +265,36 @@ class CausalDiagnoser:
             **{f"primary_{rule}": r.primary_index for rule, r in by_rule.items()},
         }
 
+    def predicted_success(self, plans: Tensor, draws: int = 2048) -> list[float]:
+        """The circuit's predicted success of the correction of each rejected plan ``[B, 5]``, as the
+        correction is sampled (``CausalSamplingCorrection.predicted_success``; NaN where no correction is
+        issued). Cached by correction, drawn with a generator keyed by the correction."""
+        out = []
+        for diagnosis in self.diagnose(plans):
+            if diagnosis.out_of_support:
+                out.append(math.nan)
+                continue
+            key = self._key(diagnosis)
+            if key not in self._predictions:
+                try:
+                    sampler = self.sampler(diagnosis)
+                except CircuitError:
+                    self._predictions[key] = math.nan
+                else:
+                    keyed = generator(key[0], *(round(v * 1e6) % (1 << 31) for v in key[1:]))
+                    self._predictions[key] = sampler.predicted_success(self.causal, draws, keyed).mean
+            out.append(self._predictions[key])
+        return out
+
+    @staticmethod
+    def _key(diagnosis: Diagnosis) -> tuple:
+        primary = int(diagnosis.batch.primary_index[diagnosis.index])
+        return (primary, *diagnosis.batch.recommended_bounds[diagnosis.index, primary].tolist())
+
     def sampler(self, diagnosis: Diagnosis):
         """The correction sampler of a diagnosis. It depends only on the primary cause and its recommended
         cell, so samplers are cached by that key."""
-        primary = int(diagnosis.batch.primary_index[diagnosis.index])
-        key = (primary, *diagnosis.batch.recommended_bounds[diagnosis.index, primary].tolist())
+        key = self._key(diagnosis)
         if key not in self._corrections:
             result = diagnosis.result
             try:

@@ -88,12 +88,19 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
     lines += [_row([s, *(f"{anatomy['stages'][m.name].get(s, 0.0):.1f}" for m in methods)]) for s in stages]
     lines += ["", "*Pass rate by kind of attempt (attempts)*", "",
               _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
+    predicted = anatomy.get("predicted_correction_success", {})
+    if predicted:
+        cells = ["n/a" if predicted.get(m.name) is None else f"{100 * predicted[m.name]:.1f}%" for m in methods]
+        lines_predicted = [_row(["Corrected, as the model predicted", *cells])]
+    else:
+        lines_predicted = []
     for kind, label in (("first", "First attempts"), ("retry", "Unconstrained retries"), ("corrected", "Corrected")):
         cells = []
         for m in methods:
             rate = anatomy["pass_rates"][m.name][kind]
             cells.append("n/a" if rate["pass_rate"] is None else f"{100 * rate['pass_rate']:.1f}% ({rate['attempts']})")
         lines.append(_row([label, *cells]))
+    lines += lines_predicted
     single = anatomy.get("single_cause")
     if single:
         lines += ["", f"*One cause moved alone to the centre of its recommended cell, the rest kept "

@@ -32,7 +32,7 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
     on_disk = json.loads((tmp_path / "summary.json").read_text())
     assert on_disk.keys() == summary.keys() >= {"high", "degraded", "collection", "settings"}
     for name in ("high", "degraded"):
-        assert on_disk[name].keys() == {*METHODS.names(), "certificate", "anatomy"}
+        assert on_disk[name].keys() == {*METHODS.names(), "certificate", "anatomy", "leaves"}
         for method in METHODS.names():
             references = {f"reduction_vs_{r}_pct" for r in METHODS.get(method).references}
             assert set(on_disk[name][method]) == set(METRICS) | references

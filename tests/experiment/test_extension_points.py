@@ -135,7 +135,7 @@ def test_a_toy_method_is_one_class_and_one_registration(tmp_path):
         assert chained  # a corrected rejection was corrected again
         summary = experiment(config(tmp_path / "three", jpts=("high",)), fake_components())
     assert "chained" not in METHODS.names()  # undone
-    assert list(summary["high"]) == [*METHODS.names(), "chained", "certificate", "anatomy"]
+    assert list(summary["high"]) == [*METHODS.names(), "chained", "certificate", "leaves", "anatomy"]
     assert "reduction_vs_baseline_pct" in summary["high"]["chained"]
     for method in ("baseline", "causal"):  # the same common random numbers: the other methods are unchanged
         for metric in ("total_failed_attempts", "corrected_attempts", "successful_plans"):

@@ -1,5 +1,7 @@
 """The real JPT planner and causal diagnoser on data from the fake world with a known feasible region."""
 
+import math
+
 import pandas as pd
 import pytest
 import torch
@@ -7,16 +9,26 @@ from experiment_fakes import FEASIBLE, feasible
 
 from robot.experiment.loop import generator
 from robot.experiment.pipeline import uniform_plans
-from robot.experiment.planner import CAUSES, JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt, training_data
+from robot.experiment.planner import (
+    CAUSES,
+    JPT_SETTINGS,
+    CausalDiagnoser,
+    JptPlanner,
+    fit_planner_jpt,
+    leaf_success,
+    plan_variables,
+    training_data,
+)
+from torch_causal_pc import Symbolic, fit_jpt, jpt_leaves
 
 TAU = 0.7
+_PLANS = uniform_plans(2000, generator(0))
+CIRCUIT_DATA = torch.cat([_PLANS, torch.where(feasible(_PLANS), 0.9, 0.0).to(torch.float64)[:, None]], 1)
 
 
 @pytest.fixture(scope="module")
 def circuit():
-    plans = uniform_plans(2000, generator(0))
-    z = torch.where(feasible(plans), 0.9, 0.0).to(torch.float64)
-    return fit_planner_jpt(torch.cat([plans, z[:, None]], 1), JPT_SETTINGS["high"], generator(1))
+    return fit_planner_jpt(CIRCUIT_DATA, JPT_SETTINGS["high"], generator(1))
 
 
 def test_training_effect_is_the_height_only_where_the_plan_ran_to_its_end():
@@ -74,3 +86,20 @@ def test_diagnosis_names_the_violated_cause_and_the_correction_repairs_it(circui
     values, probability, names = curves["table_y"]
     assert names is None and curves["arm"][2] == ["left", "right"]
     assert probability[values < 0.05].min() > 0.5 and probability[values > 0.15].max() < 0.1
+
+
+def test_every_leaf_sees_its_success_share(circuit):
+    """With the z effect (an effect threshold at tau), P(z >= tau | leaf) is each leaf's share of passing
+    training rows; on the same tree a success column gives the same numbers to 1e-9."""
+    data = CIRCUIT_DATA
+    check = leaf_success(circuit, data, TAU)
+    assert check["max_gap_to_success_share"] < 1e-9 and check["distinct_success"] > 2
+    both = torch.cat([data, (data[:, 5:] >= TAU).double()], 1)
+    variables = (*plan_variables("z"), Symbolic("success", ["failure", "success"]))
+    tree = fit_jpt(both, variables, features=list(CAUSES), min_samples_leaf=JPT_SETTINGS["high"].min_samples_leaf,
+                   precision=JPT_SETTINGS["high"].precision, effect_events={"z": TAU})
+    for leaf in jpt_leaves(tree):
+        units = {u.variable.name: u for u in leaf.unit.children_units}
+        p_z = float(units["z"].probability({units["z"].variable: (TAU, math.inf)})[0])
+        p_success = float(units["success"].probability({units["success"].variable: {"success"}})[0])
+        assert abs(p_z - p_success) < 1e-9
