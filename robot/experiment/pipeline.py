@@ -510,7 +510,7 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
         models = fit_and_certify(store, config, parts)
         run_experiment(store, config, parts, models)
         summary = summarize_runs(store, config, collection, models, parts)
-        write_reports(store, config, summary, models)
+        write_reports(store, config, summary, models, parts.transfer(config.deploy_world, config.train_world))
     finally:
         store.close()
     return summary
