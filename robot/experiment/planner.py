@@ -215,6 +215,11 @@ class CausalDiagnoser:
     def verify(self):
         return self.causal.verify()
 
+    def reverify(self, certified: CausalDiagnoser, certificate):
+        """This diagnoser's certificate from ``certified``'s, where only the effect changed
+        (``CausalCircuit.reverify``)."""
+        return self.causal.reverify(certified.causal, certificate)
+
     def leaf_success(self, data: Tensor) -> dict[str, float | int]:
         """:func:`leaf_success` of this diagnoser's circuit against its training rows ``data [N, 6]``."""
         return leaf_success(self.circuit, data, self.tau)

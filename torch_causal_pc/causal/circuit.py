@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 from collections.abc import Callable, Hashable, Mapping, Sequence
 from typing import Any
 
+import torch
 from torch import Tensor
 
 from ..circuit import Circuit
@@ -21,7 +23,7 @@ from .inputs import as_plans, as_values, effect_masses
 from .interventional import interventional_circuit
 from .ranking import ate_norm
 from .support import factor_groups, joint_overlap, require_group_determinism
-from .verification import SupportDeterminismVerificationResult, verify_table, verify_units
+from .verification import SupportDeterminismVerificationResult, fingerprint, verify_table, verify_units
 from .vtree import MdVtree
 
 
@@ -301,6 +303,28 @@ class CausalCircuit:
         overlap = joint_overlap([self.atoms(d) for d in self._cause_columns]).numpy()
         return verify_table(self.table, self.causes, self.effect, overlap)
 
+    def reverify(
+        self, certified: CausalCircuit, certificate: SupportDeterminismVerificationResult
+    ) -> SupportDeterminismVerificationResult:
+        """The certificate of this circuit from that of ``certified``, where only non-cause factors changed
+        (e.g. an effect distribution learned anew): if both compiled tables have the same components, the
+        same live components and bit-identical factors on every cause, their joint supports on the causes
+        are the same, so the check's outcome is; the certificate is re-issued with this circuit's
+        fingerprint (and the causes' atoms, which depend on their factors alone, are taken over). Otherwise
+        the full :meth:`verify` runs.
+
+        Raises:
+            IntractableQueryError: as :meth:`verify`, where it runs.
+        """
+        mine, theirs = self._refresh(), certified.table
+        if certificate.causes != tuple(c.name for c in self.causes) or not _same_cause_factors(
+            mine, theirs, self._cause_columns
+        ):
+            return self.verify()
+        certified._refresh()
+        self._atoms.update({d: a for d, a in certified._atoms.items() if d in self._cause_columns})
+        return dataclasses.replace(certificate, circuit_fingerprint=fingerprint(mine))
+
     def success_probability(self, plans: Any, effect_event: Any = None) -> Tensor:
         """What the circuit predicts for whole plans: ``[B]`` P(effect_event | plan), NaN where a plan has
         zero density. ``plans`` as for :meth:`diagnose`.
@@ -372,3 +396,24 @@ def _describe(event: Any) -> str:
     if isinstance(event, Mapping):
         return ", ".join(f"{k.name if isinstance(k, Variable) else k} in {v}" for k, v in event.items())
     return repr(event)
+
+
+def _same_cause_factors(a: LeafTable, b: LeafTable, causes: Sequence[int]) -> bool:
+    """Both tables have the same variables, components and live components, and bit-identical factors
+    (cells, truncation bounds, point columns, symbolic probabilities) on the cause columns."""
+    if a.variables != b.variables or a.num_components != b.num_components:
+        return False
+    if not torch.equal(torch.isfinite(a.log_weights), torch.isfinite(b.log_weights)):
+        return False
+    for column in causes:
+        slot = a.slot[column]
+        if column in a.symbolic_columns:
+            same = torch.equal(a.probs[slot], b.probs[slot])
+        else:
+            same = (torch.equal(a.cells.edges[slot], b.cells.edges[slot])
+                    and torch.equal(a.cells.cdf[slot], b.cells.cdf[slot])
+                    and torch.equal(a.bounds[slot], b.bounds[slot])
+                    and bool(a.point[slot] == b.point[slot]) and bool(a.point_value[slot] == b.point_value[slot]))
+        if not same:
+            return False
+    return True

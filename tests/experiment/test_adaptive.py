@@ -1,0 +1,100 @@
+"""The adaptive planner on the real JPT of the fake world: Beta updates of the leaves' success, re-certified
+tables, the planning distribution moving away from failures, refits and exact replays."""
+
+import math
+
+import pytest
+import torch
+from experiment_fakes import feasible
+
+from robot.experiment.adaptive import AdaptiveJpt
+from robot.experiment.loop import generator
+from robot.experiment.pipeline import uniform_plans
+from robot.experiment.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt
+from torch_causal_pc import jpt_leaves
+
+TAU = 0.7
+PLANS = uniform_plans(2000, generator(0))
+DATA = torch.cat([PLANS, torch.where(feasible(PLANS), 0.9, 0.0).to(torch.float64)[:, None]], 1)
+
+
+def fit(rows, k=0):
+    return fit_planner_jpt(rows, JPT_SETTINGS["high"], generator(1, k))
+
+
+def build(circuit):
+    return JptPlanner(circuit, TAU), CausalDiagnoser(circuit, TAU)
+
+
+@pytest.fixture(scope="module")
+def circuit():
+    return fit(DATA)
+
+
+def adaptive(circuit):
+    return AdaptiveJpt(circuit, DATA, TAU, build, fit)
+
+
+def test_a_verdict_updates_its_leaf_beta_style(circuit):
+    learner = adaptive(circuit)
+    leaves = jpt_leaves(circuit)
+    before = learner._shares(learner.table)
+    feasible_plans = PLANS[feasible(PLANS)][:40]
+    failures = torch.cat([feasible_plans, torch.zeros(40, 1, dtype=torch.float64)], 1)  # they fail in "deployment"
+    learner.observe(failures)
+    after = learner._shares(learner.table)
+    leaf = learner.table.routing.lookup(failures)
+    for l in torch.unique(leaf).tolist():
+        prior = leaves[l].weight * len(DATA)
+        m = int((leaf == l).sum())
+        assert float(after[l]) == pytest.approx(float(before[l]) * prior / (prior + m), rel=1e-9)
+    untouched = torch.ones(len(leaves), dtype=torch.bool)
+    untouched[leaf] = False
+    assert torch.equal(after[untouched], before[untouched])
+    assert learner.certificate.passed and learner.certificate.circuit_fingerprint != learner.certified.verify(
+    ).circuit_fingerprint
+    # the planning distribution moved away from the leaves that failed
+    p_before = JptPlanner(circuit, TAU).distribution.log_weights.exp()[leaf].sum()
+    p_after = learner.planner.distribution.log_weights.exp()[leaf].sum()
+    assert float(p_after) < float(p_before)
+
+
+def test_successes_raise_the_share_and_the_diagnosis_runs_on_the_update(circuit):
+    learner = adaptive(circuit)
+    plans = PLANS[~feasible(PLANS)][:30]
+    learner.observe(torch.cat([plans, torch.full((30, 1), 0.9, dtype=torch.float64)], 1))
+    leaf = learner.table.routing.lookup(plans)
+    assert bool((learner._shares(learner.table)[leaf] > adaptive(circuit)._shares(circuit.table)[leaf]).all())
+    diagnoses = learner.diagnose(plans[:5])
+    assert len(diagnoses) == 5 and all(not d.out_of_support for d in diagnoses)
+    correction = learner.correct(diagnoses[0], generator(3))
+    assert correction.shape == (5,)
+
+
+def test_symbolic_effect_is_updated_too():
+    rows = DATA.clone()
+    rows[:, 5] = (rows[:, 5] >= TAU).double()
+    circuit = fit_planner_jpt(rows, JPT_SETTINGS["high"], generator(1), effect="success")
+    learner = AdaptiveJpt(circuit, rows, TAU, build, lambda data, k: fit_planner_jpt(
+        data, JPT_SETTINGS["high"], generator(1, k), effect="success"))
+    before = learner._shares(learner.table)
+    learner.observe(torch.cat([PLANS[:20], torch.zeros(20, 1, dtype=torch.float64)], 1))
+    leaf = learner.table.routing.lookup(PLANS[:20])
+    assert bool((learner._shares(learner.table)[leaf] < before[leaf]).all())
+    assert learner.table.probs[learner.slot].sum(-1).sub(1).abs().max() < 1e-12
+
+
+def test_refit_and_replay_rebuild_the_same_state(circuit):
+    chunks = [torch.cat([PLANS[k * 50:(k + 1) * 50], DATA[k * 50:(k + 1) * 50, 5:] * 0], 1) for k in range(3)]
+    live = adaptive(circuit)
+    live.observe(chunks[0])
+    live.refit()
+    live.observe(chunks[1])
+    live.observe(chunks[2])
+    replayed = adaptive(circuit)
+    replayed.replay([chunks[0], chunks[1], chunks[2]], [False, True, False])
+    assert live.refits == replayed.refits == 1
+    assert torch.equal(live._shares(live.table), replayed._shares(replayed.table))
+    assert torch.equal(live.table.log_weights, replayed.table.log_weights)
+    assert live.certificate.circuit_fingerprint == replayed.certificate.circuit_fingerprint
+    assert math.isclose(float(live.rows.sum()), 100.0)  # counts since the refit
