@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
+import torch
 
 from torch_causal_pc import Continuous, IntervalLeaf, ProductUnit, SumUnit, UniformLeaf
 from torch_causal_pc.causal import CausalCircuit, MdVtree, SupportDeterminismVerificationResult
+from torch_causal_pc.compiled.cells import CellTable
 
 from .models import SUCCESS, Y, effect_leaf, grid_circuit
 
@@ -114,3 +117,23 @@ def test_a_leaf_table_is_checked_component_by_component():
     bad_circuit = SumUnit([leaf((0, 1), (0, 2)), leaf((0.5, 1.5), (1, 2))], [0.5, 0.5])
     bad = CausalCircuit(bad_circuit.table, [X, Z], Y, effect_event=SUCCESS).verify()
     assert not bad.passed and bad.violations[0].overlapping_children == ((0, 1),)
+
+
+def test_reverify_carries_the_certificate_only_where_the_causes_are_unchanged():
+    joint = np.array([[0.24, 0.14], [0.06, 0.56]])
+    circuit, (x, z) = grid_circuit(joint, np.array([[0.9, 0.6], [0.4, 0.1]]))
+    certified = CausalCircuit(circuit, [x, z], "y", effect_event=SUCCESS)
+    certificate = certified.verify()
+    table = circuit.table
+    effect = table.slot[2]
+    cdf = table.cells.cdf.clone()
+    cdf[effect, 0] = torch.tensor([0.0, 0.5, 1.0], dtype=cdf.dtype)  # a new effect distribution in one leaf
+    learned = dataclasses.replace(table, cells=CellTable(table.cells.edges, cdf))
+    again = CausalCircuit(learned, [x, z], "y", effect_event=SUCCESS).reverify(certified, certificate)
+    assert again.passed and again.circuit_fingerprint != certificate.circuit_fingerprint
+    assert again.circuit_fingerprint == CausalCircuit(learned, [x, z], "y").verify().circuit_fingerprint
+    moved = table.cells.edges.clone()
+    moved[table.slot[0], 0] += 0.5  # a cause factor changed: the full check runs, and finds the overlap
+    shifted = dataclasses.replace(table, cells=CellTable(moved, table.cells.cdf))
+    checked = CausalCircuit(shifted, [x, z], "y").reverify(certified, certificate)
+    assert checked == CausalCircuit(shifted, [x, z], "y").verify()
