@@ -2,8 +2,9 @@
 FILE.csv --world WORLD --out verdicts.csv`` (test logged plans; WORLD: a bundled world's name or a world
 file's path).
 
-Exit codes: 0 done, 1 the run failed (certificate, tester setup, store), 2 bad usage or a bad input file
-(plans CSV, world file).
+Exit codes: 0 done, 1 the run failed (certificate, tester setup, a store another run holds, an output that
+cannot be written), 2 bad usage or a bad input (plans CSV, world file, store URL, an output path that is a
+directory or device); one line on stderr.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from robot.errors import EpisodeStoreError, ExperimentError, RemapError, WorldFileError
+from robot.errors import EpisodeStoreError, ExperimentError, RemapError, StoreInUseError, WorldFileError
 from robot.experiment.config import (
     DEFAULT_ITERATIONS,
     DEFAULT_SEEDS,
@@ -35,6 +36,7 @@ from robot.experiment.planner import EFFECTS
 from robot.experiment.report import tables
 from robot.experiment.workers import available_cores
 from robot.worlds.loader import available_worlds
+from torch_causal_pc import OutputPathError
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
 
@@ -248,10 +250,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
         return run_experiment(args) if args.command == "experiment" else test_plans(args)
-    except (EpisodeStoreError, WorldFileError, RemapError) as error:
+    except StoreInUseError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return EXIT_FAILED
+    except (EpisodeStoreError, WorldFileError, RemapError, OutputPathError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    except ExperimentError as error:
+    except (ExperimentError, OSError) as error:  # the run cannot go on, or an output cannot be written
         print(f"error: {error}", file=sys.stderr)
         return EXIT_FAILED
     except KeyboardInterrupt:

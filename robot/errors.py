@@ -64,5 +64,9 @@ class EpisodeStoreError(RobotError, ValueError):
     """A bad episode row, CSV file or store URL (the message names the row, column or file)."""
 
 
+class StoreInUseError(EpisodeStoreError):
+    """Another run holds the episode store's run lock."""
+
+
 class ExperimentError(RobotError, RuntimeError):
     """The experiment cannot go on (failed certificate, inconsistent resume, ...); the message says why."""

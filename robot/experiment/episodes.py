@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import socket
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -18,7 +20,8 @@ from typing import Any
 import pandas as pd
 import sqlalchemy as sa
 
-from robot.errors import EpisodeStoreError
+from robot.errors import EpisodeStoreError, StoreInUseError
+from torch_causal_pc.core.files import atomic_write
 
 PAPER_COLUMNS = (
     "plan_id",
@@ -70,6 +73,7 @@ META = sa.Table(
     sa.Column("value", sa.Text, nullable=False),
 )
 COLUMNS = tuple(c.name for c in EPISODES.columns if c.name != "id")
+LOCK = "run lock"  # the meta key a running experiment holds
 
 
 def sqlite_url(path: str | Path) -> str:
@@ -85,8 +89,9 @@ class EpisodeStore:
             self.engine = sa.create_engine(url, future=True)
             _metadata.create_all(self.engine)
             stored = {column["name"] for column in sa.inspect(self.engine).get_columns("episodes")}
-        except (sa.exc.ArgumentError, sa.exc.NoSuchModuleError, sa.exc.OperationalError) as error:
-            raise EpisodeStoreError(f"cannot open episode store {url!r}: {error}") from error
+        except (sa.exc.SQLAlchemyError, ImportError) as error:  # bad URL, missing driver, no server, not a DB
+            reason = str(error).splitlines()[0]
+            raise EpisodeStoreError(f"cannot open episode store {url!r}: {type(error).__name__}: {reason}") from error
         missing = [name for name in COLUMNS if name not in stored]
         if missing:
             raise EpisodeStoreError(
@@ -138,6 +143,37 @@ class EpisodeStore:
         with self.engine.connect() as connection:
             return int(connection.execute(query).scalar_one())
 
+    def acquire(self, owner: str) -> None:
+        """Take the store's run lock for ``owner`` (one run at a time writes a store).
+
+        Raises:
+            StoreInUseError: another run holds the lock (names it); a lock left by a run that died on this
+                host (its process is gone) is taken over.
+        """
+        try:
+            with self.engine.begin() as connection:
+                connection.execute(META.insert(), {"key": LOCK, "value": json.dumps(owner)})
+            return
+        except sa.exc.IntegrityError:
+            holder = self.get_meta(LOCK)
+        if _process_gone(holder):
+            with self.engine.begin() as connection:
+                updated = connection.execute(
+                    META.update().where(META.c.key == LOCK, META.c.value == json.dumps(holder)),
+                    {"value": json.dumps(owner)},
+                ).rowcount
+            if updated == 1:
+                return
+            holder = self.get_meta(LOCK)
+        raise StoreInUseError(
+            f"{self.url} is in use by another run ({holder}); wait for it to finish, or use another --out / --db"
+        )
+
+    def release(self, owner: str) -> None:
+        """Give the run lock back (only if ``owner`` holds it)."""
+        with self.engine.begin() as connection:
+            connection.execute(META.delete().where(META.c.key == LOCK, META.c.value == json.dumps(owner)))
+
     def get_meta(self, key: str, default: Any = None) -> Any:
         with self.engine.connect() as connection:
             value = connection.execute(sa.select(META.c.value).where(META.c.key == key)).scalar_one_or_none()
@@ -146,6 +182,25 @@ class EpisodeStore:
     def set_meta(self, key: str, value: Any) -> None:
         with self.engine.begin() as connection:
             _put_meta(connection, key, value)
+
+
+def lock_owner() -> str:
+    """This process as a lock holder: ``host:pid``."""
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _process_gone(holder: Any) -> bool:
+    """The lock holder ``host:pid`` is a process of this host that no longer runs."""
+    host, _, pid = str(holder).rpartition(":")
+    if host != socket.gethostname() or not pid.isdigit():
+        return False
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # it exists, as another user's process
+        return False
+    return False
 
 
 def _put_meta(connection: sa.Connection, key: str, value: Any) -> None:
@@ -182,7 +237,8 @@ def export_csv(episodes: pd.DataFrame, path: str | Path) -> int:
     """Write episodes in the paper's column format (:data:`PAPER_COLUMNS`); returns the row count."""
     frame = episodes.loc[:, ["plan_id", "pick_arm", *PLAN_FIELDS, "milk_end_x", "milk_end_y", "milk_end_z"]]
     frame.insert(2, "arm_encoded", frame["pick_arm"].map(ARM_NAMES.index))
-    frame.loc[:, list(PAPER_COLUMNS)].to_csv(path, index=False)
+    columns = frame.loc[:, list(PAPER_COLUMNS)]
+    atomic_write(path, lambda temporary: columns.to_csv(temporary, index=False))
     return len(frame)
 
 
@@ -193,7 +249,7 @@ def read_csv(path: str | Path) -> pd.DataFrame:
     path = Path(path)
     try:
         frame = pd.read_csv(path, dtype={"plan_id": str, "pick_arm": str})
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
+    except (OSError, UnicodeDecodeError, pd.errors.ParserError, pd.errors.EmptyDataError) as error:
         raise EpisodeStoreError(f"{path}: cannot read CSV: {error}") from error
     missing = [name for name in PAPER_COLUMNS if name not in frame.columns]
     if missing:

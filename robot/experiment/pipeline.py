@@ -31,7 +31,7 @@ from robot.experiment.anatomy import (
     stage_failures,
 )
 from robot.experiment.config import ExperimentConfig
-from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore
+from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, lock_owner
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
 from robot.experiment.methods import METHODS, Method, reduction_key
 from robot.experiment.metrics import (
@@ -134,10 +134,32 @@ class _NoBar:
         pass
 
 
-def open_store(config: ExperimentConfig) -> EpisodeStore:
-    """The run's store; refuses to mix runs: an existing store needs ``resume`` and the same settings."""
-    config.out.mkdir(parents=True, exist_ok=True)
+def open_store(config: ExperimentConfig, owner: str | None = None) -> EpisodeStore:
+    """The run's store; refuses to mix runs: an existing store needs ``resume`` and the same settings. With
+    ``owner``, the run lock is taken first (a second run on the same store is refused).
+
+    Raises:
+        ExperimentError: the output folder cannot be made, or the store holds another run / other settings.
+        EpisodeStoreError: the store cannot be opened, or another run holds it.
+    """
+    try:
+        config.out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise ExperimentError(f"cannot use {config.out} as the output folder: {error}") from error
     store = EpisodeStore(config.url)
+    if owner is not None:
+        store.acquire(owner)
+    try:
+        _check_run(store, config)
+    except BaseException:
+        if owner is not None:
+            store.release(owner)
+        store.close()
+        raise
+    return store
+
+
+def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
     settings = config.resume_settings()
     stored = store.get_meta("settings")
     if stored is None:
@@ -153,7 +175,19 @@ def open_store(config: ExperimentConfig) -> EpisodeStore:
         raise ExperimentError(
             f"cannot resume: settings differ from the stored run (stored, given): {changed}"
         )
-    return store
+
+
+def _never_shrink(store: EpisodeStore, config: ExperimentConfig) -> None:
+    """A resumed run reports at least what the stored run reported: the larger iterations and seeds, and
+    every method either ran (so ``--resume`` with fewer never overwrites the reports with a smaller view)."""
+    shown = store.get_meta("reported") or {}
+    if config.resume:
+        config.iterations = max(config.iterations, int(shown.get("iterations", 0)))
+        config.seeds = max(config.seeds, int(shown.get("seeds", 0)))
+        methods = set(config.methods) | {m for m in shown.get("methods", []) if m in METHODS.names()}
+        config.methods = tuple(m for m in METHODS.names() if m in methods)
+    store.set_meta("reported", {"iterations": config.iterations, "seeds": config.seeds,
+                                "methods": list(config.methods)})
 
 
 def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
@@ -503,8 +537,10 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
             or a collection that cannot reach the successes asked for.
         EpisodeStoreError: the episode store cannot be opened or written.
     """
+    owner = lock_owner()
+    store = open_store(config, owner)
+    _never_shrink(store, config)
     parts = parts or default_components(config)
-    store = open_store(config)
     try:
         collection = collect(store, config, parts)
         models = fit_and_certify(store, config, parts)
@@ -512,5 +548,6 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
         summary = summarize_runs(store, config, collection, models, parts)
         write_reports(store, config, summary, models, parts.transfer(config.deploy_world, config.train_world))
     finally:
+        store.release(owner)
         store.close()
     return summary

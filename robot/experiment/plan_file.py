@@ -14,6 +14,7 @@ from robot.experiment.tester_judge import TesterJudge
 from robot.experiment.verdicts import Judge, safe_test
 from robot.tester.plans import Plans, remap
 from robot.worlds.loader import World
+from torch_causal_pc.core.files import atomic_write, check_output_path
 
 VERDICT_COLUMNS = ("plan_id", "passed", "first_failing_stage", "milk_end_z", "reason")
 
@@ -57,7 +58,10 @@ def check_plan_file(
     Raises:
         EpisodeStoreError: the file is not a valid plans CSV (names the file, column and rows).
         WorldFileError, RemapError: a world cannot be loaded, or the file's plans cannot be remapped.
+        OutputPathError: ``out`` is a directory, device node, FIFO or socket (checked before any test).
+        OSError: ``out`` cannot be written.
     """
+    check_output_path(out)
     frame = read_csv(path)
     judge = TesterJudge(world, tau) if judge is None else judge
     plans = plans_of(frame)
@@ -79,7 +83,7 @@ def check_plan_file(
                 }
             )
     result = pd.DataFrame(rows, columns=list(VERDICT_COLUMNS))
-    result.to_csv(out, index=False)
+    atomic_write(out, lambda temporary: result.to_csv(temporary, index=False))
     return collections.Counter(
         None if passed else stage
         for passed, stage in zip(result["passed"], result["first_failing_stage"], strict=True)

@@ -21,6 +21,7 @@ from robot.experiment.episodes import EpisodeStore
 from robot.experiment.methods import METHODS, reduction_key
 from robot.experiment.planner import JPT_SETTINGS
 from robot.worlds.loader import World, as_world
+from torch_causal_pc.core.files import atomic_write
 
 ROWS = (  # (metric, label, digits) in the order of the paper's tables
     ("successful_plans", "Successful plans", 1),
@@ -124,7 +125,8 @@ def tables(summary: dict[str, Any]) -> str:
 
 
 def write_summary(summary: dict[str, Any], path: Path) -> None:
-    path.write_text(json.dumps(_finite(summary), indent=2) + "\n")
+    text = json.dumps(_finite(summary), indent=2) + "\n"
+    atomic_write(path, lambda temporary: temporary.write_text(text))
 
 
 def _finite(value: Any) -> Any:
@@ -143,31 +145,27 @@ def write_diagnosis_report(episodes: pd.DataFrame, path: Path, predicted: list[f
     ``predicted_success`` of its correction where given (one per diagnosed rejection); returns the line
     count."""
     diagnosed = episodes[episodes["diagnosis"].notna()]
-    with path.open("w") as stream:
-        for k, row in enumerate(diagnosed.itertuples(index=False)):
-            extra = {} if predicted is None else {"predicted_success": _finite(float(predicted[k]))}
-            stream.write(
-                json.dumps(
-                    {
-                        "plan_id": row.plan_id,
-                        "jpt": row.jpt,
-                        "seed": row.seed,
-                        "iteration": row.iteration,
-                        "attempt": row.attempt,
-                        "first_failing_stage": row.first_failing_stage,
-                        "plan": {
-                            "pick_arm": row.pick_arm,
-                            "pick_approach_x": row.pick_approach_x,
-                            "pick_approach_y": row.pick_approach_y,
-                            "place_approach_x": row.place_approach_x,
-                            "place_approach_y": row.place_approach_y,
-                        },
-                        "diagnosis": json.loads(row.diagnosis),
-                        **extra,
-                    }
-                )
-                + "\n"
-            )
+    lines = []
+    for k, row in enumerate(diagnosed.itertuples(index=False)):
+        extra = {} if predicted is None else {"predicted_success": _finite(float(predicted[k]))}
+        lines.append(json.dumps({
+            "plan_id": row.plan_id,
+            "jpt": row.jpt,
+            "seed": row.seed,
+            "iteration": row.iteration,
+            "attempt": row.attempt,
+            "first_failing_stage": row.first_failing_stage,
+            "plan": {
+                "pick_arm": row.pick_arm,
+                "pick_approach_x": row.pick_approach_x,
+                "pick_approach_y": row.pick_approach_y,
+                "place_approach_x": row.place_approach_x,
+                "place_approach_y": row.place_approach_y,
+            },
+            "diagnosis": json.loads(row.diagnosis),
+            **extra,
+        }) + "\n")
+    atomic_write(path, lambda temporary: temporary.write_text("".join(lines)))
     return len(diagnosed)
 
 
@@ -196,7 +194,7 @@ def plot_curves(curves: dict[str, tuple[Any, Any, list[str] | None]], path: Path
     axes[0][0].set_ylabel(f"P(success | do(cause = v)), tau = {tau} m")
     figure.suptitle(title)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -228,7 +226,7 @@ def plot_plan_map(per_method: dict[str, pd.DataFrame], world: World, path: Path,
         axis.legend(loc="upper left", fontsize=7)
     figure.suptitle(title)
     figure.tight_layout()
-    figure.savefig(path, dpi=110, bbox_inches="tight")
+    atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=110, bbox_inches="tight"))
     plt.close(figure)
 
 
@@ -252,7 +250,7 @@ def plot_attempts(per_method: dict[str, pd.DataFrame], path: Path, title: str, m
     axis.set_xticks(range(1, max_attempts + 1))
     axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -268,7 +266,7 @@ def plot_learning_curves(per_method: dict[str, pd.DataFrame], path: Path, title:
     axis.set(title=title, xlabel="iteration", ylabel=f"failed attempts per {window} iterations", ylim=(0, None))
     axis.legend(fontsize=8)
     figure.tight_layout()
-    figure.savefig(path, dpi=110)
+    atomic_write(path, lambda temporary: figure.savefig(temporary, dpi=110))
     plt.close(figure)
 
 
@@ -281,7 +279,8 @@ def write_reports(
     out = Path(config.out)
     paths = {"summary": out / "summary.json", "tables": out / "tables.md"}
     write_summary(summary, paths["summary"])
-    paths["tables"].write_text(tables(summary))
+    text = tables(summary)
+    atomic_write(paths["tables"], lambda temporary: temporary.write_text(text))
     world = as_world(config.deploy_world)
     methods = config.selected()
     for name in config.jpts:
