@@ -4,8 +4,9 @@
 * ``pass_rates``: per method, the pass rate of first attempts, of unconstrained retries (later attempts not
   drawn from a correction) and of corrected attempts, over all seeds (None where there are none);
 * ``predicted_correction_success``: per method that corrects with the training JPT, the model's mean
-  predicted success of its corrections as they are sampled (to set against the corrected attempts' pass
-  rate: what the model promised, what the tester granted);
+  predicted success of its corrections as they are sampled, over at most ``MAX_PREDICTED`` of them (evenly
+  spaced), to set against the corrected attempts' pass rate: what the model promised, what the tester
+  granted;
 * ``single_cause``: for rejected unconstrained plans (the baseline's rejections, which every method shares
   through the common random numbers; at most ``MAX_DIAGNOSED`` of them, evenly spaced, seeds pooled), what
   moving one diagnosed cause alone (the others kept) to the centre of its recommended cell does, tested with
@@ -25,9 +26,9 @@ import torch
 from torch import Tensor
 
 from robot.experiment.planner import training_data
-from robot.experiment.verdicts import Judge, safe_test
 
-MAX_DIAGNOSED = 1000
+MAX_DIAGNOSED = 400
+MAX_PREDICTED = 200
 RULES = ("paper", "gain")
 
 
@@ -56,8 +57,14 @@ def predicted_correction_success(diagnoser: Any, episodes: pd.DataFrame,
     diagnosed = episodes[episodes["diagnosis"].notna()]
     if predict is None or not len(diagnosed):
         return None
+    diagnosed = diagnosed.iloc[_evenly(len(diagnosed), MAX_PREDICTED)]
     values = np.array(predict(from_world(plan_tensor(diagnosed))), dtype=float)
     return float(np.nanmean(values)) if np.isfinite(values).any() else None
+
+
+def _evenly(n: int, most: int) -> np.ndarray:
+    """At most ``most`` of ``n`` row positions, evenly spaced (all of them if there are fewer)."""
+    return np.unique(np.linspace(0, n - 1, min(n, most)).round().astype(int)) if n else np.zeros(0, dtype=int)
 
 
 def plan_tensor(episodes: pd.DataFrame) -> Tensor:
@@ -65,20 +72,19 @@ def plan_tensor(episodes: pd.DataFrame) -> Tensor:
     return training_data(episodes)[:, :5]
 
 
-def single_cause(diagnoser: Any, judge: Judge, rejected: Tensor,
+def single_cause(diagnoser: Any, passes: Callable[[Tensor], Tensor], rejected: Tensor,
                  to_world: Callable[[Tensor], Tensor]) -> dict[str, Any] | None:
-    """The single-cause anatomy of rejected plans ``[B, 5]`` (planner frame); None where the diagnoser cannot
-    say what moving one cause does (it has no ``single_cause_moves``) or there is nothing to diagnose."""
+    """The single-cause anatomy of rejected plans ``[B, 5]`` (planner frame), ``passes(plans [N, 5]) -> [N]``
+    the judge's verdicts in the deployment world; None where the diagnoser cannot say what moving one cause
+    does (it has no ``single_cause_moves``) or there is nothing to diagnose."""
     moves = getattr(diagnoser, "single_cause_moves", None)
     if moves is None or not len(rejected):
         return None
-    if len(rejected) > MAX_DIAGNOSED:
-        rejected = rejected[np.linspace(0, len(rejected) - 1, MAX_DIAGNOSED).round().astype(int)]
+    rejected = rejected[_evenly(len(rejected), MAX_DIAGNOSED)]
     found = moves(rejected)
     valid, causes = found["valid"], found["causes"]
-    verdicts, _ = safe_test(judge, to_world(found["moved"][valid]))
     fixed = torch.zeros_like(valid)
-    fixed[valid] = verdicts.passed
+    fixed[valid] = passes(to_world(found["moved"][valid]))
     rows = torch.arange(len(rejected))
     out: dict[str, Any] = {
         "plans": len(rejected),

@@ -494,7 +494,8 @@ def summarize_runs(
                 for m in methods if m.diagnoses and not m.adapts
             },
             "single_cause": single_cause(
-                models[name]["diagnoser"], judge, from_world(plan_tensor(rejected)), to_world
+                models[name]["diagnoser"], lambda plans: _test_in_parallel(judge, plans, config.workers),
+                from_world(plan_tensor(rejected)), to_world,
             ),
         }
     summary["collection"] = collection
@@ -502,6 +503,18 @@ def summarize_runs(
         k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url", "workers")
     }
     return summary
+
+
+def _test_in_parallel(judge: Judge, plans: Tensor, workers: int) -> Tensor:
+    """``[N]`` the judge's pass verdicts of ``plans [N, 5]``, in ``workers`` processes."""
+    parts = [part for part in torch.tensor_split(plans, max(1, min(workers, len(plans)))) if len(part)]
+    with WorkerPool(len(parts), judge) as pool:
+        return torch.cat([passed for passed in pool.map(_passes, [(part,) for part in parts])]) if parts else (
+            torch.zeros(0, dtype=torch.bool))
+
+
+def _passes(judge: Judge, plans: Tensor) -> Tensor:
+    return safe_test(judge, plans)[0].passed
 
 
 def default_components(config: ExperimentConfig) -> Components:
@@ -546,7 +559,7 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
         models = fit_and_certify(store, config, parts)
         run_experiment(store, config, parts, models)
         summary = summarize_runs(store, config, collection, models, parts)
-        write_reports(store, config, summary, models, parts.transfer(config.deploy_world, config.train_world))
+        write_reports(store, config, summary, models)
     finally:
         store.release(owner)
         store.close()

@@ -270,7 +270,7 @@ class CausalDiagnoser:
             **{f"primary_{rule}": r.primary_index for rule, r in by_rule.items()},
         }
 
-    def predicted_success(self, plans: Tensor, draws: int = 2048) -> list[float]:
+    def predicted_success(self, plans: Tensor, draws: int = 512) -> list[float]:
         """The circuit's predicted success of the correction of each rejected plan ``[B, 5]``, as the
         correction is sampled (``CausalSamplingCorrection.predicted_success``; NaN where no correction is
         issued). Cached by correction, drawn with a generator keyed by the correction."""

@@ -8,14 +8,11 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
-from torch import Tensor
 
-from robot.experiment.anatomy import plan_tensor
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
 from robot.experiment.methods import METHODS, reduction_key
@@ -140,14 +137,12 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def write_diagnosis_report(episodes: pd.DataFrame, path: Path, predicted: list[float] | None = None) -> int:
-    """One JSON line per rejection of ``episodes`` (one method's) that carries a diagnosis, with the model's
-    ``predicted_success`` of its correction where given (one per diagnosed rejection); returns the line
+def write_diagnosis_report(episodes: pd.DataFrame, path: Path) -> int:
+    """One JSON line per rejection of ``episodes`` (one method's) that carries a diagnosis; returns the line
     count."""
     diagnosed = episodes[episodes["diagnosis"].notna()]
     lines = []
-    for k, row in enumerate(diagnosed.itertuples(index=False)):
-        extra = {} if predicted is None else {"predicted_success": _finite(float(predicted[k]))}
+    for row in diagnosed.itertuples(index=False):
         lines.append(json.dumps({
             "plan_id": row.plan_id,
             "jpt": row.jpt,
@@ -163,7 +158,6 @@ def write_diagnosis_report(episodes: pd.DataFrame, path: Path, predicted: list[f
                 "place_approach_y": row.place_approach_y,
             },
             "diagnosis": json.loads(row.diagnosis),
-            **extra,
         }) + "\n")
     atomic_write(path, lambda temporary: temporary.write_text("".join(lines)))
     return len(diagnosed)
@@ -271,11 +265,9 @@ def plot_learning_curves(per_method: dict[str, pd.DataFrame], path: Path, title:
 
 
 def write_reports(
-    store: EpisodeStore, config: ExperimentConfig, summary: dict[str, Any], models: dict[str, dict],
-    from_world: Callable[[Tensor], Tensor],
+    store: EpisodeStore, config: ExperimentConfig, summary: dict[str, Any], models: dict[str, dict]
 ) -> dict[str, Path]:
-    """Every output file into ``config.out``; ``from_world`` maps deployment plans into the JPTs' frame.
-    Returns the files' paths by kind."""
+    """Every output file into ``config.out``; returns their paths by kind."""
     out = Path(config.out)
     paths = {"summary": out / "summary.json", "tables": out / "tables.md"}
     write_summary(summary, paths["summary"])
@@ -288,16 +280,11 @@ def write_reports(
         runs = {
             m: e[(e["iteration"] < config.iterations) & (e["seed"] < config.seeds)] for m, e in runs.items()
         }
-        predict = getattr(models[name]["diagnoser"], "predicted_success", None)
         for method in methods:
             if method.diagnoses:
                 key = f"{method.name}_report_{name}"
                 paths[key] = out / f"{key}.jsonl"
-                diagnosed = runs[method.name][runs[method.name]["diagnosis"].notna()]
-                predicted = None
-                if predict is not None and not method.adapts and len(diagnosed):
-                    predicted = predict(from_world(plan_tensor(diagnosed)))
-                write_diagnosis_report(runs[method.name], paths[key], predicted)
+                write_diagnosis_report(runs[method.name], paths[key])
         if not config.plots:
             continue
         curves = getattr(models[name]["diagnoser"], "curves", None)
