@@ -69,8 +69,8 @@ def tester_log(n: int, seed: int) -> pd.DataFrame:
     from robot.experiment.episodes import ARM_NAMES
     from robot.experiment.loop import generator
     from robot.experiment.pipeline import uniform_plans
-    from robot.experiment.planner import training_data
     from robot.experiment.tester_judge import TesterJudge
+    from robot.experiment.training import training_data
 
     plans = uniform_plans(n, generator(seed, 0, 0))
     verdicts = TesterJudge("open", 0.7).test(plans)

@@ -32,8 +32,8 @@ from robot.experiment.config import (
 from robot.experiment.methods import METHODS
 from robot.experiment.pipeline import experiment
 from robot.experiment.plan_file import check_plan_file
-from robot.experiment.planner import EFFECTS
 from robot.experiment.report import tables
+from robot.experiment.training import EFFECTS
 from robot.experiment.workers import available_cores
 from robot.worlds.loader import available_worlds
 from torch_causal_pc import OutputPathError

@@ -29,7 +29,7 @@ import torch
 from torch import Tensor
 
 from robot.errors import ExperimentError
-from robot.experiment.planner import completed, effect_column
+from robot.experiment.training import completed, effect_column
 from robot.experiment.verdicts import Verdicts
 from torch_causal_pc import Symbolic
 from torch_causal_pc.compiled.cells import CellTable

@@ -25,7 +25,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from robot.experiment.planner import training_data
+from robot.experiment.training import training_data
 
 MAX_DIAGNOSED = 400
 MAX_PREDICTED = 200

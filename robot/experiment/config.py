@@ -17,7 +17,7 @@ from pathlib import Path
 from robot.errors import ExperimentError
 from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
-from robot.experiment.planner import EFFECTS, JPT_SETTINGS
+from robot.experiment.training import EFFECTS, JPT_SETTINGS
 
 TRAINING_WORLD = "open"
 DEPLOYMENT_WORLD = "apartment"

@@ -42,17 +42,11 @@ from robot.experiment.metrics import (
     seed_metrics,
     summarize,
 )
-from robot.experiment.planner import (
-    CAUSES,
-    JPT_SETTINGS,
-    CausalDiagnoser,
-    JptPlanner,
-    fit_planner_jpt,
-    training_data,
-)
+from robot.experiment.planner import CausalDiagnoser, JptPlanner
 from robot.experiment.protocol import clamp, clamp_boxes, snap
 from robot.experiment.report import write_reports
 from robot.experiment.tester_judge import TesterJudge
+from robot.experiment.training import CAUSES, JPT_SETTINGS, fit_planner_jpt, training_data
 from robot.experiment.verdicts import Judge, Verdicts, safe_test
 from robot.experiment.workers import WorkerPool
 from robot.tester.plans import OPEN_PLAN_SPACE, transfer

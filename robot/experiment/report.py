@@ -16,7 +16,7 @@ import pandas as pd
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
 from robot.experiment.methods import METHODS, reduction_key
-from robot.experiment.planner import JPT_SETTINGS
+from robot.experiment.training import JPT_SETTINGS
 from robot.worlds.loader import World, as_world
 from torch_causal_pc.core.files import atomic_write
 

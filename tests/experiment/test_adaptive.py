@@ -10,7 +10,8 @@ from experiment_fakes import feasible
 from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.loop import generator
 from robot.experiment.pipeline import uniform_plans
-from robot.experiment.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt
+from robot.experiment.planner import CausalDiagnoser, JptPlanner
+from robot.experiment.training import JPT_SETTINGS, fit_planner_jpt
 from torch_causal_pc import jpt_leaves
 
 TAU = 0.7

@@ -138,7 +138,8 @@ def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
 
 
 def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
-    from robot.experiment.planner import JPT_SETTINGS, CausalDiagnoser, JptPlanner, fit_planner_jpt
+    from robot.experiment.planner import CausalDiagnoser, JptPlanner
+    from robot.experiment.training import JPT_SETTINGS, fit_planner_jpt
 
     parts = fake_components()
     parts.fit = lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen)

@@ -9,11 +9,10 @@ from experiment_fakes import FEASIBLE, feasible
 
 from robot.experiment.loop import generator
 from robot.experiment.pipeline import uniform_plans
-from robot.experiment.planner import (
+from robot.experiment.planner import CausalDiagnoser, JptPlanner
+from robot.experiment.training import (
     CAUSES,
     JPT_SETTINGS,
-    CausalDiagnoser,
-    JptPlanner,
     fit_planner_jpt,
     leaf_success,
     plan_variables,

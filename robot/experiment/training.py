@@ -1,0 +1,145 @@
+"""What the planner learns from: the JPT's variables (the causes and the effect), the rows fitted from episodes,
+the effect representation, the two JPT settings and how they are fitted.
+
+Variables, in column order: ``counter_x, counter_y, table_x, table_y`` (m, planner = training-world frame),
+``arm`` (symbolic left / right), and the effect, one of (``EFFECTS``):
+
+* ``z``: the delivered height: the object's final height where the plan ran to its end (it passed, or
+  failed only at a stage judged on the delivered object, ``Stage.judges_outcome``: ``placed_height``), 0
+  where it stopped at a geometric stage (the object was not delivered), so that ``z >= tau`` holds exactly
+  for passing plans. The JPT is fitted with an effect threshold at tau (``fit_jpt(effect_events=...)``), so
+  that P(z >= tau | leaf) is each leaf's share of passing plans.
+* ``success``: the verdict itself, a symbolic column (``failure`` / ``success``).
+
+The episode store keeps what happened (the tester's z and the first failing stage); the effect column is
+derived from it when a JPT is fitted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import torch
+from torch import Tensor
+
+from robot.tester.stages import STAGES
+from torch_causal_pc import Continuous, Symbolic, fit_jpt, jpt_leaves
+
+CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
+APPROACH = CAUSES[:4]
+EFFECTS = ("z", "success")
+SUCCESS_VALUES = ("failure", "success")
+
+
+def plan_variables(effect: str = "z") -> tuple:
+    """The JPT's variables: four continuous approach coordinates, the symbolic arm, the effect."""
+    if effect not in EFFECTS:
+        raise ValueError(f"effect must be one of {EFFECTS}, got {effect!r}")
+    last = Continuous("z") if effect == "z" else Symbolic("success", list(SUCCESS_VALUES))
+    return (*(Continuous(name) for name in APPROACH), Symbolic("arm", ["left", "right"]), last)
+
+
+def success_event(circuit, tau: float) -> dict:
+    """The success event on ``circuit``'s effect (its last variable): ``z >= tau`` or ``success``."""
+    effect = circuit.variables[-1]
+    if isinstance(effect, Symbolic):
+        return {effect: {SUCCESS_VALUES[1]}}
+    return {effect: (tau, float("inf"))}
+
+
+def training_data(episodes: pd.DataFrame, effect: str = "z") -> Tensor:
+    """``[N, 6]`` float64 rows (:func:`plan_variables` order) from episode rows (planner frame)."""
+    plans = torch.tensor(
+        np.stack(
+            [
+                episodes["pick_approach_x"],
+                episodes["pick_approach_y"],
+                episodes["place_approach_x"],
+                episodes["place_approach_y"],
+                (episodes["pick_arm"] == "RIGHT").astype(float),
+            ],
+            axis=1,
+        ),
+        dtype=torch.float64,
+    )
+    values = effect_column(
+        episodes["passed"].to_numpy(dtype=bool),
+        completed(episodes["passed"].to_numpy(dtype=bool), episodes["first_failing_stage"].tolist()),
+        pd.to_numeric(episodes["milk_end_z"], errors="coerce").to_numpy(dtype=float),
+        effect,
+    )
+    return torch.cat([plans, torch.tensor(values, dtype=torch.float64)[:, None]], dim=1)
+
+
+def completed(passed: np.ndarray, stages: list[str | None]) -> np.ndarray:
+    """``[N]`` bool: the attempt ran to its end (it passed, or failed at a stage judged on the delivered
+    object, ``Stage.judges_outcome``)."""
+    outcome = {stage.name for stage in STAGES if stage.judges_outcome}
+    return passed | np.array([stage in outcome for stage in stages], dtype=bool)
+
+
+def effect_column(passed: np.ndarray, ran_to_end: np.ndarray, z: np.ndarray, effect: str) -> np.ndarray:
+    """``[N]`` the effect of attempts: ``success`` -> 1.0 / 0.0 (the code of ``success`` / ``failure``);
+    ``z`` -> the final height where the attempt ran to its end, else 0."""
+    if effect == "success":
+        return passed.astype(float)
+    return np.where(ran_to_end, np.nan_to_num(z, nan=0.0), 0.0)
+
+
+@dataclass(frozen=True)
+class JptSetting:
+    """How one JPT is fitted: leaf precision, minimum leaf size, Gaussian noise (m) on the approach
+    coordinates of the training data."""
+
+    precision: float
+    min_samples_leaf: int
+    noise: float = 0.0
+
+
+JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15, 600, 0.18)}
+
+
+def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator, effect: str = "z",
+                    tau: float = 0.7):
+    """A JPT over :func:`plan_variables` that splits on the causes only (so it is marginal-deterministic on
+    them); ``setting.noise`` is added to the approach coordinates first. With the ``z`` effect, events
+    ``z >= tau`` stay exact per leaf (an effect threshold at ``tau``)."""
+    data = data.clone()
+    if setting.noise > 0:
+        data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
+    return fit_jpt(
+        data,
+        plan_variables(effect),
+        features=list(CAUSES),
+        min_samples_leaf=setting.min_samples_leaf,
+        precision=setting.precision,
+        effect_events={"z": tau} if effect == "z" else None,
+    )
+
+
+def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
+    """How each leaf of a planner JPT sees success, against its training rows ``data [N, 6]``: the number of
+    leaves, the largest difference between a leaf's P(success | leaf) and its rows' share of successes (0 up
+    to rounding when the effect keeps success exact, besides the pseudo-row a leaf without one side gets),
+    and the range and number of distinct values of P(success | leaf)."""
+    event = success_event(circuit, tau)
+    effect = circuit.variables[-1]
+    success = data[:, -1] == 1 if isinstance(effect, Symbolic) else data[:, -1] >= tau
+    leaf_of_row = circuit.table.routing.lookup(data)
+    shares, gaps = [], []
+    for k, leaf in enumerate(jpt_leaves(circuit)):
+        unit = next(u for u in leaf.unit.children_units if u.variable.name == effect.name)
+        p = float(unit.probability(event)[0])
+        rows = success[leaf_of_row == k]
+        shares.append(p)
+        if len(rows) and 0 < float(rows.double().mean()) < 1:  # both sides seen: no pseudo-row
+            gaps.append(abs(p - float(rows.double().mean())))
+    return {
+        "leaves": len(shares),
+        "max_gap_to_success_share": max(gaps, default=0.0),
+        "success_min": min(shares),
+        "success_max": max(shares),
+        "distinct_success": len({round(s, 9) for s in shares}),
+    }
