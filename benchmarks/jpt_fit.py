@@ -102,9 +102,10 @@ def large_mixture(n: int, seed: int) -> pd.DataFrame:
 
 
 # -- models ------------------------------------------------------------------------------------------------
-def fit_ours(train: pd.DataFrame, min_samples_leaf: int, precision: float):
+def fit_ours(train: pd.DataFrame, min_samples_leaf: int | str, precision: float, **options):
+    """Our fit (``options``: further :func:`fit_jpt` arguments, e.g. ``smoothing``)."""
     start = time.perf_counter()
-    model = fit_jpt(train, min_samples_leaf=min_samples_leaf, precision=precision)
+    model = fit_jpt(train, min_samples_leaf=min_samples_leaf, precision=precision, **options)
     seconds = time.perf_counter() - start
 
     def log_likelihood(test: pd.DataFrame) -> np.ndarray:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -12,17 +13,10 @@ from torch import Tensor
 from ..core.variables import Symbolic, Variable, resolve
 from ..errors import InvalidParameterError
 from ..units import CategoricalLeaf, IntervalLeaf, Leaf, ProductUnit, Split, SumUnit, Unit
+from .densities import ColumnDensities, DensitySettings, fit_densities
 from .frames import training_matrix
-from .leaf_density import (
-    SortedLeaves,
-    leaf_extremes,
-    narrow_width,
-    padded_range,
-    value_counts,
-    with_cuts,
-    with_tails,
-    with_unseen_values,
-)
+from .leaf_density import narrow_width, padded_range
+from .selection import choose, leaf_size_candidates
 from .splits import SplitRule, Tree, grow_tree
 
 DEFAULT_PRECISION = 0.01
@@ -38,11 +32,12 @@ def fit_jpt(
     *,
     features: Iterable[Variable | str] | None = None,
     targets: Iterable[Variable | str] | None = None,
-    min_samples_leaf: int | float = 1,
+    min_samples_leaf: int | float | str = 1,
     min_impurity_improvement: float = 0.0,
     max_depth: int | None = None,
     precision: float | Mapping[Variable | str, float] | None = None,
     effect_events: Mapping[Variable | str, float | Sequence[float]] | None = None,
+    smoothing: float | str | None = None,
     dropna: bool = False,
 ) -> SumUnit:
     """Fits a Joint Probability Tree to ``data``; returns its root, an ordinary circuit.
@@ -53,7 +48,8 @@ def fit_jpt(
         variables: the column variables (default: inferred; arrays get ``x0, x1, ...``).
         features: the variables the tree may split on (default: all). No split ever uses another variable.
         targets: the variables whose impurity the splits reduce (default: all).
-        min_samples_leaf: least training rows per leaf; a float in (0, 1) is a fraction of N (rounded up).
+        min_samples_leaf: least training rows per leaf; a float in (0, 1) is a fraction of N (rounded up);
+            ``"cv"`` chooses it by cross-validation from :func:`.selection.leaf_size_candidates`.
         min_impurity_improvement: a node splits only if the mean relative impurity reduction exceeds this.
         max_depth: most splits on a root-to-leaf path (None: unlimited).
         precision: finest leaf histogram resolution p in (0, 1]: a cell holds at least about a fraction p
@@ -61,45 +57,73 @@ def fit_jpt(
         effect_events: thresholds ``{z: tau}`` (or ``{z: [tau_1, ...]}``) of continuous variables whose events
             ``z >= tau`` must stay exact: each leaf's density of ``z`` gets a cell edge at every ``tau`` and
             P(z >= tau | leaf) is the leaf's share of rows with ``z >= tau`` (with the pseudo-row rule of
-            symbolic values; see :mod:`.leaf_density`).
+            symbolic values; see :mod:`.leaf_density`); under smoothing, the mixture of that share and the
+            parent's.
+        smoothing: shrinkage of every leaf density toward its parent node's, cut to the leaf's cell:
+            ``(1 - lam) leaf + lam parent`` (:mod:`.densities`). None or 0: none; a float in [0, 1]: that
+            ``lam`` for every variable; ``"cv"``: one ``lam`` per variable chosen by 5-fold cross-validated
+            log-likelihood on ``data`` (:mod:`.selection`).
         dropna: drop rows holding NaN instead of raising InvalidDataError.
 
     Returns:
         A :class:`SumUnit` tree: each split is a SumUnit with children ``[left, right]`` weighted by their row
         counts and tagged with a :class:`Split` (attribute ``split``); each leaf a ProductUnit of one
-        IntervalLeaf / CategoricalLeaf per variable. A leaf covers its whole partition cell on the continuous
-        features (the root cell is the data range padded by :func:`.leaf_density.padded_range`); on the other
-        continuous variables it covers its rows' padded range.
+        IntervalLeaf / CategoricalLeaf per variable. A leaf's density of a continuous variable covers its cell:
+        its whole partition cell on a feature (the root cell is the data range padded by
+        :func:`.leaf_density.padded_range`), the root cell on any other variable.
 
     Raises:
         InvalidDataError: NaN or infinite values (without ``dropna``), naming the column and row.
         ShapeError, VariableError: data of the wrong shape or type, unknown or duplicate variables.
         InvalidParameterError: a setting out of range (e.g. ``min_samples_leaf`` < 1, ``precision`` not in
-            (0, 1]), naming it.
+            (0, 1], ``smoothing`` not in [0, 1] nor ``"cv"``), naming it; ``"cv"`` on fewer than 10 rows.
     """
     variables, x = training_matrix(data, variables, dropna=dropna)
     n = x.shape[0]
-    feature_cols = _columns(variables, features, "features")
-    target_cols = _columns(variables, targets, "targets")
-    rule = SplitRule(
-        _rows_per_leaf(min_samples_leaf, n), _improvement(min_impurity_improvement), _depth(max_depth)
-    )
-    precisions = _precisions(variables, precision)
-    thresholds = _thresholds(variables, effect_events)
-    if n < 2 * rule.min_samples_leaf:
-        warnings.warn(
-            f"{n} rows are fewer than 2 x min_samples_leaf ({rule.min_samples_leaf}): "
-            "the JPT is a single leaf",
-            TooFewRowsWarning,
-            stacklevel=2,
-        )
     sizes = [v.size if isinstance(v, Symbolic) else 0 for v in variables]
-    narrow = [0.0 if sizes[d] else narrow_width(x[:, d], precisions[d]) for d in range(len(variables))]
-    root_low, root_high = _root_cell(x, sizes, narrow)
-    tree = grow_tree(x, sizes, feature_cols, target_cols, rule, root_low, root_high)
-    root = (root_low, root_high)
-    factors = _leaf_factors(x, variables, tree, set(feature_cols), precisions, narrow, root, thresholds)
+    feature_cols = _columns(variables, features, "features")
+    problem = _Problem(
+        DensitySettings(sizes, _precisions(variables, precision), _thresholds(variables, effect_events),
+                        set(feature_cols)),
+        feature_cols, _columns(variables, targets, "targets"), _improvement(min_impurity_improvement),
+        _depth(max_depth),
+    )
+    lam = _smoothing(smoothing, len(variables))
+    if min_samples_leaf == "cv" or smoothing == "cv":
+        sizes_tried = leaf_size_candidates(n) if min_samples_leaf == "cv" else [_rows_per_leaf(min_samples_leaf, n)]
+        leaf_rows, lam = choose(x, problem.fit, sizes_tried, lam)
+    else:
+        leaf_rows = _rows_per_leaf(min_samples_leaf, n)
+        if n < 2 * leaf_rows:
+            warnings.warn(
+                f"{n} rows are fewer than 2 x min_samples_leaf ({leaf_rows}): the JPT is a single leaf",
+                TooFewRowsWarning,
+                stacklevel=2,
+            )
+    tree, columns = problem.fit(x, leaf_rows, bool((lam > 0).any()))
+    factors = _leaf_factors(variables, columns, lam.tolist())
     return _assemble(variables, tree, factors)
+
+
+@dataclass
+class _Problem:
+    """What the arguments of :func:`fit_jpt` fix, whatever rows and leaf size a fit gets."""
+
+    densities: DensitySettings
+    features: list[int]
+    targets: list[int]
+    min_impurity_improvement: float
+    max_depth: int | None
+
+    def fit(self, x: Tensor, min_samples_leaf: int, coarse: bool) -> tuple[Tree, list[ColumnDensities]]:
+        """Grows the tree on rows ``x [N, D]`` and fits its leaf densities (and the coarse ones, if asked)."""
+        sizes = self.densities.sizes
+        narrow = [0.0 if sizes[d] else narrow_width(x[:, d], self.densities.precisions[d])
+                  for d in range(x.shape[1])]
+        root = _root_cell(x, sizes, narrow)
+        rule = SplitRule(min_samples_leaf, self.min_impurity_improvement, self.max_depth)
+        tree = grow_tree(x, sizes, self.features, self.targets, rule, *root)
+        return tree, fit_densities(x, tree, self.densities, narrow, root, coarse)
 
 
 # -- arguments -------------------------------------------------------------------------------------------
@@ -125,7 +149,7 @@ def _rows_per_leaf(min_samples_leaf: int | float, n: int) -> int:
         or value <= 0
     ):
         raise InvalidParameterError(
-            f"min_samples_leaf must be a positive int or a fraction in (0, 1), got {value!r}"
+            f"min_samples_leaf must be a positive int, a fraction in (0, 1) or 'cv', got {value!r}"
         )
     if value < 1:
         return max(1, math.ceil(value * n))
@@ -149,6 +173,17 @@ def _depth(value: int | None) -> int | None:
     if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 0):
         raise InvalidParameterError(f"max_depth must be None or an int >= 0, got {value!r}")
     return value
+
+
+def _smoothing(value: float | str | None, columns: int) -> Tensor | None:
+    """``[D]`` the fixed smoothing weights, or None where ``"cv"`` chooses them."""
+    if value == "cv":
+        return None
+    if value is None:
+        value = 0.0
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value <= 1:
+        raise InvalidParameterError(f"smoothing must be None, a number in [0, 1] or 'cv', got {value!r}")
+    return torch.full((columns,), float(value), dtype=torch.float64)
 
 
 def _precisions(variables: tuple[Variable, ...], precision) -> list[float]:
@@ -212,39 +247,19 @@ def _root_cell(x: Tensor, sizes: list[int], narrow: list[float]) -> tuple[Tensor
     return low, high
 
 
-def _leaf_factors(
-    x: Tensor,
-    variables: tuple[Variable, ...],
-    tree: Tree,
-    features: set[int],
-    precisions: list[float],
-    narrow: list[float],
-    root: tuple[Tensor, Tensor],
-    thresholds: dict[int, Tensor],
-) -> list[list[Leaf]]:
-    """``factors[l][d]``: the univariate leaf of variable ``d`` in JPT leaf ``l``."""
-    num_leaves = len(tree.leaf_node)
-    leaf = tree.leaf_of_row
-    factors: list[list[Leaf]] = [[] for _ in range(num_leaves)]
-    for d, var in enumerate(variables):
+def _leaf_factors(variables: tuple[Variable, ...], columns: list[ColumnDensities],
+                  lam: list[float]) -> list[list[Leaf]]:
+    """``factors[l][d]``: the univariate leaf of variable ``d`` in JPT leaf ``l``, smoothed with ``lam[d]``."""
+    factors: list[list[Leaf]] = []
+    for var, densities, weight in zip(variables, columns, lam, strict=True):
+        smoothed = densities.smoothed(weight)
         if isinstance(var, Symbolic):
-            counts = value_counts(x[:, d], leaf, num_leaves, var.size)
-            counts = with_unseen_values(counts, tree.leaf_codes[:, d, : var.size])
-            for l, unit in enumerate(CategoricalLeaf.batch(var, counts)):
-                factors[l].append(unit)
-            continue
-        if d in features:  # the whole partition cell
-            histograms = SortedLeaves(
-                x[:, d], leaf, num_leaves, tree.leaf_low[:, d], tree.leaf_high[:, d]
-            ).select(precisions[d])
-        else:  # the rows' padded range, with pseudo-row tails out to the root's range
-            lo, hi, rows = leaf_extremes(x[:, d], leaf, num_leaves)
-            low, high = padded_range(lo, hi, rows, narrow[d])
-            core = SortedLeaves(x[:, d], leaf, num_leaves, low, high).select(precisions[d])
-            histograms = with_tails(core, root[0][d].expand(num_leaves), root[1][d].expand(num_leaves))
-        if d in thresholds:
-            histograms = with_cuts(histograms, thresholds[d], x[:, d], leaf)
-        for l, unit in enumerate(IntervalLeaf.batch(var, histograms.edges, histograms.counts, histograms.cells)):
+            units = CategoricalLeaf.batch(var, smoothed)
+        else:
+            units = IntervalLeaf.batch(var, smoothed.edges, smoothed.counts, smoothed.cells)
+        if not factors:
+            factors = [[] for _ in units]
+        for l, unit in enumerate(units):
             factors[l].append(unit)
     return factors
 

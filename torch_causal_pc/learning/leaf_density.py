@@ -11,11 +11,14 @@ Continuous variables get piecewise-uniform densities made of equal-frequency cel
   least about a fraction p of the leaf's rows. Among ``K_max, K_max // 2, K_max // 4, ..., 1`` the leaf takes
   the K of highest leave-one-out log-likelihood ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))`` (``c_k`` rows in
   a cell of width ``w_k``), which never picks cells of single rows. Ties keep the finer K.
-* Range: on a split (feature) variable the leaf's range is its partition cell. On any other variable it is
-  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one per
-  side, that hold one pseudo-row each: by the rule of succession, after n exchangeable draws the next one
-  falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
-  range never gets zero density.
+* Range: the leaf's *cell* is its partition cell on a split (feature) variable and the root's range (the
+  padded range of all rows) on any other. The quantile cells cover the padded range of the leaf's rows
+  (:func:`padded_range`) cut to the cell, plus two tail cells out to the cell's bounds, one per side where
+  the cell reaches further, that hold one pseudo-row each: by the rule of succession, after n exchangeable
+  draws the next one falls beyond the largest (or smallest) with probability 1/(n+1). So the leaf covers
+  exactly its cell, and a held-out value inside the training range never gets zero density. On a feature
+  the cell count K is chosen with the end cells stretched to the partition cell (the rule before the tails
+  came), elsewhere on the padded range (see docs/jpt.md for why).
 
 Symbolic variables get the leaf's value counts, plus one pseudo-row shared equally by the values of the leaf's
 cell (all values, or on a split variable those routed to the leaf) that none of its rows has: the same rule of
@@ -52,6 +55,11 @@ class Histograms:
         """``(edges [k+1], counts [k])`` of leaf ``l``."""
         k = int(self.cells[l])
         return self.edges[l, : k + 1], self.counts[l, :k]
+
+    def rows(self, index: Tensor) -> Histograms:
+        """The histograms of the leaves ``index [M]``, in that order."""
+        return Histograms(self.edges.index_select(0, index), self.counts.index_select(0, index),
+                          self.cells.index_select(0, index))
 
 
 def narrow_width(values: Tensor, precision: float) -> float:
@@ -171,6 +179,15 @@ def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
     return torch.where(rows > 1, terms.sum(1), 0.0)
 
 
+def with_range(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
+    """``hist`` with each leaf's first edge moved to ``low`` and its last to ``high`` (``[L]`` each; they must
+    stay outside the interior edges)."""
+    column = torch.arange(hist.edges.shape[1]).unsqueeze(0)
+    edges = torch.where(column >= hist.cells.unsqueeze(1), high.unsqueeze(1), hist.edges)
+    edges = torch.where(column == 0, low.unsqueeze(1), edges)
+    return Histograms(edges, hist.counts, hist.cells)
+
+
 def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
     """Adds a cell ``[low, first edge)`` and one ``[last edge, high)`` holding one pseudo-row each, on the
     sides where the leaf's range does not already reach ``low``/``high`` (all ``[L]``)."""
@@ -262,3 +279,60 @@ def _cut_at(hist: Histograms, tau: float) -> Histograms:
     new_counts = torch.where(cell_col == kk + 1, (c_k * (1 - share)).unsqueeze(1), new_counts)
     new_counts = torch.where(cut.unsqueeze(1), new_counts, padded)
     return Histograms(new_edges, new_counts, cells + cut.long())
+
+
+def cdf_at(hist: Histograms, t: Tensor) -> Tensor:
+    """``[L, M]`` each leaf's normalised cdf at the points ``t [L, M]`` of its own row (0 below its edges, 1
+    above them, linear inside a cell)."""
+    cumulative = torch.cat([torch.zeros_like(hist.counts[:, :1]), hist.counts.cumsum(1)], 1)  # [L, K+1]
+    total = cumulative.gather(1, hist.cells.unsqueeze(1))
+    k = (torch.searchsorted(hist.edges, t.contiguous(), right=True)).clamp(1, hist.counts.shape[1])
+    e0, e1 = hist.edges.gather(1, k - 1), hist.edges.gather(1, k)
+    c0, c1 = cumulative.gather(1, k - 1), cumulative.gather(1, k)
+    width = e1 - e0
+    frac = torch.where(width > 0, ((t - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
+    return (c0 + frac * (c1 - c0)) / total
+
+
+def densities_at(hist: Histograms, t: Tensor) -> Tensor:
+    """``[L, M]`` each leaf's normalised density at the points ``t [L, M]`` of its own row (cells are
+    half-open, ``[e_k, e_k+1)``; 0 outside the edges)."""
+    cell = torch.searchsorted(hist.edges, t.contiguous(), right=True) - 1
+    inside = (cell >= 0) & (cell < hist.cells.unsqueeze(1))
+    k = cell.clamp(0, hist.counts.shape[1] - 1)
+    width = hist.edges.gather(1, k + 1) - hist.edges.gather(1, k)
+    mass = hist.counts.gather(1, k) / hist.counts.sum(1, keepdim=True)
+    return torch.where(inside & (width > 0), mass / torch.where(width > 0, width, 1.0), 0.0)
+
+
+def density_at(hist: Histograms, leaf: Tensor, values: Tensor) -> Tensor:
+    """``[M]`` the normalised density of leaf ``leaf[m]``'s histogram at ``values[m]``."""
+    return densities_at(hist.rows(leaf), values.unsqueeze(1)).squeeze(1)
+
+
+def range_of(hist: Histograms) -> tuple[Tensor, Tensor]:
+    """``(low [L], high [L])``: the first and the last edge of each leaf's cells."""
+    return hist.edges[:, 0], hist.edges.gather(1, hist.cells.unsqueeze(1)).squeeze(1)
+
+
+def mass_between(hist: Histograms, low: Tensor, high: Tensor) -> Tensor:
+    """``[L]`` each leaf's normalised mass in ``[low, high)`` (``[L]`` each)."""
+    cdf = cdf_at(hist, torch.stack([low, high], 1))
+    return cdf[:, 1] - cdf[:, 0]
+
+
+def mixture(fine: Histograms, coarse: Histograms, weight: float) -> Histograms:
+    """``(1 - weight) fine + weight coarse'`` per leaf, where ``coarse'`` is ``coarse`` cut to ``fine``'s range
+    and renormalised (both ``[L]``; ``coarse`` must have positive mass there). The result lives on the union of
+    both edge sets inside ``fine``'s range, where both densities are constant, so each cell's mass is its
+    width times the mixed density (no difference of cdfs); its counts are masses (summing to 1)."""
+    low, high = range_of(fine)
+    points = torch.cat([fine.edges, coarse.edges.clamp(low.unsqueeze(1), high.unsqueeze(1))], 1).sort(1).values
+    new = torch.cat([torch.ones_like(points[:, :1], dtype=torch.bool), points[:, 1:] > points[:, :-1]], 1)
+    column = new.long().cumsum(1) - 1  # where each distinct point goes; the others write the last edge last
+    edges = points[:, -1:].expand_as(points).clone()  # padding repeats the last edge
+    edges.scatter_(1, torch.where(new, column, column.shape[1] - 1), torch.where(new, points, points[:, -1:]))
+    start = edges[:, :-1]
+    inside = mass_between(coarse, low, high).unsqueeze(1)
+    density = (1 - weight) * densities_at(fine, start) + weight * densities_at(coarse, start) / inside
+    return Histograms(edges, (edges[:, 1:] - start) * density, new.sum(1) - 1)

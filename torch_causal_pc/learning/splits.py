@@ -42,24 +42,67 @@ class SplitRule:
 class Tree:
     """A grown tree; nodes are numbered breadth first, the root is 0.
 
-    ``left[i]``/``right[i]`` are child ids (-1 for a leaf); a split sends a row left when
-    ``x[feature] < threshold`` (continuous) or ``x[feature] in left_codes`` (symbolic). ``leaf_of_row [N]``
-    gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each leaf,
-    ``leaf_low``/``leaf_high`` ``[L, D]`` each leaf's partition cell on the continuous features, and
-    ``leaf_codes [L, D, V]`` its cell on the symbolic columns (True for the codes routed to the leaf).
+    ``left[i]``/``right[i]`` are child ids (-1 for a leaf), ``parent[i]`` the parent's (-1 for the root); a
+    split sends a row left when ``x[feature] < threshold`` (continuous) or ``x[feature] in left_codes``
+    (symbolic). ``node_low``/``node_high`` ``[nodes, D]`` are each node's partition cell on the continuous
+    columns (the root's padded range on those the tree never cuts; infinite on symbolic ones) and
+    ``node_codes [nodes, D, V]`` its cell on the symbolic columns (True for the codes routed to it).
+    ``leaf_of_row [N]`` gives each training row's leaf number (0..L-1), ``leaf_node [L]`` the node of each
+    leaf.
     """
 
     left: list[int]
     right: list[int]
+    parent: list[int]
     feature: list[int]
     threshold: list[float]
     left_codes: list[tuple[int, ...] | None]
     count: list[int]
     leaf_of_row: Tensor
     leaf_node: list[int]
-    leaf_low: Tensor
-    leaf_high: Tensor
-    leaf_codes: Tensor
+    node_low: Tensor
+    node_high: Tensor
+    node_codes: Tensor
+
+    @property
+    def leaf_low(self) -> Tensor:
+        """``[L, D]`` each leaf's partition cell, lower bounds."""
+        return self.node_low[self.leaf_node]
+
+    @property
+    def leaf_high(self) -> Tensor:
+        """``[L, D]`` each leaf's partition cell, upper bounds."""
+        return self.node_high[self.leaf_node]
+
+    @property
+    def leaf_codes(self) -> Tensor:
+        """``[L, D, V]`` each leaf's cell on the symbolic columns."""
+        return self.node_codes[self.leaf_node]
+
+    def route(self, x: Tensor) -> Tensor:
+        """``[M]`` the leaf number (0..L-1) of each row of ``x [M, D]`` (rows outside the root cell go to the
+        leaf their side of every threshold leads to), one batched step per tree level."""
+        left = torch.tensor(self.left)
+        is_symbolic = torch.tensor([codes is not None for codes in self.left_codes])
+        feature = torch.tensor(self.feature).clamp_min(0)
+        threshold = torch.tensor(self.threshold, dtype=x.dtype)
+        width = self.node_codes.shape[2]
+        goes_left = torch.zeros(len(self.left), width, dtype=torch.bool)  # symbolic splits: codes sent left
+        for node, codes in enumerate(self.left_codes):
+            if codes is not None:
+                goes_left[node, list(codes)] = True
+        leaf_number = torch.full((len(self.left),), -1, dtype=torch.long)
+        leaf_number[self.leaf_node] = torch.arange(len(self.leaf_node))
+        node = torch.zeros(x.shape[0], dtype=torch.long)
+        inner = left.index_select(0, node) >= 0
+        while bool(inner.any()):
+            at = node[inner]
+            value = x[inner].gather(1, feature.index_select(0, at).unsqueeze(1)).squeeze(1)
+            code = torch.where(is_symbolic.index_select(0, at), value, 0.0).long().clamp(0, width - 1)
+            to_left = torch.where(is_symbolic.index_select(0, at), goes_left[at, code], value < threshold[at])
+            node[inner] = torch.where(to_left, left[at], left[at] + 1)  # the right child follows the left one
+            inner = left.index_select(0, node) >= 0
+        return leaf_number.index_select(0, node)
 
 
 def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
@@ -104,6 +147,7 @@ class _Grower:
         self.y, self.groups = target_columns(x, targets, sizes)
         self.left: list[int] = []
         self.right: list[int] = []
+        self.parent: list[int] = []
         self.feature: list[int] = []
         self.threshold: list[float] = []
         self.left_codes: list[tuple[int, ...] | None] = []
@@ -126,11 +170,15 @@ class _Grower:
             0
         )  # [1, D, V]
         self._new_nodes(1, torch.tensor([n]))
+        self.parent[0] = -1
         leaf_of_row = torch.full((n,), -1, dtype=torch.long)
         leaf_node: list[int] = []
-        leaf_low, leaf_high, leaf_codes = [], [], []
+        node_low, node_high, node_codes = [], [], []  # per level, the cells of its nodes (ids consecutive)
         depth = 0
         while ids.numel():
+            node_low.append(low)
+            node_high.append(high)
+            node_codes.append(codes)
             counts = torch.bincount(node_of_row[rows], minlength=ids.numel())
             if self.rule.max_depth is not None and depth >= self.rule.max_depth:
                 score = torch.full((ids.numel(),), -math.inf, dtype=self.x.dtype)
@@ -146,9 +194,6 @@ class _Grower:
             stopped = rows[~splits.index_select(0, nodes)]
             leaf_of_row[stopped] = leaf_index[node_of_row[stopped]]
             leaf_node += ids[stop].tolist()
-            leaf_low.append(low[stop])
-            leaf_high.append(high[stop])
-            leaf_codes.append(codes[stop])
             if not splits.any():
                 break
             go_left = self._route(rows, node_of_row, best)
@@ -159,8 +204,8 @@ class _Grower:
             child = 2 * rank.index_select(0, nodes) + (~go_left).long()
             child_counts = torch.bincount(child[keep], minlength=2 * parents.numel())
             first_child = len(self.count)
-            self._record_splits(ids[parents], parents, best, first_child)
             self._new_nodes(2 * parents.numel(), child_counts)
+            self._record_splits(ids[parents], parents, best, first_child)
             low, high, codes = self._child_cells(low, high, codes, parents, best)
             node_of_row[rows[keep]] = child[keep]
             orders = self._reorder(orders, node_of_row, splits, rows, keep)
@@ -170,21 +215,23 @@ class _Grower:
         return Tree(
             self.left,
             self.right,
+            self.parent,
             self.feature,
             self.threshold,
             self.left_codes,
             self.count,
             leaf_of_row,
             leaf_node,
-            torch.cat(leaf_low),
-            torch.cat(leaf_high),
-            torch.cat(leaf_codes),
+            torch.cat(node_low),
+            torch.cat(node_high),
+            torch.cat(node_codes),
         )
 
     # -- bookkeeping ---------------------------------------------------------------------------------
     def _new_nodes(self, k: int, counts: Tensor) -> None:
         self.left += [-1] * k
         self.right += [-1] * k
+        self.parent += [-1] * k
         self.feature += [-1] * k
         self.threshold += [math.nan] * k
         self.left_codes += [None] * k
@@ -193,6 +240,7 @@ class _Grower:
     def _record_splits(self, node_ids: Tensor, parents: Tensor, best: dict, first_child: int) -> None:
         for j, (node, local) in enumerate(zip(node_ids.tolist(), parents.tolist(), strict=True)):
             self.left[node], self.right[node] = first_child + 2 * j, first_child + 2 * j + 1
+            self.parent[first_child + 2 * j] = self.parent[first_child + 2 * j + 1] = node
             f = int(best["feature"][local])
             self.feature[node] = f
             if self.sizes[f]:
