@@ -52,6 +52,38 @@ class ComponentSums:
                   if self.kind[table.continuous_columns[slot]] == CONTINUOUS]
         self.weights = effective_weights(table, totals).numpy()
         self.rounding = (table.num_components + 16 * len(table.variables)) * EPS
+        self.point_value = table.point_value.to(torch.float64).contiguous().numpy()
+        self.log_weights = table.log_weights.to(torch.float64).contiguous().numpy()
+        self.edges = table.cells.edges.to(torch.float64).contiguous().numpy()  # [C, L, K+1], untruncated cells
+        self.cells_cdf = table.cells.cdf.to(torch.float64).contiguous().numpy()
+        self.bounds = table.bounds.to(torch.float64).contiguous().numpy()  # [C, L, 2]
+        self.bound_cdf = table.bound_cdf.to(torch.float64).contiguous().numpy()
+
+    def truncated_log_weights(self, event: Event) -> tuple[Tensor, Tensor, np.ndarray]:
+        """``(log_weights [E, L], log_probability [E], restricts [E, D])`` for single-box events: the normalised
+        log weights of the table truncated to each box (every component's weight times its factors' masses
+        in the box, over their sum; all -inf where the box has probability 0), the log of that sum, log
+        P(box), and which columns each box restricts. On a point-evidence column the mass is 1 where the
+        point lies in the interval, else 0."""
+        boxes = event.num_events * event.num_boxes
+        low = event.low.reshape(boxes, -1).contiguous().numpy()
+        high = event.high.reshape(boxes, -1).contiguous().numpy()
+        members, member_start, member_count = packed_members(self.table, event)
+        restricts = box_restricts(low, high, members, member_start, member_count)
+        out, log_total = np.empty((boxes, self.log_weights.shape[0])), np.empty(boxes)
+        _truncated_log_weights(low, high, members, restricts, member_start, member_count, self.kind, self.slot,
+                               self.knots, self.cdf, self.slope, self.probs, self.point_value, self.log_weights,
+                               out, log_total)
+        return torch.from_numpy(out), torch.from_numpy(log_total), restricts
+
+    def truncated_bounds(self, slot: int, low: float, high: float) -> tuple[Tensor, Tensor]:
+        """``(bounds [L, 2], bound_cdf [L, 2])`` of continuous factor ``slot`` of every component truncated
+        further to ``[low, high)``: ``lo = max(old lo, low)``, ``hi = max(min(old hi, high), lo)``, and the
+        untruncated cdf there (the old value where a bound does not move), as ``CellTable.cdf_at`` computes it."""
+        components = self.log_weights.shape[0]
+        bounds, cdf = np.empty((components, 2)), np.empty((components, 2))
+        _truncated_bounds(self.edges, self.cells_cdf, self.bounds, self.bound_cdf, slot, low, high, bounds, cdf)
+        return torch.from_numpy(bounds), torch.from_numpy(cdf)
 
     def box_probability(self, event: Event, todo: Tensor) -> tuple[Tensor, Tensor]:
         """``(P [E, B], done [E, B])`` for the boxes marked in ``todo [E, B]`` (the others: 0, not done);
@@ -170,3 +202,79 @@ def _box_sums(low, high, members, restricts, member_start, member_count, active,
                 absolute += bound
         done[box] = rounding * absolute <= tolerance * abs(value)
         probability[box] = max(value, 0.0) if done[box] else 0.0
+
+
+@numba.njit(cache=True)
+def _truncated_log_weights(low, high, members, restricts, member_start, member_count, kind, slot, knots, cdf,
+                           slope, probs, point_value, log_weights, out, log_total):
+    """Per box (rows of ``low`` / ``high`` [N, D], ``members`` [N, M], ``restricts`` [N, D]): ``out[box, l]``,
+    ``log_weights[l]`` plus the log of every restricted factor's mass in the box, normalised by
+    ``log_total[box]``, their logsumexp (see ``ComponentSums.truncated_log_weights``). Components whose knot
+    span an interval misses are -inf at once."""
+    n_boxes, n_columns = low.shape
+    n_components = log_weights.shape[0]
+    restricted = np.empty(n_columns, np.int64)
+    for box in range(n_boxes):
+        count = 0
+        for d in range(n_columns):
+            if restricts[box, d]:
+                restricted[count] = d
+                count += 1
+        largest = -np.inf
+        for component in range(n_components):
+            total = log_weights[component]
+            for k in range(count):
+                if total == -np.inf:
+                    break
+                d = restricted[k]
+                s, a, b = slot[d], low[box, d], high[box, d]
+                if kind[d] == CONTINUOUS:
+                    if b <= knots[s, component, 0] or a >= knots[s, component, knots.shape[2] - 1]:
+                        mass = 0.0
+                    else:
+                        mass = _knot_mass(knots, cdf, slope, s, component, a, b)[0]
+                elif kind[d] == POINT:
+                    mass = 1.0 if a <= point_value[s] < b else 0.0
+                else:
+                    mass = 0.0
+                    for v in range(member_count[d]):
+                        if members[box, member_start[d] + v]:
+                            mass += probs[s, component, v]
+                total = total + np.log(mass) if mass > 0.0 else -np.inf
+            out[box, component] = total
+            largest = max(largest, total)
+        if largest == -np.inf:  # probability zero: every weight stays -inf
+            log_total[box] = -np.inf
+            continue
+        summed = 0.0
+        for component in range(n_components):
+            summed += np.exp(out[box, component] - largest)
+        log_total[box] = largest + np.log(summed)
+        for component in range(n_components):
+            out[box, component] -= log_total[box]
+
+
+@numba.njit(cache=True)
+def _cell_cdf(edges, cdf, s, component, t):
+    """The untruncated cdf of factor ``(s, component)`` at ``t``, with the arithmetic of ``CellTable.cdf_at``."""
+    cells = edges.shape[2] - 1
+    k = 0
+    for j in range(cells + 1):
+        k += edges[s, component, j] <= t
+    k = min(max(k, 1), cells)
+    e0, e1 = edges[s, component, k - 1], edges[s, component, k]
+    c0, c1 = cdf[s, component, k - 1], cdf[s, component, k]
+    width = e1 - e0
+    frac = min(max((t - e0) / width, 0.0), 1.0) if width > 0 else 1.0
+    return c0 + frac * (c1 - c0)
+
+
+@numba.njit(cache=True)
+def _truncated_bounds(edges, cdf, bounds, bound_cdf, s, low, high, out_bounds, out_cdf):
+    for component in range(bounds.shape[1]):
+        old_low, old_high = bounds[s, component, 0], bounds[s, component, 1]
+        lo = max(old_low, low)
+        hi = max(min(old_high, high), lo)
+        out_bounds[component, 0], out_bounds[component, 1] = lo, hi
+        out_cdf[component, 0] = _cell_cdf(edges, cdf, s, component, lo) if lo > old_low else bound_cdf[s, component, 0]
+        out_cdf[component, 1] = _cell_cdf(edges, cdf, s, component, hi) if hi < old_high else bound_cdf[s, component, 1]

@@ -135,42 +135,54 @@ class Event:
         num_boxes = max(len(e) for e in events)
         if num_boxes == 0:
             raise EventError("an event needs at least one box")
-        # filled as Python lists (one tensor per field at the end: element writes into tensors cost more)
-        width = len(variables)
-        low = [[[-math.inf] * width for _ in range(num_boxes)] for _ in events]
-        high = [[[math.inf] * width for _ in range(num_boxes)] for _ in events]
+        # filled as flat Python lists (one tensor per field at the end: element writes into tensors cost more)
+        width, shape = len(variables), (len(events), num_boxes)
+        low, high = [-math.inf] * (len(events) * num_boxes * width), [math.inf] * (len(events) * num_boxes * width)
         sizes = {d: v.size for d, v in enumerate(variables) if isinstance(v, Symbolic)}
-        members = {d: [[[True] * size for _ in range(num_boxes)] for _ in events] for d, size in sizes.items()}
-        active = [[b < len(boxes) for b in range(num_boxes)] for boxes in events]
+        members = {d: [True] * (len(events) * num_boxes * size) for d, size in sizes.items()}
+        restricted: set[int] = set()
         for e, boxes in enumerate(events):
             for b, box in enumerate(boxes):
-                _fill_box(variables, box, low[e][b], high[e][b], {d: m[e][b] for d, m in members.items()})
-        low, high = torch.tensor(low, dtype=torch.float64), torch.tensor(high, dtype=torch.float64)
-        members = {d: torch.tensor(m, dtype=torch.bool) for d, m in members.items()}
-        active = torch.tensor(active, dtype=torch.bool)
+                restricted |= _fill_box(variables, box, low, high, members, e * num_boxes + b)
+        low = torch.tensor(low, dtype=torch.float64).view(*shape, width)
+        high = torch.tensor(high, dtype=torch.float64).view(*shape, width)
+        members = {d: torch.tensor(m, dtype=torch.bool).view(*shape, sizes[d]) for d, m in members.items()}
+        if all(len(boxes) == num_boxes for boxes in events):
+            active = torch.ones(shape, dtype=torch.bool)
+        else:
+            active = torch.tensor([[b < len(boxes) for b in range(num_boxes)] for boxes in events], dtype=torch.bool)
         event = Event(variables, low, high, members, active)
-        _check_nonempty(event)
-        _check_disjoint(event)
+        event.__dict__["restricted"] = sorted(restricted)  # known from the dicts: the cached property's value
+        _check_disjoint(event)  # (every box is non-empty: _fill_box checked each interval and value set)
         return event
 
 
 def _fill_box(
-    variables: tuple[Variable, ...], box: BoxSpec, low: list[float], high: list[float], members: dict[int, list[bool]]
-) -> None:
+    variables: tuple[Variable, ...], box: BoxSpec, low: list[float], high: list[float],
+    members: dict[int, list[bool]], row: int,
+) -> set[int]:
+    """Writes one box dict into row ``row`` of the flat bounds (``D`` entries a row) and value sets (the
+    variable's size a row), checking each interval is non-empty and each value set holds known values;
+    returns the columns it restricts."""
     if not isinstance(box, Mapping):
         raise EventError(f"a box must be a dict {{variable: (low, high) | {{values}}}}, got {box!r}")
-    for key, spec in box.items():
-        (d,) = resolve(variables, [key])
+    restricted = set()
+    for d, spec in zip(resolve(variables, box.keys()), box.values(), strict=True):
         var = variables[d]
         if isinstance(var, Symbolic):
             values = [spec] if isinstance(spec, (str, int)) else list(spec)
             if not values:
                 raise EventError(f"the value set of {var.name!r} is empty")
             codes = {var.encode(value) for value in values}
-            members[d][:] = [code in codes for code in range(var.size)]
+            members[d][row * var.size:(row + 1) * var.size] = [code in codes for code in range(var.size)]
+            if len(codes) < var.size:
+                restricted.add(d)
         else:
             lo, hi = _interval(var, spec)
-            low[d], high[d] = lo, hi
+            low[row * len(variables) + d], high[row * len(variables) + d] = lo, hi
+            if lo > -math.inf or hi < math.inf:
+                restricted.add(d)
+    return restricted
 
 
 def _interval(var: Variable, spec: Any) -> tuple[float, float]:

@@ -7,16 +7,18 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import torch
 from torch import Tensor
 
-from ..compiled.cells import CellTable, ColumnGrid
+from ..compiled.cells import CellTable
 from ..compiled.factors import continuous_log_density, continuous_mass, symbolic_mass
 from ..core.events import Event, as_event
 from ..core.variables import Continuous, Variable, resolve
 from ..errors import EventError
 
-if TYPE_CHECKING:  # annotations only: the table module sits above this one
+if TYPE_CHECKING:  # annotations only: the table and the accelerators sit above this module or load lazily
+    from ..accel.component_sums import ComponentSums
     from ..table import LeafTable
 
 
@@ -32,8 +34,8 @@ def split_evidence(table: LeafTable, evidence: Any) -> tuple[dict[int, float], E
     rest: dict[Any, Any] = {}
     for key, value in evidence.items():
         (d,) = resolve(table.variables, [key])
-        if isinstance(table.variables[d], Continuous) and isinstance(value, (int, float, Tensor)) and \
-                torch.as_tensor(value).dim() == 0:
+        point = isinstance(value, (int, float)) or isinstance(value, Tensor) and value.dim() == 0
+        if point and isinstance(table.variables[d], Continuous):
             if not math.isfinite(float(value)):
                 raise EventError(f"point evidence for {table.variables[d].name!r} is {float(value)}")
             points[d] = float(value)
@@ -44,14 +46,22 @@ def split_evidence(table: LeafTable, evidence: Any) -> tuple[dict[int, float], E
 
 def conditional(table: LeafTable, evidence: Any) -> tuple[LeafTable, Tensor]:
     """``(table | evidence, p(evidence))``; point evidence makes its variables point masses and contributes
-    its density to ``p(evidence)``."""
+    its density to ``p(evidence)``. A single box without points is truncated by the table's compiled
+    :class:`~torch_causal_pc.accel.component_sums.ComponentSums` (built on first use); unions of boxes and boxes
+    after point evidence by :func:`_truncate`."""
     points, event = split_evidence(table, evidence)
+    if event is not None and event.num_events != 1:
+        raise EventError("conditional() takes one event; use conditional_batch() for a batch")
+    if event is not None and not points and event.num_boxes == 1:
+        sums = table.component_sums()
+        log_weights, log_total, restricts = sums.truncated_log_weights(event)
+        if log_total[0] == -math.inf:
+            raise ZeroProbabilityError(f"the evidence {evidence!r} has probability zero under this circuit")
+        return _truncated(table, sums, event, 0, restricts[0], log_weights[0]), log_total[0].exp()
     log_weights = table.log_weights
     if points:
         table, log_weights = _condition_on_points(table, points)
     if event is not None:
-        if event.num_events != 1:
-            raise EventError("conditional() takes one event; use conditional_batch() for a batch")
         if set(event.restricted) & set(points):
             raise EventError("a variable is given both as a point and as an interval")
         table, log_weights = _condition_on_boxes(replace(table, log_weights=log_weights), event)
@@ -61,19 +71,46 @@ def conditional(table: LeafTable, evidence: Any) -> tuple[LeafTable, Tensor]:
     return _with_weights(table, log_weights - log_total), log_total.exp()
 
 
+def _truncated(table: LeafTable, sums: ComponentSums, event: Event, index: int, restricts: np.ndarray,
+               log_weights: Tensor) -> LeafTable:
+    """``table`` truncated to box ``index`` of a single-box ``event`` (the columns it restricts marked in
+    ``restricts [D]``), with the given (normalised) ``log_weights [L]``: new bounds and their cdf on the
+    restricted continuous columns (from the table's ``sums``), reweighted probabilities on the restricted
+    symbolic ones."""
+    bounds, bound_cdf, probs = table.bounds, table.bound_cdf, table.probs
+    low, high = event.low[index, 0].tolist(), event.high[index, 0].tolist()
+    for d in np.flatnonzero(restricts).tolist():
+        slot = table.slot[d]
+        if d in table.symbolic_columns:
+            member = event.members[d][index, 0]
+            kept = table.probs[slot, :, : member.numel()] * member.to(table.dtype)
+            mass = kept.sum(-1, keepdim=True)
+            probs = probs.clone() if probs is table.probs else probs
+            probs[slot, :, : member.numel()] = torch.where(mass > 0, kept / mass.clamp_min(1e-300),
+                                                           table.probs[slot, :, : member.numel()])
+        elif not bool(table.point[slot]):
+            if bounds is table.bounds:
+                bounds, bound_cdf = bounds.clone(), bound_cdf.clone()
+            bounds[slot], bound_cdf[slot] = sums.truncated_bounds(slot, low[d], high[d])
+    child = replace(table, log_weights=log_weights, bounds=bounds, probs=probs)
+    child.__dict__["bound_cdf"] = bound_cdf
+    return child
+
+
 class ConditionalBatch(Sequence):
     """The conditionals of a batch of single-box events: item ``i`` is the table conditioned on event ``i``
-    (``None`` where the event has probability zero), a view of the batch's tensors made on access.
+    (``None`` where the event has probability zero), made on access (its bounds and probabilities are
+    computed then, in ``O(C L)``).
 
     Attributes:
         log_weights: ``[E, L]`` normalised log weights of every conditional (``-inf`` rows where P = 0).
         probability: ``[E]`` P(event).
     """
 
-    def __init__(self, table: LeafTable, log_weights: Tensor, probability: Tensor, bounds: Tensor,
-                 bound_cdf: Tensor, probs: Tensor) -> None:
+    def __init__(self, table: LeafTable, event: Event, log_weights: Tensor, probability: Tensor,
+                 restricts: np.ndarray) -> None:
         self.table, self.log_weights, self.probability = table, log_weights, probability
-        self._bounds, self._bound_cdf, self._probs = bounds, bound_cdf, probs
+        self._event, self._restricts = event, restricts
         self._possible = (probability > 0).tolist()
 
     def __len__(self) -> int:
@@ -84,111 +121,66 @@ class ConditionalBatch(Sequence):
             return [self[i] for i in range(*index.indices(len(self)))]
         if not self._possible[index]:
             return None
-        child = replace(self.table, log_weights=self.log_weights[index], bounds=self._bounds[index],
-                        probs=self._probs[index])
-        child.__dict__["bound_cdf"] = self._bound_cdf[index]
-        return child
+        index = range(len(self))[index]  # negative indices count from the end
+        return _truncated(self.table, self.table.component_sums(), self._event, index, self._restricts[index],
+                          self.log_weights[index])
 
 
 def conditional_batch(table: LeafTable, events: Any) -> tuple[ConditionalBatch, Tensor]:
-    """One conditional per event of a batch of single-box events, computed at once (a
+    """One conditional per event of a batch of single-box events, their weights computed at once by the
+    table's compiled :class:`~torch_causal_pc.accel.component_sums.ComponentSums` (a
     :class:`ConditionalBatch`; ``None`` marks events of probability zero), and ``[E]`` event probabilities."""
     event = as_event(table.variables, events)
     if event.num_boxes != 1:
         raise EventError("conditional_batch() takes single-box events; condition on unions one at a time")
-    members = {d: m[:, 0].unsqueeze(1) for d, m in event.members.items()}
-    truncated = _truncate(table, event.low[:, 0].unsqueeze(1), event.high[:, 0].unsqueeze(1), members,
-                          event.restricted)
-    log_weights, bounds, bound_cdf, probs = truncated
-    log_total = torch.logsumexp(log_weights, 1)
+    log_weights, log_total, restricts = table.component_sums().truncated_log_weights(event)
     probability = log_total.exp()
-    normalised = torch.where(torch.isfinite(log_total).unsqueeze(1), log_weights - log_total.unsqueeze(1), -math.inf)
-    return ConditionalBatch(table, normalised, probability, bounds, bound_cdf, probs), probability
+    return ConditionalBatch(table, event, log_weights, probability, restricts), probability
 
 
 def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Tensor],
               restricted: list[int]) -> tuple[Tensor, Tensor, Tensor, Tensor]:
-    """Truncation of every component to a box, batched over E boxes.
+    """Truncation of each component to its own box (for unions, whose boxes are spread over copies of the
+    components, and for boxes after point evidence).
 
     Args:
-        low, high: ``[E, L or 1, D]`` box bounds per (event, component).
-        members: per symbolic column, ``[E, L or 1, V]`` value sets.
+        low, high: ``[L, D]`` the box bounds of each component.
+        members: per symbolic column, ``[L, V]`` value sets.
     Returns:
-        unnormalised log weights ``[E, L]``, bounds and their cdf ``[E, C, L, 2]``, probs ``[E, S, L, V]``.
+        unnormalised log weights ``[L]``, bounds and their cdf ``[C, L, 2]``, probs ``[S, L, V]``.
     """
-    e, c, l_ = low.shape[0], len(table.continuous_columns), table.num_components
-    component = None if low.shape[1] == 1 else torch.arange(l_)
-    if component is None:  # one box per event, for all components: the dense grid path
-        low, high, members = low[:, 0], high[:, 0], {d: m[:, 0] for d, m in members.items()}
-    masses = []
-    # per column [E, L, ...]: views of the table's own tensors until a restriction replaces them
-    bounds = list(table.bounds.expand(e, c, l_, 2).unbind(1))
-    bound_cdf = list(table.bound_cdf.expand(e, c, l_, 2).unbind(1))
-    probs = list(table.probs.expand(e, *table.probs.shape).unbind(1))
+    component = torch.arange(table.num_components)
+    log_weights, bounds, bound_cdf, probs = table.log_weights, table.bounds, table.bound_cdf, table.probs
     for d in restricted:
         slot = table.slot[d]
         if d in table.symbolic_columns:
-            mass = symbolic_mass(table, slot, component, members[d])  # [E, L]
-            member = members[d].unsqueeze(1) if component is None else members[d]
-            padding = table.probs.shape[-1] - member.shape[-1]  # probs are padded to the widest variable
-            kept = table.probs[slot] * torch.nn.functional.pad(member, (0, padding)).to(table.dtype)
+            mass = symbolic_mass(table, slot, component, members[d])  # [L]
+            padding = table.probs.shape[-1] - members[d].shape[-1]  # probs are padded to the widest variable
+            kept = table.probs[slot] * torch.nn.functional.pad(members[d], (0, padding)).to(table.dtype)
+            probs = probs.clone() if probs is table.probs else probs
             probs[slot] = torch.where(mass.unsqueeze(-1) > 0, kept / mass.unsqueeze(-1).clamp_min(1e-300),
                                       table.probs[slot])
-        elif component is None and not bool(table.point[slot]) and (grid := table.cells.grid(slot)) is not None:
-            mass, bounds[slot], bound_cdf[slot] = _truncate_on_grid(table, slot, grid, low[:, d], high[:, d])
         else:
-            lo_d, hi_d = low[..., d], high[..., d]
-            mass = continuous_mass(table, slot, component, lo_d, hi_d)
-            if component is None:
-                lo_d, hi_d = lo_d.unsqueeze(1), hi_d.unsqueeze(1)
+            mass = continuous_mass(table, slot, component, low[:, d], high[:, d])
             if not bool(table.point[slot]):
+                if bounds is table.bounds:
+                    bounds, bound_cdf = bounds.clone(), bound_cdf.clone()
                 old = table.bounds[slot]
-                lo = torch.maximum(old[:, 0], lo_d)
-                hi = torch.maximum(torch.minimum(old[:, 1], hi_d), lo)
+                lo = torch.maximum(old[:, 0], low[:, d])
+                hi = torch.maximum(torch.minimum(old[:, 1], high[:, d]), lo)
                 bounds[slot] = torch.stack([lo, hi], -1)
                 bound_cdf[slot] = torch.stack([
                     torch.where(lo > old[:, 0], _cdf_at(table, slot, lo), table.bound_cdf[slot, :, 0]),
                     torch.where(hi < old[:, 1], _cdf_at(table, slot, hi), table.bound_cdf[slot, :, 1]),
                 ], -1)
-        masses.append(mass)
-    log_weights = table.log_weights.expand(e, l_)
-    for mass in masses:
         log_weights = log_weights + mass.log()
-    truncated = any(d in table.continuous_columns and not bool(table.point[table.slot[d]]) for d in restricted)
-    reweighted = any(d in table.symbolic_columns for d in restricted)
-    return log_weights, _stack(bounds, table.bounds, e, truncated), _stack(bound_cdf, table.bound_cdf, e, truncated), \
-        _stack(probs, table.probs, e, reweighted)
-
-
-def _stack(columns: list[Tensor], whole: Tensor, e: int, replaced: bool) -> Tensor:
-    """``[E, C, ...]`` from per-column ``[E, ...]`` tensors, or a view of ``whole`` where none was replaced."""
-    return torch.stack(columns, 1) if replaced else whole.expand(e, *whole.shape)
-
-
-def _truncate_on_grid(table: LeafTable, slot: int, grid: ColumnGrid, low: Tensor,
-                      high: Tensor) -> tuple[Tensor, Tensor, Tensor]:
-    """Truncates factor ``slot`` of every component to ``[low, high)`` (``[E]`` each) on the column's dense
-    grid: one search per event bound, no per-(event, component) search. Returns the ``[E, L]`` mass of the
-    box under each (renormalised) factor, and the new bounds and their cdf ``[E, L, 2]``.
-
-    The cdf is monotone, so the cdf at a clipped bound is the clipped cdf: with ``Fa, Fb`` the cdf at the old
-    bounds, the new lower bound max(a, low) has cdf max(Fa, F(low)) and the new upper one has
-    max(min(Fb, F(high)), that)."""
-    old, old_cdf = table.bounds[slot], table.bound_cdf[slot]
-    lo = torch.maximum(old[:, 0], low.unsqueeze(1))
-    hi = torch.maximum(torch.minimum(old[:, 1], high.unsqueeze(1)), lo)
-    cdf_lo = torch.maximum(grid.cdf_at(low), old_cdf[:, 0])
-    cdf_hi = torch.maximum(torch.minimum(grid.cdf_at(high), old_cdf[:, 1]), cdf_lo)
-    norm = table.log_norm[slot].exp()
-    mass = torch.where(norm > 0, (cdf_hi - cdf_lo) / torch.where(norm > 0, norm, 1.0), 0.0).clamp(0, 1)
-    return mass, torch.stack([lo, hi], -1), torch.stack([cdf_lo, cdf_hi], -1)
+    return log_weights, bounds, bound_cdf, probs
 
 
 def _cdf_at(table: LeafTable, slot: int, t: Tensor) -> Tensor:
-    """Untruncated cdf of every component's factor ``slot`` at ``t [E, L]``."""
-    component = torch.arange(table.num_components).expand_as(t).reshape(-1)
-    column = torch.full_like(component, slot)
-    return table.cells.cdf_at(column, component, t.reshape(-1)).reshape(t.shape)
+    """Untruncated cdf of every component's factor ``slot`` at ``t [L]``."""
+    component = torch.arange(table.num_components)
+    return table.cells.cdf_at(torch.full_like(component, slot), component, t)
 
 
 def _condition_on_points(table: LeafTable, points: dict[int, float]) -> tuple[LeafTable, Tensor]:
@@ -209,13 +201,13 @@ def _condition_on_boxes(table: LeafTable, event: Event) -> tuple[LeafTable, Tens
     if b > 1:
         table = _repeat_components(table, b)
     box = torch.arange(l_ * b) % b
-    low, high = event.low[0, box].unsqueeze(0), event.high[0, box].unsqueeze(0)  # [1, L*B, D]
-    members = {d: m[0, box].unsqueeze(0) for d, m in event.members.items()}
-    log_weights, bounds, bound_cdf, probs = _truncate(table, low, high, members, event.restricted)
-    log_weights = torch.where(event.active[0, box], log_weights[0], -math.inf)
-    child = replace(table, log_weights=log_weights, bounds=bounds[0], probs=probs[0],
+    members = {d: m[0, box] for d, m in event.members.items()}
+    log_weights, bounds, bound_cdf, probs = _truncate(table, event.low[0, box], event.high[0, box], members,
+                                                      event.restricted)
+    log_weights = torch.where(event.active[0, box], log_weights, -math.inf)
+    child = replace(table, log_weights=log_weights, bounds=bounds, probs=probs,
                     routing=table.routing if b == 1 else None)
-    child.__dict__["bound_cdf"] = bound_cdf[0]
+    child.__dict__["bound_cdf"] = bound_cdf
     return child, log_weights
 
 
