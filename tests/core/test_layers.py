@@ -42,8 +42,11 @@ def test_every_lazy_import_says_why():
 
 
 def test_lazy_imports_are_few_and_known():
-    # the accelerators (numba, loaded at the first query that needs a kernel) and Circuit.save (io sits above)
-    assert sorted({module for module, _, _ in GRAPH.lazy}) == ["torch_causal_pc.circuit", "torch_causal_pc.table"]
+    # the accelerators (numba, loaded at the first query or fit that needs a kernel) and Circuit.save (io sits
+    # above)
+    assert sorted({module for module, _, _ in GRAPH.lazy}) == [
+        "torch_causal_pc.circuit", "torch_causal_pc.learning.leaf_density", "torch_causal_pc.learning.splits",
+        "torch_causal_pc.table"]
 
 
 def test_import_loads_no_numba():

@@ -9,13 +9,11 @@ import torch
 
 from torch_causal_pc import InvalidParameterError, fit_jpt, jpt_leaves
 from torch_causal_pc.learning.leaf_density import (
-    SortedLeaves,
     leaf_extremes,
-    loo_log_likelihood,
     narrow_width,
     padded_range,
+    quantile_histograms,
     value_counts,
-    with_tails,
     with_unseen_values,
 )
 
@@ -36,55 +34,62 @@ def _reference_cells(values: np.ndarray, k: int) -> tuple[list[float], list[int]
     return cuts, counts
 
 
-def _leaves(seed: int, n: int = 400, num_leaves: int = 4):
+def _reference_choice(values: np.ndarray, precision: float, low: float, high: float):
+    """The documented choice of K by leave-one-out, as a loop: ``(cuts, counts)`` of the first best K."""
+    n = len(values)
+    k = min(n, math.floor(1 / precision + 1e-9))
+    best = None
+    while True:
+        cuts, counts = _reference_cells(values, k)
+        widths = np.diff([low, *cuts, high])
+        if n == 1:
+            score = 0.0
+        else:
+            score = sum(c * math.log((c - 1) / ((n - 1) * w)) if c > 1 else -math.inf
+                        for c, w in zip(counts, widths, strict=True))
+        if best is None or score > best[0]:
+            best = (score, cuts, counts)
+        if k == 1:
+            return best[1], best[2]
+        k = max(1, k // 2)
+
+
+def _groups(seed: int, n: int = 400, groups: int = 4):
     rng = np.random.default_rng(seed)
-    leaf = torch.from_numpy(rng.integers(0, num_leaves, n))
+    group = torch.from_numpy(rng.integers(0, groups, n))
     values = torch.from_numpy(np.round(rng.normal(0, 1, n), 1))  # many ties
-    low = torch.full((num_leaves,), -10.0, dtype=torch.float64)
-    high = torch.full((num_leaves,), 10.0, dtype=torch.float64)
-    return SortedLeaves(values, leaf, num_leaves, low, high), values.numpy(), leaf.numpy()
+    return values, group
 
 
-@pytest.mark.parametrize("k", [1, 2, 3, 7, 40, 1000])
-def test_histograms_follow_the_equal_frequency_rule(k):
-    sorted_leaves, values, leaf = _leaves(3)
-    hist = sorted_leaves.histograms(sorted_leaves.rows.clamp(max=k))
-    for l in range(4):
-        edges, counts = hist.leaf(l)
-        cuts, expected = _reference_cells(values[leaf == l], min(k, int((leaf == l).sum())))
-        assert edges.tolist() == [-10.0, *cuts, 10.0]
+def _ranges(groups: int, low: float, high: float) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.full((groups,), low, dtype=torch.float64), torch.full((groups,), high, dtype=torch.float64)
+
+
+@pytest.mark.parametrize("precision", [0.005, 0.02, 0.05, 0.2, 0.34, 1.0])
+@pytest.mark.parametrize("seed", [3, 4])
+def test_histograms_are_the_best_equal_frequency_cells(precision, seed):
+    values, group = _groups(seed)
+    scored, core = _ranges(4, -10.0, 10.0), _ranges(4, -5.0, 5.0)
+    hist = quantile_histograms(values, group, 4, scored, core, core, precision)
+    for g in range(4):
+        edges, counts = hist.leaf(g)
+        cuts, expected = _reference_choice(values.numpy()[group.numpy() == g], precision, -10.0, 10.0)
+        assert edges.tolist() == [-5.0, *cuts, 5.0]  # chosen on the scored range, written on the core one
         assert counts.tolist() == expected
         assert (counts > 0).all()
     assert (hist.edges[:, 1:] >= hist.edges[:, :-1]).all()  # padding repeats the last edge
+    assert (hist.counts.gather(1, hist.cells.unsqueeze(1) - 1) > 0).all() and \
+        (hist.counts.sum(1) == torch.bincount(group, minlength=4)).all()
 
 
-@pytest.mark.parametrize("precision", [0.005, 0.05, 0.2, 1.0])
-def test_selection_takes_the_best_leave_one_out_cell_count(precision):
-    sorted_leaves, values, leaf = _leaves(4, n=300)
-    chosen = sorted_leaves.select(precision)
-    rows = sorted_leaves.rows
-    k = rows.clamp(max=math.floor(1 / precision + 1e-9))
-    scores, candidates = [], []
-    while True:
-        candidates.append(k)
-        scores.append(loo_log_likelihood(sorted_leaves.histograms(k), rows))
-        if int(k.max()) == 1:
-            break
-        k = (k // 2).clamp_min(1)
-    best = torch.stack(scores).max(0).values
-    assert torch.allclose(loo_log_likelihood(chosen, rows), best)
-    assert torch.isfinite(best).all()
-
-
-def test_leave_one_out_score_by_hand():
-    sorted_leaves, values, leaf = _leaves(5, n=60, num_leaves=1)
-    hist = sorted_leaves.histograms(torch.tensor([3]))
-    edges, counts = hist.leaf(0)
-    widths = (edges[1:] - edges[:-1]).numpy()
-    expected = sum(c * math.log((c - 1) / (59 * w)) for c, w in zip(counts.tolist(), widths, strict=True))
-    assert float(loo_log_likelihood(hist, sorted_leaves.rows)) == pytest.approx(expected)
-    single = sorted_leaves.histograms(torch.tensor([60]))
-    assert float(loo_log_likelihood(single, sorted_leaves.rows)) == -math.inf
+def test_no_cell_rests_on_one_row():
+    """Leave-one-out scores a one-row cell -inf, so fine precisions never cut single rows off."""
+    rng = np.random.default_rng(11)
+    values = torch.from_numpy(rng.uniform(0, 1, 25))
+    group = torch.zeros(25, dtype=torch.long)
+    hist = quantile_histograms(values, group, 1, _ranges(1, 0.0, 1.0), _ranges(1, 0.0, 1.0),
+                               _ranges(1, 0.0, 1.0), 0.01)
+    assert (hist.leaf(0)[1] >= 2).all()
 
 
 def test_every_training_value_has_positive_density():
@@ -93,7 +98,7 @@ def test_every_training_value_has_positive_density():
     leaf = torch.zeros(200, dtype=torch.long)
     lo, hi, rows = leaf_extremes(values, leaf, 1)
     low, high = padded_range(lo, hi, rows, 0.01)
-    edges, counts = SortedLeaves(values, leaf, 1, low, high).select(0.05).leaf(0)
+    edges, counts = quantile_histograms(values, leaf, 1, (low, high), (low, high), (low, high), 0.05).leaf(0)
     cell = torch.searchsorted(edges, values, right=True) - 1
     assert ((cell >= 0) & (cell < counts.numel())).all()
     assert (counts[cell] > 0).all()
@@ -101,17 +106,16 @@ def test_every_training_value_has_positive_density():
 
 
 def test_tails_hold_one_pseudo_row_each_side():
-    sorted_leaves, values, leaf = _leaves(6, n=100, num_leaves=3)
-    core = sorted_leaves.histograms(torch.tensor([2, 3, 1]))
-    low = torch.tensor([-20.0, -10.0, -20.0], dtype=torch.float64)  # leaf 1 already reaches -10
-    high = torch.tensor([30.0, 30.0, 10.0], dtype=torch.float64)  # leaf 2 already reaches 10
-    tailed = with_tails(core, low, high)
-    for l, (left, right) in enumerate([(True, True), (False, True), (True, False)]):
-        edges, counts = core.leaf(l)
-        t_edges, t_counts = tailed.leaf(l)
-        expected_edges = (
-            ([float(low[l])] if left else []) + edges.tolist() + ([float(high[l])] if right else [])
-        )
+    values, group = _groups(6, n=100, groups=3)
+    core = _ranges(3, -10.0, 10.0)
+    cell = (torch.tensor([-20.0, -10.0, -20.0], dtype=torch.float64),  # group 1 already reaches -10
+            torch.tensor([30.0, 30.0, 10.0], dtype=torch.float64))  # group 2 already reaches 10
+    plain = quantile_histograms(values, group, 3, core, core, core, 0.2)
+    tailed = quantile_histograms(values, group, 3, core, core, cell, 0.2)
+    for g, (left, right) in enumerate([(True, True), (False, True), (True, False)]):
+        edges, counts = plain.leaf(g)
+        t_edges, t_counts = tailed.leaf(g)
+        expected_edges = ([float(cell[0][g])] if left else []) + edges.tolist() + ([float(cell[1][g])] if right else [])
         expected_counts = ([1.0] if left else []) + counts.tolist() + ([1.0] if right else [])
         assert t_edges.tolist() == expected_edges and t_counts.tolist() == expected_counts
     assert (tailed.edges[:, 1:] >= tailed.edges[:, :-1]).all()
@@ -150,8 +154,8 @@ def test_narrow_width_is_positive():
 def test_constant_leaf_gets_one_cell():
     values = torch.full((30,), 2.5, dtype=torch.float64)
     leaf = torch.zeros(30, dtype=torch.long)
-    low, high = torch.tensor([2.45], dtype=torch.float64), torch.tensor([2.55], dtype=torch.float64)
-    edges, counts = SortedLeaves(values, leaf, 1, low, high).select(0.005).leaf(0)
+    core = (torch.tensor([2.45], dtype=torch.float64), torch.tensor([2.55], dtype=torch.float64))
+    edges, counts = quantile_histograms(values, leaf, 1, core, core, core, 0.005).leaf(0)
     assert edges.tolist() == [2.45, 2.55] and counts.tolist() == [30.0]
 
 

@@ -21,17 +21,15 @@ from torch import Tensor
 
 from .leaf_density import (
     Histograms,
-    SortedLeaves,
     density_at,
     leaf_extremes,
     mass_between,
     mixture,
     padded_range,
+    quantile_histograms,
     range_of,
     value_counts,
     with_cuts,
-    with_range,
-    with_tails,
     with_unseen_values,
 )
 from .splits import Tree
@@ -139,8 +137,8 @@ def _fit_column(values: Tensor, d: int, group: Tensor, nodes: list[int], tree: T
     low, high = padded_range(lo, hi, rows, narrow)
     low, high = torch.maximum(low, cell_low), torch.minimum(high, cell_high)
     scored = (cell_low, cell_high) if d in settings.features else (low, high)
-    core = with_range(SortedLeaves(values, group, num, *scored).select(settings.precisions[d]), low, high)
-    histograms = with_tails(core, cell_low, cell_high)
+    histograms = quantile_histograms(values, group, num, scored, (low, high), (cell_low, cell_high),
+                                     settings.precisions[d])
     if d in settings.thresholds:
         histograms = with_cuts(histograms, settings.thresholds[d], values, group)
     return histograms

@@ -92,124 +92,16 @@ def leaf_extremes(values: Tensor, leaf: Tensor, num_leaves: int) -> tuple[Tensor
     return lo, hi, torch.bincount(leaf, minlength=num_leaves)
 
 
-class SortedLeaves:
-    """The values of one variable sorted by (leaf, value), ready to cut into equal-frequency cells.
+def quantile_histograms(values: Tensor, group: Tensor, num: int, scored: tuple[Tensor, Tensor],
+                        core: tuple[Tensor, Tensor], cell: tuple[Tensor, Tensor], precision: float) -> Histograms:
+    """The quantile-cell histograms of ``num`` groups of rows (``values [N]``, ``group [N]`` in 0..G-1, every
+    group holding a row), by the rules of the module docstring: K chosen by leave-one-out on the ``scored``
+    range, the cells written on the ``core`` range (``low <= values < high``), plus a one-pseudo-row tail out
+    to each bound of ``cell`` that reaches further (each a pair ``(low [G], high [G])``). Compiled
+    (:mod:`torch_causal_pc.accel.leaf_histograms`)."""
+    from ..accel.leaf_histograms import leaf_histograms  # lazy: numba loads on the first fit
 
-    ``low``/``high`` ``[L]``: each leaf's range, with ``low <= values < high`` for its rows; every leaf holds
-    at least one row.
-    """
-
-    def __init__(self, values: Tensor, leaf: Tensor, num_leaves: int, low: Tensor, high: Tensor) -> None:
-        # (index_select: the integer gathers of this module, 2-3x faster than t[index] on 1-D tensors)
-        order = torch.sort(values, stable=True).indices
-        order = order.index_select(0, torch.sort(leaf.index_select(0, order), stable=True).indices)
-        self.v, self.owner = values.index_select(0, order), leaf.index_select(0, order)
-        self.num_leaves = num_leaves
-        self.rows = torch.bincount(leaf, minlength=num_leaves)
-        self.start = torch.cumsum(self.rows, 0) - self.rows
-        self.rank = torch.arange(self.v.numel()) - self.start.index_select(0, self.owner)
-        self.low, self.high = low.to(values.dtype), high.to(values.dtype)
-        nxt = torch.cat([self.v[1:], self.v[-1:]])
-        mid = (self.v + nxt) / 2
-        self.cut = torch.where(mid > self.v, mid, nxt)  # strictly above the value, at most the next one
-        self.untied = (self.v < nxt) & (self.rank + 1 < self.rows.index_select(0, self.owner))
-
-    def histograms(self, cells: Tensor) -> Histograms:
-        """Equal-frequency histograms with ``cells [L]`` (1..rows) requested cells per leaf."""
-        n, k, r = self.rows.index_select(0, self.owner), cells.index_select(0, self.owner), self.rank + 1
-        j = r * k // n  # the only candidates j with round(j * n / k) == r are j and j + 1
-        hit = (_boundary_rank(j, n, k) == r) | (_boundary_rank(j + 1, n, k) == r)
-        boundary = hit & self.untied
-        before = torch.cumsum(boundary.long(), 0) - boundary.long()  # boundaries strictly before each row
-        cell = before - before.index_select(0, self.start.index_select(0, self.owner))
-        real = torch.bincount(self.owner[boundary], minlength=self.num_leaves) + 1
-        width = int(real.max())
-        counts = torch.zeros(self.num_leaves, width, dtype=self.v.dtype)
-        counts.index_put_((self.owner, cell), torch.ones_like(self.v), accumulate=True)
-        edges = self.high.unsqueeze(1).expand(self.num_leaves, width + 1).clone()
-        edges[:, 0] = self.low
-        edges[self.owner[boundary], cell[boundary] + 1] = self.cut[boundary]
-        return Histograms(edges, counts, real)
-
-    def select(self, precision: float) -> Histograms:
-        """The histograms of highest leave-one-out log-likelihood among the cell counts allowed by
-        ``precision`` (see the module docstring); all candidates are scored in one batched pass."""
-        finest = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
-        candidates = [finest]
-        while int(candidates[-1].max()) > 1:
-            candidates.append((candidates[-1] // 2).clamp_min(1))
-        tiled = self._tiled(len(candidates))
-        scored = tiled.histograms(torch.cat(candidates))
-        scores = loo_log_likelihood(scored, tiled.rows)
-        best = scores.reshape(len(candidates), self.num_leaves).argmax(0)  # first maximum: finer K wins ties
-        pick = best * self.num_leaves + torch.arange(self.num_leaves)  # leaf l of copy best[l]
-        return Histograms(scored.edges[pick], scored.counts[pick], scored.cells[pick])
-
-    def _tiled(self, copies: int) -> SortedLeaves:
-        """``copies`` independent copies of these leaves (leaf ``l`` of copy ``c`` is leaf ``c * L + l``)."""
-        tiled = object.__new__(SortedLeaves)
-        n, offsets = self.v.numel(), torch.arange(copies)
-        tiled.v, tiled.cut, tiled.untied, tiled.rank = (
-            t.repeat(copies) for t in (self.v, self.cut, self.untied, self.rank)
-        )
-        tiled.owner = (self.owner.unsqueeze(0) + (offsets * self.num_leaves).unsqueeze(1)).reshape(-1)
-        tiled.num_leaves = copies * self.num_leaves
-        tiled.rows = self.rows.repeat(copies)
-        tiled.start = (self.start.unsqueeze(0) + (offsets * n).unsqueeze(1)).reshape(-1)
-        tiled.low, tiled.high = self.low.repeat(copies), self.high.repeat(copies)
-        return tiled
-
-
-def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
-    """``round(j * n / k)`` (halves up) in integers; 0 outside ``1 <= j <= k - 1``."""
-    rank = (2 * j * n + k) // (2 * k)
-    return torch.where((j >= 1) & (j < k), rank, 0)
-
-
-def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
-    """``[L]`` leave-one-out log-likelihood of each leaf's rows under its histogram (cells fixed):
-    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row
-    leaves."""
-    widths = hist.edges[:, 1:] - hist.edges[:, :-1]
-    c = hist.counts
-    n = rows.to(c.dtype).unsqueeze(1)
-    used = c > 0
-    safe = torch.where(used, (c - 1) / ((n - 1).clamp_min(1) * torch.where(used, widths, 1.0)), 1.0)
-    terms = torch.where(used, c * safe.log(), 0.0)
-    return torch.where(rows > 1, terms.sum(1), 0.0)
-
-
-def with_range(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
-    """``hist`` with each leaf's first edge moved to ``low`` and its last to ``high`` (``[L]`` each; they must
-    stay outside the interior edges)."""
-    column = torch.arange(hist.edges.shape[1]).unsqueeze(0)
-    edges = torch.where(column >= hist.cells.unsqueeze(1), high.unsqueeze(1), hist.edges)
-    edges = torch.where(column == 0, low.unsqueeze(1), edges)
-    return Histograms(edges, hist.counts, hist.cells)
-
-
-def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
-    """Adds a cell ``[low, first edge)`` and one ``[last edge, high)`` holding one pseudo-row each, on the
-    sides where the leaf's range does not already reach ``low``/``high`` (all ``[L]``)."""
-    num_leaves, width = hist.counts.shape
-    first = hist.edges[:, 0]
-    last = hist.edges.gather(1, hist.cells.unsqueeze(1)).squeeze(1)
-    left, right = low < first, last < high
-    shift = left.long()
-    cells = hist.cells + shift + right.long()
-    edges = torch.where(right, high, last).unsqueeze(1).expand(num_leaves, width + 3).clone()
-    counts = torch.zeros(num_leaves, width + 2, dtype=hist.counts.dtype)
-    column = torch.arange(width + 1).unsqueeze(0)
-    real = column <= hist.cells.unsqueeze(1)
-    target = (column + shift.unsqueeze(1)).expand(num_leaves, -1)
-    rows_index = torch.arange(num_leaves).unsqueeze(1).expand(-1, width + 1)
-    edges[rows_index[real], target[real]] = hist.edges[real]
-    edges[left, 0] = low[left]
-    count_real = column[:, :width] < hist.cells.unsqueeze(1)
-    counts[rows_index[:, :width][count_real], target[:, :width][count_real]] = hist.counts[count_real]
-    counts[left, 0] = 1.0
-    counts[right, cells[right] - 1] = 1.0
-    return Histograms(edges, counts, cells)
+    return Histograms(*leaf_histograms(values, group, num, scored, core, cell, precision))
 
 
 def with_unseen_values(counts: Tensor, cell: Tensor) -> Tensor:

@@ -26,8 +26,6 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-CHUNK_ELEMENTS = 1 << 18  # scored (row, target column) entries per batch of continuous features
-
 
 @dataclass
 class SplitRule:
@@ -106,8 +104,8 @@ class Tree:
 
 
 def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
-    """``(y [N, Q], groups [Q, G])``: target columns (numeric ones centred, symbolic ones one-hot) and the
-    0/1 matrix mapping each column to its target. ``sizes[d]``: 0 for a continuous column, else its values."""
+    """``(y [N, Q], owner [Q])``: target columns (numeric ones centred, symbolic ones one-hot) and the target
+    (0..G-1) each column belongs to. ``sizes[d]``: 0 for a continuous column, else its values."""
     columns, owner = [], []
     for g, col in enumerate(targets):
         if sizes[col]:
@@ -116,8 +114,7 @@ def target_columns(x: Tensor, targets: list[int], sizes: list[int]) -> tuple[Ten
         else:
             columns.append((x[:, col] - x[:, col].mean()).unsqueeze(1))
             owner.append(g)
-    groups = torch.nn.functional.one_hot(torch.tensor(owner), len(targets)).to(x.dtype)
-    return torch.cat(columns, 1), groups
+    return torch.cat(columns, 1), torch.tensor(owner, dtype=torch.long)
 
 
 def grow_tree(
@@ -144,7 +141,7 @@ class _Grower:
         self.x, self.sizes, self.rule = x, sizes, rule
         self.features = features
         self.continuous = [f for f in features if not sizes[f]]
-        self.y, self.groups = target_columns(x, targets, sizes)
+        self.y, self.owner = target_columns(x, targets, sizes)
         self.left: list[int] = []
         self.right: list[int] = []
         self.parent: list[int] = []
@@ -154,6 +151,9 @@ class _Grower:
         self.count: list[int] = []
 
     def grow(self, root_low: Tensor, root_high: Tensor) -> Tree:
+        from ..accel import split_search  # lazy: numba loads on the first fit
+
+        self.kernels = split_search
         n, d = self.x.shape
         rows = torch.arange(n)
         # active rows sorted by (node, value), one order per continuous feature
@@ -196,19 +196,16 @@ class _Grower:
             leaf_node += ids[stop].tolist()
             if not splits.any():
                 break
-            go_left = self._route(rows, node_of_row, best)
             parents = torch.nonzero(splits).flatten()
-            rank = torch.full((ids.numel(),), -1, dtype=torch.long)
-            rank[parents] = torch.arange(parents.numel())
-            keep = splits.index_select(0, nodes)
-            child = 2 * rank.index_select(0, nodes) + (~go_left).long()
+            child, orders = self.kernels.split_rows(self.x, rows, node_of_row, splits, best["feature"],
+                                                    best["threshold"], best["left_mask"], self.sizes, orders)
+            keep = child >= 0
             child_counts = torch.bincount(child[keep], minlength=2 * parents.numel())
             first_child = len(self.count)
             self._new_nodes(2 * parents.numel(), child_counts)
             self._record_splits(ids[parents], parents, best, first_child)
             low, high, codes = self._child_cells(low, high, codes, parents, best)
             node_of_row[rows[keep]] = child[keep]
-            orders = self._reorder(orders, node_of_row, splits, rows, keep)
             rows = rows[keep]
             ids = first_child + torch.arange(2 * parents.numel())
             depth += 1
@@ -269,155 +266,17 @@ class _Grower:
             codes[2 * j + 1, feature[j], :width] &= ~left[:, :width]
         return low, high, codes
 
-    def _reorder(
-        self, orders: Tensor, node_of_row: Tensor, splits: Tensor, rows: Tensor, keep: Tensor
-    ) -> Tensor:
-        """Drops rows of nodes that stopped and re-sorts by child, keeping the value order in each child."""
-        if not orders.numel():
-            return orders
-        alive = torch.zeros(self.x.shape[0], dtype=torch.bool)
-        alive[rows[keep]] = True
-        kept = orders[alive.index_select(0, orders.reshape(-1)).reshape(orders.shape)].reshape(orders.shape[0], -1)
-        child = node_of_row.index_select(0, kept.reshape(-1)).reshape(kept.shape)
-        return kept.gather(1, torch.sort(child, dim=1, stable=True).indices)
-
     # -- split search --------------------------------------------------------------------------------
     def _best_splits(
         self, rows: Tensor, node_of_row: Tensor, counts: Tensor, orders: Tensor
     ) -> tuple[Tensor, dict]:
-        """Best score ``[A]`` per active node and the winning split's feature/threshold/left_mask."""
-        a = counts.numel()
-        z, weight = self._centred(rows, node_of_row, counts)
-        vmax = max([self.sizes[f] for f in self.features], default=1)
-        continuous = self._continuous_all(orders, node_of_row, counts, z, weight)
-        scores, thresholds, masks = [], [], []
-        for f in self.features:
-            if self.sizes[f]:
-                s, mask = self._symbolic(f, rows, node_of_row, counts, z, weight)
-                scores.append(s)
-                thresholds.append(torch.full((a,), math.nan, dtype=self.x.dtype))
-                masks.append(torch.nn.functional.pad(mask, (0, vmax - mask.shape[1])))
-            else:
-                s, t = continuous[self.continuous.index(f)]
-                scores.append(s)
-                thresholds.append(t)
-                masks.append(torch.zeros(a, vmax, dtype=torch.bool))
-        stacked = torch.stack(scores)
-        which = stacked.argmax(0)  # first maximum: the lowest feature index wins ties
-        local = torch.arange(a)
-        score = stacked[which, local]
-        best = {
-            "feature": torch.tensor(self.features)[which],
-            "threshold": torch.stack(thresholds)[which, local],
-            "left_mask": torch.stack(masks)[which, local],
-        }
-        return score, best
-
-    def _centred(self, rows: Tensor, node_of_row: Tensor, counts: Tensor) -> tuple[Tensor, Tensor]:
-        """``(z [N, Q], weight [A, Q])``: target columns minus their node mean (exactly 0 where constant in
-        the node), and per node and column ``1 / (G * SSE_parent)`` of the column's target (0 where that is
-        0)."""
-        nodes = node_of_row[rows]
-        y = self.y.index_select(0, rows)
-        q = y.shape[1]
-        a = counts.numel()
-        mean = torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, y) / counts.unsqueeze(1)
-        index = nodes.unsqueeze(1).expand(-1, q)
-        hi = torch.full((a, q), -math.inf, dtype=y.dtype).scatter_reduce(0, index, y, "amax")
-        lo = torch.full((a, q), math.inf, dtype=y.dtype).scatter_reduce(0, index, y, "amin")
-        centred = torch.where((hi == lo).index_select(0, nodes), 0.0, y - mean.index_select(0, nodes))
-        z = torch.zeros_like(self.y)
-        z[rows] = centred
-        parent = (
-            torch.zeros(a, q, dtype=y.dtype).index_add_(0, nodes, centred * centred) @ self.groups
-        )  # [A, G]
-        inverse = torch.where(parent > 0, 1.0 / (parent * parent.shape[1]).clamp_min(1e-300), 0.0)
-        return z, inverse @ self.groups.T
-
-    def _continuous_all(
-        self, orders: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
-    ) -> list[tuple[Tensor, Tensor]]:
-        """``(best score [A], threshold [A])`` per continuous feature, features batched in chunks of about
-        ``CHUNK_ELEMENTS`` scored entries."""
-        if not self.continuous:
-            return []
-        per_feature = orders.shape[1] * z.shape[1]
-        size = max(1, CHUNK_ELEMENTS // max(per_feature, 1))
-        out: list[tuple[Tensor, Tensor]] = []
-        for first in range(0, len(self.continuous), size):
-            chunk = list(range(first, min(first + size, len(self.continuous))))
-            best, threshold = self._continuous(chunk, orders[chunk], node_of_row, counts, z, weight)
-            out += list(zip(best, threshold, strict=True))
-        return out
-
-    def _continuous(
-        self, chunk: list[int], orders: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
-    ) -> tuple[Tensor, Tensor]:
-        """Best cut per (feature, node) for the continuous features ``chunk`` (positions in
-        ``self.continuous``), whose rows ``orders [F, M]`` are sorted by (node, value): ``[F, A]`` twice."""
-        f, m = orders.shape
-        a = counts.numel()
-        columns = torch.tensor([self.continuous[i] for i in chunk])
-        values = self.x.T[columns].gather(1, orders).reshape(-1)  # [F * M], segments by (feature, node)
-        order = orders.reshape(-1)
-        nodes = node_of_row.index_select(0, order)
-        segment = (torch.arange(f).repeat_interleave(m) * a) + nodes
-        starts = torch.cumsum(counts, 0) - counts
-        base = (torch.arange(f).repeat_interleave(m) * m) + starts.index_select(0, nodes)
-        n_left = torch.arange(f * m) - base + 1
-        n_right = counts.index_select(0, nodes) - n_left
-        msl = self.rule.min_samples_leaf
-        nxt = torch.cat([values[1:], values[-1:]])
-        at = torch.nonzero((n_left >= msl) & (n_right >= msl) & (values < nxt)).flatten()  # admissible cuts
-        cumulative = torch.cat(
-            [torch.zeros(1, z.shape[1], dtype=z.dtype), z.index_select(0, order).cumsum(0)]
+        """Best score ``[A]`` per active node and the winning split's feature/threshold/left_mask, by the
+        compiled level search (:mod:`torch_causal_pc.accel.split_search`)."""
+        score, feature, threshold, left = self.kernels.level_splits(
+            self.x, self.y, self.owner, rows, node_of_row, counts, orders, self.features, self.continuous,
+            self.sizes, self.rule.min_samples_leaf,
         )
-        left = cumulative.index_select(0, at + 1) - cumulative.index_select(0, base.index_select(0, at))
-        n_l, n_r = n_left.index_select(0, at).to(z.dtype), n_right.index_select(0, at).to(z.dtype)
-        node_at = nodes.index_select(0, at)
-        scores = (left * left * weight.index_select(0, node_at)).sum(1) * (n_l + n_r) / (n_l * n_r)
-        gain = torch.full((f * m,), -math.inf, dtype=z.dtype).index_put_((at,), scores)
-        best = torch.full((f * a,), -math.inf, dtype=gain.dtype).scatter_reduce(0, segment, gain, "amax")
-        position = torch.where(gain == best.index_select(0, segment), torch.arange(f * m), f * m)
-        first = torch.full((f * a,), f * m, dtype=torch.long).scatter_reduce(0, segment, position, "amin")
-        first = first.clamp(max=f * m - 2)
-        lo, hi = values[first], values[first + 1]
-        mid = (lo + hi) / 2
-        threshold = torch.where(mid > lo, mid, hi)
-        return best.reshape(f, a), threshold.reshape(f, a)
-
-    def _symbolic(
-        self, f: int, rows: Tensor, node_of_row: Tensor, counts: Tensor, z: Tensor, weight: Tensor
-    ) -> tuple[Tensor, Tensor]:
-        v = self.sizes[f]
-        a = counts.numel()
-        zr = z.index_select(0, rows)
-        key = node_of_row.index_select(0, rows) * v + self.x[:, f].index_select(0, rows).long()
-        ones = torch.ones_like(key, dtype=zr.dtype)
-        n_value = torch.zeros(a * v, dtype=zr.dtype).index_add_(0, key, ones).reshape(a, v)
-        sums = torch.zeros(a * v, zr.shape[1], dtype=zr.dtype).index_add_(0, key, zr).reshape(a, v, -1)
-        subsets = left_subsets(v).to(zr.dtype)  # [P, V]
-        n = counts.to(zr.dtype).unsqueeze(1)
-        n_left = n_value @ subsets.T  # [A, P]
-        n_right = n - n_left
-        left = torch.einsum("avq,pv->apq", sums, subsets)
-        gain = (left * left * weight.unsqueeze(1)).sum(2) * n / (n_left * n_right).clamp_min(1)
-        msl = self.rule.min_samples_leaf
-        gain = torch.where((n_left >= msl) & (n_right >= msl), gain, -math.inf)
-        if not gain.shape[1]:  # a one-valued variable cannot split
-            return torch.full((a,), -math.inf, dtype=zr.dtype), torch.zeros(a, v, dtype=torch.bool)
-        which = gain.argmax(1)  # first maximum: the smallest code threshold wins ties
-        return gain[torch.arange(a), which], subsets.bool()[which]
-
-    def _route(self, rows: Tensor, node_of_row: Tensor, best: dict) -> Tensor:
-        """``[M]`` True where an active row goes to the left child of its node's split."""
-        nodes = node_of_row[rows]
-        feature = best["feature"][nodes]
-        value = self.x[rows, feature]
-        symbolic = torch.tensor([bool(self.sizes[f]) for f in range(len(self.sizes))])[feature]
-        codes = torch.where(symbolic, value, 0.0).long()
-        by_set = best["left_mask"][nodes, codes] if best["left_mask"].shape[1] else torch.zeros_like(symbolic)
-        return torch.where(symbolic, by_set, value < best["threshold"][nodes])
+        return score, {"feature": feature, "threshold": threshold, "left_mask": left}
 
 
 def left_subsets(v: int) -> Tensor:
