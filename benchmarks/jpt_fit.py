@@ -4,6 +4,8 @@ Data sets (synthetic, generated here with fixed seeds):
 * ``robot``: a stand-in for the small real robot data set: ~1,700 logged pick-and-place executions x 6 columns
   (pick/place approach positions, arm, milk_end_z). Plans are uniform over their design ranges; successes
   (milk ends on the target table) concentrate in arm-dependent sub-regions; failures drop the milk.
+* ``speed``: the fit-speed data of issue 15, 2,000 x 5: ``robot`` at 2,000 rows without
+  ``place_approach_y``.
 * ``large``: 100,000 x 10 rows: a 4-component mixture of correlated Gaussians in 9 columns plus a symbolic
   column that correlates with the component.
 
@@ -12,9 +14,11 @@ And one logged with our own robot stack:
   uniform over the collection ranges, ``milk_end_z`` the delivered height where the plan ran to its end and
   0 where it stopped at a geometric stage, as the experiment's planner is trained (``robot.planner``).
 
-Metrics on a held-out set drawn from the same generator: fit time (best of ``--repeats``), mean held-out
-log-likelihood over rows every model gives positive likelihood (so the models are compared on the same rows),
-each model's own mean over its positive rows, and the held-out zero-likelihood rate.
+Models: ours (default settings and with ``smoothing="cv"``), pyjpt, probabilistic-model, all with the same
+``min_samples_leaf`` and precision. Metrics on a held-out set drawn from the same generator: fit time (median
+of ``--repeats``, and the fastest), the mean held-out log density with each row floored at ``log 1e-6`` (so
+rows of zero likelihood count), the mean over rows every model gives positive likelihood (so the models are
+compared on the same rows), each model's own mean over its positive rows, and the zero-likelihood rate.
 
 Run: ``PYTHONPATH=. python benchmarks/jpt_fit.py [--skip-large-peers]``; writes results/jpt_fit.json.
 """
@@ -22,9 +26,12 @@ Run: ``PYTHONPATH=. python benchmarks/jpt_fit.py [--skip-large-peers]``; writes 
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
+import os
 import platform
+import statistics
 import time
 import warnings
 from pathlib import Path
@@ -37,6 +44,8 @@ from torch_causal_pc.learning import fit_jpt, summarize
 from torch_causal_pc.learning.frames import training_matrix
 
 RESULTS = Path(__file__).resolve().parent / "results"
+FLOOR = math.log(1e-6)  # held-out log densities are floored here for the mean over all rows
+SPEED_COLUMNS = ["pick_approach_x", "pick_approach_y", "place_approach_x", "arm", "milk_end_z"]
 
 
 # -- data --------------------------------------------------------------------------------------------------
@@ -182,6 +191,7 @@ def _object_strings(frame: pd.DataFrame) -> pd.DataFrame:
 
 MODELS = {
     "torch_causal_pc": fit_ours,
+    "torch_causal_pc, smoothing=cv": lambda train, msl, precision: fit_ours(train, msl, precision, smoothing="cv"),
     "pyjpt 1.3.4": fit_pyjpt,
     "probabilistic-model 26.7.0": fit_probabilistic_model,
 }
@@ -200,20 +210,24 @@ def run(
     rows = {}
     lls = {}
     for label in models:
-        best, evaluate, size = math.inf, None, ""
+        times, evaluate, size = [], None, ""
         for _ in range(repeats):
+            gc.collect()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 seconds, evaluate, size = MODELS[label](train, min_samples_leaf, precision)
-            best = min(best, seconds)
+            times.append(seconds)
         start = time.perf_counter()
         ll = evaluate(test)
         lls[label] = ll
         rows[label] = {
-            "fit_s": best,
+            "fit_s": statistics.median(times),
+            "fit_s_best": min(times),
+            "fit_s_all": times,
             "eval_s": time.perf_counter() - start,
             "size": size,
             "zero_rate": float(np.mean(~np.isfinite(ll))),
+            "mean_ll_floored": float(np.mean(np.maximum(np.nan_to_num(ll, nan=-np.inf), FLOOR))),
             "mean_ll_own_finite": float(np.mean(ll[np.isfinite(ll)])) if np.isfinite(ll).any() else None,
         }
     common = np.logical_and.reduce([np.isfinite(ll) for ll in lls.values()])
@@ -238,12 +252,13 @@ def print_table(result: dict) -> None:
         f"min_samples_leaf={result['min_samples_leaf']}, precision={result['precision']}, "
         f"{result['common_rows']} rows finite for all"
     )
-    print(f"{'model':28s} {'fit s':>9s} {'LL common':>10s} {'LL own':>9s} {'zero %':>7s}  size")
+    print(f"{'model':32s} {'fit s':>9s} {'LL floored':>10s} {'LL common':>10s} {'LL own':>9s} {'zero %':>7s}  size")
     for label, row in result["models"].items():
         common = row["mean_ll_common"]
         own = row["mean_ll_own_finite"]
         print(
-            f"{label:28s} {row['fit_s']:9.4f} {common if common is not None else float('nan'):10.3f} "
+            f"{label:32s} {row['fit_s']:9.4f} {row['mean_ll_floored']:10.3f} "
+            f"{common if common is not None else float('nan'):10.3f} "
             f"{own if own is not None else float('nan'):9.3f} {100 * row['zero_rate']:7.2f}  {row['size']}"
         )
 
@@ -251,7 +266,7 @@ def print_table(result: dict) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--repeats", type=int, default=5, help="fits per model on the small data (best time kept)"
+        "--repeats", type=int, default=15, help="fits per model on the small data (median reported)"
     )
     parser.add_argument("--skip-large-peers", action="store_true", help="fit only ours on the 100k data")
     parser.add_argument("--precision", type=float, default=0.01, help="leaf precision (pyjpt's default 0.01)")
@@ -259,6 +274,8 @@ def main() -> None:
     torch.set_num_threads(1)
     peers = list(MODELS)
     results = [
+        run("speed", robot_like(2000, 0)[SPEED_COLUMNS], robot_like(3000, 1)[SPEED_COLUMNS], peers, 25,
+            args.precision, args.repeats),
         run("robot", robot_like(1700, 0), robot_like(3000, 1), peers, 25, args.precision, args.repeats),
         run("tester", tester_log(1700, 0), tester_log(3000, 1), peers, 25, args.precision, args.repeats),
         run(
@@ -279,6 +296,8 @@ def main() -> None:
         "torch": torch.__version__,
         "machine": platform.machine(),
         "threads": torch.get_num_threads(),
+        "load_average_end": os.getloadavg(),
+        "fit_s": "median of the repeats (fit_s_best: the fastest)",
     }
     (RESULTS / "jpt_fit.json").write_text(json.dumps({"meta": meta, "results": results}, indent=2))
 

@@ -40,6 +40,7 @@ from torch_causal_pc import Event  # noqa: E402
 
 TARGETS_MS = {
     "log_likelihood": 2.0,
+    "conditional": 0.3,
     "conditional_batch": 20.0,
     "probability": 5.0,
     "mode": 1.0,
@@ -75,7 +76,7 @@ FULL = Plan(
     3.0,
     (80, 1_000),
     {80: {"conditional_batch": 20, "probability": 200}, 1_000: {"conditional_batch": 5, "probability": 50}},
-    {10_000: {"conditional_batch": 100, "probability": 1_000}},
+    {10_000: {"probability": 1_000}},
 )
 QUICK = Plan(
     (ModelSpec(80), ModelSpec(1_000)),
@@ -127,13 +128,15 @@ def our_queries(
     circuit, x: torch.Tensor, low: torch.Tensor, high: torch.Tensor, sizes: Sizes, prefix: dict[str, int]
 ) -> dict[str, tuple[Callable, int, int]]:
     """name -> (call, items it answers, items the full query has). Events are built from bound tensors
-    inside the call (part of the query's cost)."""
+    inside the call (part of the query's cost); the single conditional takes a dict, as a user writes it."""
     variables = circuit.variables
     k_cond = min(prefix.get("conditional_batch", sizes.conditionals), sizes.conditionals)
     k_prob = min(prefix.get("probability", sizes.events), sizes.events)
     gen = torch.Generator().manual_seed(1)
+    single = single_box(variables)
     return {
         "log_likelihood": (lambda: circuit.log_likelihood(x), len(x), len(x)),
+        "conditional": (lambda: [circuit.conditional(single) for _ in range(SINGLE_LOOP)], SINGLE_LOOP, 1),
         "conditional_batch": (
             lambda: circuit.conditional_batch(Event.from_bounds(variables, low[:k_cond], high[:k_cond])),
             k_cond,
@@ -147,6 +150,23 @@ def our_queries(
         "mode": (lambda: circuit.mode(), 1, 1),
         "sample": (lambda: circuit.sample(sizes.samples, generator=gen), sizes.samples, sizes.samples),
     }
+
+
+SINGLE_BOX = (25.0, 75.0)  # the single conditional's interval on the first variable, {x0: (25, 75)}
+SINGLE_LOOP = 100  # single conditionals per timed call (ours): the per-call figure is the loop's time / 100
+
+
+def single_box(variables) -> dict:
+    """The single conditional's event ``{x0: (25, 75)}``."""
+    return {variables[0]: SINGLE_BOX}
+
+
+def single_bounds(variables) -> tuple[np.ndarray, np.ndarray]:
+    """The same event as bounds ``[D]`` for the peers (symbolic columns: their whole code range)."""
+    low = np.array([0.0 if v.is_symbolic else -np.inf for v in variables])
+    high = np.array([float(v.size) if v.is_symbolic else np.inf for v in variables])
+    low[0], high[0] = SINGLE_BOX
+    return low, high
 
 
 def time_ours(circuit, x, low, high, plan: Plan, threads: int, prefix: dict[str, int]) -> dict[str, dict]:
@@ -164,8 +184,10 @@ def peer_queries(
     """name -> (call, items it answers, items the full query has)."""
     k_cond = min(prefix["conditional_batch"], sizes.conditionals)
     k_prob = min(prefix["probability"], sizes.events)
+    single_low, single_high = single_bounds(peer.variables)
     return {
         "log_likelihood": (lambda: peer.log_likelihood(x), len(x), len(x)),
+        "conditional": (lambda: peer.conditional(single_low, single_high), 1, 1),
         "conditional_batch": (
             lambda: [peer.conditional(low[i], high[i]) for i in range(k_cond)],
             k_cond,

@@ -58,9 +58,10 @@ def test_every_benchmark_query_runs_on_a_tiny_model():
     x = circuit.sample(sizes.rows, generator=torch.Generator().manual_seed(1))
     low, high = (torch.from_numpy(b) for b in random_boxes(SPEC, sizes.events, seed=2))
     queries = our_queries(circuit, x, low, high, sizes, {})
-    assert set(queries) == {"log_likelihood", "conditional_batch", "probability", "mode", "sample"}
+    assert set(queries) == {"log_likelihood", "conditional", "conditional_batch", "probability", "mode", "sample"}
     results = {name: fn() for name, (fn, _, _) in queries.items()}
     assert results["log_likelihood"].shape == (50,)
+    assert all(0 < float(p) <= 1 for _, p in results["conditional"])
     tables, p = results["conditional_batch"]
     assert len(tables) == 5 and p.shape == (5,)
     probabilities = results["probability"]

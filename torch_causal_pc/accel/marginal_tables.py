@@ -223,8 +223,8 @@ def packed_members(table: LeafTable, event: Event) -> tuple[np.ndarray, np.ndarr
     count = np.zeros(len(table.variables), dtype=np.int64)
     for d in table.symbolic_columns:
         count[d] = table.variables[d].size
-    sets = [event.members[d].reshape(boxes, -1) for d in table.symbolic_columns]
-    members = torch.cat(sets, 1).numpy() if sets else np.zeros((boxes, 0), dtype=np.bool_)
+    sets = [event.members[d].reshape(boxes, -1).numpy() for d in table.symbolic_columns]
+    members = np.concatenate(sets, 1) if sets else np.zeros((boxes, 0), dtype=np.bool_)
     return members, np.cumsum(count) - count, count
 
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Any, Union
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -144,9 +145,11 @@ class Event:
         for e, boxes in enumerate(events):
             for b, box in enumerate(boxes):
                 restricted |= _fill_box(variables, box, low, high, members, e * num_boxes + b)
-        low = torch.tensor(low, dtype=torch.float64).view(*shape, width)
-        high = torch.tensor(high, dtype=torch.float64).view(*shape, width)
-        members = {d: torch.tensor(m, dtype=torch.bool).view(*shape, sizes[d]) for d, m in members.items()}
+        # (through numpy: torch.tensor from a list costs ~3x as much per call, and events are often one box)
+        low = torch.from_numpy(np.array(low, dtype=np.float64).reshape(*shape, width))
+        high = torch.from_numpy(np.array(high, dtype=np.float64).reshape(*shape, width))
+        members = {d: torch.from_numpy(np.array(m, dtype=np.bool_).reshape(*shape, sizes[d]))
+                   for d, m in members.items()}
         if all(len(boxes) == num_boxes for boxes in events):
             active = torch.ones(shape, dtype=torch.bool)
         else:
