@@ -46,6 +46,16 @@ def test_fit_saves_a_loadable_model_and_prints_a_summary(csv, tmp_path, capsys):
     assert model.table.num_components == leaves
 
 
+def test_settings_chosen_by_cross_validation(csv, tmp_path, capsys):
+    path, _ = csv
+    out = tmp_path / "model"
+    assert main(["fit", str(path), "--min-samples-leaf", "cv", "--smoothing", "cv", "--out", str(out)]) == 0
+    assert load(out).table.routing is not None
+    assert main(["fit", str(path), "--smoothing", "0.3", "--out", str(out)]) == 0
+    assert main(["fit", str(path), "--smoothing", "1.5", "--out", str(out)]) == 2
+    assert "smoothing" in capsys.readouterr().err
+
+
 def test_bad_input_exits_2_with_message_on_stderr(csv, tmp_path, capsys):
     path, _ = csv
     out = str(tmp_path / "m")

@@ -1,4 +1,4 @@
-"""Command line: ``python -m torch_causal_pc fit data.csv --min-samples-leaf 25 --out model``.
+"""Command line: ``python -m torch_causal_pc fit data.csv --min-samples-leaf 25 [--smoothing cv] --out model``.
 
 Exit status (as ``python -m robot``): 0 on success, 1 when the model cannot be written, 2 on bad usage
 (argparse) or bad input: a CSV that cannot be read, data or settings the fit rejects. Messages go to stderr.
@@ -17,13 +17,25 @@ from .errors import CircuitError
 from .learning import fit_jpt, summarize
 
 
-def _samples(text: str) -> int | float:
-    """``--min-samples-leaf``: a whole number of rows, or a fraction in (0, 1)."""
+def _samples(text: str) -> int | float | str:
+    """``--min-samples-leaf``: a whole number of rows, a fraction in (0, 1), or ``cv``."""
+    if text == "cv":
+        return text
     try:
         value = float(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"not a number: {text!r}") from err
     return int(value) if value >= 1 and value == int(value) else value
+
+
+def _smoothing(text: str) -> float | str:
+    """``--smoothing``: a weight in [0, 1] (checked by the fit), or ``cv``."""
+    if text == "cv":
+        return text
+    try:
+        return float(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(f"not a number or cv: {text!r}") from err
 
 
 def _names(text: str) -> list[str]:
@@ -50,7 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
         type=_samples,
         default=1,
         metavar="N",
-        help="least rows per leaf, or a fraction of the rows when < 1 (default 1)",
+        help="least rows per leaf, a fraction of the rows when < 1, or cv: chosen by cross-validation "
+        "(default 1)",
+    )
+    fit.add_argument(
+        "--smoothing",
+        type=_smoothing,
+        default=None,
+        metavar="S",
+        help="shrinkage of leaf densities toward their parent's, a weight in [0, 1] or cv (default: none)",
     )
     fit.add_argument(
         "--min-impurity-improvement",
@@ -109,6 +129,7 @@ def fit_command(args: argparse.Namespace) -> None:
             min_impurity_improvement=args.min_impurity_improvement,
             max_depth=args.max_depth,
             precision=args.precision,
+            smoothing=args.smoothing,
             dropna=args.dropna,
         )
     except CircuitError as err:
