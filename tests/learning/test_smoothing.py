@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from torch_causal_pc import InvalidParameterError, ProductUnit, SumUnit
 from torch_causal_pc.causal import CausalCircuit
-from torch_causal_pc.learning import fit_jpt, jpt_leaves, summarize
+from torch_causal_pc.learning import TooFewRowsWarning, fit_jpt, jpt_leaves, summarize
 from torch_causal_pc.learning.frames import training_matrix
 from torch_causal_pc.learning.leaf_density import Histograms, cdf_at, density_at, mixture
 from torch_causal_pc.learning.selection import LAMBDAS, leaf_size_candidates
@@ -232,9 +232,11 @@ def test_bad_smoothing_arguments(kwargs, match):
         fit_jpt(_blobs(100, 0), **kwargs)
 
 
-def test_cv_needs_rows():
+def test_cv_needs_rows_and_a_too_large_leaf_size_still_warns():
     with pytest.raises(InvalidParameterError, match="at least 10 rows"):
         fit_jpt(_blobs(8, 0), smoothing="cv")
+    with pytest.warns(TooFewRowsWarning):
+        assert summarize(fit_jpt(_blobs(30, 0), min_samples_leaf=20, smoothing="cv")).leaves == 1
 
 
 def test_tree_route_is_the_compiled_routing():

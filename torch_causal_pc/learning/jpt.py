@@ -88,18 +88,21 @@ def fit_jpt(
         feature_cols, _columns(variables, targets, "targets"), _improvement(min_impurity_improvement),
         _depth(max_depth),
     )
-    lam = _smoothing(smoothing, len(variables))
-    if min_samples_leaf == "cv" or smoothing == "cv":
-        sizes_tried = leaf_size_candidates(n) if min_samples_leaf == "cv" else [_rows_per_leaf(min_samples_leaf, n)]
-        leaf_rows, lam = choose(x, problem.fit, sizes_tried, lam)
+    lam = _smoothing(smoothing, len(variables))  # None: chosen by cross-validation
+    choose_leaf_rows = isinstance(min_samples_leaf, str) and min_samples_leaf == "cv"
+    if choose_leaf_rows:
+        candidates = leaf_size_candidates(n)
     else:
-        leaf_rows = _rows_per_leaf(min_samples_leaf, n)
-        if n < 2 * leaf_rows:
+        candidates = [_rows_per_leaf(min_samples_leaf, n)]
+        if n < 2 * candidates[0]:
             warnings.warn(
-                f"{n} rows are fewer than 2 x min_samples_leaf ({leaf_rows}): the JPT is a single leaf",
+                f"{n} rows are fewer than 2 x min_samples_leaf ({candidates[0]}): the JPT is a single leaf",
                 TooFewRowsWarning,
                 stacklevel=2,
             )
+    leaf_rows = candidates[0]
+    if choose_leaf_rows or lam is None:
+        leaf_rows, lam = choose(x, problem.fit, candidates, lam)
     tree, columns = problem.fit(x, leaf_rows, bool((lam > 0).any()))
     factors = _leaf_factors(variables, columns, lam.tolist())
     return _assemble(variables, tree, factors)
@@ -177,7 +180,7 @@ def _depth(value: int | None) -> int | None:
 
 def _smoothing(value: float | str | None, columns: int) -> Tensor | None:
     """``[D]`` the fixed smoothing weights, or None where ``"cv"`` chooses them."""
-    if value == "cv":
+    if isinstance(value, str) and value == "cv":
         return None
     if value is None:
         value = 0.0
