@@ -37,6 +37,10 @@ def test_dtype_moves():
     tree = two_leaf_tree().to(torch.float32)
     assert tree.table.dtype == torch.float32
     assert torch.allclose(tree.log_likelihood(ROWS).double(), two_leaf_tree().log_likelihood(ROWS), atol=1e-5)
+    conditioned, p = tree.conditional({X: (0.25, 1.25)})  # the compiled truncation keeps the table's dtype
+    assert conditioned.dtype == p.dtype == torch.float32
+    batch, probability = tree.conditional_batch([{X: (0.25, 1.25)}, {X: (0.0, 0.5)}])
+    assert probability.dtype == batch[1].dtype == torch.float32
 
 
 def test_save_load_exact_for_units_and_tables(tmp_path):

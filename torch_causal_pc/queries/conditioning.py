@@ -54,10 +54,11 @@ def conditional(table: LeafTable, evidence: Any) -> tuple[LeafTable, Tensor]:
         raise EventError("conditional() takes one event; use conditional_batch() for a batch")
     if event is not None and not points and event.num_boxes == 1:
         sums = table.component_sums()
-        log_weights, log_total, restricts = sums.truncated_log_weights(event)
+        log_weights, log_total, restricts = sums.truncated_log_weights(event)  # float64, as the kernels compute
         if log_total[0] == -math.inf:
             raise ZeroProbabilityError(f"the evidence {evidence!r} has probability zero under this circuit")
-        return _truncated(table, sums, event, 0, restricts[0], log_weights[0]), log_total[0].exp()
+        child = _truncated(table, sums, event, 0, restricts[0], log_weights[0].to(table.dtype))
+        return child, log_total[0].exp().to(table.dtype)
     log_weights = table.log_weights
     if points:
         table, log_weights = _condition_on_points(table, points)
@@ -134,8 +135,8 @@ def conditional_batch(table: LeafTable, events: Any) -> tuple[ConditionalBatch, 
     if event.num_boxes != 1:
         raise EventError("conditional_batch() takes single-box events; condition on unions one at a time")
     log_weights, log_total, restricts = table.component_sums().truncated_log_weights(event)
-    probability = log_total.exp()
-    return ConditionalBatch(table, event, log_weights, probability, restricts), probability
+    probability = log_total.exp().to(table.dtype)
+    return ConditionalBatch(table, event, log_weights.to(table.dtype), probability, restricts), probability
 
 
 def _truncate(table: LeafTable, low: Tensor, high: Tensor, members: dict[int, Tensor],
