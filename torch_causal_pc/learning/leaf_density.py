@@ -11,11 +11,14 @@ Continuous variables get piecewise-uniform densities made of equal-frequency cel
   least about a fraction p of the leaf's rows. Among ``K_max, K_max // 2, K_max // 4, ..., 1`` the leaf takes
   the K of highest leave-one-out log-likelihood ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))`` (``c_k`` rows in
   a cell of width ``w_k``), which never picks cells of single rows. Ties keep the finer K.
-* Range: on a split (feature) variable the leaf's range is its partition cell. On any other variable it is
-  the padded range of its rows (:func:`padded_range`), plus two tail cells out to the root's range, one per
-  side, that hold one pseudo-row each: by the rule of succession, after n exchangeable draws the next one
-  falls beyond the largest (or smallest) with probability 1/(n+1). So a held-out value inside the training
-  range never gets zero density.
+* Range: the leaf's *cell* is its partition cell on a split (feature) variable and the root's range (the
+  padded range of all rows) on any other. The quantile cells cover the padded range of the leaf's rows
+  (:func:`padded_range`) cut to the cell, plus two tail cells out to the cell's bounds, one per side where
+  the cell reaches further, that hold one pseudo-row each: by the rule of succession, after n exchangeable
+  draws the next one falls beyond the largest (or smallest) with probability 1/(n+1). So the leaf covers
+  exactly its cell, and a held-out value inside the training range never gets zero density. On a feature
+  the cell count K is chosen with the end cells stretched to the partition cell (the rule before the tails
+  came), elsewhere on the padded range (see docs/jpt.md for why).
 
 Symbolic variables get the leaf's value counts, plus one pseudo-row shared equally by the values of the leaf's
 cell (all values, or on a split variable those routed to the leaf) that none of its rows has: the same rule of
@@ -53,6 +56,11 @@ class Histograms:
         k = int(self.cells[l])
         return self.edges[l, : k + 1], self.counts[l, :k]
 
+    def rows(self, index: Tensor) -> Histograms:
+        """The histograms of the leaves ``index [M]``, in that order."""
+        return Histograms(self.edges.index_select(0, index), self.counts.index_select(0, index),
+                          self.cells.index_select(0, index))
+
 
 def narrow_width(values: Tensor, precision: float) -> float:
     """Width of the single cell a constant sample gets: ``precision`` times the column's range, or times
@@ -84,115 +92,16 @@ def leaf_extremes(values: Tensor, leaf: Tensor, num_leaves: int) -> tuple[Tensor
     return lo, hi, torch.bincount(leaf, minlength=num_leaves)
 
 
-class SortedLeaves:
-    """The values of one variable sorted by (leaf, value), ready to cut into equal-frequency cells.
+def quantile_histograms(values: Tensor, group: Tensor, num: int, scored: tuple[Tensor, Tensor],
+                        core: tuple[Tensor, Tensor], cell: tuple[Tensor, Tensor], precision: float) -> Histograms:
+    """The quantile-cell histograms of ``num`` groups of rows (``values [N]``, ``group [N]`` in 0..G-1, every
+    group holding a row), by the rules of the module docstring: K chosen by leave-one-out on the ``scored``
+    range, the cells written on the ``core`` range (``low <= values < high``), plus a one-pseudo-row tail out
+    to each bound of ``cell`` that reaches further (each a pair ``(low [G], high [G])``). Compiled
+    (:mod:`torch_causal_pc.accel.leaf_histograms`)."""
+    from ..accel.leaf_histograms import leaf_histograms  # lazy: numba loads on the first fit
 
-    ``low``/``high`` ``[L]``: each leaf's range, with ``low <= values < high`` for its rows; every leaf holds
-    at least one row.
-    """
-
-    def __init__(self, values: Tensor, leaf: Tensor, num_leaves: int, low: Tensor, high: Tensor) -> None:
-        # (index_select: the integer gathers of this module, 2-3x faster than t[index] on 1-D tensors)
-        order = torch.sort(values, stable=True).indices
-        order = order.index_select(0, torch.sort(leaf.index_select(0, order), stable=True).indices)
-        self.v, self.owner = values.index_select(0, order), leaf.index_select(0, order)
-        self.num_leaves = num_leaves
-        self.rows = torch.bincount(leaf, minlength=num_leaves)
-        self.start = torch.cumsum(self.rows, 0) - self.rows
-        self.rank = torch.arange(self.v.numel()) - self.start.index_select(0, self.owner)
-        self.low, self.high = low.to(values.dtype), high.to(values.dtype)
-        nxt = torch.cat([self.v[1:], self.v[-1:]])
-        mid = (self.v + nxt) / 2
-        self.cut = torch.where(mid > self.v, mid, nxt)  # strictly above the value, at most the next one
-        self.untied = (self.v < nxt) & (self.rank + 1 < self.rows.index_select(0, self.owner))
-
-    def histograms(self, cells: Tensor) -> Histograms:
-        """Equal-frequency histograms with ``cells [L]`` (1..rows) requested cells per leaf."""
-        n, k, r = self.rows.index_select(0, self.owner), cells.index_select(0, self.owner), self.rank + 1
-        j = r * k // n  # the only candidates j with round(j * n / k) == r are j and j + 1
-        hit = (_boundary_rank(j, n, k) == r) | (_boundary_rank(j + 1, n, k) == r)
-        boundary = hit & self.untied
-        before = torch.cumsum(boundary.long(), 0) - boundary.long()  # boundaries strictly before each row
-        cell = before - before.index_select(0, self.start.index_select(0, self.owner))
-        real = torch.bincount(self.owner[boundary], minlength=self.num_leaves) + 1
-        width = int(real.max())
-        counts = torch.zeros(self.num_leaves, width, dtype=self.v.dtype)
-        counts.index_put_((self.owner, cell), torch.ones_like(self.v), accumulate=True)
-        edges = self.high.unsqueeze(1).expand(self.num_leaves, width + 1).clone()
-        edges[:, 0] = self.low
-        edges[self.owner[boundary], cell[boundary] + 1] = self.cut[boundary]
-        return Histograms(edges, counts, real)
-
-    def select(self, precision: float) -> Histograms:
-        """The histograms of highest leave-one-out log-likelihood among the cell counts allowed by
-        ``precision`` (see the module docstring); all candidates are scored in one batched pass."""
-        finest = self.rows.clamp(max=max(1, math.floor(1 / precision + 1e-9)))
-        candidates = [finest]
-        while int(candidates[-1].max()) > 1:
-            candidates.append((candidates[-1] // 2).clamp_min(1))
-        tiled = self._tiled(len(candidates))
-        scored = tiled.histograms(torch.cat(candidates))
-        scores = loo_log_likelihood(scored, tiled.rows)
-        best = scores.reshape(len(candidates), self.num_leaves).argmax(0)  # first maximum: finer K wins ties
-        pick = best * self.num_leaves + torch.arange(self.num_leaves)  # leaf l of copy best[l]
-        return Histograms(scored.edges[pick], scored.counts[pick], scored.cells[pick])
-
-    def _tiled(self, copies: int) -> SortedLeaves:
-        """``copies`` independent copies of these leaves (leaf ``l`` of copy ``c`` is leaf ``c * L + l``)."""
-        tiled = object.__new__(SortedLeaves)
-        n, offsets = self.v.numel(), torch.arange(copies)
-        tiled.v, tiled.cut, tiled.untied, tiled.rank = (
-            t.repeat(copies) for t in (self.v, self.cut, self.untied, self.rank)
-        )
-        tiled.owner = (self.owner.unsqueeze(0) + (offsets * self.num_leaves).unsqueeze(1)).reshape(-1)
-        tiled.num_leaves = copies * self.num_leaves
-        tiled.rows = self.rows.repeat(copies)
-        tiled.start = (self.start.unsqueeze(0) + (offsets * n).unsqueeze(1)).reshape(-1)
-        tiled.low, tiled.high = self.low.repeat(copies), self.high.repeat(copies)
-        return tiled
-
-
-def _boundary_rank(j: Tensor, n: Tensor, k: Tensor) -> Tensor:
-    """``round(j * n / k)`` (halves up) in integers; 0 outside ``1 <= j <= k - 1``."""
-    rank = (2 * j * n + k) // (2 * k)
-    return torch.where((j >= 1) & (j < k), rank, 0)
-
-
-def loo_log_likelihood(hist: Histograms, rows: Tensor) -> Tensor:
-    """``[L]`` leave-one-out log-likelihood of each leaf's rows under its histogram (cells fixed):
-    ``sum_k c_k log((c_k - 1) / ((n - 1) w_k))``; -inf where a cell holds a single row, 0 for one-row
-    leaves."""
-    widths = hist.edges[:, 1:] - hist.edges[:, :-1]
-    c = hist.counts
-    n = rows.to(c.dtype).unsqueeze(1)
-    used = c > 0
-    safe = torch.where(used, (c - 1) / ((n - 1).clamp_min(1) * torch.where(used, widths, 1.0)), 1.0)
-    terms = torch.where(used, c * safe.log(), 0.0)
-    return torch.where(rows > 1, terms.sum(1), 0.0)
-
-
-def with_tails(hist: Histograms, low: Tensor, high: Tensor) -> Histograms:
-    """Adds a cell ``[low, first edge)`` and one ``[last edge, high)`` holding one pseudo-row each, on the
-    sides where the leaf's range does not already reach ``low``/``high`` (all ``[L]``)."""
-    num_leaves, width = hist.counts.shape
-    first = hist.edges[:, 0]
-    last = hist.edges.gather(1, hist.cells.unsqueeze(1)).squeeze(1)
-    left, right = low < first, last < high
-    shift = left.long()
-    cells = hist.cells + shift + right.long()
-    edges = torch.where(right, high, last).unsqueeze(1).expand(num_leaves, width + 3).clone()
-    counts = torch.zeros(num_leaves, width + 2, dtype=hist.counts.dtype)
-    column = torch.arange(width + 1).unsqueeze(0)
-    real = column <= hist.cells.unsqueeze(1)
-    target = (column + shift.unsqueeze(1)).expand(num_leaves, -1)
-    rows_index = torch.arange(num_leaves).unsqueeze(1).expand(-1, width + 1)
-    edges[rows_index[real], target[real]] = hist.edges[real]
-    edges[left, 0] = low[left]
-    count_real = column[:, :width] < hist.cells.unsqueeze(1)
-    counts[rows_index[:, :width][count_real], target[:, :width][count_real]] = hist.counts[count_real]
-    counts[left, 0] = 1.0
-    counts[right, cells[right] - 1] = 1.0
-    return Histograms(edges, counts, cells)
+    return Histograms(*leaf_histograms(values, group, num, scored, core, cell, precision))
 
 
 def with_unseen_values(counts: Tensor, cell: Tensor) -> Tensor:
@@ -262,3 +171,60 @@ def _cut_at(hist: Histograms, tau: float) -> Histograms:
     new_counts = torch.where(cell_col == kk + 1, (c_k * (1 - share)).unsqueeze(1), new_counts)
     new_counts = torch.where(cut.unsqueeze(1), new_counts, padded)
     return Histograms(new_edges, new_counts, cells + cut.long())
+
+
+def cdf_at(hist: Histograms, t: Tensor) -> Tensor:
+    """``[L, M]`` each leaf's normalised cdf at the points ``t [L, M]`` of its own row (0 below its edges, 1
+    above them, linear inside a cell)."""
+    cumulative = torch.cat([torch.zeros_like(hist.counts[:, :1]), hist.counts.cumsum(1)], 1)  # [L, K+1]
+    total = cumulative.gather(1, hist.cells.unsqueeze(1))
+    k = (torch.searchsorted(hist.edges, t.contiguous(), right=True)).clamp(1, hist.counts.shape[1])
+    e0, e1 = hist.edges.gather(1, k - 1), hist.edges.gather(1, k)
+    c0, c1 = cumulative.gather(1, k - 1), cumulative.gather(1, k)
+    width = e1 - e0
+    frac = torch.where(width > 0, ((t - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
+    return (c0 + frac * (c1 - c0)) / total
+
+
+def densities_at(hist: Histograms, t: Tensor) -> Tensor:
+    """``[L, M]`` each leaf's normalised density at the points ``t [L, M]`` of its own row (cells are
+    half-open, ``[e_k, e_k+1)``; 0 outside the edges)."""
+    cell = torch.searchsorted(hist.edges, t.contiguous(), right=True) - 1
+    inside = (cell >= 0) & (cell < hist.cells.unsqueeze(1))
+    k = cell.clamp(0, hist.counts.shape[1] - 1)
+    width = hist.edges.gather(1, k + 1) - hist.edges.gather(1, k)
+    mass = hist.counts.gather(1, k) / hist.counts.sum(1, keepdim=True)
+    return torch.where(inside & (width > 0), mass / torch.where(width > 0, width, 1.0), 0.0)
+
+
+def density_at(hist: Histograms, leaf: Tensor, values: Tensor) -> Tensor:
+    """``[M]`` the normalised density of leaf ``leaf[m]``'s histogram at ``values[m]``."""
+    return densities_at(hist.rows(leaf), values.unsqueeze(1)).squeeze(1)
+
+
+def range_of(hist: Histograms) -> tuple[Tensor, Tensor]:
+    """``(low [L], high [L])``: the first and the last edge of each leaf's cells."""
+    return hist.edges[:, 0], hist.edges.gather(1, hist.cells.unsqueeze(1)).squeeze(1)
+
+
+def mass_between(hist: Histograms, low: Tensor, high: Tensor) -> Tensor:
+    """``[L]`` each leaf's normalised mass in ``[low, high)`` (``[L]`` each)."""
+    cdf = cdf_at(hist, torch.stack([low, high], 1))
+    return cdf[:, 1] - cdf[:, 0]
+
+
+def mixture(fine: Histograms, coarse: Histograms, weight: float) -> Histograms:
+    """``(1 - weight) fine + weight coarse'`` per leaf, where ``coarse'`` is ``coarse`` cut to ``fine``'s range
+    and renormalised (both ``[L]``; ``coarse`` must have positive mass there). The result lives on the union of
+    both edge sets inside ``fine``'s range, where both densities are constant, so each cell's mass is its
+    width times the mixed density (no difference of cdfs); its counts are masses (summing to 1)."""
+    low, high = range_of(fine)
+    points = torch.cat([fine.edges, coarse.edges.clamp(low.unsqueeze(1), high.unsqueeze(1))], 1).sort(1).values
+    new = torch.cat([torch.ones_like(points[:, :1], dtype=torch.bool), points[:, 1:] > points[:, :-1]], 1)
+    column = new.long().cumsum(1) - 1  # where each distinct point goes; the others write the last edge last
+    edges = points[:, -1:].expand_as(points).clone()  # padding repeats the last edge
+    edges.scatter_(1, torch.where(new, column, column.shape[1] - 1), torch.where(new, points, points[:, -1:]))
+    start = edges[:, :-1]
+    inside = mass_between(coarse, low, high).unsqueeze(1)
+    density = (1 - weight) * densities_at(fine, start) + weight * densities_at(coarse, start) / inside
+    return Histograms(edges, (edges[:, 1:] - start) * density, new.sum(1) - 1)
