@@ -43,6 +43,11 @@ class WorldFileError(RobotError, ValueError):
     """A world file is missing, malformed, or holds an implausible value (names file and field)."""
 
 
+class WorldGeometryError(WorldFileError):
+    """A well-formed world file the robot cannot be put in: its start overlaps an obstacle (names the file,
+    the field and the box)."""
+
+
 class RemapError(RobotError, ValueError):
     """Plans cannot be carried from one world to another by a translation (names both worlds)."""
 

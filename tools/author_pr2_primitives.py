@@ -12,7 +12,12 @@ What it does:
 - replaces every collision mesh by the smallest (by volume) of a few primitives that encloses all of the
   mesh's vertices exactly (axis-aligned box, oriented box, cylinders along the link axes), inflated by
   ``MARGIN_M``; the casters are enclosed, for every caster rotation, by a vertical cylinder around the
-  caster axis.
+  caster axis;
+- where one primitive is a loose fit, cuts the link's collision surface in two by a plane across one of
+  the link's axes and encloses each part by its link-aligned box (again for each part, up to
+  ``SPLIT_DEPTH`` times): a cut is kept where it shrinks the enclosed volume by at least ``SPLIT_GAIN`` of
+  it and by ``SPLIT_SAVING_M3`` (the big, concave links: base, torso, shoulder pans). Each part keeps the
+  cut's points, so the parts' boxes together still enclose the whole surface, and the solid inside it.
 
 The output has no mesh references. Its numbers are reproducible: rerunning this script rewrites the same file.
 """
@@ -35,6 +40,8 @@ DEFAULT_REAL = REPO.parent / "shared" / "pr2_description" / "pr2.urdf"
 OUTPUT = REPO / "robot" / "model" / "assets" / "pr2.urdf"
 
 MARGIN_M = 1e-4  # inflation of every fitted primitive: covers rounding of the printed numbers
+SPLIT_GAIN, SPLIT_SAVING_M3, SPLIT_DEPTH = 0.1, 0.005, 2  # when a link's envelope is cut in two (see above)
+SPLIT_PLANES = np.linspace(0.1, 0.9, 17)  # candidate cuts, as fractions of the part's extent along an axis
 FINGER_OPENING_RAD = 0.548  # all four finger joints at their upper limit: the gripper fully open
 CASTERS = ("fl", "fr", "bl", "br")
 
@@ -118,6 +125,41 @@ def enclosing_primitive(points: np.ndarray) -> Primitive:
     return min(candidates, key=lambda p: p.volume)
 
 
+def enclosing_primitives(mesh: trimesh.Trimesh) -> list[Primitive]:
+    """The primitives enclosing ``mesh`` (link frame): :func:`enclosing_primitive` of its vertices, or the
+    link-aligned boxes of its parts (:func:`aligned_parts`) where they enclose ``SPLIT_GAIN`` and
+    ``SPLIT_SAVING_M3`` less volume. Parts get link-aligned boxes only, so the cut envelope lies inside the
+    link-aligned box of the whole and sticks out nowhere."""
+    single = enclosing_primitive(mesh.vertices)
+    parts = aligned_parts(mesh, SPLIT_DEPTH)
+    saving = single.volume - sum(p.volume for p in parts)
+    return parts if saving >= SPLIT_GAIN * single.volume and saving >= SPLIT_SAVING_M3 else [single]
+
+
+def aligned_parts(mesh: trimesh.Trimesh, depth: int) -> list[Primitive]:
+    """Link-aligned boxes enclosing ``mesh``: its bounding box, or, where cutting it across a link axis (at
+    ``SPLIT_PLANES``) shrinks the enclosed volume by ``SPLIT_GAIN`` and ``SPLIT_SAVING_M3``, those of its two
+    parts (each keeps the points of the cut, so together they enclose the surface and the solid inside it),
+    at most ``depth`` cuts deep."""
+    whole = _box_in_frame(mesh.vertices, np.eye(4))
+    best_volume, best_parts = whole.volume, None
+    low, high = mesh.vertices.min(0), mesh.vertices.max(0)
+    for axis in range(3 if depth > 0 else 0):
+        normal = np.eye(3)[axis]
+        for fraction in SPLIT_PLANES:
+            point = normal * (low[axis] + fraction * (high[axis] - low[axis]))
+            parts = [mesh.slice_plane(point, normal), mesh.slice_plane(point, -normal)]
+            if any(part is None or len(part.vertices) < 4 for part in parts):
+                continue
+            volume = sum(_box_in_frame(part.vertices, np.eye(4)).volume for part in parts)
+            if volume < best_volume:
+                best_volume, best_parts = volume, parts
+    saving = whole.volume - best_volume
+    if best_parts is None or saving < SPLIT_GAIN * whole.volume or saving < SPLIT_SAVING_M3:
+        return [whole]
+    return [box for part in best_parts for box in aligned_parts(part, depth - 1)]
+
+
 def caster_sweep(points_in_caster: np.ndarray, caster_origin: np.ndarray) -> Primitive:
     """Vertical cylinder around the caster's rotation axis enclosing the caster at every rotation."""
     radius = float(np.linalg.norm(points_in_caster[:, :2], axis=1).max()) + MARGIN_M
@@ -135,12 +177,12 @@ class RealPR2:
         self.links = {e.get("name"): e for e in self.root.findall("link")}
         self.joint_to_child = {e.find("child").get("link"): e for e in self.root.findall("joint")}
 
-    def collision_points(self, link: str) -> np.ndarray:
-        """All collision vertices (meshes and the real URDF's own primitives) of ``link``, in its frame."""
-        chunks = []
+    def collision_mesh(self, link: str) -> trimesh.Trimesh | None:
+        """The collision geometry of ``link`` (meshes and the real URDF's own primitives) as one mesh in its
+        frame; None for a link without any."""
+        parts = []
         for collision in self.links[link].findall("collision"):
             geometry = collision.find("geometry")[0]
-            pose = origin_matrix(collision.find("origin"))
             if geometry.tag == "mesh":
                 mesh = trimesh.load(self.urdf.parent / geometry.get("filename"), force="mesh")
             elif geometry.tag == "box":
@@ -149,8 +191,13 @@ class RealPR2:
                 mesh = _circumscribed_cylinder(float(geometry.get("radius")), float(geometry.get("length")))
             else:
                 raise ValueError(f"unsupported collision geometry {geometry.tag} in link {link}")
-            chunks.append(trimesh.transform_points(mesh.vertices, pose))
-        return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+            parts.append(mesh.copy().apply_transform(origin_matrix(collision.find("origin"))))
+        return trimesh.util.concatenate(parts) if parts else None
+
+    def collision_points(self, link: str) -> np.ndarray:
+        """All collision vertices of ``link``, in its frame."""
+        mesh = self.collision_mesh(link)
+        return np.zeros((0, 3)) if mesh is None else np.asarray(mesh.vertices)
 
     def caster_points(self, caster: str) -> np.ndarray:
         """The caster hub and both wheels, in the caster rotation link's frame."""
@@ -189,7 +236,7 @@ def link_primitives(real: RealPR2, link: str) -> list[Primitive]:
         return [Primitive("box", size, origin_matrix(box.find("origin")))]
     if link in ("base_footprint",) or link.endswith("tool_frame"):
         return []  # base_footprint's real collision is a 1 mm marker box; tool frames are frames
-    primitives = [enclosing_primitive(real.collision_points(link))]
+    primitives = enclosing_primitives(real.collision_mesh(link))
     if link == "base_link":
         for caster in CASTERS:
             joint = real.joint_to_child[f"{caster}_caster_rotation_link"]
@@ -236,7 +283,9 @@ HEADER = """<?xml version="1.0"?>
      Joint origins, axes and limits: those of the real PR2 description (pr2_description, pr2.urdf).
      Frozen joints (fixed here): laser_tilt_mount_joint at 0 rad; every finger joint at {finger} rad (open).
      Collision geometry: per link the smallest enclosing box/cylinder of the real collision mesh, inflated by
-     {margin} m; base_link also carries one vertical cylinder per caster enclosing the caster at any rotation.
+     {margin} m, or for the loosely fitted links (base, torso, shoulder pans) of the parts of the mesh cut
+     across a link axis; base_link also carries one vertical cylinder per caster enclosing the caster at any
+     rotation.
      No visual geometry, no inertia, no meshes: for kinematics and collision checking only. -->
 <robot name="pr2_bundled">
 """

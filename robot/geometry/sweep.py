@@ -49,13 +49,23 @@ class Footprint:
         return cls(center, axes, half.clone(), list(links))
 
 
+    def joined(self, other: Footprint) -> Footprint:
+        """This footprint's boxes followed by ``other``'s."""
+        return Footprint(torch.cat([self.center, other.center]), torch.cat([self.axes, other.axes]),
+                         torch.cat([self.half, other.half]), [*self.links, *other.links])
+
+
 @dataclass(frozen=True)
 class SweepReport:
-    """Per plan [B]: ``collides``, ``clearance`` (signed, m; see module doc) and ``closest`` ("link/box")."""
+    """Per plan [B]: ``collides``, ``clearance`` (signed, m; see module doc) and ``closest`` ("link/box");
+    per plan and world box [B, W]: ``box_clearance`` (the same, against that box alone; inf for a world
+    without boxes) and ``box_link`` (index into the footprint's links of the box's closest link)."""
 
     collides: torch.Tensor
     clearance: torch.Tensor
     closest: list[str]
+    box_clearance: torch.Tensor
+    box_link: torch.Tensor
 
 
 def _yaw_rotation(yaw: torch.Tensor) -> torch.Tensor:
@@ -85,31 +95,40 @@ class PathSweeper:
 
     def check(self, waypoints: torch.Tensor, start_yaw: torch.Tensor, end_yaw: torch.Tensor) -> SweepReport:
         """Paths through waypoints [B, P, 2] (P >= 1) at heading start_yaw [B], then a turn in place at the
-        last waypoint to end_yaw [B] -> SweepReport of B rows."""
-        clearance, closest = [], []
-        for i in range(0, len(waypoints), self.chunk):
-            part = slice(i, i + self.chunk)
-            value, names = self._check_chunk(waypoints[part], start_yaw[part], end_yaw[part])
-            clearance.append(value)
-            closest.extend(names)
-        clearance = torch.cat(clearance) if clearance else torch.zeros(0, dtype=DTYPE)
-        return SweepReport(clearance <= 0.0, clearance, closest)
+        last waypoint to end_yaw [B] -> SweepReport of B rows.
 
-    def _check_chunk(self, waypoints, start_yaw, end_yaw) -> tuple[torch.Tensor, list[str]]:
-        start, motion, yaw, inflation = self._motions(waypoints, start_yaw, end_yaw)
+        A segment of zero length after the first adds nothing (its pose ends the segment before it), so a
+        path may be padded to P by repeating its last waypoint without changing its result."""
+        n = len(waypoints)
+        box_clearance = torch.full((n, len(self.boxes)), math.inf, dtype=DTYPE)
+        box_link = torch.zeros((n, len(self.boxes)), dtype=torch.long)
+        for i in range(0, n if self.boxes else 0, self.chunk):
+            part = slice(i, i + self.chunk)
+            box_clearance[part], box_link[part] = self._check_chunk(waypoints[part], start_yaw[part], end_yaw[part])
+        if not self.boxes:  # nothing to touch (as the collision checker reports it)
+            return SweepReport(torch.zeros(n, dtype=torch.bool), torch.full((n,), math.inf, dtype=DTYPE), [""] * n,
+                               box_clearance, box_link)
+        clearance, where = box_clearance.min(1)
+        closest = [f"{self.footprint.links[int(box_link[row, w])]}/{self.boxes[w].name}"
+                   for row, w in enumerate(where.tolist())]
+        return SweepReport(clearance <= 0.0, clearance, closest, box_clearance, box_link)
+
+    def _check_chunk(self, waypoints, start_yaw, end_yaw) -> tuple[torch.Tensor, torch.Tensor]:
+        """[b, W] signed clearance to each world box and the index of its closest footprint link."""
+        start, motion, yaw, inflation, padding = self._motions(waypoints, start_yaw, end_yaw)
         signed = self._signed_separation(start, motion, yaw, inflation)  # [B, G, K, W]
-        per_pair = signed.amin(1).reshape(signed.shape[0], -1)  # [B, K*W]
-        clearance, where = per_pair.min(1)
-        n_boxes = len(self.boxes)
-        names = [f"{self.footprint.links[i // n_boxes]}/{self.boxes[i % n_boxes].name}" for i in where.tolist()]
-        return clearance, names
+        signed[padding] = math.inf
+        return signed.amin(1).min(1)
 
     def _motions(self, waypoints, start_yaw, end_yaw):
-        """The path as G motions: start [B, G, 2], translation [B, G, 2], heading [B, G], inflation [G, K]."""
+        """The path as G motions: start [B, G, 2], translation [B, G, 2], heading [B, G], inflation [G, K],
+        and [B, G] the zero-length translations after the first (which add nothing)."""
         if waypoints.shape[1] > 1:
             start, motion = waypoints[:, :-1], waypoints[:, 1:] - waypoints[:, :-1]
         else:
             start, motion = waypoints, torch.zeros_like(waypoints)
+        padding = (motion == 0.0).all(-1)
+        padding[:, 0] = False
         yaw = start_yaw[:, None].expand(-1, start.shape[1])
         turn = torch.remainder(end_yaw - start_yaw + math.pi, 2 * math.pi) - math.pi
         steps = int(math.ceil(turn.abs().max().item() / TURN_STEP)) if len(turn) else 0
@@ -121,7 +140,8 @@ class PathSweeper:
             motion = torch.cat([motion, torch.zeros_like(last)], 1)
             yaw = torch.cat([yaw, start_yaw[:, None] + turn[:, None] * fractions], 1)
             inflation[-steps:] = self._turn_inflation
-        return start, motion, yaw, inflation
+            padding = torch.cat([padding, torch.zeros(len(start), steps, dtype=torch.bool)], 1)
+        return start, motion, yaw, inflation, padding
 
     def _signed_separation(self, start, motion, yaw, inflation) -> torch.Tensor:
         """Signed separation [B, G, K, W] of each swept box from each world box: SAT where the AABBs of both

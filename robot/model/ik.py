@@ -211,11 +211,13 @@ def _iterate(generators, end, axes, prismatic, targets, q, limits, continuous, g
 def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.Tensor,
                  q_start: torch.Tensor | None = None, *, seed: int = 0, position_tolerance: float = 0.01,
                  orientation_tolerance: float = 0.1, num_seeds: int = 8, max_iterations: int = 60,
-                 max_step: float = 0.4) -> IKResult:
+                 max_step: float = 0.4, torso: bool = False) -> IKResult:
     """Tool-frame IK for one arm: world targets ``target`` [B, 4, 4] with the base at ``base`` [B, 3] (x, y,
     yaw), from ``q_start`` [B, n_joints]; returns an :class:`IKResult` of B rows.
 
-    Damped-least-squares iterations from ``num_seeds`` starts per target (the arm's joints in ``q_start``,
+    The solved joints are the arm's 7, and with ``torso`` also the torso lift (prismatic, in its limits
+    from the URDF) below them; the other joints keep their ``q_start`` values.
+    Damped-least-squares iterations from ``num_seeds`` starts per target (the solved joints in ``q_start``,
     default ``model.default_configuration()``, then uniform samples in the joint limits drawn from ``seed``),
     all batched; every iterate is projected into the joint limits. A target is finished as soon as one of
     its seeds is within a tenth of both tolerances (its other seeds stop there); a seed also stops when
@@ -236,15 +238,15 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     q_start = check_batch("q_start", q_start, (model.n_joints,), batch)
     if num_seeds < 1:
         raise RobotModelError(f"num_seeds must be at least 1, got {num_seeds}")
-    indices = model.arm_indices(arm)
-    chain = model.arm_chain(arm)
+    indices = model.arm_indices(arm, torso)
+    chain = model.arm_chain(arm, torso)
     limits = model.joint_limits[indices].to(DTYPE).numpy()
     continuous = np.array([model.joint_types[model.joint_names[i]] == "continuous" for i in indices])
     start = q_start[:, indices].numpy()
 
     mount = q_start[:, [model.joint_index(n) for n in chain.mount_joints]].numpy()
-    torso = base_transform(base).numpy() @ chain.mount.forward(mount)[0]  # world pose of the arm chain's root
-    local_target = np.ascontiguousarray(rigid_inverse(torso) @ target.numpy())
+    root = base_transform(base).numpy() @ chain.mount.forward(mount)[0]  # world pose of the arm chain's root
+    local_target = np.ascontiguousarray(rigid_inverse(root) @ target.numpy())
     q = np.ascontiguousarray(_seed_configurations(limits, start, num_seeds, seed))
     position_error, orientation_error = np.empty((batch, num_seeds)), np.empty((batch, num_seeds))
     reached = np.empty((batch, num_seeds, 4, 4))
@@ -260,7 +262,7 @@ def solve_arm_ik(model: RobotModel, arm: str, target: torch.Tensor, base: torch.
     pick = np.arange(batch), best
     q_full = q_start.clone()
     q_full[:, indices] = torch.from_numpy(q[pick])
-    tool_pose = torso @ reached[pick]
+    tool_pose = root @ reached[pick]
     return IKResult(q_full, torch.from_numpy(ok[pick]), torch.from_numpy(position_error[pick]),
                     torch.from_numpy(orientation_error[pick]), torch.from_numpy(tool_pose))
 

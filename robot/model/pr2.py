@@ -35,6 +35,11 @@ PLAN_TORSO_HEIGHT = 0.3
 # upper arms, lowest point 0.98 m) above the furniture the robot docks at: the counter top (0.91 m) and the
 # table (0.80 m); it ends short of the carton, 0.3 m in from the counter's edge. Each arm stays on its own side.
 DRIVE_LEFT_ARM = (0.0, -0.5, 0.0, -2.1, 0.0, -0.3, 0.0)
+# The mirror image (y -> -y) of a left-arm configuration is the right-arm configuration with these signs: the
+# joints about z (pan) and x (the rolls) turn the other way, those about y (lift, elbow and wrist flex) do not.
+# The PR2's arm joint limits are mirror images of each other in the same way.
+ARM_MIRROR = (-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0)
+TORSO_JOINT = "torso_lift_joint"
 
 
 @dataclass(frozen=True)
@@ -50,13 +55,15 @@ class CollisionShape:
 
 @dataclass(frozen=True)
 class ArmChain:
-    """The serial chain of one arm, from ``root_link`` (the torso) to ``tool_frame``; joints = the arm's 7."""
+    """The serial chain of one arm from ``root_link`` to ``tool_frame``: from the torso through the arm's 7
+    joints, or from the robot's root through the torso lift and the arm (``joints``: the chain's joints)."""
 
     serial: pk.SerialChain
     root_link: str
     tool_frame: str
+    joints: list[str]
     kinematics: SerialKinematics  # fast FK + Jacobian of ``serial``
-    mount: SerialKinematics  # the robot's root link -> ``root_link`` (through the torso lift)
+    mount: SerialKinematics  # the robot's root link -> ``root_link`` (through the torso lift; none from the root)
     mount_joints: list[str]
 
 
@@ -86,33 +93,37 @@ class RobotModel:
         except ValueError:
             raise RobotModelError(f"joint '{name}' is not an actuated joint of {self.urdf_path}") from None
 
-    def arm_indices(self, arm: str) -> list[int]:
+    def arm_indices(self, arm: str, torso: bool = False) -> list[int]:
+        """The indices of the arm's 7 joints (after the torso lift's with ``torso``)."""
         if arm not in self.arm_joints:
             raise RobotModelError(f"arm must be one of {ARMS}, got '{arm}'")
-        return [self.joint_index(n) for n in self.arm_joints[arm]]
+        return [self.joint_index(n) for n in ([TORSO_JOINT] if torso else []) + self.arm_joints[arm]]
 
-    def arm_chain(self, arm: str) -> ArmChain:
-        """The arm's serial chain (built once, cached)."""
-        if arm not in self._arm_chains:
-            root_link = self.joint_parents[self.arm_joints[arm][0]]
+    def arm_chain(self, arm: str, torso: bool = False) -> ArmChain:
+        """The arm's serial chain, from the torso (or, with ``torso``, from the robot's root through the torso
+        lift) to its tool frame (built once, cached)."""
+        key = f"{arm}+torso" if torso else arm
+        if key not in self._arm_chains:
+            joints = ([TORSO_JOINT] if torso else []) + self.arm_joints[arm]
+            root_link = self.root_link if torso else self.joint_parents[self.arm_joints[arm][0]]
             serial = pk.SerialChain(self.chain, self.tool_frames[arm], root_link, dtype=torch.float64)
-            if list(serial.get_joint_parameter_names()) != self.arm_joints[arm]:
+            if list(serial.get_joint_parameter_names()) != joints:
                 raise RobotModelError(f"{self.urdf_path}: the {arm} arm chain's joints are "
-                                      f"{serial.get_joint_parameter_names()}, not {self.arm_joints[arm]}")
+                                      f"{serial.get_joint_parameter_names()}, not {joints}")
             mount = pk.SerialChain(self.chain, root_link, dtype=torch.float64)
-            self._arm_chains[arm] = ArmChain(
-                serial, root_link, self.tool_frames[arm], SerialKinematics.from_serial_chain(serial),
+            self._arm_chains[key] = ArmChain(
+                serial, root_link, self.tool_frames[arm], joints, SerialKinematics.from_serial_chain(serial),
                 SerialKinematics.from_serial_chain(mount), list(mount.get_joint_parameter_names()))
-        return self._arm_chains[arm]
+        return self._arm_chains[key]
 
     def default_configuration(self) -> torch.Tensor:
         """[n_joints] the driving pose: torso at PLAN_TORSO_HEIGHT, both arms folded (DRIVE_LEFT_ARM and its
         mirror), everything else 0 clamped into its limits (head straight ahead)."""
         q = torch.zeros(self.n_joints, dtype=torch.float64)
-        q[self.joint_index("torso_lift_joint")] = PLAN_TORSO_HEIGHT
+        q[self.joint_index(TORSO_JOINT)] = PLAN_TORSO_HEIGHT
         left = torch.tensor(DRIVE_LEFT_ARM, dtype=torch.float64)
         q[self.arm_indices("left")] = left
-        q[self.arm_indices("right")] = left * torch.tensor([-1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+        q[self.arm_indices("right")] = left * torch.tensor(ARM_MIRROR, dtype=torch.float64)
         return torch.clamp(q, self.joint_limits[:, 0], self.joint_limits[:, 1])
 
 
@@ -185,7 +196,7 @@ def load_robot(urdf: str | Path | None = None) -> RobotModel:
     arm_joints = {arm: [f"{arm[0]}_{s}_joint" for s in ARM_JOINT_SUFFIXES] for arm in ARMS}
     tool_frames = {arm: f"{arm[0]}_gripper_tool_frame" for arm in ARMS}
     frames = set(chain.get_frame_names(exclude_fixed=False))
-    for required in ["torso_lift_joint", *arm_joints["left"], *arm_joints["right"]]:
+    for required in [TORSO_JOINT, *arm_joints["left"], *arm_joints["right"]]:
         if required not in names:
             raise RobotModelError(f"{path}: not a PR2 model, actuated joint '{required}' is missing")
     for frame in tool_frames.values():

@@ -1,9 +1,12 @@
 """The arm stages' IK: side grasps of either arm from fixed IK starts, each candidate checked for collision.
 
-IK starts have a fixed order: the carry pose's arm, then uniform samples of the arm's joint limits drawn
-from ``seed``, the same for every plan, so that a plan's result never depends on its batch. Targets farther
-from the arm's first joint than the sum of its link lengths (a strict bound on its reach) get only the first
-start.
+The solver moves the arm's 7 joints, and with ``torso`` also the torso lift (by default the torso stays at the
+carry height). IK starts have a fixed order: the carry pose, then uniform samples of the joint limits drawn from
+``seed``, the same for every plan, so that a plan's result never depends on its batch. The right arm's
+starts are the mirror images of the left arm's (``ARM_MIRROR``, the torso height unchanged), so that a plan
+and its mirror image (y -> -y, the other arm) start the same search. Targets farther from every position of
+the arm's first joint (over the torso's travel) than the sum of its link lengths (a strict bound on its
+reach) get only the first start.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import torch
 from robot.geometry.collision import CollisionChecker
 from robot.model.ik import solve_arm_ik
 from robot.model.kinematics import approach_yaw_towards, base_transform, link_poses, side_grasp_pose
-from robot.model.pr2 import RobotModel
+from robot.model.pr2 import ARM_MIRROR, TORSO_JOINT, RobotModel
 from robot.tester.plans import ARMS
 
 DTYPE = torch.float64
@@ -42,14 +45,15 @@ class Reach:
 class ArmReach:
     """``solve(arm codes [R], object centres [R, 3], bases [R, 3]) -> Reach`` for ``model``, checked by
     ``checker``, from ``ik_seeds`` IK starts (the carry pose ``carry`` [n] first, then samples drawn from
-    ``seed``)."""
+    ``seed``), moving the torso lift too where ``torso``."""
 
     def __init__(self, model: RobotModel, checker: CollisionChecker, carry: torch.Tensor, *, seed: int,
-                 ik_seeds: int):
+                 ik_seeds: int, torso: bool = False):
         self.model, self.checker, self.carry, self.seed, self.ik_seeds = model, checker, carry, seed, ik_seeds
-        self._starts = {arm: self._arm_starts(arm) for arm in ARMS}
+        self.torso = torso
+        self._starts = self._arm_starts()
         geometry = [self._arm_geometry(arm) for arm in ARMS]
-        self._shoulder = torch.stack([torch.cat([point, torch.ones(1, dtype=DTYPE)]) for point, _ in geometry])
+        self._shoulder = torch.stack([ends for ends, _ in geometry])  # [arm, 2, 3]: lowest and highest
         self._arm_length = torch.tensor([length for _, length in geometry], dtype=DTYPE)
 
     def solve(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> Reach:
@@ -130,6 +134,7 @@ class ArmReach:
                 num_seeds=1,
                 position_tolerance=IK_POSITION_TOLERANCE,
                 orientation_tolerance=IK_ORIENTATION_TOLERANCE,
+                torso=self.torso,
             )
             q[mine], solved[mine], error[mine] = result.q, result.success, result.position_error
             tool[mine] = result.tool_pose[:, :3, 3]
@@ -139,25 +144,38 @@ class ArmReach:
         return q, tool, solved, badness, error
 
     def _within_reach(self, arm_codes: torch.Tensor, objects: torch.Tensor, base: torch.Tensor) -> torch.Tensor:
-        """[B] False where the target is farther from the arm's first joint (in the carry pose) than the arm's
-        total length."""
-        shoulder = (base_transform(base) @ self._shoulder[arm_codes, :, None])[:, :3, 0]
-        return (objects - shoulder).norm(dim=1) <= self._arm_length[arm_codes] + IK_POSITION_TOLERANCE
+        """[B] False where the target is farther from every position of the arm's first joint (the segment it
+        moves along with the torso) than the arm's total length."""
+        world = base_transform(base)
+        ends = self._shoulder[arm_codes] @ world[:, :3, :3].transpose(1, 2) + world[:, None, :3, 3]  # [B, 2, 3]
+        low, along = ends[:, 0], ends[:, 1] - ends[:, 0]
+        t = ((objects - low) * along).sum(1) / (along * along).sum(1).clamp_min(1e-300)
+        nearest = low + t.clamp(0.0, 1.0)[:, None] * along
+        return (objects - nearest).norm(dim=1) <= self._arm_length[arm_codes] + IK_POSITION_TOLERANCE
 
-    def _arm_starts(self, arm: str) -> torch.Tensor:
-        """[ik_seeds, n] IK starts: the carry pose, then its arm joints uniform in their limits."""
-        indices = [self.model.joint_index(joint) for joint in self.model.arm_joints[arm]]
-        limits = self.model.joint_limits[indices].to(DTYPE)
+    def _arm_starts(self) -> dict[str, torch.Tensor]:
+        """Per arm [ik_seeds, n] IK starts: the carry pose, then the solved joints uniform in their limits
+        (the left arm's drawn from ``seed``, the right arm's their mirror images, clamped into its limits)."""
+        left = self.model.arm_indices("left", self.torso)
+        limits = self.model.joint_limits[left].to(DTYPE)
         generator = torch.Generator().manual_seed(self.seed)
-        unit = torch.rand(self.ik_seeds - 1, len(indices), generator=generator, dtype=DTYPE)
-        starts = self.carry.expand(self.ik_seeds, -1).clone()
-        starts[1:, indices] = limits[:, 0] + unit * (limits[:, 1] - limits[:, 0])
-        return starts
+        unit = torch.rand(self.ik_seeds - 1, len(left), generator=generator, dtype=DTYPE)
+        drawn = limits[:, 0] + unit * (limits[:, 1] - limits[:, 0])
+        sign = torch.tensor(([1.0] if self.torso else []) + list(ARM_MIRROR), dtype=DTYPE)
+        out = {}
+        for arm, values in (("left", drawn), ("right", drawn * sign)):
+            indices = self.model.arm_indices(arm, self.torso)
+            bounds = self.model.joint_limits[indices].to(DTYPE)
+            starts = self.carry.expand(self.ik_seeds, -1).clone()
+            starts[1:, indices] = torch.clamp(values, bounds[:, 0], bounds[:, 1])
+            out[arm] = starts
+        return out
 
     def _arm_geometry(self, arm: str) -> tuple[torch.Tensor, float]:
-        """The arm's first joint's position [3] in the base frame (carry pose), and the sum of the distances
-        between the frames from it to the tool frame (an upper bound on the reach: consecutive frame origins of
-        revolute joints keep their distance)."""
+        """[2, 3] the arm's first joint's position in the base frame at the lowest and the highest torso (the
+        same point twice when the torso does not move), and the sum of the distances between the frames from
+        it to the tool frame (an upper bound on the reach: consecutive frame origins of revolute joints keep
+        their distance)."""
         chain = self.model.chain
         ancestry = [
             chain.idx_to_frame[i]
@@ -166,6 +184,11 @@ class ArmReach:
         first_joint = self.model.arm_joints[arm][0]
         start = next(i for i, f in enumerate(ancestry) if chain.find_frame(f).joint.name == first_joint)
         frames = ancestry[start:]
-        poses = link_poses(self.model, self.carry[None], torch.zeros(1, 3, dtype=DTYPE), frames=frames)
+        torso = self.model.joint_index(TORSO_JOINT)
+        heights = self.model.joint_limits[torso].to(DTYPE) if self.torso else self.carry[torso].repeat(2)
+        q = self.carry.expand(2, -1).clone()
+        q[:, torso] = heights
+        poses = link_poses(self.model, q, torch.zeros(2, 3, dtype=DTYPE), frames=frames)
         points = torch.stack([poses[f][0, :3, 3] for f in frames])
-        return points[0], float((points[1:] - points[:-1]).norm(dim=1).sum())
+        ends = torch.stack([poses[frames[0]][i, :3, 3] for i in (0, 1)])
+        return ends, float((points[1:] - points[:-1]).norm(dim=1).sum())

@@ -1,10 +1,10 @@
 """Top-down PNG pictures of a world, optionally with tested plans drawn on it (matplotlib, Agg).
 
-Boxes are filled by height (furniture light, walls dark) with their names; the object, the target, the
-robot start and the route are marked. Each plan is drawn as its counter approach (circle), its table
-approach (square) and the straight segment between them, green when it passed, red when it failed, with
-the first failing stage's number (1, 2, ... in the report's stage order) written next to the approach the
-stage is judged at (``Stage.approach``).
+Boxes are filled by height (furniture light, walls dark) with their names; the object, the target and the
+robot start are marked. Each plan is drawn as its counter approach (circle) and its table approach (square),
+green when it passed, red when it failed, with the first failing stage's number (1, 2, ... in the report's
+stage order) written next to the approach the stage is judged at (``Stage.approach``); optionally with the
+planned base paths of the first plans (``robot.tester.base_planner.BasePaths``).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon, Rectangle  # noqa: E402
 
+from robot.tester.base_planner import BasePaths  # noqa: E402
 from robot.tester.plans import Plans  # noqa: E402
 from robot.tester.tester import TestReport  # noqa: E402
 from robot.worlds.loader import World  # noqa: E402
@@ -27,7 +28,7 @@ FOOTPRINT = 0.668  # m, PR2 base square, drawn at the robot start
 
 
 def draw_world(ax, world: World, *, labels: bool = True) -> None:
-    """Draw the world's boxes, object, target, start and route on ``ax`` (metres, equal aspect)."""
+    """Draw the world's boxes, object, target and start on ``ax`` (metres, equal aspect)."""
     for box in world.boxes:
         corners = box.corners()[::2, :2][[0, 1, 3, 2]]  # the four bottom corners, in order around
         shade = "#555555" if box.size[2] > 1.5 else "#c8b27d"
@@ -55,9 +56,6 @@ def draw_world(ax, world: World, *, labels: bool = True) -> None:
     )
     ax.plot(*world.object.position[:2], marker="s", color="white", mec="black", ms=5, label=world.object.name)
     ax.plot(*world.target[:2], marker="x", color="black", ms=7, label=world.target_name)
-    if world.route:
-        route = np.array(world.route)
-        ax.plot(route[:, 0], route[:, 1], ls=":", marker=".", color="#3366cc", lw=1.0, label="route via points")
     (x0, x1), (y0, y1) = world.bounds
     ax.set_xlim(x0 - 0.2, x1 + 0.2)
     ax.set_ylim(y0 - 0.2, y1 + 0.2)
@@ -103,27 +101,44 @@ def draw_plans(
         )
 
 
+def draw_paths(ax, paths: BasePaths, *, max_paths: int = 30) -> None:
+    """Draw the planned base paths of the first ``max_paths`` plans: start -> counter approach dashed,
+    counter -> table approach solid (the legs' routes; a leg without a path is not drawn)."""
+    for k, (leg, style) in enumerate(zip(paths.legs, ("--", "-"), strict=True)):
+        routes = leg.routes
+        for i in range(min(len(routes), max_paths)):
+            if bool(routes.found[i]):
+                points = routes.waypoints[i, : int(routes.count[i])].numpy()
+                ax.plot(points[:, 0], points[:, 1], ls=style, color="#3366cc", lw=0.5, alpha=0.5,
+                        label=("base path, start -> counter", "base path, counter -> table")[k] if i == 0 else None)
+
+
 def render(
     world: World,
     path: str | Path,
     plans: Plans | None = None,
     report: TestReport | None = None,
     *,
+    paths: BasePaths | None = None,
     dpi: int = 120,
 ) -> Path:
-    """Write a top-down PNG of ``world`` to ``path`` (folders created); with ``plans`` (B plans) and their
-    ``report`` (B rows, in the same order) drawn on it if given. Returns the path."""
-    return render_panels([(world, plans, report)], path, dpi=dpi)
+    """Write a top-down PNG of ``world`` to ``path`` (folders created); with ``plans`` (B plans), their
+    ``report`` (B rows, in the same order) and their base ``paths`` drawn on it if given. Returns the path."""
+    return render_panels([(world, plans, report)], path, paths=[paths], dpi=dpi)
 
 
 def render_panels(
-    panels: list[tuple[World, Plans | None, TestReport | None]], path: str | Path, *, dpi: int = 120
+    panels: list[tuple[World, Plans | None, TestReport | None]], path: str | Path, *,
+    paths: list[BasePaths | None] | None = None, dpi: int = 120
 ) -> Path:
-    """Write one PNG with a top-down panel per (world, plans or None, report or None) to ``path``."""
+    """Write one PNG with a top-down panel per (world, plans or None, report or None) to ``path``, with the
+    panels' base ``paths`` (one per panel, or None) if given."""
     fig, axes = plt.subplots(1, len(panels), figsize=(8.0 * len(panels), 7.5), dpi=dpi, squeeze=False)
     try:
-        for ax, (world, plans, report) in zip(axes[0], panels, strict=True):
+        for ax, (world, plans, report), base in zip(axes[0], panels, paths or [None] * len(panels), strict=True):
             draw_world(ax, world)
+            if base is not None:
+                draw_paths(ax, base)
             if plans is not None:
                 draw_plans(ax, plans, report)
             ax.legend(loc="lower right", fontsize=6)

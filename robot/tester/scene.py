@@ -1,9 +1,9 @@
 """What the stages look at: the scene a tester judges plans in (its world and robot, and the checkers and
 solvers built once for them) and a batch of plans in that scene, whose quantities the stages share.
 
-A ``PlanBatch`` computes each quantity (the carry pose at the approaches, the arm reaching the object and
-the place pose, the path sweep, the final height z) on first use and keeps it, so stages that read the same
-quantity pay for it once, and stages that are not registered cost nothing. Quantities of both approaches
+A ``PlanBatch`` computes each quantity (the carry pose and the held object at the approaches, the arm reaching
+the object and the place pose, the base paths, the final height z) on first use and keeps it, so stages that
+read the same quantity pay for it once, and stages that are not registered cost nothing. Quantities of both approaches
 hold 2B rows, the B counter approaches (``batch.counter``) before the B table approaches (``batch.table``),
 so that each solver and checker runs once for both.
 """
@@ -16,11 +16,13 @@ from functools import cached_property
 import numpy as np
 import torch
 
+from robot.errors import WorldGeometryError
 from robot.geometry.collision import CollisionChecker, CollisionReport
-from robot.geometry.sweep import Footprint, PathSweeper, SweepReport
+from robot.geometry.sweep import Footprint, PathSweeper
 from robot.model.kinematics import link_poses
 from robot.model.pr2 import RobotModel
-from robot.tester.plans import Plans
+from robot.tester.base_planner import BasePaths, BasePlanner
+from robot.tester.plans import ARMS, Plans
 from robot.tester.reach import ArmReach, Reach
 from robot.worlds.loader import World
 
@@ -31,26 +33,47 @@ RELEASE_GAP = 0.02  # m between the object's bottom and the target surface when 
 @dataclass(frozen=True)
 class Scene:
     """A world and a robot with the parts every test call uses: the collision checker of the world's boxes,
-    the carry configuration ``carry`` [n_joints], the path sweeper of the carry pose's footprint, the arm
-    reach, and the success threshold ``tau`` (m) on the final height."""
+    the carry configuration ``carry`` [n_joints], the checkers of the object held in each arm of the carry
+    pose (``held``, arm -> sweeper of its box), the base planner, the arm reach, and the success threshold
+    ``tau`` (m) on the final height."""
 
     world: World
     model: RobotModel
     tau: float
     checker: CollisionChecker
     carry: torch.Tensor
-    sweeper: PathSweeper
+    held: dict[str, PathSweeper]
+    base: BasePlanner
     reach: ArmReach
 
     @classmethod
     def build(cls, world: World, model: RobotModel, tau: float, *, seed: int, margin: float,
-              ik_seeds: int) -> Scene:
-        """The parts for ``world`` and ``model``: collision ``margin`` (m), IK starts drawn from ``seed``."""
+              ik_seeds: int, torso_ik: bool = False) -> Scene:
+        """The parts for ``world`` and ``model``: collision ``margin`` (m), IK starts drawn from ``seed``, the
+        torso lift solved with the arm where ``torso_ik``.
+
+        Raises:
+            WorldGeometryError: the robot in its carry pose at the world's start touches a world box.
+        """
         checker = CollisionChecker(model, world.boxes, margin=margin)
         carry = model.default_configuration().to(DTYPE)
-        sweeper = PathSweeper(_carry_footprint(model, checker, carry), world.boxes)
-        return cls(world, model, float(tau), checker, carry, sweeper,
-                   ArmReach(model, checker, carry, seed=seed, ik_seeds=ik_seeds))
+        _check_start(world, checker, carry)
+        held = {arm: _held_footprint(model, carry, arm, world) for arm in ARMS}
+        base = BasePlanner(world, _carry_footprint(model, checker, carry), held)
+        return cls(world, model, float(tau), checker, carry,
+                   {arm: PathSweeper(footprint, world.boxes) for arm, footprint in held.items()}, base,
+                   ArmReach(model, checker, carry, seed=seed, ik_seeds=ik_seeds, torso=torso_ik))
+
+
+def _check_start(world: World, checker: CollisionChecker, carry: torch.Tensor) -> None:
+    """WorldGeometryError where the carry pose at the world's start touches a world box."""
+    report = checker.check_rigid(carry, torch.tensor([world.robot_start], dtype=DTYPE))
+    if bool(report.world_collision[0]):
+        link, box = report.closest[0].split("/", 1)
+        raise WorldGeometryError(
+            f"{world.source}: field 'robot_start': the robot in its carry pose at {world.robot_start[:2]} "
+            f"overlaps box '{box}' (its {link}, by {-float(report.clearance[0]):.3f} m)"
+        )
 
 
 def _carry_footprint(model: RobotModel, checker: CollisionChecker, carry: torch.Tensor) -> Footprint:
@@ -60,6 +83,16 @@ def _carry_footprint(model: RobotModel, checker: CollisionChecker, carry: torch.
     center = torch.tensor(np.array([s.center for s in shapes]), dtype=DTYPE)
     half = torch.tensor(np.array([s.half_extent for s in shapes]), dtype=DTYPE)
     return Footprint.from_poses(poses[0], center, half, [s.link for s in shapes])
+
+
+def _held_footprint(model: RobotModel, carry: torch.Tensor, arm: str, world: World) -> Footprint:
+    """The world's object held in ``arm``'s gripper in the carry configuration, base frame: the side grasp
+    holds it with the tool frame at its centre and the tool's axes along its own, so its box sits at the tool
+    frame."""
+    frame = model.tool_frames[arm]
+    pose = link_poses(model, carry[None], torch.zeros(1, 3, dtype=DTYPE), frames=[frame])[frame]
+    half = torch.tensor([world.object.size], dtype=DTYPE) / 2
+    return Footprint.from_poses(pose, torch.zeros(1, 3, dtype=DTYPE), half, [world.object.name])
 
 
 class PlanBatch:
@@ -83,8 +116,25 @@ class PlanBatch:
 
     @cached_property
     def parked(self) -> CollisionReport:
-        """[2B] the robot in the carry pose at :attr:`bases` (world and self collision)."""
-        return self.scene.checker.check_rigid(self.scene.carry, self.bases)
+        """[2B] the robot in the carry pose at :attr:`bases`, holding the object in the plan's arm (at the counter:
+        the pose it leaves in, which it arrives in without the object): world and self collision of the robot,
+        the held object against the world (self collision of a held object is not checked)."""
+        robot = self.scene.checker.check_rigid(self.scene.carry, self.bases)
+        clearance, closest = robot.clearance.clone(), list(robot.closest)
+        held = torch.zeros(len(clearance), dtype=torch.bool)
+        arms = torch.cat([self.plans.arm, self.plans.arm])
+        for code, arm in enumerate(ARMS):
+            rows = (arms == code).nonzero().squeeze(1)
+            pose = self.bases[rows]
+            report = self.scene.held[arm].check(pose[:, None, :2], pose[:, 2], pose[:, 2])
+            held[rows] = report.collides
+            nearer = (report.clearance < clearance[rows]).tolist()
+            clearance[rows] = torch.minimum(clearance[rows], report.clearance)
+            for row, name, use in zip(rows.tolist(), report.closest, nearer, strict=True):
+                if use:
+                    closest[row] = name
+        world = robot.world_collision | held
+        return CollisionReport(world | robot.self_collision, world, robot.self_collision, clearance, closest)
 
     @cached_property
     def reach(self) -> Reach:
@@ -98,16 +148,9 @@ class PlanBatch:
         return self.scene.reach.solve(torch.cat([self.plans.arm, self.plans.arm]), objects, self.bases)
 
     @cached_property
-    def waypoints(self) -> torch.Tensor:
-        """[B, P, 2] the base path: the counter approach, the world's route via points, the table approach."""
-        route = torch.tensor(self.scene.world.route, dtype=DTYPE).reshape(1, -1, 2).expand(len(self.plans), -1, -1)
-        return torch.cat([self.plans.counter_xy[:, None], route, self.plans.table_xy[:, None]], 1)
-
-    @cached_property
-    def path(self) -> SweepReport:
-        """[B] the carry-pose footprint swept along :attr:`waypoints` at the counter heading, then turned to
-        the table heading."""
-        return self.scene.sweeper.check(self.waypoints, self.bases[self.counter, 2], self.bases[self.table, 2])
+    def path(self) -> BasePaths:
+        """[B] the base paths: start -> counter approach -> table approach (``robot.tester.base_planner``)."""
+        return self.scene.base.plan(self.plans)
 
     @cached_property
     def z(self) -> torch.Tensor:

@@ -1,14 +1,15 @@
 """The tester's stages: each a ``Stage`` subclass plus one registration in ``STAGES``, whose order is the
 order in which a plan's first failing stage is named.
 
-Registered here, in order:
+Registered here, in order (the end poses before the path between them, so that a collision at an end pose
+is named by its own stage, never by the path's):
 
 1. ``counter_base``: the robot in the carry pose at the counter approach is collision-free;
 2. ``grasp``: the plan's arm reaches the side grasp of the object (IK) and that configuration is
    collision-free (world and self);
-3. ``path``: the carry-pose footprint swept along counter approach -> world route -> table approach
-   (see ``robot.geometry.sweep``) is collision-free;
-4. ``table_base``: the robot in the carry pose at the table approach is collision-free;
+3. ``table_base``: the robot in the carry pose, holding the object, at the table approach is collision-free;
+4. ``path``: a collision-free base path exists from the start to the counter approach and on to the table
+   approach (``robot.tester.base_planner``; it leaves the end poses to stages 1 and 3);
 5. ``place``: the arm reaches the place pose (object centre ``RELEASE_GAP`` above resting on the target)
    and that configuration is collision-free;
 6. ``placed_height``: the object's final height z >= tau (``PlanBatch.z``).
@@ -107,7 +108,8 @@ STAGES: Registry[Stage] = Registry("tester stage", _declared)
 
 
 class CarryPoseFree(Stage):
-    """The robot in the carry pose at ``approach`` is collision-free (world and self)."""
+    """The robot in the carry pose at ``approach``, holding the object in the plan's arm, is collision-free
+    (world and self; ``PlanBatch.parked``)."""
 
     def __init__(self, name: str, approach: str):
         self.name, self.approach = name, approach
@@ -129,14 +131,16 @@ class ArmReaches(Stage):
         return StageResult(reach.ok[rows], reach.clearance[rows], reach.closest[rows])
 
 
-class PathSweep(Stage):
-    """The carry-pose footprint sweeps the base path without collision."""
+class BasePath(Stage):
+    """A collision-free base path exists from the start to the counter approach and on to the table approach
+    (``PlanBatch.path``); its clearance is the planned path's, or where none exists the straight motion's
+    against the blocking object."""
 
     name, approach = "path", "table"
 
     def check(self, batch: PlanBatch) -> StageResult:
         path = batch.path
-        return StageResult(~path.collides, path.clearance, path.closest)
+        return StageResult(path.found & (path.clearance > 0.0), path.clearance, path.closest)
 
 
 class PlacedHeight(Stage):
@@ -151,7 +155,7 @@ class PlacedHeight(Stage):
 
 STAGES.register(CarryPoseFree("counter_base", "counter"))
 STAGES.register(ArmReaches("grasp", "counter"))
-STAGES.register(PathSweep())
 STAGES.register(CarryPoseFree("table_base", "table"))
+STAGES.register(BasePath())
 STAGES.register(ArmReaches("place", "table"))
 STAGES.register(PlacedHeight())

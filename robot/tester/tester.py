@@ -96,11 +96,14 @@ class Tester:
         seed: seed of the IK starts after the first (the same for every plan).
         margin: collision margin (m): pairs closer than it get exact distances.
         ik_seeds: IK starts per arm stage.
+        torso_ik: solve the torso lift with the arm; False (default) keeps it at the carry height (see
+            docs/robot.md for why).
         stages: the stages to run, in order (default: the registered ones, ``STAGES``, as they are now).
 
     Raises:
         ValueError: tau is not finite or ik_seeds < 1.
-        WorldFileError: the world cannot be loaded.
+        WorldFileError: the world cannot be loaded (``WorldGeometryError``: the robot's start in it overlaps
+            a box).
         RobotModelError: the bundled model cannot be loaded.
     """
 
@@ -115,6 +118,7 @@ class Tester:
         seed: int = 0,
         margin: float = 0.05,
         ik_seeds: int = 8,
+        torso_ik: bool = False,
         stages: Sequence[Stage] | None = None,
     ):
         if not math.isfinite(tau):
@@ -125,7 +129,8 @@ class Tester:
         self.world = as_world(world)
         self.model, self.tau, self.seed, self.ik_seeds = model, float(tau), seed, ik_seeds
         self.stages = tuple(STAGES if stages is None else stages)
-        self.scene = Scene.build(self.world, model, tau, seed=seed, margin=margin, ik_seeds=ik_seeds)
+        self.scene = Scene.build(self.world, model, tau, seed=seed, margin=margin, ik_seeds=ik_seeds,
+                                 torso_ik=torso_ik)
 
     def test(self, plans: Plans) -> TestReport:
         """Run every stage on a batch of plans.

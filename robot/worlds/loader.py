@@ -1,4 +1,4 @@
-"""Worlds as data: JSON files of named upright boxes plus robot start, object, target and base route.
+"""Worlds as data: JSON files of named upright boxes plus robot start, object and target.
 
 Every JSON file in ``robot/worlds/`` is a bundled world, named by its file stem (:func:`available_worlds`);
 the path of a world file anywhere is a world too. A world file holds::
@@ -9,11 +9,12 @@ the path of a world file anywhere is a world too. A world file holds::
     object:        {"name", "position": [x, y, z] (centre, m), "size": [sx, sy, sz] (m)}
     target:        {"name", "position": [x, y, z]}  point on the support surface where the object goes
     approach_yaw_deg: {"counter": a, "table": b}    base heading at the two approaches (facing the object)
-    route:         [[x, y], ...]                    via points of the base path counter -> table
     boxes:         [{"name", "center": [x, y, z], "size": [sx, sy, sz], "yaw_deg"}, ...]
 
 Boxes are upright (rotation about z only); sizes are full extents. Every problem is reported as a
-``WorldFileError`` naming the file and the field.
+``WorldFileError`` naming the file and the field. World files hold no base route: the base path is planned
+on the world's free space (``robot.tester.base_planner``), and a file that still has the old ``route`` field
+is refused with a message saying so, rather than having its route silently ignored.
 """
 
 from __future__ import annotations
@@ -53,7 +54,6 @@ class World:
     target: tuple[float, float, float]
     counter_yaw: float
     table_yaw: float
-    route: tuple[tuple[float, float], ...]
     boxes: tuple[Box, ...]
     source: str
 
@@ -158,12 +158,6 @@ class _Fields:
     def vector(self, key: str, length: int, positive: bool = False) -> tuple[float, ...]:
         return self._as_vector(self.get(key), key, length, positive)
 
-    def points(self, key: str, length: int = 2) -> tuple[tuple[float, ...], ...]:
-        value = self.get(key)
-        if not isinstance(value, list):
-            self.fail(key, f"expected a list of points, got {type(value).__name__}")
-        return tuple(self._as_vector(point, f"{key}[{i}]", length) for i, point in enumerate(value))
-
     def _as_vector(self, value: object, key: str, length: int, positive: bool = False) -> tuple[float, ...]:
         ok = isinstance(value, list) and len(value) == length
         ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
@@ -200,6 +194,9 @@ def _parse_box(fields: _Fields) -> Box:
 
 def _parse_world(data: object, source: str) -> World:
     top = _Fields(data, source, "")
+    if "route" in top.data:
+        top.fail("route", "world files hold no route any more: the base path is planned on the world's free "
+                          "space; remove the field")
     bounds = top.child("bounds")
     xy_bounds = (bounds.interval("x"), bounds.interval("y"))
     start = top.child("robot_start")
@@ -221,7 +218,6 @@ def _parse_world(data: object, source: str) -> World:
         target=target.vector("position", 3),
         counter_yaw=math.radians(yaws.number("counter")),
         table_yaw=math.radians(yaws.number("table")),
-        route=top.points("route"),
         boxes=boxes,
         source=source,
     )
@@ -230,13 +226,12 @@ def _parse_world(data: object, source: str) -> World:
 
 
 def _check_inside(top: _Fields, world: World) -> None:
-    """Start, object, target and route must lie inside the bounds."""
+    """Start, object and target must lie inside the bounds."""
     named = {
         "robot_start": world.robot_start[:2],
         "object.position": world.object.position[:2],
         "target.position": world.target[:2],
     }
-    named.update({f"route[{i}]": p for i, p in enumerate(world.route)})
     for field, xy in named.items():
         if not world.in_bounds(np.array([xy]))[0]:
             top.fail(field, f"point {tuple(xy)} lies outside bounds {world.bounds}")

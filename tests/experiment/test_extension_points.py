@@ -78,7 +78,6 @@ def shifted_world(path, dx, dy):
     points = [(data["object"], "position"), (data["target"], "position"), *((b, "center") for b in data["boxes"])]
     for entry, key in points:
         entry[key] = [entry[key][0] + dx, entry[key][1] + dy, *entry[key][2:]]
-    data["route"] = [[x + dx, y + dy] for x, y in data["route"]]
     path.write_text(json.dumps(data))
     return path
 

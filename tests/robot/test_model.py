@@ -55,7 +55,9 @@ def test_collision_shapes_of_the_bundled_model_are_primitives():
             assert shape.kind in ("box", "cylinder", "sphere") and shape.mesh_path is None
             assert shape.origin.shape == (4, 4) and all(v > 0 for v in shape.size)
             np.testing.assert_allclose(shape.origin[:3, :3] @ shape.origin[:3, :3].T, np.eye(3), atol=1e-12)
-    assert len(links["base_link"]) == 5  # the base box and the four swept casters
+    # the base body cut in two (tools/author_pr2_primitives.py: loose fits are cut), and the four swept casters
+    assert len(links["base_link"]) == 6 and [s.kind for s in links["base_link"][2:]] == ["cylinder"] * 4
+    assert len(links["torso_lift_link"]) == 4 and len(links["l_shoulder_pan_link"]) == 3
 
 
 def test_default_configuration_is_within_limits():

@@ -11,7 +11,7 @@ from robot.tester.scene import PlanBatch
 from robot.tester.stages import APPROACHES, STAGES, Stage, StageResult
 from robot.tester.tester import Tester
 
-BUILT_IN = ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
+BUILT_IN = ("counter_base", "grasp", "table_base", "path", "place", "placed_height")
 
 
 @pytest.fixture(scope="module")

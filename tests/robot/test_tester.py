@@ -50,7 +50,7 @@ def test_stage_bookkeeping(report):
     for i, stage in enumerate(report.first_failing_stage):
         failed = (~report.stage_passed[i]).nonzero().flatten().tolist()
         assert stage == (report.stage_names[failed[0]] if failed else None)
-    assert report.stage_names == ("counter_base", "grasp", "path", "table_base", "place", "placed_height")
+    assert report.stage_names == ("counter_base", "grasp", "table_base", "path", "place", "placed_height")
     assert report.clearance_stages == report.stage_names[:5]  # every stage but placed_height measures one
     assert report.clearance.shape == (len(report), 5) and torch.isfinite(report.clearance).all()
     assert all(r is None for r in report.reason)
@@ -114,14 +114,14 @@ def test_bad_input_is_rejected_with_reasons(open_tester):
 
 def test_transferred_plans_differ_only_in_the_path(model, sample, report):
     apartment = Tester("apartment", model).test(remap(sample, "open", "apartment"))
-    same = [0, 1, 3, 4, 5]
+    same = [k for k, name in enumerate(report.stage_names) if name != "path"]
     assert torch.equal(apartment.stage_passed[:, same], report.stage_passed[:, same])
     assert torch.equal(apartment.z, report.z)
 
 
 @pytest.mark.skipif(not REAL_URDF.is_file(), reason="needs ../shared/pr2_description")
 def test_bundled_and_real_mesh_models_agree(model):
-    plans = OPEN_PLAN_SPACE.sample(60, seed=2)
+    plans = OPEN_PLAN_SPACE.sample(200, seed=2)
     bundled = Tester("open", model).test(plans)
     real = Tester("open", load_robot(REAL_URDF)).test(plans)
     agreement = (bundled.passed == real.passed).double().mean().item()

@@ -133,7 +133,6 @@ def open_data():
         (lambda d: d["object"].update(position=[2.4, "a", 1.0]), "object.position"),
         (lambda d: d["robot_start"].update(x=float("nan")), "robot_start.x"),
         (lambda d: d["robot_start"].update(x=50.0), "robot_start"),
-        (lambda d: d.update(route=[[1.0, 2.0], [3.0]]), "route[1]"),
         (lambda d: d["bounds"].update(x=[2.0, 1.0]), "bounds.x"),
         (lambda d: d["approach_yaw_deg"].pop("table"), "approach_yaw_deg.table"),
     ],
@@ -142,6 +141,13 @@ def test_bad_world_files_name_file_and_field(tmp_path, open_data, mutate, field)
     mutate(open_data)
     path = _write(tmp_path, open_data)
     with pytest.raises(WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")):
+        load_world(path)
+
+
+def test_a_route_is_refused_since_the_base_path_is_planned(tmp_path, open_data):
+    open_data["route"] = [[1.6, 1.3], [3.1, 1.3]]
+    path = _write(tmp_path, open_data)
+    with pytest.raises(WorldFileError, match=f"{path}: field 'route': world files hold no route any more"):
         load_world(path)
 
 

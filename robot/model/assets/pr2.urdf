@@ -3,15 +3,21 @@
      Joint origins, axes and limits: those of the real PR2 description (pr2_description, pr2.urdf).
      Frozen joints (fixed here): laser_tilt_mount_joint at 0 rad; every finger joint at 0.548 rad (open).
      Collision geometry: per link the smallest enclosing box/cylinder of the real collision mesh, inflated by
-     0.0001 m; base_link also carries one vertical cylinder per caster enclosing the caster at any rotation.
+     0.0001 m, or for the loosely fitted links (base, torso, shoulder pans) of the parts of the mesh cut
+     across a link axis; base_link also carries one vertical cylinder per caster enclosing the caster at any
+     rotation.
      No visual geometry, no inertia, no meshes: for kinematics and collision checking only. -->
 <robot name="pr2_bundled">
 
   <link name="base_footprint"/>
   <link name="base_link">
     <collision>
-      <origin xyz="0 0 0.328087538" rpy="0 -0 0"/>
-      <geometry><box size="0.668442216 0.668442216 0.656375077"/></geometry>
+      <origin xyz="-0.282254698 0 0.475726931" rpy="0 -0 0"/>
+      <geometry><box size="0.103932821 0.470674978 0.361096292"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0 0 0.147639392" rpy="0 -0 0"/>
+      <geometry><box size="0.668442216 0.668442216 0.295478785"/></geometry>
     </collision>
     <collision>
       <origin xyz="0.2246 0.2246 0.074633901" rpy="0 0 0"/>
@@ -38,8 +44,20 @@
   </link>
   <link name="torso_lift_link">
     <collision>
-      <origin xyz="-0.0880482011 0 -0.0959832072" rpy="0 -0 0"/>
-      <geometry><box size="0.399409119 0.527455893 0.82023355"/></geometry>
+      <origin xyz="-0.0880482011 0 0.231005171" rpy="0 -0 0"/>
+      <geometry><box size="0.399409119 0.527455893 0.166256794"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="-0.152075375 0 0.0464976221" rpy="0 -0 0"/>
+      <geometry><box size="0.271336133 0.41622996 0.203158304"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="-0.0556200653 0 -0.280490756" rpy="0 -0 0"/>
+      <geometry><box size="0.0784255128 0.156651022 0.451218453"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="-0.153401956 0 -0.280490756" rpy="0 -0 0"/>
+      <geometry><box size="0.117538269 0.33003768 0.451218453"/></geometry>
     </collision>
   </link>
   <link name="laser_tilt_mount_link">
@@ -62,8 +80,16 @@
   </link>
   <link name="r_shoulder_pan_link">
     <collision>
-      <origin xyz="0.0509285659 0.000110410335 -0.174641706" rpy="-3.14149441 0.000327944864 1.56915517"/>
-      <geometry><box size="0.253799939 0.355956848 0.633475229"/></geometry>
+      <origin xyz="0.147204251 0.101514146 -0.0059075755" rpy="0 -0 0"/>
+      <geometry><box size="0.15733763 0.050760691 0.26723366"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.148665288 -0.101874011 -0.00638601572" rpy="0 -0 0"/>
+      <geometry><box size="0.160259703 0.0501902924 0.267292426"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="-0.0291788269 0.000162012875 -0.174657844" rpy="0 -0 0"/>
+      <geometry><box size="0.195828526 0.253949266 0.633426946"/></geometry>
     </collision>
   </link>
   <link name="r_shoulder_lift_link">
@@ -74,7 +100,7 @@
   </link>
   <link name="r_upper_arm_roll_link">
     <collision>
-      <origin xyz="0.129620001 0 0" rpy="1.57079633 -0 1.57079633"/>
+      <origin xyz="0.129620001 1.79301018e-14 0" rpy="1.57079633 -0 1.57079633"/>
       <geometry><cylinder radius="0.0735448544" length="0.0216999914"/></geometry>
     </collision>
   </link>
@@ -147,8 +173,16 @@
   <link name="r_gripper_tool_frame"/>
   <link name="l_shoulder_pan_link">
     <collision>
-      <origin xyz="0.0509285659 0.000110410335 -0.174641706" rpy="-3.14149441 0.000327944864 1.56915517"/>
-      <geometry><box size="0.253799939 0.355956848 0.633475229"/></geometry>
+      <origin xyz="0.147204251 0.101514146 -0.0059075755" rpy="0 -0 0"/>
+      <geometry><box size="0.15733763 0.050760691 0.26723366"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="0.148665288 -0.101874011 -0.00638601572" rpy="0 -0 0"/>
+      <geometry><box size="0.160259703 0.0501902924 0.267292426"/></geometry>
+    </collision>
+    <collision>
+      <origin xyz="-0.0291788269 0.000162012875 -0.174657844" rpy="0 -0 0"/>
+      <geometry><box size="0.195828526 0.253949266 0.633426946"/></geometry>
     </collision>
   </link>
   <link name="l_shoulder_lift_link">
@@ -159,7 +193,7 @@
   </link>
   <link name="l_upper_arm_roll_link">
     <collision>
-      <origin xyz="0.129620001 0 0" rpy="1.57079633 -0 1.57079633"/>
+      <origin xyz="0.129620001 1.79301018e-14 0" rpy="1.57079633 -0 1.57079633"/>
       <geometry><cylinder radius="0.0735448544" length="0.0216999914"/></geometry>
     </collision>
   </link>
