@@ -38,7 +38,6 @@ from robot.geometry.separation import aabb_gap, aabb_overlaps, oriented_boxes, s
 from robot.model.kinematics import base_transform, link_poses
 
 DTYPE = torch.float64
-_UNIT_CORNERS = torch.tensor([[i, j, k] for i in (-1, 1) for j in (-1, 1) for k in (-1, 1)], dtype=DTYPE)
 _DISTANCE = fcl.DistanceRequest()
 _COLLIDE = fcl.CollisionRequest()
 
@@ -187,9 +186,6 @@ class CollisionChecker:
         ]
         self.links = list(dict.fromkeys(s.link for s in self.shapes))
         self._shape_link = torch.tensor([self.links.index(s.link) for s in self.shapes])
-        self._corners = torch.stack(
-            [torch.as_tensor(s.center) + _UNIT_CORNERS * torch.as_tensor(s.half_extent) for s in self.shapes]
-        )  # [S, 8, 3] in each shape's frame
         self._origins = torch.stack([torch.as_tensor(s.origin, dtype=DTYPE) for s in self.shapes])
         self.boxes = list(boxes)
         self._box_objects = [fcl.CollisionObject(fcl.Box(*b.size), _transform(b.pose())) for b in self.boxes]
@@ -269,9 +265,12 @@ class CollisionChecker:
         return links[:, self._shape_link] @ self._origins
 
     def shape_aabbs(self, shape_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """[B, S, 4, 4] shape poses -> world AABB corners lo, hi [B, S, 3] (enclosing each shape)."""
-        corners = self._corners @ shape_poses[..., :3, :3].transpose(-1, -2) + shape_poses[..., None, :3, 3]
-        return corners.amin(2), corners.amax(2)
+        """[B, S, 4, 4] shape poses -> world AABB corners lo, hi [B, S, 3] (enclosing each shape): those of its
+        shape-frame box, centre R c + t, half extents |R| h."""
+        rotation = shape_poses[..., :3, :3]
+        center = (rotation @ self._shape_center[:, :, None])[..., 0] + shape_poses[..., :3, 3]
+        half = (rotation.abs() @ self._shape_half[:, :, None])[..., 0]
+        return center - half, center + half
 
     # ------------------------------------------------------------------ phases
     def _world_phase(self, shape_poses, lo, hi) -> tuple[torch.Tensor, torch.Tensor, list[str]]:

@@ -116,8 +116,9 @@ class BasePlanner:
         by_arm = []
         for code, arm in enumerate(ARMS):
             rows = (plans.arm == code).nonzero().squeeze(1)
-            by_arm.append((rows, _leg_paths(self.to_table[arm], plans.table_xy[rows], plans.counter_xy[rows])))
-        second = _scatter(by_arm, len(plans))
+            if rows.numel():
+                by_arm.append((rows, _leg_paths(self.to_table[arm], plans.table_xy[rows], plans.counter_xy[rows])))
+        second = by_arm[0][1] if len(by_arm) == 1 else _scatter(by_arm, len(plans))
         found_first, found_second = first.routes.found, second.routes.found
         use_first = ~found_first | (found_second & (first.clearance <= second.clearance))
         pick = use_first.tolist()

@@ -64,7 +64,8 @@ class ArmReach:
         the first start; plans without a collision-free solution whose target is within the arm's reach (sum
         of its link lengths) then try all other starts at once. The stage passes when some start gives a
         collision-free IK solution; kept per plan is the first such solution, else the first IK solution,
-        else the least bad attempt (its tool position decides where the object is released)."""
+        else the least bad attempt (its tool position decides where the object is released). Only solved
+        attempts and the kept ones are checked for collision: an unsolved attempt can never pass."""
         n, m = base.shape[0], self.ik_seeds
         target = side_grasp_pose(objects, approach_yaw_towards(base, objects))
         in_reach = self._within_reach(arm_codes, objects, base)
@@ -90,10 +91,12 @@ class ArmReach:
             row_of, start_of = wanted.nonzero(as_tuple=True)  # the (row, start) pairs solved, row-major
             q, tool, solved, badness, error = self._solve(row_of, order[start_of], arm_codes[rows], target[rows],
                                                           base[rows])
-            report = self.checker.check(q, base[rows][row_of])
+            # only a solved attempt can pass, so only those are checked here; a plan that keeps an unsolved
+            # attempt (its least bad) has that one checked at the end, once
+            clearance, closest, colliding = self._check(q, base[rows][row_of], solved)
             pair = torch.full(wanted.shape, -1, dtype=torch.long)
             pair[row_of, start_of] = torch.arange(row_of.numel())
-            ok_pair = solved & ~report.in_collision
+            ok_pair = solved & ~colliding
             at = pair.clamp(min=0)
             rank = torch.where(ok_pair[at], -1.0, torch.where(solved[at], order.to(DTYPE), m + badness[at]))
             round_rank, pick = torch.where(wanted, rank, math.inf).min(1)
@@ -102,11 +105,30 @@ class ArmReach:
             chosen, flat = rows[better], flat[better]
             best_rank[chosen] = round_rank[better]
             best.q[chosen], best.tool[chosen], best.ok[chosen] = q[flat], tool[flat], ok_pair[flat]
-            best.position_error[chosen], best.clearance[chosen] = error[flat], report.clearance[flat]
+            best.position_error[chosen], best.clearance[chosen] = error[flat], clearance[flat]
             for row, i in zip(chosen.tolist(), flat.tolist(), strict=True):
-                best.closest[row] = report.closest[i]
+                best.closest[row] = closest[i]
             pending[rows] = ~(ok_pair[at] & wanted).any(1) & in_reach[rows]
+        unsolved = best_rank >= m
+        clearance, names, _ = self._check(best.q, base, unsolved)
+        best.clearance[unsolved] = clearance[unsolved]
+        for row in unsolved.nonzero().squeeze(1).tolist():
+            best.closest[row] = names[row]
         return best
+
+    def _check(self, q: torch.Tensor, base: torch.Tensor, which: torch.Tensor) -> tuple[
+            torch.Tensor, list[str], torch.Tensor]:
+        """The collision check of the configurations ``q`` [P, n] at ``base`` [P, 3] where ``which`` [P]:
+        clearance [P] (NaN elsewhere), closest pair [P] ("" elsewhere), in collision [P] (False elsewhere)."""
+        rows = which.nonzero().squeeze(1)
+        clearance = torch.full((len(which),), math.nan, dtype=DTYPE)
+        closest, colliding = [""] * len(which), torch.zeros(len(which), dtype=torch.bool)
+        if rows.numel():
+            report = self.checker.check(q[rows], base[rows])
+            clearance[rows], colliding[rows] = report.clearance, report.in_collision
+            for row, name in zip(rows.tolist(), report.closest, strict=True):
+                closest[row] = name
+        return clearance, closest, colliding
 
     def _solve(self, rows: torch.Tensor, starts: torch.Tensor, arm_codes: torch.Tensor, target: torch.Tensor,
                base: torch.Tensor):

@@ -125,6 +125,8 @@ class PlanBatch:
         arms = torch.cat([self.plans.arm, self.plans.arm])
         for code, arm in enumerate(ARMS):
             rows = (arms == code).nonzero().squeeze(1)
+            if rows.numel() == 0:
+                continue
             pose = self.bases[rows]
             report = self.scene.held[arm].check(pose[:, None, :2], pose[:, 2], pose[:, 2])
             held[rows] = report.collides

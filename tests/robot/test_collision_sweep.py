@@ -165,3 +165,27 @@ def test_chunking_does_not_change_results():
     chunked = sweeper.check(waypoints, yaw, yaw + 0.5)
     whole = PathSweeper(sweeper.footprint, sweeper.boxes, chunk=100).check(waypoints, yaw, yaw + 0.5)
     assert torch.equal(chunked.clearance, whole.clearance) and chunked.closest == whole.closest
+
+
+def test_per_box_clearances_give_the_clearance_and_padding_changes_nothing():
+    boxes = [Box("w", (2.0, 0.5, 0.5), (0.4, 0.4, 1.0)), Box("v", (0.5, 2.0, 0.5), (0.6, 0.2, 1.0), 0.3)]
+    sweeper = PathSweeper(_footprint((0, 0, 0.5), (0.3, 0.2, 0.5)), boxes)
+    generator = torch.Generator().manual_seed(1)
+    waypoints = torch.rand(12, 3, 2, generator=generator, dtype=DTYPE) * 3
+    yaw = torch.rand(12, generator=generator, dtype=DTYPE)
+    report = sweeper.check(waypoints, yaw, yaw + 0.4)
+    assert report.box_clearance.shape == (12, 2) and torch.equal(report.box_clearance.min(1).values, report.clearance)
+    for row, pair in enumerate(report.closest):
+        w = int(report.box_clearance[row].argmin())
+        assert pair == f"body/{boxes[w].name}" and int(report.box_link[row, w]) == 0
+    padded = torch.cat([waypoints, waypoints[:, -1:].expand(-1, 4, -1)], 1)  # the last waypoint repeated
+    again = sweeper.check(padded, yaw, yaw + 0.4)
+    assert torch.equal(again.box_clearance, report.box_clearance) and again.closest == report.closest
+    single = sweeper.check(waypoints[:, :1].expand(-1, 3, -1), yaw, yaw)  # a path that never moves: its pose
+    assert torch.equal(single.clearance, sweeper.check(waypoints[:, :1], yaw, yaw).clearance)
+
+
+def test_a_world_without_boxes_is_clear_everywhere():
+    report = PathSweeper(_footprint((0, 0, 0.5), (0.3, 0.2, 0.5)), []).check(
+        torch.zeros(3, 2, 2, dtype=DTYPE), torch.zeros(3, dtype=DTYPE), torch.zeros(3, dtype=DTYPE))
+    assert not report.collides.any() and torch.isinf(report.clearance).all() and report.closest == [""] * 3

@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 from robot.errors import RobotModelError
 from robot.model.ik import pose_error, solve_arm_ik, solve_side_grasp_ik
 from robot.model.kinematics import link_poses
+from robot.model.pr2 import ARM_MIRROR
 
 
 def reachable_targets(model, arm: str, batch: int, seed: int):
@@ -138,3 +139,44 @@ def test_bad_ik_arguments_are_named():
         solve_arm_ik(model, "left", target, base[:1])
     with pytest.raises(RobotModelError, match="^target must have shape"):
         solve_arm_ik(model, "left", target[:, :3], base)
+
+
+def torso_targets(model, arm: str, batch: int, seed: int):
+    """Tool poses of random in-limit configurations with the torso anywhere in its URDF range."""
+    generator = torch.Generator().manual_seed(seed)
+    low, high = model.joint_limits.T
+    q = low + torch.rand(batch, model.n_joints, generator=generator, dtype=torch.float64) * (high - low)
+    base = torch.randn(batch, 3, generator=generator, dtype=torch.float64)
+    return link_poses(model, q, base, frames=[model.tool_frames[arm]])[model.tool_frames[arm]], base
+
+
+@pytest.mark.parametrize("arm", ["left", "right"])
+def test_ik_with_the_torso_lift_reaches_by_fk_within_the_urdf_limits(arm):
+    model = bundled_model()
+    target, base = torso_targets(model, arm, 200, seed=12)
+    result = solve_arm_ik(model, arm, target, base, torso=True)
+    fixed = solve_arm_ik(model, arm, target, base)  # the torso at the plan height cannot reach all of them
+    assert result.success.double().mean() >= 0.9 >= fixed.success.double().mean() + 0.1
+    reached = link_poses(model, result.q, base, frames=[model.tool_frames[arm]])[model.tool_frames[arm]]
+    torch.testing.assert_close(result.tool_pose, reached, rtol=0, atol=1e-12)
+    torso = result.q[:, model.joint_index("torso_lift_joint")]
+    assert (torso >= 0.0).all() and (torso <= 0.33).all() and torso.std() > 0.01  # it moved, within 0 .. 0.33
+    others = [i for i in range(model.n_joints) if i not in model.arm_indices(arm, torso=True)]
+    torch.testing.assert_close(result.q[:, others], model.default_configuration().expand(200, -1)[:, others])
+
+
+def test_mirrored_targets_from_mirrored_starts_give_mirrored_solutions():
+    """The PR2's arms are mirror images (y -> -y): the right arm's IK of the mirrored target from the mirrored
+    start is the mirror image of the left arm's."""
+    model = bundled_model()
+    target, base = reachable_targets(model, "left", 100, seed=13)
+    flip = torch.diag(torch.tensor([1.0, -1.0, 1.0, 1.0], dtype=torch.float64))
+    mirrored_target = flip @ target @ flip
+    mirrored_base = base * torch.tensor([1.0, -1.0, -1.0], dtype=torch.float64)
+    sign = torch.tensor(ARM_MIRROR, dtype=torch.float64)
+    left = solve_arm_ik(model, "left", target, base, num_seeds=1)
+    start = model.default_configuration().expand(100, -1).clone()
+    right = solve_arm_ik(model, "right", mirrored_target, mirrored_base, start, num_seeds=1)
+    assert torch.equal(left.success, right.success)
+    torch.testing.assert_close(right.q[:, model.arm_indices("right")], left.q[:, model.arm_indices("left")] * sign,
+                               rtol=0, atol=1e-9)
