@@ -1,16 +1,20 @@
 """Speed and agreement of the robot tester, one CPU thread.
 
 Measures: full-robot collision checks per second (bundled primitives and real meshes; batched and one at a
-time), path sweeps per second, one-plan and batched plan tests, per-stage pass rates in both worlds, and
-the verdict agreement of the bundled model with the real-mesh model (when ../shared is present). Prints a
-table, writes benchmarks/results/robot_tester.json and draws docs/robot_worlds.png.
+time), base plans (both legs' shortest paths) and path sweeps per second, one-plan and batched plan tests,
+per-stage pass rates and first failing stages in both worlds, the share of open-world successes the
+apartment excludes (and by which stage), mirror symmetry (a plan against its mirror image), the effect of
+solving the torso lift with the arm, and the verdict agreement of the bundled model with the real-mesh model
+(when ../shared is present). Prints a table, writes benchmarks/results/robot_tester.json and draws
+docs/robot_worlds.png.
 
-    PYTHONPATH=. python benchmarks/robot_tester.py [--plans 1000] [--crosscheck 300]
+    PYTHONPATH=. python benchmarks/robot_tester.py [--plans 2000] [--crosscheck 300]
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import os
 import platform
@@ -22,7 +26,7 @@ import torch
 
 from robot.geometry.collision import CollisionChecker
 from robot.model.pr2 import load_robot
-from robot.tester.plans import OPEN_PLAN_SPACE, remap
+from robot.tester.plans import OPEN_PLAN_SPACE, Plans, remap
 from robot.tester.render import render_panels
 from robot.tester.scene import PlanBatch
 from robot.tester.tester import Tester
@@ -83,9 +87,47 @@ def stage_rates(report) -> dict:
     return rates
 
 
+def first_failing(report) -> dict:
+    """Plans per first failing stage ("passed" for None), in stage order."""
+    counts = collections.Counter(report.first_failing_stage)
+    return {name: counts.get(name, 0) for name in report.stage_names} | {"passed": counts.get(None, 0)}
+
+
+def excluded(open_report, other_report) -> dict:
+    """Of the plans that pass in the open world, the share that fail in the other world, and by stage."""
+    feasible = open_report.passed.nonzero().flatten().tolist()
+    stages = collections.Counter(other_report.first_failing_stage[i] for i in feasible if not other_report.passed[i])
+    return {"open_feasible": len(feasible), "excluded": sum(stages.values()),
+            "excluded_share": sum(stages.values()) / max(len(feasible), 1), "by_stage": dict(stages)}
+
+
+def mirror_agreement(tester, plans, report) -> dict:
+    """The plans' mirror images (y -> -y, the other arm) in the open world, which is symmetric about y = 0."""
+    flip = torch.tensor([1.0, -1.0], dtype=DTYPE)
+    mirror = tester.test(Plans(plans.counter_xy * flip, plans.table_xy * flip, 1 - plans.arm))
+    same = (report.passed == mirror.passed) & (report.z == mirror.z)
+    same &= torch.tensor([a == b for a, b in zip(report.first_failing_stage, mirror.first_failing_stage, strict=True)])
+    flips = {s: int((report.stage_passed[:, k] != mirror.stage_passed[:, k]).sum()) for k, s in
+             enumerate(report.stage_names)}
+    return {"plans": len(plans), "agreement": same.double().mean().item(), "stage_flips": flips}
+
+
+def torso_effect(model, world, plans, report) -> dict:
+    """The same plans with the torso lift solved in the arm IK (``Tester(torso_ik=True)``)."""
+    torso = Tester(world, model, torso_ik=True).test(plans)
+    gained = {s: int((~report.stage_passed[:, k] & torso.stage_passed[:, k]).sum()) for k, s in
+              enumerate(report.stage_names)}
+    lost = {s: int((report.stage_passed[:, k] & ~torso.stage_passed[:, k]).sum()) for k, s in
+            enumerate(report.stage_names)}
+    return {"passed_fixed_torso": report.passed.double().mean().item(),
+            "passed_torso_ik": torso.passed.double().mean().item(),
+            "verdicts_changed": int((report.passed != torso.passed).sum()),
+            "stage_gained": gained, "stage_lost": lost, "stage_pass_rates_torso_ik": stage_rates(torso)}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--plans", type=int, default=1000, help="plans in the batched test")
+    parser.add_argument("--plans", type=int, default=2000, help="plans in the batched test")
     parser.add_argument("--crosscheck", type=int, default=300, help="plans in the bundled/real comparison")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -108,12 +150,14 @@ def main() -> None:
         results["collision"]["real_meshes"] = collision_rates(real, open_world, transfer(q, bundled, real), base)
 
     plans = OPEN_PLAN_SPACE.sample(args.plans, seed=0)
-    waypoints = PlanBatch(plans, tester.scene).waypoints
-    yaw = torch.zeros(len(plans), dtype=DTYPE)
-    sweep = _timed(lambda: tester.scene.sweeper.check(waypoints, yaw, yaw))
+    base = tester.scene.base
+    base.plan(plans[:50])
+    results["base_plans_per_s"] = len(plans) / _timed(lambda: base.plan(plans))
+    routes = base.to_table["left"].roadmap.routes(plans.table_xy, plans.counter_xy)  # the longer leg's paths
+    sweep = _timed(lambda: base.to_table["left"].sweep(routes.waypoints))
     results["path_sweeps_per_s"] = len(plans) / sweep
 
-    singles = [_timed(lambda i=i: tester.test(plans[i]), repeat=1) for i in range(20)]
+    singles = [_timed(lambda i=i: tester.test(plans[i]), repeat=1) for i in range(40)]
     start = time.process_time()
     report = tester.test(plans)
     batch_cpu = time.process_time() - start
@@ -126,6 +170,10 @@ def main() -> None:
         "batch_wall_seconds": report.seconds,
     }
     results["stage_pass_rates"] = {"open": stage_rates(report), "apartment": stage_rates(apartment_report)}
+    results["first_failing_stage"] = {"open": first_failing(report), "apartment": first_failing(apartment_report)}
+    results["apartment_excludes"] = excluded(report, apartment_report)
+    results["mirror"] = mirror_agreement(tester, plans, report)
+    results["torso"] = torso_effect(bundled, open_world, plans, report)
 
     if REAL_URDF.is_file() and args.crosscheck:
         subset = plans[: args.crosscheck]
@@ -147,12 +195,12 @@ def main() -> None:
         }
 
     shown = 150
+    moved = remap(plans[:shown], "open", "apartment")
     render_panels(
-        [
-            (open_world, plans[:shown], report),
-            (apartment, remap(plans[:shown], "open", "apartment"), apartment_report),
-        ],
+        [(open_world, plans[:shown], report), (apartment, moved, apartment_report)],
         ROOT / "docs" / "robot_worlds.png",
+        paths=[PlanBatch(plans[:shown], tester.scene).path,
+               PlanBatch(moved, Tester(apartment, bundled).scene).path],
     )
     out = ROOT / "benchmarks" / "results" / "robot_tester.json"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -165,12 +213,22 @@ def _print(results: dict) -> None:
     for name, row in results["collision"].items():
         print(f"{'collision checks/s, batched (' + name + ')':58s} {row['batched_checks_per_s']:12.0f}")
         print(f"collision check, one configuration ({name}), median ms   {row['single_check_ms']:12.2f}")
-    print(f"{'path sweeps/s (batched)':58s} {results['path_sweeps_per_s']:12.0f}")
+    print(f"{'base plans/s (both legs, batched)':58s} {results['base_plans_per_s']:12.0f}")
+    print(f"{'path sweeps/s (planned counter -> table paths, batched)':58s} {results['path_sweeps_per_s']:12.0f}")
     t = results["tester"]
     print(f"{'plan test, one plan, median ms':58s} {t['single_plan_median_ms']:12.1f}")
     print(f"{'plan test, batch of ' + str(t['batch_plans']) + ', ms/plan':58s} {t['batch_ms_per_plan']:12.1f}")
     for world, rates in results["stage_pass_rates"].items():
         print(f"pass rates {world:10s} " + " ".join(f"{k}={v:.3f}" for k, v in rates.items()))
+    for world, counts in results["first_failing_stage"].items():
+        print(f"first failing {world:10s} " + " ".join(f"{k}={v}" for k, v in counts.items()))
+    e = results["apartment_excludes"]
+    print(f"apartment excludes {e['excluded']} of {e['open_feasible']} open-world successes: {e['by_stage']}")
+    m = results["mirror"]
+    print(f"mirror images agree on {m['agreement']:.2%} of {m['plans']} plans; stage flips {m['stage_flips']}")
+    torso = results["torso"]
+    print(f"torso IK: passed {torso['passed_fixed_torso']:.3f} -> {torso['passed_torso_ik']:.3f}, "
+          f"{torso['verdicts_changed']} verdicts change; gained {torso['stage_gained']}, lost {torso['stage_lost']}")
     if "crosscheck" in results:
         c = results["crosscheck"]
         print(

@@ -7,7 +7,7 @@ vertices (an edge wherever the segment between two of them enters no polygon's i
 paths between all its pairs of nodes (Floyd-Warshall, once), and the visibility of a query's two end points
 from the nodes, gives the shortest path exactly, or proves that none exists: the planner is complete and
 needs no random sampling, no seed and no time limit. Building costs O(N^2 M V) for N nodes and M polygons of
-at most V vertices, a query O(N M V + N^2) (N = 22, M = 13 in the open world; every loop is bounded).
+at most V vertices, a query O(N M V + N^2) (N = 20, M = 14 in the open world; every loop is bounded).
 
 An end point inside an obstacle (a pose that collides, which the end-pose checks judge) is first moved to
 the nearest free point: the nearest point of the free space's boundary, which is the nearest point of some

@@ -105,7 +105,6 @@ class BasePlanner:
     (footprints in the base frame; see the module docstring); ``plan(plans) -> BasePaths``."""
 
     def __init__(self, world: World, footprint: Footprint, held: dict[str, Footprint]):
-        self.world = world
         self.to_counter = Leg(world, footprint, world.robot_start[2], world.counter_yaw, world.robot_start[:2])
         self.to_table = {arm: Leg(world, footprint.joined(held[arm]), world.counter_yaw, world.table_yaw)
                          for arm in ARMS}

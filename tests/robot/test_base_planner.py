@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 import torch
+from model_fixtures import bundled_model
 
 from robot.errors import RobotError, WorldGeometryError
-from robot.model.pr2 import load_robot
 from robot.tester.base_planner import PATH_CLEARANCE
 from robot.tester.plans import OPEN_PLAN_SPACE, Plans, remap
 from robot.tester.scene import PlanBatch
@@ -23,12 +23,12 @@ WELL_PLACED = {"counter_x": 1.55, "counter_y": 0.1, "arm": "right"}  # passes co
 
 @pytest.fixture(scope="module")
 def model():
-    return load_robot()
+    return bundled_model()
 
 
 @pytest.fixture(scope="module")
-def open_tester(model):
-    return Tester("open", model)
+def open_tester():
+    return Tester("open", bundled_model())
 
 
 def _world_file(tmp_path: Path, name: str, base: str = "open", boxes=(), drop=(), **changes) -> Path:

@@ -16,13 +16,15 @@ from robot.model.kinematics import link_poses
 from robot.model.pr2 import ARM_MIRROR
 
 
-def reachable_targets(model, arm: str, batch: int, seed: int):
-    """Tool poses of random in-limit configurations (torso at the plan height): IK targets known reachable."""
+def reachable_targets(model, arm: str, batch: int, seed: int, any_torso: bool = False):
+    """Tool poses of random in-limit configurations (torso at the plan height, or anywhere in its range with
+    ``any_torso``): IK targets known reachable."""
     generator = torch.Generator().manual_seed(seed)
     low, high = model.joint_limits.T
     q = low + torch.rand(batch, model.n_joints, generator=generator, dtype=torch.float64) * (high - low)
-    torso = model.joint_index("torso_lift_joint")
-    q[:, torso] = model.default_configuration()[torso]
+    if not any_torso:
+        torso = model.joint_index("torso_lift_joint")
+        q[:, torso] = model.default_configuration()[torso]
     base = torch.randn(batch, 3, generator=generator, dtype=torch.float64)
     return link_poses(model, q, base, frames=[model.tool_frames[arm]])[model.tool_frames[arm]], base
 
@@ -141,19 +143,10 @@ def test_bad_ik_arguments_are_named():
         solve_arm_ik(model, "left", target[:, :3], base)
 
 
-def torso_targets(model, arm: str, batch: int, seed: int):
-    """Tool poses of random in-limit configurations with the torso anywhere in its URDF range."""
-    generator = torch.Generator().manual_seed(seed)
-    low, high = model.joint_limits.T
-    q = low + torch.rand(batch, model.n_joints, generator=generator, dtype=torch.float64) * (high - low)
-    base = torch.randn(batch, 3, generator=generator, dtype=torch.float64)
-    return link_poses(model, q, base, frames=[model.tool_frames[arm]])[model.tool_frames[arm]], base
-
-
 @pytest.mark.parametrize("arm", ["left", "right"])
 def test_ik_with_the_torso_lift_reaches_by_fk_within_the_urdf_limits(arm):
     model = bundled_model()
-    target, base = torso_targets(model, arm, 200, seed=12)
+    target, base = reachable_targets(model, arm, 200, seed=12, any_torso=True)
     result = solve_arm_ik(model, arm, target, base, torso=True)
     fixed = solve_arm_ik(model, arm, target, base)  # the torso at the plan height cannot reach all of them
     assert result.success.double().mean() >= 0.9 >= fixed.success.double().mean() + 0.1
