@@ -167,27 +167,28 @@ def footprint_obstacles(footprint: Footprint, boxes: Sequence[Box], heading: flo
                 polygons.append(minkowski_difference(rectangle, outline))
                 owners.append(w)
                 links.append(link)
-    keep = _maximal(polygons)
-    polygons = [polygons[m] for m in keep] + _outside(bounds)
+    candidates = Obstacles.from_polygons(polygons, owners, links, bounds, [box.name for box in boxes])
+    keep = _maximal(candidates)
+    polygons = [candidates.polygon(m) for m in keep] + _outside(bounds)
     owners = [owners[m] for m in keep] + [BOUNDS] * 4
     links = [links[m] for m in keep] + [""] * 4
     return Obstacles.from_polygons(polygons, owners, links, bounds, [box.name for box in boxes])
 
 
-def _maximal(polygons: Sequence[np.ndarray]) -> list[int]:
-    """The indices of the polygons not contained in another one (of two equal polygons, the first)."""
-    def inside(a: np.ndarray, b: np.ndarray) -> bool:
-        edges = np.roll(b, -1, axis=0) - b
-        relative = a[:, None] - b[None]  # [n_a, n_b, 2]
-        cross = edges[None, :, 0] * relative[..., 1] - edges[None, :, 1] * relative[..., 0]
-        return bool((cross >= -_CONTAINED * np.linalg.norm(edges, axis=1)).all())
-
-    keep = []
-    for m, polygon in enumerate(polygons):
-        covered = any(
-            inside(polygon, other) and (j < m or not inside(other, polygon))
-            for j, other in enumerate(polygons) if j != m
-        )
-        if not covered:
-            keep.append(m)
-    return keep
+def _maximal(obstacles: Obstacles) -> list[int]:
+    """The indices of the polygons not contained in another one (of two equal polygons, the first): a
+    polygon lies in another when all its vertices are within ``_CONTAINED`` of every edge of the other,
+    tested only for the pairs whose bounding boxes nest."""
+    low, high, n = obstacles.low, obstacles.high, len(obstacles)
+    nested = ((low[:, None] >= low[None] - _CONTAINED) & (high[:, None] <= high[None] + _CONTAINED)).all(-1)
+    nested &= ~np.eye(n, dtype=bool)
+    inner, outer = nested.nonzero()  # candidate pairs: polygon inner within polygon outer?
+    # [P, V_inner, V_outer]: how far each vertex of inner lies beyond each edge of outer (the padding repeats
+    # real vertices and edges, so it changes no maximum)
+    beyond = np.einsum("pvk,pek->pve", obstacles.vertices[inner], obstacles.normals[outer]) - obstacles.offsets[outer][
+        :, None]
+    inside = np.zeros((n, n), dtype=bool)
+    inside[inner, outer] = beyond.max((1, 2)) <= _CONTAINED
+    first = np.arange(n)[:, None] > np.arange(n)[None]  # [a, b]: b comes before a
+    covered = (inside & (first | ~inside.T)).any(1)
+    return np.flatnonzero(~covered).tolist()
