@@ -112,11 +112,20 @@ def test_bad_input_is_rejected_with_reasons(open_tester):
     assert len(open_tester.test(plans[torch.tensor([], dtype=torch.long)])) == 0
 
 
-def test_transferred_plans_differ_only_in_the_path(model, sample, report):
+def test_transferred_plans_differ_only_where_the_apartment_differs(model, sample, report):
+    """The apartment is the open world plus walls: the path (doorway) and, at the table, the alcove, which
+    only a robot standing within 0.165 m of its axis fits (table y within that of the target's in the open
+    world's frame), and whose walls an arm placing from off the axis can touch."""
     apartment = Tester("apartment", model).test(remap(sample, "open", "apartment"))
-    same = [k for k, name in enumerate(report.stage_names) if name != "path"]
+    names = list(report.stage_names)
+    same = [k for k, name in enumerate(names) if name not in ("path", "table_base", "place")]
     assert torch.equal(apartment.stage_passed[:, same], report.stage_passed[:, same])
     assert torch.equal(apartment.z, report.z)
+    docking = names.index("table_base")
+    lost = report.stage_passed[:, docking] & ~apartment.stage_passed[:, docking]
+    assert bool(lost.any()) and bool((sample.table_xy[lost, 1].abs() > 0.15).all())
+    centred = sample.table_xy[:, 1].abs() < 0.15
+    assert torch.equal(apartment.stage_passed[centred, docking], report.stage_passed[centred, docking])
 
 
 @pytest.mark.skipif(not REAL_URDF.is_file(), reason="needs ../shared/pr2_description")
