@@ -29,7 +29,7 @@ import torch
 from torch import Tensor
 
 from robot.errors import ExperimentError
-from robot.experiment.training import completed, effect_column
+from robot.experiment.training import completed, effect_column, leaf_of
 from robot.experiment.verdicts import Verdicts
 from torch_causal_pc import Symbolic
 from torch_causal_pc.compiled.cells import CellTable
@@ -90,7 +90,7 @@ class AdaptiveJpt:
         if not len(rows):
             return
         self.deployed.append(rows.clone())
-        leaf = self.table.routing.lookup(rows)
+        leaf = leaf_of(self.table, rows)
         passed = rows[:, -1] == 1 if isinstance(self.effect, Symbolic) else rows[:, -1] >= self.tau
         size = self.table.num_components
         self.rows += torch.bincount(leaf, minlength=size).to(torch.float64)

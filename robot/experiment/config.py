@@ -45,7 +45,9 @@ class Protocol:
         midpoint: the correction sets the primary cause to the midpoint of its recommended region (at most
             0.05 from the observed value, inside the boxes) and draws the rest as an unconditioned JPT sample,
             instead of drawing around the region with the rest conditioned on it.
-        diagnose_arm: the arm is among the diagnosed causes (the published code never diagnoses it).
+        diagnose_arm: the arm is among the diagnosed causes (the published code never diagnoses it; the JPTs
+            then split on the four approach coordinates only, so that they stay marginal-deterministic on
+            the diagnosed causes).
     """
 
     successes_only: bool = False

@@ -519,7 +519,8 @@ def default_components(config: ExperimentConfig) -> Components:
     causes = CAUSES if protocol.diagnose_arm else tuple(c for c in CAUSES if c != "arm")
     return Components(
         judge=TesterJudge,
-        fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen, config.effect, config.tau),
+        fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen, config.effect, config.tau,
+                                                    causes),
         planner=JptPlanner,
         diagnoser=lambda circuit, tau: CausalDiagnoser(
             circuit, tau, config.rule, config.typicality, causes, protocol.midpoint

@@ -102,21 +102,29 @@ JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15,
 
 
 def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator, effect: str = "z",
-                    tau: float = 0.7):
-    """A JPT over :func:`plan_variables` that splits on the causes only (so it is marginal-deterministic on
-    them); ``setting.noise`` is added to the approach coordinates first. With the ``z`` effect, events
-    ``z >= tau`` stay exact per leaf (an effect threshold at ``tau``)."""
+                    tau: float = 0.7, causes: tuple[str, ...] = CAUSES):
+    """A JPT over :func:`plan_variables` that splits on the diagnosed ``causes`` only (so it is
+    marginal-deterministic on them); ``setting.noise`` is added to the approach coordinates first. With the
+    ``z`` effect, events ``z >= tau`` stay exact per leaf (an effect threshold at ``tau``)."""
     data = data.clone()
     if setting.noise > 0:
         data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
     return fit_jpt(
         data,
         plan_variables(effect),
-        features=list(CAUSES),
+        features=list(causes),
         min_samples_leaf=setting.min_samples_leaf,
         precision=setting.precision,
         effect_events={"z": tau} if effect == "z" else None,
     )
+
+
+def leaf_of(table, rows: Tensor) -> Tensor:
+    """``[N]`` the JPT leaf (its table component) holding each of ``rows [N, 6]``; a JPT of one leaf has no
+    routing tree: every row is in leaf 0."""
+    if table.routing is None:
+        return torch.zeros(len(rows), dtype=torch.long)
+    return table.routing.lookup(rows)
 
 
 def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
@@ -127,7 +135,7 @@ def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
     event = success_event(circuit, tau)
     effect = circuit.variables[-1]
     success = data[:, -1] == 1 if isinstance(effect, Symbolic) else data[:, -1] >= tau
-    leaf_of_row = circuit.table.routing.lookup(data)
+    leaf_of_row = leaf_of(circuit.table, data)
     shares, gaps = [], []
     for k, leaf in enumerate(jpt_leaves(circuit)):
         unit = next(u for u in leaf.unit.children_units if u.variable.name == effect.name)
