@@ -105,11 +105,12 @@ def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generato
                     tau: float = 0.7, causes: tuple[str, ...] = CAUSES):
     """A JPT over :func:`plan_variables` that splits on the diagnosed ``causes`` only (so it is
     marginal-deterministic on them); ``setting.noise`` is added to the approach coordinates first. With the
-    ``z`` effect, events ``z >= tau`` stay exact per leaf (an effect threshold at ``tau``)."""
+    ``z`` effect, events ``z >= tau`` stay exact per leaf (an effect threshold at ``tau``). The rows it was
+    fitted on (after the noise) are kept as the circuit's ``fitted_rows``."""
     data = data.clone()
     if setting.noise > 0:
         data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
-    return fit_jpt(
+    circuit = fit_jpt(
         data,
         plan_variables(effect),
         features=list(causes),
@@ -117,6 +118,8 @@ def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generato
         precision=setting.precision,
         effect_events={"z": tau} if effect == "z" else None,
     )
+    circuit.set_plain("fitted_rows", data)
+    return circuit
 
 
 def leaf_of(table, rows: Tensor) -> Tensor:
@@ -128,10 +131,12 @@ def leaf_of(table, rows: Tensor) -> Tensor:
 
 
 def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
-    """How each leaf of a planner JPT sees success, against its training rows ``data [N, 6]``: the number of
-    leaves, the largest difference between a leaf's P(success | leaf) and its rows' share of successes (0 up
-    to rounding when the effect keeps success exact, besides the pseudo-row a leaf without one side gets),
+    """How each leaf of a planner JPT sees success, against the rows it was fitted on (its ``fitted_rows``
+    where :func:`fit_planner_jpt` kept them, i.e. after a setting's noise; else ``data [N, 6]``): the number
+    of leaves, the largest difference between a leaf's P(success | leaf) and its rows' share of successes (0
+    up to rounding when the effect keeps success exact, besides the pseudo-row a leaf without one side gets),
     and the range and number of distinct values of P(success | leaf)."""
+    data = getattr(circuit, "fitted_rows", data)
     event = success_event(circuit, tau)
     effect = circuit.variables[-1]
     success = data[:, -1] == 1 if isinstance(effect, Symbolic) else data[:, -1] >= tau
