@@ -12,8 +12,9 @@ after every batch of verdicts (one tester call of the loop), and the support-det
 re-verified: the updated table's cause factors are checked bit-identical to the certified ones, which makes
 the certificate's check carry over (``CausalCircuit.reverify``; anything else runs the full check). A failed
 certificate stops the run. Every ``refit_every`` iterations (at chunk boundaries) the JPT is refitted with the
-same settings on the training rows plus the deployment attempts so far, mapped back into the training
-world's frame, and certified in full.
+same settings on the training rows (with the same noise as the first fit, where the setting adds some) plus
+the deployment attempts so far, mapped back into the training world's frame and taken as tested, and
+certified in full.
 
 The state after a chunk depends only on the attempts before it (the counts add, and a refit sees all of
 them), so a resumed run rebuilds it exactly from the stored episodes (:meth:`AdaptiveJpt.replay`).
@@ -35,7 +36,7 @@ from torch_causal_pc import Symbolic
 from torch_causal_pc.compiled.cells import CellTable
 
 Build = Callable[[Any], tuple[Any, Any]]  # circuit -> (planner, diagnoser)
-Refit = Callable[[Tensor, int], Any]  # (training rows [N, 6], refit number) -> circuit
+Refit = Callable[[Tensor], Any]  # deployment rows [M, 6] -> a circuit fitted on the training rows plus them
 
 
 class AdaptiveJpt:
@@ -47,7 +48,8 @@ class AdaptiveJpt:
         tau: the success threshold of a continuous effect.
         build: makes the planner and the diagnoser of a circuit (the diagnoser has ``verify`` and
             ``reverify(certified_diagnoser, certificate)``).
-        refit: fits a new JPT on rows, with the run's settings.
+        refit: fits a new JPT with the run's settings on the training rows plus the deployment rows it is
+            given (``[M, 6]``, planner frame, as tested).
     """
 
     def __init__(self, circuit: Any, training: Tensor, tau: float, build: Build, refit: Refit):
@@ -113,8 +115,8 @@ class AdaptiveJpt:
     def refit(self) -> None:
         """Refit on the training rows and every deployment attempt so far."""
         self.refits += 1
-        data = torch.cat([self.training, *self.deployed]) if self.deployed else self.training
-        self._reset(self._refit(data, self.refits), len(data))
+        deployed = torch.cat(self.deployed) if self.deployed else self.training[:0]
+        self._reset(self._refit(deployed), len(self.training) + len(deployed))
 
     def replay(self, chunks: list[Tensor], refit_at: list[bool]) -> None:
         """Rebuild the state of a run from its stored chunks, in order: ``chunks[c]`` the rows of chunk c's

@@ -63,15 +63,16 @@ def uniform_plans(n: int, gen: torch.Generator) -> Tensor:
 class Components:
     """The parts the pipeline calls (real robot and circuits by default; tests pass fakes).
 
-    ``judge(world, tau)`` the judge of a world (name or path); ``fit(data [N, 6], jpt name, generator)``;
+    ``judge(world, tau)`` the judge of a world (name or path); ``fit(data [N, 6], jpt name, generator,
+    recorded=None)`` (``recorded [M, 6]``: rows the experiment recorded itself, fitted as they are);
     ``planner(circuit, tau)``; ``diagnoser(circuit, tau)`` with ``verify()``; ``transfer(source, target)``
     the map of plans [B, 5] from world ``source``'s coordinates (the planner's) into ``target``'s;
     ``uniform(n, generator)`` draws the collection plans; ``learner(circuit, training rows [N, 6], build,
     refit)`` the learning planner of the adaptive methods (``build(circuit)`` gives its planner and
-    diagnoser, ``refit(rows, k)`` its k-th refit)."""
+    diagnoser, ``refit(deployment rows)`` a refit on the training rows plus them)."""
 
     judge: Callable[[str, float], Judge]
-    fit: Callable[[Tensor, str, torch.Generator], Any]
+    fit: Callable[..., Any]
     planner: Callable[[Any, float], Any]
     diagnoser: Callable[[Any, float], Any]
     transfer: Callable[[str, str], Callable[[Tensor], Tensor]]
@@ -264,7 +265,7 @@ def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Compon
     data = training_data(episodes, config.effect)
     models = {}
     for index, name in enumerate(config.jpts):
-        circuit = parts.fit(data, name, generator(config.data_seed, 1_000 + index))
+        circuit = parts.fit(data, name, fit_generator(config, index))
         diagnoser = parts.diagnoser(circuit, config.tau)
         certificate = diagnoser.verify()
         if not certificate.passed:
@@ -273,6 +274,12 @@ def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Compon
         models[name] = {"circuit": circuit, "diagnoser": diagnoser, "certificate": certificate.to_dict(),
                         "training": data, "leaves": check(data) if check is not None else None}
     return models
+
+
+def fit_generator(config: ExperimentConfig, jpt: int) -> torch.Generator:
+    """The generator of the ``jpt``-th JPT's fit (its setting's training noise): every refit of an adaptive
+    method uses it again, so the training log it refits on is the one the first fit saw."""
+    return generator(config.data_seed, 1_000 + jpt)
 
 
 def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, list[int]]]:
@@ -391,7 +398,7 @@ def _run_task(state: dict, name: str, seed: int, chunks: tuple, history: dict) -
         planner, diagnoser = state["shared"][name]
         learner = None
         if method.adapts:
-            learner = _learner(state, name, seed, config.methods.index(method_name))
+            learner = _learner(state, name)
             _replay(learner, history[method_name], state, config, chunks[0][0])
             planner = diagnoser = learner
         specs[method_name] = LoopSpec(
@@ -422,18 +429,21 @@ def _run_task(state: dict, name: str, seed: int, chunks: tuple, history: dict) -
     return done
 
 
-def _learner(state: dict, name: str, seed: int, index: int):
-    """A fresh learning planner for JPT ``name``, ``seed`` and the ``index``-th method."""
+def _learner(state: dict, name: str):
+    """A fresh learning planner for JPT ``name`` (its refits see the first fit's training log, then the
+    deployment attempts of its own run)."""
     config, parts, models = state["config"], state["parts"], state["models"]
     jpt = config.jpts.index(name)
 
     def build(circuit):
         return parts.planner(circuit, config.tau), parts.diagnoser(circuit, config.tau)
 
-    def refit(rows: Tensor, k: int):
-        return parts.fit(rows, name, generator(config.data_seed, 3_000 + jpt, seed, index, k))
+    training = models[name]["training"]
 
-    return parts.learner(models[name]["circuit"], models[name]["training"], build, refit)
+    def refit(deployed: Tensor):
+        return parts.fit(training, name, fit_generator(config, jpt), recorded=deployed)
+
+    return parts.learner(models[name]["circuit"], training, build, refit)
 
 
 def _replay(learner, episodes, state: dict, config: ExperimentConfig, first_chunk: int) -> None:
@@ -442,7 +452,7 @@ def _replay(learner, episodes, state: dict, config: ExperimentConfig, first_chun
         return
     rows = training_data(episodes, config.effect)
     rows[:, :5] = state["from_world"](rows[:, :5])
-    chunk_of = torch.as_tensor(episodes["iteration"].to_numpy()) // config.chunk_size
+    chunk_of = torch.tensor(episodes["iteration"].to_numpy()) // config.chunk_size
     learner.replay([rows[chunk_of == c] for c in range(first_chunk)],
                    [refits_before(c, config) for c in range(first_chunk)])
 
@@ -519,8 +529,8 @@ def default_components(config: ExperimentConfig) -> Components:
     causes = CAUSES if protocol.diagnose_arm else tuple(c for c in CAUSES if c != "arm")
     return Components(
         judge=TesterJudge,
-        fit=lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen, config.effect, config.tau,
-                                                    causes),
+        fit=lambda data, name, gen, recorded=None: fit_planner_jpt(
+            data, JPT_SETTINGS[name], gen, config.effect, config.tau, causes, recorded),
         planner=JptPlanner,
         diagnoser=lambda circuit, tau: CausalDiagnoser(
             circuit, tau, config.rule, config.typicality, causes, protocol.midpoint

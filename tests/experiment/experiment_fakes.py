@@ -139,7 +139,7 @@ class FakeLearner:
 
     def refit(self) -> None:
         self.refits += 1
-        self.refit_with(self.training, self.refits)
+        self.refit_with(self.training[:0])
 
     def replay(self, chunks, refit_at) -> None:
         for rows, refit in zip(chunks, refit_at, strict=True):
@@ -177,7 +177,8 @@ def unshifted(plans: torch.Tensor) -> torch.Tensor:
 def fake_components(certificate_passes: bool = True, explode: float | None = None) -> Components:
     return Components(
         judge=lambda world, tau: FakeJudge(world, explode),
-        fit=lambda data, name, gen: ("circuit", name, len(data)),
+        fit=lambda data, name, gen, recorded=None: ("circuit", name, len(data) + len(
+            [] if recorded is None else recorded)),
         planner=lambda circuit, tau: FakePlanner(),
         diagnoser=lambda circuit, tau: FakeDiagnoser(FakeCertificate(certificate_passes)),
         transfer=lambda source, target: shifted if target == "apartment" else unshifted,

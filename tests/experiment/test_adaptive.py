@@ -19,8 +19,8 @@ PLANS = uniform_plans(2000, generator(0))
 DATA = torch.cat([PLANS, torch.where(feasible(PLANS), 0.9, 0.0).to(torch.float64)[:, None]], 1)
 
 
-def fit(rows, k=0):
-    return fit_planner_jpt(rows, JPT_SETTINGS["high"], generator(1, k))
+def fit(rows, recorded=None, setting=JPT_SETTINGS["high"]):
+    return fit_planner_jpt(rows, setting, generator(1), recorded=recorded)
 
 
 def build(circuit):
@@ -33,7 +33,7 @@ def circuit():
 
 
 def adaptive(circuit):
-    return AdaptiveJpt(circuit, DATA, TAU, build, fit)
+    return AdaptiveJpt(circuit, DATA, TAU, build, lambda deployed: fit(DATA, deployed))
 
 
 def test_a_verdict_updates_its_leaf_beta_style(circuit):
@@ -76,8 +76,8 @@ def test_symbolic_effect_is_updated_too():
     rows = DATA.clone()
     rows[:, 5] = (rows[:, 5] >= TAU).double()
     circuit = fit_planner_jpt(rows, JPT_SETTINGS["high"], generator(1), effect="success")
-    learner = AdaptiveJpt(circuit, rows, TAU, build, lambda data, k: fit_planner_jpt(
-        data, JPT_SETTINGS["high"], generator(1, k), effect="success"))
+    learner = AdaptiveJpt(circuit, rows, TAU, build, lambda deployed: fit_planner_jpt(
+        rows, JPT_SETTINGS["high"], generator(1), effect="success", recorded=deployed))
     before = learner._shares(learner.table)
     learner.observe(torch.cat([PLANS[:20], torch.zeros(20, 1, dtype=torch.float64)], 1))
     leaf = learner.table.routing.lookup(PLANS[:20])
@@ -99,3 +99,25 @@ def test_refit_and_replay_rebuild_the_same_state(circuit):
     assert torch.equal(live.table.log_weights, replayed.table.log_weights)
     assert live.certificate.circuit_fingerprint == replayed.certificate.circuit_fingerprint
     assert math.isclose(float(live.rows.sum()), 100.0)  # counts since the refit
+
+
+def test_a_refit_sees_the_first_fits_noisy_log_and_the_deployment_rows_as_tested():
+    """The degraded setting's noise models the training log: a refit re-uses the first fit's noisy rows and
+    fits the deployment attempts as tested (noised again at every refit, rows drawn from a noisy model would
+    spread the support further at each refit)."""
+    noisy = JPT_SETTINGS["degraded"]
+    first = fit(DATA, setting=noisy)
+    refits = []
+    learner = AdaptiveJpt(first, DATA, TAU, build, lambda deployed: refits.append(fit(DATA, deployed, noisy)) or
+                          refits[-1])
+    tested = torch.cat([PLANS[:300], torch.zeros(300, 1, dtype=torch.float64)], 1)
+    learner.observe(tested)
+    learner.refit()
+    learner.observe(tested[:100])
+    learner.refit()
+    refitted = refits[-1].fitted_rows
+    assert len(refits) == 2 and learner.table is not first.table
+    assert torch.equal(refitted[:len(DATA)], first.fitted_rows)
+    assert torch.equal(refitted[len(DATA):], torch.cat([tested, tested[:100]]))
+    assert bool((first.fitted_rows[:, :4] != DATA[:, :4]).all())  # the log itself is noisy
+    assert float(learner.prior_rows.sum()) == pytest.approx(len(DATA) + 400)
