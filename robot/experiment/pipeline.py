@@ -264,8 +264,8 @@ def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Compon
         episodes = episodes[episodes["passed"]]
     data = training_data(episodes, config.effect)
     models = {}
-    for index, name in enumerate(config.jpts):
-        circuit = parts.fit(data, name, fit_generator(config, index))
+    for name in config.jpts:
+        circuit = parts.fit(data, name, fit_generator(config, name))
         diagnoser = parts.diagnoser(circuit, config.tau)
         certificate = diagnoser.verify()
         if not certificate.passed:
@@ -276,10 +276,11 @@ def fit_and_certify(store: EpisodeStore, config: ExperimentConfig, parts: Compon
     return models
 
 
-def fit_generator(config: ExperimentConfig, jpt: int) -> torch.Generator:
-    """The generator of the ``jpt``-th JPT's fit (its setting's training noise): every refit of an adaptive
+def fit_generator(config: ExperimentConfig, jpt: str) -> torch.Generator:
+    """The generator of JPT ``jpt``'s fit (its setting's training noise), keyed by the setting's place among
+    all settings, so that a JPT is the same whichever others a run selects; every refit of an adaptive
     method uses it again, so the training log it refits on is the one the first fit saw."""
-    return generator(config.data_seed, 1_000 + jpt)
+    return generator(config.data_seed, 1_000 + list(JPT_SETTINGS).index(jpt))
 
 
 def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, list[int]]]:
@@ -433,7 +434,6 @@ def _learner(state: dict, name: str):
     """A fresh learning planner for JPT ``name`` (its refits see the first fit's training log, then the
     deployment attempts of its own run)."""
     config, parts, models = state["config"], state["parts"], state["models"]
-    jpt = config.jpts.index(name)
 
     def build(circuit):
         return parts.planner(circuit, config.tau), parts.diagnoser(circuit, config.tau)
@@ -441,7 +441,7 @@ def _learner(state: dict, name: str):
     training = models[name]["training"]
 
     def refit(deployed: Tensor):
-        return parts.fit(training, name, fit_generator(config, jpt), recorded=deployed)
+        return parts.fit(training, name, fit_generator(config, name), recorded=deployed)
 
     return parts.learner(models[name]["circuit"], training, build, refit)
 

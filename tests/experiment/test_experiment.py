@@ -1,6 +1,7 @@
 import json
 
 import pytest
+import torch
 from experiment_fakes import FakeJudge, fake_components
 
 from robot.errors import ExperimentError
@@ -176,3 +177,26 @@ def test_worker_processes_give_the_same_episodes_and_summary(tmp_path):
         for metric in ("total_failed_attempts", "corrected_attempts", "max_attempts", "tester_calls"):
             assert one["high"][method][metric] == two["high"][method][metric]
     assert one["collection"] == two["collection"]
+
+
+def test_a_jpt_is_fitted_with_the_same_noise_whichever_jpts_a_run_selects(tmp_path):
+    """The fit's generator (the degraded setting's training noise) is keyed by the JPT, not by its place in
+    the run's selection, and every refit of an adaptive method draws the same noise again."""
+    draws = {}
+
+    def run(name, jpts):
+        parts = fake_components()
+        fit = parts.fit
+
+        def recording(data, jpt, gen, recorded=None):
+            draws.setdefault((name, jpt), []).append(float(torch.rand(1, generator=gen)))
+            return fit(data, jpt, gen, recorded)
+
+        parts.fit = recording
+        experiment(config(tmp_path / name, jpts=jpts, iterations=40, seeds=1, refit_every=16), parts)
+
+    run("both", ("high", "degraded"))
+    run("alone", ("degraded",))
+    both, alone = draws["both", "degraded"], draws["alone", "degraded"]
+    assert len(both) > 2 and len(set(both)) == 1 and both == alone
+    assert draws["both", "high"][0] != both[0]
