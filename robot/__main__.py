@@ -32,6 +32,7 @@ from robot.experiment.config import (
 from robot.experiment.methods import METHODS
 from robot.experiment.pipeline import experiment
 from robot.experiment.plan_file import check_plan_file
+from robot.experiment.planner import CORRECT_WHEN
 from robot.experiment.report import tables
 from robot.experiment.training import EFFECTS
 from robot.experiment.workers import available_cores
@@ -135,6 +136,9 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--effect", choices=EFFECTS, default="z", help="the planner's effect variable")
     run.add_argument("--rule", choices=RULES, default="paper", help="primary-cause rule of the diagnosis")
     run.add_argument("--typicality", choices=TYPICALITIES, default="density", help="what rho is")
+    run.add_argument("--correct-when", choices=CORRECT_WHEN, default="always",
+                     help="issue a diagnosis' correction always (the paper's loop) or only where the JPT "
+                     "predicts it passes more often than a fresh sample")
     run.add_argument("--refit-every", type=_positive, default=1024,
                      help="adaptive methods refit their JPT every this many iterations (default 1024)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
@@ -204,6 +208,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         effect=args.effect,
         rule=args.rule,
         typicality=args.typicality,
+        correct_when=args.correct_when,
         refit_every=args.refit_every,
         successes=args.successes,
         tau=args.tau,

@@ -133,7 +133,7 @@ class AdaptiveJpt:
     def diagnose(self, plans: Tensor) -> list:
         return self.diagnoser.diagnose(plans)
 
-    def correct(self, diagnosis: Any, generator: torch.Generator) -> Tensor:
+    def correct(self, diagnosis: Any, generator: torch.Generator) -> Tensor | None:
         return self.diagnoser.correct(diagnosis, generator)
 
     def verify(self) -> Any:

@@ -17,6 +17,7 @@ from pathlib import Path
 from robot.errors import ExperimentError
 from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
+from robot.experiment.planner import CORRECT_WHEN
 from robot.experiment.training import EFFECTS, JPT_SETTINGS
 
 TRAINING_WORLD = "open"
@@ -28,7 +29,7 @@ RULES = ("paper", "gain")
 TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
-    "protocol", "effect", "rule", "typicality", "refit_every",
+    "protocol", "effect", "rule", "typicality", "correct_when", "refit_every",
 )
 
 
@@ -69,13 +70,14 @@ class ExperimentConfig:
     JPTs (names of ``JPT_SETTINGS``); the ``methods`` (names of registered methods, default all);
     ``successes`` to collect in the training world; the attempt cap ``max_attempts``; the success threshold
     ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
-    diagnosis' primary-cause ``rule`` and ``typicality``; how often adaptive methods refit
+    diagnosis' primary-cause ``rule`` and ``typicality``; when a correction is issued (``correct_when``,
+    ``robot.experiment.planner.CORRECT_WHEN``); how often adaptive methods refit
     (``refit_every`` iterations); chunk and collection batch sizes; where to write (``out``, ``db_url``);
     ``resume``, ``progress``, ``plots``, ``workers``.
 
     Raises:
-        ExperimentError: an unknown JPT, method, effect, rule or typicality, a count below 1 or a non-finite
-            tau.
+        ExperimentError: an unknown JPT, method, effect, rule, typicality or correct_when, a count below 1 or
+            a non-finite tau.
     """
 
     out: Path
@@ -93,6 +95,7 @@ class ExperimentConfig:
     effect: str = "z"
     rule: str = "paper"
     typicality: str = "density"
+    correct_when: str = "always"
     refit_every: int = 1024
     chunk_size: int = 256
     collect_batch: int = 256
@@ -113,7 +116,8 @@ class ExperimentConfig:
         if unknown or not self.methods:
             raise ExperimentError(f"unknown method {unknown} (choose from {list(METHODS.names())})")
         for name, value, allowed in (("effect", self.effect, EFFECTS), ("rule", self.rule, RULES),
-                                     ("typicality", self.typicality, TYPICALITIES)):
+                                     ("typicality", self.typicality, TYPICALITIES),
+                                     ("correct_when", self.correct_when, CORRECT_WHEN)):
             if value not in allowed:
                 raise ExperimentError(f"{name} must be one of {allowed}, got {value!r}")
         for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers",

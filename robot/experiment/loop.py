@@ -212,10 +212,11 @@ class _ChunkRun:
                 continue
             start = time.perf_counter()
             try:
-                plans[j] = spec.diagnoser.correct(diagnosis, generator(spec.seed, self.iterations[row], k, 1))
-                corrected[j] = True
+                plan = spec.diagnoser.correct(diagnosis, generator(spec.seed, self.iterations[row], k, 1))
             except Exception:  # noqa: BLE001 - no correction to offer: the common unconstrained candidate
-                pass
+                plan = None
+            if plan is not None:  # None: the diagnoser declined the correction
+                plans[j], corrected[j] = plan, True
             prep[j] += time.perf_counter() - start
         start = time.perf_counter()
         plans = spec.prepare(plans)

@@ -47,8 +47,9 @@ class Diagnoser(Protocol):
     def diagnose(self, plans: Tensor) -> list[Diagnosis]:
         """One diagnosis per rejected plan ``[B, D]`` (planner coordinates)."""
 
-    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
-        """``[D]`` one plan from the one-shot correction of ``diagnosis``."""
+    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor | None:
+        """``[D]`` one plan from the one-shot correction of ``diagnosis``, or None where the diagnoser
+        declines it (the next attempt is then the common unconstrained candidate)."""
 
 
 class Method(ABC):

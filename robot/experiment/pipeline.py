@@ -497,6 +497,7 @@ def summarize_runs(
                 m.name: predicted_correction_success(models[name]["diagnoser"], runs[m.name], from_world)
                 for m in methods if m.diagnoses and not m.adapts
             },
+            "predicted_fresh_success": getattr(models[name]["diagnoser"], "predicted_fresh_success", None),
             "single_cause": single_cause(
                 models[name]["diagnoser"], lambda plans: _test_in_parallel(judge, plans, config.workers),
                 from_world(plan_tensor(rejected)), to_world,
@@ -533,7 +534,7 @@ def default_components(config: ExperimentConfig) -> Components:
             data, JPT_SETTINGS[name], gen, config.effect, config.tau, causes, recorded),
         planner=JptPlanner,
         diagnoser=lambda circuit, tau: CausalDiagnoser(
-            circuit, tau, config.rule, config.typicality, causes, protocol.midpoint
+            circuit, tau, config.rule, config.typicality, causes, protocol.midpoint, config.correct_when
         ),
         transfer=transfer,
         learner=lambda circuit, training, build, refit: AdaptiveJpt(circuit, training, config.tau, build, refit),

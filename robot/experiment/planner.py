@@ -15,6 +15,8 @@ from torch_causal_pc import CausalCircuit, CausalSamplingCorrection, CircuitErro
 from torch_causal_pc.causal.correction import support_range
 
 MIDPOINT_STEP = 0.05  # m: how far the paper's published correction moves the primary cause at most
+CORRECT_WHEN = ("always", "expected-better")  # when a diagnoser issues the correction of a diagnosis
+PREDICTION_DRAWS = 512  # plans drawn to predict the success of a correction or of a fresh sample
 
 
 class JptPlanner:
@@ -55,12 +57,22 @@ class CausalDiagnoser:
     With ``midpoint`` (the paper's published code) it sets the primary cause to the midpoint of the
     recommended cell, moved at most ``MIDPOINT_STEP`` from the observed value, and draws the other causes
     as one unconditioned sample of the circuit. ``rule`` and ``typicality`` choose the primary cause (see
-    ``torch_causal_pc.causal.diagnosis``); ``causes`` are the diagnosed causes."""
+    ``torch_causal_pc.causal.diagnosis``); ``causes`` are the diagnosed causes.
+
+    ``correct_when`` says when a correction is issued: ``"always"`` (the paper's loop), or
+    ``"expected-better"``: only where the circuit predicts that the correction passes more often than a fresh
+    sample of the planning distribution (:meth:`predicted_correction_success` against
+    :attr:`predicted_fresh_success`, both means of P(success | plan) over ``PREDICTION_DRAWS`` keyed draws);
+    elsewhere :meth:`correct` returns None and the loop draws the common unconstrained candidate. Both
+    predictions come from the same circuit, so what it cannot see (a deployment-only failure) biases both.
+    """
 
     def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density",
-                 causes: tuple[str, ...] = CAUSES, midpoint: bool = False):
+                 causes: tuple[str, ...] = CAUSES, midpoint: bool = False, correct_when: str = "always"):
+        if correct_when not in CORRECT_WHEN:
+            raise ValueError(f"correct_when must be one of {CORRECT_WHEN}, got {correct_when!r}")
         self.circuit, self.tau = circuit, tau
-        self.rule, self.typicality, self.midpoint = rule, typicality, midpoint
+        self.rule, self.typicality, self.midpoint, self.correct_when = rule, typicality, midpoint, correct_when
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
         self.effect_event = success_event(circuit, tau)
@@ -69,6 +81,7 @@ class CausalDiagnoser:
         self.planning, _ = circuit.conditional(self.effect_event)
         self._corrections: dict[tuple, Any] = {}
         self._predictions: dict[tuple, float] = {}
+        self._fresh: float | None = None
 
     def verify(self):
         return self.causal.verify()
@@ -86,10 +99,39 @@ class CausalDiagnoser:
         batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality)
         return [Diagnosis(batch, k) for k in range(len(plans))]
 
-    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
+    def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor | None:
+        """``[5]`` one plan from the correction of ``diagnosis``, or None where ``correct_when`` declines it
+        (the correction is not expected to beat a fresh sample)."""
+        if self.correct_when == "expected-better" and not (
+                self.predicted_correction_success(diagnosis) > self.predicted_fresh_success):
+            return None  # NaN (no correction to draw) is declined too
         if self.midpoint:
             return self._midpoint(diagnosis, generator)
         return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
+
+    @property
+    def predicted_fresh_success(self) -> float:
+        """The circuit's predicted success of a fresh sample of the planning distribution: the mean of
+        P(success | plan) over ``PREDICTION_DRAWS`` plans drawn with a fixed generator (computed once)."""
+        if self._fresh is None:
+            plans = self.planning.sample(PREDICTION_DRAWS, generator=generator(0, 4_000))
+            self._fresh = float(self.causal.success_probability(plans).nan_to_num(0.0).mean())
+        return self._fresh
+
+    def predicted_correction_success(self, diagnosis: Diagnosis) -> float:
+        """The circuit's predicted success of the correction of ``diagnosis`` as it is sampled
+        (``CausalSamplingCorrection.predicted_success`` over ``PREDICTION_DRAWS`` draws with a generator keyed
+        by the correction; NaN where none can be drawn). Cached by correction."""
+        key = self._key(diagnosis)
+        if key not in self._predictions:
+            try:
+                sampler = self.sampler(diagnosis)
+            except CircuitError:
+                self._predictions[key] = math.nan
+            else:
+                keyed = generator(key[0], *(round(v * 1e6) % (1 << 31) for v in key[1:]))
+                self._predictions[key] = sampler.predicted_success(self.causal, PREDICTION_DRAWS, keyed).mean
+        return self._predictions[key]
 
     def _midpoint(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
         batch, b = diagnosis.batch, diagnosis.index
@@ -128,25 +170,15 @@ class CausalDiagnoser:
             **{f"primary_{rule}": r.primary_index for rule, r in by_rule.items()},
         }
 
-    def predicted_success(self, plans: Tensor, draws: int = 512) -> list[float]:
+    def predicted_success(self, plans: Tensor) -> list[float]:
         """The circuit's predicted success of the correction of each rejected plan ``[B, 5]``, as the
-        correction is sampled (``CausalSamplingCorrection.predicted_success``; NaN where no correction is
-        issued). Cached by correction, drawn with a generator keyed by the correction."""
+        correction is sampled (:meth:`predicted_correction_success`); NaN where no correction is issued (out
+        of support, or declined by ``correct_when``)."""
         out = []
         for diagnosis in self.diagnose(plans):
-            if diagnosis.out_of_support:
-                out.append(math.nan)
-                continue
-            key = self._key(diagnosis)
-            if key not in self._predictions:
-                try:
-                    sampler = self.sampler(diagnosis)
-                except CircuitError:
-                    self._predictions[key] = math.nan
-                else:
-                    keyed = generator(key[0], *(round(v * 1e6) % (1 << 31) for v in key[1:]))
-                    self._predictions[key] = sampler.predicted_success(self.causal, draws, keyed).mean
-            out.append(self._predictions[key])
+            predicted = math.nan if diagnosis.out_of_support else self.predicted_correction_success(diagnosis)
+            declined = self.correct_when == "expected-better" and not predicted > self.predicted_fresh_success
+            out.append(math.nan if declined else predicted)
         return out
 
     @staticmethod

@@ -95,6 +95,10 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
         lines_predicted = [_row(["Corrected, as the model predicted", *cells])]
     else:
         lines_predicted = []
+    fresh = anatomy.get("predicted_fresh_success")
+    if fresh is not None:  # the training JPT's planner: the methods that do not adapt
+        cells = ["n/a" if m.adapts else f"{100 * fresh:.1f}%" for m in methods]
+        lines_predicted.insert(0, _row(["Unconstrained, as the model predicted", *cells]))
     for kind, label in (("first", "First attempts"), ("retry", "Unconstrained retries"), ("corrected", "Corrected")):
         cells = []
         for m in methods:

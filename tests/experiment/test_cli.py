@@ -26,6 +26,7 @@ def test_help_and_usage_errors(capsys):
         (["experiment"], "required: --out"),
         (["experiment", "--out", "x", "--seeds", "0"], ">= 1"),
         (["experiment", "--out", "x", "--jpt", "medium"], "invalid choice"),
+        (["experiment", "--out", "x", "--correct-when", "sometimes"], "invalid choice"),
         (["test-plans", "f.csv", "--world", "mars", "--out", "v.csv"], "invalid choice"),
     ):
         try:
@@ -56,6 +57,8 @@ def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
     assert main(argv) == 1  # the store holds a run: needs --resume
     assert "--resume" in capsys.readouterr().err
     assert main([*argv, "--resume"]) == 0
+    assert main([*argv, "--resume", "--correct-when", "expected-better"]) == 1  # another setting
+    assert "correct_when" in capsys.readouterr().err
 
 
 def test_test_plans_reports_verdicts(tmp_path, capsys):

@@ -160,6 +160,32 @@ def test_a_failing_correction_falls_back_to_the_unconstrained_candidate():
         assert [a.plan.tolist() for a in runs] == [a.plan.tolist() for a in base[i]]
 
 
+def test_a_declined_correction_draws_the_unconstrained_candidate():
+    """A diagnoser may decline a correction (``correct`` returns None): the next attempt is then the common
+    unconstrained candidate, not counted as corrected; the corrections it issues are drawn as before."""
+    class Choosy(FakeDiagnoser):
+        def correct(self, diagnosis, generator):
+            return None if diagnosis.primary == 3 else super().correct(diagnosis, generator)
+
+    base = by_iteration(run_chunk(spec("baseline"), 0, list(range(64))))
+    choosy = by_iteration(run_chunk(spec("causal", diagnoser=Choosy()), 0, list(range(64))))
+    always = by_iteration(run_chunk(spec("causal"), 0, list(range(64))))
+    declined = issued = 0
+    for i, runs in choosy.items():
+        for before, a in zip(runs, runs[1:]):
+            after_diagnosis = not before.corrected and before.diagnosis is not None and not before.out_of_support
+            if after_diagnosis and before.diagnosis["primary_cause"] == 3:
+                declined += 1
+                assert not a.corrected and torch.equal(a.plan, base[i][a.attempt - 1].plan)
+            elif after_diagnosis:
+                issued += 1
+                assert a.corrected
+        first = runs[0]
+        if first.diagnosis is not None and not first.out_of_support and first.diagnosis["primary_cause"] == 0:
+            assert torch.equal(runs[1].plan, always[i][1].plan)  # the same correction as without declining
+    assert declined > 0 and issued > 0
+
+
 def _outcomes(attempts):
     return [(a.iteration, a.attempt, a.plan.tolist(), a.passed, a.corrected, a.stage) for a in attempts]
 

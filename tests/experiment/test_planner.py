@@ -102,3 +102,35 @@ def test_every_leaf_sees_its_success_share(circuit):
         p_z = float(units["z"].probability({units["z"].variable: (TAU, math.inf)})[0])
         p_success = float(units["success"].probability({units["success"].variable: {"success"}})[0])
         assert abs(p_z - p_success) < 1e-9
+
+
+def test_expected_better_issues_only_corrections_predicted_to_beat_a_fresh_sample(circuit):
+    """``correct_when="expected-better"``: a correction is drawn exactly where the circuit predicts it to pass
+    more often than a fresh sample of the planning distribution. For a JPT (one leaf per plan, routing on the
+    causes) that fresh prediction is sum_l w_l s_l^2 / sum_l w_l s_l (weights w_l, success shares s_l)."""
+    gated = CausalDiagnoser(circuit, TAU, correct_when="expected-better")
+    always = CausalDiagnoser(circuit, TAU)
+    table = circuit.table
+    weights, leaves = table.log_weights.exp(), torch.arange(table.num_components)
+    z = torch.full_like(leaves, table.slot[len(table.variables) - 1])
+    shares = 1.0 - table.cells.cdf_at(z, leaves, torch.full((len(leaves),), TAU, dtype=torch.float64))
+    exact = float((weights * shares**2).sum() / (weights * shares).sum())
+    assert gated.predicted_fresh_success == pytest.approx(exact, abs=0.05)
+    plans = uniform_plans(300, generator(5))
+    rejected = plans[~feasible(plans)][:60]
+    issued = declined = 0
+    for k, (a, b) in enumerate(zip(gated.diagnose(rejected), always.diagnose(rejected), strict=True)):
+        predicted = gated.predicted_correction_success(a)
+        plan = gated.correct(a, generator(6, k))
+        if predicted > gated.predicted_fresh_success:
+            issued += 1
+            assert torch.equal(plan, always.correct(b, generator(6, k)))
+        else:
+            declined += 1
+            assert plan is None
+        assert always.correct(b, generator(6, k)) is not None
+    assert issued and declined
+    predictions = gated.predicted_success(rejected)
+    assert sum(not math.isnan(p) for p in predictions) == issued
+    with pytest.raises(ValueError, match="correct_when"):
+        CausalDiagnoser(circuit, TAU, correct_when="sometimes")
