@@ -95,6 +95,11 @@ class FakeDiagnoser:
     certificate: FakeCertificate = field(default_factory=FakeCertificate)
     diagnosed: int = 0
     corrected_from: list = field(default_factory=list)
+    predicted_fresh_success: float = 0.25  # what the fake model predicts for a fresh sample
+
+    def predicted_success(self, plans: torch.Tensor) -> list[float]:
+        """The fake model's prediction for each rejected plan's correction: 1 where it would fix table_y."""
+        return [1.0 if d.primary == 3 else 0.5 for d in self.diagnose(plans)]
 
     def verify(self) -> FakeCertificate:
         return self.certificate

@@ -63,6 +63,12 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
     )
     text = (tmp_path / "tables.md").read_text()
     assert "High-quality JPT" in text and "Degraded JPT" in text and "Retry-attempt reduction" in text
+    for name in ("high", "degraded"):  # the model's predictions: for fresh samples and for the corrections
+        anatomy = on_disk[name]["anatomy"]
+        assert anatomy["predicted_fresh_success"] == 0.25
+        assert 0.5 <= anatomy["predicted_correction_success"]["causal"] <= 1.0
+    assert "| Unconstrained, as the model predicted | 25.0% | 25.0% | n/a | n/a |" in text
+    assert "| Corrected, as the model predicted | n/a |" in text
 
 
 def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
