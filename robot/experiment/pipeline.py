@@ -474,6 +474,9 @@ def summarize_runs(
         for method in methods:
             episodes = store.episodes(f"{name}/{method.name}")
             episodes = episodes[(episodes["iteration"] < config.iterations) & (episodes["seed"] < config.seeds)]
+            # in plan order, not the store's (which depends on how workers interleaved): the anatomy's
+            # evenly spaced subsamples are then the same for every run with the same settings
+            episodes = episodes.sort_values(["seed", "iteration", "attempt"], kind="stable", ignore_index=True)
             runs[method.name] = episodes
             per_method[method.name] = [seed_metrics(episodes[episodes["seed"] == s]) for s in range(config.seeds)]
         ranges = metric_ranges(config.iterations, config.max_attempts)

@@ -4,6 +4,7 @@ import pytest
 import torch
 from experiment_fakes import FakeJudge, fake_components
 
+import robot.experiment.anatomy
 from robot.errors import ExperimentError
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.methods import METHODS
@@ -167,7 +168,10 @@ def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
     assert (tmp_path / "pi_curves_high.png").exists()
 
 
-def test_worker_processes_give_the_same_episodes_and_summary(tmp_path):
+def test_worker_processes_give_the_same_episodes_and_summary(tmp_path, monkeypatch):
+    monkeypatch.setattr(robot.experiment.anatomy, "MAX_PREDICTED", 7)  # a subsample, which must not depend on
+    # the order in which the workers stored their chunks
+
     def run(out, workers):
         summary = experiment(config(out, jpts=("high",), iterations=40, workers=workers), fake_components())
         store = open_store(config(out, jpts=("high",), resume=True))
@@ -182,6 +186,7 @@ def test_worker_processes_give_the_same_episodes_and_summary(tmp_path):
     for method in METHODS.names():
         for metric in ("total_failed_attempts", "corrected_attempts", "max_attempts", "tester_calls"):
             assert one["high"][method][metric] == two["high"][method][metric]
+    assert one["high"]["anatomy"] == two["high"]["anatomy"]
     assert one["collection"] == two["collection"]
 
 
