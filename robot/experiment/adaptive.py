@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 
 from robot.errors import ExperimentError
-from robot.experiment.training import completed, effect_column, leaf_of
+from robot.experiment.training import completed, effect_column, leaf_of, passed_rows, success_shares
 from robot.experiment.verdicts import Verdicts
 from torch_causal_pc import Symbolic
 from torch_causal_pc.compiled.cells import CellTable
@@ -67,18 +67,9 @@ class AdaptiveJpt:
         self.effect = self.table.variables[-1]
         self.slot = self.table.slot[len(self.table.variables) - 1]
         self.prior_rows = self.table.log_weights.exp() * rows
-        self.prior_successes = self._shares(self.table) * self.prior_rows
+        self.prior_successes = success_shares(self.table, self.tau) * self.prior_rows
         self.rows = torch.zeros_like(self.prior_rows)
         self.successes = torch.zeros_like(self.prior_rows)
-
-    def _shares(self, table: Any) -> Tensor:
-        """``[L]`` P(success | component) of ``table``."""
-        if isinstance(self.effect, Symbolic):
-            return table.probs[self.slot, :, 1].clone()
-        components = torch.arange(table.num_components)
-        below = table.cells.cdf_at(torch.full_like(components, self.slot), components,
-                                   torch.full((table.num_components,), self.tau, dtype=table.dtype))
-        return 1.0 - below
 
     @staticmethod
     def _check(certificate: Any) -> None:
@@ -93,7 +84,7 @@ class AdaptiveJpt:
             return
         self.deployed.append(rows.clone())
         leaf = leaf_of(self.table, rows)
-        passed = rows[:, -1] == 1 if isinstance(self.effect, Symbolic) else rows[:, -1] >= self.tau
+        passed = passed_rows(self.effect, rows[:, -1], self.tau)
         size = self.table.num_components
         self.rows += torch.bincount(leaf, minlength=size).to(torch.float64)
         self.successes += torch.bincount(leaf, weights=passed.to(torch.float64), minlength=size)

@@ -102,12 +102,17 @@ class CausalDiagnoser:
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor | None:
         """``[5]`` one plan from the correction of ``diagnosis``, or None where ``correct_when`` declines it
         (the correction is not expected to beat a fresh sample)."""
-        if self.correct_when == "expected-better" and not (
-                self.predicted_correction_success(diagnosis) > self.predicted_fresh_success):
-            return None  # NaN (no correction to draw) is declined too
+        if self._declines(diagnosis):
+            return None
         if self.midpoint:
             return self._midpoint(diagnosis, generator)
         return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
+
+    def _declines(self, diagnosis: Diagnosis) -> bool:
+        """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, where its
+        predicted success is not above a fresh sample's (NaN, no correction to draw, is declined too)."""
+        return self.correct_when == "expected-better" and not (
+            self.predicted_correction_success(diagnosis) > self.predicted_fresh_success)
 
     @property
     def predicted_fresh_success(self) -> float:
@@ -174,12 +179,8 @@ class CausalDiagnoser:
         """The circuit's predicted success of the correction of each rejected plan ``[B, 5]``, as the
         correction is sampled (:meth:`predicted_correction_success`); NaN where no correction is issued (out
         of support, or declined by ``correct_when``)."""
-        out = []
-        for diagnosis in self.diagnose(plans):
-            predicted = math.nan if diagnosis.out_of_support else self.predicted_correction_success(diagnosis)
-            declined = self.correct_when == "expected-better" and not predicted > self.predicted_fresh_success
-            out.append(math.nan if declined else predicted)
-        return out
+        return [math.nan if diagnosis.out_of_support or self._declines(diagnosis)
+                else self.predicted_correction_success(diagnosis) for diagnosis in self.diagnose(plans)]
 
     @staticmethod
     def _key(diagnosis: Diagnosis) -> tuple:

@@ -25,7 +25,7 @@ import torch
 from torch import Tensor
 
 from robot.tester.stages import STAGES
-from torch_causal_pc import Continuous, Symbolic, fit_jpt, jpt_leaves
+from torch_causal_pc import Continuous, Symbolic, fit_jpt
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
 APPROACH = CAUSES[:4]
@@ -137,6 +137,24 @@ def leaf_of(table, rows: Tensor) -> Tensor:
     return table.routing.lookup(rows)
 
 
+def passed_rows(effect, values: Tensor, tau: float) -> Tensor:
+    """``[N]`` bool: effect column ``values [N]`` meet the success event of ``effect`` (the code of
+    ``success``, or ``z >= tau``)."""
+    return values == 1 if isinstance(effect, Symbolic) else values >= tau
+
+
+def success_shares(table, tau: float) -> Tensor:
+    """``[L]`` P(success | component) of a planner JPT's leaf table (effect last; a continuous effect's
+    success is ``z >= tau``)."""
+    effect, slot = table.variables[-1], table.slot[len(table.variables) - 1]
+    if isinstance(effect, Symbolic):
+        return table.probs[slot, :, SUCCESS_VALUES.index("success")].clone()
+    components = torch.arange(table.num_components)
+    below = table.cells.cdf_at(torch.full_like(components, slot), components,
+                               torch.full((table.num_components,), tau, dtype=table.dtype))
+    return 1.0 - below
+
+
 def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
     """How each leaf of a planner JPT sees success, against the rows it was fitted on (its ``fitted_rows``
     where :func:`fit_planner_jpt` kept them, i.e. after a setting's noise; else ``data [N, 6]``): the number
@@ -144,22 +162,17 @@ def leaf_success(circuit, data: Tensor, tau: float) -> dict[str, float | int]:
     up to rounding when the effect keeps success exact, besides the pseudo-row a leaf without one side gets),
     and the range and number of distinct values of P(success | leaf)."""
     data = getattr(circuit, "fitted_rows", data)
-    event = success_event(circuit, tau)
-    effect = circuit.variables[-1]
-    success = data[:, -1] == 1 if isinstance(effect, Symbolic) else data[:, -1] >= tau
-    leaf_of_row = leaf_of(circuit.table, data)
-    shares, gaps = [], []
-    for k, leaf in enumerate(jpt_leaves(circuit)):
-        unit = next(u for u in leaf.unit.children_units if u.variable.name == effect.name)
-        p = float(unit.probability(event)[0])
-        rows = success[leaf_of_row == k]
-        shares.append(p)
-        if len(rows) and 0 < float(rows.double().mean()) < 1:  # both sides seen: no pseudo-row
-            gaps.append(abs(p - float(rows.double().mean())))
+    shares = success_shares(circuit.table, tau)
+    leaf = leaf_of(circuit.table, data)
+    rows = torch.bincount(leaf, minlength=len(shares)).to(torch.float64)
+    successes = torch.bincount(leaf, weights=passed_rows(circuit.variables[-1], data[:, -1], tau).to(
+        torch.float64), minlength=len(shares))
+    mixed = (successes > 0) & (successes < rows)  # both sides seen: no pseudo-row
+    gaps = (shares - successes / rows.clamp_min(1.0))[mixed].abs()
     return {
         "leaves": len(shares),
-        "max_gap_to_success_share": max(gaps, default=0.0),
-        "success_min": min(shares),
-        "success_max": max(shares),
-        "distinct_success": len({round(s, 9) for s in shares}),
+        "max_gap_to_success_share": float(gaps.max()) if len(gaps) else 0.0,
+        "success_min": float(shares.min()),
+        "success_max": float(shares.max()),
+        "distinct_success": len({round(float(s), 9) for s in shares}),
     }

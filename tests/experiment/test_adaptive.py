@@ -11,7 +11,7 @@ from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.loop import generator
 from robot.experiment.pipeline import uniform_plans
 from robot.experiment.planner import CausalDiagnoser, JptPlanner
-from robot.experiment.training import JPT_SETTINGS, fit_planner_jpt
+from robot.experiment.training import JPT_SETTINGS, fit_planner_jpt, success_shares
 from torch_causal_pc import jpt_leaves
 
 TAU = 0.7
@@ -39,11 +39,11 @@ def adaptive(circuit):
 def test_a_verdict_updates_its_leaf_beta_style(circuit):
     learner = adaptive(circuit)
     leaves = jpt_leaves(circuit)
-    before = learner._shares(learner.table)
+    before = success_shares(learner.table, TAU)
     feasible_plans = PLANS[feasible(PLANS)][:40]
     failures = torch.cat([feasible_plans, torch.zeros(40, 1, dtype=torch.float64)], 1)  # they fail in "deployment"
     learner.observe(failures)
-    after = learner._shares(learner.table)
+    after = success_shares(learner.table, TAU)
     leaf = learner.table.routing.lookup(failures)
     for l in torch.unique(leaf).tolist():
         prior = leaves[l].weight * len(DATA)
@@ -65,7 +65,7 @@ def test_successes_raise_the_share_and_the_diagnosis_runs_on_the_update(circuit)
     plans = PLANS[~feasible(PLANS)][:30]
     learner.observe(torch.cat([plans, torch.full((30, 1), 0.9, dtype=torch.float64)], 1))
     leaf = learner.table.routing.lookup(plans)
-    assert bool((learner._shares(learner.table)[leaf] > adaptive(circuit)._shares(circuit.table)[leaf]).all())
+    assert bool((success_shares(learner.table, TAU)[leaf] > success_shares(circuit.table, TAU)[leaf]).all())
     diagnoses = learner.diagnose(plans[:5])
     assert len(diagnoses) == 5 and all(not d.out_of_support for d in diagnoses)
     correction = learner.correct(diagnoses[0], generator(3))
@@ -78,10 +78,10 @@ def test_symbolic_effect_is_updated_too():
     circuit = fit_planner_jpt(rows, JPT_SETTINGS["high"], generator(1), effect="success")
     learner = AdaptiveJpt(circuit, rows, TAU, build, lambda deployed: fit_planner_jpt(
         rows, JPT_SETTINGS["high"], generator(1), effect="success", recorded=deployed))
-    before = learner._shares(learner.table)
+    before = success_shares(learner.table, TAU)
     learner.observe(torch.cat([PLANS[:20], torch.zeros(20, 1, dtype=torch.float64)], 1))
     leaf = learner.table.routing.lookup(PLANS[:20])
-    assert bool((learner._shares(learner.table)[leaf] < before[leaf]).all())
+    assert bool((success_shares(learner.table, TAU)[leaf] < before[leaf]).all())
     assert learner.table.probs[learner.slot].sum(-1).sub(1).abs().max() < 1e-12
 
 
@@ -95,7 +95,7 @@ def test_refit_and_replay_rebuild_the_same_state(circuit):
     replayed = adaptive(circuit)
     replayed.replay([chunks[0], chunks[1], chunks[2]], [False, True, False])
     assert live.refits == replayed.refits == 1
-    assert torch.equal(live._shares(live.table), replayed._shares(replayed.table))
+    assert torch.equal(success_shares(live.table, TAU), success_shares(replayed.table, TAU))
     assert torch.equal(live.table.log_weights, replayed.table.log_weights)
     assert live.certificate.circuit_fingerprint == replayed.certificate.circuit_fingerprint
     assert math.isclose(float(live.rows.sum()), 100.0)  # counts since the refit
