@@ -515,10 +515,11 @@ def summarize_runs(
 
 def _test_in_parallel(judge: Judge, plans: Tensor, workers: int) -> Tensor:
     """``[N]`` the judge's pass verdicts of ``plans [N, 5]``, in ``workers`` processes."""
-    parts = [part for part in torch.tensor_split(plans, max(1, min(workers, len(plans)))) if len(part)]
+    if not len(plans):
+        return torch.zeros(0, dtype=torch.bool)
+    parts = torch.tensor_split(plans, min(workers, len(plans)))  # none empty
     with WorkerPool(len(parts), judge) as pool:
-        return torch.cat([passed for passed in pool.map(_passes, [(part,) for part in parts])]) if parts else (
-            torch.zeros(0, dtype=torch.bool))
+        return torch.cat(list(pool.map(_passes, [(part,) for part in parts])))
 
 
 def _passes(judge: Judge, plans: Tensor) -> Tensor:
