@@ -23,6 +23,7 @@ from robot.experiment.config import (
     DEPLOYMENT_WORLD,
     PAPER_SUCCESSES,
     PROTOCOLS,
+    REFIT_TARGETS,
     RULES,
     TRAINING_WORLD,
     TYPICALITIES,
@@ -141,6 +142,9 @@ def parser() -> argparse.ArgumentParser:
                      "predicts it passes more often than a fresh sample")
     run.add_argument("--refit-every", type=_positive, default=1024,
                      help="adaptive methods refit their JPT every this many iterations (default 1024)")
+    run.add_argument("--refit-targets", choices=REFIT_TARGETS, default="effect",
+                     help="what an adaptive refit's splits separate: the effect (default: where plans pass "
+                     "and fail) or all variables (the first fit's joint criterion)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
     run.add_argument("--data-seed", type=_non_negative, default=0, help="seed of the data collection")
     run.add_argument(
@@ -210,6 +214,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         typicality=args.typicality,
         correct_when=args.correct_when,
         refit_every=args.refit_every,
+        refit_targets=args.refit_targets,
         successes=args.successes,
         tau=args.tau,
         max_attempts=args.max_attempts,

@@ -14,7 +14,10 @@ the certificate's check carry over (``CausalCircuit.reverify``; anything else ru
 certificate stops the run. Every ``refit_every`` iterations (at chunk boundaries) the JPT is refitted with the
 same settings on the training rows (with the same noise as the first fit, where the setting adds some) plus
 the deployment attempts so far, mapped back into the training world's frame and taken as tested, and
-certified in full.
+certified in full. The refit is a function the pipeline passes in; by default it chooses its splits for the
+effect alone (``ExperimentConfig.refit_targets``): the deployment attempts are the planner's own samples, so
+the joint criterion of all six variables splits where they are dense, and its leaves keep passing and
+failing plans together, which no reweighting of leaves can then separate.
 
 The state after a chunk depends only on the attempts before it (the counts add, and a refit sees all of
 them), so a resumed run rebuilds it exactly from the stored episodes (:meth:`AdaptiveJpt.replay`).

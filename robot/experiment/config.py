@@ -30,7 +30,9 @@ TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
     "protocol", "effect", "rule", "typicality", "correct_when", "refit_every",
+    "refit_targets",
 )
+REFIT_TARGETS = ("effect", "all")
 
 
 @dataclass(frozen=True)
@@ -72,12 +74,13 @@ class ExperimentConfig:
     ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
     diagnosis' primary-cause ``rule`` and ``typicality``; when a correction is issued (``correct_when``,
     ``robot.experiment.planner.CORRECT_WHEN``); how often adaptive methods refit
-    (``refit_every`` iterations); chunk and collection batch sizes; where to write (``out``, ``db_url``);
-    ``resume``, ``progress``, ``plots``, ``workers``.
+    (``refit_every`` iterations) and which variables their refits' splits are chosen for (``refit_targets``:
+    ``effect``, the default, or ``all``, the first fit's joint criterion); chunk and collection batch sizes;
+    where to write (``out``, ``db_url``); ``resume``, ``progress``, ``plots``, ``workers``.
 
     Raises:
-        ExperimentError: an unknown JPT, method, effect, rule, typicality or correct_when, a count below 1 or
-            a non-finite tau.
+        ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when or refit_targets, a
+            count below 1 or a non-finite tau.
     """
 
     out: Path
@@ -97,6 +100,7 @@ class ExperimentConfig:
     typicality: str = "density"
     correct_when: str = "always"
     refit_every: int = 1024
+    refit_targets: str = "effect"
     chunk_size: int = 256
     collect_batch: int = 256
     max_collect_attempts: int = 200_000
@@ -117,7 +121,8 @@ class ExperimentConfig:
             raise ExperimentError(f"unknown method {unknown} (choose from {list(METHODS.names())})")
         for name, value, allowed in (("effect", self.effect, EFFECTS), ("rule", self.rule, RULES),
                                      ("typicality", self.typicality, TYPICALITIES),
-                                     ("correct_when", self.correct_when, CORRECT_WHEN)):
+                                     ("correct_when", self.correct_when, CORRECT_WHEN),
+                                     ("refit_targets", self.refit_targets, REFIT_TARGETS)):
             if value not in allowed:
                 raise ExperimentError(f"{name} must be one of {allowed}, got {value!r}")
         for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers",

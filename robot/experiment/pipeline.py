@@ -46,7 +46,7 @@ from robot.experiment.planner import CausalDiagnoser, JptPlanner
 from robot.experiment.protocol import clamp, clamp_boxes, snap
 from robot.experiment.report import write_reports
 from robot.experiment.tester_judge import TesterJudge
-from robot.experiment.training import CAUSES, JPT_SETTINGS, fit_planner_jpt, training_data
+from robot.experiment.training import CAUSES, JPT_SETTINGS, fit_planner_jpt, plan_variables, training_data
 from robot.experiment.verdicts import Judge, Verdicts, safe_test
 from robot.experiment.workers import WorkerPool
 from robot.tester.plans import OPEN_PLAN_SPACE, transfer
@@ -64,7 +64,8 @@ class Components:
     """The parts the pipeline calls (real robot and circuits by default; tests pass fakes).
 
     ``judge(world, tau)`` the judge of a world (name or path); ``fit(data [N, 6], jpt name, generator,
-    recorded=None)`` (``recorded [M, 6]``: rows the experiment recorded itself, fitted as they are);
+    recorded=None, targets=None)`` (``recorded [M, 6]``: rows the experiment recorded itself, fitted as they
+    are; ``targets``: the variable names the splits are chosen for, None for all);
     ``planner(circuit, tau)``; ``diagnoser(circuit, tau)`` with ``verify()``; ``transfer(source, target)``
     the map of plans [B, 5] from world ``source``'s coordinates (the planner's) into ``target``'s;
     ``uniform(n, generator)`` draws the collection plans; ``learner(circuit, training rows [N, 6], build,
@@ -432,16 +433,17 @@ def _run_task(state: dict, name: str, seed: int, chunks: tuple, history: dict) -
 
 def _learner(state: dict, name: str):
     """A fresh learning planner for JPT ``name`` (its refits see the first fit's training log, then the
-    deployment attempts of its own run)."""
+    deployment attempts of its own run, and choose their splits for ``config.refit_targets``)."""
     config, parts, models = state["config"], state["parts"], state["models"]
 
     def build(circuit):
         return parts.planner(circuit, config.tau), parts.diagnoser(circuit, config.tau)
 
     training = models[name]["training"]
+    targets = (plan_variables(config.effect)[-1].name,) if config.refit_targets == "effect" else None
 
     def refit(deployed: Tensor):
-        return parts.fit(training, name, fit_generator(config, name), recorded=deployed)
+        return parts.fit(training, name, fit_generator(config, name), recorded=deployed, targets=targets)
 
     return parts.learner(models[name]["circuit"], training, build, refit)
 
@@ -534,8 +536,8 @@ def default_components(config: ExperimentConfig) -> Components:
     causes = CAUSES if protocol.diagnose_arm else tuple(c for c in CAUSES if c != "arm")
     return Components(
         judge=TesterJudge,
-        fit=lambda data, name, gen, recorded=None: fit_planner_jpt(
-            data, JPT_SETTINGS[name], gen, config.effect, config.tau, causes, recorded),
+        fit=lambda data, name, gen, recorded=None, targets=None: fit_planner_jpt(
+            data, JPT_SETTINGS[name], gen, config.effect, config.tau, causes, recorded, targets),
         planner=JptPlanner,
         diagnoser=lambda circuit, tau: CausalDiagnoser(
             circuit, tau, config.rule, config.typicality, causes, protocol.midpoint, config.correct_when

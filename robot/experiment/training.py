@@ -102,7 +102,8 @@ JPT_SETTINGS = {"high": JptSetting(0.005, 25, 0.0), "degraded": JptSetting(0.15,
 
 
 def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generator, effect: str = "z",
-                    tau: float = 0.7, causes: tuple[str, ...] = CAUSES, recorded: Tensor | None = None):
+                    tau: float = 0.7, causes: tuple[str, ...] = CAUSES, recorded: Tensor | None = None,
+                    targets: tuple[str, ...] | None = None):
     """A JPT over :func:`plan_variables` that splits on the diagnosed ``causes`` only (so it is
     marginal-deterministic on them). ``data [N, 6]`` is the training log: ``setting.noise`` is added to its
     approach coordinates first (drawn from ``generator``, so the same generator gives the same noisy log).
@@ -110,8 +111,10 @@ def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generato
     attempts, exactly as tested): they are fitted as they are, since the noise models the quality of the
     training log, not of the loop's own records (noised again at every refit, rows drawn from a noisy model
     would spread the support by ``setting.noise`` per refit). With the ``z`` effect, events ``z >= tau``
-    stay exact per leaf (an effect threshold at ``tau``). The rows it was fitted on (after the noise) are kept
-    as the circuit's ``fitted_rows``."""
+    stay exact per leaf (an effect threshold at ``tau``). ``targets`` names the variables whose impurity the
+    splits reduce (default: all six, the JPT's joint criterion; the adaptive methods' refits name the effect
+    alone, see :mod:`robot.experiment.adaptive`). The rows it was fitted on (after the noise) are kept as the
+    circuit's ``fitted_rows``."""
     data = data.clone()
     if setting.noise > 0:
         data[:, :4] += setting.noise * torch.randn(len(data), 4, generator=generator, dtype=torch.float64)
@@ -121,6 +124,7 @@ def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generato
         data,
         plan_variables(effect),
         features=list(causes),
+        targets=None if targets is None else list(targets),
         min_samples_leaf=setting.min_samples_leaf,
         precision=setting.precision,
         effect_events={"z": tau} if effect == "z" else None,

@@ -182,7 +182,7 @@ def unshifted(plans: torch.Tensor) -> torch.Tensor:
 def fake_components(certificate_passes: bool = True, explode: float | None = None) -> Components:
     return Components(
         judge=lambda world, tau: FakeJudge(world, explode),
-        fit=lambda data, name, gen, recorded=None: ("circuit", name, len(data) + len(
+        fit=lambda data, name, gen, recorded=None, targets=None: ("circuit", name, len(data) + len(
             [] if recorded is None else recorded)),
         planner=lambda circuit, tau: FakePlanner(),
         diagnoser=lambda circuit, tau: FakeDiagnoser(FakeCertificate(certificate_passes)),

@@ -121,3 +121,23 @@ def test_a_refit_sees_the_first_fits_noisy_log_and_the_deployment_rows_as_tested
     assert torch.equal(refitted[len(DATA):], torch.cat([tested, tested[:100]]))
     assert bool((first.fitted_rows[:, :4] != DATA[:, :4]).all())  # the log itself is noisy
     assert float(learner.prior_rows.sum()) == pytest.approx(len(DATA) + 400)
+
+
+def test_a_refit_for_the_effect_moves_the_planner_to_where_the_deployment_passes():
+    """A failure only the deployment shows (here: counter_y >= 0 fails too). Refitted on the coarse
+    setting's training log plus the first planner's tested deployment attempts, a JPT whose splits are chosen
+    for the effect proposes passing plans more often than one grown on the joint criterion of all six
+    variables, whose splits follow where the planner's own attempts are dense."""
+    def passes(plans):
+        return feasible(plans) & (plans[:, 1] < 0.0)
+
+    coarse = JPT_SETTINGS["degraded"]
+    first = fit(DATA, setting=coarse)
+    drawn = JptPlanner(first, TAU).sample(6000, generator(2))
+    tested = torch.cat([drawn, torch.where(passes(drawn), 0.9, 0.0).to(torch.float64)[:, None]], 1)
+    rates = {}
+    for targets in (None, ("z",)):
+        refitted = fit_planner_jpt(DATA, coarse, generator(1), recorded=tested, targets=targets)
+        rates[targets] = float(passes(JptPlanner(refitted, TAU).sample(4000, generator(3))).double().mean())
+    assert rates[None] > float(passes(drawn).double().mean())  # both learn something
+    assert rates[("z",)] > rates[None] + 0.05

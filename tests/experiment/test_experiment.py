@@ -199,9 +199,9 @@ def test_a_jpt_is_fitted_with_the_same_noise_whichever_jpts_a_run_selects(tmp_pa
         parts = fake_components()
         fit = parts.fit
 
-        def recording(data, jpt, gen, recorded=None):
+        def recording(data, jpt, gen, recorded=None, targets=None):
             draws.setdefault((name, jpt), []).append(float(torch.rand(1, generator=gen)))
-            return fit(data, jpt, gen, recorded)
+            return fit(data, jpt, gen, recorded, targets)
 
         parts.fit = recording
         experiment(config(tmp_path / name, jpts=jpts, iterations=40, seeds=1, refit_every=16), parts)
@@ -211,3 +211,22 @@ def test_a_jpt_is_fitted_with_the_same_noise_whichever_jpts_a_run_selects(tmp_pa
     both, alone = draws["both", "degraded"], draws["alone", "degraded"]
     assert len(both) > 2 and len(set(both)) == 1 and both == alone
     assert draws["both", "high"][0] != both[0]
+
+
+@pytest.mark.parametrize(("refit_targets", "expected"), [("effect", ("z",)), ("all", None)])
+def test_refits_choose_their_splits_for_the_configured_targets(tmp_path, refit_targets, expected):
+    """The first fit keeps the JPT's joint criterion (all variables); an adaptive method's refits name the
+    effect alone by default, or keep the joint criterion with ``refit_targets="all"``."""
+    parts = fake_components()
+    fit, calls = parts.fit, []
+
+    def recording(data, jpt, gen, recorded=None, targets=None):
+        calls.append((recorded is not None, targets))
+        return fit(data, jpt, gen, recorded, targets)
+
+    parts.fit = recording
+    experiment(config(tmp_path, jpts=("high",), iterations=40, seeds=1, refit_every=16,
+                      refit_targets=refit_targets), parts)
+    first, refits = calls[0], calls[1:]
+    assert first == (False, None)
+    assert refits and all(call == (True, expected) for call in refits)
