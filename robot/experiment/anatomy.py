@@ -3,6 +3,9 @@
 * ``stages``: per method, the failed attempts by first failing stage (mean per seed);
 * ``pass_rates``: per method, the pass rate of first attempts, of unconstrained retries (later attempts not
   drawn from a correction) and of corrected attempts, over all seeds (None where there are none);
+* ``blocks``: per method, the same per block of iterations (the adaptive methods' refit interval):
+  failed attempts per seed and the pass rates above, so that what learning changes, and what a correction
+  adds at each stage of it, can be read block by block;
 * ``predicted_correction_success``: per method that corrects with the training JPT, the model's mean
   predicted success of its corrections as they are sampled, over at most ``MAX_PREDICTED`` of them (evenly
   spaced), to set against the corrected attempts' pass rate: what the model promised, what the tester
@@ -47,6 +50,18 @@ def pass_rates(episodes: pd.DataFrame) -> dict[str, dict[str, float | int | None
     for kind, mask in kinds.items():
         n = int(mask.sum())
         out[kind] = {"attempts": n, "pass_rate": float(episodes.loc[mask, "passed"].mean()) if n else None}
+    return out
+
+
+def blocks(episodes: pd.DataFrame, seeds: int, iterations: int, size: int) -> list[dict[str, Any]]:
+    """Per block of ``size`` iterations (the last one may be shorter): its first and last iteration, failed
+    attempts per seed and :func:`pass_rates`."""
+    out = []
+    for start in range(0, iterations, size):
+        end = min(start + size, iterations)
+        block = episodes[(episodes["iteration"] >= start) & (episodes["iteration"] < end)]
+        out.append({"iterations": [start, end - 1], "failed_per_seed": float((~block["passed"]).sum()) / seeds,
+                    "pass_rates": pass_rates(block)})
     return out
 
 

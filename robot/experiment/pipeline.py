@@ -24,6 +24,7 @@ from tqdm import tqdm
 from robot.errors import ExperimentError
 from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.anatomy import (
+    blocks,
     pass_rates,
     plan_tensor,
     predicted_correction_success,
@@ -498,6 +499,7 @@ def summarize_runs(
         summary[name]["anatomy"] = {
             "stages": {m: stage_failures(e, config.seeds) for m, e in runs.items()},
             "pass_rates": {m: pass_rates(e) for m, e in runs.items()},
+            "blocks": {m: blocks(e, config.seeds, config.iterations, config.refit_every) for m, e in runs.items()},
             "predicted_correction_success": {
                 m.name: predicted_correction_success(models[name]["diagnoser"], runs[m.name], from_world)
                 for m in methods if m.diagnoses and not m.adapts

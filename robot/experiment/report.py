@@ -81,7 +81,8 @@ def table(summary: dict[str, Any], name: str) -> str:
 
 def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
     """The anatomy (``robot.experiment.anatomy``) as Markdown: failed attempts by stage and pass rates per
-    method, and what one cause alone would have fixed."""
+    method, both per block of iterations where a run has several, and what one cause alone would have
+    fixed."""
     stages = sorted({s for m in methods for s in anatomy["stages"][m.name]},
                     key=lambda s: -max(anatomy["stages"][m.name].get(s, 0.0) for m in methods))
     lines = ["*Failed attempts by first failing stage (mean per seed)*", "",
@@ -91,34 +92,57 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
               _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
     predicted = anatomy.get("predicted_correction_success", {})
     if predicted:
-        cells = ["n/a" if predicted.get(m.name) is None else f"{100 * predicted[m.name]:.1f}%" for m in methods]
+        cells = [_percent(predicted.get(m.name)) for m in methods]
         lines_predicted = [_row(["Corrected, as the model predicted", *cells])]
     else:
         lines_predicted = []
     fresh = anatomy.get("predicted_fresh_success")
     if fresh is not None:  # the training JPT's planner: the methods that do not adapt
-        cells = ["n/a" if m.adapts else f"{100 * fresh:.1f}%" for m in methods]
+        cells = ["n/a" if m.adapts else _percent(fresh) for m in methods]
         lines_predicted.insert(0, _row(["Unconstrained, as the model predicted", *cells]))
     for kind, label in (("first", "First attempts"), ("retry", "Unconstrained retries"), ("corrected", "Corrected")):
         cells = []
         for m in methods:
             rate = anatomy["pass_rates"][m.name][kind]
-            cells.append("n/a" if rate["pass_rate"] is None else f"{100 * rate['pass_rate']:.1f}% ({rate['attempts']})")
+            cells.append("n/a" if rate["pass_rate"] is None else f"{_percent(rate['pass_rate'])} ({rate['attempts']})")
         lines.append(_row([label, *cells]))
     lines += lines_predicted
+    lines += _block_table(anatomy.get("blocks", {}), methods)
     single = anatomy.get("single_cause")
     if single:
         lines += ["", f"*One cause moved alone to the centre of its recommended cell, the rest kept "
                       f"({single['plans']} rejected unconstrained plans)*", "",
                   _row(["Moved cause", "Fixed"]), _row(["---", "---:"])]
-        lines += [_row([c, f"{100 * share:.1f}%"]) for c, share in single["fixed_by_cause"].items()]
-        lines.append(_row(["the best single cause", f"{100 * single['fixed_by_best_cause']:.1f}%"]))
+        lines += [_row([c, _percent(share)]) for c, share in single["fixed_by_cause"].items()]
+        lines.append(_row(["the best single cause", _percent(single["fixed_by_best_cause"])]))
         for rule in ("paper", "gain"):
             named = single[rule]
             gain = "n/a" if named["mean_repair_gain"] is None else f"{named['mean_repair_gain']:.3f}"
             lines.append(_row([f"the primary cause, rule {rule} (mean predicted gain {gain})",
-                               f"{100 * named['fixed_by_named_cause']:.1f}%"]))
+                               _percent(named["fixed_by_named_cause"])]))
     return "\n".join(lines)
+
+
+def _percent(share: float | None) -> str:
+    return "n/a" if share is None else f"{100 * share:.1f}%"
+
+
+def _block_table(by_method: dict[str, list], methods: list) -> list[str]:
+    """The per-block anatomy as Markdown rows (nothing where the run is a single block)."""
+    if not by_method or len(next(iter(by_method.values()))) < 2:
+        return []
+    lines = ["", "*By block of iterations (the adaptive methods' refit interval): failed attempts per seed; pass "
+                 "rate of unconstrained retries / of corrected attempts*", "",
+             _row(["Iterations", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
+    for k, block in enumerate(by_method[methods[0].name]):
+        first, last = block["iterations"]
+        cells = []
+        for m in methods:
+            own = by_method[m.name][k]
+            retry, corrected = (_percent(own["pass_rates"][kind]["pass_rate"]) for kind in ("retry", "corrected"))
+            cells.append(f"{own['failed_per_seed']:.1f} ({retry} / {corrected})")
+        lines.append(_row([f"{first}-{last}", *cells]))
+    return lines
 
 
 def tables(summary: dict[str, Any]) -> str:

@@ -72,6 +72,23 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
     assert "| Corrected, as the model predicted | n/a |" in text
 
 
+def test_the_anatomy_per_block_adds_up_to_the_run(tmp_path):
+    """Blocks of the refit interval (40 iterations in blocks of 16: 0-15, 16-31, 32-39): their failed
+    attempts add up to each method's total, their attempts to its pass-rate counts; tables.md shows them."""
+    summary = experiment(config(tmp_path, jpts=("high",), refit_every=16), fake_components())
+    anatomy = summary["high"]["anatomy"]
+    for method in METHODS.names():
+        blocks = anatomy["blocks"][method]
+        assert [b["iterations"] for b in blocks] == [[0, 15], [16, 31], [32, 39]]
+        total = summary["high"][method]["total_failed_attempts"]["mean"]
+        assert sum(b["failed_per_seed"] for b in blocks) == pytest.approx(total)
+        for kind in ("first", "retry", "corrected"):
+            assert sum(b["pass_rates"][kind]["attempts"] for b in blocks) == anatomy["pass_rates"][method][kind][
+                "attempts"]
+    text = (tmp_path / "tables.md").read_text()
+    assert "*By block of iterations" in text and "| 32-39 |" in text
+
+
 def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
     reference = tmp_path / "reference"
     experiment(config(reference, jpts=("high",)), fake_components())
