@@ -33,6 +33,8 @@ RESUME_KEYS = (
     "refit_targets",
 )
 REFIT_TARGETS = ("effect", "all")
+# what a store written before a setting existed ran with (its resume settings lack the key)
+SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "refit_targets": "all"}
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from robot.experiment.anatomy import (
     single_cause,
     stage_failures,
 )
-from robot.experiment.config import ExperimentConfig
+from robot.experiment.config import SETTINGS_OF_OLDER_STORES, ExperimentConfig
 from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, lock_owner
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
 from robot.experiment.methods import METHODS, Method, reduction_key
@@ -157,8 +157,13 @@ def open_store(config: ExperimentConfig, owner: str | None = None) -> EpisodeSto
 
 
 def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
+    """A new store takes the run's settings; a stored run continues only with ``resume`` and the same
+    settings (a key its settings lack is the behaviour of the version that wrote it,
+    ``SETTINGS_OF_OLDER_STORES``)."""
     settings = config.resume_settings()
     stored = store.get_meta("settings")
+    if stored is not None:
+        stored = {**{k: v for k, v in SETTINGS_OF_OLDER_STORES.items() if k not in stored}, **stored}
     if stored is None:
         if store.count():
             raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")

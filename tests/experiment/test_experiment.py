@@ -142,6 +142,21 @@ def test_resume_rules(tmp_path):
     )
 
 
+def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp_path):
+    """A store written before ``correct_when`` and ``refit_targets`` existed ran the paper's loop with the
+    joint criterion's refits: it resumes with those values and is refused, naming the setting, with others."""
+    experiment(config(tmp_path, jpts=("high",), iterations=16, seeds=1, refit_targets="all"), fake_components())
+    store = open_store(config(tmp_path, jpts=("high",), refit_targets="all", resume=True))
+    older = {k: v for k, v in store.get_meta("settings").items() if k not in ("correct_when", "refit_targets")}
+    store.set_meta("settings", older)
+    store.close()
+    with pytest.raises(ExperimentError, match="settings differ.*refit_targets.*'all', 'effect'"):
+        experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, resume=True), fake_components())
+    summary = experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
+                                resume=True), fake_components())
+    assert summary["high"]["baseline"]["tester_calls"]["n_seeds"] == 1
+
+
 def test_failed_certificate_stops_the_run_with_the_violation(tmp_path):
     with pytest.raises(ExperimentError, match="certificate.*\n.*SumUnit root"):
         experiment(config(tmp_path), fake_components(certificate_passes=False))
