@@ -167,6 +167,8 @@ def test_bad_settings():
         ExperimentConfig(out="x", jpts=("medium",))
     with pytest.raises(ExperimentError, match="iterations must be >= 1"):
         ExperimentConfig(out="x", iterations=0)
+    with pytest.raises(ExperimentError, match="refit_targets must be one of"):
+        ExperimentConfig(out="x", refit_targets="causes")
 
 
 def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
