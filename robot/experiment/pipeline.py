@@ -163,7 +163,7 @@ def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
     settings = config.resume_settings()
     stored = store.get_meta("settings")
     if stored is not None:
-        stored = {**{k: v for k, v in SETTINGS_OF_OLDER_STORES.items() if k not in stored}, **stored}
+        stored = {**SETTINGS_OF_OLDER_STORES, **stored}
     if stored is None:
         if store.count():
             raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")
