@@ -124,7 +124,7 @@ def fit_planner_jpt(data: Tensor, setting: JptSetting, generator: torch.Generato
         data,
         plan_variables(effect),
         features=list(causes),
-        targets=None if targets is None else list(targets),
+        targets=targets,
         min_samples_leaf=setting.min_samples_leaf,
         precision=setting.precision,
         effect_events={"z": tau} if effect == "z" else None,
