@@ -33,7 +33,7 @@ from robot.experiment.config import (
 from robot.experiment.methods import METHODS
 from robot.experiment.pipeline import experiment
 from robot.experiment.plan_file import check_plan_file
-from robot.experiment.planner import CORRECT_WHEN
+from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
 from robot.experiment.report import tables
 from robot.experiment.training import EFFECTS
 from robot.experiment.workers import available_cores
@@ -140,6 +140,10 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--correct-when", choices=CORRECT_WHEN, default="always",
                      help="issue a diagnosis' correction always (the paper's loop) or only where the JPT "
                      "predicts it passes more often than a fresh sample")
+    run.add_argument("--correction", choices=CORRECTIONS, default="cell",
+                     help="how a correction is drawn: cell (the paper's: the primary cause around its "
+                     "recommended cell) or verified (keep the plan parameters that the tester's passing "
+                     "stages vouch for, redraw the others from the JPT given them)")
     run.add_argument("--refit-every", type=_positive, default=1024,
                      help="adaptive methods refit their JPT every this many iterations (default 1024)")
     run.add_argument("--refit-targets", choices=REFIT_TARGETS, default="effect",
@@ -213,6 +217,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         rule=args.rule,
         typicality=args.typicality,
         correct_when=args.correct_when,
+        correction=args.correction,
         refit_every=args.refit_every,
         refit_targets=args.refit_targets,
         successes=args.successes,

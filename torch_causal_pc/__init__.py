@@ -6,6 +6,7 @@ from .causal import (
     DeterminismViolation,
     FailureDiagnosisResult,
     MdVtree,
+    PartialResampling,
     Profile,
     SupportDeterminismVerificationResult,
 )
@@ -47,6 +48,7 @@ from .units import (
 __all__ = [
     "CausalCircuit",
     "CausalSamplingCorrection",
+    "PartialResampling",
     "FailureDiagnosisResult",
     "Profile",
     "MdVtree",

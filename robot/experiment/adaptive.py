@@ -124,8 +124,8 @@ class AdaptiveJpt:
     def sample(self, n: int, generator: torch.Generator) -> Tensor:
         return self.planner.sample(n, generator)
 
-    def diagnose(self, plans: Tensor) -> list:
-        return self.diagnoser.diagnose(plans)
+    def diagnose(self, plans: Tensor, implicated: Tensor | None = None) -> list:
+        return self.diagnoser.diagnose(plans, implicated)
 
     def correct(self, diagnosis: Any, generator: torch.Generator) -> Tensor | None:
         return self.diagnoser.correct(diagnosis, generator)

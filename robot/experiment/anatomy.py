@@ -7,9 +7,9 @@
   failed attempts per seed and the pass rates above, so that what learning changes, and what a correction
   adds at each stage of it, can be read block by block;
 * ``predicted_correction_success``: per method that corrects with the training JPT, the model's mean
-  predicted success of its corrections as they are sampled, over at most ``MAX_PREDICTED`` of them (evenly
-  spaced), to set against the corrected attempts' pass rate: what the model promised, what the tester
-  granted;
+  predicted success of its corrections as they are sampled (with what each verdict implicated, as stored in
+  the diagnosis), over at most ``MAX_PREDICTED`` of them (evenly spaced), to set against the corrected
+  attempts' pass rate: what the model promised, what the tester granted;
 * ``single_cause``: for rejected unconstrained plans (the baseline's rejections, which every method shares
   through the common random numbers; at most ``MAX_DIAGNOSED`` of them, evenly spaced, seeds pooled), what
   moving one diagnosed cause alone (the others kept) to the centre of its recommended cell does, tested with
@@ -20,6 +20,7 @@
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable
 from typing import Any
 
@@ -28,7 +29,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from robot.experiment.training import training_data
+from robot.experiment.training import CAUSES, training_data
 
 MAX_DIAGNOSED = 400
 MAX_PREDICTED = 200
@@ -73,8 +74,17 @@ def predicted_correction_success(diagnoser: Any, episodes: pd.DataFrame,
     if predict is None or not len(diagnosed):
         return None
     diagnosed = diagnosed.iloc[_evenly(len(diagnosed), MAX_PREDICTED)]
-    values = np.array(predict(from_world(plan_tensor(diagnosed))), dtype=float)
+    values = np.array(predict(from_world(plan_tensor(diagnosed)), _implicated(diagnosed["diagnosis"])), dtype=float)
     return float(np.nanmean(values)) if np.isfinite(values).any() else None
+
+
+def _implicated(diagnoses: pd.Series) -> Tensor | None:
+    """``[N, 5]`` what each stored diagnosis' verdict implicated (its ``implicated`` cause names; every cause
+    where a row does not say), or None where no row says."""
+    said = [json.loads(text).get("implicated") for text in diagnoses]
+    if all(names is None for names in said):
+        return None
+    return torch.tensor([[names is None or cause in names for cause in CAUSES] for names in said])
 
 
 def _evenly(n: int, most: int) -> np.ndarray:

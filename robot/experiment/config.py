@@ -17,7 +17,7 @@ from pathlib import Path
 from robot.errors import ExperimentError
 from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
-from robot.experiment.planner import CORRECT_WHEN
+from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
 from robot.experiment.training import EFFECTS, JPT_SETTINGS
 
 TRAINING_WORLD = "open"
@@ -29,12 +29,12 @@ RULES = ("paper", "gain")
 TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
-    "protocol", "effect", "rule", "typicality", "correct_when", "refit_every",
+    "protocol", "effect", "rule", "typicality", "correct_when", "correction", "refit_every",
     "refit_targets",
 )
 REFIT_TARGETS = ("effect", "all")
 # what a store written before a setting existed ran with (its resume settings lack the key)
-SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "refit_targets": "all"}
+SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all"}
 
 
 @dataclass(frozen=True)
@@ -75,14 +75,15 @@ class ExperimentConfig:
     ``successes`` to collect in the training world; the attempt cap ``max_attempts``; the success threshold
     ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
     diagnosis' primary-cause ``rule`` and ``typicality``; when a correction is issued (``correct_when``,
-    ``robot.experiment.planner.CORRECT_WHEN``); how often adaptive methods refit
+    ``robot.experiment.planner.CORRECT_WHEN``) and how it is drawn (``correction``, ``CORRECTIONS``:
+    ``cell``, the paper's, or ``verified``, which keeps what the verdict vouched for); how often adaptive methods refit
     (``refit_every`` iterations) and which variables their refits' splits are chosen for (``refit_targets``:
     ``effect``, the default, or ``all``, the first fit's joint criterion); chunk and collection batch sizes;
     where to write (``out``, ``db_url``); ``resume``, ``progress``, ``plots``, ``workers``.
 
     Raises:
-        ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when or refit_targets, a
-            count below 1 or a non-finite tau.
+        ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction or
+            refit_targets, a count below 1 or a non-finite tau.
     """
 
     out: Path
@@ -101,6 +102,7 @@ class ExperimentConfig:
     rule: str = "paper"
     typicality: str = "density"
     correct_when: str = "always"
+    correction: str = "cell"
     refit_every: int = 1024
     refit_targets: str = "effect"
     chunk_size: int = 256
@@ -124,6 +126,7 @@ class ExperimentConfig:
         for name, value, allowed in (("effect", self.effect, EFFECTS), ("rule", self.rule, RULES),
                                      ("typicality", self.typicality, TYPICALITIES),
                                      ("correct_when", self.correct_when, CORRECT_WHEN),
+                                     ("correction", self.correction, CORRECTIONS),
                                      ("refit_targets", self.refit_targets, REFIT_TARGETS)):
             if value not in allowed:
                 raise ExperimentError(f"{name} must be one of {allowed}, got {value!r}")

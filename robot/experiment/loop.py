@@ -104,21 +104,24 @@ def charge(wall: float, weights: Tensor) -> Tensor:
     return weights * (wall / total) if total > 0 else torch.full_like(weights, wall / max(len(weights), 1))
 
 
-def safe_diagnose(diagnoser: Diagnoser, plans: Tensor) -> tuple[list[Diagnosis | None], float]:
-    """``(diagnoses, wall seconds)``; a plan whose diagnosis raises gets None (no correction)."""
+def safe_diagnose(diagnoser: Diagnoser, plans: Tensor, implicated: Tensor | None = None
+                  ) -> tuple[list[Diagnosis | None], float]:
+    """``(diagnoses, wall seconds)`` of rejected ``plans [B, D]`` (``implicated [B, D]``: what their verdicts
+    implicate, or None); a plan whose diagnosis raises gets None (no correction)."""
     start = time.perf_counter()
     try:
-        diagnoses: list[Diagnosis | None] = list(diagnoser.diagnose(plans))
+        diagnoses: list[Diagnosis | None] = list(diagnoser.diagnose(plans, implicated))
         if len(diagnoses) != len(plans):
             raise ValueError(f"diagnoser returned {len(diagnoses)} results for {len(plans)} plans")
     except Exception:  # noqa: BLE001
-        diagnoses = [_diagnose_one(diagnoser, plan) for plan in plans]
+        diagnoses = [_diagnose_one(diagnoser, plans[b], None if implicated is None else implicated[b])
+                     for b in range(len(plans))]
     return diagnoses, time.perf_counter() - start
 
 
-def _diagnose_one(diagnoser: Diagnoser, plan: Tensor) -> Diagnosis | None:
+def _diagnose_one(diagnoser: Diagnoser, plan: Tensor, implicated: Tensor | None) -> Diagnosis | None:
     try:
-        return diagnoser.diagnose(plan[None])[0]
+        return diagnoser.diagnose(plan[None], None if implicated is None else implicated[None])[0]
     except Exception:  # noqa: BLE001
         return None
 
@@ -231,7 +234,8 @@ class _ChunkRun:
         diagnoses: list[Diagnosis | None] = [None] * len(drawn.rows)
         diagnosis_share = 0.0
         if rejected and spec.diagnoser is not None:
-            found, diagnosis_wall = safe_diagnose(spec.diagnoser, drawn.plans[rejected])
+            implicated = None if verdicts.implicated is None else verdicts.implicated[rejected]
+            found, diagnosis_wall = safe_diagnose(spec.diagnoser, drawn.plans[rejected], implicated)
             diagnosis_share = diagnosis_wall / len(rejected)
             for j, found_j in zip(rejected, found, strict=True):
                 diagnoses[j] = found_j

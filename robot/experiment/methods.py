@@ -44,8 +44,9 @@ class Diagnosis(Protocol):
 
 
 class Diagnoser(Protocol):
-    def diagnose(self, plans: Tensor) -> list[Diagnosis]:
-        """One diagnosis per rejected plan ``[B, D]`` (planner coordinates)."""
+    def diagnose(self, plans: Tensor, implicated: Tensor | None = None) -> list[Diagnosis]:
+        """One diagnosis per rejected plan ``[B, D]`` (planner coordinates); ``implicated [B, D]`` (None
+        where the judge does not say) the plan columns each verdict implicates (``Verdicts.implicated``)."""
 
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor | None:
         """``[D]`` one plan from the one-shot correction of ``diagnosis``, or None where the diagnoser

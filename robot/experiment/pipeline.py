@@ -547,7 +547,8 @@ def default_components(config: ExperimentConfig) -> Components:
             data, JPT_SETTINGS[name], gen, config.effect, config.tau, causes, recorded, targets),
         planner=JptPlanner,
         diagnoser=lambda circuit, tau: CausalDiagnoser(
-            circuit, tau, config.rule, config.typicality, causes, protocol.midpoint, config.correct_when
+            circuit, tau, config.rule, config.typicality, causes, protocol.midpoint, config.correct_when,
+            config.correction,
         ),
         transfer=transfer,
         learner=lambda circuit, training, build, refit: AdaptiveJpt(circuit, training, config.tau, build, refit),

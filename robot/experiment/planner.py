@@ -11,11 +11,19 @@ from torch import Tensor
 
 from robot.experiment.loop import generator
 from robot.experiment.training import CAUSES, leaf_success, success_event
-from torch_causal_pc import CausalCircuit, CausalSamplingCorrection, CircuitError, Symbolic
+from torch_causal_pc import (
+    CausalCircuit,
+    CausalSamplingCorrection,
+    CircuitError,
+    PartialResampling,
+    Symbolic,
+    ZeroProbabilityError,
+)
 from torch_causal_pc.causal.correction import support_range
 
 MIDPOINT_STEP = 0.05  # m: how far the paper's published correction moves the primary cause at most
 CORRECT_WHEN = ("always", "expected-better")  # when a diagnoser issues the correction of a diagnosis
+CORRECTIONS = ("cell", "verified")  # how a correction is drawn (see CausalDiagnoser)
 PREDICTION_DRAWS = 512  # plans drawn to predict the success of a correction or of a fresh sample
 
 
@@ -33,11 +41,21 @@ class JptPlanner:
 
 
 class Diagnosis:
-    """Plan ``index`` of a batched :class:`FailureDiagnosisResult`, as the loop sees it (sliced lazily)."""
+    """Plan ``index`` of a batched :class:`FailureDiagnosisResult`, as the loop sees it (sliced lazily), with
+    the plan ``[5]`` and what its verdict implicates (``implicated [5]`` bool over the plan columns, None
+    where the judge did not say; ``Verdicts.implicated``)."""
 
-    def __init__(self, batch, index: int):
-        self.batch, self.index = batch, index
+    def __init__(self, batch, index: int, plan: Tensor, implicated: Tensor | None = None):
+        self.batch, self.index, self.plan, self.implicated = batch, index, plan, implicated
         self.out_of_support = bool(batch.out_of_support_mask[index])
+
+    @property
+    def vouched(self) -> list[int] | None:
+        """The plan columns a passing check vouched for, where the verdict implicates only some columns
+        (None where it says nothing, or implicates all or none of them)."""
+        if self.implicated is None or bool(self.implicated.all()) or not bool(self.implicated.any()):
+            return None
+        return (~self.implicated).nonzero().flatten().tolist()
 
     @property
     def result(self):
@@ -45,19 +63,31 @@ class Diagnosis:
         return self.batch[self.index]
 
     def to_dict(self) -> dict[str, Any]:
-        return self.batch.plan_dict(self.index, include_profiles=False)
+        out = self.batch.plan_dict(self.index, include_profiles=False)
+        if self.implicated is not None:
+            out["implicated"] = [name for name, hit in zip(CAUSES, self.implicated.tolist(), strict=True) if hit]
+        return out
 
 
 class CausalDiagnoser:
     """Failure diagnosis of rejected plans on a JPT, and the one-shot causal sampling correction.
 
-    The correction draws the primary cause around the recommended cell and the other causes from the
-    planning distribution p(C | success) given that value, so that the planner's learned correlations
-    among successful plans survive; where that conditional has no mass it falls back to the circuit's.
-    With ``midpoint`` (the paper's published code) it sets the primary cause to the midpoint of the
-    recommended cell, moved at most ``MIDPOINT_STEP`` from the observed value, and draws the other causes
-    as one unconditioned sample of the circuit. ``rule`` and ``typicality`` choose the primary cause (see
-    ``torch_causal_pc.causal.diagnosis``); ``causes`` are the diagnosed causes.
+    ``correction`` says how a correction is drawn:
+
+    * ``"cell"`` (the paper's): the primary cause around its recommended cell and the other causes from the
+      planning distribution p(C | success) given that value, so that the planner's learned correlations
+      among successful plans survive; where that conditional has no mass it falls back to the circuit's.
+      With ``midpoint`` (the paper's published code) it sets the primary cause to the midpoint of the
+      recommended cell, moved at most ``MIDPOINT_STEP`` from the observed value, and draws the other causes
+      as one unconditioned sample of the circuit.
+    * ``"verified"``: where the rejection's verdict implicates only some of the plan's columns (the checks
+      that depend on the others passed: ``Diagnosis.vouched``), the vouched columns are kept and the
+      implicated ones drawn from the planning distribution given them, p(C_R | C_K = c_K, success)
+      (``PartialResampling``); elsewhere (the verdict says nothing, or implicates every column; or the kept
+      values have no successful plan) the ``"cell"`` correction.
+
+    ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``);
+    ``causes`` are the diagnosed causes.
 
     ``correct_when`` says when a correction is issued: ``"always"`` (the paper's loop), or
     ``"expected-better"``: only where the circuit predicts that the correction passes more often than a fresh
@@ -68,11 +98,15 @@ class CausalDiagnoser:
     """
 
     def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density",
-                 causes: tuple[str, ...] = CAUSES, midpoint: bool = False, correct_when: str = "always"):
+                 causes: tuple[str, ...] = CAUSES, midpoint: bool = False, correct_when: str = "always",
+                 correction: str = "cell"):
         if correct_when not in CORRECT_WHEN:
             raise ValueError(f"correct_when must be one of {CORRECT_WHEN}, got {correct_when!r}")
+        if correction not in CORRECTIONS:
+            raise ValueError(f"correction must be one of {CORRECTIONS}, got {correction!r}")
         self.circuit, self.tau = circuit, tau
         self.rule, self.typicality, self.midpoint, self.correct_when = rule, typicality, midpoint, correct_when
+        self.correction = correction
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
         self.effect_event = success_event(circuit, tau)
@@ -95,18 +129,36 @@ class CausalDiagnoser:
         """:func:`leaf_success` of this diagnoser's circuit against its training rows ``data [N, 6]``."""
         return leaf_success(self.circuit, data, self.tau)
 
-    def diagnose(self, plans: Tensor) -> list[Diagnosis]:
+    def diagnose(self, plans: Tensor, implicated: Tensor | None = None) -> list[Diagnosis]:
+        """One diagnosis per rejected plan ``[B, 5]``; ``implicated [B, 5]`` (optional) what each verdict
+        implicates (``Verdicts.implicated``)."""
         batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality)
-        return [Diagnosis(batch, k) for k in range(len(plans))]
+        return [Diagnosis(batch, k, plans[k], None if implicated is None else implicated[k])
+                for k in range(len(plans))]
 
     def correct(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor | None:
         """``[5]`` one plan from the correction of ``diagnosis``, or None where ``correct_when`` declines it
         (the correction is not expected to beat a fresh sample)."""
         if self._declines(diagnosis):
             return None
+        resampling = self._resampling(diagnosis)
+        if resampling is not None:
+            return resampling.sample(1, generator=generator)[0, self.columns]
         if self.midpoint:
             return self._midpoint(diagnosis, generator)
         return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
+
+    def _resampling(self, diagnosis: Diagnosis) -> PartialResampling | None:
+        """The ``"verified"`` correction of ``diagnosis``, or None where it does not apply (see the class)."""
+        vouched = diagnosis.vouched if self.correction == "verified" else None
+        if vouched is None:
+            return None
+        row = torch.zeros(len(self.circuit.variables), dtype=torch.float64)
+        row[self.columns] = diagnosis.plan.to(torch.float64)
+        try:
+            return PartialResampling(self.planning, row, [self.circuit.variables[self.columns[c]] for c in vouched])
+        except ZeroProbabilityError:  # no successful plan keeps the vouched values
+            return None
 
     def _declines(self, diagnosis: Diagnosis) -> bool:
         """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, where its
@@ -125,8 +177,13 @@ class CausalDiagnoser:
 
     def predicted_correction_success(self, diagnosis: Diagnosis) -> float:
         """The circuit's predicted success of the correction of ``diagnosis`` as it is sampled
-        (``CausalSamplingCorrection.predicted_success`` over ``PREDICTION_DRAWS`` draws with a generator keyed
-        by the correction; NaN where none can be drawn). Cached by correction."""
+        (``predicted_success`` of its sampler over ``PREDICTION_DRAWS`` draws with a generator keyed by the
+        correction; NaN where none can be drawn). Cached by cell for the ``"cell"`` correction (the verified
+        one is the plan's own)."""
+        resampling = self._resampling(diagnosis)
+        if resampling is not None:  # a plan's own correction: keyed by its kept values, not cached
+            keyed = generator(5_000, *(round(float(v) * 1e6) % (1 << 31) for v in diagnosis.plan))
+            return resampling.predicted_success(self.causal, PREDICTION_DRAWS, keyed).mean
         key = self._key(diagnosis)
         if key not in self._predictions:
             try:
@@ -175,12 +232,13 @@ class CausalDiagnoser:
             **{f"primary_{rule}": r.primary_index for rule, r in by_rule.items()},
         }
 
-    def predicted_success(self, plans: Tensor) -> list[float]:
-        """The circuit's predicted success of the correction of each rejected plan ``[B, 5]``, as the
-        correction is sampled (:meth:`predicted_correction_success`); NaN where no correction is issued (out
-        of support, or declined by ``correct_when``)."""
+    def predicted_success(self, plans: Tensor, implicated: Tensor | None = None) -> list[float]:
+        """The circuit's predicted success of the correction of each rejected plan ``[B, 5]`` (``implicated
+        [B, 5]``: what its verdict implicated, optional), as the correction is sampled
+        (:meth:`predicted_correction_success`); NaN where no correction is issued (out of support, or
+        declined by ``correct_when``)."""
         return [math.nan if diagnosis.out_of_support or self._declines(diagnosis)
-                else self.predicted_correction_success(diagnosis) for diagnosis in self.diagnose(plans)]
+                else self.predicted_correction_success(diagnosis) for diagnosis in self.diagnose(plans, implicated)]
 
     @staticmethod
     def _key(diagnosis: Diagnosis) -> tuple:

@@ -10,6 +10,7 @@ from torch import Tensor
 
 from robot.experiment.verdicts import Verdicts
 from robot.tester.plans import Plans
+from robot.tester.stages import implicated_columns
 from robot.tester.tester import Tester
 from robot.worlds.loader import World
 
@@ -18,7 +19,8 @@ INVALID_PLAN = "invalid_plan"  # the stage of a plan the tester rejected as inpu
 
 class TesterJudge:
     """``test(plans [B, 5]) -> Verdicts`` with the PR2 tester of ``world`` (a World, a bundled world's name or
-    a world file's path) at success threshold ``tau`` (m)."""
+    a world file's path) at success threshold ``tau`` (m); the verdicts say which plan columns only failing
+    stages depend on (``Verdicts.implicated``)."""
 
     def __init__(self, world: World | str | Path, tau: float):
         self.tester = Tester(world, tau=tau)
@@ -49,4 +51,5 @@ class TesterJudge:
             end_xy=torch.full((n, 2), math.nan, dtype=torch.float64),
             time_s=torch.full((n,), report.seconds_per_plan, dtype=torch.float64),
             reason=reasons,
+            implicated=implicated_columns(report.stage_passed, report.stages),
         )

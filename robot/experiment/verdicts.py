@@ -20,7 +20,9 @@ TESTER_ERROR = "tester_error"
 
 @dataclass
 class Verdicts:
-    """A judge's answer for a batch of B plans. ``z`` / ``end_xy``: NaN where unknown."""
+    """A judge's answer for a batch of B plans. ``z`` / ``end_xy``: NaN where unknown. ``implicated``
+    (optional, None where the judge does not say): ``[B, D]`` bool, the plan columns that only failing checks
+    depend on (``robot.tester.stages.implicated_columns``); the others are vouched for by a passing one."""
 
     passed: Tensor  # [B] bool
     stage: list[str | None]  # first failing stage, None where passed
@@ -28,6 +30,7 @@ class Verdicts:
     end_xy: Tensor  # [B, 2] float64 final xy of the object
     time_s: Tensor  # [B] float64 tester's time per plan (relative weights of the batch time)
     reason: list[str]
+    implicated: Tensor | None = None  # [B, D] bool
 
     def rows(self, start: int, stop: int) -> Verdicts:
         """The verdicts of plans ``start`` .. ``stop - 1``."""
@@ -38,6 +41,7 @@ class Verdicts:
             self.end_xy[start:stop],
             self.time_s[start:stop],
             self.reason[start:stop],
+            None if self.implicated is None else self.implicated[start:stop],
         )
 
     def outcome(self, j: int) -> dict[str, Any]:
@@ -102,6 +106,14 @@ def _check_length(verdicts: Verdicts, n: int) -> None:
 
 
 def _concat(parts: Sequence[Verdicts]) -> Verdicts:
+    """One batch of ``parts``; where only some parts say what is implicated, the others implicate every
+    column (nothing is vouched for)."""
+    said = [p.implicated for p in parts if p.implicated is not None]
+    implicated = None
+    if said:
+        width = said[0].shape[1]
+        implicated = torch.cat([p.implicated if p.implicated is not None
+                                else torch.ones(len(p.passed), width, dtype=torch.bool) for p in parts])
     return Verdicts(
         torch.cat([p.passed for p in parts]),
         [s for p in parts for s in p.stage],
@@ -109,4 +121,5 @@ def _concat(parts: Sequence[Verdicts]) -> Verdicts:
         torch.cat([p.end_xy for p in parts]),
         torch.cat([p.time_s for p in parts]),
         [r for p in parts for r in p.reason],
+        implicated,
     )

@@ -14,9 +14,15 @@ is named by its own stage, never by the path's):
    and that configuration is collision-free;
 6. ``placed_height``: the object's final height z >= tau (``PlanBatch.z``).
 
-A new stage: subclass :class:`Stage` (``name``, ``approach``, whether it ``reports_clearance``, ``check``
-of a :class:`~robot.tester.scene.PlanBatch`), then ``STAGES.register(MyStage())`` (``before="..."`` to put
-it earlier). Testers built afterwards run it; their reports get its verdict column, and its clearance
+Each stage declares the plan parameters its verdict depends on (``depends_on``; by default its approach's
+coordinates and the arm, all five for the path). From the verdicts of all stages, :func:`implicated_columns`
+names per plan the parameters a retry has to change; the others are vouched for by a stage that passed (the
+tester is deterministic given the plan).
+
+A new stage: subclass :class:`Stage` (``name``, ``approach``, whether it ``reports_clearance``, what it
+``depends_on`` where that is not its approach's default, ``check`` of a
+:class:`~robot.tester.scene.PlanBatch`), then ``STAGES.register(MyStage())`` (``before="..."`` to put it
+earlier). Testers built afterwards run it; their reports get its verdict column, and its clearance
 column where it reports one.
 """
 
@@ -29,9 +35,11 @@ import torch
 
 from robot.errors import RegistryError, StageError
 from robot.registry import Registry
+from robot.tester.plans import COLUMNS
 from robot.tester.scene import PlanBatch
 
 APPROACHES = ("counter", "table")
+APPROACH_COLUMNS = {"counter": ("counter_x", "counter_y", "arm"), "table": ("table_x", "table_y", "arm")}
 
 
 @dataclass(frozen=True)
@@ -49,13 +57,19 @@ class Stage(ABC):
     """One check of the tester. Attributes (set on the class, or by the instance for a stage class that
     serves several stages): ``name`` (unique), ``approach`` ("counter" or "table": where the stage is judged;
     the render writes its number there), ``reports_clearance`` (whether ``check`` returns a clearance and
-    closest pair per plan) and ``judges_outcome`` (True for a stage judged on the delivered object rather
-    than on a geometric precondition: a plan failing only there ran to its end)."""
+    closest pair per plan), ``judges_outcome`` (True for a stage judged on the delivered object rather
+    than on a geometric precondition: a plan failing only there ran to its end) and ``depends_on`` (the
+    plan columns, ``robot.tester.plans.COLUMNS`` names, its verdict depends on; default: the approach's
+    ``APPROACH_COLUMNS``)."""
 
     name: str
     approach: str
     reports_clearance: bool = True
     judges_outcome: bool = False
+
+    @property
+    def depends_on(self) -> tuple[str, ...]:
+        return APPROACH_COLUMNS[self.approach]
 
     @abstractmethod
     def check(self, batch: PlanBatch) -> StageResult:
@@ -100,8 +114,13 @@ def _describe(value: object) -> str:
 def _declared(stage: Stage) -> None:
     if not isinstance(stage, Stage):
         raise RegistryError(f"a tester stage must be a Stage instance, got {type(stage).__name__}")
+    name = getattr(stage, "name", None)
     if getattr(stage, "approach", None) not in APPROACHES:
-        raise RegistryError(f"stage {getattr(stage, 'name', None)!r}: approach must be one of {APPROACHES}")
+        raise RegistryError(f"stage {name!r}: approach must be one of {APPROACHES}")
+    depends = stage.depends_on
+    if not isinstance(depends, tuple) or not depends or not set(depends) <= set(COLUMNS):
+        raise RegistryError(f"stage {name!r}: depends_on must be a non-empty tuple of plan columns {COLUMNS}, "
+                            f"got {depends!r}")
 
 
 STAGES: Registry[Stage] = Registry("tester stage", _declared)
@@ -136,7 +155,7 @@ class BasePath(Stage):
     (``PlanBatch.path``); its clearance is the planned path's, or where none exists the straight motion's
     against the blocking object."""
 
-    name, approach = "path", "table"
+    name, approach, depends_on = "path", "table", COLUMNS
 
     def check(self, batch: PlanBatch) -> StageResult:
         path = batch.path
@@ -151,6 +170,30 @@ class PlacedHeight(Stage):
 
     def check(self, batch: PlanBatch) -> StageResult:
         return StageResult(batch.z >= batch.scene.tau)
+
+
+def implicated_columns(stage_passed: torch.Tensor, stages: tuple[Stage, ...] | list[Stage]) -> torch.Tensor:
+    """``[B, len(COLUMNS)]`` bool: per plan, the plan columns a retry has to change (``stage_passed [B, S]``
+    the verdicts of ``stages``, in order).
+
+    A passing stage vouches for the columns it depends on where every failing stage depends on some column it
+    does not (each failure can be mended without changing what the passing stage checked; a stage that
+    depends on all of a failing stage's columns, such as the path, vouches for nothing). The implicated
+    columns are those the failing stages depend on that no passing stage vouches for; where a failing stage
+    depends only on vouched columns (no part of the plan alone is to blame, e.g. a path that fails between
+    two valid end poses), all the failing stages' columns are. All False for a plan that passed."""
+    depends = torch.tensor([[column in stage.depends_on for column in COLUMNS] for stage in stages],
+                           dtype=torch.bool).reshape(len(stages), len(COLUMNS))  # [S, P]
+    one = depends.to(torch.int64)
+    # mendable[f, s]: stage f can be mended without changing a column stage s depends on
+    mendable = (depends[:, None, :] & ~depends[None, :, :]).any(2)  # [S, S]
+    failed = ~stage_passed
+    blocked = failed.to(torch.int64) @ (~mendable).to(torch.int64) > 0  # [B, S]: some failure needs s's columns
+    vouched = (stage_passed & ~blocked).to(torch.int64) @ one > 0  # [B, P]
+    suspects = failed.to(torch.int64) @ one > 0
+    implicated = suspects & ~vouched
+    unmendable = (failed & ((depends.to(torch.int64) @ implicated.to(torch.int64).T).T == 0)).any(1)  # [B]
+    return torch.where(unmendable[:, None], suspects, implicated)
 
 
 STAGES.register(CarryPoseFree("counter_base", "counter"))

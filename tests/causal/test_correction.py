@@ -1,4 +1,5 @@
-"""CausalSamplingCorrection: window of the primary cause, the rest from p(x_-i | x_i = v*)."""
+"""Corrections: CausalSamplingCorrection (window of the primary cause, the rest from p(x_-i | x_i = v*)) and
+PartialResampling (kept values, the rest from p(x_R | x_K)), against closed-form conditionals."""
 
 from __future__ import annotations
 
@@ -8,8 +9,10 @@ import math
 import pytest
 import torch
 
-from torch_causal_pc import CausalQueryError
+from torch_causal_pc import CausalQueryError, InvalidDataError, PartialResampling, VariableError, ZeroProbabilityError
 from torch_causal_pc.causal import CausalSamplingCorrection
+
+from .models import SUCCESS
 
 
 def test_continuous_primary_cause(confounded):
@@ -90,3 +93,70 @@ def test_refuses_batches_and_non_circuits(confounded):
         CausalSamplingCorrection(cc.diagnose([{"x": 0.2, "z1": 0.2}, {"x": 1.2, "z1": 0.2}]), cc)
     with pytest.raises(CausalQueryError, match="needs a circuit"):
         CausalSamplingCorrection(cc.diagnose({"x": 0.2, "z1": 0.2}), object())
+
+
+def _row(variables, **values) -> torch.Tensor:
+    """A row over ``variables`` with the given values (NaN elsewhere: only kept values are read)."""
+    return torch.tensor([values.get(v.name, math.nan) for v in variables], dtype=torch.float64)
+
+
+def _close(share: float, p: float, n: int) -> bool:
+    return abs(share - p) < 4 * (p * (1 - p) / n) ** 0.5 + 1e-12
+
+
+def test_partial_resampling_keeps_the_values_and_draws_the_rest_given_them(confounded):
+    cc, joint, success = confounded
+    planning, _ = cc.circuit.conditional(SUCCESS)  # the successful plans
+    names = [v.name for v in planning.variables]
+    resampling = PartialResampling(planning, _row(planning.variables, x=0.75), ["x"])
+    n = 20000
+    rows = resampling.sample(n, torch.Generator().manual_seed(1))
+    assert bool((rows[:, names.index("x")] == 0.75).all()) and bool((rows[:, names.index("y")] >= 1).all())
+    # p(z1 in [0, 1) | x = 0.75, success): x's density at 0.75 is the same in both of x's cell-0 components
+    weights = joint[0] * success[0]
+    assert _close(float((rows[:, names.index("z1")] < 1).double().mean()), weights[0] / weights.sum(), n)
+    assert resampling.kept == [names.index("x")]
+    from_causal = PartialResampling(cc, _row(planning.variables, x=0.75), ["x"])  # its circuit, not p(. | E)
+    assert tuple(from_causal.variables) == tuple(planning.variables)
+    assert bool((from_causal.sample(500, torch.Generator().manual_seed(1))[:, names.index("y")] < 1).any())
+
+
+def test_partial_resampling_of_a_symbolic_value(arm_model):
+    cc, m = arm_model
+    planning, _ = cc.circuit.conditional(SUCCESS)
+    names = [v.name for v in planning.variables]
+    n = 20000
+    rows = PartialResampling(planning, _row(planning.variables, arm=1.0), ["arm"]).sample(
+        n, torch.Generator().manual_seed(2))
+    assert bool((rows[:, names.index("arm")] == 1).all())
+    weights = [m["pw"][w] * (1 - m["p_left"][w]) * m["s"][1][w] for w in range(2)]
+    assert _close(float((rows[:, names.index("w")] < 1).double().mean()), weights[0] / sum(weights), n)
+
+
+def test_partial_resampling_predicts_its_success_exactly_in_expectation(confounded):
+    cc, joint, success = confounded
+    resampling = PartialResampling(cc.circuit, _row(cc.variables, x=0.75), ["x"])
+    predicted = resampling.predicted_success(cc, 20000, torch.Generator().manual_seed(3))
+    exact = float((joint[0] * success[0]).sum() / joint[0].sum())  # E over z1 ~ p(z1 | x) of P(y >= 1 | x, z1)
+    assert abs(predicted.mean - exact) < 4 * predicted.stderr and predicted.undefined_share == 0.0
+    assert float(resampling.density) == pytest.approx(joint[0].sum() * 0.7 / 0.5)  # p(x = 0.75)
+
+
+def test_partial_resampling_rejects_bad_input_by_name(confounded, arm_model):
+    cc, _, _ = confounded
+    variables = cc.variables
+    with pytest.raises(CausalQueryError, match="at least one variable"):
+        PartialResampling(cc, _row(variables, x=0.75), [])
+    with pytest.raises(VariableError, match="'torso'"):
+        PartialResampling(cc, _row(variables, x=0.75), ["torso"])
+    with pytest.raises(InvalidDataError, match="plan must be"):
+        PartialResampling(cc, torch.zeros(2, dtype=torch.float64), ["x"])
+    with pytest.raises(InvalidDataError, match="'x': the kept value nan is not finite"):
+        PartialResampling(cc, _row(variables), ["x"])
+    with pytest.raises(ZeroProbabilityError):
+        PartialResampling(cc, _row(variables, x=5.0), ["x"])
+    with pytest.raises(CausalQueryError, match="needs a circuit"):
+        PartialResampling(object(), _row(variables, x=0.75), ["x"])
+    arm_cc, _ = arm_model
+    with pytest.raises(InvalidDataError, match="'arm': 2.0 is not the code of one of"):
+        PartialResampling(arm_cc, _row(arm_cc.variables, arm=2.0), ["arm"])

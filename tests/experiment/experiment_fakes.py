@@ -97,14 +97,14 @@ class FakeDiagnoser:
     corrected_from: list = field(default_factory=list)
     predicted_fresh_success: float = 0.25  # what the fake model predicts for a fresh sample
 
-    def predicted_success(self, plans: torch.Tensor) -> list[float]:
+    def predicted_success(self, plans: torch.Tensor, implicated: torch.Tensor | None = None) -> list[float]:
         """The fake model's prediction for each rejected plan's correction: 1 where it would fix table_y."""
         return [1.0 if d.primary == 3 else 0.5 for d in self.diagnose(plans)]
 
     def verify(self) -> FakeCertificate:
         return self.certificate
 
-    def diagnose(self, plans: torch.Tensor) -> list[FakeDiagnosis]:
+    def diagnose(self, plans: torch.Tensor, implicated: torch.Tensor | None = None) -> list[FakeDiagnosis]:
         self.diagnosed += len(plans)
         return [
             FakeDiagnosis(p.clone(), 3 if p[3] >= FEASIBLE[3][1] else 0, bool(p[1] > 0.35)) for p in plans
@@ -159,8 +159,8 @@ class FakeLearner:
             plans[:, 3] = -0.4 + 0.5 * torch.rand(n, generator=generator, dtype=torch.float64)
         return plans
 
-    def diagnose(self, plans):
-        return self.diagnoser.diagnose(plans)
+    def diagnose(self, plans, implicated=None):
+        return self.diagnoser.diagnose(plans, implicated)
 
     def correct(self, diagnosis, generator):
         return self.diagnoser.correct(diagnosis, generator)

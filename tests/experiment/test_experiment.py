@@ -1,5 +1,6 @@
 import json
 
+import pandas as pd
 import pytest
 import torch
 from experiment_fakes import FakeJudge, fake_components
@@ -143,15 +144,20 @@ def test_resume_rules(tmp_path):
 
 
 def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp_path):
-    """A store written before ``correct_when`` and ``refit_targets`` existed ran the paper's loop with the
-    joint criterion's refits: it resumes with those values and is refused, naming the setting, with others."""
+    """A store written before ``correct_when``, ``correction`` and ``refit_targets`` existed ran the paper's
+    loop with the joint criterion's refits: it resumes with those values and is refused, naming the setting,
+    with others."""
     experiment(config(tmp_path, jpts=("high",), iterations=16, seeds=1, refit_targets="all"), fake_components())
     store = open_store(config(tmp_path, jpts=("high",), refit_targets="all", resume=True))
-    older = {k: v for k, v in store.get_meta("settings").items() if k not in ("correct_when", "refit_targets")}
+    newer = ("correct_when", "correction", "refit_targets")
+    older = {k: v for k, v in store.get_meta("settings").items() if k not in newer}
     store.set_meta("settings", older)
     store.close()
     with pytest.raises(ExperimentError, match="settings differ.*refit_targets.*'all', 'effect'"):
         experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, resume=True), fake_components())
+    with pytest.raises(ExperimentError, match="settings differ.*correction.*'cell', 'verified'"):
+        experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
+                          correction="verified", resume=True), fake_components())
     summary = experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
                                 resume=True), fake_components())
     assert summary["high"]["baseline"]["tester_calls"]["n_seeds"] == 1
@@ -169,6 +175,8 @@ def test_bad_settings():
         ExperimentConfig(out="x", iterations=0)
     with pytest.raises(ExperimentError, match="refit_targets must be one of"):
         ExperimentConfig(out="x", refit_targets="causes")
+    with pytest.raises(ExperimentError, match="correction must be one of"):
+        ExperimentConfig(out="x", correction="nearest")
 
 
 def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
@@ -264,3 +272,27 @@ def test_refits_choose_their_splits_for_the_configured_targets(tmp_path, refit_t
     first, refits = calls[0], calls[1:]
     assert first == (False, None)
     assert refits and all(call == (True, expected) for call in refits)
+
+
+def test_the_anatomy_predicts_corrections_with_what_their_verdicts_implicated():
+    """The stored diagnoses say what each verdict implicated; the anatomy's prediction of the corrections
+    passes that on (every cause for a row that does not say; nothing where no row says)."""
+    predicted_correction_success = robot.experiment.anatomy.predicted_correction_success
+    seen = []
+
+    class Predicting:
+        def predicted_success(self, plans, implicated=None):
+            seen.append(implicated)
+            return [0.5] * len(plans)
+
+    rows = pd.DataFrame({
+        "pick_approach_x": [1.5, 1.6], "pick_approach_y": [0.0, 0.1], "place_approach_x": [3.5, 3.4],
+        "place_approach_y": [0.0, 0.1], "pick_arm": ["LEFT", "RIGHT"], "passed": [False, False],
+        "first_failing_stage": ["table_base", "grasp"], "milk_end_z": [0.0, 0.0],
+        "diagnosis": [json.dumps({"implicated": ["table_x", "table_y"]}), json.dumps({})],
+    })
+    assert predicted_correction_success(Predicting(), rows, lambda plans: plans) == 0.5
+    assert seen[-1].tolist() == [[False, False, True, True, False], [True] * 5]
+    rows["diagnosis"] = [json.dumps({}), json.dumps({})]
+    predicted_correction_success(Predicting(), rows, lambda plans: plans)
+    assert seen[-1] is None

@@ -1,6 +1,8 @@
+import dataclasses
+
 import pytest
 import torch
-from experiment_fakes import SHIFT, FakeDiagnoser, FakeJudge, FakePlanner, feasible, shifted
+from experiment_fakes import FEASIBLE, SHIFT, FakeDiagnoser, FakeJudge, FakePlanner, feasible, shifted
 
 from robot.experiment.loop import LoopSpec, charge, generator, run_chunk, run_chunks
 from robot.experiment.methods import METHODS
@@ -200,3 +202,45 @@ def test_runs_in_lockstep_share_judge_calls_and_equal_separate_runs():
     assert calls == max(a.attempt for run in together for a in run)  # one judge call per attempt round
     with pytest.raises(ValueError, match="one judge"):
         run_chunks([(spec("baseline"), [0]), (spec("causal"), [0])], 0)
+
+
+class TellingJudge(FakeJudge):
+    """Says what it implicates: counter_x where it is infeasible, table_y where it is."""
+
+    def test(self, plans):
+        verdicts = super().test(plans)
+        local = plans - self.shift
+        implicated = torch.zeros(len(plans), 5, dtype=torch.bool)
+        implicated[:, 0], implicated[:, 3] = local[:, 0] <= FEASIBLE[0][0], local[:, 3] >= FEASIBLE[3][1]
+        return dataclasses.replace(verdicts, implicated=implicated)
+
+
+def test_what_a_verdict_implicates_reaches_the_diagnoser_with_its_plan():
+    class Recording(FakeDiagnoser):
+        def __init__(self):
+            super().__init__()
+            self.seen = []
+
+        def diagnose(self, plans, implicated=None):
+            self.seen.append((plans.clone(), implicated))
+            return super().diagnose(plans, implicated)
+
+    diagnoser = Recording()
+    run_chunk(spec("causal", judge=TellingJudge(), diagnoser=diagnoser), 0, list(range(64)))
+    assert diagnoser.seen
+    for plans, implicated in diagnoser.seen:
+        assert implicated is not None and implicated.shape == (len(plans), 5)
+        assert torch.equal(implicated[:, 0], plans[:, 0] <= FEASIBLE[0][0])
+        assert torch.equal(implicated[:, 3], plans[:, 3] >= FEASIBLE[3][1])
+    plain = Recording()
+    run_chunk(spec("causal", diagnoser=plain), 0, list(range(64)))
+    assert all(implicated is None for _, implicated in plain.seen)  # the judge said nothing
+
+
+def test_a_plan_the_judge_failed_on_implicates_every_column():
+    judge = TellingJudge(explode=0.3)
+    plans = torch.tensor([[1.5, 2.5, 4.3, 4.0, 0.0], [1.0, 2.5 + 0.39, 4.3, 4.0, 1.0]], dtype=torch.float64)
+    verdicts, _ = safe_test(judge, plans)
+    assert verdicts.stage == [None, TESTER_ERROR]
+    assert verdicts.implicated.tolist() == [[False] * 5, [True] * 5]
+    assert verdicts.rows(1, 2).implicated.tolist() == [[True] * 5]

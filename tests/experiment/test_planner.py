@@ -134,3 +134,40 @@ def test_expected_better_issues_only_corrections_predicted_to_beat_a_fresh_sampl
     assert sum(not math.isnan(p) for p in predictions) == issued
     with pytest.raises(ValueError, match="correct_when"):
         CausalDiagnoser(circuit, TAU, correct_when="sometimes")
+
+
+def test_the_verified_correction_keeps_what_the_verdict_vouched_for(circuit):
+    """``correction="verified"``: where the verdict implicates only some columns, the others are kept exactly
+    and the implicated ones drawn from the planning distribution given them (``PartialResampling``); where it
+    implicates none, all, or says nothing, the correction is the cell correction."""
+    verified = CausalDiagnoser(circuit, TAU, correction="verified")
+    cell = CausalDiagnoser(circuit, TAU)
+    plans = uniform_plans(400, generator(3))
+    only_table = plans[(plans[:, 0] > 1.45) & (plans[:, 3] > 0.2)][:40]  # feasible but for table_y
+    table_side = torch.tensor([False, False, True, True, False]).expand(len(only_table), 5)
+    kept = ~table_side[0]
+    corrected = torch.stack([verified.correct(d, generator(4, k))
+                             for k, d in enumerate(verified.diagnose(only_table, table_side))])
+    assert torch.equal(corrected[:, kept], only_table[:, kept])
+    assert feasible(corrected).double().mean() > 0.9  # the planning distribution given the kept columns
+    by_cell = torch.stack([cell.correct(d, generator(4, k)) for k, d in enumerate(cell.diagnose(only_table))])
+    assert feasible(corrected).double().mean() > feasible(by_cell).double().mean()
+    first = verified.diagnose(only_table[:1], table_side[:1])[0]
+    assert first.vouched == [0, 1, 4] and first.to_dict()["implicated"] == ["table_x", "table_y"]
+    for implicated in (None, torch.zeros(len(only_table), 5, dtype=torch.bool),
+                       torch.ones(len(only_table), 5, dtype=torch.bool)):
+        for k, (a, b) in enumerate(zip(verified.diagnose(only_table, implicated), cell.diagnose(only_table),
+                                       strict=True)):
+            assert a.vouched is None
+            assert torch.equal(verified.correct(a, generator(4, k)), cell.correct(b, generator(4, k)))
+    gated = CausalDiagnoser(circuit, TAU, correct_when="expected-better", correction="verified")
+    issued = 0
+    for k, d in enumerate(gated.diagnose(only_table, table_side)):
+        predicted, plan = gated.predicted_correction_success(d), gated.correct(d, generator(4, k))
+        assert (plan is None) == (not predicted > gated.predicted_fresh_success)
+        if plan is not None:
+            issued += 1
+            assert torch.equal(plan, corrected[k])
+    assert issued
+    with pytest.raises(ValueError, match="correction must be one of"):
+        CausalDiagnoser(circuit, TAU, correction="nearest")

@@ -2,7 +2,7 @@
 failure diagnosis and causal sampling correction."""
 
 from .circuit import CausalCircuit
-from .correction import CausalSamplingCorrection
+from .correction import CausalSamplingCorrection, PartialResampling
 from .diagnosis_result import FailureDiagnosisResult
 from .profile import Profile
 from .verification import DeterminismViolation, SupportDeterminismVerificationResult
@@ -11,6 +11,7 @@ from .vtree import MdVtree
 __all__ = [
     "CausalCircuit",
     "CausalSamplingCorrection",
+    "PartialResampling",
     "FailureDiagnosisResult",
     "Profile",
     "MdVtree",

@@ -1,4 +1,10 @@
-"""CausalSamplingCorrection: the next attempt after a rejected plan.
+"""Corrections: samplers of the next attempt after a rejected plan.
+
+``CausalSamplingCorrection`` follows the diagnosis (below); ``PartialResampling`` keeps the values of the plan
+that something else vouches for (e.g. the checks of a tester that passed) and redraws the others from the
+circuit given them. Both predict their own success the same way (``predicted_success``).
+
+CausalSamplingCorrection:
 
 The primary cause is drawn uniformly from [v* - delta, v* + delta] (v* the centre of the recommended leaf
 cell, delta its width), cut to the range the circuit supports for that cause; every other variable is
@@ -19,6 +25,7 @@ or its probability is undefined (NaN), the constructor raises ``CausalQueryError
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -26,8 +33,8 @@ import torch
 from torch import Tensor
 
 from ..circuit import Circuit
-from ..core.variables import Symbolic, resolve
-from ..errors import CausalQueryError
+from ..core.variables import Symbolic, Variable, resolve
+from ..errors import CausalQueryError, InvalidDataError
 from ..table import LeafTable
 from .diagnosis_result import FailureDiagnosisResult
 
@@ -49,7 +56,43 @@ class PredictedSuccess:
     draws: int
 
 
-class CausalSamplingCorrection:
+class _PlanSampler(ABC):
+    """What every correction offers: ``variables`` (the columns of its samples), ``sample(n, generator)`` and
+    the prediction of its success as it is sampled."""
+
+    variables: tuple[Variable, ...]
+
+    @abstractmethod
+    def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
+        """``[n, D]`` plans over ``variables`` (symbolic values as codes)."""
+
+    def predicted_success(
+        self, causal: CausalCircuit, n: int = PREDICTION_DRAWS, generator: torch.Generator | None = None,
+        effect_event=None,  # noqa: ANN001 - an event, as for CausalCircuit
+    ) -> PredictedSuccess:
+        """The circuit's predicted success of this correction as it is sampled: the mean over ``n`` draws of
+        :meth:`sample` of P(effect_event | plan) under ``causal`` (its effect event by default).
+
+        Raises:
+            CausalQueryError: ``causal`` is over other variables than this correction's circuit.
+        """
+        if tuple(causal.variables) != tuple(self.variables):
+            raise CausalQueryError("predicted_success needs the CausalCircuit over this correction's circuit")
+        p = causal.success_probability(self.sample(n, generator), effect_event)
+        undefined = torch.isnan(p)
+        p = torch.where(undefined, 0.0, p)
+        return PredictedSuccess(float(p.mean()), float(p.std() / math.sqrt(n)) if n > 1 else math.nan,
+                                float(undefined.double().mean()), n)
+
+
+def _base_circuit(circuit) -> Circuit:  # noqa: ANN001 - Circuit-like
+    base = getattr(circuit, "circuit", circuit)
+    if not isinstance(base, Circuit):
+        raise CausalQueryError(f"a correction needs a circuit, got {type(circuit).__name__}")
+    return base
+
+
+class CausalSamplingCorrection(_PlanSampler):
     """Sampler of corrected plans for one diagnosed plan.
 
     Args:
@@ -66,9 +109,7 @@ class CausalSamplingCorrection:
                 f"a correction is for one plan; this diagnosis holds {len(diagnosis)} "
                 "(index it: diagnosis[b])"
             )
-        base = getattr(circuit, "circuit", circuit)
-        if not isinstance(base, Circuit):
-            raise CausalQueryError(f"a correction needs a circuit, got {type(circuit).__name__}")
+        base = _base_circuit(circuit)
         self.cause = diagnosis.primary_cause
         (self.column,) = resolve(base.variables, [self.cause])
         low, high = (float(t) for t in diagnosis.recommended_bounds[0, diagnosis.primary_index[0]])
@@ -89,24 +130,6 @@ class CausalSamplingCorrection:
             evidence = {self.cause: self.center}
         self.conditional, _ = base.conditional(evidence)
 
-    def predicted_success(
-        self, causal: CausalCircuit, n: int = PREDICTION_DRAWS, generator: torch.Generator | None = None,
-        effect_event=None,  # noqa: ANN001 - an event, as for CausalCircuit
-    ) -> PredictedSuccess:
-        """The circuit's predicted success of this correction as it is sampled: the mean over ``n`` draws of
-        :meth:`sample` of P(effect_event | plan) under ``causal`` (its effect event by default).
-
-        Raises:
-            CausalQueryError: ``causal`` is over other variables than this correction's circuit.
-        """
-        if tuple(causal.variables) != tuple(self.variables):
-            raise CausalQueryError("predicted_success needs the CausalCircuit over this correction's circuit")
-        p = causal.success_probability(self.sample(n, generator), effect_event)
-        undefined = torch.isnan(p)
-        p = torch.where(undefined, 0.0, p)
-        return PredictedSuccess(float(p.mean()), float(p.std() / math.sqrt(n)) if n > 1 else math.nan,
-                                float(undefined.double().mean()), n)
-
     def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
         """``[n, D]`` corrected plans over ``variables`` (all the circuit's columns, symbolic as codes)."""
         rows = self.conditional.sample(n, generator)
@@ -115,6 +138,60 @@ class CausalSamplingCorrection:
             u = torch.rand(n, generator=generator, dtype=torch.float64)
             rows[:, self.column] = low + u * (high - low)
         return rows
+
+
+class PartialResampling(_PlanSampler):
+    """Sampler of plans that keep some values of one plan and redraw the others from the circuit given them:
+    exactly ``p(x_R | x_K = x_hat_K)`` of ``circuit``, ``K`` the ``keep`` variables, ``R`` the rest. Where the
+    kept variables are causes without parents among the variables (the planner's own choices) and ``circuit``
+    is the planning distribution p(C | E), this is p(x_R | do(x_K = x_hat_K), E): the successful plans that
+    keep ``x_hat_K``. For a rejected plan whose failure is known to involve only ``R`` (the checks that depend
+    on ``K`` passed), it keeps what was vouched for and redraws what was not.
+
+    Args:
+        circuit: the circuit to draw from (a core circuit or a :class:`CausalCircuit`).
+        plan: ``[D]`` one row over the circuit's variables (symbolic values as codes); only the kept
+            variables' values are read.
+        keep: the variables (or names) to keep; at least one.
+
+    Attributes:
+        variables: the columns of samples; ``kept`` the kept columns; ``density``: p(x_K = x_hat_K) under
+            ``circuit`` (a 0-d tensor; a density for continuous kept variables).
+
+    Raises:
+        CausalQueryError: ``keep`` is empty, or ``circuit`` is not a circuit.
+        VariableError: ``keep`` names an unknown variable.
+        InvalidDataError: ``plan`` is not ``[D]``, or a kept value is not finite or not a symbolic code
+            (names the variable).
+        ZeroProbabilityError: the kept values have density zero under ``circuit``.
+    """
+
+    def __init__(self, circuit, plan: Tensor, keep) -> None:  # noqa: ANN001 - Circuit-like, variables
+        base = _base_circuit(circuit)
+        self.variables = base.variables
+        self.kept = resolve(self.variables, keep)
+        if not self.kept:
+            raise CausalQueryError("PartialResampling needs at least one variable to keep")
+        plan = torch.as_tensor(plan, dtype=torch.float64)
+        if plan.shape != (len(self.variables),):
+            raise InvalidDataError(f"the plan must be [{len(self.variables)}] over {[v.name for v in self.variables]}, "
+                                   f"got shape {list(plan.shape)}")
+        evidence = {}
+        for column in self.kept:
+            variable, value = self.variables[column], float(plan[column])
+            if isinstance(variable, Symbolic):
+                if value not in range(len(variable.values)):
+                    raise InvalidDataError(f"{variable.name!r}: {value} is not the code of one of {variable.values}")
+                evidence[variable] = {variable.values[int(value)]}
+            elif not math.isfinite(value):
+                raise InvalidDataError(f"{variable.name!r}: the kept value {value} is not finite")
+            else:
+                evidence[variable] = value
+        self.conditional, self.density = base.conditional(evidence)
+
+    def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
+        """``[n, D]`` plans over ``variables``: the kept values, and the rest drawn given them."""
+        return self.conditional.sample(n, generator)
 
 
 def support_range(table: LeafTable, column: int) -> tuple[float, float]:
