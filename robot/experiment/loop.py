@@ -32,7 +32,7 @@ import torch
 from torch import Tensor
 
 from robot.experiment.methods import Diagnoser, Diagnosis, Method
-from robot.experiment.verdicts import Judge, Verdicts, safe_test
+from robot.experiment.verdicts import Judge, Verdicts, safe_test, vouched_columns
 
 
 class Planner(Protocol):
@@ -192,12 +192,14 @@ class _ChunkRun:
         self.spec, self.chunk, self.iterations = spec, chunk, list(iterations)
         self.active = torch.ones(n, dtype=torch.bool)
         self.pending: dict[int, Diagnosis] = {}  # row -> diagnosis whose correction the next attempt uses
+        self.kept: dict[int, tuple[Tensor, list[int]]] = {}  # row -> (rejected plan, vouched columns) to keep
         self.carried = torch.zeros(n, dtype=torch.float64)  # diagnosis time charged to the next attempt
         self.attempts: list[Attempt] = []
 
     def draw(self, k: int) -> _Drawn | None:
         """Attempt ``k``'s plans for the rows still failing (None: none is): the common unconstrained
-        candidates (row ``positions`` of the chunk's sample), or the correction where one is pending."""
+        candidates (row ``positions`` of the chunk's sample), or the correction where one is pending, or the
+        candidate with the rejected plan's vouched columns where the method keeps them."""
         rows = self.active.nonzero().flatten().tolist()
         if not rows:
             return None
@@ -210,6 +212,10 @@ class _ChunkRun:
         self.carried.zero_()
         corrected = torch.zeros(len(rows), dtype=torch.bool)
         for j, row in enumerate(rows):
+            kept = self.kept.pop(row, None)
+            if kept is not None:
+                rejected, vouched = kept
+                plans[j, vouched], corrected[j] = rejected[vouched], True
             diagnosis = self.pending.pop(row, None)
             if diagnosis is None:
                 continue
@@ -242,7 +248,12 @@ class _ChunkRun:
         world = spec.to_world(drawn.plans)
         for j, row in enumerate(drawn.rows):
             diagnosis = diagnoses[j]
-            uses = not verdicts.passed[j] and k < spec.max_attempts and spec.method.acts_on(bool(drawn.corrected[j]))
+            retried = not verdicts.passed[j] and k < spec.max_attempts
+            uses = retried and spec.method.acts_on(bool(drawn.corrected[j]))
+            if retried and verdicts.implicated is not None and spec.method.keeps_vouched(bool(drawn.corrected[j])):
+                vouched = vouched_columns(verdicts.implicated[j])
+                if vouched is not None:
+                    self.kept[row] = (drawn.plans[j].clone(), vouched)
             if uses:
                 self.carried[row] = diagnosis_share
                 correction = spec.method.correction(diagnosis)

@@ -7,11 +7,18 @@ methods differ in whether the diagnosis of a rejection draws the next attempt in
 planner learns from the verdicts:
 
 - ``baseline``: never diagnoses; the next attempt is the next unconstrained candidate.
+- ``resample-implicated``: the baseline, except that after an unconstrained rejection whose verdict
+  implicates only some of the plan's parameters (``Verdicts.implicated``), the next attempt keeps the
+  parameters the verdict vouched for and takes the implicated ones from the next unconstrained candidate. No
+  circuit is involved: it is what the verdict alone gives, the counterpart of the causal method's
+  ``--correction verified`` (which draws the implicated parameters from the planning distribution given the
+  kept ones).
 - ``causal``: the rejection of an unconstrained attempt is diagnosed and, where the diagnosis finds the plan
   in the planner's support, the next attempt is drawn once from its correction. A corrected attempt's
   rejection is not acted on (corrections do not refine each other): the attempt after it is unconstrained.
 - ``adaptive-baseline``: the baseline with a planner that learns from every verdict
   (``robot.experiment.adaptive``).
+- ``adaptive-resample-implicated``: resample-implicated on that learning planner.
 - ``adaptive-causal``: the causal method on that learning planner (the diagnosis and correction are
   computed on the updated circuit).
 
@@ -19,8 +26,9 @@ Every rejection of every method is diagnosed when a diagnoser is given (the out-
 measurement for all); a method that does not act on the diagnosis is neither charged for it nor stores it.
 
 A method's retry-attempt reduction is measured against each of its ``references``, by choice: the causal
-method against the baseline (does the correction beat resampling?), the adaptive ones against the baseline
-and, for adaptive-causal, against adaptive-baseline too (the causal part's own contribution).
+method against the baseline (does the correction beat resampling?) and against resample-implicated (does
+the circuit add to what the verdict says?), the adaptive ones against the baseline and their non-causal
+adaptive counterparts (for adaptive-causal: the causal part's own contribution).
 """
 
 from __future__ import annotations
@@ -58,7 +66,8 @@ class Method(ABC):
     (the report's column header), ``diagnoses`` (whether it acts on diagnoses: it then needs a diagnoser,
     and the rejections it acted on are written to ``<name>_report_<jpt>.jsonl``), ``adapts`` (whether its
     planner learns from its verdicts), and ``references``: the names of the registered methods its
-    retry-attempt reduction is measured against (summary key ``reduction_vs_<reference>_pct``)."""
+    retry-attempt reduction is measured against (summary key ``reduction_vs_<reference>_pct``). A method
+    that does not diagnose may keep what a rejection's verdict vouched for (:meth:`keeps_vouched`)."""
 
     name: str
     label: str
@@ -72,6 +81,12 @@ class Method(ABC):
         (``corrected``: the rejected attempt was drawn from a correction). Acting means: the diagnosis time
         is charged to the next attempt, the diagnosis is stored with the rejected attempt, and
         :meth:`correction` says how the next attempt is drawn."""
+
+    def keeps_vouched(self, corrected: bool) -> bool:
+        """Whether, after a rejected attempt (``corrected``: drawn from a correction) whose verdict implicates
+        only some plan parameters, the next attempt keeps the vouched ones and takes the others from the
+        common unconstrained candidate (it then counts as corrected). Default: never."""
+        return False
 
     def correction(self, diagnosis: Diagnosis | None) -> Diagnosis | None:
         """The diagnosis whose one-shot correction draws the next attempt, or None for the common
@@ -89,6 +104,9 @@ def _declared(method: Method) -> None:
     unknown = [r for r in method.references if r not in METHODS.names()]
     if unknown:
         raise RegistryError(f"method {name!r}: references {unknown} are not registered ({METHODS.names()})")
+    if method.diagnoses and method.keeps_vouched(False):
+        raise RegistryError(f"method {name!r}: a method that diagnoses draws its next attempts from corrections; "
+                            "it cannot keep vouched parameters too")
 
 
 METHODS: Registry[Method] = Registry("experiment method", _declared)
@@ -103,11 +121,22 @@ class Baseline(Method):
         return False
 
 
+class ResampleImplicated(Baseline):
+    """Resample only what the verdict implicates: after an unconstrained rejection, keep the parameters its
+    verdict vouched for (one-shot, as a correction)."""
+
+    name, label = "resample-implicated", "Resample implicated"
+    references = ("baseline",)
+
+    def keeps_vouched(self, corrected: bool) -> bool:
+        return not corrected
+
+
 class Causal(Method):
     """Diagnose an unconstrained rejection and draw the next attempt once from its correction."""
 
     name, label, diagnoses = "causal", "Causal", True
-    references = ("baseline",)
+    references = ("baseline", "resample-implicated")
 
     def acts_on(self, corrected: bool) -> bool:
         return not corrected
@@ -120,11 +149,18 @@ class AdaptiveBaseline(Baseline):
     references = ("baseline",)
 
 
+class AdaptiveResampleImplicated(ResampleImplicated):
+    """Resample only what the verdict implicates, on a planner that learns from every verdict."""
+
+    name, label, adapts = "adaptive-resample-implicated", "Adaptive resample implicated", True
+    references = ("baseline", "adaptive-baseline")
+
+
 class AdaptiveCausal(Causal):
     """The causal correction, on a planner that learns from every verdict."""
 
     name, label, adapts = "adaptive-causal", "Adaptive causal", True
-    references = ("baseline", "adaptive-baseline")
+    references = ("baseline", "adaptive-baseline", "adaptive-resample-implicated")
 
 
 def reduction_key(reference: str) -> str:
@@ -133,6 +169,8 @@ def reduction_key(reference: str) -> str:
 
 
 METHODS.register(Baseline())
+METHODS.register(ResampleImplicated())
 METHODS.register(Causal())
 METHODS.register(AdaptiveBaseline())
+METHODS.register(AdaptiveResampleImplicated())
 METHODS.register(AdaptiveCausal())

@@ -11,6 +11,7 @@ from torch import Tensor
 
 from robot.experiment.loop import generator
 from robot.experiment.training import CAUSES, leaf_success, success_event
+from robot.experiment.verdicts import vouched_columns
 from torch_causal_pc import (
     CausalCircuit,
     CausalSamplingCorrection,
@@ -53,9 +54,7 @@ class Diagnosis:
     def vouched(self) -> list[int] | None:
         """The plan columns a passing check vouched for, where the verdict implicates only some columns
         (None where it says nothing, or implicates all or none of them)."""
-        if self.implicated is None or bool(self.implicated.all()) or not bool(self.implicated.any()):
-            return None
-        return (~self.implicated).nonzero().flatten().tolist()
+        return None if self.implicated is None else vouched_columns(self.implicated)
 
     @property
     def result(self):

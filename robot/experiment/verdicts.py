@@ -62,6 +62,14 @@ class Judge(Protocol):
         """Verdicts for plans ``[B, D]`` in world coordinates."""
 
 
+def vouched_columns(implicated: Tensor) -> list[int] | None:
+    """The plan columns a verdict vouches for, from what it implicates (``implicated [D]`` bool), where it
+    implicates some columns but not all; None where it implicates none or all of them (nothing to keep)."""
+    if bool(implicated.all()) or not bool(implicated.any()):
+        return None
+    return (~implicated).nonzero().flatten().tolist()
+
+
 def safe_test(judge: Judge, plans: Tensor) -> tuple[Verdicts, float]:
     """``(verdicts, wall seconds)`` of ``judge`` on ``plans`` [B, D]. An exception of the judge fails the
     plans it concerns (found by retesting one by one) with stage ``tester_error`` and the exception as

@@ -69,7 +69,7 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
         anatomy = on_disk[name]["anatomy"]
         assert anatomy["predicted_fresh_success"] == 0.25
         assert 0.5 <= anatomy["predicted_correction_success"]["causal"] <= 1.0
-    assert "| Unconstrained, as the model predicted | 25.0% | 25.0% | n/a | n/a |" in text
+    assert "| Unconstrained, as the model predicted | 25.0% | 25.0% | 25.0% | n/a | n/a | n/a |" in text
     assert "| Corrected, as the model predicted | n/a |" in text
 
 

@@ -48,12 +48,15 @@ def test_every_registered_method_draws_the_common_random_numbers(method):
 
 
 def test_the_registered_methods():
-    assert METHODS.names() == ("baseline", "causal", "adaptive-baseline", "adaptive-causal")
-    baseline, causal, adaptive_baseline, adaptive_causal = METHODS
-    assert not baseline.diagnoses and causal.diagnoses and adaptive_causal.diagnoses
-    assert not baseline.adapts and not causal.adapts and adaptive_baseline.adapts and adaptive_causal.adapts
-    assert causal.references == ("baseline",)
-    assert adaptive_causal.references == ("baseline", "adaptive-baseline")
+    assert METHODS.names() == ("baseline", "resample-implicated", "causal", "adaptive-baseline",
+                               "adaptive-resample-implicated", "adaptive-causal")
+    baseline, resample, causal, adaptive_baseline, adaptive_resample, adaptive_causal = METHODS
+    assert [m.diagnoses for m in METHODS] == [False, False, True, False, False, True]
+    assert [m.adapts for m in METHODS] == [False, False, False, True, True, True]
+    assert [m.keeps_vouched(False) for m in METHODS] == [False, True, False, False, True, False]
+    assert not resample.keeps_vouched(True)  # one-shot, as a correction
+    assert causal.references == ("baseline", "resample-implicated")
+    assert adaptive_causal.references == ("baseline", "adaptive-baseline", "adaptive-resample-implicated")
 
 
 def test_each_iteration_ends_at_a_pass_or_the_cap_and_verdicts_follow_the_rule():
@@ -244,3 +247,27 @@ def test_a_plan_the_judge_failed_on_implicates_every_column():
     assert verdicts.stage == [None, TESTER_ERROR]
     assert verdicts.implicated.tolist() == [[False] * 5, [True] * 5]
     assert verdicts.rows(1, 2).implicated.tolist() == [[True] * 5]
+
+
+def test_resample_implicated_keeps_what_the_verdict_vouched_for_once():
+    judge = TellingJudge()
+    base = by_iteration(run_chunk(spec("baseline", judge=judge), 0, list(range(64))))
+    runs = by_iteration(run_chunk(spec("resample-implicated", judge=judge), 0, list(range(64))))
+    kept = 0
+    for i, attempts in runs.items():
+        for before, a in zip(attempts, attempts[1:]):
+            candidate = base[i][a.attempt - 1].plan if a.attempt <= len(base[i]) else None
+            if before.corrected:
+                assert not a.corrected  # never chained
+                continue
+            assert a.corrected and a.diagnosis is None
+            vouched = torch.tensor([
+                before.plan[0] - SHIFT[0] > FEASIBLE[0][0], True, True, before.plan[3] - SHIFT[3] < FEASIBLE[3][1],
+                True])
+            assert torch.equal(a.plan[vouched], before.plan[vouched])
+            if candidate is not None:
+                assert torch.equal(a.plan[~vouched], candidate[~vouched])
+            kept += 1
+    assert kept
+    plain = by_iteration(run_chunk(spec("resample-implicated"), 0, list(range(64))))  # the judge says nothing
+    assert all(not a.corrected for attempts in plain.values() for a in attempts)
