@@ -49,6 +49,7 @@ class Diagnosis:
     def __init__(self, batch, index: int, plan: Tensor, implicated: Tensor | None = None):
         self.batch, self.index, self.plan, self.implicated = batch, index, plan, implicated
         self.out_of_support = bool(batch.out_of_support_mask[index])
+        self.resampling: tuple[Any, Any] | None = None  # (diagnoser, its verified correction), made once
 
     @property
     def vouched(self) -> list[int] | None:
@@ -148,7 +149,14 @@ class CausalDiagnoser:
         return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
 
     def _resampling(self, diagnosis: Diagnosis) -> PartialResampling | None:
-        """The ``"verified"`` correction of ``diagnosis``, or None where it does not apply (see the class)."""
+        """The ``"verified"`` correction of ``diagnosis`` on this diagnoser's planning distribution, or None
+        where it does not apply (see the class). Made once per diagnosis and diagnoser (predicting a
+        correction and drawing it both need it)."""
+        if diagnosis.resampling is None or diagnosis.resampling[0] is not self:
+            diagnosis.resampling = (self, self._new_resampling(diagnosis))
+        return diagnosis.resampling[1]
+
+    def _new_resampling(self, diagnosis: Diagnosis) -> PartialResampling | None:
         vouched = diagnosis.vouched if self.correction == "verified" else None
         if vouched is None:
             return None

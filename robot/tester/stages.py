@@ -184,16 +184,21 @@ def implicated_columns(stage_passed: torch.Tensor, stages: tuple[Stage, ...] | l
     two valid end poses), all the failing stages' columns are. All False for a plan that passed."""
     depends = torch.tensor([[column in stage.depends_on for column in COLUMNS] for stage in stages],
                            dtype=torch.bool).reshape(len(stages), len(COLUMNS))  # [S, P]
-    one = depends.to(torch.int64)
     # mendable[f, s]: stage f can be mended without changing a column stage s depends on
     mendable = (depends[:, None, :] & ~depends[None, :, :]).any(2)  # [S, S]
     failed = ~stage_passed
-    blocked = failed.to(torch.int64) @ (~mendable).to(torch.int64) > 0  # [B, S]: some failure needs s's columns
-    vouched = (stage_passed & ~blocked).to(torch.int64) @ one > 0  # [B, P]
-    suspects = failed.to(torch.int64) @ one > 0
+    blocked = _through(failed, ~mendable)  # [B, S]: some failure needs a column stage s depends on
+    vouched = _through(stage_passed & ~blocked, depends)  # [B, P]
+    suspects = _through(failed, depends)
     implicated = suspects & ~vouched
-    unmendable = (failed & ((depends.to(torch.int64) @ implicated.to(torch.int64).T).T == 0)).any(1)  # [B]
+    unmendable = (failed & ~_through(implicated, depends.T)).any(1)  # [B]: a failing stage with none implicated
     return torch.where(unmendable[:, None], suspects, implicated)
+
+
+def _through(rows: torch.Tensor, relation: torch.Tensor) -> torch.Tensor:
+    """``[B, Q]`` bool: row b reaches q through some r with ``rows[b, r]`` (``[B, R]``) and
+    ``relation[r, q]`` (``[R, Q]``)."""
+    return rows.to(torch.int64) @ relation.to(torch.int64) > 0
 
 
 STAGES.register(CarryPoseFree("counter_base", "counter"))
