@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from robot.errors import EpisodeStoreError, ExperimentError, RemapError, StoreInUseError, WorldFileError
+from robot.errors import EpisodeStoreError, ExperimentError, StoreInUseError, WorldFileError
 from robot.experiment.config import (
     DEFAULT_ITERATIONS,
     DEFAULT_SEEDS,
@@ -119,7 +119,7 @@ def parser() -> argparse.ArgumentParser:
         "--successes",
         type=_positive,
         default=PAPER_SUCCESSES,
-        help=f"successes to collect in the {TRAINING_WORLD} world (default {PAPER_SUCCESSES})",
+        help=f"successes to collect in the training world (default {PAPER_SUCCESSES})",
     )
     run.add_argument("--tau", type=_finite, default=0.7, help="success threshold on the final height z (m)")
     run.add_argument("--methods", type=_methods, default=METHODS.names(), metavar="A,B,...",
@@ -268,7 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except StoreInUseError as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_FAILED
-    except (EpisodeStoreError, WorldFileError, RemapError, OutputPathError) as error:
+    except (EpisodeStoreError, WorldFileError, OutputPathError) as error:
         print(f"error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except (ExperimentError, OSError) as error:  # the run cannot go on, or an output cannot be written

@@ -48,10 +48,6 @@ class WorldGeometryError(WorldFileError):
     the field and the box)."""
 
 
-class RemapError(RobotError, ValueError):
-    """Plans cannot be carried from one world to another by a translation (names both worlds)."""
-
-
 class PlanError(RobotError, ValueError):
     """Plans cannot be built from the given data (wrong shape, missing column, non-numeric value)."""
 

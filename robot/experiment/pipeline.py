@@ -50,13 +50,14 @@ from robot.experiment.tester_judge import TesterJudge
 from robot.experiment.training import CAUSES, JPT_SETTINGS, fit_planner_jpt, plan_variables, training_data
 from robot.experiment.verdicts import Judge, Verdicts, safe_test
 from robot.experiment.workers import WorkerPool
-from robot.tester.plans import OPEN_PLAN_SPACE, transfer
+from robot.tester.plans import OPEN_PLAN_SPACE, PLAN_SPACE_WORLD, transfer
 
 COLLECT_RUN = "collect"
 
 
 def uniform_plans(n: int, gen: torch.Generator) -> Tensor:
-    """``[n, 5]`` plans uniform in the training world's sampling box (``OPEN_PLAN_SPACE``), arm uniform."""
+    """``[n, 5]`` plans uniform in the sampling box ``OPEN_PLAN_SPACE`` (in ``PLAN_SPACE_WORLD``'s frame), arm
+    uniform."""
     return OPEN_PLAN_SPACE.draw(n, gen).to_tensor()
 
 
@@ -193,14 +194,18 @@ def _never_shrink(store: EpisodeStore, config: ExperimentConfig) -> None:
 
 
 def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
-    """Uniform plans in the training world, tested in batches (``config.workers`` at a time), logged, until
+    """Uniform plans (``parts.uniform``, carried from ``PLAN_SPACE_WORLD`` into the training world by the remap
+    of the two world files, so that the box keeps its place relative to the object and the target), tested in
+    the training world in batches (``config.workers`` at a time), logged, until
     ``config.successes`` passes; the batch that reaches the count is cut after its last needed success (the
     batches tested beyond it are dropped, so the result does not depend on the number of workers).
     Returns the counts."""
     done = store.episodes(COLLECT_RUN)
     successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
     attempts = len(done)
-    state = (parts.judge(config.train_world, config.tau), parts.uniform, config.data_seed, config.collect_batch)
+    into_training = parts.transfer(PLAN_SPACE_WORLD, config.train_world)
+    state = (parts.judge(config.train_world, config.tau), parts.uniform, into_training, config.data_seed,
+             config.collect_batch)
     with (
         _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar,
         WorkerPool(config.workers, state) as pool,
@@ -231,8 +236,8 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
 
 def _collect_batch(state: tuple, batch: int) -> tuple[Tensor, Verdicts, float]:
     """Collection batch ``batch``: its uniform plans, their verdicts and the tester's wall seconds."""
-    judge, uniform, data_seed, size = state
-    plans = uniform(size, generator(data_seed, batch, 0))
+    judge, uniform, into_training, data_seed, size = state
+    plans = into_training(uniform(size, generator(data_seed, batch, 0)))
     verdicts, wall = safe_test(judge, plans)
     return plans, verdicts, wall
 

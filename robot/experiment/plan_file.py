@@ -57,7 +57,7 @@ def check_plan_file(
 
     Raises:
         EpisodeStoreError: the file is not a valid plans CSV (names the file, column and rows).
-        WorldFileError, RemapError: a world cannot be loaded, or the file's plans cannot be remapped.
+        WorldFileError: a world cannot be loaded.
         OutputPathError: ``out`` is a directory, device node, FIFO or socket (checked before any test).
         OSError: ``out`` cannot be written.
     """

@@ -112,16 +112,11 @@ class Plans:
     def arm_labels(self) -> list[str]:
         return self.to_columns()["arm"]
 
-    def translated(self, remap: Remap) -> Plans:
-        """The plans with ``remap``'s offsets added to the counter and table approaches (self if it is no
-        move)."""
+    def remapped(self, remap: Remap) -> Plans:
+        """The plans moved by ``remap`` (self if it is no move)."""
         if remap.is_identity:
             return self
-        return Plans(
-            self.counter_xy + torch.tensor(remap.counter_offset, dtype=DTYPE),
-            self.table_xy + torch.tensor(remap.table_offset, dtype=DTYPE),
-            self.arm.clone(),
-        )
+        return Plans(remap.counter(self.counter_xy), remap.table(self.table_xy), self.arm.clone())
 
 
 def _arm_value(value: object) -> int:
@@ -154,7 +149,9 @@ class PlanSpace:
         return Plans(xy[:, 0:2], xy[:, 2:4], arm)
 
 
-# Where the experiment samples plans: in the open (training) world.
+# Where the experiment samples plans, in the frame of PLAN_SPACE_WORLD (the default training world); for another
+# training world the box is carried there by the remap, so that it keeps its place relative to object and target.
+PLAN_SPACE_WORLD = "open"
 OPEN_PLAN_SPACE = PlanSpace(counter_x=(1.2, 1.8), counter_y=(-0.4, 0.4), table_x=(3.2, 3.8), table_y=(-0.4, 0.4))
 
 
@@ -170,17 +167,16 @@ def remap(plans: Plans, source: World | str | Path, target: World | str | Path) 
 
     Raises:
         WorldFileError: a world cannot be loaded.
-        RemapError: the worlds' approach headings differ.
     """
-    return plans.translated(Remap.between(as_world(source), as_world(target)))
+    return plans.remapped(Remap.between(as_world(source), as_world(target)))
 
 
 def transfer(source: World | str | Path, target: World | str | Path) -> Callable[[torch.Tensor], torch.Tensor]:
     """The map of plan tensors ``[B, 5]`` (``COLUMNS`` order) from ``source``'s coordinates into ``target``'s,
     with the remap computed once (same arguments and errors as :func:`remap`)."""
-    offsets = Remap.between(as_world(source), as_world(target))
+    motion = Remap.between(as_world(source), as_world(target))
 
     def moved(plans: torch.Tensor) -> torch.Tensor:
-        return Plans.from_tensor(plans).translated(offsets).to_tensor()
+        return Plans.from_tensor(plans).remapped(motion).to_tensor()
 
     return moved

@@ -69,6 +69,48 @@ def test_a_toy_stage_is_one_class_and_one_registration(model, plans, tmp_path):
     assert render(load_world("open"), tmp_path / "toy_stage.png", plans, report).stat().st_size > 10_000
 
 
+def turned_world(path, degrees, pivot=(1.0, -0.5), shift=(0.3, 0.2)):
+    """The open world turned by ``degrees`` about ``pivot`` and moved by ``shift`` (everything in it: boxes,
+    object, target, start, approach headings, the bounds' bounding box), written to ``path``."""
+    data = json.loads(Path(load_world("open").source).read_text())
+    data["name"] = "turned"
+    cos, sin = math.cos(math.radians(degrees)), math.sin(math.radians(degrees))
+
+    def moved(point):
+        x, y = point[0] - pivot[0], point[1] - pivot[1]
+        return [cos * x - sin * y + pivot[0] + shift[0], sin * x + cos * y + pivot[1] + shift[1], *point[2:]]
+
+    for box in data["boxes"]:
+        box["center"], box["yaw_deg"] = moved(box["center"]), box.get("yaw_deg", 0.0) + degrees
+    for key in ("object", "target"):
+        data[key]["position"] = moved(data[key]["position"])
+    start = data["robot_start"]
+    (start["x"], start["y"]), start["yaw_deg"] = moved([start["x"], start["y"]]), start["yaw_deg"] + degrees
+    data["approach_yaw_deg"] = {key: yaw + degrees for key, yaw in data["approach_yaw_deg"].items()}
+    corners = [moved([x, y]) for x in data["bounds"]["x"] for y in data["bounds"]["y"]]
+    data["bounds"] = {axis: [min(c[i] for c in corners), max(c[i] for c in corners)] for i, axis in enumerate("xy")}
+    path.write_text(json.dumps(data))
+    return path
+
+
+@pytest.mark.parametrize("degrees", [90.0, 30.0, -135.0])
+def test_a_turned_world_judges_remapped_plans_as_the_original(model, plans, tmp_path, degrees):
+    """A plan means where the base stands relative to what it faces: in the open world turned and moved, the
+    remapped plans meet the same stages with the same outcome, and the remap back returns them."""
+    path = turned_world(tmp_path / "turned.json", degrees)
+    motion = Remap.between(load_world("open"), load_world(path))
+    assert motion.counter_turn == motion.table_turn == pytest.approx(math.radians(degrees))
+    moved = remap(plans, "open", path)
+    object_xy = torch.tensor(load_world(path).object.position[:2], dtype=torch.float64)
+    before = torch.tensor(load_world("open").object.position[:2], dtype=torch.float64)
+    assert torch.allclose((moved.counter_xy - object_xy).norm(dim=1), (plans.counter_xy - before).norm(dim=1))
+    assert torch.allclose(remap(moved, path, "open").to_tensor(), plans.to_tensor(), atol=1e-12)
+    report, plain = Tester(path, model).test(moved), Tester("open", model).test(plans)
+    assert report.first_failing_stage == plain.first_failing_stage
+    assert torch.equal(report.passed, plain.passed) and plain.passed.any() and not plain.passed.all()
+    assert torch.allclose(report.z, plain.z, equal_nan=True)
+
+
 def shifted_world(path, dx, dy):
     """The open world moved by (dx, dy), written to ``path`` as a world file."""
     data = json.loads(Path(load_world("open").source).read_text())
@@ -143,3 +185,29 @@ def test_a_toy_method_is_one_class_and_one_registration(tmp_path):
     table = (tmp_path / "three" / "tables.md").read_text()
     assert "| Chained |" in table and "| Retry-attempt reduction vs Baseline (%) |" in table
     assert (tmp_path / "three" / "chained_report_high.jsonl").read_text().count("\n") > 0
+
+
+def test_collection_keeps_its_box_where_the_training_world_puts_object_and_target(tmp_path):
+    """In a training world turned and moved, collection draws the same plans relative to the object and the
+    target as in the open world, and so logs the same verdicts."""
+    from robot.experiment.episodes import PLAN_FIELDS
+    from robot.experiment.pipeline import collect, default_components, open_store
+    from robot.tester.plans import Plans
+
+    path = turned_world(tmp_path / "turned.json", 90.0)
+    logs = {}
+    for name, world in (("open", "open"), ("turned", str(path))):
+        settings = config(tmp_path / name, train_world=world, successes=3, collect_batch=24)
+        store = open_store(settings)
+        try:
+            logs[name] = (collect(store, settings, default_components(settings)), store.episodes("collect"))
+        finally:
+            store.close()
+    (open_counts, open_log), (turned_counts, turned_log) = logs["open"], logs["turned"]
+    assert open_counts == turned_counts
+    assert open_log["passed"].tolist() == turned_log["passed"].tolist()
+    assert open_log["pick_arm"].tolist() == turned_log["pick_arm"].tolist()
+    xy = {name: torch.tensor(log[list(PLAN_FIELDS)].to_numpy(dtype=float)) for name, (_, log) in logs.items()}
+    carried = remap(Plans(xy["open"][:, :2], xy["open"][:, 2:], torch.zeros(len(open_log), dtype=torch.long)),
+                    "open", path)
+    assert torch.allclose(torch.cat([carried.counter_xy, carried.table_xy], 1), xy["turned"])

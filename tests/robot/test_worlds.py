@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.errors import RemapError, WorldFileError
+from robot.errors import WorldFileError
 from robot.geometry.boxes import Box
 from robot.worlds.loader import WORLDS_DIR, available_worlds, load_world, world_path
 from robot.worlds.remap import Remap
@@ -89,11 +90,19 @@ def test_remapping_preserves_geometry_around_object_and_target():
         assert np.allclose(open_world.box(name).corners() + shift_t, apartment.box(name).corners())
 
 
-def test_worlds_with_other_approach_headings_have_no_remap(tmp_path, open_data):
+def test_an_approach_heading_that_differs_turns_that_approach_about_its_anchor(tmp_path, open_data):
     open_data["approach_yaw_deg"]["table"] = 90.0
     turned = load_world(_write(tmp_path, open_data))
-    with pytest.raises(RemapError, match="'open'.*counter, table yaw"):
-        Remap.between(turned, load_world("apartment"))
+    motion = Remap.between(load_world("open"), turned)
+    assert motion == Remap((0.0, 0.0), (4.1, -4.1), 0.0, math.pi / 2)  # a quarter turn about the target
+    table = motion.table(torch.tensor([[3.6, 0.0], [4.1, -0.5]], dtype=torch.float64))
+    expected = torch.tensor([[4.1, -0.5], [4.6, 0.0]], dtype=torch.float64)
+    assert torch.allclose(table, expected, atol=1e-12)  # 0.5 m in front of the target, now facing +y
+    assert motion.counter(torch.tensor([[1.5, 0.25]], dtype=torch.float64)).tolist() == [[1.5, 0.25]]
+    back = Remap.between(turned, load_world("open"))
+    assert back.table_turn == -math.pi / 2
+    assert torch.allclose(back.table(table), torch.tensor([[3.6, 0.0], [4.1, -0.5]], dtype=torch.float64), atol=1e-12)
+    assert Remap.between(load_world("open"), turned).counter_turn == 0.0
 
 
 def test_support_height_lands_on_table_or_floor():
