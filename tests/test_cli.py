@@ -1,5 +1,6 @@
 """The command line: fit a CSV, save, summary, exit codes, errors on stderr."""
 
+import json
 import os
 import stat
 import subprocess
@@ -185,3 +186,91 @@ def test_unreadable_csv_names_the_file(tmp_path, capsys):
     bad.write_bytes(b"a,b\n1,x\n\xff\xfe,y\n")
     assert main(["fit", str(bad), "--out", str(tmp_path / "m")]) == 2
     assert f"error: cannot read {bad}: " in capsys.readouterr().err
+
+
+@pytest.fixture
+def pick_log(tmp_path):
+    """A log where z >= 0.7 iff x > 0.5 and arm = LEFT, and three rejected plans (one out of support)."""
+    rng = np.random.default_rng(0)
+    log = pd.DataFrame({"x": rng.uniform(0, 1, 2000), "arm": rng.choice(["LEFT", "RIGHT"], 2000)})
+    log["z"] = np.where((log.x > 0.5) & (log.arm == "LEFT"), 0.9, 0.0) + rng.normal(0, 0.01, 2000)
+    log.to_csv(tmp_path / "log.csv", index=False)
+    pd.DataFrame({"note": ["a", "b", "c"], "arm": ["LEFT", "RIGHT", "LEFT"], "x": [0.2, 0.7, 1.5]}).to_csv(
+        tmp_path / "rejected.csv", index=False)
+    return tmp_path / "log.csv", tmp_path / "rejected.csv"
+
+
+def _fitted(log, tmp_path, *options):
+    model = tmp_path / "model.safetensors"
+    assert main(["fit", str(log), "--min-samples-leaf", "25", "--effect-event", "z=0.7", *options,
+                 "--out", str(model)]) == 0
+    return model
+
+
+def test_diagnose_certifies_then_reports_every_plan(pick_log, tmp_path, capsys):
+    log, rejected = pick_log
+    model = _fitted(log, tmp_path, "--features", "x,arm")
+    capsys.readouterr()
+    out = tmp_path / "report.jsonl"
+    assert main(["diagnose", str(model), str(rejected), "--causes", "x,arm", "--effect", "z", "--success", "0.7",
+                 "--rule", "gain", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "support determinism on ['x', 'arm'] PASSED; 3 plans" in printed
+    assert printed.count("Failure diagnosis for z in (0.7, inf)") == 3 and "OUT OF SUPPORT" in printed
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [line["row"] for line in lines] == [0, 1, 2]
+    assert lines[1]["plan"] == {"x": 0.7, "arm": "RIGHT"}
+    assert [line["diagnosis"]["primary_cause"] for line in lines] == ["x", "arm", "x"]
+    assert [line["diagnosis"]["out_of_support"] for line in lines] == [False, False, True]
+    low, high = lines[0]["diagnosis"]["causes"][0]["recommended_region"]["x"]
+    assert 0.5 <= low < high <= 1.0  # where x succeeds with the left arm
+    assert lines[1]["diagnosis"]["causes"][1]["recommended_region"] == {"arm": ["LEFT"]}
+    assert lines[0]["diagnosis"]["causes"][0]["recommended_probability"] > 0.9
+
+
+def test_diagnose_stops_on_a_failed_certificate(pick_log, tmp_path, capsys):
+    log, rejected = pick_log
+    model = _fitted(log, tmp_path)  # the tree may split on z too: children that differ only in z overlap on x
+    capsys.readouterr()
+    out = tmp_path / "report.jsonl"
+    assert main(["diagnose", str(model), str(rejected), "--causes", "x,arm", "--effect", "z", "--success", "0.7",
+                 "--out", str(out)]) == 1
+    err = capsys.readouterr().err
+    assert "fails the support-determinism certificate on ['x', 'arm']" in err and "overlap jointly" in err
+    assert not out.exists()
+
+
+def test_diagnose_refuses_bad_input_naming_it(pick_log, tmp_path, capsys):
+    log, rejected = pick_log
+    model = _fitted(log, tmp_path, "--features", "x,arm")
+    plans = tmp_path / "plans.csv"
+
+    def run(*argv, csv=rejected):
+        capsys.readouterr()
+        code = main(["diagnose", str(model), str(csv), "--causes", "x,arm", "--effect", "z", "--success", "0.7",
+                     *argv])
+        return code, capsys.readouterr().err
+
+    assert run("--causes", "x,nope") == (2, "error: unknown variable 'nope'; the circuit has ['x', 'arm', 'z']\n")
+    code, err = run("--success", "LEFT")
+    assert code == 2 and "'z' is continuous" in err
+    code, err = run("--effect", "arm", "--causes", "x", "--success", "UP")
+    assert code == 2 and "['UP'] are not values of 'arm'" in err
+    pd.DataFrame({"x": [0.3, 0.4], "arm": ["LEFT", "MID"]}).to_csv(plans, index=False)
+    code, err = run(csv=plans)
+    assert code == 2 and "plan 1: 'MID' is not a value of 'arm'" in err and "plans.csv" in err
+    pd.DataFrame({"x": [0.3, np.nan], "arm": ["LEFT", "LEFT"]}).to_csv(plans, index=False)
+    code, err = run(csv=plans)
+    assert code == 2 and "plan 1: 'x' is nan" in err
+    pd.DataFrame({"x": [0.3]}).to_csv(plans, index=False)
+    code, err = run(csv=plans)
+    assert code == 2 and "no column for the causes ['arm']" in err
+    pd.DataFrame({"x": [], "arm": []}).to_csv(plans, index=False)
+    assert run(csv=plans) == (2, f"error: {plans}: no plans (a header row only)\n")
+    code, err = run(csv=tmp_path / "missing.csv")
+    assert code == 2 and "cannot read" in err
+    code, err = run("--out", str(tmp_path))  # a directory: refused before any work
+    assert code == 2 and "directory" in err
+    model.write_bytes(b"not a model")
+    code, err = run()
+    assert code == 2 and "model.safetensors" in err

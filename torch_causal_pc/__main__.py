@@ -1,23 +1,37 @@
-"""Command line: ``python -m torch_causal_pc fit data.csv --min-samples-leaf 25 [--smoothing cv] --out model``.
+"""Command line.
 
-Exit status (as ``python -m robot``): 0 on success, 1 when the model cannot be written, 2 on bad usage
-(argparse) or bad input: a CSV that cannot be read, data or settings the fit rejects, an ``--out`` that is a
-directory, device node, FIFO or socket (checked before fitting). Messages go to stderr, one line each. The
-model is written atomically (a temporary file in the target directory, renamed onto ``--out``).
+* ``python -m torch_causal_pc fit data.csv --min-samples-leaf 25 [--smoothing cv] --out model``: fit a JPT to
+  a CSV file, save it, print its summary.
+* ``python -m torch_causal_pc diagnose model plans.csv --causes a,b --effect z --success 0.7 [--out r.jsonl]``:
+  certify the model's support determinism on the causes, then print the causal report of every plan of the
+  CSV (and write them as JSON lines).
+
+Exit status (as ``python -m robot``): 0 on success, 1 when the work cannot go on (the model cannot be
+written; a model that fails the certificate, whose interventional answers would not be exact), 2 on bad
+usage (argparse) or bad input: a CSV or model file that cannot be read, data or settings the fit or the
+diagnosis rejects, an ``--out`` that is a directory, device node, FIFO or socket (checked before any work).
+Messages go to stderr, one line each. Files are written atomically (a temporary file in the target
+directory, renamed onto ``--out``).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
-from .core.files import check_output_path
+from .causal import CausalCircuit
+from .core.files import atomic_write, check_output_path
+from .core.variables import Symbolic
 from .errors import CircuitError, OutputPathError
+from .io import load
 from .learning import fit_jpt, summarize
 
 
@@ -40,6 +54,18 @@ def _smoothing(text: str) -> float | str:
         return float(text)
     except ValueError as err:
         raise argparse.ArgumentTypeError(f"not a number or cv: {text!r}") from err
+
+
+def _threshold(text: str) -> tuple[str, float]:
+    """``--effect-event NAME=T``."""
+    name, sep, value = text.rpartition("=")
+    try:
+        threshold = float(value)
+    except ValueError:
+        threshold = math.nan
+    if not sep or not name.strip() or not math.isfinite(threshold):
+        raise argparse.ArgumentTypeError(f"expected NAME=T with a finite threshold T, got {text!r}")
+    return name.strip(), threshold
 
 
 def _names(text: str) -> list[str]:
@@ -107,7 +133,43 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="A,B",
         help="columns whose impurity the splits reduce (default: all)",
     )
+    fit.add_argument(
+        "--effect-event",
+        type=_threshold,
+        action="append",
+        default=None,
+        metavar="NAME=T",
+        help="keep the event NAME >= T exact in every leaf (a cell edge at T), for a continuous effect that "
+        "a causal diagnosis will ask about; repeatable",
+    )
     fit.add_argument("--dropna", action="store_true", help="drop rows with missing values instead of failing")
+    diagnose = commands.add_parser(
+        "diagnose",
+        help="certify a model on its causes and print the causal report of every plan of a CSV file",
+        description="Load a model file, check its support determinism on the causes (a failed certificate "
+        "stops: its interventional answers would not be exact), then diagnose every plan of the CSV file: per "
+        "cause P(success | do(cause = v), rest of the plan), the primary cause, its recommended region, and "
+        "whether the plan lies outside the training support.",
+    )
+    diagnose.add_argument("model", help="model file (saved by fit or torch_causal_pc.save)")
+    diagnose.add_argument("plans", help="CSV file with a header row and a column per cause (others ignored)")
+    diagnose.add_argument("--causes", type=_names, required=True, metavar="A,B", help="the cause columns")
+    diagnose.add_argument("--effect", required=True, metavar="Y", help="the effect variable")
+    diagnose.add_argument(
+        "--success",
+        type=_names,
+        required=True,
+        metavar="T|V,W",
+        help="the success event: a threshold T (success is effect >= T) for a continuous effect, the "
+        "succeeding values for a symbolic one",
+    )
+    diagnose.add_argument("--rule", choices=("paper", "gain"), default="paper",
+                          help="primary-cause rule: lowest pi at the observed value (paper) or largest repair "
+                          "gain (gain); default paper")
+    diagnose.add_argument("--typicality", choices=("density", "window"), default="density",
+                          help="what rho measures (default density)")
+    diagnose.add_argument("--out", default=None, metavar="REPORT.jsonl",
+                          help="also write one JSON line per plan: its CSV row, its plan and its diagnosis")
     return parser
 
 
@@ -123,10 +185,7 @@ def fit_command(args: argparse.Namespace) -> None:
         check_output_path(args.out)  # before the fit: a bad --out should not cost one
     except OutputPathError as err:
         raise _BadInput(err) from err
-    try:
-        frame = pd.read_csv(args.data)
-    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
-        raise _BadInput(f"cannot read {args.data}: {err}") from err
+    frame = _read_csv(args.data)
     start = time.perf_counter()
     try:
         model = fit_jpt(
@@ -138,6 +197,7 @@ def fit_command(args: argparse.Namespace) -> None:
             max_depth=args.max_depth,
             precision=args.precision,
             smoothing=args.smoothing,
+            effect_events=None if args.effect_event is None else dict(args.effect_event),
             dropna=args.dropna,
         )
     except CircuitError as err:
@@ -149,10 +209,86 @@ def fit_command(args: argparse.Namespace) -> None:
     print(f"saved to {args.out}")
 
 
+class _Stopped(Exception):
+    """The input is sound but the work cannot go on (exit status 1)."""
+
+
+def diagnose_command(args: argparse.Namespace) -> None:
+    try:
+        if args.out is not None:
+            check_output_path(args.out)
+        model = load(args.model)
+        causal = CausalCircuit(model, args.causes, args.effect)
+        causal = CausalCircuit(model, args.causes, args.effect, effect_event=_success_event(causal, args.success))
+    except (OutputPathError, CircuitError) as err:
+        raise _BadInput(err) from err
+    certificate = causal.verify()
+    if not certificate.passed:
+        raise _Stopped(f"{args.model} fails the support-determinism certificate on {args.causes}, so its "
+                       f"interventional answers would not be exact:\n{certificate}")
+    frame = _read_csv(args.plans)
+    missing = [name for name in args.causes if name not in frame.columns]
+    if missing:
+        raise _BadInput(f"{args.plans}: no column for the causes {missing} (columns: {list(frame.columns)})")
+    if frame.empty:
+        raise _BadInput(f"{args.plans}: no plans (a header row only)")
+    plans = frame[args.causes]
+    try:
+        result = causal.diagnose(plans, rule=args.rule, typicality=args.typicality)
+    except CircuitError as err:
+        raise _BadInput(f"{args.plans} (plan k on line k + 2): {err}") from err
+    print(f"{args.model}: support determinism on {args.causes} PASSED; {len(frame)} plans from {args.plans}")
+    for b in range(len(result)):
+        print(f"\nplan {b} (line {b + 2} of {args.plans})")
+        print(result[b])
+    if args.out is not None:
+        lines = [json.dumps({"row": b, "plan": {name: _jsonable(plans.iloc[b][name]) for name in args.causes},
+                             "diagnosis": result.plan_dict(b)}) for b in range(len(result))]
+        atomic_write(args.out, lambda path: Path(path).write_text("\n".join(lines) + "\n"))
+        print(f"\nreports written to {args.out}")
+
+
+def _success_event(causal: CausalCircuit, success: list[str]) -> dict[str, Any]:
+    """``--success`` as an event on the effect: ``[T, inf)`` for a continuous effect, a value set for a symbolic
+    one (checked against its values)."""
+    effect = causal.effect
+    if isinstance(effect, Symbolic):
+        unknown = [value for value in success if value not in effect.values]
+        if unknown:
+            raise _BadInput(f"--success: {unknown} are not values of {effect.name!r}; its values are "
+                            f"{list(effect.values)}")
+        return {effect.name: set(success)}
+    try:
+        (threshold,) = (float(value) for value in success)
+    except ValueError as err:
+        raise _BadInput(f"--success: {effect.name!r} is continuous, so the success event is one threshold T "
+                        f"(effect >= T), got {','.join(success)!r}") from err
+    if not math.isfinite(threshold):
+        raise _BadInput(f"--success: the threshold of {effect.name!r} must be finite, got {threshold}")
+    return {effect.name: (threshold, math.inf)}
+
+
+def _read_csv(path: str) -> pd.DataFrame:
+    try:
+        return pd.read_csv(path)
+    except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
+        raise _BadInput(f"cannot read {path}: {err}") from err
+
+
+def _jsonable(value: Any) -> Any:
+    return value.item() if hasattr(value, "item") else value
+
+
+COMMANDS = {"fit": fit_command, "diagnose": diagnose_command}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        fit_command(args)
+        COMMANDS[args.command](args)
+    except _Stopped as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     except _BadInput as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE

@@ -61,7 +61,8 @@ def test_nan_rows_name_the_columns_and_count():
     frame = pd.DataFrame(
         {"a": [1.0, np.nan, 3.0, np.nan], "b": ["x", "y", None, "x"], "c": [1.0, 2.0, 3.0, 4.0]}
     )
-    with pytest.raises(InvalidDataError, match=r"3 of 4 rows hold NaN \(in columns \['a', 'b'\]\)"):
+    with pytest.raises(InvalidDataError, match=r"3 of 4 rows hold NaN \(in columns \['a', 'b'\]\), first in row 1, "
+                                               r"variable 'a'"):
         training_matrix(frame)
     variables, x = training_matrix(frame, dropna=True)
     assert x.tolist() == [[1.0, 0.0, 1.0]]
@@ -79,10 +80,18 @@ def test_infinite_values_name_row_and_variable():
         training_matrix(x)
 
 
-@pytest.mark.parametrize("data", [torch.zeros(0, 3), np.zeros((5, 0)), pd.DataFrame({"a": []})])
+@pytest.mark.parametrize("data", [torch.zeros(0, 3), np.zeros((5, 0)), pd.DataFrame({"a": []}),
+                                  pd.DataFrame({"a": ["x", "y"], "b": [1.0, 2.0]}).iloc[:0]])
 def test_empty_data(data):
     with pytest.raises(InvalidDataError, match="empty data"):
         training_matrix(data)
+
+
+@pytest.mark.parametrize("column", [pd.date_range("2026-01-01", periods=3, freq="h"),
+                                    pd.to_timedelta([1, 2, 3], unit="s")])
+def test_time_columns_are_refused_with_a_way_out(column):
+    with pytest.raises(VariableError, match="column 't' holds .*convert it"):
+        training_matrix(pd.DataFrame({"t": column, "v": [1.0, 2.0, 3.0]}))
 
 
 def test_shape_errors():

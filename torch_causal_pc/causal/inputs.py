@@ -35,9 +35,8 @@ def as_values(variable: Variable, values: Any, what: str = "value") -> Tensor:
     bad = ~torch.isfinite(tensor)
     if bad.any():
         i = int(torch.nonzero(bad)[0])
-        raise InvalidDataError(
-            f"{what} {i} of {variable.name!r} is {float(tensor[i])}; a finite number is required"
-        )
+        which = f"{what} {variable.name!r}" if tensor.numel() == 1 else f"{what} {i} of {variable.name!r}"
+        raise InvalidDataError(f"{which} is {float(tensor[i])}; a finite number is required")
     return tensor
 
 
@@ -102,7 +101,13 @@ def _plan_from_dict(causes: Sequence[Variable], plan: Mapping, row: int) -> Tens
     missing = [c.name for c in causes if c.name not in by_name]
     if missing:
         raise VariableError(f"plan {row} lacks the causes {missing}")
-    return torch.cat([as_values(c, by_name[c.name], what=f"plan {row}:") for c in causes])
+    values = []
+    for cause in causes:
+        try:
+            values.append(as_values(cause, by_name[cause.name], what=f"plan {row}:"))
+        except VariableError as err:  # a value outside a symbolic domain: say which plan holds it
+            raise VariableError(f"plan {row}: {err}") from err
+    return torch.cat(values)
 
 
 def effect_masses(table: LeafTable, effect: int, event: Any) -> Tensor:

@@ -93,6 +93,7 @@ def _from_frame(
     frame: pd.DataFrame, variables: Sequence[Variable] | None
 ) -> tuple[tuple[Variable, ...], Tensor]:
     frame = frame.rename(columns=str)
+    _check_empty(torch.empty(frame.shape))
     if len(set(frame.columns)) != len(frame.columns):
         raise VariableError(f"the DataFrame has duplicate column names: {list(frame.columns)}")
     if variables is None:
@@ -104,7 +105,6 @@ def _from_frame(
             f"variables {missing} are not columns of the DataFrame (columns: {list(frame.columns)})"
         )
     x = torch.empty(len(frame), len(variables), dtype=torch.float64)
-    _check_empty(x)
     for col, var in enumerate(variables):
         series = frame[var.name]
         if isinstance(var, Symbolic):
@@ -121,6 +121,11 @@ def _infer_variable(name: str, series: pd.Series) -> Variable:
         return Symbolic(name, ["False", "True"])
     if pd.api.types.is_numeric_dtype(series.dtype):
         return Continuous(name)
+    if pd.api.types.is_datetime64_any_dtype(series.dtype) or pd.api.types.is_timedelta64_dtype(series.dtype):
+        raise VariableError(
+            f"column {name!r} holds {series.dtype} values, which are neither numbers nor names; convert it "
+            "(e.g. to seconds: (t - t.min()).dt.total_seconds()), or pass its Variable in `variables`"
+        )
     _refuse_stray_text(name, series)
     values = sorted(series.dropna().astype(str).unique().tolist())
     if not values:
@@ -198,8 +203,10 @@ def _handle_missing(variables: tuple[Variable, ...], x: Tensor, dropna: bool) ->
         return x, torch.arange(x.shape[0])
     if not dropna:
         columns = [variables[c].name for c in torch.nonzero(nan.any(0)).flatten().tolist()]
+        row, col = (int(i) for i in torch.nonzero(nan)[0])
         raise InvalidDataError(
-            f"{int(bad_rows.sum())} of {x.shape[0]} rows hold NaN (in columns {columns}); "
+            f"{int(bad_rows.sum())} of {x.shape[0]} rows hold NaN (in columns {columns}), first in row {row}, "
+            f"variable {variables[col].name!r}; "
             "drop them first or pass dropna=True (--dropna on the command line)"
         )
     x, rows = x[~bad_rows], torch.nonzero(~bad_rows).flatten()
@@ -218,7 +225,7 @@ def _check_values(variables: tuple[Variable, ...], x: Tensor, rows: Tensor) -> N
     if infinite.any():
         row, col = (int(i) for i in torch.nonzero(infinite)[0])
         raise InvalidDataError(
-            f"{int(infinite.any(1).sum())} rows hold infinite values, first in row {int(rows[row])}, "
+            f"{_rows(int(infinite.any(1).sum()))} hold infinite values, first in row {int(rows[row])}, "
             f"variable {variables[col].name!r}"
         )
     continuous = torch.tensor([not v.is_symbolic for v in variables])
@@ -226,7 +233,11 @@ def _check_values(variables: tuple[Variable, ...], x: Tensor, rows: Tensor) -> N
     if huge.any():
         row, col = (int(i) for i in torch.nonzero(huge)[0])
         raise InvalidDataError(
-            f"{int(huge.any(1).sum())} rows hold values beyond +-{MAX_MAGNITUDE:g}, first in row {int(rows[row])}, "
+            f"{_rows(int(huge.any(1).sum()))} hold values beyond +-{MAX_MAGNITUDE:g}, first in row {int(rows[row])}, "
             f"variable {variables[col].name!r}: {float(x[row, col]):g}; fit_jpt accepts |value| <= "
             f"{MAX_MAGNITUDE:g} (its squares, ranges and densities must stay finite): rescale the column"
         )
+
+
+def _rows(count: int) -> str:
+    return f"{count} row" if count == 1 else f"{count} rows"
