@@ -45,7 +45,7 @@ class WorldFileError(RobotError, ValueError):
 
 class WorldGeometryError(WorldFileError):
     """A well-formed world file the robot cannot be put in: its start overlaps an obstacle (names the file,
-    the field and the box), or its target lies too low for the success threshold (names the heights)."""
+    the field and the box)."""
 
 
 class PlanError(RobotError, ValueError):

@@ -53,10 +53,8 @@ class Scene:
         torso lift solved with the arm where ``torso_ik``.
 
         Raises:
-            WorldGeometryError: the robot in its carry pose at the world's start touches a world box; an object
-                placed on the world's target ends below ``tau``, so that no plan could pass.
+            WorldGeometryError: the robot in its carry pose at the world's start touches a world box.
         """
-        _check_target_height(world, tau)
         checker = CollisionChecker(model, world.boxes, margin=margin)
         carry = model.default_configuration().to(DTYPE)
         _check_start(world, checker, carry)
@@ -65,19 +63,6 @@ class Scene:
         return cls(world, model, float(tau), checker, carry,
                    {arm: PathSweeper(footprint, world.boxes) for arm, footprint in held.items()}, base,
                    ArmReach(model, checker, carry, seed=seed, ik_seeds=ik_seeds, torso=torso_ik))
-
-
-def _check_target_height(world: World, tau: float) -> None:
-    """WorldGeometryError where an object resting on the target (its centre half its height above the support
-    under the target) is lower than ``tau``: the placed_height stage would reject every plan."""
-    support = float(world.support_height(np.array([world.target], dtype=float))[0])
-    landing = support + world.object.size[2] / 2
-    if landing < tau:
-        raise WorldGeometryError(
-            f"{world.source}: field 'target': an object placed on it ends at z = {landing:.3f} m (support "
-            f"{support:.3f} m), below the success threshold tau = {tau:g} m, so no plan could pass; choose a "
-            f"tau at most {landing:.3f} m (--tau)"
-        )
 
 
 def _check_start(world: World, checker: CollisionChecker, carry: torch.Tensor) -> None:

@@ -103,7 +103,7 @@ class Tester:
     Raises:
         ValueError: tau is not finite or ik_seeds < 1.
         WorldFileError: the world cannot be loaded (``WorldGeometryError``: the robot's start in it overlaps
-            a box, or an object placed on its target ends below tau).
+            a box).
         RobotModelError: the bundled model cannot be loaded.
     """
 

@@ -149,13 +149,6 @@ def test_a_start_overlapping_an_obstacle_is_a_typed_error_naming_file_and_box(mo
     assert isinstance(error.value, RobotError) and isinstance(error.value, ValueError)
 
 
-def test_a_target_too_low_for_tau_is_a_typed_error_naming_the_heights(model, tmp_path):
-    world = _world_file(tmp_path, "open")  # the open world: the carton lands at 0.80 + 0.10 m
-    Tester(world, model, tau=0.9)
-    with pytest.raises(WorldGeometryError, match=rf"{world}: field 'target': .* ends at z = 0.900 m .* tau = 0.95 m"):
-        Tester(world, model, tau=0.95)
-
-
 def test_a_start_cut_off_from_the_counter_fails_the_first_leg(model, tmp_path):
     pen = [_wall("pen_east", 0.6, 0.0, 0.05, 1.5), _wall("pen_north", 0.0, 0.7, 1.25, 0.05),
            _wall("pen_south", 0.0, -0.7, 1.25, 0.05), _wall("pen_west", -0.6, 0.0, 0.05, 1.5)]
