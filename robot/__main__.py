@@ -119,7 +119,15 @@ def parser() -> argparse.ArgumentParser:
         "--successes",
         type=_positive,
         default=PAPER_SUCCESSES,
-        help=f"successes to collect in the training world (default {PAPER_SUCCESSES})",
+        help=f"successes to collect in the training world (default {PAPER_SUCCESSES}; unused with --train-log)",
+    )
+    run.add_argument(
+        "--train-log",
+        default=None,
+        metavar="LOG.csv",
+        help="train on this log of executed plans instead of collecting (paper column format: plan_id, "
+        "pick_arm, arm_encoded, pick/place_approach_x/y, milk_end_x/y/z; approaches in --train-world's frame); "
+        "a plan succeeded where milk_end_z >= --tau",
     )
     run.add_argument("--tau", type=_finite, default=0.7, help="success threshold on the final height z (m)")
     run.add_argument("--methods", type=_methods, default=METHODS.names(), metavar="A,B,...",
@@ -221,6 +229,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         refit_every=args.refit_every,
         refit_targets=args.refit_targets,
         successes=args.successes,
+        train_log=args.train_log,
         tau=args.tau,
         max_attempts=args.max_attempts,
         data_seed=args.data_seed,
@@ -233,10 +242,10 @@ def run_experiment(args: argparse.Namespace) -> int:
     )
     summary = experiment(config)
     collection = summary["collection"]
-    print(
-        f"uniform sampling in the {config.train_world} world: {collection['successes']} successes in "
-        f"{collection['attempts']} attempts ({collection['success_rate']:.1%})"
-    )
+    source = (f"uniform sampling in the {config.train_world} world" if config.train_log is None
+              else f"training log {config.train_log} ({config.train_world} frame)")
+    print(f"{source}: {collection['successes']} successes in {collection['attempts']} attempts "
+          f"({collection['success_rate']:.1%})")
     print(tables(summary))
     print(f"reports in {args.out}")
     return 0

@@ -45,7 +45,7 @@ class WorldFileError(RobotError, ValueError):
 
 class WorldGeometryError(WorldFileError):
     """A well-formed world file the robot cannot be put in: its start overlaps an obstacle (names the file,
-    the field and the box)."""
+    the field and the box), or an experiment's success threshold lies above its target (names the heights)."""
 
 
 class PlanError(RobotError, ValueError):

@@ -10,11 +10,12 @@ switch: ``paper-text`` (the pipeline the paper's text describes) makes none, ``p
 
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from robot.errors import ExperimentError
+from robot.errors import EpisodeStoreError, ExperimentError
 from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
 from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
@@ -30,11 +31,12 @@ TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
     "protocol", "effect", "rule", "typicality", "correct_when", "correction", "refit_every",
-    "refit_targets",
+    "refit_targets", "train_log_sha256",
 )
 REFIT_TARGETS = ("effect", "all")
 # what a store written before a setting existed ran with (its resume settings lack the key)
-SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all"}
+SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all",
+                            "train_log_sha256": None}
 
 
 @dataclass(frozen=True)
@@ -72,7 +74,9 @@ PROTOCOLS = {
 class ExperimentConfig:
     """The settings of a run: ``iterations`` per method, JPT and seed; ``seeds`` (0 .. seeds - 1); the
     JPTs (names of ``JPT_SETTINGS``); the ``methods`` (names of registered methods, default all);
-    ``successes`` to collect in the training world; the attempt cap ``max_attempts``; the success threshold
+    ``successes`` to collect in the training world, or a ``train_log`` (a CSV path, paper column format,
+    ``robot.experiment.training_log``) whose plans are the training data instead (its content's SHA-256,
+    ``train_log_sha256``, is a resume setting, its path is not); the attempt cap ``max_attempts``; the success threshold
     ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
     diagnosis' primary-cause ``rule`` and ``typicality``; when a correction is issued (``correct_when``,
     ``robot.experiment.planner.CORRECT_WHEN``) and how it is drawn (``correction``, ``CORRECTIONS``:
@@ -84,6 +88,7 @@ class ExperimentConfig:
     Raises:
         ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction or
             refit_targets, a count below 1 or a non-finite tau.
+        EpisodeStoreError: a ``train_log`` that cannot be read.
     """
 
     out: Path
@@ -95,6 +100,7 @@ class ExperimentConfig:
     data_seed: int = 0
     max_attempts: int = 10
     tau: float = 0.7
+    train_log: str | None = None
     train_world: str = TRAINING_WORLD
     deploy_world: str = DEPLOYMENT_WORLD
     protocol: Protocol = field(default_factory=Protocol)
@@ -113,9 +119,16 @@ class ExperimentConfig:
     progress: bool = True
     plots: bool = True
     workers: int = 1
+    train_log_sha256: str | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
+        if self.train_log is not None:
+            self.train_log = str(self.train_log)
+            try:
+                self.train_log_sha256 = hashlib.sha256(Path(self.train_log).read_bytes()).hexdigest()
+            except OSError as error:
+                raise EpisodeStoreError(f"{self.train_log}: cannot read the training log: {error}") from error
         unknown = [name for name in self.jpts if name not in JPT_SETTINGS]
         if unknown or not self.jpts:
             raise ExperimentError(f"unknown JPT {unknown} (choose from {sorted(JPT_SETTINGS)})")

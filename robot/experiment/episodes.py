@@ -17,10 +17,12 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 import sqlalchemy as sa
 
 from robot.errors import EpisodeStoreError, StoreInUseError
+from robot.tester.stages import STAGES
 from torch_causal_pc.core.files import atomic_write
 
 PAPER_COLUMNS = (
@@ -233,9 +235,21 @@ def _checked(row: Mapping[str, Any], k: int) -> dict[str, Any]:
     return record
 
 
+def completed(passed: np.ndarray, stages: list[str | None]) -> np.ndarray:
+    """``[N]`` bool: the attempt ran to its end (it passed, or failed at a stage judged on the delivered
+    object, ``Stage.judges_outcome``)."""
+    outcome = {stage.name for stage in STAGES if stage.judges_outcome}
+    return passed | np.array([stage in outcome for stage in stages], dtype=bool)
+
+
 def export_csv(episodes: pd.DataFrame, path: str | Path) -> int:
-    """Write episodes in the paper's column format (:data:`PAPER_COLUMNS`); returns the row count."""
-    frame = episodes.loc[:, ["plan_id", "pick_arm", *PLAN_FIELDS, "milk_end_x", "milk_end_y", "milk_end_z"]]
+    """Write episodes in the paper's column format (:data:`PAPER_COLUMNS`); returns the row count. The final
+    position (milk_end_*) is left empty where the attempt did not run to its end (it stopped at a geometric
+    stage, so the carton was never delivered), as a log of executions would record it; ``read_csv`` and a
+    training log (``robot.experiment.training_log``) read it back with the same verdicts and effects."""
+    frame = episodes.loc[:, ["plan_id", "pick_arm", *PLAN_FIELDS, "milk_end_x", "milk_end_y", "milk_end_z"]].copy()
+    delivered = completed(episodes["passed"].to_numpy(dtype=bool), episodes["first_failing_stage"].tolist())
+    frame.loc[~delivered, ["milk_end_x", "milk_end_y", "milk_end_z"]] = np.nan
     frame.insert(2, "arm_encoded", frame["pick_arm"].map(ARM_NAMES.index))
     columns = frame.loc[:, list(PAPER_COLUMNS)]
     atomic_write(path, lambda temporary: columns.to_csv(temporary, index=False))

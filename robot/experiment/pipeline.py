@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 from tqdm import tqdm
 
-from robot.errors import ExperimentError
+from robot.errors import ExperimentError, WorldGeometryError
 from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.anatomy import (
     blocks,
@@ -32,7 +32,7 @@ from robot.experiment.anatomy import (
     stage_failures,
 )
 from robot.experiment.config import SETTINGS_OF_OLDER_STORES, ExperimentConfig
-from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, lock_owner
+from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, lock_owner, read_csv
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
 from robot.experiment.methods import METHODS, Method, reduction_key
 from robot.experiment.metrics import (
@@ -48,9 +48,11 @@ from robot.experiment.protocol import clamp, clamp_boxes, snap
 from robot.experiment.report import write_reports
 from robot.experiment.tester_judge import TesterJudge
 from robot.experiment.training import CAUSES, JPT_SETTINGS, fit_planner_jpt, plan_variables, training_data
+from robot.experiment.training_log import logged_attempts
 from robot.experiment.verdicts import Judge, Verdicts, safe_test
 from robot.experiment.workers import WorkerPool
 from robot.tester.plans import OPEN_PLAN_SPACE, PLAN_SPACE_WORLD, transfer
+from robot.worlds.loader import as_world
 
 COLLECT_RUN = "collect"
 
@@ -193,13 +195,30 @@ def _never_shrink(store: EpisodeStore, config: ExperimentConfig) -> None:
                                 "methods": list(config.methods)})
 
 
+def check_target_heights(config: ExperimentConfig) -> None:
+    """WorldGeometryError where an object placed on the target of a world the run tests in (the deployment
+    world, and the training world unless a training log replaces the collection) lands below ``tau``: no plan
+    could pass there, and a collection would run to its attempt cap."""
+    tested = [config.deploy_world] + ([config.train_world] if config.train_log is None else [])
+    for world in map(as_world, tested):
+        landing = world.landing_height()
+        if landing < config.tau:
+            raise WorldGeometryError(
+                f"{world.source}: field 'target': an object placed on it ends at z = {landing:.3f} m, below the "
+                f"success threshold tau = {config.tau:g} m, so no plan could pass; choose a tau at most "
+                f"{landing:.3f} m (--tau)"
+            )
+
+
 def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
     """Uniform plans (``parts.uniform``, carried from ``PLAN_SPACE_WORLD`` into the training world by the remap
     of the two world files, so that the box keeps its place relative to the object and the target), tested in
     the training world in batches (``config.workers`` at a time), logged, until
     ``config.successes`` passes; the batch that reaches the count is cut after its last needed success (the
-    batches tested beyond it are dropped, so the result does not depend on the number of workers).
-    Returns the counts."""
+    batches tested beyond it are dropped, so the result does not depend on the number of workers). With
+    ``config.train_log`` the log's plans are stored instead (:func:`import_log`). Returns the counts."""
+    if config.train_log is not None:
+        return import_log(store, config)
     done = store.episodes(COLLECT_RUN)
     successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
     attempts = len(done)
@@ -231,7 +250,25 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
                 bar.set_postfix_str(f"success rate {successes / attempts:.1%}")
                 if successes >= config.successes or attempts >= config.max_collect_attempts:
                     break
-    return {"attempts": attempts, "successes": successes, "success_rate": successes / attempts}
+    return {"attempts": attempts, "successes": successes, "success_rate": successes / attempts, "source": "uniform"}
+
+
+def import_log(store: EpisodeStore, config: ExperimentConfig) -> dict[str, float]:
+    """The training log's plans as the collection run (once; a resumed run finds them stored, and its
+    settings carry the log's SHA-256). Returns the counts.
+
+    Raises:
+        EpisodeStoreError: the log is not a valid plans CSV (names the file, column and rows), or none of its
+            plans succeeded.
+    """
+    done = store.episodes(COLLECT_RUN)
+    if not len(done):
+        attempts = logged_attempts(read_csv(config.train_log), config.tau, config.train_log)
+        store.add([attempt_row(COLLECT_RUN, config.train_world, "log", None, config.data_seed, a) for a in attempts])
+        done = store.episodes(COLLECT_RUN)
+    successes = int(done["passed"].sum())
+    return {"attempts": len(done), "successes": successes, "success_rate": successes / len(done),
+            "source": config.train_log}
 
 
 def _collect_batch(state: tuple, batch: int) -> tuple[Tensor, Verdicts, float]:
@@ -580,6 +617,7 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
     _never_shrink(store, config)
     parts = parts or default_components(config)
     try:
+        check_target_heights(config)
         collection = collect(store, config, parts)
         models = fit_and_certify(store, config, parts)
         run_experiment(store, config, parts, models)

@@ -24,7 +24,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from robot.tester.stages import STAGES
+from robot.experiment.episodes import completed
 from torch_causal_pc import Continuous, Symbolic, fit_jpt
 
 CAUSES = ("counter_x", "counter_y", "table_x", "table_y", "arm")
@@ -71,13 +71,6 @@ def training_data(episodes: pd.DataFrame, effect: str = "z") -> Tensor:
         effect,
     )
     return torch.cat([plans, torch.tensor(values, dtype=torch.float64)[:, None]], dim=1)
-
-
-def completed(passed: np.ndarray, stages: list[str | None]) -> np.ndarray:
-    """``[N]`` bool: the attempt ran to its end (it passed, or failed at a stage judged on the delivered
-    object, ``Stage.judges_outcome``)."""
-    outcome = {stage.name for stage in STAGES if stage.judges_outcome}
-    return passed | np.array([stage in outcome for stage in stages], dtype=bool)
 
 
 def effect_column(passed: np.ndarray, ran_to_end: np.ndarray, z: np.ndarray, effect: str) -> np.ndarray:

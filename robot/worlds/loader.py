@@ -70,6 +70,11 @@ class World:
         xy = np.asarray(xy, dtype=float)
         return (xy[:, 0] >= x0) & (xy[:, 0] <= x1) & (xy[:, 1] >= y0) & (xy[:, 1] <= y1)
 
+    def landing_height(self) -> float:
+        """The final height (m) of the object's centre placed on the target: the support under the target plus
+        half the object's height (what the tester's ``z`` is for a plan that places it there)."""
+        return float(self.support_height(np.array([self.target], dtype=float))[0]) + self.object.size[2] / 2
+
     def support_height(self, xyz: np.ndarray) -> np.ndarray:
         """[N] height of the highest box top at or below each point xyz [N, 3] under its xy; 0 = floor."""
         xyz = np.asarray(xyz, dtype=float)

@@ -114,8 +114,12 @@ def test_csv_round_trip_in_the_paper_format(tmp_path):
     original = store.episodes()
     assert back["plan_id"].tolist() == original["plan_id"].tolist()
     assert back["arm_encoded"].tolist() == [0 if a == "LEFT" else 1 for a in original["pick_arm"]]
-    for name in ("pick_approach_x", "place_approach_y", "milk_end_z"):
+    for name in ("pick_approach_x", "place_approach_y"):
         assert back[name].tolist() == pytest.approx(original[name].tolist())
+    # a grasp failure never delivered the carton: the log records no final position for it
+    delivered = original["passed"].to_numpy()
+    assert back["milk_end_z"][delivered].tolist() == pytest.approx(original["milk_end_z"][delivered].tolist())
+    assert back["milk_end_z"][~delivered].isna().all()
 
 
 @pytest.mark.parametrize(

@@ -296,3 +296,12 @@ def test_the_anatomy_predicts_corrections_with_what_their_verdicts_implicated():
     rows["diagnosis"] = [json.dumps({}), json.dumps({})]
     predicted_correction_success(Predicting(), rows, lambda plans: plans)
     assert seen[-1] is None
+
+
+def test_a_world_whose_target_lies_below_tau_is_refused_before_any_work(tmp_path):
+    from robot.errors import WorldGeometryError
+
+    message = r"apartment.json: field .target.: .* ends at z = 0.900 m, .* tau = 0.95 m"
+    with pytest.raises(WorldGeometryError, match=message):
+        experiment(config(tmp_path / "run", tau=0.95), fake_components())
+    assert not (tmp_path / "run" / "summary.json").exists()
