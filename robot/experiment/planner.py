@@ -92,7 +92,8 @@ class CausalDiagnoser:
     ``correct_when`` says when a correction is issued: ``"always"`` (the paper's loop), or
     ``"expected-better"``: only where the circuit predicts that the correction passes more often than a fresh
     sample of the planning distribution (:meth:`predicted_correction_success` against
-    :attr:`predicted_fresh_success`, both means of P(success | plan) over ``PREDICTION_DRAWS`` keyed draws);
+    :attr:`predicted_fresh_success`, means of P(success | plan) over ``PREDICTION_DRAWS`` keyed draws, exact
+    for the verified correction);
     elsewhere :meth:`correct` returns None and the loop draws the common unconstrained candidate. Both
     predictions come from the same circuit, so what it cannot see (a deployment-only failure) biases both.
     """
@@ -183,14 +184,14 @@ class CausalDiagnoser:
         return self._fresh
 
     def predicted_correction_success(self, diagnosis: Diagnosis) -> float:
-        """The circuit's predicted success of the correction of ``diagnosis`` as it is sampled
-        (``predicted_success`` of its sampler over ``PREDICTION_DRAWS`` draws with a generator keyed by the
-        correction; NaN where none can be drawn). Cached by cell for the ``"cell"`` correction (the verified
-        one is the plan's own)."""
+        """The circuit's predicted success of the correction of ``diagnosis`` as it is sampled: for the
+        ``"verified"`` correction, a conditional of the circuit, exactly (``PartialResampling.expected_success``);
+        for the cell correction, whose primary cause is drawn around its cell, ``predicted_success`` of its
+        sampler over ``PREDICTION_DRAWS`` draws with a generator keyed by the correction, cached by cell; NaN
+        where none can be drawn."""
         resampling = self._resampling(diagnosis)
-        if resampling is not None:  # a plan's own correction: keyed by its kept values, not cached
-            keyed = generator(5_000, *(round(float(v) * 1e6) % (1 << 31) for v in diagnosis.plan))
-            return resampling.predicted_success(self.causal, PREDICTION_DRAWS, keyed).mean
+        if resampling is not None:  # a conditional of the circuit: its mean success is known exactly
+            return resampling.expected_success(self.causal)
         key = self._key(diagnosis)
         if key not in self._predictions:
             try:

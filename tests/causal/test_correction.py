@@ -6,13 +6,26 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 import torch
 
-from torch_causal_pc import CausalQueryError, InvalidDataError, PartialResampling, VariableError, ZeroProbabilityError
+from torch_causal_pc import (
+    CausalCircuit,
+    CausalQueryError,
+    Continuous,
+    IntractableQueryError,
+    InvalidDataError,
+    PartialResampling,
+    ProductUnit,
+    SumUnit,
+    UniformLeaf,
+    VariableError,
+    ZeroProbabilityError,
+)
 from torch_causal_pc.causal import CausalSamplingCorrection
 
-from .models import SUCCESS
+from .models import SUCCESS, Y, effect_leaf, grid_circuit, random_grid
 
 
 def test_continuous_primary_cause(confounded):
@@ -140,6 +153,54 @@ def test_partial_resampling_predicts_its_success_exactly_in_expectation(confound
     exact = float((joint[0] * success[0]).sum() / joint[0].sum())  # E over z1 ~ p(z1 | x) of P(y >= 1 | x, z1)
     assert abs(predicted.mean - exact) < 4 * predicted.stderr and predicted.undefined_share == 0.0
     assert float(resampling.density) == pytest.approx(joint[0].sum() * 0.7 / 0.5)  # p(x = 0.75)
+    assert resampling.expected_success(cc) == pytest.approx(exact, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_expected_success_is_exact_on_the_planning_distribution_and_its_conditionals(seed):
+    """E over p(C | E) of P(E | C) = sum j s^2 / sum j s; keeping x in cell i: sum_z j s^2 / sum_z j s over row i;
+    both against a large sample's mean of P(E | plan)."""
+    joint, success = random_grid(np.random.default_rng(seed), (3, 4))
+    circuit, (x, z) = grid_circuit(joint, success)
+    cc = CausalCircuit(circuit, [x, z], Y, effect_event=SUCCESS)
+    planning, _ = circuit.conditional(SUCCESS)
+    fresh = (joint * success**2).sum() / (joint * success).sum()
+    assert cc.expected_success(planning) == pytest.approx(fresh, abs=1e-12)
+    for cell in range(3):
+        kept = PartialResampling(planning, _row(planning.variables, x=cell + 0.25), ["x"])
+        row = joint[cell] * success[cell]
+        assert kept.expected_success(cc) == pytest.approx((row * success[cell]).sum() / row.sum(), abs=1e-12)
+    sampled = cc.success_probability(planning.sample(40000, torch.Generator().manual_seed(seed)))
+    assert abs(float(sampled.mean()) - fresh) < 4 * float(sampled.std()) / 200
+
+
+def test_expected_success_of_a_symbolic_kept_value(arm_model):
+    cc, m = arm_model
+    planning, _ = cc.circuit.conditional(SUCCESS)
+    kept = PartialResampling(planning, _row(planning.variables, arm=1.0), ["arm"])  # right arm
+    weights = np.array([m["pw"][w] * (1 - m["p_left"][w]) * m["s"][1][w] for w in range(2)])
+    assert kept.expected_success(cc) == pytest.approx((weights * np.array(m["s"][1])).sum() / weights.sum())
+
+
+def test_expected_success_needs_determinism_and_a_conditional_of_the_circuit(confounded):
+    cc, _, _ = confounded
+    x = Continuous("x")
+    overlapping = SumUnit([ProductUnit([UniformLeaf(x, 0.0, 1.0), effect_leaf(0.2)]),
+                           ProductUnit([UniformLeaf(x, 0.5, 1.5), effect_leaf(0.9)])], [0.5, 0.5])
+    mixed = CausalCircuit(overlapping, [x], Y, effect_event=SUCCESS)
+    with pytest.raises(IntractableQueryError, match="marginal-deterministic"):
+        mixed.expected_success(overlapping.table)
+    other, _ = grid_circuit(np.full((2, 2), 0.25), np.full((2, 2), 0.5))
+    with pytest.raises(CausalQueryError, match="conditioning the causal circuit's own circuit"):
+        cc.expected_success(other.table)
+    narrow, _ = cc.circuit.conditional({"z1": (0.0, 0.5)})  # a truncated circuit, diagnosed on its own
+    truncated = CausalCircuit(narrow, cc.causes, Y, effect_event=SUCCESS)
+    widened = dataclasses.replace(narrow, bounds=narrow.bounds.clone())
+    widened.bounds[narrow.slot[cc.column("z1")], :, 1] += 1.0
+    with pytest.raises(CausalQueryError, match="component 0 of the distribution reaches beyond .* 'z1'"):
+        truncated.expected_success(widened)
+    assert truncated.expected_success(narrow) == pytest.approx(
+        float((np.array([[0.24, 0.06]]) * np.array([[0.9, 0.4]])).sum() / 0.30))
 
 
 def test_partial_resampling_rejects_bad_input_by_name(confounded, arm_model):

@@ -169,5 +169,9 @@ def test_the_verified_correction_keeps_what_the_verdict_vouched_for(circuit):
             issued += 1
             assert torch.equal(plan, corrected[k])
     assert issued
+    # the verified correction's prediction is exact: a large sample's mean of P(success | plan) agrees
+    diagnosis = gated.diagnose(only_table[:1], table_side[:1])[0]
+    sampled = gated._resampling(diagnosis).predicted_success(gated.causal, 20000, generator(6))
+    assert abs(gated.predicted_correction_success(diagnosis) - sampled.mean) < 4 * sampled.stderr + 1e-9
     with pytest.raises(ValueError, match="correction must be one of"):
         CausalDiagnoser(circuit, TAU, correction="nearest")

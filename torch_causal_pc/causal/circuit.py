@@ -17,7 +17,7 @@ from ..table import LeafTable
 from ..units import SumUnit, Unit
 from .atoms import Atoms, atoms_of, leaf_cells
 from .backdoor import BackdoorAdjustment
-from .diagnosis import diagnose, plan_success
+from .diagnosis import diagnose, distribution_success, plan_success
 from .diagnosis_result import FailureDiagnosisResult
 from .inputs import as_plans, as_values, effect_masses
 from .interventional import interventional_circuit
@@ -335,6 +335,29 @@ class CausalCircuit:
         self._refresh()
         rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
         return plan_success(self, rows, self.effect_masses(effect_event))
+
+    def expected_success(self, distribution: LeafTable, effect_event: Any = None) -> float:
+        """What the circuit predicts for plans drawn from ``distribution``, exactly: E_{x ~ distribution}[P(
+        effect_event | x)], the mean of :meth:`success_probability` (a zero-density plan counting 0) without
+        sampling. ``distribution`` is a conditional of this circuit's circuit (or of a conditional of it) on
+        single boxes or points, e.g. the planning distribution p(C | E) or a ``PartialResampling``'s: it
+        reweights and narrows the circuit's own components. On a circuit marginal-deterministic on the causes,
+        P(E | x) is constant on each group of components with the same cause factors, so the mean is a
+        weighted sum over components (``distribution_success`` in :mod:`.diagnosis`).
+
+        Raises:
+            IntractableQueryError: the circuit is not marginal-deterministic on the causes (names the overlap).
+            CausalQueryError: no effect event, or ``distribution`` is not a conditional of the circuit.
+        """
+        table = self._refresh()
+        groups = self.cause_groups
+        if groups is None:
+            raise IntractableQueryError(
+                f"expected_success is exact only on a circuit marginal-deterministic on its causes: "
+                f"{self._cache['groups_error']}"
+            )
+        return distribution_success(table, groups, distribution.table, self.effect_masses(effect_event),
+                                    self._cause_columns)
 
     def diagnose(
         self,

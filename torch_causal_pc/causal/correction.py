@@ -2,7 +2,9 @@
 
 ``CausalSamplingCorrection`` follows the diagnosis (below); ``PartialResampling`` keeps the values of the plan
 that something else vouches for (e.g. the checks of a tester that passed) and redraws the others from the
-circuit given them. Both predict their own success the same way (``predicted_success``).
+circuit given them. Both predict their own success the same way (``predicted_success``, Monte Carlo); the
+success of a ``PartialResampling`` is also known exactly (``expected_success``): it is a conditional of the
+circuit (:meth:`CausalCircuit.expected_success`).
 
 CausalSamplingCorrection:
 
@@ -192,6 +194,12 @@ class PartialResampling(_PlanSampler):
     def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
         """``[n, D]`` plans over ``variables``: the kept values, and the rest drawn given them."""
         return self.conditional.sample(n, generator)
+
+    def expected_success(self, causal: CausalCircuit, effect_event=None) -> float:  # noqa: ANN001 - an event
+        """The exact mean of P(effect_event | plan) under ``causal`` over plans drawn by :meth:`sample`
+        (:meth:`CausalCircuit.expected_success` of this sampler's conditional), where ``causal`` wraps the
+        circuit this sampler conditions or the one that circuit is a conditional of."""
+        return causal.expected_success(self.conditional, effect_event)
 
 
 def support_range(table: LeafTable, column: int) -> tuple[float, float]:
