@@ -96,6 +96,14 @@ class CausalDiagnoser:
     for the verified correction);
     elsewhere :meth:`correct` returns None and the loop draws the common unconstrained candidate. Both
     predictions come from the same circuit, so what it cannot see (a deployment-only failure) biases both.
+    The gate applies to the cell correction only, whose premise is the circuit's belief alone: a verified
+    correction keeps what the tester has just passed in the deployment world, and the circuit's prediction
+    of it cannot see that (it gives the kept values their training-world success), so comparing two of its
+    predictions would weigh the verdict's evidence with a model blind to it. Measured on the rejections of a
+    5,000-iteration run whose verified correction the model had declined (training JPTs): the verified
+    correction would have passed 56.6% (high-quality) and 30.7% (degraded), the fresh candidates drawn
+    instead passed 46.0% and 11.2%; the model had predicted 61.7% and 17.6% for it, against 74.0% and 30.8%
+    for a fresh sample.
     """
 
     def __init__(self, circuit, tau: float, rule: str = "paper", typicality: str = "density",
@@ -169,10 +177,12 @@ class CausalDiagnoser:
             return None
 
     def _declines(self, diagnosis: Diagnosis) -> bool:
-        """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, where its
-        predicted success is not above a fresh sample's (NaN, no correction to draw, is declined too)."""
-        return self.correct_when == "expected-better" and not (
-            self.predicted_correction_success(diagnosis) > self.predicted_fresh_success)
+        """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, a cell
+        correction whose predicted success is not above a fresh sample's (NaN, no correction to draw, is
+        declined too). A verified correction is never declined: what it keeps, the tester has just passed,
+        which the circuit's predictions cannot see (see the class)."""
+        return (self.correct_when == "expected-better" and self._resampling(diagnosis) is None
+                and not self.predicted_correction_success(diagnosis) > self.predicted_fresh_success)
 
     @property
     def predicted_fresh_success(self) -> float:

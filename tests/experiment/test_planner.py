@@ -161,14 +161,15 @@ def test_the_verified_correction_keeps_what_the_verdict_vouched_for(circuit):
             assert a.vouched is None
             assert torch.equal(verified.correct(a, generator(4, k)), cell.correct(b, generator(4, k)))
     gated = CausalDiagnoser(circuit, TAU, correct_when="expected-better", correction="verified")
-    issued = 0
-    for k, d in enumerate(gated.diagnose(only_table, table_side)):
-        predicted, plan = gated.predicted_correction_success(d), gated.correct(d, generator(4, k))
-        assert (plan is None) == (not predicted > gated.predicted_fresh_success)
-        if plan is not None:
-            issued += 1
-            assert torch.equal(plan, corrected[k])
-    assert issued
+    for k, d in enumerate(gated.diagnose(only_table, table_side)):  # backed by the verdict: never declined
+        assert torch.equal(gated.correct(d, generator(4, k)), corrected[k])
+    cell_gated = CausalDiagnoser(circuit, TAU, correct_when="expected-better", correction="verified")
+    declined = 0
+    for k, d in enumerate(cell_gated.diagnose(only_table)):  # no verdict: the cell correction, gated
+        predicted, plan = cell_gated.predicted_correction_success(d), cell_gated.correct(d, generator(4, k))
+        assert (plan is None) == (not predicted > cell_gated.predicted_fresh_success)
+        declined += plan is None
+    assert 0 < declined < len(only_table)
     # the verified correction's prediction is exact: a large sample's mean of P(success | plan) agrees
     diagnosis = gated.diagnose(only_table[:1], table_side[:1])[0]
     sampled = gated._resampling(diagnosis).predicted_success(gated.causal, 20000, generator(6))
