@@ -51,7 +51,7 @@ from robot.experiment.training import CAUSES, JPT_SETTINGS, fit_planner_jpt, pla
 from robot.experiment.training_log import logged_attempts
 from robot.experiment.verdicts import Judge, Verdicts, safe_test
 from robot.experiment.workers import WorkerPool
-from robot.tester.plans import OPEN_PLAN_SPACE, PLAN_SPACE_WORLD, transfer
+from robot.tester.plans import OPEN_PLAN_SPACE, PLAN_SPACE_WORLD, PlanSpace, transfer
 from robot.worlds.loader import as_world
 
 COLLECT_RUN = "collect"
@@ -211,9 +211,9 @@ def check_target_heights(config: ExperimentConfig) -> None:
 
 
 def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) -> dict[str, float]:
-    """Uniform plans (``parts.uniform``, carried from ``PLAN_SPACE_WORLD`` into the training world by the remap
-    of the two world files, so that the box keeps its place relative to the object and the target), tested in
-    the training world in batches (``config.workers`` at a time), logged, until
+    """Uniform plans (:func:`collection_space`: the training world's declared ``plan_space``, or the open
+    world's box carried in by the remap, so that it keeps its place relative to the object and the target),
+    tested in the training world in batches (``config.workers`` at a time), logged, until
     ``config.successes`` passes; the batch that reaches the count is cut after its last needed success (the
     batches tested beyond it are dropped, so the result does not depend on the number of workers). With
     ``config.train_log`` the log's plans are stored instead (:func:`import_log`). Returns the counts."""
@@ -222,8 +222,8 @@ def collect(store: EpisodeStore, config: ExperimentConfig, parts: Components) ->
     done = store.episodes(COLLECT_RUN)
     successes, batch = int(done["passed"].sum()), (int(done["iteration"].max()) + 1 if len(done) else 0)
     attempts = len(done)
-    into_training = parts.transfer(PLAN_SPACE_WORLD, config.train_world)
-    state = (parts.judge(config.train_world, config.tau), parts.uniform, into_training, config.data_seed,
+    uniform, into_training = collection_space(config, parts)
+    state = (parts.judge(config.train_world, config.tau), uniform, into_training, config.data_seed,
              config.collect_batch)
     with (
         _bar(config.progress, total=config.successes, desc="collect (successes)", initial=successes) as bar,
@@ -269,6 +269,17 @@ def import_log(store: EpisodeStore, config: ExperimentConfig) -> dict[str, float
     successes = int(done["passed"].sum())
     return {"attempts": len(done), "successes": successes, "success_rate": successes / len(done),
             "source": config.train_log}
+
+
+def collection_space(config: ExperimentConfig, parts: Components) -> tuple[Callable, Callable[[Tensor], Tensor]]:
+    """``(draw(n, generator) -> [n, 5], into_training)``: where collection draws its plans. A training world
+    whose file declares a ``plan_space`` is drawn from uniformly in its own frame; otherwise ``parts.uniform``
+    (the open world's box) is carried from ``PLAN_SPACE_WORLD`` by the remap."""
+    declared = as_world(config.train_world).plan_space
+    if declared is None:
+        return parts.uniform, parts.transfer(PLAN_SPACE_WORLD, config.train_world)
+    space = PlanSpace(*declared)
+    return (lambda n, gen: space.draw(n, gen).to_tensor()), _unchanged
 
 
 def _collect_batch(state: tuple, batch: int) -> tuple[Tensor, Verdicts, float]:

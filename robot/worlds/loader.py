@@ -10,6 +10,9 @@ the path of a world file anywhere is a world too. A world file holds::
     target:        {"name", "position": [x, y, z]}  point on the support surface where the object goes
     approach_yaw_deg: {"counter": a, "table": b}    base heading at the two approaches (facing the object)
     boxes:         [{"name", "center": [x, y, z], "size": [sx, sy, sz], "yaw_deg"}, ...]
+    plan_space:    optional {"counter_x", "counter_y", "table_x", "table_y": [lo, hi]}: where a data
+                   collection in this world draws its approaches (m, inside the bounds); without it the
+                   open world's box is carried in by the remap
 
 Boxes are upright (rotation about z only); sizes are full extents. Every problem is reported as a
 ``WorldFileError`` naming the file and the field. World files hold no base route: the base path is planned
@@ -56,6 +59,7 @@ class World:
     table_yaw: float
     boxes: tuple[Box, ...]
     source: str
+    plan_space: tuple[tuple[float, float], ...] | None = None  # counter x, y, table x, y intervals (m)
 
     def box(self, name: str) -> Box:
         """The box called ``name`` (KeyError naming the world if absent)."""
@@ -225,9 +229,27 @@ def _parse_world(data: object, source: str) -> World:
         table_yaw=math.radians(yaws.number("table")),
         boxes=boxes,
         source=source,
+        plan_space=_parse_plan_space(top) if "plan_space" in top.data else None,
     )
     _check_inside(top, world)
     return world
+
+
+PLAN_SPACE_FIELDS = ("counter_x", "counter_y", "table_x", "table_y")
+
+
+def _parse_plan_space(top: _Fields) -> tuple[tuple[float, float], ...]:
+    space = top.child("plan_space")
+    unknown = sorted(set(space.data) - set(PLAN_SPACE_FIELDS)) if isinstance(space.data, dict) else []
+    if unknown:
+        space.fail(unknown[0], f"unknown field; plan_space holds {list(PLAN_SPACE_FIELDS)}")
+    intervals = tuple(space.interval(name) for name in PLAN_SPACE_FIELDS)
+    bounds = top.child("bounds")
+    for name, interval in zip(PLAN_SPACE_FIELDS, intervals, strict=True):
+        low, high = bounds.interval(name[-1])
+        if interval[0] < low or interval[1] > high:
+            space.fail(name, f"{list(interval)} reaches outside the world's bounds {name[-1]} {[low, high]}")
+    return intervals
 
 
 def _check_inside(top: _Fields, world: World) -> None:

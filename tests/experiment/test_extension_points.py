@@ -211,3 +211,31 @@ def test_collection_keeps_its_box_where_the_training_world_puts_object_and_targe
     carried = remap(Plans(xy["open"][:, :2], xy["open"][:, 2:], torch.zeros(len(open_log), dtype=torch.long)),
                     "open", path)
     assert torch.allclose(torch.cat([carried.counter_xy, carried.table_xy], 1), xy["turned"])
+
+
+def test_a_training_world_may_declare_where_collection_draws(tmp_path):
+    """A world file's ``plan_space`` replaces the open world's box (in the world's own frame); a bad one is
+    refused naming the field."""
+    from robot.errors import WorldFileError
+    from robot.experiment.pipeline import collection_space, default_components
+
+    data = json.loads(Path(load_world("open").source).read_text())
+    data["plan_space"] = {"counter_x": [1.6, 1.7], "counter_y": [-0.1, 0.1], "table_x": [3.5, 3.6],
+                          "table_y": [-0.2, 0.0]}
+    path = tmp_path / "boxed.json"
+    path.write_text(json.dumps(data))
+    settings = config(tmp_path / "run", train_world=str(path))
+    draw, into_training = collection_space(settings, default_components(settings))
+    plans = into_training(draw(400, torch.Generator().manual_seed(0)))
+    low = torch.tensor([1.6, -0.1, 3.5, -0.2], dtype=torch.float64)
+    high = torch.tensor([1.7, 0.1, 3.6, 0.0], dtype=torch.float64)
+    assert bool(((plans[:, :4] >= low) & (plans[:, :4] <= high)).all()) and set(plans[:, 4].tolist()) == {0.0, 1.0}
+    plain, identity = collection_space(config(tmp_path / "open"), default_components(settings))
+    assert torch.equal(identity(plain(8, torch.Generator().manual_seed(0))),
+                       OPEN_PLAN_SPACE.draw(8, torch.Generator().manual_seed(0)).to_tensor())
+    for space, message in (({**data["plan_space"], "arm": [0, 1]}, "plan_space.arm': unknown field"),
+                           ({**data["plan_space"], "table_x": [3.6, 3.5]}, "plan_space.table_x': expected"),
+                           ({**data["plan_space"], "counter_y": [-4.0, 0.0]}, "reaches outside the world's bounds y")):
+        path.write_text(json.dumps({**data, "plan_space": space}))
+        with pytest.raises(WorldFileError, match=message):
+            load_world(path)
