@@ -219,7 +219,7 @@ def diagnose_command(args: argparse.Namespace) -> None:
             check_output_path(args.out)
         model = load(args.model)
         causal = CausalCircuit(model, args.causes, args.effect)
-        causal = CausalCircuit(model, args.causes, args.effect, effect_event=_success_event(causal, args.success))
+        success = _success_event(causal, args.success)
     except (OutputPathError, CircuitError) as err:
         raise _BadInput(err) from err
     certificate = causal.verify()
@@ -234,7 +234,7 @@ def diagnose_command(args: argparse.Namespace) -> None:
         raise _BadInput(f"{args.plans}: no plans (a header row only)")
     plans = frame[args.causes]
     try:
-        result = causal.diagnose(plans, rule=args.rule, typicality=args.typicality)
+        result = causal.diagnose(plans, success, rule=args.rule, typicality=args.typicality)
     except CircuitError as err:
         raise _BadInput(f"{args.plans} (plan k on line k + 2): {err}") from err
     print(f"{args.model}: support determinism on {args.causes} PASSED; {len(frame)} plans from {args.plans}")

@@ -229,7 +229,7 @@ def _parse_world(data: object, source: str) -> World:
         table_yaw=math.radians(yaws.number("table")),
         boxes=boxes,
         source=source,
-        plan_space=_parse_plan_space(top) if "plan_space" in top.data else None,
+        plan_space=_parse_plan_space(top, xy_bounds) if "plan_space" in top.data else None,
     )
     _check_inside(top, world)
     return world
@@ -238,15 +238,15 @@ def _parse_world(data: object, source: str) -> World:
 PLAN_SPACE_FIELDS = ("counter_x", "counter_y", "table_x", "table_y")
 
 
-def _parse_plan_space(top: _Fields) -> tuple[tuple[float, float], ...]:
-    space = top.child("plan_space")
-    unknown = sorted(set(space.data) - set(PLAN_SPACE_FIELDS)) if isinstance(space.data, dict) else []
+def _parse_plan_space(top: _Fields, bounds: tuple[tuple[float, float], tuple[float, float]]
+                      ) -> tuple[tuple[float, float], ...]:
+    space = top.child("plan_space")  # an object, or WorldFileError
+    unknown = sorted(set(space.data) - set(PLAN_SPACE_FIELDS))
     if unknown:
         space.fail(unknown[0], f"unknown field; plan_space holds {list(PLAN_SPACE_FIELDS)}")
     intervals = tuple(space.interval(name) for name in PLAN_SPACE_FIELDS)
-    bounds = top.child("bounds")
     for name, interval in zip(PLAN_SPACE_FIELDS, intervals, strict=True):
-        low, high = bounds.interval(name[-1])
+        low, high = bounds["xy".index(name[-1])]
         if interval[0] < low or interval[1] > high:
             space.fail(name, f"{list(interval)} reaches outside the world's bounds {name[-1]} {[low, high]}")
     return intervals

@@ -210,11 +210,8 @@ def distribution_success(table: LeafTable, groups: Tensor, distribution: LeafTab
 
 
 def _require_reweighting(table: LeafTable, distribution: LeafTable, columns: Sequence[int]) -> None:
-    same_cells = distribution.cells is table.cells or (
-        distribution.cells.edges.shape == table.cells.edges.shape
-        and torch.equal(distribution.cells.edges, table.cells.edges)
-        and torch.equal(distribution.cells.cdf, table.cells.cdf)
-    )
+    given, own = distribution.cells, table.cells
+    same_cells = given is own or (torch.equal(given.edges, own.edges) and torch.equal(given.cdf, own.cdf))
     if not same_cells or distribution.num_components != table.num_components:
         raise CausalQueryError(
             "expected_success needs a distribution made by conditioning the causal circuit's own circuit (its "

@@ -82,7 +82,7 @@ def _from_numeric(data, variables: Sequence[Variable] | None) -> tuple[tuple[Var
     variables = check_unique(variables)
     if len(variables) != x.shape[1]:
         raise ShapeError(f"data has {x.shape[1]} columns but {len(variables)} variables were given")
-    _check_empty(x)
+    _check_empty(*x.shape)
     for col, var in enumerate(variables):
         if isinstance(var, Symbolic):
             _check_codes(var, x[:, col])
@@ -93,7 +93,7 @@ def _from_frame(
     frame: pd.DataFrame, variables: Sequence[Variable] | None
 ) -> tuple[tuple[Variable, ...], Tensor]:
     frame = frame.rename(columns=str)
-    _check_empty(torch.empty(frame.shape))
+    _check_empty(*frame.shape)
     if len(set(frame.columns)) != len(frame.columns):
         raise VariableError(f"the DataFrame has duplicate column names: {list(frame.columns)}")
     if variables is None:
@@ -190,9 +190,9 @@ def _check_codes(var: Symbolic, codes: Tensor) -> None:
         )
 
 
-def _check_empty(x: Tensor) -> None:
-    if x.shape[0] == 0 or x.shape[1] == 0:
-        raise InvalidDataError(f"empty data: {x.shape[0]} rows x {x.shape[1]} columns")
+def _check_empty(rows: int, columns: int) -> None:
+    if rows == 0 or columns == 0:
+        raise InvalidDataError(f"empty data: {rows} rows x {columns} columns")
 
 
 def _handle_missing(variables: tuple[Variable, ...], x: Tensor, dropna: bool) -> tuple[Tensor, Tensor]:
