@@ -9,7 +9,6 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from robot.experiment.loop import generator
 from robot.experiment.training import CAUSES, leaf_success, success_event
 from robot.experiment.verdicts import vouched_columns
 from torch_causal_pc import (
@@ -25,7 +24,6 @@ from torch_causal_pc.causal.correction import support_range
 MIDPOINT_STEP = 0.05  # m: how far the paper's published correction moves the primary cause at most
 CORRECT_WHEN = ("always", "expected-better")  # when a diagnoser issues the correction of a diagnosis
 CORRECTIONS = ("cell", "verified")  # how a correction is drawn (see CausalDiagnoser)
-PREDICTION_DRAWS = 512  # plans drawn to predict the success of a correction or of a fresh sample
 
 
 class JptPlanner:
@@ -92,8 +90,7 @@ class CausalDiagnoser:
     ``correct_when`` says when a correction is issued: ``"always"`` (the paper's loop), or
     ``"expected-better"``: only where the circuit predicts that the correction passes more often than a fresh
     sample of the planning distribution (:meth:`predicted_correction_success` against
-    :attr:`predicted_fresh_success`, means of P(success | plan) over ``PREDICTION_DRAWS`` keyed draws, exact
-    for the verified correction);
+    :attr:`predicted_fresh_success`, exact means of P(success | plan) over the two distributions);
     elsewhere :meth:`correct` returns None and the loop draws the common unconstrained candidate. Both
     predictions come from the same circuit, so what it cannot see (a deployment-only failure) biases both.
     The gate applies to the cell correction only, whose premise is the circuit's belief alone: a verified
@@ -187,46 +184,55 @@ class CausalDiagnoser:
     @property
     def predicted_fresh_success(self) -> float:
         """The circuit's predicted success of a fresh sample of the planning distribution: the mean of
-        P(success | plan) over ``PREDICTION_DRAWS`` plans drawn with a fixed generator (computed once)."""
+        P(success | plan) over it, exactly (``CausalCircuit.expected_success``; computed once)."""
         if self._fresh is None:
-            plans = self.planning.sample(PREDICTION_DRAWS, generator=generator(0, 4_000))
-            self._fresh = float(self.causal.success_probability(plans).nan_to_num(0.0).mean())
+            self._fresh = self.causal.expected_success(self.planning)
         return self._fresh
 
     def predicted_correction_success(self, diagnosis: Diagnosis) -> float:
-        """The circuit's predicted success of the correction of ``diagnosis`` as it is sampled: for the
-        ``"verified"`` correction, a conditional of the circuit, exactly (``PartialResampling.expected_success``);
-        for the cell correction, whose primary cause is drawn around its cell, ``predicted_success`` of its
-        sampler over ``PREDICTION_DRAWS`` draws with a generator keyed by the correction, cached by cell; NaN
-        where none can be drawn."""
+        """The circuit's predicted success of the correction of ``diagnosis`` as it is drawn: the mean of
+        P(success | plan) over the correction's distribution, exactly (``expected_success`` of the verified
+        correction's conditional, of the cell correction's sampler, or of the circuit with the midpoint
+        correction's value); NaN where none can be drawn. Cached by the cell correction's key."""
         resampling = self._resampling(diagnosis)
-        if resampling is not None:  # a conditional of the circuit: its mean success is known exactly
+        if resampling is not None:
             return resampling.expected_success(self.causal)
+        if self.midpoint:
+            cause, value = self._midpoint_value(diagnosis)
+            return self.causal.expected_success(self.circuit, replace={cause: value})
         key = self._key(diagnosis)
         if key not in self._predictions:
             try:
-                sampler = self.sampler(diagnosis)
+                self._predictions[key] = self.sampler(diagnosis).expected_success(self.causal)
             except CircuitError:
                 self._predictions[key] = math.nan
-            else:
-                keyed = generator(key[0], *(round(v * 1e6) % (1 << 31) for v in key[1:]))
-                self._predictions[key] = sampler.predicted_success(self.causal, PREDICTION_DRAWS, keyed).mean
         return self._predictions[key]
 
     def _midpoint(self, diagnosis: Diagnosis, generator: torch.Generator) -> Tensor:
+        """The paper's published correction: one unconditioned sample of the circuit, the primary cause set
+        to :meth:`_midpoint_value`."""
+        cause, value = self._midpoint_value(diagnosis)
+        plan = self.circuit.sample(1, generator=generator)[0, self.columns]
+        plan[CAUSES.index(cause.name)] = value
+        return plan
+
+    def _midpoint_value(self, diagnosis: Diagnosis) -> tuple[Any, float]:
+        """The primary cause of ``diagnosis`` and its published-code value: the midpoint of the recommended
+        cell, moved at most ``MIDPOINT_STEP`` from the observed value (the recommended value if symbolic).
+
+        Raises:
+            CircuitError: the primary cause has no recommended region.
+        """
         batch, b = diagnosis.batch, diagnosis.index
         primary = int(batch.primary_index[b])
+        cause = batch.causes[primary]
         low, high = batch.recommended_bounds[b, primary].tolist()
         if math.isnan(low):
-            raise CircuitError(f"no recommended region for {batch.causes[primary].name!r}")
-        plan = self.circuit.sample(1, generator=generator)[0, self.columns]
-        column = self.diagnosed[primary]
-        if isinstance(batch.causes[primary], Symbolic):
-            plan[column] = low
-        else:
-            observed = float(batch.plans[b, primary])
-            plan[column] = min(max((low + high) / 2, observed - MIDPOINT_STEP), observed + MIDPOINT_STEP)
-        return plan
+            raise CircuitError(f"no recommended region for {cause.name!r}")
+        if isinstance(cause, Symbolic):
+            return cause, low
+        observed = float(batch.plans[b, primary])
+        return cause, min(max((low + high) / 2, observed - MIDPOINT_STEP), observed + MIDPOINT_STEP)
 
     def single_cause_moves(self, plans: Tensor) -> dict[str, Tensor]:
         """What moving one diagnosed cause alone would do, for rejected plans ``[B, 5]``: ``moved [B, C, 5]``

@@ -16,6 +16,7 @@ from torch_causal_pc import (
     Continuous,
     IntractableQueryError,
     InvalidDataError,
+    InvalidParameterError,
     PartialResampling,
     ProductUnit,
     SumUnit,
@@ -182,7 +183,71 @@ def test_expected_success_of_a_symbolic_kept_value(arm_model):
     assert kept.expected_success(cc) == pytest.approx((weights * np.array(m["s"][1])).sum() / weights.sum())
 
 
-def test_expected_success_needs_determinism_and_a_conditional_of_the_circuit(confounded):
+def test_expected_success_of_any_distribution_over_the_variables(confounded):
+    """Another model's plans: E = sum over cells of q(cell) P(E | cell); a conditional of a truncated circuit."""
+    cc, _, success = confounded
+    other_joint = np.array([[0.1, 0.2], [0.3, 0.4]])
+    other, _ = grid_circuit(other_joint, np.full((2, 2), 0.5))
+    assert cc.expected_success(other) == pytest.approx(float((other_joint * success).sum()), abs=1e-12)
+    x, z1 = (cc.variables[cc.column(n)] for n in ("x", "z1"))
+    straddling = SumUnit([ProductUnit([UniformLeaf(x, 0.5, 2.5), UniformLeaf(z1, 0.0, 1.0), effect_leaf(0.5)])],
+                         [1.0])  # x half outside the circuit's support: those plans count as failures
+    assert cc.expected_success(straddling) == pytest.approx(0.25 * 0.9 + 0.5 * 0.4, abs=1e-12)
+    narrow, _ = cc.circuit.conditional({"z1": (0.0, 0.5)})  # a truncated circuit, diagnosed on its own
+    truncated = CausalCircuit(narrow, cc.causes, Y, effect_event=SUCCESS)
+    assert truncated.expected_success(narrow) == pytest.approx(
+        float((np.array([[0.24, 0.06]]) * np.array([[0.9, 0.4]])).sum() / 0.30))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_expected_success_with_a_replaced_factor(seed):
+    """The planning distribution with x replaced by a uniform interval or a point, in closed form."""
+    joint, success = random_grid(np.random.default_rng(10 + seed), (3, 4))
+    circuit, (x, z) = grid_circuit(joint, success)
+    cc = CausalCircuit(circuit, [x, z], Y, effect_event=SUCCESS)
+    planning, _ = circuit.conditional(SUCCESS)
+    q_z = (joint * success).sum(0) / (joint * success).sum()  # the planning distribution's z
+    low, high = 0.4, 3.6  # covers x cells 0, 1, 2 by 0.6, 1, 1 and 0.6 beyond the support
+    overlap = np.array([0.6, 1.0, 1.0]) / (high - low)
+    exact = float((q_z * (overlap[:, None] * success).sum(0)).sum())
+    assert cc.expected_success(planning, replace={"x": (low, high)}) == pytest.approx(exact, abs=1e-12)
+    assert cc.expected_success(planning, replace={x: 1.6}) == pytest.approx(float((q_z * success[1]).sum()))
+    assert cc.expected_success(planning, replace={x: 7.0}) == 0.0  # outside the support
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_correction_knows_its_mean_success_exactly(seed):
+    """CausalSamplingCorrection.expected_success: closed form (x uniform on its window, z from
+    p(z | x = v*)), and the mean of predicted_success over many draws."""
+    joint, success = random_grid(np.random.default_rng(20 + seed), (3, 4))
+    circuit, (x, z) = grid_circuit(joint, success)
+    cc = CausalCircuit(circuit, [x, z], Y, effect_event=SUCCESS)
+    for plan in ({"x": 0.25, "z1": 2.5}, {"x": 2.75, "z1": 0.5}, {"x": 1.6, "z1": 3.5}):
+        correction = CausalSamplingCorrection(cc.diagnose(plan), cc)
+        low, high = correction.window
+        if correction.cause.name == "x":
+            cell = int(correction.center)
+            p_z = joint[cell] / joint[cell].sum()
+            cover = [max(0.0, min(high, i + 1) - max(low, i)) / (high - low) for i in range(3)]
+            exact = float(sum(p_z @ success[i] * cover[i] for i in range(3)))
+        else:
+            p_x = joint[:, int(correction.center)] / joint[:, int(correction.center)].sum()
+            cover = [max(0.0, min(high, j + 1) - max(low, j)) / (high - low) for j in range(4)]
+            exact = float(sum(p_x @ success[:, j] * cover[j] for j in range(4)))
+        assert correction.expected_success(cc) == pytest.approx(exact, abs=1e-12)
+        predicted = correction.predicted_success(cc, 40000, torch.Generator().manual_seed(seed))
+        assert abs(predicted.mean - exact) < 4.5 * predicted.stderr
+
+
+def test_expected_success_of_a_symbolic_replacement(arm_model):
+    cc, m = arm_model
+    pw, s = m["pw"], m["s"]
+    right = sum(pw[w] * s[1][w] for w in range(2))  # every plan's arm set to right, w from its marginal
+    assert cc.expected_success(cc.circuit, replace={"arm": "right"}) == pytest.approx(right)
+    assert cc.expected_success(cc.circuit, replace={"arm": 1}) == pytest.approx(right)
+
+
+def test_expected_success_needs_determinism_and_the_circuit_variables(confounded, arm_model):
     cc, _, _ = confounded
     x = Continuous("x")
     overlapping = SumUnit([ProductUnit([UniformLeaf(x, 0.0, 1.0), effect_leaf(0.2)]),
@@ -190,17 +255,22 @@ def test_expected_success_needs_determinism_and_a_conditional_of_the_circuit(con
     mixed = CausalCircuit(overlapping, [x], Y, effect_event=SUCCESS)
     with pytest.raises(IntractableQueryError, match="marginal-deterministic"):
         mixed.expected_success(overlapping.table)
-    other, _ = grid_circuit(np.full((2, 2), 0.25), np.full((2, 2), 0.5))
-    with pytest.raises(CausalQueryError, match="conditioning the causal circuit's own circuit"):
-        cc.expected_success(other.table)
-    narrow, _ = cc.circuit.conditional({"z1": (0.0, 0.5)})  # a truncated circuit, diagnosed on its own
-    truncated = CausalCircuit(narrow, cc.causes, Y, effect_event=SUCCESS)
-    widened = dataclasses.replace(narrow, bounds=narrow.bounds.clone())
-    widened.bounds[narrow.slot[cc.column("z1")], :, 1] += 1.0
-    with pytest.raises(CausalQueryError, match="component 0 of the distribution reaches beyond .* 'z1'"):
-        truncated.expected_success(widened)
-    assert truncated.expected_success(narrow) == pytest.approx(
-        float((np.array([[0.24, 0.06]]) * np.array([[0.9, 0.4]])).sum() / 0.30))
+    elsewhere, _ = grid_circuit(np.full((2, 2), 0.25), np.full((2, 2), 0.5), names=("a", "b"))
+    with pytest.raises(CausalQueryError, match=r"over this circuit's variables \['x', 'z1', 'y'\].*over \['a'"):
+        cc.expected_success(elsewhere)
+    with pytest.raises(CausalQueryError, match="'y' is not a cause"):
+        cc.expected_success(cc.circuit, replace={"y": 1.5})
+    with pytest.raises(InvalidParameterError, match="replace 'x': an interval"):
+        cc.expected_success(cc.circuit, replace={"x": (2.0, 1.0)})
+    with pytest.raises(InvalidParameterError, match="replace 'x': the point nan"):
+        cc.expected_success(cc.circuit, replace={"x": math.nan})
+    with pytest.raises(VariableError, match="nope"):
+        cc.expected_success(cc.circuit, replace={"nope": 1.0})
+    arm_cc, _ = arm_model
+    with pytest.raises(InvalidParameterError, match="replace 'arm': 'up' is none of"):
+        arm_cc.expected_success(arm_cc.circuit, replace={"arm": "up"})
+    with pytest.raises(InvalidParameterError, match="replace 'arm': an interval"):
+        arm_cc.expected_success(arm_cc.circuit, replace={"arm": (0.0, 1.0)})
 
 
 def test_partial_resampling_rejects_bad_input_by_name(confounded, arm_model):

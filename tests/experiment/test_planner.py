@@ -107,7 +107,8 @@ def test_every_leaf_sees_its_success_share(circuit):
 def test_expected_better_issues_only_corrections_predicted_to_beat_a_fresh_sample(circuit):
     """``correct_when="expected-better"``: a correction is drawn exactly where the circuit predicts it to pass
     more often than a fresh sample of the planning distribution. For a JPT (one leaf per plan, routing on the
-    causes) that fresh prediction is sum_l w_l s_l^2 / sum_l w_l s_l (weights w_l, success shares s_l)."""
+    causes) that fresh prediction is sum_l w_l s_l^2 / sum_l w_l s_l (weights w_l, success shares s_l); both
+    predictions are exact means, which large samples confirm."""
     gated = CausalDiagnoser(circuit, TAU, correct_when="expected-better")
     always = CausalDiagnoser(circuit, TAU)
     table = circuit.table
@@ -115,7 +116,7 @@ def test_expected_better_issues_only_corrections_predicted_to_beat_a_fresh_sampl
     z = torch.full_like(leaves, table.slot[len(table.variables) - 1])
     shares = 1.0 - table.cells.cdf_at(z, leaves, torch.full((len(leaves),), TAU, dtype=torch.float64))
     exact = float((weights * shares**2).sum() / (weights * shares).sum())
-    assert gated.predicted_fresh_success == pytest.approx(exact, abs=0.05)
+    assert gated.predicted_fresh_success == pytest.approx(exact, abs=1e-12)
     plans = uniform_plans(300, generator(5))
     rejected = plans[~feasible(plans)][:60]
     issued = declined = 0
@@ -130,6 +131,9 @@ def test_expected_better_issues_only_corrections_predicted_to_beat_a_fresh_sampl
             assert plan is None
         assert always.correct(b, generator(6, k)) is not None
     assert issued and declined
+    for k, diagnosis in enumerate(gated.diagnose(rejected[:3])):  # exact: a large sample's mean agrees
+        sampled = gated.sampler(diagnosis).predicted_success(gated.causal, 20000, generator(7, k))
+        assert abs(gated.predicted_correction_success(diagnosis) - sampled.mean) < 4.5 * sampled.stderr
     predictions = gated.predicted_success(rejected)
     assert sum(not math.isnan(p) for p in predictions) == issued
     with pytest.raises(ValueError, match="correct_when"):

@@ -59,6 +59,12 @@ def test_the_midpoint_correction():
             observed = float(rejected[k, column])
             expected = min(max((low + high) / 2, observed - MIDPOINT_STEP), observed + MIDPOINT_STEP)
             assert math.isclose(float(corrected[column]), expected, abs_tol=1e-12)
+        if k < 3:  # its predicted success is the exact mean over the plans it draws
+            plans = circuit.sample(20000, generator=generator(3, k))[:, diagnoser.columns]
+            plans[:, column] = corrected[column]
+            sampled = diagnoser.causal.success_probability(plans).nan_to_num(0.0)
+            assert abs(diagnoser.predicted_correction_success(diagnosis) - float(sampled.mean())) < (
+                4.5 * float(sampled.std()) / math.sqrt(len(sampled)) + 1e-12)
 
 
 def test_protocol_switches_on_the_command_line():

@@ -104,12 +104,13 @@ def atoms_of(table: LeafTable, column: int) -> Atoms:
     edges = torch.unique(candidates[(candidates >= low) & (candidates <= high)])
     if edges.numel() < 2 or not math.isfinite(float(low)):
         raise CausalQueryError(f"{variable.name!r} has no support of positive width in this circuit")
-    return Atoms(variable, column, edges, _atom_masses(table, slot, edges))
+    return Atoms(variable, column, edges, factor_masses(table, slot, edges))
 
 
-def _atom_masses(table: LeafTable, slot: int, edges: Tensor) -> Tensor:
-    """``[L, J]`` mass of each atom under each component's truncated factor: its cdf, piecewise linear in
-    the cell edges, evaluated at every atom edge in one batched ``searchsorted``."""
+def factor_masses(table: LeafTable, slot: int, edges: Tensor) -> Tensor:
+    """``[L, J]`` mass of each interval ``[edges[j], edges[j+1])`` under each component's truncated factor on
+    continuous ``slot`` (e.g. the atoms of a cause): its cdf, piecewise linear in the cell edges, evaluated at
+    every edge in one batched ``searchsorted``."""
     cell_edges, cdf = table.cells.edges[slot], table.cells.cdf[slot]  # [L, K+1]
     low, high = table.bounds[slot, :, :1], table.bounds[slot, :, 1:]
     t = torch.minimum(torch.maximum(edges.expand(cell_edges.shape[0], -1), low), high).contiguous()

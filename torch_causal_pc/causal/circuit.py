@@ -17,8 +17,9 @@ from ..table import LeafTable
 from ..units import SumUnit, Unit
 from .atoms import Atoms, atoms_of, leaf_cells
 from .backdoor import BackdoorAdjustment
-from .diagnosis import diagnose, distribution_success, plan_success
+from .diagnosis import diagnose, plan_success
 from .diagnosis_result import FailureDiagnosisResult
+from .expectation import check_replacements, expected_success, group_success, support_runs
 from .inputs import as_plans, as_values, effect_masses
 from .interventional import interventional_circuit
 from .ranking import ate_norm
@@ -336,28 +337,44 @@ class CausalCircuit:
         rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
         return plan_success(self, rows, self.effect_masses(effect_event))
 
-    def expected_success(self, distribution: LeafTable, effect_event: Any = None) -> float:
+    def expected_success(self, distribution: Circuit, effect_event: Any = None,
+                         replace: Mapping[Variable | str, Any] | None = None) -> float:
         """What the circuit predicts for plans drawn from ``distribution``, exactly: E_{x ~ distribution}[P(
         effect_event | x)], the mean of :meth:`success_probability` (a zero-density plan counting 0) without
-        sampling. ``distribution`` is a conditional of this circuit's circuit (or of a conditional of it) on
-        single boxes or points, e.g. the planning distribution p(C | E) or a ``PartialResampling``'s: it
-        reweights and narrows the circuit's own components. On a circuit marginal-deterministic on the causes,
-        P(E | x) is constant on each group of components with the same cause factors, so the mean is a
-        weighted sum over components (``distribution_success`` in :mod:`.diagnosis`).
+        sampling (:mod:`.expectation`).
+
+        Args:
+            distribution: any circuit over this circuit's variables (compiled to its leaf table), e.g. the
+                planning distribution p(C | E), a conditional of it, or another model's plans.
+            effect_event: the success event (default: the one given at construction).
+            replace: causes (or names) whose factor is replaced in every component of ``distribution``: by a
+                point (a number; for a symbolic cause a value's name or code) or by the uniform distribution
+                on an interval ``(low, high)`` (how a correction draws its primary cause).
 
         Raises:
             IntractableQueryError: the circuit is not marginal-deterministic on the causes (names the overlap).
-            CausalQueryError: no effect event, or ``distribution`` is not a conditional of the circuit.
+            CausalQueryError: no effect event, ``distribution`` is over other variables, or ``replace`` names
+                a variable that is not a cause.
+            InvalidParameterError: a replacement is not a finite point or interval (names the variable).
         """
         table = self._refresh()
+        other = getattr(distribution, "table", None)
+        if not isinstance(other, LeafTable) or tuple(other.variables) != tuple(self.variables):
+            raise CausalQueryError(
+                f"expected_success needs a distribution over this circuit's variables "
+                f"{[v.name for v in self.variables]}, got {type(distribution).__name__}"
+                + ("" if not isinstance(other, LeafTable) else f" over {[v.name for v in other.variables]}"))
         groups = self.cause_groups
         if groups is None:
             raise IntractableQueryError(
                 f"expected_success is exact only on a circuit marginal-deterministic on its causes: "
                 f"{self._cache['groups_error']}"
             )
-        return distribution_success(table, groups, distribution.table, self.effect_masses(effect_event),
-                                    self._cause_columns)
+        replace = {resolve(self.variables, [v])[0]: value for v, value in (replace or {}).items()}
+        check_replacements(self.variables, self._cause_columns, replace)
+        runs = self.cached("support runs", lambda: support_runs([self.atoms(d) for d in self._cause_columns], groups))
+        share = group_success(table, groups, self.effect_masses(effect_event))
+        return expected_success(other, runs, share, replace)
 
     def diagnose(
         self,

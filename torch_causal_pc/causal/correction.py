@@ -2,9 +2,9 @@
 
 ``CausalSamplingCorrection`` follows the diagnosis (below); ``PartialResampling`` keeps the values of the plan
 that something else vouches for (e.g. the checks of a tester that passed) and redraws the others from the
-circuit given them. Both predict their own success the same way (``predicted_success``, Monte Carlo); the
-success of a ``PartialResampling`` is also known exactly (``expected_success``): it is a conditional of the
-circuit (:meth:`CausalCircuit.expected_success`).
+circuit given them. Both predict their own success the same two ways: from draws (``predicted_success``, Monte
+Carlo) and exactly (``expected_success``, :meth:`CausalCircuit.expected_success` of the distribution they
+sample).
 
 CausalSamplingCorrection:
 
@@ -14,8 +14,9 @@ drawn from the circuit's conditional p(x_-i | x_i = v*), so the planner's learne
 One-shot and non-chaining: it corrects one diagnosed plan and is not itself diagnosed or corrected again.
 
 What a corrected plan achieves is not pi at v*: the primary cause is drawn around v*, and the other causes are
-redrawn too. :meth:`CausalSamplingCorrection.predicted_success` is the circuit's own prediction for the
-corrected plans as they are sampled: the mean of P(E | plan) over draws of the correction.
+redrawn too. :meth:`CausalSamplingCorrection.expected_success` is the circuit's own prediction for the
+corrected plans as they are sampled: the mean of P(E | plan) over the correction's distribution, exactly
+(``predicted_success`` estimates it from draws).
 
 A plan out of support (its causes have density zero) is corrected the same way: its primary cause is then one
 whose value the circuit does not support given the rest (an undefined pi ranks lowest), and redrawing it
@@ -60,13 +61,19 @@ class PredictedSuccess:
 
 class _PlanSampler(ABC):
     """What every correction offers: ``variables`` (the columns of its samples), ``sample(n, generator)`` and
-    the prediction of its success as it is sampled."""
+    the prediction of its success as it is sampled, estimated from draws (``predicted_success``) or exact
+    (``expected_success``)."""
 
     variables: tuple[Variable, ...]
 
     @abstractmethod
     def sample(self, n: int, generator: torch.Generator | None = None) -> Tensor:
         """``[n, D]`` plans over ``variables`` (symbolic values as codes)."""
+
+    @abstractmethod
+    def expected_success(self, causal: CausalCircuit, effect_event=None) -> float:  # noqa: ANN001 - an event
+        """The exact mean of P(effect_event | plan) under ``causal`` over plans drawn by :meth:`sample`, what
+        :meth:`predicted_success` estimates (:meth:`CausalCircuit.expected_success`)."""
 
     def predicted_success(
         self, causal: CausalCircuit, n: int = PREDICTION_DRAWS, generator: torch.Generator | None = None,
@@ -141,6 +148,14 @@ class CausalSamplingCorrection(_PlanSampler):
             rows[:, self.column] = low + u * (high - low)
         return rows
 
+    def expected_success(self, causal: CausalCircuit, effect_event=None) -> float:  # noqa: ANN001 - an event
+        """The exact mean of P(effect_event | plan) under ``causal`` over plans drawn by :meth:`sample`: the
+        conditional's other variables with the primary cause uniform on ``window`` (a point where the window
+        is one), :meth:`CausalCircuit.expected_success` with that replacement."""
+        low, high = self.window
+        return causal.expected_success(self.conditional, effect_event,
+                                       replace={self.cause: (low, high) if high > low else self.center})
+
 
 class PartialResampling(_PlanSampler):
     """Sampler of plans that keep some values of one plan and redraw the others from the circuit given them:
@@ -197,8 +212,7 @@ class PartialResampling(_PlanSampler):
 
     def expected_success(self, causal: CausalCircuit, effect_event=None) -> float:  # noqa: ANN001 - an event
         """The exact mean of P(effect_event | plan) under ``causal`` over plans drawn by :meth:`sample`
-        (:meth:`CausalCircuit.expected_success` of this sampler's conditional), where ``causal`` wraps the
-        circuit this sampler conditions or the one that circuit is a conditional of."""
+        (:meth:`CausalCircuit.expected_success` of this sampler's conditional)."""
         return causal.expected_success(self.conditional, effect_event)
 
 

@@ -31,7 +31,7 @@ of largest repair gain (undefined pi at x_hat_i counts as 0), ties broken by the
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import torch
@@ -45,7 +45,6 @@ from .diagnosis_result import FailureDiagnosisResult
 from .profile import Profile, ratio_profile
 
 if TYPE_CHECKING:
-    from ..table import LeafTable
     from .circuit import CausalCircuit
 
 TIE = 1e-12  # pi values within this are equal when choosing the recommended cell
@@ -186,53 +185,6 @@ def plan_success(cc: CausalCircuit, plans: Tensor, h: Tensor) -> Tensor:
     atoms = [cc.atoms(cc.column(c)) for c in cc.causes]
     log_f = sum(a.log_density_at(plans[:, i]) for i, a in enumerate(atoms))
     return _success_given(cc.table.log_weights + log_f, h)
-
-
-def distribution_success(table: LeafTable, groups: Tensor, distribution: LeafTable, h: Tensor,
-                         columns: Sequence[int]) -> float:
-    """Exactly E_{x ~ distribution}[P(E | x)] for effect masses ``h [L]`` of ``table``, whose components fall
-    into ``groups [L]`` (identical factors on the cause ``columns``, groups pairwise disjoint on them), for a
-    ``distribution`` that reweights and narrows ``table``'s components (a conditional of it). P(E | x) at any
-    x of group g's support is P_g(E) = sum_{l in g} w_l h_l / sum_{l in g} w_l (the common density cancels),
-    and component l of ``distribution`` draws only there, so the mean is sum_l pi_l P_{g(l)}(E).
-
-    Raises:
-        CausalQueryError: ``distribution`` is not such a reweighting (other cells, another number of
-            components, or a live component reaching beyond the same component of ``table`` on a cause).
-    """
-    _require_reweighting(table, distribution, columns)
-    weights = table.log_weights.exp().to(torch.float64)
-    count = int(groups.max()) + 1
-    group_weight = torch.zeros(count, dtype=torch.float64).index_add_(0, groups, weights)
-    group_success = torch.zeros(count, dtype=torch.float64).index_add_(0, groups, weights * h.to(torch.float64))
-    share = torch.where(group_weight > 0, group_success / group_weight.clamp_min(1e-300), 0.0)
-    return float((distribution.log_weights.exp().to(torch.float64) * share[groups]).sum())
-
-
-def _require_reweighting(table: LeafTable, distribution: LeafTable, columns: Sequence[int]) -> None:
-    given, own = distribution.cells, table.cells
-    same_cells = given is own or (torch.equal(given.edges, own.edges) and torch.equal(given.cdf, own.cdf))
-    if not same_cells or distribution.num_components != table.num_components:
-        raise CausalQueryError(
-            "expected_success needs a distribution made by conditioning the causal circuit's own circuit (its "
-            f"cells and {table.num_components} components); got {distribution.num_components} components"
-            + ("" if same_cells else " on other cells")
-        )
-    live = torch.isfinite(distribution.log_weights)
-    for d in columns:
-        slot = table.slot[d]
-        if d in table.symbolic_columns:
-            outside = ((distribution.probs[slot] > 0) & (table.probs[slot] <= 0)).any(-1)
-        elif bool(distribution.point[slot]) and not bool(table.point[slot]):
-            continue  # a point that kept a component's weight lies where that component has density
-        else:
-            mine, theirs = distribution.bounds[slot], table.bounds[slot]
-            outside = (mine[:, 0] < theirs[:, 0]) | (mine[:, 1] > theirs[:, 1])
-        if bool((outside & live).any()):
-            raise CausalQueryError(
-                f"expected_success: component {int(torch.nonzero(outside & live)[0])} of the distribution reaches "
-                f"beyond the causal circuit's on {table.variables[d].name!r}; it is not a conditional of it"
-            )
 
 
 def _leave_one_out(log_f: Tensor) -> Tensor:
