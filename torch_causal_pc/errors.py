@@ -39,9 +39,18 @@ class IntractableQueryError(CircuitError):
     """A query that has no exact tractable answer on this circuit (e.g. the mode of a non-deterministic sum)."""
 
 
-class ExpansionTooLargeError(IntractableQueryError):
-    """The circuit's expansion into a leaf table exceeds ``lowering.compile.MAX_COMPONENTS``: likelihoods and
-    probabilities are still answered (layer by layer), the queries that need the table are not."""
+class NoLeafTableError(IntractableQueryError):
+    """The circuit has no exact leaf-table form: likelihoods and probabilities are still answered (layer by
+    layer), the queries that need the table are not."""
+
+
+class ExpansionTooLargeError(NoLeafTableError):
+    """The circuit's expansion into a leaf table exceeds ``lowering.compile.MAX_COMPONENTS``."""
+
+
+class MixedPointMassError(NoLeafTableError):
+    """A continuous variable whose factors mix a point mass (``DiracLeaf``) with other factors (another point or
+    a density): a table column holds either one point for every component or piecewise-uniform densities."""
 
 
 class ModelFileError(CircuitError):

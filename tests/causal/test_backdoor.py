@@ -22,6 +22,19 @@ from torch_causal_pc.causal import CausalCircuit
 from .models import SUCCESS, Y, as_tensor, grid_circuit, random_grid
 
 
+def test_a_conditional_that_empties_components_keeps_its_adjusted_answers():
+    """On p(. | z1 < 1) of the confounded grid, do(x) is P(y >= 1 | x, z1 in [0, 1)) (one stratum left)."""
+    joint, success = np.array([[0.4, 0.1], [0.1, 0.4]]), np.array([[0.2, 0.6], [0.5, 0.9]])
+    circuit, (x, z) = grid_circuit(joint, success)
+    posterior, _ = circuit.conditional({z: (0.0, 1.0)})
+    cc = CausalCircuit(posterior, [x, z], Y, effect_event=SUCCESS)
+    assert cc.verify().passed
+    got = cc.interventional_probability(SUCCESS, do={x: as_tensor([0.25, 1.75])})
+    assert torch.allclose(got, as_tensor([0.2, 0.5]), atol=1e-12)
+    assert torch.allclose(cc.positivity(x, as_tensor([0.25])), as_tensor([1.0]))
+    assert all(math.isfinite(ate) for _, ate in cc.rank_causes())
+
+
 def test_confounded_do_differs_from_observation_and_matches_closed_form(confounded):
     cc, joint, success = confounded
     x = cc.causes[0]

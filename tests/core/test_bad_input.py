@@ -96,6 +96,17 @@ def test_data_errors_name_row_and_variable():
         tree.log_likelihood(torch.zeros(1, 3), mask=torch.zeros(3))
 
 
+@pytest.mark.parametrize("value", [math.inf, -math.inf])
+def test_infinite_entries_are_refused_like_nan(value):
+    tree = two_leaf_tree()
+    rows = torch.tensor([[0.25, 0.5, 0.0], [0.25, value, 1.0]], dtype=torch.float64)
+    with pytest.raises(InvalidDataError, match=r"row 1, variable 'y': -?inf is not finite"):
+        tree.log_likelihood(rows)
+    with pytest.raises(InvalidDataError, match="variable 'y'"):
+        tree.conditional_probability({X: (0.0, 1.0)}, rows, torch.tensor([False, True, False]))
+    assert torch.isfinite(tree.log_likelihood(rows, mask=torch.tensor([False, True, False]))).all()
+
+
 def test_huge_finite_values_are_valid_data():
     # their sum overflows to inf, which the quick validity test must not take for a non-finite entry
     rows = torch.tensor([[1e308, 1e308, 0.0], [0.25, -1e308, 1.0]], dtype=torch.float64)

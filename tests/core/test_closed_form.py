@@ -5,7 +5,20 @@ import math
 import pytest
 import torch
 
-from torch_causal_pc import IntractableQueryError, SumUnit, UniformLeaf, union
+from torch_causal_pc import (
+    Continuous,
+    DiracLeaf,
+    IntervalLeaf,
+    IntractableQueryError,
+    MixedPointMassError,
+    NoLeafTableError,
+    ProductUnit,
+    SumUnit,
+    UniformLeaf,
+    union,
+)
+
+from torch_causal_pc.queries.conditioning import ZeroProbabilityError
 
 from .circuits import ARM, X, Y, two_leaf_tree
 
@@ -53,6 +66,50 @@ def test_point_evidence(tree):
     assert cond.expectation()["x"] == pytest.approx(0.3)
     cond, p = tree.conditional({"arm": "left", X: (0, 1)})
     assert float(p) == pytest.approx(0.4 * 0.2)
+
+
+@pytest.mark.parametrize("edges", [[0.06, 0.3], [0.0, 0.7, 1.0], [0.1, 1.0299999999999998, 2.0]])
+def test_point_evidence_is_the_density_at_the_value_itself(edges):
+    """A point next to a cell edge (0.06, 0.7 and 1.03 are not float32 numbers) gets the density the
+    likelihood gives it, on either side of the edge."""
+    x, y = Continuous("x"), Continuous("y")
+    circuit = ProductUnit([IntervalLeaf(x, edges, [1.0] * (len(edges) - 1)), UniformLeaf(y, 0.0, 1.0)])
+    for value in (*edges, 1.03, 0.999999999999, math.nextafter(edges[-1], 0.0)):
+        likelihood = float(circuit.log_likelihood(torch.tensor([[value, 0.5]], dtype=torch.float64)).exp())
+        if likelihood == 0.0:
+            with pytest.raises(ZeroProbabilityError):
+                circuit.conditional({x: value})
+        else:
+            assert float(circuit.conditional({x: value})[1]) == pytest.approx(likelihood, rel=1e-12)
+
+
+def test_mode_of_a_conditional_that_empties_a_component():
+    x, y = Continuous("x"), Continuous("y")
+    circuit = SumUnit([ProductUnit([IntervalLeaf(x, [0.0, 0.5, 1.0], [0.3, 0.7]), UniformLeaf(y, 0.0, 1.0)]),
+                       ProductUnit([UniformLeaf(x, 1.0, 2.0), UniformLeaf(y, 0.0, 2.0)])], [0.5, 0.5])
+    posterior, p = circuit.conditional({x: (0.0, 0.8)})  # the second component has no mass left
+    mode = posterior.mode()
+    assert mode.boxes() == [{"x": (0.5, 0.8), "y": (0.0, 1.0)}]
+    assert math.exp(mode.log_density) == pytest.approx(0.5 * 1.4 / float(p))
+
+
+def test_a_point_mass_mixed_with_other_factors_is_evaluated_layer_by_layer():
+    """DiracLeaf(x, 0.3) with weight 0.4 and U(0, 1) with 0.6: interval masses by hand; the table's queries
+    are refused, naming the variable."""
+    x, y = Continuous("x"), Continuous("y")
+    mixed = SumUnit([DiracLeaf(x, 0.3), UniformLeaf(x, 0.0, 1.0)], [0.4, 0.6])
+    for (low, high), mass in [((0.3, 0.4), 0.46), ((0.2, 0.3), 0.06), ((0.2, 0.35), 0.49), ((0.5, 1.0), 0.3),
+                              ((-math.inf, math.inf), 1.0)]:
+        assert float(mixed.probability({x: (low, high)})) == pytest.approx(mass)
+    points = SumUnit([ProductUnit([DiracLeaf(x, 0.3), UniformLeaf(y, 0.0, 1.0)]),
+                      ProductUnit([DiracLeaf(x, 0.5), UniformLeaf(y, 1.0, 2.0)])], [0.4, 0.6])
+    assert float(points.probability({x: (0.0, 0.4)})) == pytest.approx(0.4)
+    assert float(points.probability({x: (0.4, 1.0), y: (1.5, 2.0)})) == pytest.approx(0.3)
+    for circuit, kind in ((mixed, "a density"), (points, "other points")):
+        with pytest.raises(MixedPointMassError, match=f"'x' mixes a point mass with {kind}"):
+            circuit.sample(3)
+        with pytest.raises(NoLeafTableError):
+            circuit.conditional({x: (0.0, 0.4)})
 
 
 def test_mode_by_hand(tree):

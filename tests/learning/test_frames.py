@@ -162,6 +162,17 @@ def test_a_stray_string_in_a_numeric_column_names_the_row(dtype):
         fit_jpt(frame)
 
 
+def test_numbers_in_an_object_array_are_continuous():
+    rng = np.random.default_rng(0)
+    data = np.empty((200, 2), dtype=object)
+    data[:, 0], data[:, 1] = rng.uniform(0, 1, 200), rng.choice(["left", "right"], 200)
+    variables, x = training_matrix(data)
+    assert variables == (Continuous("x0"), Symbolic("x1", ["left", "right"]))
+    assert torch.equal(x[:, 0], torch.tensor(data[:, 0].astype(float)))
+    frame = pd.DataFrame({"a": pd.Series([0.5, None, 2], dtype=object)})
+    assert training_matrix(frame, dropna=True)[0] == (Continuous("a"),)
+
+
 def test_columns_of_names_stay_symbolic():
     frame = pd.DataFrame({"arm": ["L", "R", "1", "L"], "codes": ["1", "2", "2", "1"], "a": [0.0, 1.0, 2.0, 3.0]})
     variables, _ = training_matrix(frame)  # mostly names (arm), or all numbers as strings (codes): symbolic

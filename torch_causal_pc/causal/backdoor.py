@@ -82,10 +82,11 @@ class BackdoorAdjustment:
 
     @cached_property
     def _share(self) -> Tensor:
-        """``[L]`` w_l / W_g: a component's share of its group's weight."""
+        """``[L]`` w_l / W_g: a component's share of its group's weight (0 in a group without weight, e.g. the
+        components a conditional has emptied)."""
         w = self.log_weights.exp()
-        totals = torch.zeros(int(self.groups.max()) + 1, dtype=w.dtype).index_add_(0, self.groups, w)
-        return w / totals[self.groups]
+        totals = torch.zeros(int(self.groups.max()) + 1, dtype=w.dtype).index_add_(0, self.groups, w)[self.groups]
+        return torch.where(totals > 0, w / totals.clamp_min(torch.finfo(w.dtype).tiny), 0.0)
 
     @cached_property
     def _latent_mass(self) -> Tensor:

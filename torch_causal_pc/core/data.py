@@ -40,7 +40,7 @@ def check_rows(variables: Sequence[Variable], x, mask=None) -> tuple[Tensor, Ten
     checked = x if mask is None else x.masked_fill(mask, 0.0)
     if not _quick_valid(variables, checked):
         low, high, symbolic = _ranges(variables)
-        valid = (checked >= low) & (checked <= high) & ((checked.frac() == 0) | ~symbolic)
+        valid = torch.isfinite(checked) & (checked >= low) & (checked <= high) & ((checked.frac() == 0) | ~symbolic)
         if not bool(valid.all()):  # (the quick test also fails on a sum that overflows: then all is well)
             _raise_invalid(variables, x, valid)
     if mask is None:

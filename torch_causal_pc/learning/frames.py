@@ -1,6 +1,7 @@
 """Training data in, one float64 matrix out: tensors, numpy arrays and pandas DataFrames, with variable
-inference (numeric columns -> Continuous, object / string / category / bool columns -> Symbolic), symbolic
-encoding, and the NaN / empty-data / magnitude checks the learner needs.
+inference (numeric columns, and object columns holding numbers only -> Continuous; other object, string,
+category and bool columns -> Symbolic), symbolic encoding, and the NaN / empty-data / magnitude checks the
+learner needs.
 
 Two inputs would otherwise go silently wrong, and are refused naming the column and the row:
 
@@ -126,6 +127,8 @@ def _infer_variable(name: str, series: pd.Series) -> Variable:
             f"column {name!r} holds {series.dtype} values, which are neither numbers nor names; convert it "
             "(e.g. to seconds: (t - t.min()).dt.total_seconds()), or pass its Variable in `variables`"
         )
+    if _holds_only_numbers(series):
+        return Continuous(name)
     _refuse_stray_text(name, series)
     values = sorted(series.dropna().astype(str).unique().tolist())
     if not values:
@@ -133,6 +136,13 @@ def _infer_variable(name: str, series: pd.Series) -> Variable:
             f"column {name!r} holds no values (all missing), so its domain cannot be inferred"
         )
     return Symbolic(name, values)
+
+
+def _holds_only_numbers(series: pd.Series) -> bool:
+    """Whether an object column holds numbers only (e.g. a column of a mixed numpy object array): it is then
+    continuous, as the same numbers in a numeric column. Numbers written as text are not numbers here (a
+    column of codes such as "1", "2" stays symbolic)."""
+    return pd.api.types.infer_dtype(series, skipna=True) in ("integer", "floating", "mixed-integer-float")
 
 
 def _refuse_stray_text(name: str, series: pd.Series) -> None:

@@ -24,7 +24,7 @@ from ..compiled.cells import CellTable, stack_factors
 from ..compiled.forms import Categorical, LeafForm, Point
 from ..compiled.routing import RouteNode, RoutingTree
 from ..core.variables import Symbolic
-from ..errors import ExpansionTooLargeError
+from ..errors import ExpansionTooLargeError, MixedPointMassError
 from ..table import LeafTable
 from .nodes import LeafNode, Node, NodeKind, ProductNode, SumNode, children_first, run_recursion, version_sources
 from .parameters import checked_parameters
@@ -227,7 +227,8 @@ def compile_unit(root: Node) -> LeafTable:
     symbolic = [d for d, v in enumerate(variables) if isinstance(v, Symbolic)]
     edges, cdf = stack_factors(expander.forms, comps.leaf_ids[:, continuous], dtype)
     probs = _symbolic_probs(expander.forms, comps.leaf_ids[:, symbolic], [variables[d] for d in symbolic], dtype)
-    point, point_value = _points(expander.forms, comps.leaf_ids[:, continuous], dtype)
+    point, point_value = _points(expander.forms, comps.leaf_ids[:, continuous], dtype,
+                                 [variables[d].name for d in continuous])
     route = run_recursion(expander.route(root, 0, set(symbolic)))
     codes = max([v.size for v in variables if isinstance(v, Symbolic)], default=1)
     routing = RoutingTree(route, codes) if route is not None and not isinstance(route, int) else None
@@ -271,14 +272,27 @@ def _categorical(form: LeafForm, variable: Symbolic) -> Categorical:
     return form
 
 
-def _points(forms: list[LeafForm], ids: np.ndarray, dtype: torch.dtype) -> tuple[Tensor, Tensor]:
-    """Columns whose every factor is the same point mass become table-level point columns."""
+def _points(forms: list[LeafForm], ids: np.ndarray, dtype: torch.dtype,
+            names: list[str]) -> tuple[Tensor, Tensor]:
+    """Columns whose every factor is the same point mass become table-level point columns.
+
+    Raises:
+        MixedPointMassError: a column mixes a point mass with other factors (names the variable); its masses
+            and densities have no piecewise-uniform form.
+    """
     c = ids.shape[1]
     point = torch.zeros(c, dtype=torch.bool)
     value = torch.zeros(c, dtype=dtype)
     for col in range(c):
         factors = [forms[i] for i in np.unique(ids[:, col]).tolist()]
         values = {float(f.value) for f in factors if isinstance(f, Point)}
-        if len(values) == 1 and all(isinstance(f, Point) for f in factors):
-            point[col], value[col] = True, values.pop()
+        if not values:
+            continue
+        if len(values) > 1 or not all(isinstance(f, Point) for f in factors):
+            raise MixedPointMassError(
+                f"{names[col]!r} mixes a point mass with {'other points' if len(values) > 1 else 'a density'}: "
+                "the leaf table holds a variable either at one point or as densities, so likelihoods and "
+                "probabilities are evaluated layer by layer and the table's queries are refused (use a Symbolic "
+                "variable for discrete values)")
+        point[col], value[col] = True, values.pop()
     return point, value

@@ -189,7 +189,8 @@ def _condition_on_points(table: LeafTable, points: dict[int, float]) -> tuple[Le
     point, point_value = table.point.clone(), table.point_value.clone()
     for d, value in points.items():
         slot = table.slot[d]
-        log_weights = log_weights + continuous_log_density(table, slot, component, torch.tensor(value))
+        at = torch.tensor(value, dtype=table.dtype)  # the point itself, not its float32 rounding
+        log_weights = log_weights + continuous_log_density(table, slot, component, at)
         point[slot], point_value[slot] = True, value
     return replace(table, point=point, point_value=point_value), log_weights
 

@@ -39,7 +39,8 @@ def mode(table: LeafTable) -> Mode:
         score, cells = _best_cells(table, d)
         scores.append(score)
         best_cells.append(cells)
-    total = table.log_weights + torch.stack(scores).sum(0)
+    alive = torch.isfinite(table.log_weights)  # a conditional's components without mass have no mode
+    total = torch.where(alive, table.log_weights + torch.stack(scores).sum(0), -math.inf)
     top = total.max()
     if not torch.isfinite(top):
         raise IntractableQueryError("the circuit has no positive density anywhere")
@@ -66,8 +67,9 @@ def _best_cells(table: LeafTable, d: int):
         ]
     edges = table.cells.edges[slot]
     lo, hi = table.bounds[slot, :, 0:1], table.bounds[slot, :, 1:2]
-    overlaps = (edges[:, :-1] < hi) & (edges[:, 1:] > lo)
-    log_d = torch.where(overlaps, table.cells.log_cell_density[slot], -math.inf) - table.log_norm[slot].unsqueeze(1)
+    norm = table.log_norm[slot].unsqueeze(1)
+    overlaps = (edges[:, :-1] < hi) & (edges[:, 1:] > lo) & (norm > -math.inf)  # a factor without mass: none
+    log_d = torch.where(overlaps, table.cells.log_cell_density[slot] - norm, -math.inf)
     best = log_d.max(-1).values
 
     def cells(l: int) -> list[tuple[float, float]]:

@@ -13,7 +13,7 @@ from torch import Tensor, nn
 from ..circuit import Circuit
 from ..core.data import check_rows
 from ..core.variables import Variable
-from ..errors import ExpansionTooLargeError, InvalidParameterError
+from ..errors import InvalidParameterError, NoLeafTableError
 from ..lowering.compile import compile_unit
 from ..lowering.layered import LayeredCircuit
 from ..lowering.nodes import NodeKind
@@ -83,7 +83,9 @@ class Unit(nn.Module, Circuit):
         """The compiled leaf table (built on first use, rebuilt when any buffer changes).
 
         Raises:
-            ExpansionTooLargeError: the circuit is too large to expand (see :meth:`log_likelihood`).
+            NoLeafTableError: the circuit has no leaf table: ``ExpansionTooLargeError``, too large to expand
+                (see :meth:`log_likelihood`), or ``MixedPointMassError``, a point mass mixed with other factors
+                on one variable.
         """
         compiled = self.evaluator()
         if isinstance(compiled, LayeredCircuit):
@@ -91,14 +93,15 @@ class Unit(nn.Module, Circuit):
         return compiled
 
     def evaluator(self) -> LeafTable | LayeredCircuit:
-        """The compiled form: the leaf table, or for a circuit whose expansion is too large its layered form."""
+        """The compiled form: the leaf table, or for a circuit without one (too large to expand, or a point mass
+        mixed with other factors on one variable) its layered form."""
         if self._compiled is not None:
             fingerprint, compiled = self._compiled
             if fingerprint == self._fingerprint(compiled.source_buffers):
                 return compiled
         try:
             compiled = compile_unit(self)
-        except ExpansionTooLargeError as error:
+        except NoLeafTableError as error:
             compiled = LayeredCircuit(self, error)
         self.set_plain("_compiled", (self._fingerprint(compiled.source_buffers), compiled))
         return compiled
