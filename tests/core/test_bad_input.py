@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -139,6 +140,21 @@ def test_event_errors():
         tree.probability({X: 0.3})
     with pytest.raises(ZeroProbabilityError):
         tree.conditional({X: (5, 6)})
+    with pytest.raises(EventError, match="'x' is continuous: give an interval .*not a set"):
+        tree.probability({X: {0.2, 0.6}})  # (a set has no order: it is not an interval)
+    with pytest.raises(VariableError, match="True is neither a value nor a code of 'arm'"):
+        tree.probability({ARM: {True}})
+    with pytest.raises(ShapeError, match="numpy array of dtype object"):
+        tree.log_likelihood(np.array([[0.25, 0.5, "left"]], dtype=object))
+
+
+@pytest.mark.parametrize("value", [np.float32(0.25), np.int64(1), np.float64(0.25)])
+def test_numpy_scalars_are_point_evidence(value):
+    tree = two_leaf_tree()
+    _, density = tree.conditional({X: value})
+    assert float(density) == pytest.approx(float(tree.marginal([X]).log_likelihood(
+        torch.tensor([[float(value)]], dtype=torch.float64)).exp()))
+    assert float(tree.probability({ARM: np.int64(0)})) == pytest.approx(float(tree.probability({ARM: {"left"}})))
 
 
 def test_foreign_and_corrupt_files(tmp_path):

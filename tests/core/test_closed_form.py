@@ -17,7 +17,6 @@ from torch_causal_pc import (
     UniformLeaf,
     union,
 )
-
 from torch_causal_pc.queries.conditioning import ZeroProbabilityError
 
 from .circuits import ARM, X, Y, two_leaf_tree

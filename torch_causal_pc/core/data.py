@@ -17,6 +17,9 @@ def as_real_tensor(data, accepted: str) -> Tensor:
     """``data`` (a tensor or numpy array) as a tensor of real numbers; ``accepted`` names what the caller
     takes, for the error raised on anything else."""
     if isinstance(data, np.ndarray):
+        if not (np.issubdtype(data.dtype, np.number) or data.dtype == np.bool_):
+            raise ShapeError(f"data must hold real numbers, got a numpy array of dtype {data.dtype} "
+                             "(convert it, e.g. with .astype(float))")
         data = torch.from_numpy(data)
     if not isinstance(data, Tensor):
         raise ShapeError(f"data must be {accepted}, got {type(data).__name__}")

@@ -195,7 +195,7 @@ def _fill_box(
 def _value_set(var: Symbolic, spec: Any) -> list:
     """The values a box gives symbolic ``var``: one value, or a set / list / frozenset of values (names, or
     codes); a tuple is refused, since ``(0, 1)`` reads as an interval, which a symbolic variable has not."""
-    if isinstance(spec, (str, int)) and not isinstance(spec, bool):
+    if isinstance(spec, (str, int, np.integer)) and not isinstance(spec, (bool, np.bool_)):
         return [spec]
     if isinstance(spec, tuple):
         raise EventError(
@@ -209,12 +209,20 @@ def _value_set(var: Symbolic, spec: Any) -> list:
     return list(spec)
 
 
+def is_number(value: Any) -> bool:
+    """A real number given as a Python or numpy scalar (not a bool)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+
+
 def _interval(var: Variable, spec: Any) -> tuple[float, float]:
-    if isinstance(spec, (int, float)) or (isinstance(spec, Tensor) and spec.dim() == 0):
+    if is_number(spec) or (isinstance(spec, Tensor) and spec.dim() == 0):
         raise EventError(
             f"{var.name!r}: a point {float(spec)} has probability zero; pass an interval (low, high), "
             "or use it as point evidence in conditional()"
         )
+    if isinstance(spec, (set, frozenset, dict)):
+        raise EventError(f"{var.name!r} is continuous: give an interval (low, high), not a set {spec!r} "
+                         "(sets of values are for symbolic variables)")
     try:
         lo, hi = (float(v) for v in spec)
     except (TypeError, ValueError) as exc:

@@ -60,6 +60,8 @@ class Symbolic(Variable):
                 raise VariableError(f"{value!r} is not a value of {self.name!r}; its values are {self.values}")
             return self.values.index(value)
         number = value.item() if hasattr(value, "item") else value  # a tensor or numpy scalar
+        if isinstance(number, bool):
+            raise VariableError(f"{value!r} is neither a value nor a code of {self.name!r} (values {self.values})")
         if isinstance(number, float) and not math.isfinite(number):
             raise VariableError(f"code {value!r} is outside the domain of {self.name!r} (0..{self.size - 1})")
         try:

@@ -13,7 +13,7 @@ from torch import Tensor
 
 from ..compiled.cells import CellTable
 from ..compiled.factors import continuous_log_density, continuous_mass, symbolic_mass
-from ..core.events import Event, as_event
+from ..core.events import Event, as_event, is_number
 from ..core.variables import Continuous, Variable, resolve
 from ..errors import EventError, ZeroProbabilityError
 
@@ -33,7 +33,7 @@ def split_evidence(table: LeafTable, evidence: Any) -> tuple[dict[int, float], E
     rest: dict[Any, Any] = {}
     for key, value in evidence.items():
         (d,) = resolve(table.variables, [key])
-        point = isinstance(value, (int, float)) or isinstance(value, Tensor) and value.dim() == 0
+        point = is_number(value) or isinstance(value, Tensor) and value.dim() == 0
         if point and isinstance(table.variables[d], Continuous):
             if not math.isfinite(float(value)):
                 raise EventError(f"point evidence for {table.variables[d].name!r} is {float(value)}")
