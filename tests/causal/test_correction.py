@@ -19,6 +19,7 @@ from torch_causal_pc import (
     InvalidParameterError,
     PartialResampling,
     ProductUnit,
+    ShapeError,
     SumUnit,
     UniformLeaf,
     VariableError,
@@ -280,7 +281,7 @@ def test_partial_resampling_rejects_bad_input_by_name(confounded, arm_model):
         PartialResampling(cc, _row(variables, x=0.75), [])
     with pytest.raises(VariableError, match="'torso'"):
         PartialResampling(cc, _row(variables, x=0.75), ["torso"])
-    with pytest.raises(InvalidDataError, match="plan must be"):
+    with pytest.raises(ShapeError, match="plan must be"):
         PartialResampling(cc, torch.zeros(2, dtype=torch.float64), ["x"])
     with pytest.raises(InvalidDataError, match="'x': the kept value nan is not finite"):
         PartialResampling(cc, _row(variables), ["x"])

@@ -206,8 +206,10 @@ class CausalCircuit:
             ``[N]`` probabilities; NaN where the value lies outside the cause's support.
 
         Raises:
-            CausalQueryError: ``do`` names no cause or several, the adjustment set holds the cause or the
-                effect, or the circuit is not marginal-deterministic on the groups the adjustment needs.
+            CausalQueryError: ``do`` names no cause or several, or the adjustment set holds the cause or the
+                effect.
+            IntractableQueryError: the circuit is not marginal-deterministic on the groups the adjustment
+                needs (names the overlapping components).
             VariableError: an unknown variable or symbolic value.
         """
         self._refresh()

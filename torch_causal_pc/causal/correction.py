@@ -37,7 +37,7 @@ from torch import Tensor
 
 from ..circuit import Circuit
 from ..core.variables import Symbolic, Variable, resolve
-from ..errors import CausalQueryError, InvalidDataError
+from ..errors import CausalQueryError, InvalidDataError, ShapeError
 from ..table import LeafTable
 from .diagnosis_result import FailureDiagnosisResult
 
@@ -178,8 +178,8 @@ class PartialResampling(_PlanSampler):
     Raises:
         CausalQueryError: ``keep`` is empty, or ``circuit`` is not a circuit.
         VariableError: ``keep`` names an unknown variable.
-        InvalidDataError: ``plan`` is not ``[D]``, or a kept value is not finite or not a symbolic code
-            (names the variable).
+        ShapeError: ``plan`` is not ``[D]``.
+        InvalidDataError: a kept value is not finite or not a symbolic code (names the variable).
         ZeroProbabilityError: the kept values have density zero under ``circuit``.
     """
 
@@ -191,7 +191,7 @@ class PartialResampling(_PlanSampler):
             raise CausalQueryError("PartialResampling needs at least one variable to keep")
         plan = torch.as_tensor(plan, dtype=torch.float64)
         if plan.shape != (len(self.variables),):
-            raise InvalidDataError(f"the plan must be [{len(self.variables)}] over {[v.name for v in self.variables]}, "
+            raise ShapeError(f"the plan must be [{len(self.variables)}] over {[v.name for v in self.variables]}, "
                                    f"got shape {list(plan.shape)}")
         evidence = {}
         for column in self.kept:
