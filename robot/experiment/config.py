@@ -20,6 +20,7 @@ from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
 from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
 from robot.experiment.training import EFFECTS, JPT_SETTINGS
+from robot.worlds.loader import world_digest
 
 TRAINING_WORLD = "open"
 DEPLOYMENT_WORLD = "apartment"
@@ -31,12 +32,13 @@ TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
     "protocol", "effect", "rule", "typicality", "correct_when", "correction", "refit_every",
-    "refit_targets", "train_log_sha256",
+    "refit_targets", "train_log_sha256", "worlds_sha256",
 )
 REFIT_TARGETS = ("effect", "all")
 # what a store written before a setting existed ran with (its resume settings lack the key)
 SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all",
-                            "train_log_sha256": None}
+                            "train_log_sha256": None, "worlds_sha256": None}
+UNRECORDED_IN_OLDER_STORES = ("worlds_sha256",)  # None there: not recorded, so not compared
 
 
 @dataclass(frozen=True)
@@ -149,6 +151,13 @@ class ExperimentConfig:
                 raise ExperimentError(f"{name} must be >= 1, got {getattr(self, name)}")
         if not math.isfinite(self.tau):
             raise ExperimentError(f"tau must be finite, got {self.tau}")
+
+    @property
+    def worlds_sha256(self) -> str:
+        """SHA-256 of the training and deployment worlds' content (``world_digest``): a resumed run must
+        run in the same worlds, not only in files of the same names."""
+        digests = f"{world_digest(self.train_world)} {world_digest(self.deploy_world)}"
+        return hashlib.sha256(digests.encode()).hexdigest()
 
     def resume_settings(self) -> dict:
         """The settings a resumed run must share with the stored one (JSON-ready)."""

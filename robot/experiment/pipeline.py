@@ -31,7 +31,7 @@ from robot.experiment.anatomy import (
     single_cause,
     stage_failures,
 )
-from robot.experiment.config import SETTINGS_OF_OLDER_STORES, ExperimentConfig
+from robot.experiment.config import SETTINGS_OF_OLDER_STORES, UNRECORDED_IN_OLDER_STORES, ExperimentConfig
 from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, lock_owner, read_csv
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
 from robot.experiment.methods import METHODS, Method, reduction_key
@@ -167,6 +167,7 @@ def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
     stored = store.get_meta("settings")
     if stored is not None:
         stored = {**SETTINGS_OF_OLDER_STORES, **stored}
+        stored.update({key: settings[key] for key in UNRECORDED_IN_OLDER_STORES if stored[key] is None})
     if stored is None:
         if store.count():
             raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")
@@ -195,10 +196,13 @@ def _never_shrink(store: EpisodeStore, config: ExperimentConfig) -> None:
                                 "methods": list(config.methods)})
 
 
-def check_target_heights(config: ExperimentConfig) -> None:
-    """WorldGeometryError where an object placed on the target of a world the run tests in (the deployment
-    world, and the training world unless a training log replaces the collection) lands below ``tau``: no plan
-    could pass there, and a collection would run to its attempt cap."""
+def check_worlds(config: ExperimentConfig) -> None:
+    """Before anything runs: WorldGeometryError where an object placed on the target of a world the run tests
+    in (the deployment world, and the training world unless a training log replaces the collection) lands
+    below ``tau`` (no plan could pass there, and a collection would run to its attempt cap); WorldFileError
+    where the protocol clamps plans and the deployment world has no published clamp boxes."""
+    if config.protocol.clamp:
+        clamp_boxes(config.deploy_world)
     tested = [config.deploy_world] + ([config.train_world] if config.train_log is None else [])
     for world in map(as_world, tested):
         landing = world.landing_height()
@@ -263,7 +267,8 @@ def import_log(store: EpisodeStore, config: ExperimentConfig) -> dict[str, float
     """
     done = store.episodes(COLLECT_RUN)
     if not len(done):
-        attempts = logged_attempts(read_csv(config.train_log), config.tau, config.train_log)
+        log = read_csv(config.train_log)
+        attempts = logged_attempts(log, config.tau, config.train_log, as_world(config.train_world))
         store.add([attempt_row(COLLECT_RUN, config.train_world, "log", None, config.data_seed, a) for a in attempts])
         done = store.episodes(COLLECT_RUN)
     successes = int(done["passed"].sum())
@@ -628,7 +633,7 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
     _never_shrink(store, config)
     parts = parts or default_components(config)
     try:
-        check_target_heights(config)
+        check_worlds(config)
         collection = collect(store, config, parts)
         models = fit_and_certify(store, config, parts)
         run_experiment(store, config, parts, models)

@@ -21,7 +21,8 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from robot.errors import ExperimentError
+from robot.errors import WorldFileError
+from robot.worlds.loader import world_digest
 
 CLAMP_BOXES = {  # world name -> approach -> ((x low, x high), (y low, y high))
     "apartment": {"counter": ((1.2, 1.8), (2.3, 2.7)), "table": ((4.1, 4.5), (3.95, 4.05))},
@@ -33,18 +34,20 @@ FreeCheck = Callable[[Tensor, str], Tensor]  # (xy [N, 2], approach) -> [N] bool
 
 
 def clamp_boxes(world: str | Path) -> dict[str, tuple[tuple[float, float], tuple[float, float]]]:
-    """The published clamp boxes of ``world``.
+    """The published clamp boxes of ``world``: the boxes of the bundled world whose content it has (the boxes
+    are coordinates of that world, so a file of another content, whatever its name, has none).
 
     Raises:
-        ExperimentError: the published code has none for this world.
+        WorldFileError: the published code has none for this world, or its file cannot be read.
     """
-    name = Path(str(world)).stem
-    if name not in CLAMP_BOXES:
-        raise ExperimentError(
-            f"the paper's code clamps plans only in {sorted(CLAMP_BOXES)}; world {str(world)!r} has no clamp "
-            "boxes (run without the clamp switch)"
-        )
-    return CLAMP_BOXES[name]
+    digest = world_digest(world)
+    for name, boxes in CLAMP_BOXES.items():
+        if world_digest(name) == digest:
+            return boxes
+    raise WorldFileError(
+        f"the paper's code clamps plans only in the bundled {sorted(CLAMP_BOXES)} (its boxes are coordinates of "
+        f"that world); world {str(world)!r} is another world, so it has no clamp boxes (run with --no-clamp)"
+    )
 
 
 def clamp(plans: Tensor, boxes: dict[str, tuple[tuple[float, float], tuple[float, float]]]) -> Tensor:

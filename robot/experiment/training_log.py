@@ -19,23 +19,27 @@ from robot.errors import EpisodeStoreError
 from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS
 from robot.experiment.loop import Attempt
 from robot.tester.stages import STAGES
+from robot.worlds.loader import World
 
 LOGGED_FAILURE = "logged_failure"  # the log records no final height: the carton was not delivered
 
 
-def logged_attempts(frame: pd.DataFrame, tau: float, source: str) -> list[Attempt]:
+def logged_attempts(frame: pd.DataFrame, tau: float, source: str, world: World) -> list[Attempt]:
     """One attempt per row of a validated log ``frame`` (``read_csv``), iteration = row number, verdict from
-    its final height against ``tau``.
+    its final height against ``tau``; its approaches lie in the training ``world``.
 
     Raises:
-        EpisodeStoreError: no plan of the log succeeded (the planning distribution p(C | success) would be
-            undefined); names ``source`` and tau.
+        EpisodeStoreError: an approach lies outside the training world's bounds (the log is in another frame
+            or unit; names the first row and the count), or no plan of the log succeeded (the planning
+            distribution p(C | success) would be undefined); names ``source`` and tau.
     """
+    _require_inside(frame, source, world)
     z = frame["milk_end_z"].to_numpy(dtype=float)
     passed = z >= tau  # NaN compares False
     if not passed.any():
         recorded = z[~pd.isna(z)]
-        highest = f"the highest final height is {recorded.max():g} m" if len(recorded) else "it records no final height"
+        highest = (f"the highest final height is {float(recorded.max())} m" if len(recorded)
+                   else "it records no final height")
         raise EpisodeStoreError(f"{source}: no plan of the log succeeded (milk_end_z >= tau = {tau:g} m); {highest}")
     outcome = next(stage.name for stage in STAGES if stage.judges_outcome)
     arm = frame["pick_arm"].map(ARM_NAMES.index).to_numpy(dtype=float)
@@ -59,3 +63,17 @@ def logged_attempts(frame: pd.DataFrame, tau: float, source: str) -> list[Attemp
         )
         for row in range(len(frame))
     ]
+
+
+def _require_inside(frame: pd.DataFrame, source: str, world: World) -> None:
+    """Raises where an approach of the log lies outside ``world``'s bounds: no plan of that world does."""
+    for approach, columns in (("counter", list(PLAN_FIELDS[:2])), ("table", list(PLAN_FIELDS[2:4]))):
+        outside = ~world.in_bounds(frame[columns].to_numpy(dtype=float))
+        if outside.any():
+            row = int(outside.nonzero()[0][0])
+            raise EpisodeStoreError(
+                f"{source}: row {row} (plan {frame['plan_id'].iloc[row]}): the {approach} approach "
+                f"{tuple(float(v) for v in frame[columns].iloc[row])} lies outside the training world "
+                f"{world.name!r} (bounds {world.bounds}), as do {int(outside.sum())} of {len(frame)} rows; a log "
+                "holds approaches in the training world's frame (--train-world), in metres"
+            )

@@ -22,6 +22,7 @@ is refused with a message saying so, rather than having its route silently ignor
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
@@ -120,11 +121,28 @@ def load_world(name_or_path: str | Path) -> World:
     path = world_path(name_or_path)
     if not path.is_file():
         raise WorldFileError(f"{path}: no such world file (bundled worlds: {available_worlds()})")
+    return _parse_world(_read_json(path), str(path))
+
+
+def world_digest(name_or_path: str | Path) -> str:
+    """SHA-256 of a world file's content, independent of its layout (key order, spacing) and its path: two
+    files describe the same world exactly when their digests agree. Raises as :func:`load_world`."""
+    path = world_path(name_or_path)
+    if not path.is_file():
+        raise WorldFileError(f"{path}: no such world file (bundled worlds: {available_worlds()})")
+    canonical = json.dumps(_read_json(path), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _read_json(path: Path) -> object:
     try:
-        data = json.loads(path.read_text())
+        return json.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise WorldFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8") from exc
     except json.JSONDecodeError as exc:
         raise WorldFileError(f"{path}: not valid JSON ({exc})") from exc
-    return _parse_world(data, str(path))
+    except OSError as exc:
+        raise WorldFileError(f"{path}: cannot be read ({exc})") from exc
 
 
 def as_world(world: World | str | Path) -> World:
@@ -145,6 +163,13 @@ class _Fields:
         field = f"{self.prefix}.{key}" if self.prefix and key else (self.prefix or key)
         raise WorldFileError(f"{self.source}: field '{field}': {problem}")
 
+    def only(self, *keys: str) -> _Fields:
+        """Refuses a field that is none of ``keys`` (a misspelt optional field would otherwise be ignored)."""
+        unknown = sorted(set(self.data) - set(keys))
+        if unknown:
+            self.fail(unknown[0], f"unknown field; this object holds {list(keys)}")
+        return self
+
     def get(self, key: str, default: object = ...) -> object:
         if key not in self.data:
             if default is ...:
@@ -160,8 +185,8 @@ class _Fields:
 
     def number(self, key: str, default: object = ...) -> float:
         value = self.get(key, default)
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            self.fail(key, f"expected a finite number, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
+            self.fail(key, f"expected a finite number, got {_shown(value)}")
         return float(value)
 
     def vector(self, key: str, length: int, positive: bool = False) -> tuple[float, ...]:
@@ -170,8 +195,8 @@ class _Fields:
     def _as_vector(self, value: object, key: str, length: int, positive: bool = False) -> tuple[float, ...]:
         ok = isinstance(value, list) and len(value) == length
         ok = ok and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-        if not ok or not all(math.isfinite(v) for v in value):
-            self.fail(key, f"expected {length} finite numbers, got {value!r}")
+        if not ok or not all(_finite(v) for v in value):
+            self.fail(key, f"expected {length} finite numbers, got {_shown(value)}")
         if positive and min(value) <= 0:
             self.fail(key, f"sizes must be > 0 m, got {value!r}")
         return tuple(float(v) for v in value)
@@ -192,7 +217,21 @@ class _Fields:
         return [_Fields(item, self.source, f"{key}[{i}]") for i, item in enumerate(value)]
 
 
+def _finite(value: float) -> bool:
+    """A finite float (an integer too large for a float, e.g. 1e400 written out, is not)."""
+    try:
+        return math.isfinite(float(value))
+    except OverflowError:
+        return False
+
+
+def _shown(value: object) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:77]}..."
+
+
 def _parse_box(fields: _Fields) -> Box:
+    fields.only("name", "center", "size", "yaw_deg")
     return Box(
         name=fields.text("name"),
         center=fields.vector("center", 3),
@@ -206,12 +245,17 @@ def _parse_world(data: object, source: str) -> World:
     if "route" in top.data:
         top.fail("route", "world files hold no route any more: the base path is planned on the world's free "
                           "space; remove the field")
-    bounds = top.child("bounds")
+    top.only("name", "description", "bounds", "robot_start", "object", "target", "approach_yaw_deg", "boxes",
+             "plan_space")
+    bounds = top.child("bounds").only("x", "y")
     xy_bounds = (bounds.interval("x"), bounds.interval("y"))
-    start = top.child("robot_start")
-    obj = top.child("object")
-    target = top.child("target")
-    yaws = top.child("approach_yaw_deg")
+    for axis, interval in zip("xy", xy_bounds, strict=True):
+        if max(abs(v) for v in interval) > MAX_EXTENT:
+            bounds.fail(axis, f"{list(interval)} reaches beyond {MAX_EXTENT:g} m (a world's floor, in metres)")
+    start = top.child("robot_start").only("x", "y", "yaw_deg")
+    obj = top.child("object").only("name", "position", "size")
+    target = top.child("target").only("name", "position")
+    yaws = top.child("approach_yaw_deg").only("counter", "table")
     boxes = tuple(_parse_box(item) for item in top.items("boxes"))
     names = [box.name for box in boxes]
     duplicates = sorted({n for n in names if names.count(n) > 1})
@@ -236,6 +280,7 @@ def _parse_world(data: object, source: str) -> World:
 
 
 PLAN_SPACE_FIELDS = ("counter_x", "counter_y", "table_x", "table_y")
+MAX_EXTENT = 1e4  # m: the largest |coordinate| of a world's bounds (the geometry squares them)
 
 
 def _parse_plan_space(top: _Fields, bounds: tuple[tuple[float, float], tuple[float, float]]

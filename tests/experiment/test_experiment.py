@@ -11,6 +11,7 @@ from robot.experiment.config import ExperimentConfig
 from robot.experiment.methods import METHODS
 from robot.experiment.metrics import METRICS
 from robot.experiment.pipeline import experiment, open_store
+from robot.worlds.loader import WORLDS_DIR
 
 TIMES = ["time_s", "prep_time_s", "learn_time_s"]
 
@@ -141,6 +142,24 @@ def test_resume_rules(tmp_path):
         + summary["high"]["baseline"]["failed_iterations"]["mean"]
         == 24
     )
+
+
+def test_a_resumed_run_refuses_an_edited_world_file(tmp_path):
+    """The worlds' content is a resume setting (``worlds_sha256``), not only their paths; a store written
+    before it was recorded resumes without it."""
+    world = tmp_path / "deploy.json"
+    world.write_text((WORLDS_DIR / "apartment.json").read_text())
+    open_store(config(tmp_path / "run", deploy_world=str(world))).close()
+    open_store(config(tmp_path / "run", deploy_world=str(world), resume=True)).close()
+    data = json.loads(world.read_text())
+    data["boxes"][0]["center"][0] += 0.05
+    world.write_text(json.dumps(data))
+    with pytest.raises(ExperimentError, match="settings differ.*worlds_sha256"):
+        open_store(config(tmp_path / "run", deploy_world=str(world), resume=True))
+    store = open_store(config(tmp_path / "older", deploy_world=str(world)))
+    store.set_meta("settings", {k: v for k, v in store.get_meta("settings").items() if k != "worlds_sha256"})
+    store.close()
+    open_store(config(tmp_path / "older", deploy_world=str(world), resume=True)).close()
 
 
 def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp_path):

@@ -1,15 +1,18 @@
 """The published code's choices: clamping into the feasible boxes, snapping colliding approach points to the
 nearest free point, the midpoint correction, and the protocol switches on the command line."""
 
+import json
 import math
+import time
+from pathlib import Path
 
 import pytest
 import torch
 from experiment_fakes import fake_components
 from test_experiment import config
 
-from robot.__main__ import parser, protocol
-from robot.errors import ExperimentError
+from robot.__main__ import main, parser, protocol
+from robot.errors import ExperimentError, WorldFileError
 from robot.experiment.config import PROTOCOLS, Protocol
 from robot.experiment.loop import generator
 from robot.experiment.pipeline import experiment, uniform_plans
@@ -23,8 +26,27 @@ def test_clamp_into_the_published_boxes():
     clamped = clamp(plans, clamp_boxes("apartment"))
     assert clamped.tolist() == [[1.2, 2.7, 4.3, 3.95, 1.0], [1.5, 2.5, 4.2, 4.0, 0.0]]
     assert clamp_boxes("robot/worlds/apartment.json") == CLAMP_BOXES["apartment"]
-    with pytest.raises(ExperimentError, match="no clamp boxes"):
+    with pytest.raises(WorldFileError, match="no clamp boxes"):
         clamp_boxes("open")
+
+
+def test_clamp_boxes_follow_the_world_content_not_its_name(tmp_path):
+    """A reformatted copy of the apartment anywhere has its boxes; a moved apartment named apartment.json has
+    none, and a paper-code run in it is refused before anything is collected (exit 2)."""
+    data = json.loads(Path("robot/worlds/apartment.json").read_text())
+    copy = tmp_path / "mine.json"
+    copy.write_text(json.dumps(data, indent=1, sort_keys=True))
+    assert clamp_boxes(copy) == CLAMP_BOXES["apartment"]
+    data["object"]["position"][0] += 1.0
+    (tmp_path / "moved").mkdir()
+    moved = tmp_path / "moved" / "apartment.json"
+    moved.write_text(json.dumps(data))
+    with pytest.raises(WorldFileError, match="another world, so it has no clamp boxes"):
+        clamp_boxes(moved)
+    started = time.perf_counter()
+    code = main(["experiment", "--protocol", "paper-code", "--deploy-world", str(moved), "--out",
+                 str(tmp_path / "run"), "--no-progress", "--workers", "1"])
+    assert code == 2 and time.perf_counter() - started < 30
 
 
 def test_snap_moves_a_colliding_point_to_the_first_free_point_of_the_smallest_ring():

@@ -70,6 +70,20 @@ def test_a_final_height_below_tau_is_an_outcome_failure_with_its_height(tmp_path
     assert np.allclose(data[:, :4].numpy(), [[1.5, 0.0, 3.6, 0.0], [1.6, 0.1, 3.5, 0.2], [1.4, -0.1, 3.4, 0.1]])
 
 
+def test_a_log_in_another_frame_is_refused_naming_the_row(tmp_path, collected):
+    """Approaches outside the training world's bounds (a log in the apartment's frame, or in cm) are no plans
+    of that world."""
+    _, episodes, log = collected
+    frame = pd.read_csv(log)
+    frame.loc[3:, "place_approach_y"] += 4.0  # the apartment's frame: the table 4 m further in y
+    shifted = tmp_path / "shifted.csv"
+    frame.to_csv(shifted, index=False)
+    outside = rf"the training world 'open' .*as do {len(frame) - 3} of {len(frame)} rows"
+    row = rf"{shifted}: row 3 \(plan .*\): the table approach .* lies outside "
+    with pytest.raises(EpisodeStoreError, match=row + outside):
+        _imported(tmp_path / "run", shifted)
+
+
 def test_a_log_without_a_success_or_a_file_is_refused_naming_it(tmp_path, collected):
     _, episodes, _ = collected
     failures = tmp_path / "failures.csv"

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from robot.errors import WorldFileError
 from robot.geometry.boxes import Box
-from robot.worlds.loader import WORLDS_DIR, available_worlds, load_world, world_path
+from robot.worlds.loader import WORLDS_DIR, available_worlds, load_world, world_digest, world_path
 from robot.worlds.remap import Remap
 
 
@@ -144,6 +144,11 @@ def open_data():
         (lambda d: d["robot_start"].update(x=50.0), "robot_start"),
         (lambda d: d["bounds"].update(x=[2.0, 1.0]), "bounds.x"),
         (lambda d: d["approach_yaw_deg"].pop("table"), "approach_yaw_deg.table"),
+        (lambda d: d["boxes"][0].update(yaw=90), "boxes[0].yaw"),  # a misspelt yaw_deg is not ignored
+        (lambda d: d.update(obstacles=[]), "obstacles"),
+        (lambda d: d["robot_start"].update(yaw=0.0), "robot_start.yaw"),
+        (lambda d: d["boxes"][0].update(yaw_deg=10**400), "boxes[0].yaw_deg"),
+        (lambda d: d["bounds"].update(x=[-1e308, 1e308]), "bounds.x"),
     ],
 )
 def test_bad_world_files_name_file_and_field(tmp_path, open_data, mutate, field):
@@ -165,6 +170,17 @@ def test_missing_and_malformed_files(tmp_path):
         load_world("kitchen_that_does_not_exist")
     with pytest.raises(WorldFileError, match="not valid JSON"):
         load_world(_write(tmp_path, "{ not json"))
+    latin = tmp_path / "latin.json"
+    latin.write_bytes('{"name": "caf\u00e9"}'.encode("latin-1"))
+    with pytest.raises(WorldFileError, match="not UTF-8 text"):
+        load_world(latin)
+
+
+def test_a_world_digest_follows_the_content(tmp_path, open_data):
+    copy = _write(tmp_path, open_data)
+    assert world_digest(copy) == world_digest("open") != world_digest("apartment")
+    open_data["boxes"][0]["center"][0] += 0.01
+    assert world_digest(_write(tmp_path, open_data)) != world_digest("open")
 
 
 def test_user_world_file_round_trip(tmp_path, open_data):

@@ -155,7 +155,9 @@ def as_float_tensor(values: Any, what: str) -> Tensor:
 
 def batched_weights(values: Tensor, used: Tensor, what: str) -> Tensor:
     """Rows of ``values [N, K]`` (finite) normalised over their ``used [N, K]`` entries, after checking those
-    are non-negative with a positive sum; unused entries become 0. Errors name the row when N > 1."""
+    are non-negative with a positive sum; unused entries become 0. A row that sums to 1 up to rounding (K
+    ulps) is kept as it is, so that normalised parameters (a saved model's) come back bit for bit. Errors
+    name the row when N > 1."""
     weights = torch.where(used, values, 0.0)
 
     def where(row: int) -> str:
@@ -171,7 +173,8 @@ def batched_weights(values: Tensor, used: Tensor, what: str) -> Tensor:
     if not bool(torch.isfinite(total).all()):
         row = int(torch.nonzero(~torch.isfinite(total.squeeze(1)))[0])
         raise InvalidParameterError(f"{what} sum to a value that is not finite{where(row)}")
-    return weights / total
+    rounding = weights.shape[1] * torch.finfo(weights.dtype).eps
+    return weights / torch.where((total - 1).abs() <= rounding, 1.0, total)
 
 
 def normalized_weights(values: Any, what: str, size: int) -> Tensor:
