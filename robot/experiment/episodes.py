@@ -267,10 +267,11 @@ def read_csv(path: str | Path) -> pd.DataFrame:
         raise EpisodeStoreError(f"{path}: cannot read CSV: {error}") from error
     missing = [name for name in PAPER_COLUMNS if name not in frame.columns]
     if missing:
-        raise EpisodeStoreError(f"{path}: missing columns {missing} (expected {list(PAPER_COLUMNS)})")
+        raise EpisodeStoreError(f"{path}: missing columns {missing} (expected {list(PAPER_COLUMNS)}, found "
+                                f"{[str(c) for c in frame.columns][:12]}; comma-separated, names as given)")
     if frame.empty:
         raise EpisodeStoreError(f"{path}: no rows")
-    arm = frame["pick_arm"].astype(str).str.upper()
+    arm = frame["pick_arm"].astype(str).str.strip().str.upper()
     bad = ~arm.isin(ARM_NAMES)
     _fail_rows(path, bad, "pick_arm", f"not one of {ARM_NAMES}")
     encoded = pd.to_numeric(frame["arm_encoded"], errors="coerce")

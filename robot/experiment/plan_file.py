@@ -14,6 +14,7 @@ from robot.experiment.tester_judge import TesterJudge
 from robot.experiment.verdicts import Judge, safe_test
 from robot.tester.plans import Plans, remap
 from robot.worlds.loader import World
+from torch_causal_pc import OutputPathError
 from torch_causal_pc.core.files import atomic_write, check_output_path
 
 VERDICT_COLUMNS = ("plan_id", "passed", "first_failing_stage", "milk_end_z", "reason")
@@ -58,10 +59,14 @@ def check_plan_file(
     Raises:
         EpisodeStoreError: the file is not a valid plans CSV (names the file, column and rows).
         WorldFileError: a world cannot be loaded.
-        OutputPathError: ``out`` is a directory, device node, FIFO or socket (checked before any test).
+        OutputPathError: ``out`` is a directory, device node, FIFO or socket, or the plans file itself
+            (checked before any test).
         OSError: ``out`` cannot be written.
     """
     check_output_path(out)
+    if Path(out).resolve() == Path(path).resolve():
+        raise OutputPathError(f"{out}: is the plans file itself; the verdicts would replace the plans (choose "
+                              "another --out)")
     frame = read_csv(path)
     judge = TesterJudge(world, tau) if judge is None else judge
     plans = plans_of(frame)

@@ -93,7 +93,11 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
     plans.drop(columns="pick_arm").to_csv(bad, index=False)
     assert main(["test-plans", str(bad), "--world", "open", "--out", str(out)]) == 2
-    assert "missing columns ['pick_arm']" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "missing columns ['pick_arm']" in err and "found ['plan_id', 'arm_encoded'" in err
+    before = path.read_bytes()
+    assert main(["test-plans", str(path), "--world", "open", "--out", str(path)]) == 2
+    assert "is the plans file itself" in capsys.readouterr().err and path.read_bytes() == before
     broken_world = tmp_path / "broken.json"
     broken_world.write_text('{"name": "broken"}')
     assert main(["test-plans", str(path), "--world", str(broken_world), "--out", str(out)]) == 2

@@ -122,6 +122,15 @@ def test_csv_round_trip_in_the_paper_format(tmp_path):
     assert back["milk_end_z"][~delivered].isna().all()
 
 
+def test_arm_names_are_read_whatever_their_case_and_padding(tmp_path):
+    path = tmp_path / "plans.csv"
+    pd.DataFrame({"plan_id": ["a", "b", "c"], "pick_arm": [" left", "Right ", "LEFT"], "arm_encoded": [0, 1, 0],
+                  "pick_approach_x": [1.5] * 3, "pick_approach_y": [0.0] * 3, "place_approach_x": [3.5] * 3,
+                  "place_approach_y": [0.0] * 3, "milk_end_x": [None] * 3, "milk_end_y": [None] * 3,
+                  "milk_end_z": [None] * 3}).to_csv(path, index=False)
+    assert read_csv(path)["pick_arm"].tolist() == ["LEFT", "RIGHT", "LEFT"]
+
+
 @pytest.mark.parametrize(
     "edit, message",
     [
