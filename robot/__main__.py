@@ -52,7 +52,7 @@ def _positive(text: str) -> int:
 
 def _world(text: str) -> str:
     """A bundled world's name (one of ``available_worlds()``) or the path of an existing world file."""
-    if text in available_worlds() or (text.endswith(".json") and Path(text).is_file()):
+    if text in available_worlds() or (text.lower().endswith(".json") and Path(text).is_file()):
         return text
     raise argparse.ArgumentTypeError(
         f"invalid choice: {text!r} (choose from {', '.join(available_worlds())}, or the path of a world file "

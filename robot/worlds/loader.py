@@ -99,9 +99,9 @@ def available_worlds() -> list[str]:
 
 def world_path(name_or_path: str | Path) -> Path:
     """The file of a world: ``robot/worlds/<name>.json`` for a bundled world's name, else the path itself
-    (anything ending in ``.json``). The file need not exist (:func:`load_world` says so)."""
+    (anything ending in ``.json``, in any case). The file need not exist (:func:`load_world` says so)."""
     path = Path(name_or_path)
-    return path if path.suffix == ".json" else WORLDS_DIR / f"{name_or_path}.json"
+    return path if path.suffix.lower() == ".json" else WORLDS_DIR / f"{name_or_path}.json"
 
 
 def load_world(name_or_path: str | Path) -> World:
@@ -136,7 +136,7 @@ def world_digest(name_or_path: str | Path) -> str:
 
 def _read_json(path: Path) -> object:
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        return json.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is no content
     except UnicodeDecodeError as exc:
         raise WorldFileError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start}); save it as UTF-8") from exc
     except json.JSONDecodeError as exc:

@@ -176,6 +176,12 @@ def test_missing_and_malformed_files(tmp_path):
         load_world(latin)
 
 
+def test_a_byte_order_mark_and_an_upper_case_suffix_are_fine(tmp_path, open_data):
+    path = tmp_path / "MINE.JSON"
+    path.write_bytes(b"\xef\xbb\xbf" + json.dumps(open_data).encode())
+    assert load_world(path).name == load_world("open").name and world_digest(path) == world_digest("open")
+
+
 def test_a_world_digest_follows_the_content(tmp_path, open_data):
     copy = _write(tmp_path, open_data)
     assert world_digest(copy) == world_digest("open") != world_digest("apartment")
