@@ -118,20 +118,23 @@ def load_world(name_or_path: str | Path) -> World:
         WorldFileError: the file does not exist, is not JSON, or a field is missing or implausible (the
             message names the file and the field).
     """
-    path = world_path(name_or_path)
-    if not path.is_file():
-        raise WorldFileError(f"{path}: no such world file (bundled worlds: {available_worlds()})")
+    path = _world_file(name_or_path)
     return _parse_world(_read_json(path), str(path))
 
 
 def world_digest(name_or_path: str | Path) -> str:
     """SHA-256 of a world file's content, independent of its layout (key order, spacing) and its path: two
     files describe the same world exactly when their digests agree. Raises as :func:`load_world`."""
+    canonical = json.dumps(_read_json(_world_file(name_or_path)), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode()).hexdigest()
+
+
+def _world_file(name_or_path: str | Path) -> Path:
+    """:func:`world_path`, which must exist (WorldFileError naming it and the bundled worlds)."""
     path = world_path(name_or_path)
     if not path.is_file():
         raise WorldFileError(f"{path}: no such world file (bundled worlds: {available_worlds()})")
-    canonical = json.dumps(_read_json(path), sort_keys=True, separators=(",", ":"))
-    return hashlib.sha256(canonical.encode()).hexdigest()
+    return path
 
 
 def _read_json(path: Path) -> object:
@@ -285,10 +288,7 @@ MAX_EXTENT = 1e4  # m: the largest |coordinate| of a world's bounds (the geometr
 
 def _parse_plan_space(top: _Fields, bounds: tuple[tuple[float, float], tuple[float, float]]
                       ) -> tuple[tuple[float, float], ...]:
-    space = top.child("plan_space")  # an object, or WorldFileError
-    unknown = sorted(set(space.data) - set(PLAN_SPACE_FIELDS))
-    if unknown:
-        space.fail(unknown[0], f"unknown field; plan_space holds {list(PLAN_SPACE_FIELDS)}")
+    space = top.child("plan_space").only(*PLAN_SPACE_FIELDS)  # an object of those fields, or WorldFileError
     intervals = tuple(space.interval(name) for name in PLAN_SPACE_FIELDS)
     for name, interval in zip(PLAN_SPACE_FIELDS, intervals, strict=True):
         low, high = bounds["xy".index(name[-1])]

@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 
 from ..core.variables import Variable
-from ..errors import CausalQueryError, InvalidParameterError
+from ..errors import CausalQueryError, InvalidParameterError, VariableError
 from ..table import LeafTable
 from .atoms import Atoms, factor_masses
 
@@ -137,11 +137,12 @@ def replacement_masses(runs: SupportRuns, replacement: Replacement) -> Tensor:
                 f"low < high, got {replacement!r}")
         return uniform_masses(runs, low, high)
     if runs.atoms.symbolic:
-        values = variable.values
-        code = values.index(replacement) if replacement in values else replacement
-        if isinstance(code, str) or float(code) not in range(len(values)):
+        try:
+            code = variable.encode(replacement)
+        except VariableError as error:
             raise InvalidParameterError(
-                f"replace {variable.name!r}: {replacement!r} is none of {list(values)} (or their codes)")
+                f"replace {variable.name!r}: {replacement!r} is none of {list(variable.values)} (or their codes)"
+            ) from error
         return point_masses(runs, float(code))
     value = float(replacement)
     if not math.isfinite(value):
