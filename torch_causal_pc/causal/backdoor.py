@@ -31,7 +31,7 @@ from torch import Tensor
 
 from ..table import LeafTable
 from .atoms import Atoms
-from .support import factor_groups, require_group_determinism
+from .support import factor_groups, group_sums, require_group_determinism
 
 
 def _normalised_exp(log_terms: Tensor) -> Tensor:
@@ -85,8 +85,8 @@ class BackdoorAdjustment:
         """``[L]`` w_l / W_g: a component's share of its group's weight (0 in a group without weight, e.g. the
         components a conditional has emptied)."""
         w = self.log_weights.exp()
-        totals = torch.zeros(int(self.groups.max()) + 1, dtype=w.dtype).index_add_(0, self.groups, w)[self.groups]
-        return torch.where(totals > 0, w / totals.clamp_min(torch.finfo(w.dtype).tiny), 0.0)
+        totals = group_sums(w, self.groups)[self.groups]
+        return torch.where(totals > 0, w / torch.where(totals > 0, totals, 1.0), 0.0)
 
     @cached_property
     def _latent_mass(self) -> Tensor:

@@ -43,6 +43,7 @@ from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
 from .profile import Profile, ratio_profile
+from .support import group_ratio
 
 if TYPE_CHECKING:
     from .circuit import CausalCircuit
@@ -140,10 +141,7 @@ def _best_deterministic(
     if int(groups.max()) + 1 == groups.numel():
         pi = h.expand_as(rest)
     else:  # components with identical cause factors share one pi: their weighted effect probability
-        flat, g = rest.reshape(-1, rest.shape[-1]), int(groups.max()) + 1
-        num = torch.zeros(flat.shape[0], g, dtype=rest.dtype).index_add_(1, groups, flat * h)
-        den = torch.zeros(flat.shape[0], g, dtype=rest.dtype).index_add_(1, groups, flat)
-        pi = (num / torch.where(den > 0, den, 1.0))[:, groups].reshape(rest.shape)
+        pi = group_ratio(rest * h, rest, groups)[..., groups]
     score = torch.where(rest > 0, pi, -math.inf)
     best = score.amax(-1, keepdim=True)
     component = torch.where(score >= best - TIE, rest * top_density.unsqueeze(1), -math.inf).argmax(-1)

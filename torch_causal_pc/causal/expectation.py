@@ -33,6 +33,7 @@ from ..core.variables import Variable
 from ..errors import CausalQueryError, InvalidParameterError, VariableError
 from ..table import LeafTable
 from .atoms import Atoms, factor_masses
+from .support import group_ratio
 
 Replacement = float | str | tuple[float, float]  # a point (a symbolic value's name or code) or a uniform [low, high]
 
@@ -88,10 +89,7 @@ def group_success(table: LeafTable, groups: Tensor, h: Tensor) -> Tensor:
     """``[G]`` P_g(E) = sum_{l in g} w_l h_l / sum_{l in g} w_l for effect masses ``h [L]`` (0 for a group
     without weight)."""
     weights = table.log_weights.exp().to(torch.float64)
-    count = int(groups.max()) + 1
-    total = torch.zeros(count, dtype=torch.float64).index_add_(0, groups, weights)
-    success = torch.zeros(count, dtype=torch.float64).index_add_(0, groups, weights * h.to(torch.float64))
-    return torch.where(total > 0, success / total.clamp_min(1e-300), 0.0)
+    return group_ratio(weights * h.to(torch.float64), weights, groups)
 
 
 def distribution_masses(distribution: LeafTable, runs: SupportRuns, live: Tensor) -> Tensor:

@@ -1,5 +1,5 @@
-"""Joint supports of leaf-table components on a set of columns: groups of identical factors and the
-marginal-determinism check that makes backdoor adjustment exact."""
+"""Joint supports of leaf-table components on a set of columns: groups of identical factors, sums over
+those groups, and the marginal-determinism check that makes backdoor adjustment exact."""
 
 from __future__ import annotations
 
@@ -27,6 +27,19 @@ def factor_groups(table: LeafTable, columns: Sequence[int]) -> Tensor:
             rows.extend([table.cells.edges[slot], table.cells.cdf[slot], table.bounds[slot]])
     signature = torch.cat(rows, dim=1)
     return torch.unique(signature, dim=0, return_inverse=True)[1]
+
+
+def group_sums(values: Tensor, groups: Tensor) -> Tensor:
+    """``[..., G]`` the sum of ``values [..., L]`` over each group's components (``groups [L]``, ids 0..G-1)."""
+    out = torch.zeros(*values.shape[:-1], int(groups.max()) + 1, dtype=values.dtype)
+    return out.index_add_(-1, groups, values)
+
+
+def group_ratio(numerator: Tensor, denominator: Tensor, groups: Tensor) -> Tensor:
+    """``[..., G]`` per group, the sum of ``numerator [..., L]`` over the sum of ``denominator [..., L]`` (a
+    weighted mean where ``numerator`` is weights times values); 0 for a group whose denominator sums to 0."""
+    num, den = group_sums(numerator, groups), group_sums(denominator, groups)
+    return torch.where(den > 0, num / torch.where(den > 0, den, 1.0), 0.0)
 
 
 def joint_overlap(atoms: Sequence[Atoms]) -> Tensor:
