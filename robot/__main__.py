@@ -18,6 +18,7 @@ from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError, StoreInUseError, WorldFileError
 from robot.experiment.config import (
+    CHUNK_SIZE,
     DEFAULT_ITERATIONS,
     DEFAULT_SEEDS,
     DEPLOYMENT_WORLD,
@@ -47,6 +48,14 @@ def _positive(text: str) -> int:
     value = int(text)
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _refit_interval(text: str) -> int:
+    """A positive multiple of the chunk size (adaptive methods refit between chunks)."""
+    value = _positive(text)
+    if value % CHUNK_SIZE:
+        raise argparse.ArgumentTypeError(f"must be a multiple of the chunk size ({CHUNK_SIZE}), got {value}")
     return value
 
 
@@ -152,8 +161,9 @@ def parser() -> argparse.ArgumentParser:
                      help="how a correction is drawn: cell (the paper's: the primary cause around its "
                      "recommended cell) or verified (keep the plan parameters that the tester's passing "
                      "stages vouch for, redraw the others from the JPT given them)")
-    run.add_argument("--refit-every", type=_positive, default=1024,
-                     help="adaptive methods refit their JPT every this many iterations (default 1024)")
+    run.add_argument("--refit-every", type=_refit_interval, default=1024,
+                     help="adaptive methods refit their JPT every this many iterations, a multiple of the chunk "
+                     f"size {CHUNK_SIZE} (default 1024)")
     run.add_argument("--refit-targets", choices=REFIT_TARGETS, default="effect",
                      help="what an adaptive refit's splits separate: the effect (default: where plans pass "
                      "and fail) or all variables (the first fit's joint criterion)")
@@ -247,6 +257,10 @@ def run_experiment(args: argparse.Namespace) -> int:
     print(f"{source}: {collection['successes']} successes in {collection['attempts']} attempts "
           f"({collection['success_rate']:.1%})")
     print(tables(summary))
+    asked = (args.iterations, args.seeds, set(args.methods))
+    if args.resume and asked != (config.iterations, config.seeds, set(config.methods)):
+        print(f"resumed to the stored run's size ({config.iterations} iterations, {config.seeds} seeds, methods "
+              f"{','.join(config.methods)}): a resumed run never reports less than the stored one")
     print(f"reports in {args.out}")
     return 0
 

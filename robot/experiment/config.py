@@ -26,6 +26,7 @@ TRAINING_WORLD = "open"
 DEPLOYMENT_WORLD = "apartment"
 DEFAULT_ITERATIONS = 100
 DEFAULT_SEEDS = 5
+CHUNK_SIZE = 256  # iterations run as one batch (and stored as one unit)
 PAPER_SUCCESSES = 1742
 RULES = ("paper", "gain")
 TYPICALITIES = ("density", "window")
@@ -39,6 +40,7 @@ REFIT_TARGETS = ("effect", "all")
 SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all",
                             "train_log_sha256": None, "worlds_sha256": None}
 UNRECORDED_IN_OLDER_STORES = ("worlds_sha256",)  # None there: not recorded, so not compared
+UNUSED_WITH_TRAIN_LOG = ("successes", "collect_batch")  # collection settings: None where a log replaces it
 
 
 @dataclass(frozen=True)
@@ -89,7 +91,8 @@ class ExperimentConfig:
 
     Raises:
         ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction or
-            refit_targets, a count below 1 or a non-finite tau.
+            refit_targets, a count below 1, a ``refit_every`` that is not a multiple of ``chunk_size`` or a
+            non-finite tau.
         EpisodeStoreError: a ``train_log`` that cannot be read.
     """
 
@@ -113,7 +116,7 @@ class ExperimentConfig:
     correction: str = "cell"
     refit_every: int = 1024
     refit_targets: str = "effect"
-    chunk_size: int = 256
+    chunk_size: int = CHUNK_SIZE
     collect_batch: int = 256
     max_collect_attempts: int = 200_000
     db_url: str | None = None
@@ -149,6 +152,11 @@ class ExperimentConfig:
                      "refit_every"):
             if getattr(self, name) < 1:
                 raise ExperimentError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.refit_every % self.chunk_size:
+            raise ExperimentError(
+                f"refit_every ({self.refit_every}) must be a multiple of the chunk size ({self.chunk_size}): "
+                "adaptive methods refit between chunks"
+            )
         if not math.isfinite(self.tau):
             raise ExperimentError(f"tau must be finite, got {self.tau}")
 
@@ -160,8 +168,10 @@ class ExperimentConfig:
         return hashlib.sha256(digests.encode()).hexdigest()
 
     def resume_settings(self) -> dict:
-        """The settings a resumed run must share with the stored one (JSON-ready)."""
-        return {key: asdict(value) if key == "protocol" else value
+        """The settings a resumed run must share with the stored one (JSON-ready); the collection's settings
+        are None where a training log replaces the collection (``UNUSED_WITH_TRAIN_LOG``)."""
+        unused = UNUSED_WITH_TRAIN_LOG if self.train_log is not None else ()
+        return {key: None if key in unused else asdict(value) if key == "protocol" else value
                 for key, value in ((key, getattr(self, key)) for key in RESUME_KEYS)}
 
     def selected(self) -> list:

@@ -31,7 +31,12 @@ from robot.experiment.anatomy import (
     single_cause,
     stage_failures,
 )
-from robot.experiment.config import SETTINGS_OF_OLDER_STORES, UNRECORDED_IN_OLDER_STORES, ExperimentConfig
+from robot.experiment.config import (
+    SETTINGS_OF_OLDER_STORES,
+    UNRECORDED_IN_OLDER_STORES,
+    UNUSED_WITH_TRAIN_LOG,
+    ExperimentConfig,
+)
 from robot.experiment.episodes import ARM_NAMES, PLAN_FIELDS, EpisodeStore, lock_owner, read_csv
 from robot.experiment.loop import Attempt, LoopSpec, charge, generator, run_chunks
 from robot.experiment.methods import METHODS, Method, reduction_key
@@ -168,6 +173,8 @@ def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
     if stored is not None:
         stored = {**SETTINGS_OF_OLDER_STORES, **stored}
         stored.update({key: settings[key] for key in UNRECORDED_IN_OLDER_STORES if stored[key] is None})
+        if stored["train_log_sha256"] is not None:  # stores written before these were None with a log
+            stored.update(dict.fromkeys(UNUSED_WITH_TRAIN_LOG))
     if stored is None:
         if store.count():
             raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")
@@ -357,10 +364,9 @@ def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, lis
 
 
 def refits_before(chunk: int, config: ExperimentConfig) -> bool:
-    """Whether an adaptive run refits before chunk ``chunk``: an iteration count that is a multiple of
-    ``refit_every`` falls in the chunks before it, after the previous chunk's start."""
-    size = config.chunk_size
-    return chunk > 0 and (chunk * size) // config.refit_every > ((chunk - 1) * size) // config.refit_every
+    """Whether an adaptive run refits before chunk ``chunk``: the chunk starts at a multiple of
+    ``refit_every`` (itself a multiple of the chunk size)."""
+    return chunk > 0 and (chunk * config.chunk_size) % config.refit_every == 0
 
 
 def prepare_plans(config: ExperimentConfig, judge: Judge, parts: Components) -> Callable[[Tensor], Tensor]:

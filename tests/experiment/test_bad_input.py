@@ -50,6 +50,7 @@ def test_test_plans_input_and_output_errors(tmp_path, capsys, monkeypatch):
     (["--data-seed", "-5"], ">= 0"),
     (["--tau", "nan"], "finite"),
     (["--methods", "baseline,nope"], "unknown methods"),
+    (["--refit-every", "300"], "multiple of the chunk size (256)"),
 ])
 def test_experiment_usage_errors(tmp_path, capsys, argv, message):
     code, err = run(["experiment", "--out", str(tmp_path), *argv], capsys)

@@ -57,8 +57,11 @@ def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
     assert main(argv) == 1  # the store holds a run: needs --resume
     assert "--resume" in capsys.readouterr().err
     assert main([*argv, "--resume"]) == 0
+    assert "resumed to the stored run's size" not in capsys.readouterr().out
     assert main([*argv, "--resume", "--correct-when", "expected-better"]) == 1  # another setting
     assert "correct_when" in capsys.readouterr().err
+    assert main([*argv[:4], "4", *argv[5:], "--resume"]) == 0  # fewer iterations: the stored run's size
+    assert "resumed to the stored run's size (8 iterations, 2 seeds" in capsys.readouterr().out
 
 
 def test_test_plans_reports_verdicts(tmp_path, capsys):

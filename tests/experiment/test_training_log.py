@@ -112,6 +112,22 @@ def test_a_resumed_run_keeps_its_log_and_refuses_another(tmp_path, collected):
         _imported(tmp_path / "run", copy, resume=True)
 
 
+def test_a_run_on_a_log_resumes_whatever_the_unused_collection_settings(tmp_path, collected):
+    """``successes`` and ``collect_batch`` say how a collection runs; a log replaces it, so they are no
+    resume settings there, also for a store written when they were recorded."""
+    _, episodes, log = collected
+    _imported(tmp_path / "run", log, successes=6)
+    _, stored = _imported(tmp_path / "run", log, successes=1742, collect_batch=64, resume=True)
+    assert len(stored) == len(episodes)
+    store = open_store(config(tmp_path / "run", train_log=str(log), resume=True))
+    assert store.get_meta("settings")["successes"] is None
+    store.set_meta("settings", {**store.get_meta("settings"), "successes": 6, "collect_batch": 16})  # older
+    store.close()
+    _imported(tmp_path / "run", log, resume=True)
+    with pytest.raises(ExperimentError, match="settings differ.*tau"):
+        _imported(tmp_path / "run", log, tau=0.5, resume=True)
+
+
 @pytest.mark.filterwarnings("ignore:.*rows are fewer than 2 x min_samples_leaf")  # a small log: one leaf
 def test_the_command_line_trains_on_a_log(tmp_path, collected, capsys):
     _, _, log = collected
