@@ -12,8 +12,8 @@ from torch import Tensor
 from .core.data import check_rows
 from .core.events import as_event
 from .core.variables import Variable
-from .errors import ShapeError
-from .queries import conditioning, inference, moments, sampling
+from .errors import EventError, ShapeError
+from .queries import conditioning, moments, sampling
 from .queries import mode as mode_query
 from .queries.conditioning import ConditionalBatch
 from .queries.mode import Mode
@@ -107,7 +107,13 @@ class Circuit:
             raise ShapeError(f"observed must be a bool tensor [D] or [B, D], got {observed!r}") from err
         x, unobserved = check_rows(self.variables, x, ~observed)
         seen, event = ~unobserved, as_event(self.variables, event)
-        joint, evidence = inference.log_joint(self.table, x, seen, event), inference.log_joint(self.table, x, seen)
+        if event.num_events not in (1, x.shape[0]):
+            raise ShapeError(f"{event.num_events} events for {x.shape[0]} rows")
+        clash = [self.variables[d].name for d in event.restricted if bool(seen[:, d].any())]
+        if clash:
+            raise EventError(f"variables {clash} are both observed and restricted by the event")
+        evaluator = self.evaluator()
+        joint, evidence = evaluator.log_joint_checked(x, seen, event), evaluator.log_joint_checked(x, seen)
         return torch.where(torch.isfinite(evidence), (joint - evidence).exp(), torch.nan)
 
     def marginal(self, variables: Iterable[Variable | str]) -> LeafTable:

@@ -136,6 +136,11 @@ class LeafTable(Circuit):
         """``[E]`` log P(event) of a validated :class:`Event`."""
         return log_joint(self, event=event)
 
+    def log_joint_checked(self, x: Tensor, observed: Tensor, event: Event | None = None) -> Tensor:
+        """``[N]`` log of (density of the ``observed [N, D]`` entries of validated rows ``x [N, D]``) x
+        (probability of ``event``, one or one per row, on the other entries)."""
+        return log_joint(self, x, observed, event)
+
     # -- query accelerators, built once a table has answered enough queries to pay for them --------------
     def count_uses(self, kind: str, amount: int) -> int:
         """Adds ``amount`` to this table's tally of ``kind`` (e.g. routed rows); returns the new total."""

@@ -56,6 +56,17 @@ def _check_against_table(circuit, rows: torch.Tensor) -> None:
         assert torch.allclose(got[finite], expected[finite], atol=1e-12)
     event = Event.from_boxes(circuit.variables, EVENTS)
     assert torch.allclose(layered.log_probability_of(event).exp(), circuit.probability(event), atol=1e-12)
+    # evidence on x, events on the other variables: one for all rows, and one per row
+    observed = torch.zeros_like(mask)
+    observed[:, 0] = True
+    on_rest = [[{Y: (0.0, 0.7), ARM: {"left"}}], [{Y: (-2.0, -0.2)}, {Y: (0.3, 0.9)}], [{}]]
+    per_row = Event.from_boxes(circuit.variables, [on_rest[i % 3] for i in range(rows.shape[0])])
+    for event in [Event.from_boxes(circuit.variables, [box]) for box in on_rest] + [per_row]:
+        expected = circuit.table.log_joint_checked(rows, observed, event)
+        got = layered.log_joint_checked(rows, observed, event)
+        assert torch.equal(torch.isinf(got), torch.isinf(expected))
+        finite = torch.isfinite(expected)
+        assert torch.allclose(got[finite], expected[finite], atol=1e-12)
 
 
 @settings(max_examples=30, deadline=None)
@@ -86,10 +97,14 @@ def test_too_large_circuits_answer_likelihoods_and_probabilities(monkeypatch):
     circuit = _region(torch.Generator().manual_seed(2), 3)
     rows = circuit.sample(100, torch.Generator().manual_seed(3))
     expected_ll, expected_p = circuit.log_likelihood(rows), circuit.probability([box[0] for box in EVENTS])
+    given_x = torch.tensor([True, False, False])
+    expected_c = circuit.conditional_probability({Y: (0.0, 0.7), ARM: {"left"}}, rows, given_x)
     monkeypatch.setattr(compile_module, "MAX_COMPONENTS", 4)
     circuit.invalidate()
     assert torch.allclose(circuit.log_likelihood(rows), expected_ll, atol=1e-12)
     assert torch.allclose(circuit.probability([box[0] for box in EVENTS]), expected_p, atol=1e-12)
+    got_c = circuit.conditional_probability({Y: (0.0, 0.7), ARM: {"left"}}, rows, given_x)
+    assert isinstance(circuit.evaluator(), LayeredCircuit) and torch.allclose(got_c, expected_c, atol=1e-12)
     with pytest.raises(ExpansionTooLargeError, match="layer by layer"):
         circuit.conditional({X: (0.0, 1.0)})
     with pytest.raises(ExpansionTooLargeError):
@@ -120,6 +135,10 @@ def test_shared_sums_are_counted_before_expanding_and_answered_layer_by_layer():
         _ = circuit.table
     assert float(circuit.probability({X: (-math.inf, 0.5)})) == pytest.approx(p, rel=1e-12)
     assert float(circuit.likelihood(torch.tensor([[0.25]]))) == pytest.approx(density, rel=1e-12)
+    both = ProductUnit([circuit, UniformLeaf(Y, 0.0, 2.0)])  # P(y < 0.5 | x) = 1/4 for any x in the support
+    given = both.conditional_probability({Y: (0.0, 0.5)}, torch.tensor([[0.25, 0.0], [9.0, 0.0]]),
+                                         torch.tensor([True, False]))
+    assert float(given[0]) == pytest.approx(0.25, rel=1e-12) and math.isnan(float(given[1]))
     assert time.perf_counter() - start < 30
     assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - peak < 200 * 1024  # KiB: nothing expanded
 

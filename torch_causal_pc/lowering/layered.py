@@ -6,15 +6,17 @@ The units are numbered children first and grouped into layers by depth; a layer'
 an ``index_add`` of the shifted exponentials). The leaves of a variable are evaluated together, by their
 lowered form: cells through the same :class:`~torch_causal_pc.compiled.cells.CellTable` the leaf tables use,
 categorical leaves by a gather or a matrix product, point masses by a comparison. Point and event queries
-(``log_likelihood`` with a mask, ``log_probability`` of unions of boxes) are exact, in ``O(rows x edges)``
-per query, in memory linear in the number of units (a DAG of 80 sums with children ``[prev, prev]``, which
-expands to 2^80 components, is 81 units here). Parameters are checked as compilation checks them
-(:mod:`.parameters`).
+(``log_likelihood`` with a mask, ``log_probability`` of unions of boxes, and both at once for
+``conditional_probability``: densities at the evidence, masses of the event elsewhere) are exact, in
+``O(rows x boxes x edges)`` per query, in memory linear in the number of units (a DAG of 80 sums with
+children ``[prev, prev]``, which expands to 2^80 components, is 81 units here). Parameters are checked as
+compilation checks them (:mod:`.parameters`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import numpy as np
 import torch
@@ -71,48 +73,82 @@ class LayeredCircuit:
     # -- queries ----------------------------------------------------------------------------------------
     def log_likelihood_checked(self, x: Tensor, mask: Tensor) -> Tensor:
         """``[N]`` log density at validated float64 rows ``x [N, D]``; ``mask [N, D]`` marginalises."""
-        step = max(1, MAX_VALUES // self.num_nodes)
-        if x.shape[0] > step:
-            return torch.cat([self.log_likelihood_checked(x[i : i + step], mask[i : i + step])
-                              for i in range(0, x.shape[0], step)])
-        values = torch.zeros(x.shape[0], self.num_nodes, dtype=DTYPE)
-        for d, (nodes, cells) in self.cells.items():
-            n, k = x.shape[0], nodes.numel()
-            leaf = torch.arange(k).repeat(n)
-            log_density = cells.log_density(torch.zeros_like(leaf), leaf, x[:, d].repeat_interleave(k))
-            values[:, nodes] = log_density.reshape(n, k).masked_fill(mask[:, d, None], 0.0)
-        for d, (nodes, points) in self.points.items():
-            hit = torch.where(x[:, d, None] == points, 0.0, -math.inf).to(DTYPE)
-            values[:, nodes] = hit.masked_fill(mask[:, d, None], 0.0)
-        for d, (nodes, probs) in self.categorical.items():
-            codes = x[:, d].masked_fill(mask[:, d], 0.0).long()
-            values[:, nodes] = probs.T.log()[codes].masked_fill(mask[:, d, None], 0.0)
-        return self._propagate(values)
+        return self.log_joint_checked(x, ~mask)
 
     def log_probability_of(self, event: Event) -> Tensor:
         """``[E]`` log P(event) for a batch of unions of disjoint boxes."""
-        step = max(1, MAX_VALUES // (self.num_nodes * event.num_boxes))
-        if event.num_events > step:
-            return torch.cat([self.log_probability_of(event[i : i + step])
-                              for i in range(0, event.num_events, step)])
-        low = event.low.reshape(-1, len(self.variables))
-        high = event.high.reshape(-1, len(self.variables))
-        values = torch.zeros(low.shape[0], self.num_nodes, dtype=DTYPE)
+        return self.log_joint_checked(None, None, event)
+
+    def log_joint_checked(self, x: Tensor | None, observed: Tensor | None, event: Event | None = None) -> Tensor:
+        """``[N]`` log of (density of the ``observed [N, D]`` entries of rows ``x [N, D]``) x (probability of
+        ``event`` on the other entries); with ``x`` None, ``[E]`` log P(event). ``event`` holds one event or
+        one per row, restricting unobserved entries only (validated by the caller)."""
+        boxes = 1 if event is None else event.num_boxes
+        n = event.num_events if x is None else x.shape[0]
+        step = max(1, MAX_VALUES // (self.num_nodes * boxes))
+        if n > step:
+            def part(i: int) -> Event | None:
+                return None if event is None else event if event.num_events == 1 else event[i : i + step]
+            return torch.cat([
+                self.log_joint_checked(None if x is None else x[i : i + step],
+                                       None if x is None else observed[i : i + step], part(i))
+                for i in range(0, n, step)
+            ])
+        if x is not None:  # one row per (row, box)
+            x, observed = x.repeat_interleave(boxes, 0), observed.repeat_interleave(boxes, 0)
+        values = self._leaf_values(x, observed, None if event is None else _per_row(event, n))
+        per_box = self._propagate(values).reshape(n, boxes)
+        if event is None:
+            return per_box[:, 0]
+        return torch.logsumexp(torch.where(event.active, per_box, -math.inf), 1)
+
+    def _leaf_values(self, x: Tensor | None, observed: Tensor | None,
+                     box: tuple[Tensor, Tensor, dict[int, Tensor]] | None) -> Tensor:
+        """``[R, nodes]`` with every leaf's log value filled in: its log density at an observed entry of ``x
+        [R, D]``, else its log mass in ``box`` (``low, high [R, D]`` and symbolic ``members``; the whole
+        domain, log 1 = 0, where there is no box)."""
+        rows = x.shape[0] if x is not None else box[0].shape[0]
+        values = torch.zeros(rows, self.num_nodes, dtype=DTYPE)
+        if x is not None:
+            for nodes, d, density in self._log_densities(x, observed):
+                values[:, nodes] = density.masked_fill(~observed[:, d, None], 0.0)
+        if box is not None:
+            for nodes, d, mass in self._log_masses(*box):
+                values[:, nodes] = mass if x is None else torch.where(observed[:, d, None], values[:, nodes], mass)
+        return values
+
+    def _log_densities(self, x: Tensor, observed: Tensor) -> Iterator[tuple[Tensor, int, Tensor]]:
+        """Per variable and kind of leaf: its leaves' node ids ``[k]``, the column, and their log densities
+        ``[R, k]`` at ``x [R, D]`` (any value where an entry is not ``observed``)."""
+        rows = x.shape[0]
         for d, (nodes, cells) in self.cells.items():
-            r, k = low.shape[0], nodes.numel()
-            leaf = torch.arange(k).repeat(r)
+            k = nodes.numel()
+            leaf = torch.arange(k).repeat(rows)
+            density = cells.log_density(torch.zeros_like(leaf), leaf, x[:, d].repeat_interleave(k))
+            yield nodes, d, density.reshape(rows, k)
+        for d, (nodes, points) in self.points.items():
+            yield nodes, d, torch.where(x[:, d, None] == points, 0.0, -math.inf).to(DTYPE)
+        for d, (nodes, probs) in self.categorical.items():
+            yield nodes, d, probs.T.log()[x[:, d].masked_fill(~observed[:, d], 0.0).long()]
+
+    def _log_masses(
+        self, low: Tensor, high: Tensor, members: dict[int, Tensor]
+    ) -> Iterator[tuple[Tensor, int, Tensor]]:
+        """As :meth:`_log_densities` for the log masses ``[R, k]`` of boxes ``[low, high) [R, D]`` (symbolic
+        columns: the value sets ``members {d: [R, V_d]}``)."""
+        rows = low.shape[0]
+        for d, (nodes, cells) in self.cells.items():
+            k = nodes.numel()
+            leaf = torch.arange(k).repeat(rows)
             column = torch.zeros_like(leaf)
             above = cells.cdf_at(column, leaf, high[:, d].repeat_interleave(k))
             below = cells.cdf_at(column, leaf, low[:, d].repeat_interleave(k))
-            values[:, nodes] = (above - below).clamp(0, 1).reshape(r, k).log()
+            yield nodes, d, (above - below).clamp(0, 1).reshape(rows, k).log()
         for d, (nodes, points) in self.points.items():
             inside = (low[:, d, None] <= points) & (points < high[:, d, None])
-            values[:, nodes] = torch.where(inside, 0.0, -math.inf).to(DTYPE)
+            yield nodes, d, torch.where(inside, 0.0, -math.inf).to(DTYPE)
         for d, (nodes, probs) in self.categorical.items():
-            members = event.members[d].reshape(low.shape[0], -1).to(DTYPE)
-            values[:, nodes] = (members @ probs.T).clamp(0, 1).log()
-        per_box = self._propagate(values).reshape(event.active.shape)
-        return torch.logsumexp(torch.where(event.active, per_box, -math.inf), 1)
+            yield nodes, d, (members[d].to(DTYPE) @ probs.T).clamp(0, 1).log()
 
     def _propagate(self, values: Tensor) -> Tensor:
         """Fills the inner units' log values ``[N, nodes]`` layer by layer; returns the root's ``[N]``."""
@@ -131,6 +167,14 @@ class LayeredCircuit:
                 total = torch.zeros_like(top).index_add_(1, local, (terms - shift[:, local]).exp())
                 values[:, parents] = total.log() + shift
         return values[:, self.root]
+
+
+def _per_row(event: Event, n: int) -> tuple[Tensor, Tensor, dict[int, Tensor]]:
+    """``(low, high [n B, D], members {d: [n B, V_d]})``: the boxes of ``event`` (one event, or n), one row
+    per (row, box)."""
+    def rows(t: Tensor) -> Tensor:
+        return t.expand(n, *t.shape[1:]).reshape(n * t.shape[1], *t.shape[2:])
+    return rows(event.low), rows(event.high), {d: rows(m) for d, m in event.members.items()}
 
 
 def _layers(units: list[Node], number: dict[int, int]) -> list[tuple]:

@@ -10,7 +10,6 @@ from torch import Tensor
 
 from ..compiled.factors import continuous_log_density, continuous_mass, symbolic_log_prob, symbolic_mass
 from ..core.events import Event
-from ..errors import EventError, ShapeError
 
 if TYPE_CHECKING:  # annotations only: the table module sits above this one
     from ..table import LeafTable
@@ -28,17 +27,11 @@ def log_joint(table: LeafTable, x: Tensor | None = None, observed: Tensor | None
     Args:
         x: ``[N, D]`` float64 rows (validated by the caller); unobserved entries are ignored.
         observed: ``[N, D]`` bool, the entries of ``x`` that are evidence.
-        event: N events (or one, broadcast) restricting only unobserved columns.
+        event: N events (or one, broadcast) restricting only unobserved columns (checked by the caller).
     """
     n = x.shape[0] if x is not None else event.num_events
     if x is None:
         return _event_only(table, event)
-    if event is not None:
-        if event.num_events not in (1, n):
-            raise ShapeError(f"{event.num_events} events for {n} rows")
-        clash = [table.variables[d].name for d in event.restricted if bool(observed[:, d].any())]
-        if clash:
-            raise EventError(f"variables {clash} are both observed and restricted by the event")
     every = bool(observed.all())
     routed = table.routing is not None and (every or bool(observed[:, table.routing.columns].all()))
     if routed:
