@@ -132,6 +132,25 @@ def test_mode_of_overlapping_mixture_is_refused():
     mixture = SumUnit([UniformLeaf(X, 0, 2), UniformLeaf(X, 1, 3)], [0.5, 0.5])
     with pytest.raises(IntractableQueryError, match="components 0 and 1"):
         mixture.mode()
+    gapped = SumUnit([IntervalLeaf(X, [0.0, 1.0, 2.0, 3.0], [0.5, 0.0, 0.5]),
+                      IntervalLeaf(X, [0.5, 1.5, 2.5], [0.5, 0.5])], [0.5, 0.5])  # meet on [0.5, 1) and [2, 2.5)
+    with pytest.raises(IntractableQueryError, match="components 0 and 1"):
+        gapped.mode()
+
+
+def test_mode_of_a_deterministic_mixture_with_interleaved_supports():
+    """Supports [0, 1) u [2, 3) and [1, 2): their hulls overlap, the supports do not; the mode is exact."""
+    interleaved = SumUnit([IntervalLeaf(X, [0.0, 1.0, 2.0, 3.0], [0.2, 0.0, 0.8]),
+                           IntervalLeaf(X, [1.0, 1.5, 2.0], [0.3, 0.7])], [0.6, 0.4])
+    mode = interleaved.mode()
+    assert mode.boxes() == [{"x": (1.5, 2.0)}] and mode.log_density == pytest.approx(math.log(0.4 * 0.7 / 0.5))
+    rows = torch.linspace(0.0, 2.999, 3001, dtype=torch.float64).unsqueeze(1)
+    assert float(interleaved.log_likelihood(rows).max()) == pytest.approx(mode.log_density)
+    # truncation counts: given x >= 1.2, the components' supports are [2, 3) and [1.2, 2)
+    given, _ = SumUnit([IntervalLeaf(X, [0.0, 1.0, 2.0, 3.0], [0.2, 0.3, 0.5]),
+                        IntervalLeaf(X, [1.0, 1.5, 2.0], [0.3, 0.7])], [0.5, 0.5]).conditional({X: (1.2, 3.0)})
+    with pytest.raises(IntractableQueryError):  # [1.2, 2) of the first meets the second
+        given.mode()
 
 
 def test_tree_gets_a_partition_index(tree):

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import torch
+from torch import Tensor
 
 from ..core.events import Event
 from ..errors import IntractableQueryError
@@ -16,6 +17,7 @@ if TYPE_CHECKING:  # annotations only: the table module sits above this one
     from ..table import LeafTable
 
 MAX_MODE_BOXES = 10_000
+ATOM_BLOCK = 4096  # atoms compared at once by the exact support check
 
 
 @dataclass(frozen=True)
@@ -92,23 +94,51 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 
 def _require_determinism(table: LeafTable) -> None:
+    """Raises :class:`IntractableQueryError` unless the live components' supports are pairwise disjoint. The
+    hulls of the continuous factors rule most pairs out at once; the pairs whose hulls meet on every column
+    are then compared exactly, cell by cell (:func:`_supports_meet`), so interleaved supports pass."""
     alive = torch.nonzero(torch.isfinite(table.log_weights)).flatten()
     if alive.numel() <= 1 or table.routing is not None:
         return
     overlap = torch.ones(alive.numel(), alive.numel(), dtype=torch.bool)
-    if table.continuous_columns:
-        hulls = table.cells.hulls()[:, alive]
-        lo = torch.maximum(hulls[..., 0], table.bounds[:, alive, 0])
-        hi = torch.minimum(hulls[..., 1], table.bounds[:, alive, 1])
-        free = ~table.point.unsqueeze(1)
-        pair = (lo.unsqueeze(2) < hi.unsqueeze(1)) & (lo.unsqueeze(1) < hi.unsqueeze(2))
-        overlap &= (pair | ~free.unsqueeze(2)).all(0)
     for slot in range(len(table.symbolic_columns)):
         support = table.probs[slot, alive] > 0
         overlap &= (support.unsqueeze(1) & support.unsqueeze(0)).any(-1)
+    free = [slot for slot in range(len(table.continuous_columns)) if not bool(table.point[slot])]
+    if free:
+        hulls = table.cells.hulls()[:, alive]
+        lo = torch.maximum(hulls[..., 0], table.bounds[:, alive, 0])
+        hi = torch.minimum(hulls[..., 1], table.bounds[:, alive, 1])
+        overlap &= ((lo.unsqueeze(2) < hi.unsqueeze(1)) & (lo.unsqueeze(1) < hi.unsqueeze(2)))[free].all(0)
     overlap.fill_diagonal_(False)
+    if overlap.any() and free:
+        suspects = torch.nonzero(overlap.any(1)).flatten()
+        exact = torch.ones(suspects.numel(), suspects.numel(), dtype=torch.bool)
+        for slot in free:
+            exact &= _supports_meet(table, slot, alive[suspects])
+        overlap[suspects.unsqueeze(1), suspects] &= exact
     if overlap.any():
         i, j = (int(alive[k]) for k in torch.nonzero(overlap)[0])
         raise IntractableQueryError(
             f"mode() is exact only for deterministic circuits; components {i} and {j} have overlapping supports"
         )
+
+
+def _supports_meet(table: LeafTable, slot: int, components: Tensor) -> Tensor:
+    """``[C, C]`` bool: the supports of continuous factor ``slot`` of two ``components [C]`` (their cells of
+    positive mass inside their truncation bounds) share an interval. Compared on the atoms between all their
+    edges and bounds, a block of atoms at a time (memory ``C x ATOM_BLOCK``)."""
+    edges = table.cells.edges[slot, components]  # [C, K+1]
+    mass = table.cells.cdf[slot, components].diff(dim=-1)  # [C, K]
+    bounds = table.bounds[slot, components]  # [C, 2]
+    cuts = torch.unique(torch.cat([edges.flatten(), bounds.flatten()]))
+    cuts = cuts[torch.isfinite(cuts)]
+    middles = (cuts[:-1] + cuts[1:]) / 2  # one point inside each atom of positive width
+    meets = torch.zeros(components.numel(), components.numel(), dtype=table.dtype)
+    for start in range(0, middles.numel(), ATOM_BLOCK):
+        at = middles[start : start + ATOM_BLOCK].expand(components.numel(), -1).contiguous()
+        cell = torch.searchsorted(edges.contiguous(), at, right=True) - 1
+        inside = (cell >= 0) & (cell < mass.shape[1]) & (bounds[:, :1] <= at) & (at < bounds[:, 1:])
+        positive = inside & (mass.gather(1, cell.clamp(0, mass.shape[1] - 1)) > 0)
+        meets += positive.to(table.dtype) @ positive.to(table.dtype).T
+    return meets > 0
