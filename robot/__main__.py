@@ -13,6 +13,7 @@ import argparse
 import collections
 import dataclasses
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -284,8 +285,20 @@ def test_plans(args: argparse.Namespace) -> int:
     return 0
 
 
+def _warn_on_stderr(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                    file: object = None, line: str | None = None) -> None:
+    """Warnings as one ``warning: ...`` line on stderr (a command's user needs the message, not our source)."""
+    print(f"warning: {message}", file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    with warnings.catch_warnings():
+        warnings.showwarning = _warn_on_stderr
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return run_experiment(args) if args.command == "experiment" else test_plans(args)
     except StoreInUseError as error:

@@ -48,6 +48,11 @@ class WorldGeometryError(WorldFileError):
     the field and the box), or an experiment's success threshold lies above its target (names the heights)."""
 
 
+class WorldPlausibilityWarning(RobotError, UserWarning):
+    """A valid world file with an implausible placement: the object or the target not resting on the surface
+    under it (floating, or inside a box). Names the file, the field and the heights; the world still loads."""
+
+
 class PlanError(RobotError, ValueError):
     """Plans cannot be built from the given data (wrong shape, missing column, non-numeric value)."""
 

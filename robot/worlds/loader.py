@@ -25,12 +25,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from robot.errors import WorldFileError
+from robot.errors import WorldFileError, WorldPlausibilityWarning
 from robot.geometry.boxes import Box
 
 WORLDS_DIR = Path(__file__).resolve().parent
@@ -279,7 +280,32 @@ def _parse_world(data: object, source: str) -> World:
         plan_space=_parse_plan_space(top, xy_bounds) if "plan_space" in top.data else None,
     )
     _check_inside(top, world)
+    _warn_unless_resting(world)
     return world
+
+
+RESTING_TOLERANCE = 0.01  # m: how far the object's bottom or the target may lie from the surface under it
+
+
+def _warn_unless_resting(world: World) -> None:
+    """WorldPlausibilityWarning where the object's bottom or the target does not rest on the surface under it
+    (the highest box top at or below it, else the floor): more than ``RESTING_TOLERANCE`` above it, or inside
+    a box. Such a world is valid (the tester runs in it) but most likely a typo in a height."""
+    x, y, z = world.object.position
+    points = {"object.position": (x, y, z - world.object.size[2] / 2), "target.position": world.target}
+    for field, (px, py, pz) in points.items():
+        what = "the object's bottom" if field == "object.position" else "the target"
+        inside = [box.name for box in world.boxes if bool(box.contains_xy(np.array([[px, py]]))[0])
+                  and box.center[2] - box.size[2] / 2 < pz < box.top - RESTING_TOLERANCE]
+        surface = float(world.support_height(np.array([[px, py, pz + RESTING_TOLERANCE]]))[0])
+        if inside:
+            problem = f"{what} (z = {pz:.3f} m) lies inside box '{inside[0]}'"
+        elif pz - surface > RESTING_TOLERANCE:
+            problem = (f"{what} (z = {pz:.3f} m) floats {pz - surface:.3f} m above the surface under it "
+                       f"(z = {surface:.3f} m)")
+        else:
+            continue
+        warnings.warn(f"{world.source}: field '{field}': {problem}", WorldPlausibilityWarning, stacklevel=4)
 
 
 PLAN_SPACE_FIELDS = ("counter_x", "counter_y", "table_x", "table_y")

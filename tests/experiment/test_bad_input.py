@@ -3,8 +3,10 @@ or usage, 1 when the work cannot go on; no traceback, nothing half written, one 
 
 from __future__ import annotations
 
+import json
 import os
 import socket
+from pathlib import Path
 
 import pytest
 from experiment_fakes import FakeJudge, fake_components
@@ -15,6 +17,7 @@ from robot.__main__ import main
 from robot.errors import EpisodeStoreError, StoreInUseError
 from robot.experiment.episodes import EpisodeStore, sqlite_url
 from robot.experiment.pipeline import experiment, open_store
+from robot.worlds.loader import load_world
 
 PLANS = "plan_id,pick_arm,arm_encoded,pick_approach_x,pick_approach_y,place_approach_x,place_approach_y,milk_end_x,milk_end_y,milk_end_z\n"  # noqa: E501
 
@@ -44,6 +47,20 @@ def test_test_plans_input_and_output_errors(tmp_path, capsys, monkeypatch):
     assert code == 1 and "error:" in err
     code, _ = run(["test-plans", str(good), "--world", "open", "--out", str(tmp_path / "v.csv")], capsys)
     assert code == 0 and (tmp_path / "v.csv").read_text().startswith("plan_id")
+
+
+def test_a_world_warning_is_one_line_on_stderr_and_the_command_goes_on(tmp_path, capsys):
+    world = json.loads(Path(load_world("open").source).read_text())
+    world["target"]["position"] = [4.1, 0.0, 1.3]  # 0.5 m above the table
+    path = tmp_path / "floating.json"
+    path.write_text(json.dumps(world))
+    plans = tmp_path / "plans.csv"
+    plans.write_text(PLANS + "p1,LEFT,0,1.5,0.0,3.5,0.0,,,\n")
+    code, err = run(["test-plans", str(plans), "--world", str(path), "--out", str(tmp_path / "v.csv"),
+                     "--no-progress"], capsys)
+    assert code == 0 and (tmp_path / "v.csv").is_file()
+    assert err == (f"warning: {path}: field 'target.position': the target (z = 1.300 m) floats 0.500 m above the "
+                   "surface under it (z = 0.800 m)\n")
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -11,7 +11,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from robot.errors import WorldFileError
+from robot.errors import WorldFileError, WorldPlausibilityWarning
 from robot.geometry.boxes import Box
 from robot.worlds.loader import WORLDS_DIR, available_worlds, load_world, world_digest, world_path
 from robot.worlds.remap import Remap
@@ -156,6 +156,27 @@ def test_bad_world_files_name_file_and_field(tmp_path, open_data, mutate, field)
     path = _write(tmp_path, open_data)
     with pytest.raises(WorldFileError, match=f"{path}: field '{field}'".replace("[", r"\[").replace("]", r"\]")):
         load_world(path)
+
+
+@pytest.mark.parametrize(("mutate", "field", "problem"), [
+    (lambda d: d["object"].update(position=[2.4, 0.0, 10.1]), "object.position", "floats 9.090 m above the surface"),
+    (lambda d: d["object"].update(position=[2.4, 0.0, 0.5]), "object.position", "lies inside box 'counter'"),
+    (lambda d: d["target"].update(position=[4.1, 0.0, 1.3]), "target.position", "floats 0.500 m above the surface"),
+    (lambda d: d["target"].update(position=[3.0, 0.0, 0.4]), "target.position",
+     r"floats 0.400 m above the surface under it \(z = 0.000 m\)"),
+])
+def test_an_implausible_placement_loads_with_a_warning(tmp_path, open_data, mutate, field, problem):
+    mutate(open_data)
+    path = _write(tmp_path, open_data)
+    with pytest.warns(WorldPlausibilityWarning, match=f"{path}: field '{field}': .*{problem}"):
+        world = load_world(path)
+    assert world.name == "open"
+
+
+def test_the_bundled_worlds_rest_their_object_and_target(recwarn):
+    for name in available_worlds():
+        load_world(name)
+    assert not [w for w in recwarn if issubclass(w.category, WorldPlausibilityWarning)]
 
 
 def test_a_route_is_refused_since_the_base_path_is_planned(tmp_path, open_data):
