@@ -136,6 +136,11 @@ def test_mode_of_overlapping_mixture_is_refused():
                       IntervalLeaf(X, [0.5, 1.5, 2.5], [0.5, 0.5])], [0.5, 0.5])  # meet on [0.5, 1) and [2, 2.5)
     with pytest.raises(IntractableQueryError, match="components 0 and 1"):
         gapped.mode()
+    a, b = 1.0 + 2**-52, 1.0 + 2**-51  # a cell one float wide: no midpoint inside it, the bounds compared
+    for low, high in ((a, b), (1e308, 1.5e308)):
+        same = SumUnit([IntervalLeaf(X, [low, high], [1.0]), IntervalLeaf(X, [low, high], [1.0])], [0.6, 0.4])
+        with pytest.raises(IntractableQueryError, match="components 0 and 1"):
+            same.mode()
 
 
 def test_mode_of_a_deterministic_mixture_with_interleaved_supports():

@@ -17,7 +17,7 @@ if TYPE_CHECKING:  # annotations only: the table module sits above this one
     from ..table import LeafTable
 
 MAX_MODE_BOXES = 10_000
-ATOM_BLOCK = 4096  # atoms compared at once by the exact support check
+PAIR_BLOCK = 1 << 22  # cell comparisons at once in the exact support check
 
 
 @dataclass(frozen=True)
@@ -95,8 +95,8 @@ def _merge(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
 
 def _require_determinism(table: LeafTable) -> None:
     """Raises :class:`IntractableQueryError` unless the live components' supports are pairwise disjoint. The
-    hulls of the continuous factors rule most pairs out at once; the pairs whose hulls meet on every column
-    are then compared exactly, cell by cell (:func:`_supports_meet`), so interleaved supports pass."""
+    symbolic supports and the hulls of the continuous factors rule most pairs out at once; the pairs left are
+    compared exactly, cell by cell (:func:`_first_meeting_pair`), so interleaved supports pass."""
     alive = torch.nonzero(torch.isfinite(table.log_weights)).flatten()
     if alive.numel() <= 1 or table.routing is not None:
         return
@@ -110,35 +110,37 @@ def _require_determinism(table: LeafTable) -> None:
         lo = torch.maximum(hulls[..., 0], table.bounds[:, alive, 0])
         hi = torch.minimum(hulls[..., 1], table.bounds[:, alive, 1])
         overlap &= ((lo.unsqueeze(2) < hi.unsqueeze(1)) & (lo.unsqueeze(1) < hi.unsqueeze(2)))[free].all(0)
-    overlap.fill_diagonal_(False)
-    if overlap.any() and free:
-        suspects = torch.nonzero(overlap.any(1)).flatten()
-        exact = torch.ones(suspects.numel(), suspects.numel(), dtype=torch.bool)
-        for slot in free:
-            exact &= _supports_meet(table, slot, alive[suspects])
-        overlap[suspects.unsqueeze(1), suspects] &= exact
-    if overlap.any():
-        i, j = (int(alive[k]) for k in torch.nonzero(overlap)[0])
+    pairs = alive[torch.nonzero(torch.triu(overlap, diagonal=1))]  # [P, 2] component ids
+    meeting = _first_meeting_pair(table, free, pairs)
+    if meeting is not None:
         raise IntractableQueryError(
-            f"mode() is exact only for deterministic circuits; components {i} and {j} have overlapping supports"
+            f"mode() is exact only for deterministic circuits; components {meeting[0]} and {meeting[1]} have "
+            "overlapping supports"
         )
 
 
-def _supports_meet(table: LeafTable, slot: int, components: Tensor) -> Tensor:
-    """``[C, C]`` bool: the supports of continuous factor ``slot`` of two ``components [C]`` (their cells of
-    positive mass inside their truncation bounds) share an interval. Compared on the atoms between all their
-    edges and bounds, a block of atoms at a time (memory ``C x ATOM_BLOCK``)."""
-    edges = table.cells.edges[slot, components]  # [C, K+1]
-    mass = table.cells.cdf[slot, components].diff(dim=-1)  # [C, K]
-    bounds = table.bounds[slot, components]  # [C, 2]
-    cuts = torch.unique(torch.cat([edges.flatten(), bounds.flatten()]))
-    cuts = cuts[torch.isfinite(cuts)]
-    middles = (cuts[:-1] + cuts[1:]) / 2  # one point inside each atom of positive width
-    meets = torch.zeros(components.numel(), components.numel(), dtype=table.dtype)
-    for start in range(0, middles.numel(), ATOM_BLOCK):
-        at = middles[start : start + ATOM_BLOCK].expand(components.numel(), -1).contiguous()
-        cell = torch.searchsorted(edges.contiguous(), at, right=True) - 1
-        inside = (cell >= 0) & (cell < mass.shape[1]) & (bounds[:, :1] <= at) & (at < bounds[:, 1:])
-        positive = inside & (mass.gather(1, cell.clamp(0, mass.shape[1] - 1)) > 0)
-        meets += positive.to(table.dtype) @ positive.to(table.dtype).T
-    return meets > 0
+def _first_meeting_pair(table: LeafTable, free: list[int], pairs: Tensor) -> tuple[int, int] | None:
+    """The first of ``pairs [P, 2]`` (component ids whose symbolic supports meet) whose supports also meet on
+    every continuous factor ``free`` (their cells of positive mass, cut to their truncation bounds, share an
+    interval), or None. Compared a block of pairs at a time (``PAIR_BLOCK`` cell comparisons), so a mixture
+    that is refused is refused at its first overlapping block."""
+    if not free or not len(pairs):
+        return (int(pairs[0, 0]), int(pairs[0, 1])) if len(pairs) else None
+    edges = table.cells.edges  # [C, L, K+1]
+    lo = torch.maximum(edges[..., :-1], table.bounds[..., :1])
+    hi = torch.minimum(edges[..., 1:], table.bounds[..., 1:])
+    positive = (table.cells.cdf.diff(dim=-1) > 0) & (lo < hi)  # [C, L, K]
+    cells = edges.shape[-1] - 1
+    step = max(1, PAIR_BLOCK // (cells * cells))
+    for start in range(0, len(pairs), step):
+        i, j = pairs[start : start + step].T
+        meet = torch.ones(i.numel(), dtype=torch.bool)
+        for slot in free:
+            a = positive[slot, i].unsqueeze(2) & positive[slot, j].unsqueeze(1)
+            a &= lo[slot, i].unsqueeze(2) < hi[slot, j].unsqueeze(1)
+            a &= lo[slot, j].unsqueeze(1) < hi[slot, i].unsqueeze(2)
+            meet &= a.flatten(1).any(1)
+        if meet.any():
+            k = int(torch.nonzero(meet)[0])
+            return int(i[k]), int(j[k])
+    return None
