@@ -165,11 +165,11 @@ def open_store(config: ExperimentConfig, owner: str | None = None) -> EpisodeSto
 
 
 def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
-    """A new store takes the run's settings; a stored run continues only with ``resume`` and the same
-    settings (a key its settings lack is the behaviour of the version that wrote it,
-    ``SETTINGS_OF_OLDER_STORES``)."""
+    """A new store, or one without episodes (a run refused before it tested anything), takes the run's
+    settings; a stored run continues only with ``resume`` and the same settings (a key its settings lack is
+    the behaviour of the version that wrote it, ``SETTINGS_OF_OLDER_STORES``)."""
     settings = config.resume_settings()
-    stored = store.get_meta("settings")
+    stored = store.get_meta("settings") if store.count() else None  # no episode: no run to continue
     if stored is not None:
         stored = {**SETTINGS_OF_OLDER_STORES, **stored}
         stored.update({key: settings[key] for key in UNRECORDED_IN_OLDER_STORES if stored[key] is None})
@@ -179,6 +179,7 @@ def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
         if store.count():
             raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")
         store.set_meta("settings", settings)
+        store.set_meta("reported", None)
     elif not config.resume:
         raise ExperimentError(
             f"{config.url} already holds a run; pass --resume to continue it or use a new --out"
@@ -634,12 +635,12 @@ def experiment(config: ExperimentConfig, parts: Components | None = None) -> dic
             or a collection that cannot reach the successes asked for.
         EpisodeStoreError: the episode store cannot be opened or written.
     """
+    check_worlds(config)
     owner = lock_owner()
     store = open_store(config, owner)
     _never_shrink(store, config)
     parts = parts or default_components(config)
     try:
-        check_worlds(config)
         collection = collect(store, config, parts)
         models = fit_and_certify(store, config, parts)
         run_experiment(store, config, parts, models)

@@ -35,6 +35,7 @@ from robot.errors import WorldFileError, WorldPlausibilityWarning
 from robot.geometry.boxes import Box
 
 WORLDS_DIR = Path(__file__).resolve().parent
+SURFACE_TOLERANCE = 1e-9  # m: a point at most this far below a box top still stands on it
 
 
 @dataclass(frozen=True)
@@ -82,11 +83,12 @@ class World:
         return float(self.support_height(np.array([self.target], dtype=float))[0]) + self.object.size[2] / 2
 
     def support_height(self, xyz: np.ndarray) -> np.ndarray:
-        """[N] height of the highest box top at or below each point xyz [N, 3] under its xy; 0 = floor."""
+        """[N] height of the highest box top at or below each point xyz [N, 3] under its xy; 0 = floor. "At"
+        allows ``SURFACE_TOLERANCE`` (a top written as centre + half size may round a hair above the point)."""
         xyz = np.asarray(xyz, dtype=float)
         height = np.zeros(len(xyz))
         for box in self.boxes:
-            under = box.contains_xy(xyz[:, :2]) & (box.top <= xyz[:, 2])
+            under = box.contains_xy(xyz[:, :2]) & (box.top <= xyz[:, 2] + SURFACE_TOLERANCE)
             height = np.where(under, np.maximum(height, box.top), height)
         return height
 

@@ -6,7 +6,7 @@ import torch
 from experiment_fakes import FakeJudge, fake_components
 
 import robot.experiment.anatomy
-from robot.errors import ExperimentError
+from robot.errors import EpisodeStoreError, ExperimentError
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.methods import METHODS
 from robot.experiment.metrics import METRICS
@@ -323,4 +323,17 @@ def test_a_world_whose_target_lies_below_tau_is_refused_before_any_work(tmp_path
     message = r"apartment.json: field .target.: .* ends at z = 0.900 m, .* tau = 0.95 m"
     with pytest.raises(WorldGeometryError, match=message):
         experiment(config(tmp_path / "run", tau=0.95), fake_components())
-    assert not (tmp_path / "run" / "summary.json").exists()
+    assert not (tmp_path / "run").exists()  # refused before the store is made
+
+
+def test_a_store_without_episodes_holds_no_run(tmp_path):
+    """A run refused before it tested anything (here: a training log without a success, found while it is
+    stored) leaves a store with settings and no episode; the corrected run starts there without --resume."""
+    log = tmp_path / "log.csv"
+    log.write_text("plan_id,pick_arm,arm_encoded,pick_approach_x,pick_approach_y,place_approach_x,"
+                   "place_approach_y,milk_end_x,milk_end_y,milk_end_z\np1,LEFT,0,1.5,0.0,3.5,0.0,,,\n")
+    with pytest.raises((ExperimentError, EpisodeStoreError)):
+        experiment(config(tmp_path / "run", jpts=("high",), train_log=str(log), iterations=16, seeds=1),
+                   fake_components())
+    summary = experiment(config(tmp_path / "run", jpts=("high",), iterations=16, seeds=1), fake_components())
+    assert summary["settings"]["iterations"] == 16 and summary["collection"]["source"] == "uniform"

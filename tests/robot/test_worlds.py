@@ -111,6 +111,15 @@ def test_support_height_lands_on_table_or_floor():
     assert world.support_height(points).tolist() == pytest.approx([0.80, 0.0, 0.0, 0.91])
 
 
+def test_a_target_on_a_top_that_rounds_above_it_lands_on_the_top(tmp_path, open_data):
+    """0.28 + 0.04 / 2 is 0.30000000000000004 in floating point: the target at z = 0.3 stands on that top."""
+    table = next(box for box in open_data["boxes"] if box["name"] == "table_top")
+    table.update(center=[table["center"][0], table["center"][1], 0.28], size=[*table["size"][:2], 0.04])
+    open_data["target"]["position"][2] = 0.3
+    world = load_world(_write(tmp_path, open_data))
+    assert world.box("table_top").top > 0.3 and world.landing_height() == pytest.approx(0.3 + 0.1)
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.floats(-3, 3), st.floats(-3, 3), st.floats(-math.pi, math.pi), st.floats(0.1, 2), st.floats(0.1, 2))
 def test_contains_xy_matches_rotating_the_point_back(px, py, yaw, sx, sy):
