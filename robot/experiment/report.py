@@ -11,6 +11,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from robot.experiment.config import ExperimentConfig
@@ -276,15 +277,29 @@ def plot_attempts(per_method: dict[str, pd.DataFrame], path: Path, title: str, m
     plt.close(figure)
 
 
-def plot_learning_curves(per_method: dict[str, pd.DataFrame], path: Path, title: str, window: int = 100) -> None:
-    """Failed attempts per ``window`` iterations over the run, per method (mean over seeds)."""
+def failure_rates(episodes: pd.DataFrame, window: int, iterations: int) -> tuple[np.ndarray, np.ndarray]:
+    """``([K], [K])`` the centre of each block of ``window`` iterations (the last one ends at ``iterations``)
+    and its failed attempts per ``window`` iterations, mean over seeds (a shorter block scaled up)."""
+    blocks = episodes.assign(block=episodes["iteration"] // window)
+    keys = [blocks["seed"], blocks["block"]]
+    per_iteration = (~blocks["passed"]).groupby(keys).sum() / blocks["iteration"].groupby(keys).nunique()
+    rates = (per_iteration * window).groupby(level=1).mean()
+    starts = rates.index.to_numpy() * window
+    return (starts + np.minimum(starts + window, iterations)) / 2, rates.to_numpy()
+
+
+def plot_learning_curves(per_method: dict[str, pd.DataFrame], path: Path, title: str, window: int = 100,
+                         points: int = 10) -> None:
+    """Failed attempts per ``window`` iterations over the run, per method (mean over seeds), one point per
+    block of ``window`` iterations; a run shorter than ``points`` blocks uses blocks of a tenth of its
+    iterations (at least 1), and a shorter last block is scaled to the window, so every point is a rate."""
     plt = _pyplot()
     figure, axis = plt.subplots(figsize=(6.5, 3.6))
+    iterations = max(int(episodes["iteration"].max()) + 1 for episodes in per_method.values())
+    window = max(1, min(window, iterations // points))
     for method, episodes in per_method.items():
-        failed = episodes.assign(block=episodes["iteration"] // window)
-        per_block = (~failed["passed"]).groupby([failed["seed"], failed["block"]]).sum().groupby("block").mean()
-        axis.plot((per_block.index * window + window / 2).to_numpy(), per_block.to_numpy(), marker="o",
-                  markersize=3, label=method)
+        centres, rates = failure_rates(episodes, window, iterations)
+        axis.plot(centres, rates, marker="o", markersize=3, label=method)
     axis.set(title=title, xlabel="iteration", ylabel=f"failed attempts per {window} iterations", ylim=(0, None))
     axis.legend(fontsize=8)
     figure.tight_layout()

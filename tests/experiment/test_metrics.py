@@ -6,6 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from robot.experiment.metrics import METRICS, retry_reduction_pct, seed_metrics, summarize, t_quantile
+from robot.experiment.report import failure_rates
 
 scipy_stats = pytest.importorskip("scipy.stats")
 
@@ -75,3 +76,14 @@ def test_summary_leaves_out_nan_seeds():
     result = summarize([1.0, float("nan"), 3.0])
     assert result["mean"] == 2.0 and result["n_seeds"] == 2 and result["per_seed"] == [1.0, None, 3.0]
     assert summarize([5.0])["ci95"] is None and summarize([float("nan")])["mean"] is None
+
+
+def test_failure_rates_are_per_window_also_for_a_short_last_block():
+    # seed 0: iteration 0 fails twice then passes, 1-3 pass first; iteration 4 (a block of one) fails once
+    rows = [(0, 0, False), (0, 0, False), (0, 0, True), (0, 1, True), (0, 2, True), (0, 3, True),
+            (0, 4, False), (0, 4, True)]
+    rows += [(1, i, True) for i in range(5)]  # seed 1 never fails
+    episodes = pd.DataFrame(rows, columns=["seed", "iteration", "passed"])
+    centres, rates = failure_rates(episodes, window=4, iterations=5)
+    assert centres.tolist() == [2.0, 4.5]
+    assert rates.tolist() == [(2 + 0) / 2, (4 * 1 + 0) / 2]  # 2 per 4 iterations; 1 in 1 iteration = 4 per 4
