@@ -290,5 +290,5 @@ def test_partial_resampling_rejects_bad_input_by_name(confounded, arm_model):
     with pytest.raises(CausalQueryError, match="needs a circuit"):
         PartialResampling(object(), _row(variables, x=0.75), ["x"])
     arm_cc, _ = arm_model
-    with pytest.raises(InvalidDataError, match="'arm': 2.0 is not the code of one of"):
+    with pytest.raises(VariableError, match="'arm': 2.0 is not the code of one of"):
         PartialResampling(arm_cc, _row(arm_cc.variables, arm=2.0), ["arm"])

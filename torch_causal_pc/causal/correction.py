@@ -37,7 +37,7 @@ from torch import Tensor
 
 from ..circuit import Circuit
 from ..core.variables import Symbolic, Variable, resolve
-from ..errors import CausalQueryError, InvalidDataError, ShapeError
+from ..errors import CausalQueryError, InvalidDataError, ShapeError, VariableError
 from ..table import LeafTable
 from .diagnosis_result import FailureDiagnosisResult
 
@@ -177,9 +177,9 @@ class PartialResampling(_PlanSampler):
 
     Raises:
         CausalQueryError: ``keep`` is empty, or ``circuit`` is not a circuit.
-        VariableError: ``keep`` names an unknown variable.
+        VariableError: ``keep`` names an unknown variable, or a kept symbolic value is not one of its codes.
         ShapeError: ``plan`` is not ``[D]``.
-        InvalidDataError: a kept value is not finite or not a symbolic code (names the variable).
+        InvalidDataError: a kept continuous value that is not finite (names the variable).
         ZeroProbabilityError: the kept values have density zero under ``circuit``.
     """
 
@@ -198,7 +198,7 @@ class PartialResampling(_PlanSampler):
             variable, value = self.variables[column], float(plan[column])
             if isinstance(variable, Symbolic):
                 if value not in range(len(variable.values)):
-                    raise InvalidDataError(f"{variable.name!r}: {value} is not the code of one of {variable.values}")
+                    raise VariableError(f"{variable.name!r}: {value} is not the code of one of {variable.values}")
                 evidence[variable] = {variable.values[int(value)]}
             elif not math.isfinite(value):
                 raise InvalidDataError(f"{variable.name!r}: the kept value {value} is not finite")
