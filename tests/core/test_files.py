@@ -71,6 +71,19 @@ def test_permissions_follow_the_umask_or_the_replaced_file(tmp_path):
         os.umask(old)
 
 
-def test_a_missing_directory_is_an_os_error(tmp_path):
-    with pytest.raises(FileNotFoundError):
-        atomic_write(tmp_path / "no" / "such" / "file", lambda t: t.write_text("x"))
+def test_a_missing_directory_is_an_os_error_naming_the_target(tmp_path):
+    target = tmp_path / "no" / "such" / "file"
+    with pytest.raises(FileNotFoundError) as raised:
+        atomic_write(target, lambda t: t.write_text("x"))
+    assert raised.value.filename == str(target) and ".tmp" not in str(raised.value)
+
+
+def test_a_write_error_on_the_temporary_file_names_the_target(tmp_path):
+    def full_disk(temporary):
+        raise OSError(28, "No space left on device", str(temporary))
+
+    with pytest.raises(OSError, match="No space left on device") as raised:
+        atomic_write(tmp_path / "out.csv", full_disk)
+    assert raised.value.filename == str(tmp_path / "out.csv") and list(tmp_path.iterdir()) == []
+    with pytest.raises(PermissionError, match="elsewhere: ./x."):  # any other error passes unchanged
+        atomic_write(tmp_path / "out.csv", lambda t: (_ for _ in ()).throw(PermissionError(13, "elsewhere", "/x")))

@@ -65,7 +65,10 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Pa
         OSError: the directory is missing or not writable, the disk is full, ... (as raised).
     """
     target = check_output_path(path)
-    handle, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}")
+    try:
+        handle, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}")
+    except OSError as error:  # a missing or read-only directory: say so of the target, not of a temporary name
+        raise OSError(error.errno, error.strerror, str(target)) from error
     os.close(handle)
     temporary = Path(name)
     try:
@@ -75,9 +78,11 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Pa
             os.fsync(written.fileno())
         check_output_path(target)  # what may have appeared at the target while writing
         os.replace(temporary, target)
-    except BaseException:
+    except BaseException as error:
         with contextlib.suppress(OSError):
             os.unlink(temporary)
+        if isinstance(error, OSError) and error.filename == name:  # e.g. a full disk: name the target
+            raise OSError(error.errno, error.strerror, str(target)) from error
         raise
     with contextlib.suppress(OSError):  # the rename itself to disk (not every file system can)
         directory = os.open(target.parent, os.O_RDONLY)
