@@ -299,4 +299,5 @@ def read_csv(path: str | Path) -> pd.DataFrame:
 def _fail_rows(path: Path, bad: pd.Series, column: str, problem: str) -> None:
     if bool(bad.any()):
         rows = [int(k) + 1 for k in bad.to_numpy().nonzero()[0][:5]]
-        raise EpisodeStoreError(f"{path}: column {column!r} {problem} in rows {rows} ({int(bad.sum())} rows)")
+        raise EpisodeStoreError(f"{path}: column {column!r} {problem} in rows {rows} ({int(bad.sum())} rows; "
+                                "row 1 is the first below the header)")

@@ -72,7 +72,8 @@ def _require_inside(frame: pd.DataFrame, source: str, world: World) -> None:
         if outside.any():
             row = int(outside.nonzero()[0][0])
             raise EpisodeStoreError(
-                f"{source}: row {row} (plan {frame['plan_id'].iloc[row]}): the {approach} approach "
+                f"{source}: row {row + 1} (plan {frame['plan_id'].iloc[row]}; row 1 is the first below the "
+                f"header): the {approach} approach "
                 f"{tuple(float(v) for v in frame[columns].iloc[row])} lies outside the training world "
                 f"{world.name!r} (bounds {world.bounds}), as do {int(outside.sum())} of {len(frame)} rows; a log "
                 "holds approaches in the training world's frame (--train-world), in metres"

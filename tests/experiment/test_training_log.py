@@ -79,7 +79,7 @@ def test_a_log_in_another_frame_is_refused_naming_the_row(tmp_path, collected):
     shifted = tmp_path / "shifted.csv"
     frame.to_csv(shifted, index=False)
     outside = rf"the training world 'open' .*as do {len(frame) - 3} of {len(frame)} rows"
-    row = rf"{shifted}: row 3 \(plan .*\): the table approach .* lies outside "
+    row = rf"{shifted}: row 4 \(plan .*; row 1 is the first below the header\): the table approach .* lies outside "
     with pytest.raises(EpisodeStoreError, match=row + outside):
         _imported(tmp_path / "run", shifted)
 
