@@ -149,17 +149,21 @@ def test_a_resumed_run_refuses_an_edited_world_file(tmp_path):
     before it was recorded resumes without it."""
     world = tmp_path / "deploy.json"
     world.write_text((WORLDS_DIR / "apartment.json").read_text())
-    open_store(config(tmp_path / "run", deploy_world=str(world))).close()
-    open_store(config(tmp_path / "run", deploy_world=str(world), resume=True)).close()
+    small = dict(jpts=("high",), iterations=16, seeds=1, methods=("baseline",), deploy_world=str(world))
+    experiment(config(tmp_path / "run", **small), fake_components())
+    open_store(config(tmp_path / "run", **small, resume=True)).close()
     data = json.loads(world.read_text())
     data["boxes"][0]["center"][0] += 0.05
     world.write_text(json.dumps(data))
     with pytest.raises(ExperimentError, match="settings differ.*worlds_sha256"):
-        open_store(config(tmp_path / "run", deploy_world=str(world), resume=True))
-    store = open_store(config(tmp_path / "older", deploy_world=str(world)))
+        open_store(config(tmp_path / "run", **small, resume=True))
+    experiment(config(tmp_path / "older", **small), fake_components())
+    store = open_store(config(tmp_path / "older", **small, resume=True))
     store.set_meta("settings", {k: v for k, v in store.get_meta("settings").items() if k != "worlds_sha256"})
     store.close()
-    open_store(config(tmp_path / "older", deploy_world=str(world), resume=True)).close()
+    data["boxes"][0]["center"][0] += 0.05  # an older store cannot tell: it resumes
+    world.write_text(json.dumps(data))
+    open_store(config(tmp_path / "older", **small, resume=True)).close()
 
 
 def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp_path):
