@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import collections
+import math
 from pathlib import Path
 
 import pandas as pd
 import torch
 from tqdm import tqdm
 
-from robot.experiment.episodes import PLAN_FIELDS, read_csv
+from robot.experiment.episodes import PLAN_FIELDS, completed, read_csv
 from robot.experiment.tester_judge import TesterJudge
 from robot.experiment.verdicts import Judge, safe_test
 from robot.tester.plans import Plans, remap
@@ -44,7 +45,9 @@ def check_plan_file(
     Args:
         path: plans in the paper's column format (``robot.experiment.episodes.read_csv``).
         world: the world to test them in (a World, a bundled world's name or a world file's path).
-        out: the verdicts CSV to write (:data:`VERDICT_COLUMNS`).
+        out: the verdicts CSV to write (:data:`VERDICT_COLUMNS`; ``milk_end_z`` is the carton's final height,
+            empty where the plan stopped at a geometric stage and never delivered it, as in a log of
+            executions, ``robot.experiment.episodes.export_csv``).
         tau: success threshold (m) on the final height z.
         batch: plans per judge call.
         progress: show a progress bar.
@@ -77,13 +80,14 @@ def check_plan_file(
         range(0, len(plans), batch), desc=f"testing {Path(path).name}", disable=not progress, unit="batch"
     ):
         verdicts, _ = safe_test(judge, plans[start : start + batch])
+        delivered = completed(verdicts.passed.numpy(), list(verdicts.stage))
         for j in range(len(verdicts.passed)):
             rows.append(
                 {
                     "plan_id": frame["plan_id"].iloc[start + j],
                     "passed": bool(verdicts.passed[j]),
                     "first_failing_stage": verdicts.stage[j],
-                    "milk_end_z": float(verdicts.z[j]),
+                    "milk_end_z": float(verdicts.z[j]) if delivered[j] else math.nan,
                     "reason": verdicts.reason[j],
                 }
             )

@@ -93,6 +93,7 @@ def test_test_plans_reports_verdicts(tmp_path, capsys):
         False,
         False,
     ]
+    assert verdicts["milk_end_z"].notna().tolist() == [True, False, False]  # grasp, path: never delivered
     bad = tmp_path / "bad.csv"
     plans.drop(columns="pick_arm").to_csv(bad, index=False)
     assert main(["test-plans", str(bad), "--world", "open", "--out", str(out)]) == 2
