@@ -4,6 +4,7 @@ answers, side by side with torch_causal_pc. Run: ``PYTHONPATH=. python benchmark
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 from pathlib import Path
@@ -11,16 +12,19 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pm_bridge import to_pm  # noqa: E402
-from probabilistic_model.probabilistic_circuit.causal.causal_circuit import (  # noqa: E402
-    CausalCircuit as PmCausalCircuit,
-)
-from probabilistic_model.probabilistic_circuit.causal.causal_circuit import MarginalDeterminismTreeNode  # noqa: E402
-from probabilistic_model.probabilistic_circuit.causal.exceptions import (  # noqa: E402
-    SupportDeterminismVerificationResult as PmResult,
-)
-from random_events.interval import closed_open  # noqa: E402
-from random_events.product_algebra import SimpleEvent  # noqa: E402
+try:
+    from pm_bridge import to_pm
+    from probabilistic_model.probabilistic_circuit.causal.causal_circuit import (
+        CausalCircuit as PmCausalCircuit,
+    )
+    from probabilistic_model.probabilistic_circuit.causal.causal_circuit import MarginalDeterminismTreeNode
+    from probabilistic_model.probabilistic_circuit.causal.exceptions import (
+        SupportDeterminismVerificationResult as PmResult,
+    )
+    from random_events.interval import closed_open
+    from random_events.product_algebra import SimpleEvent
+except ModuleNotFoundError as missing:  # the peer is an optional extra
+    sys.exit(f"{Path(__file__).name} needs the peers extra (pip install -e '.[peers]', or make bench): {missing}")
 
 from torch_causal_pc import Continuous, IntervalLeaf, ProductUnit, SumUnit, UniformLeaf  # noqa: E402
 from torch_causal_pc.causal import CausalCircuit  # noqa: E402
@@ -130,6 +134,7 @@ def flaw_3_diagnosis_ignores_the_effect() -> dict:
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()
     for check in (
         flaw_1_same_value_for_different_interventions,
         flaw_2_determinism_checked_per_variable,

@@ -8,6 +8,7 @@ and writes benchmarks/results/robot_kinematics.json.
 
 from __future__ import annotations
 
+import argparse
 import json
 import platform
 import statistics
@@ -51,6 +52,7 @@ def counter_cartons(count_x: int = 25, count_y: int = 40):
 
 
 def main() -> None:
+    argparse.ArgumentParser(description=__doc__).parse_args()
     torch.set_num_threads(1)
     rows = []
     rows.append({"what": "load_robot() bundled", "batch": 1,
