@@ -13,7 +13,6 @@ import argparse
 import collections
 import dataclasses
 import sys
-import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -41,6 +40,7 @@ from robot.experiment.training import EFFECTS
 from robot.experiment.workers import available_cores
 from robot.worlds.loader import available_worlds
 from torch_causal_pc import OutputPathError
+from torch_causal_pc.core.console import warnings_as_lines
 
 EXIT_FAILED, EXIT_USAGE = 1, 2
 
@@ -285,16 +285,9 @@ def test_plans(args: argparse.Namespace) -> int:
     return 0
 
 
-def _warn_on_stderr(message: Warning | str, category: type[Warning], filename: str, lineno: int,
-                    file: object = None, line: str | None = None) -> None:
-    """Warnings as one ``warning: ...`` line on stderr (a command's user needs the message, not our source)."""
-    print(f"warning: {message}", file=sys.stderr)
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    with warnings.catch_warnings():
-        warnings.showwarning = _warn_on_stderr
+    with warnings_as_lines():
         return _run(args)
 
 

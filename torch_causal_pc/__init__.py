@@ -31,7 +31,7 @@ from .errors import (
     ZeroProbabilityError,
 )
 from .io import load, save
-from .learning import fit_jpt, jpt_leaves, summarize
+from .learning import TooFewRowsWarning, fit_jpt, jpt_leaves, summarize
 from .queries.mode import Mode
 from .table import LeafTable
 from .units import (
@@ -79,6 +79,7 @@ __all__ = [
     "fit_jpt",
     "jpt_leaves",
     "summarize",
+    "TooFewRowsWarning",
     "CircuitError",
     "VariableError",
     "ShapeError",

@@ -28,6 +28,7 @@ from typing import Any
 import pandas as pd
 
 from .causal import CausalCircuit
+from .core.console import warnings_as_lines
 from .core.files import atomic_write, check_output_path
 from .core.variables import Symbolic
 from .errors import CircuitError, OutputPathError
@@ -204,7 +205,9 @@ def fit_command(args: argparse.Namespace) -> None:
         raise _BadInput(err) from err
     seconds = time.perf_counter() - start
     model.save(args.out)
-    print(f"fitted {args.data}: {len(frame)} rows x {len(model.variables)} variables in {seconds:.3f} s")
+    used = len(frame[[v.name for v in model.variables]].dropna()) if args.dropna else len(frame)
+    dropped = f" ({len(frame) - used} with a missing value dropped)" if used < len(frame) else ""
+    print(f"fitted {args.data}: {used} rows{dropped} x {len(model.variables)} variables in {seconds:.3f} s")
     print(summarize(model))
     print(f"saved to {args.out}")
 
@@ -284,6 +287,11 @@ COMMANDS = {"fit": fit_command, "diagnose": diagnose_command}
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    with warnings_as_lines():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         COMMANDS[args.command](args)
     except _Stopped as err:

@@ -62,6 +62,8 @@ def test_plans(confounded, arm_model):
         arm_cc.diagnose(torch.tensor([[2.0, 0.5]]))
     with pytest.raises(VariableError, match="'arm'"):
         arm_cc.interventional_probability(SUCCESS, do={"arm": 5})
+    with pytest.raises(InvalidDataError, match=r"^plan 0: 'arm' is NaN; one of \['left', 'right'\] is required$"):
+        arm_cc.diagnose({"arm": math.nan, "w": 0.5})
 
 
 def test_queries(confounded):

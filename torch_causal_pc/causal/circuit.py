@@ -333,7 +333,8 @@ class CausalCircuit:
         zero density. ``plans`` as for :meth:`diagnose`.
 
         Raises:
-            CausalQueryError: no effect event, or a plan missing a cause.
+            CausalQueryError: no effect event.
+            VariableError: a plan missing a cause, or a symbolic value outside its domain (names the plan).
         """
         self._refresh()
         rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
@@ -406,7 +407,8 @@ class CausalCircuit:
             value the circuit does not support, with a recommended region inside the support.
 
         Raises:
-            CausalQueryError: no effect event, a plan missing a cause, an unknown rule / typicality, or
+            VariableError: a plan missing a cause (names the plan).
+            CausalQueryError: no effect event, an unknown rule / typicality, or
                 ``eps`` naming a variable that is not a continuous cause.
             InvalidParameterError: an ``eps`` that is NaN, infinite, zero or negative (names the cause).
             InvalidDataError, ShapeError, VariableError: a malformed plan (names the cause and row).

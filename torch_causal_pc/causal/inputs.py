@@ -25,7 +25,7 @@ def as_values(variable: Variable, values: Any, what: str = "value") -> Tensor:
         codes = []
         for item in items:
             if isinstance(item, float) and math.isnan(item):
-                raise InvalidDataError(f"{what} of {variable.name!r} is NaN")
+                raise InvalidDataError(f"{what} {variable.name!r} is NaN; one of {list(variable.values)} is required")
             codes.append(variable.encode(item if isinstance(item, str) else _exact_int(item, variable)))
         return torch.tensor(codes, dtype=torch.float64)
     try:

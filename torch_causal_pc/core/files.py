@@ -18,6 +18,7 @@ Other packages of this repository (``robot/``) call it the same way::
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import stat
 import tempfile
@@ -36,12 +37,16 @@ def check_output_path(path: str | os.PathLike) -> Path:
 
     Raises:
         OutputPathError: ``path`` is (or links to) a directory, device node, FIFO or socket, naming it.
+        FileNotFoundError: the directory it would be written in does not exist (naming the path).
         OSError: the path cannot be inspected (e.g. a symbolic link loop).
     """
     target = Path(os.path.realpath(path))
     try:
         mode = os.stat(target).st_mode
     except FileNotFoundError:
+        if not target.parent.is_dir():
+            raise FileNotFoundError(errno.ENOENT, f"{os.strerror(errno.ENOENT)} (no directory {target.parent} to "
+                                    "write it in)", str(target)) from None
         return target
     if not stat.S_ISREG(mode):
         kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
