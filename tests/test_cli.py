@@ -216,7 +216,7 @@ def test_diagnose_certifies_then_reports_every_plan(pick_log, tmp_path, capsys):
                  "--rule", "gain", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "support determinism on ['x', 'arm'] PASSED; 3 plans" in printed
-    assert printed.count("Failure diagnosis for z in (0.7, inf)") == 3 and "OUT OF SUPPORT" in printed
+    assert printed.count("Failure diagnosis for z in [0.7, inf)") == 3 and "OUT OF SUPPORT" in printed
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert [line["row"] for line in lines] == [0, 1, 2]
     assert lines[1]["plan"] == {"x": 0.7, "arm": "RIGHT"}

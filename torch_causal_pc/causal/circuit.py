@@ -437,9 +437,19 @@ def _exact_key(event: Any) -> str | None:
 
 
 def _describe(event: Any) -> str:
+    """An effect event as reports print it: ``z in [0.7, inf)`` (intervals are half-open), ``ok in {'yes'}``."""
     if isinstance(event, Mapping):
-        return ", ".join(f"{k.name if isinstance(k, Variable) else k} in {v}" for k, v in event.items())
+        return ", ".join(f"{k.name if isinstance(k, Variable) else k} in {_region(v)}" for k, v in event.items())
     return repr(event)
+
+
+def _region(value: Any) -> str:
+    if isinstance(value, tuple) and len(value) == 2:
+        low, high = value
+        return f"[{low}, {high})"
+    if isinstance(value, (set, frozenset)):
+        return "{" + ", ".join(repr(v) for v in sorted(value, key=str)) + "}"
+    return str(value)
 
 
 def _same_cause_factors(a: LeafTable, b: LeafTable, causes: Sequence[int]) -> bool:
