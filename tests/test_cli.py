@@ -274,3 +274,24 @@ def test_diagnose_refuses_bad_input_naming_it(pick_log, tmp_path, capsys):
     model.write_bytes(b"not a model")
     code, err = run()
     assert code == 2 and "model.safetensors" in err
+
+
+def test_diagnose_reads_a_symbolic_value_that_looks_like_a_number_as_its_name(tmp_path, capsys):
+    """Domain {"1", "A", "B"}: a plan's "1" is the value named "1" (not code 1, "A"); a code that is no name
+    still works."""
+    rng = np.random.default_rng(1)
+    log = pd.DataFrame({"x": rng.uniform(0, 1, 600), "tool": rng.choice(["1", "A", "B"], 600)})
+    log["z"] = np.where(log.tool == "1", 0.9, 0.0) + rng.normal(0, 0.01, 600)
+    log.to_csv(tmp_path / "log.csv", index=False)
+    model = _fitted(tmp_path / "log.csv", tmp_path, "--features", "x,tool")
+    variable = next(v for v in load(model).variables if v.name == "tool")
+    assert set(variable.values) == {"1", "A", "B"}
+    pd.DataFrame({"x": [0.5, 0.5], "tool": ["1", str(variable.values.index("B"))]}).to_csv(
+        tmp_path / "plans.csv", index=False)
+    out = tmp_path / "report.jsonl"
+    assert main(["diagnose", str(model), str(tmp_path / "plans.csv"), "--causes", "x,tool", "--effect", "z",
+                 "--success", "0.7", "--out", str(out)]) == 0
+    plans = [json.loads(line)["plan"]["tool"] for line in out.read_text().splitlines()]
+    assert plans == ["1", variable.values.index("B")]
+    observed = [json.loads(line)["diagnosis"]["causes"][1]["observed_value"] for line in out.read_text().splitlines()]
+    assert observed == ["1", "B"]

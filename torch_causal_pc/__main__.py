@@ -229,7 +229,11 @@ def diagnose_command(args: argparse.Namespace) -> None:
     if not certificate.passed:
         raise _Stopped(f"{args.model} fails the support-determinism certificate on {args.causes}, so its "
                        f"interventional answers would not be exact:\n{certificate}")
-    frame = _read_csv(args.plans)
+    symbolic = {c.name: c for c in causal.causes if isinstance(c, Symbolic)}
+    frame = _read_csv(args.plans, text_columns=list(symbolic))
+    for name, variable in symbolic.items():
+        if name in frame.columns:
+            frame[name] = [_symbolic_cell(variable, cell) for cell in frame[name]]
     missing = [name for name in args.causes if name not in frame.columns]
     if missing:
         raise _BadInput(f"{args.plans}: no column for the causes {missing} (columns: {list(frame.columns)})")
@@ -271,11 +275,20 @@ def _success_event(causal: CausalCircuit, success: list[str]) -> dict[str, Any]:
     return {effect.name: (threshold, math.inf)}
 
 
-def _read_csv(path: str) -> pd.DataFrame:
+def _read_csv(path: str, text_columns: Sequence[str] = ()) -> pd.DataFrame:
+    """The CSV at ``path``; ``text_columns`` are read as text (a symbolic value ``1`` stays the name ``"1"``)."""
     try:
-        return pd.read_csv(path)
+        return pd.read_csv(path, dtype={name: str for name in text_columns})
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         raise _BadInput(f"cannot read {path}: {err}") from err
+
+
+def _symbolic_cell(variable: Symbolic, cell: Any) -> Any:
+    """A plans-CSV cell of a symbolic cause: its value name where it is one (so a value named "1" is that
+    value, not code 1), else an integer code, else the text (refused by name downstream)."""
+    if not isinstance(cell, str) or cell in variable.values:
+        return cell
+    return int(cell) if cell.strip().isdigit() else cell
 
 
 def _jsonable(value: Any) -> Any:
