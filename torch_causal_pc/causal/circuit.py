@@ -92,9 +92,12 @@ class CausalCircuit:
         return table
 
     def column(self, variable: Variable | str) -> int:
+        """The column of ``variable`` (a Variable or its name) in ``variables``; VariableError if unknown."""
         return resolve(self.variables, [variable])[0]
 
     def atoms(self, column: int) -> Atoms:
+        """The :class:`~torch_causal_pc.causal.atoms.Atoms` of column ``column``: the coarsest cells on which
+        every component's factor is constant (computed once per compiled table)."""
         table = self.table
         if column not in self._atoms:
             self._atoms[column] = atoms_of(table, column)
