@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import stat
 import subprocess
 import sys
@@ -186,6 +187,17 @@ def test_unreadable_csv_names_the_file(tmp_path, capsys):
     bad.write_bytes(b"a,b\n1,x\n\xff\xfe,y\n")
     assert main(["fit", str(bad), "--out", str(tmp_path / "m")]) == 2
     assert f"error: cannot read {bad}: " in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    ("x;y\n0.1;1\n0.2;2\n", "its header 'x;y' is one column; the file is read as comma-separated"),
+    ("x,y\n0.1,1,9\n0.2,2,9\n", r"its rows have more fields than its header \(2 columns"),
+])
+def test_a_csv_that_pandas_would_misread_is_refused(tmp_path, capsys, text, message):
+    bad = tmp_path / "bad.csv"
+    bad.write_text(text)
+    assert main(["fit", str(bad), "--out", str(tmp_path / "m")]) == 2
+    assert re.search(message, capsys.readouterr().err) and not (tmp_path / "m").exists()
 
 
 @pytest.fixture

@@ -278,9 +278,16 @@ def _success_event(causal: CausalCircuit, success: list[str]) -> dict[str, Any]:
 def _read_csv(path: str, text_columns: Sequence[str] = ()) -> pd.DataFrame:
     """The CSV at ``path``; ``text_columns`` are read as text (a symbolic value ``1`` stays the name ``"1"``)."""
     try:
-        return pd.read_csv(path, dtype={name: str for name in text_columns})
+        frame = pd.read_csv(path, dtype={name: str for name in text_columns})
     except (OSError, pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as err:
         raise _BadInput(f"cannot read {path}: {err}") from err
+    if not isinstance(frame.index, pd.RangeIndex):  # pandas took the surplus fields of every row as an index
+        raise _BadInput(f"cannot read {path}: its rows have more fields than its header ({len(frame.columns)} "
+                        f"columns: {list(frame.columns)})")
+    if len(frame.columns) == 1 and any(mark in str(frame.columns[0]) for mark in ";\t|"):
+        raise _BadInput(f"cannot read {path}: its header {frame.columns[0]!r} is one column; the file is read as "
+                        "comma-separated (save it with commas)")
+    return frame
 
 
 def _symbolic_cell(variable: Symbolic, cell: Any) -> Any:
