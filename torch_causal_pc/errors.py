@@ -40,8 +40,8 @@ class IntractableQueryError(CircuitError):
 
 
 class NoLeafTableError(IntractableQueryError):
-    """The circuit has no exact leaf-table form: likelihoods and probabilities are still answered (layer by
-    layer), the queries that need the table are not."""
+    """The circuit has no exact leaf-table form: likelihoods, probabilities and conditional probabilities are
+    still answered (layer by layer), the queries that need the table are not."""
 
 
 class ExpansionTooLargeError(NoLeafTableError):

@@ -169,14 +169,15 @@ def _check_run(store: EpisodeStore, config: ExperimentConfig) -> None:
     settings; a stored run continues only with ``resume`` and the same settings (a key its settings lack is
     the behaviour of the version that wrote it, ``SETTINGS_OF_OLDER_STORES``)."""
     settings = config.resume_settings()
-    stored = store.get_meta("settings") if store.count() else None  # no episode: no run to continue
+    episodes = store.count()
+    stored = store.get_meta("settings") if episodes else None  # no episode: no run to continue
     if stored is not None:
         stored = {**SETTINGS_OF_OLDER_STORES, **stored}
         stored.update({key: settings[key] for key in UNRECORDED_IN_OLDER_STORES if stored[key] is None})
         if stored["train_log_sha256"] is not None:  # stores written before these were None with a log
             stored.update(dict.fromkeys(UNUSED_WITH_TRAIN_LOG))
     if stored is None:
-        if store.count():
+        if episodes:
             raise ExperimentError(f"{config.url} holds episodes of another run; use a fresh --out")
         store.set_meta("settings", settings)
         store.set_meta("reported", None)

@@ -14,6 +14,7 @@ Both act in the deployment world's frame on ``[B, 5]`` plans (counter x, y; tabl
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -42,12 +43,18 @@ def clamp_boxes(world: str | Path) -> dict[str, tuple[tuple[float, float], tuple
     """
     digest = world_digest(world)
     for name, boxes in CLAMP_BOXES.items():
-        if world_digest(name) == digest:
+        if _bundled_digest(name) == digest:
             return boxes
     raise WorldFileError(
         f"the paper's code clamps plans only in the bundled {sorted(CLAMP_BOXES)} (its boxes are coordinates of "
         f"that world); world {str(world)!r} is another world, so it has no clamp boxes (run with --no-clamp)"
     )
+
+
+@functools.cache
+def _bundled_digest(name: str) -> str:
+    """The content digest of a bundled world (its file ships with the package: read once per process)."""
+    return world_digest(name)
 
 
 def clamp(plans: Tensor, boxes: dict[str, tuple[tuple[float, float], tuple[float, float]]]) -> Tensor:

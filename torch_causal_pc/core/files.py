@@ -72,8 +72,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Pa
     target = check_output_path(path)
     try:
         handle, name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=f".tmp{target.suffix}")
-    except OSError as error:  # a missing or read-only directory: say so of the target, not of a temporary name
-        raise OSError(error.errno, error.strerror, str(target)) from error
+    except OSError as error:  # e.g. a read-only directory
+        raise _about(target, error) from error
     os.close(handle)
     temporary = Path(name)
     try:
@@ -86,8 +86,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[Path], object]) -> Pa
     except BaseException as error:
         with contextlib.suppress(OSError):
             os.unlink(temporary)
-        if isinstance(error, OSError) and error.filename == name:  # e.g. a full disk: name the target
-            raise OSError(error.errno, error.strerror, str(target)) from error
+        if isinstance(error, OSError) and error.filename == name:  # e.g. a full disk
+            raise _about(target, error) from error
         raise
     with contextlib.suppress(OSError):  # the rename itself to disk (not every file system can)
         directory = os.open(target.parent, os.O_RDONLY)
@@ -114,3 +114,8 @@ def _umask() -> int:
     current = os.umask(0o022)
     os.umask(current)
     return current
+
+
+def _about(target: Path, error: OSError) -> OSError:
+    """``error`` (raised on the temporary file) said of ``target``, the path the caller asked for."""
+    return OSError(error.errno, error.strerror, str(target))
