@@ -43,7 +43,8 @@ def test_single_plan_closed_form(confounded):
     # best x cell: the x0 cells both give .6; the denser leaf cell [0.5, 1) wins
     assert d.recommended_region == {"x": (0.5, 1.0)}
     assert d.recommended_probability == pytest.approx(success[0, 1], abs=1e-12)
-    assert d.region(1) == {"z1": (0.0, 1.0)}
+    assert d.best_pi_region(0) == {"x": (0.0, 1.0)}  # both x0 cells give .6; the x1 cells do not
+    assert d.region(1) == {"z1": (0.0, 1.0)} == d.best_pi_region(1)
     assert d.recommended_probabilities[0, 1].item() == pytest.approx(success[0, 0], abs=1e-12)
     assert not d.out_of_support and d.rest_in_support.all()
 
@@ -101,6 +102,7 @@ def test_batch_equals_single_plans(confounded):
             "rho",
             "recommended_bounds",
             "recommended_probabilities",
+            "best_pi_bounds",
             "plan_probability",
         ):
             assert torch.allclose(getattr(one, name), getattr(single, name), equal_nan=True, atol=1e-12), name
@@ -116,8 +118,9 @@ def test_reports(confounded):
     data = json.loads(json.dumps(d.to_dict()))
     assert [p["primary_cause"] for p in data["plans"]] == [d[0].primary_cause.name, d[1].primary_cause.name]
     assert data["plans"][0]["causes"][0]["profile"]["edges"] == [0, 0.5, 1, 1.5, 2]
+    assert data["plans"][0]["causes"][0]["best_pi_region"] == {"x": [0.0, 1.0]}
     text = str(d[0])
-    assert "PRIMARY" in text and "recommended region" in text
+    assert "PRIMARY" in text and "recommended region" in text and "same P(success) on     [0, 1)" in text
     assert "2 plans" in str(d)
 
 
@@ -135,7 +138,8 @@ def test_deterministic_fast_path_equals_the_atom_by_atom_path(confounded):
     fast = cc.diagnose(plans)
     cc._cache["groups"] = None  # force the path that scores every atom
     slow = cc.diagnose(plans)
-    for name in ("recommended_bounds", "recommended_probabilities", "probabilities", "primary_index"):
+    for name in ("recommended_bounds", "recommended_probabilities", "best_pi_bounds", "probabilities",
+                 "primary_index"):
         assert torch.allclose(
             getattr(fast, name).double(), getattr(slow, name).double(), equal_nan=True, atol=1e-12
         )
@@ -158,6 +162,7 @@ def test_non_deterministic_circuit_diagnosis_is_exact():
     assert d.region(0) == {"x": (0.0, 1.0)} and d.recommended_probabilities[0, 0].item() == pytest.approx(
         0.55
     )
+    assert d.best_pi_region(0) == {"x": (0.0, 1.0)}  # pi drops to .2 on [1, 2)
     assert d.plan_probability.item() == pytest.approx(0.55, abs=1e-12)
 
 
@@ -194,3 +199,59 @@ def test_random_grids_against_brute_force(seed, nx, nz):
     assert d.recommended_probabilities[0].tolist() == pytest.approx(
         [success[bx, iz], success[ix].max()], abs=1e-12
     )
+
+
+def _brute_force_span(edges: list[float], pi: list[float], best: float, cell: tuple[float, float]):
+    """The widest run of atoms at pi == best (within 1e-12) holding the cell's first such atom."""
+    good = [not math.isnan(p) and p >= best - 1e-12 for p in pi]
+    seed = next(j for j in range(len(pi)) if good[j] and cell[0] <= edges[j] and edges[j + 1] <= cell[1])
+    left, right = seed, seed
+    while left > 0 and good[left - 1]:
+        left -= 1
+    while right + 1 < len(pi) and good[right + 1]:
+        right += 1
+    return edges[left], edges[right + 1]
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), nx=st.integers(1, 5), nz=st.integers(1, 3))
+def test_best_pi_span_against_brute_force(seed, nx, nz):
+    """Success shares rounded to one decimal, so that neighbouring cells often tie: the span runs across
+    every neighbour at the best pi and stops at the first atom below it (or without density)."""
+    from torch_causal_pc.causal import CausalCircuit
+
+    from .models import SUCCESS, Y, grid_circuit, random_grid
+
+    rng = np.random.default_rng(seed)
+    joint, success = random_grid(rng, (nx, nz))
+    success = np.round(success, 1)
+    if nx > 2:  # a cell without mass: the span must not cross it
+        joint[int(rng.integers(nx)), :] = 0.0
+        joint = joint / joint.sum()
+    circuit, (x, z) = grid_circuit(joint, success)
+    cc = CausalCircuit(circuit, [x, z], Y, effect_event=SUCCESS)
+    plans = torch.as_tensor(np.stack([rng.uniform(0, nx, 8), rng.uniform(0, nz, 8)], 1))
+    d = cc.diagnose(plans)
+    for b in range(len(plans)):
+        for i, name in enumerate(("x", "z1")):
+            best = float(d.recommended_probabilities[b, i])
+            if math.isnan(best):
+                assert torch.isnan(d.best_pi_bounds[b, i]).all()
+                continue
+            profile = d.profile[name]
+            expected = _brute_force_span(profile.edges.tolist(), profile.values[b].tolist(), best,
+                                         tuple(d.recommended_bounds[b, i].tolist()))
+            assert tuple(d.best_pi_bounds[b, i].tolist()) == expected
+            low, high = d.best_pi_bounds[b, i].tolist()
+            cell_low, cell_high = d.recommended_bounds[b, i].tolist()
+            assert low <= cell_low < cell_high <= high  # deterministic circuit: the span holds the cell
+
+
+def test_narrow_regions_print_distinct_ends():
+    """Every interval of a report gets the digits that print its ends apart, the same for all of them (a
+    span printed with fewer digits than the cell inside it would seem not to hold it)."""
+    from torch_causal_pc.causal.diagnosis_result import _digits
+
+    assert _digits([(0.25, 1.5), (3.379, 3.5142)]) == 4
+    assert _digits([(3.5138, 3.5142), (3.379, 3.5142)]) == 5  # 4 digits print [3.514, 3.514)
+    assert _digits([]) == 4

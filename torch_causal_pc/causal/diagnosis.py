@@ -11,6 +11,13 @@ circuit that is marginal-deterministic on the causes, the components active give
 x_i supports, so pi_i is the effect probability h_l of one component per cell and the search costs O(B L);
 otherwise every atom is scored. The repair gain of x_i is pi_i(best cell) - pi_i(x_hat_i).
 
+The best cell is often narrow (a tail cell the fit leaves at a split threshold), while pi_i keeps its best
+value well beyond it: the best-pi span of x_i is the widest interval around the best cell on which pi_i equals
+its best value (within ``TIE``) and the plan density is positive, exact like pi_i itself
+(``FailureDiagnosisResult.best_pi_bounds``, computed on first use by ``Profile.best_span``). It says where
+else the model expects the same success; the correction still centres on the best cell (docs/experiment.md
+measures both).
+
 rho_i, how typical x_hat_i is, is one of (``TYPICALITY``):
 
 * ``"density"`` (default): P(p(X_i) <= p(x_hat_i)), the population mass of the values at most as dense as the
@@ -42,13 +49,12 @@ from ..errors import CausalQueryError, InvalidParameterError
 from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
-from .profile import Profile, ratio_profile
+from .profile import TIE, Profile, ratio_profile
 from .support import group_ratio
 
 if TYPE_CHECKING:
     from .circuit import CausalCircuit
 
-TIE = 1e-12  # pi values within this are equal when choosing the recommended cell
 CHUNK = 256  # plans scored at once on the atom-by-atom path
 SAME_DENSITY = 1e-9  # relative: densities this close are the same level (the same density cut into cells)
 RULES = ("paper", "gain")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any
 
 import torch
@@ -76,6 +77,16 @@ class FailureDiagnosisResult:
             self.typicality,
         )
 
+    @cached_property
+    def best_pi_bounds(self) -> Tensor:
+        """``[B, C, 2]`` each cause's best-pi span: the widest interval [low, high) around its recommended
+        cell on which pi_i keeps the cell's value (within 1e-12) and is defined (the cell itself for a
+        symbolic cause; NaN where no cell is recommended). Computed on first use."""
+        return torch.stack([
+            self.profile[cause.name].best_span(self.recommended_bounds[:, i], self.recommended_probabilities[:, i])
+            for i, cause in enumerate(self.causes)
+        ], 1)
+
     @property
     def repair_gains(self) -> Tensor:
         """``[B, C]`` pi_i on the recommended cell minus pi_i at the observed value (an undefined observed
@@ -127,7 +138,16 @@ class FailureDiagnosisResult:
         return bool(self.out_of_support_mask[0])
 
     def region(self, cause: int, plan: int = 0) -> dict[str, Any] | None:
-        low, high = (float(t) for t in self.recommended_bounds[plan, cause])
+        """Cause ``cause``'s recommended cell in plan ``plan``, as :attr:`recommended_region`."""
+        return self._as_region(cause, self.recommended_bounds[plan, cause])
+
+    def best_pi_region(self, cause: int, plan: int = 0) -> dict[str, Any] | None:
+        """Where cause ``cause``'s pi keeps its best value around the recommended cell (``best_pi_bounds``),
+        as :attr:`recommended_region`."""
+        return self._as_region(cause, self.best_pi_bounds[plan, cause])
+
+    def _as_region(self, cause: int, bounds: Tensor) -> dict[str, Any] | None:
+        low, high = (float(t) for t in bounds)
         if math.isnan(low):
             return None
         var = self.causes[cause]
@@ -145,7 +165,7 @@ class FailureDiagnosisResult:
         primary = int(self.primary_index[plan])
         per_cause = []
         for i, var in enumerate(self.causes):
-            region = self.region(i, plan)
+            region, span = self.region(i, plan), self.best_pi_region(i, plan)
             per_cause.append(
                 {
                     "cause": var.name,
@@ -158,6 +178,9 @@ class FailureDiagnosisResult:
                     if region is None
                     else {k: sorted(v) if isinstance(v, set) else list(v) for k, v in region.items()},
                     "recommended_probability": _num(self.recommended_probabilities[plan, i]),
+                    "best_pi_region": None
+                    if span is None
+                    else {k: sorted(v) if isinstance(v, set) else list(v) for k, v in span.items()},
                     "repair_gain": _num(self.repair_gains[plan, i]),
                     **({"profile": self.profile[var.name].to_dict(plan)} if include_profiles else {}),
                 }
@@ -193,6 +216,10 @@ class FailureDiagnosisResult:
 
     def _report(self) -> str:
         d = self.plan_dict(0, include_profiles=False)
+        primary = int(self.primary_index[0])
+        shown = [self.region(i) for i in range(len(self.causes))] + [self.best_pi_region(primary)]
+        digits = _digits([bounds for region in shown if region is not None
+                          for bounds in region.values() if not isinstance(bounds, set)])
         outside = "   (plan OUT OF SUPPORT: the correction redraws it)" if self.recommended_region is not None \
             else "   (plan OUT OF SUPPORT: no correction)"
         plan_probability = ("undefined: the plan lies outside the circuit's support" if d["out_of_support"]
@@ -203,8 +230,9 @@ class FailureDiagnosisResult:
             f"  primary cause          {d['primary_cause']}" + (outside if d["out_of_support"] else ""),
             f"  observed value         {_show(self.observed_value)}",
             f"  P(success | do(obs))   {_fmt(self.observed_probability)}",
-            f"  recommended region     {self._region_text(int(self.primary_index[0]))}",
+            f"  recommended region     {self._region_text(self.region(primary), digits)}",
             f"  P(success | do(rec))   {_fmt(self.recommended_probability)}",
+            f"  same P(success) on     {self._region_text(self.best_pi_region(primary), digits)}",
             "",
             f"  primary-cause rule     {self.rule} (rho: {self.typicality})",
             "",
@@ -212,25 +240,30 @@ class FailureDiagnosisResult:
             f"{'gain':>9}",
         ]
         for i, c in enumerate(d["causes"]):
-            mark = " <- PRIMARY" if i == int(self.primary_index[0]) else ""
+            mark = " <- PRIMARY" if i == primary else ""
             note = "" if c["rest_in_support"] else " (rest out of support: population level)"
             lines.append(
                 f"  {c['cause']:<24}{_show(c['observed_value']):>12}{_fmt(self.probabilities[0, i]):>10}"
-                f"{_fmt(self.rho[0, i]):>10}  {self._region_text(i):<26}"
+                f"{_fmt(self.rho[0, i]):>10}  {self._region_text(self.region(i), digits):<26}"
                 f"{_fmt(self.recommended_probabilities[0, i]):>9}{_fmt(self.repair_gains[0, i]):>9}{mark}{note}"
             )
         return "\n".join(lines)
 
-    def _region_text(self, cause: int) -> str:
-        region = self.region(cause)
+    @staticmethod
+    def _region_text(region: dict[str, Any] | None, digits: int) -> str:
         if region is None:
             return "none (no support)"
         (value,) = region.values()
-        return (
-            "{" + ", ".join(sorted(value)) + "}"
-            if isinstance(value, set)
-            else f"[{value[0]:.4g}, {value[1]:.4g})"
-        )
+        return "{" + ", ".join(sorted(value)) + "}" if isinstance(value, set) else \
+            f"[{value[0]:.{digits}g}, {value[1]:.{digits}g})"
+
+
+def _digits(intervals: list[tuple[float, float]]) -> int:
+    """The significant digits that print both ends of every interval apart: 4, more for narrow cells."""
+    for digits in range(4, 18):
+        if all(f"{low:.{digits}g}" != f"{high:.{digits}g}" for low, high in intervals):
+            return digits
+    return 17
 
 
 def _num(t: Tensor | float) -> float | None:

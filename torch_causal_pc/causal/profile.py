@@ -13,11 +13,19 @@ from torch import Tensor
 from ..core.variables import Symbolic, Variable
 from .atoms import Atoms
 
+TIE = 1e-12  # pi values within this are equal (the diagnosis' ties)
+SPAN_CHUNK = 256  # plans whose best spans are computed at once
 
-def ratio_profile(rest: Tensor, atoms: Atoms, h: Tensor) -> tuple[Tensor, Tensor]:
+
+def ratio_profile(rest: Tensor, atoms: Atoms, h: Tensor, active: Tensor | None = None) -> tuple[Tensor, Tensor]:
     """``([B, J], [B, J])``: pi on each atom given component weights ``rest [B, L]`` (NaN where no component
-    covers the atom) and the plan density on each atom (up to a per-row constant)."""
-    num, den = rest @ (atoms.density * h.unsqueeze(1)), rest @ atoms.density
+    covers the atom) and the plan density on each atom (up to a per-row constant). ``active [L]`` (bool,
+    optional) names the components that can have weight; the others are skipped (same result, less work
+    where few components are active)."""
+    density = atoms.density
+    if active is not None:
+        rest, density, h = rest[:, active], density[active], h[active]
+    num, den = rest @ (density * h.unsqueeze(1)), rest @ density
     return torch.where(den > 0, num / torch.where(den > 0, den, 1.0), math.nan), den
 
 
@@ -54,6 +62,32 @@ class Profile:
         if self.population_values is not None:
             pi = torch.where(self.population.unsqueeze(1), self.population_values, pi)
         return pi
+
+    def best_span(self, cells: Tensor, best: Tensor) -> Tensor:
+        """``[B, 2]`` the widest interval around each plan's cell ``cells [B, 2]`` on which pi stays within
+        ``tie`` of ``best [B]`` (its best value) and is defined: the run of atoms holding the cell's first
+        such atom. The cell itself for a symbolic cause; NaN where the cell holds no such atom (or ``best`` is
+        NaN). Computed ``SPAN_CHUNK`` plans at a time over the components active in them, not stored."""
+        if isinstance(self.variable, Symbolic):
+            return cells
+        spans = [self._best_span(part, cells[part], best[part])
+                 for part in (slice(s, s + SPAN_CHUNK) for s in range(0, len(cells), SPAN_CHUNK))]
+        return torch.cat(spans) if spans else cells
+
+    def _best_span(self, part: slice, cells: Tensor, best: Tensor) -> Tensor:
+        rest = self.rest[part]
+        pi, _ = ratio_profile(rest, self.atoms, self.h, active=(rest > 0).any(0))
+        if self.population_values is not None:
+            pi = torch.where(self.population[part].unsqueeze(1), self.population_values, pi)
+        edges, count = self.edges, self.atoms.num_atoms
+        good = pi >= (best - TIE).unsqueeze(1)  # False where pi or best is NaN
+        inside = (cells[:, :1] <= edges[:-1]) & (edges[1:] <= cells[:, 1:])
+        seed = (good & inside).to(torch.int8).argmax(1, keepdim=True)
+        index = torch.arange(count)
+        left = torch.where(~good & (index < seed), index, -1).amax(1) + 1
+        right = torch.where(~good & (index > seed), index, count).amin(1)
+        span = torch.stack([edges[left], edges[right]], 1)
+        return torch.where((good & inside).any(1, keepdim=True), span, math.nan)
 
     def __getitem__(self, plan: int) -> Profile:
         sl = slice(plan, plan + 1)
