@@ -73,7 +73,7 @@ def predicted_correction_success(diagnoser: Any, episodes: pd.DataFrame,
     diagnosed = episodes[episodes["diagnosis"].notna()]
     if predict is None or not len(diagnosed):
         return None
-    diagnosed = diagnosed.iloc[_evenly(len(diagnosed), MAX_PREDICTED)]
+    diagnosed = diagnosed.iloc[evenly_spaced(len(diagnosed), MAX_PREDICTED)]
     values = np.array(predict(from_world(plan_tensor(diagnosed)), _implicated(diagnosed["diagnosis"])), dtype=float)
     return float(np.nanmean(values)) if np.isfinite(values).any() else None
 
@@ -87,7 +87,7 @@ def _implicated(diagnoses: pd.Series) -> Tensor | None:
     return torch.tensor([[names is None or cause in names for cause in CAUSES] for names in said])
 
 
-def _evenly(n: int, most: int) -> np.ndarray:
+def evenly_spaced(n: int, most: int) -> np.ndarray:
     """At most ``most`` of ``n`` row positions, evenly spaced (all of them if there are fewer)."""
     return np.unique(np.linspace(0, n - 1, min(n, most)).round().astype(int)) if n else np.zeros(0, dtype=int)
 
@@ -105,7 +105,7 @@ def single_cause(diagnoser: Any, passes: Callable[[Tensor], Tensor], rejected: T
     moves = getattr(diagnoser, "single_cause_moves", None)
     if moves is None or not len(rejected):
         return None
-    rejected = rejected[_evenly(len(rejected), MAX_DIAGNOSED)]
+    rejected = rejected[evenly_spaced(len(rejected), MAX_DIAGNOSED)]
     found = moves(rejected)
     valid, causes = found["valid"], found["causes"]
     fixed = torch.zeros_like(valid)
