@@ -1,4 +1,4 @@
-"""Piecewise-uniform leaves: mass spread evenly over cells (the JPT's densities), and the uniform."""
+"""Piecewise-uniform leaves: mass spread evenly over cells (the JPT's densities), and the uniform (one cell)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from ..compiled.forms import Cells
-from ..core.variables import Continuous
+from ..core.variables import Continuous, Variable
 from ..errors import InvalidParameterError
 from .base import as_float_tensor, batched_weights, normalized_weights
 from .leaf import Leaf, require_variable
@@ -102,10 +102,27 @@ class IntervalLeaf(Leaf):
         return f"{self.variable.name}, cells={self.probs.numel()}, [{low:.4g}, {high:.4g})"
 
 
+@register_leaf
 class UniformLeaf(IntervalLeaf):
-    """Uniform density on ``[low, high)``."""
+    """Uniform density on ``[low, high)``: an :class:`IntervalLeaf` of one cell, saved and loaded as itself."""
 
     def __init__(self, variable: Continuous, low: float, high: float) -> None:
         super().__init__(variable, [low, high], [1.0])
+
+    @classmethod
+    def from_state(cls, variable: Variable, tensors: dict[str, Tensor]) -> UniformLeaf:
+        """Rebuilds the leaf from its stored ``edges [2]`` and ``probs [1]`` (their dtype kept), through the
+        interval leaf's checks.
+
+        Raises:
+            InvalidParameterError: the tensors are not one cell's, naming the variable.
+        """
+        shapes = {name: tuple(t.shape) for name, t in tensors.items()}
+        if shapes != {"edges": (2,), "probs": (1,)}:
+            raise InvalidParameterError(f"a UniformLeaf of {variable.name!r} stores edges [2] and probs [1], "
+                                        f"got {shapes}")
+        leaf = cls.__new__(cls)
+        IntervalLeaf.__init__(leaf, variable, tensors["edges"], tensors["probs"])
+        return leaf
 
 

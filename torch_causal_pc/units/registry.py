@@ -7,7 +7,8 @@ A leaf kind is registered once, where it is defined::
 
 ``register_leaf`` checks the class against the leaf contract (:mod:`torch_causal_pc.units.leaf`) and gives it
 its ``kind`` (the class name unless ``name`` is given). A subclass that is not registered itself is saved as
-its registered ancestor (``UniformLeaf`` is stored as an ``IntervalLeaf``: the same buffers).
+its registered ancestor (a subclass of ``IntervalLeaf`` that only adds methods is stored, and loads back, as
+an ``IntervalLeaf``: the same buffers); ``UniformLeaf`` is registered itself, so it loads back as one.
 """
 
 from __future__ import annotations
