@@ -1,14 +1,16 @@
 """Recommended cell or best-pi span: what each would give the correction, tested with the tester.
 
-For the rejected unconstrained plans of a finished ``python -m robot experiment`` run (its reference
-method's, as the run's single-cause anatomy takes them; at most ``--plans``, evenly spaced), the run's
-own JPTs (refitted from its store with its settings) diagnose every plan, and each correction below draws
-``--draws`` plans per diagnosis from the same generator seed (common random numbers), which the run's
-tester then judges in the deployment world:
+For the rejected unconstrained plans of a finished ``python -m robot experiment`` run (the same pool as the
+run's single-cause anatomy: its reference method's failed attempts that no correction drew, within the
+run's size; at most ``--plans`` of them, evenly spaced), the run's own JPTs (refitted from its store with
+its settings) diagnose every plan with the run's rule and typicality, and each sampler below draws
+``--draws`` plans per diagnosis, every sampler from the same per-plan generator seed (common random
+numbers); the run's tester judges them in the deployment world:
 
-* ``cell``: the experiment's correction (``CausalSamplingCorrection`` on the planning distribution): the
-  primary cause uniform on [v* - delta, v* + delta] around the recommended cell (v* its centre, delta its
-  width), the other causes from p(C_-i | x_i = v*, success);
+* ``cell``: the cell correction (``CausalSamplingCorrection`` on the planning distribution, as the
+  experiment's ``--correction cell`` draws it, here for every diagnosis: ``--correct-when`` is not
+  applied): the primary cause uniform on [v* - delta, v* + delta] around the recommended cell (v* its
+  centre, delta its width), the other causes from p(C_-i | x_i = v*, success);
 * ``cell, inside``: the same with the primary cause uniform on the cell itself (what the window's reach
   past the cell costs);
 * ``span``: the same correction built on the best-pi span instead of the cell;
@@ -16,13 +18,15 @@ tester then judges in the deployment world:
   p(C | x_i in span, success);
 * ``fresh``: a fresh sample of the planning distribution (what a blind retry draws).
 
-It also reports the widths of cells and spans, and what moving the primary (and the best single) cause
-alone to the centre of its cell or of its span would have fixed. Run after an experiment::
+Pass rates are split by the primary cause's cell width (continuous primary causes: narrower than 5 mm or
+not; a symbolic primary cause is in neither column). It also reports the widths of cells and spans, and what
+moving the primary (and the best single) cause alone to the centre of its cell or of its span would have
+fixed. Run after an experiment::
 
-    PYTHONPATH=. python benchmarks/correction_variants.py RUN_FOLDER [--jpts high,degraded]
+    PYTHONPATH=. python benchmarks/correction_variants.py RUN_FOLDER [--jpts high,degraded] [--db URL]
 
-Writes ``benchmarks/results/correction_variants_data_seed_<N>.{json,md}`` (N the run's data seed; ``--results``
-to put them elsewhere).
+Writes ``benchmarks/results/correction_variants_data_seed_<N>.{json,md}`` (N the run's data seed;
+``--results`` to put them elsewhere).
 """
 
 from __future__ import annotations
@@ -40,7 +44,14 @@ from torch import Tensor
 from robot.experiment.anatomy import evenly_spaced, plan_tensor
 from robot.experiment.config import ExperimentConfig, Protocol
 from robot.experiment.episodes import EpisodeStore
-from robot.experiment.pipeline import COLLECT_RUN, default_components, fit_generator
+from robot.experiment.pipeline import (
+    COLLECT_RUN,
+    anatomy_reference,
+    default_components,
+    fit_generator,
+    run_episodes,
+    unconstrained_rejections,
+)
 from robot.experiment.training import training_data
 from torch_causal_pc.causal.correction import CausalSamplingCorrection
 from torch_causal_pc.core.variables import Symbolic
@@ -51,24 +62,39 @@ RUN_KEYS = ("jpts", "methods", "iterations", "seeds", "successes", "data_seed", 
             "train_world", "deploy_world", "effect", "rule", "typicality", "correct_when", "correction",
             "collect_batch", "max_collect_attempts")
 NARROW = 0.005  # m: a cell narrower than this counts as narrow
+SEED = 10_000  # plan b's draws use generator seed SEED + b, in every sampler
 
 
-def run_config(folder: Path) -> ExperimentConfig:
-    """The settings of the run in ``folder`` (its ``summary.json``)."""
+def run_config(folder: Path, db_url: str | None = None) -> ExperimentConfig:
+    """The settings of the run in ``folder`` (its ``summary.json``), its store at ``db_url`` (default: the
+    folder's sqlite file)."""
     settings = json.loads((folder / "summary.json").read_text())["settings"]
-    return ExperimentConfig(out=folder, protocol=Protocol(**settings["protocol"]),
+    return ExperimentConfig(out=folder, protocol=Protocol(**settings["protocol"]), db_url=db_url,
                             **{key: tuple(v) if isinstance(v, list) else v
                                for key, v in ((key, settings[key]) for key in RUN_KEYS)})
 
 
-def _draws(make, diagnosis, planning, circuit, b: int, draws: int) -> Tensor:
-    """``[draws, D]`` plans of the sampler ``make(diagnosis, base)`` (the circuit's own where the planning
-    distribution has no mass there), generator seeded by plan index ``b``."""
+def _generator(b: int) -> torch.Generator:
+    return torch.Generator().manual_seed(SEED + b)
+
+
+def _draws(make, diagnosis, planning, circuit, b: int, draws: int) -> Tensor:  # noqa: ANN001 - samplers
+    """``[draws, D]`` plans of the sampler ``make(diagnosis, base)`` with ``base`` the planning distribution
+    (the circuit where the planning distribution has no mass there), plan ``b``'s generator."""
     try:
         sampler = make(diagnosis, planning)
     except (CircuitError, ZeroProbabilityError):
         sampler = make(diagnosis, circuit)
-    return sampler.sample(draws, generator=torch.Generator().manual_seed(10_000 + b))
+    return sampler.sample(draws, generator=_generator(b))
+
+
+def _inside(diagnosis, base) -> CausalSamplingCorrection:  # noqa: ANN001 - a single-plan diagnosis, circuit
+    """The cell correction with the primary cause uniform on its cell, not on twice its width."""
+    sampler = CausalSamplingCorrection(diagnosis, base)
+    low, high = (float(t) for t in diagnosis.recommended_bounds[0, diagnosis.primary_index[0]])
+    if high > low and not isinstance(diagnosis.primary_cause, Symbolic):
+        sampler.window = (low, high)
+    return sampler
 
 
 class _SpanConditional:
@@ -84,82 +110,89 @@ class _SpanConditional:
         return self.conditional.sample(n, generator)
 
 
+class _Fresh:
+    """A fresh sample of the planning distribution, whatever the diagnosis."""
+
+    def __init__(self, diagnosis, base):  # noqa: ANN001 - unused diagnosis, a circuit
+        self.base = base
+
+    def sample(self, n: int, generator: torch.Generator) -> Tensor:
+        return self.base.sample(n, generator)
+
+
+SAMPLERS = {"cell": CausalSamplingCorrection, "cell, inside": _inside, "span": CausalSamplingCorrection,
+            "span, conditional": _SpanConditional, "fresh": _Fresh}
+
+
+def _rate(passed: Tensor) -> float | None:
+    return float(passed.mean()) if passed.numel() else None
+
+
 def study(config: ExperimentConfig, jpt: str, plans_wanted: int, draws: int) -> dict:
+    """The study of ``jpt`` in the run of ``config`` (see the module docstring), JSON-ready."""
     parts = default_components(config)
     store = EpisodeStore(config.url)
     try:
         collected = store.episodes(COLLECT_RUN)
-        reference = "baseline" if "baseline" in config.methods else config.selected()[0].name
-        episodes = store.episodes(f"{jpt}/{reference}")
+        rejected = unconstrained_rejections(run_episodes(store, config, jpt, anatomy_reference(config)))
     finally:
         store.close()
+    out: dict = {"jpt": jpt, "plans": 0, "draws": draws, "widths_mm": {}, "moves": {}, "corrections": {},
+                 "narrow_primary_share": None}
+    chosen = evenly_spaced(len(rejected), plans_wanted)
+    if not len(chosen):
+        return out
     if config.protocol.successes_only:
         collected = collected[collected["passed"]]
     circuit = parts.fit(training_data(collected, config.effect), jpt, fit_generator(config, jpt))
     diagnoser = parts.diagnoser(circuit, config.tau)
     judge = parts.judge(config.deploy_world, config.tau)
     to_world = parts.transfer(config.train_world, config.deploy_world)
-    from_world = parts.transfer(config.deploy_world, config.train_world)
-    episodes = episodes.sort_values(["seed", "iteration", "attempt"], kind="stable", ignore_index=True)
-    rejected = episodes[~episodes["passed"] & ~episodes["corrected"]]
-    plans = from_world(plan_tensor(rejected))[evenly_spaced(len(rejected), plans_wanted)]
+    plans = parts.transfer(config.deploy_world, config.train_world)(plan_tensor(rejected))[chosen]
     result = diagnoser.causal.diagnose(plans[:, diagnoser.diagnosed], rule=config.rule,
                                        typicality=config.typicality)
-    n, columns = len(plans), diagnoser.columns
+    n, columns, primary, rows = len(plans), diagnoser.columns, result.primary_index, torch.arange(len(plans))
+    out["plans"] = n
 
     def passes(candidates: Tensor) -> Tensor:
         return judge.test(to_world(candidates)).passed
 
-    primary = result.primary_index
-    rows = torch.arange(n)
-    spans = dataclasses.replace(result, recommended_bounds=result.best_pi_bounds)
-    out: dict = {"jpt": jpt, "plans": n, "draws": draws, "widths_mm": {}, "moves": {}, "corrections": {}}
     cell_width = result.recommended_bounds[..., 1] - result.recommended_bounds[..., 0]
     span_width = result.best_pi_bounds[..., 1] - result.best_pi_bounds[..., 0]
+    continuous = [not isinstance(cause, Symbolic) for cause in result.causes]
     for i, cause in enumerate(result.causes):
-        if isinstance(cause, Symbolic):
-            continue
         defined = ~torch.isnan(cell_width[:, i])
-        cell, span = cell_width[defined, i], span_width[defined, i]
-        out["widths_mm"][cause.name] = {
-            "cell_median": 1000 * float(cell.median()), "cell_narrow_share": float((cell < NARROW).double().mean()),
-            "span_median": 1000 * float(span.median()), "span_narrow_share": float((span < NARROW).double().mean()),
-        }
+        if continuous[i] and bool(defined.any()):
+            cell, span = cell_width[defined, i], span_width[defined, i]
+            out["widths_mm"][cause.name] = {
+                "cell_median": 1000 * float(cell.median()), "cell_narrow_share": _rate((cell < NARROW).double()),
+                "span_median": 1000 * float(span.median()), "span_narrow_share": _rate((span < NARROW).double()),
+            }
     for name, bounds in (("cell centre", result.recommended_bounds), ("span centre", result.best_pi_bounds)):
         fixed = torch.zeros(n, len(result.causes), dtype=torch.bool)
         for i, column in enumerate(diagnoser.diagnosed):
             moved = plans.clone()
             low, high = bounds[:, i, 0], bounds[:, i, 1]
-            moved[:, column] = low if isinstance(result.causes[i], Symbolic) else (low + high) / 2
+            moved[:, column] = (low + high) / 2 if continuous[i] else low
             valid = ~torch.isnan(low)
-            fixed[valid, i] = passes(moved[valid])
-        out["moves"][name] = {"fixed_by_primary": float(fixed[rows, primary].double().mean()),
-                              "fixed_by_best_single": float(fixed.any(1).double().mean())}
-
-    def inside(diagnosis, base):  # noqa: ANN001 - the cell correction, primary cause uniform on its cell
-        sampler = CausalSamplingCorrection(diagnosis, base)
-        low, high = (float(t) for t in diagnosis.recommended_bounds[0, diagnosis.primary_index[0]])
-        if high > low and not isinstance(diagnosis.primary_cause, Symbolic):
-            sampler.window = (low, high)
-        return sampler
-
-    variants = {
-        "cell": lambda b: _draws(CausalSamplingCorrection, result[b], diagnoser.planning, circuit, b, draws),
-        "cell, inside": lambda b: _draws(inside, result[b], diagnoser.planning, circuit, b, draws),
-        "span": lambda b: _draws(CausalSamplingCorrection, spans[b], diagnoser.planning, circuit, b, draws),
-        "span, conditional": lambda b: _draws(_SpanConditional, result[b], diagnoser.planning, circuit, b, draws),
-    }
-    narrow = cell_width[rows, primary] < NARROW  # NaN (symbolic primary) is not narrow
-    for name, draw in variants.items():
-        passed = passes(torch.cat([draw(b)[:, columns] for b in range(n)])).reshape(n, draws).double()
+            if bool(valid.any()):
+                fixed[valid, i] = passes(moved[valid])
+        out["moves"][name] = {"fixed_by_primary": _rate(fixed[rows, primary].double()),
+                              "fixed_by_best_single": _rate(fixed.any(1).double())}
+    primary_continuous = torch.tensor([continuous[int(i)] for i in primary])
+    primary_width = cell_width[rows, primary]
+    narrow = primary_continuous & (primary_width < NARROW)
+    wider = primary_continuous & (primary_width >= NARROW)
+    spans = dataclasses.replace(result, recommended_bounds=result.best_pi_bounds)
+    for name, make in SAMPLERS.items():
+        source = spans if name == "span" else result
+        drawn = torch.cat([_draws(make, source[b], diagnoser.planning, circuit, b, draws) for b in range(n)])
+        passed = passes(drawn[:, columns]).reshape(n, draws).double()
         out["corrections"][name] = {
-            "pass_rate": float(passed.mean()), "stderr": float(passed.mean(1).std() / math.sqrt(n)),
-            "narrow_cell": float(passed[narrow].mean()) if bool(narrow.any()) else None,
-            "wider_cell": float(passed[~narrow].mean()) if bool((~narrow).any()) else None,
+            "pass_rate": float(passed.mean()),
+            "stderr": float(passed.mean(1).std() / math.sqrt(n)) if n > 1 else None,
+            "narrow_cell": _rate(passed[narrow]), "wider_cell": _rate(passed[wider]),
         }
-    fresh = diagnoser.planning.sample(n * draws, generator=torch.Generator().manual_seed(7))[:, columns]
-    out["corrections"]["fresh"] = {"pass_rate": float(passes(fresh).double().mean()), "stderr": None,
-                                   "narrow_cell": None, "wider_cell": None}
     out["narrow_primary_share"] = float(narrow.double().mean())
     return out
 
@@ -167,14 +200,17 @@ def study(config: ExperimentConfig, jpt: str, plans_wanted: int, draws: int) -> 
 def markdown(results: list[dict], folder: Path) -> str:
     lines = [f"# Recommended cell or best-pi span (run `{folder}`)", ""]
     for r in results:
-        lines += [f"## {r['jpt']} JPT: {r['plans']} rejected plans x {r['draws']} draws", "",
-                  "| correction | pass rate (+- s.e.) | narrow cell (< 5 mm) | wider cell |", "|---|---|---|---|"]
+        lines += [f"## {r['jpt']} JPT: {r['plans']} rejected plans x {r['draws']} draws", ""]
+        if not r["plans"]:
+            lines += ["No rejected unconstrained plan to study.", ""]
+            continue
+        lines += ["| sampler | pass rate (+- s.e.) | narrow cell (< 5 mm) | wider cell |", "|---|---|---|---|"]
         for name, c in r["corrections"].items():
             stderr = "" if c["stderr"] is None else f" +- {c['stderr']:.3f}"
-            cells = [f"{c[k]:.3f}" if c[k] is not None else "" for k in ("narrow_cell", "wider_cell")]
-            lines.append(f"| {name} | {c['pass_rate']:.3f}{stderr} | {cells[0]} | {cells[1]} |")
-        lines += ["", f"Primary causes with a narrow cell: {r['narrow_primary_share']:.0%}.", "",
-                  "| cause | cell median (mm) | cells < 5 mm | span median (mm) | spans < 5 mm |",
+            split = [f"{c[k]:.3f}" if c[k] is not None else "" for k in ("narrow_cell", "wider_cell")]
+            lines.append(f"| {name} | {c['pass_rate']:.3f}{stderr} | {split[0]} | {split[1]} |")
+        lines += ["", f"Continuous primary causes with a narrow cell: {r['narrow_primary_share']:.0%} of the plans.",
+                  "", "| cause | cell median (mm) | cells < 5 mm | span median (mm) | spans < 5 mm |",
                   "|---|---|---|---|---|"]
         for cause, w in r["widths_mm"].items():
             lines.append(f"| {cause} | {w['cell_median']:.1f} | {w['cell_narrow_share']:.0%} | "
@@ -192,16 +228,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("run", type=Path, help="a finished experiment's output folder (summary.json, store)")
     parser.add_argument("--jpts", default=None, help="comma-separated JPTs (default: the run's)")
     parser.add_argument("--plans", type=int, default=600, help="rejected plans studied per JPT (default 600)")
-    parser.add_argument("--draws", type=int, default=3, help="corrected plans per diagnosis (default 3)")
+    parser.add_argument("--draws", type=int, default=3, help="plans drawn per diagnosis and sampler (default 3)")
+    parser.add_argument("--db", default=None, help="the run's store, where it ran with --db (default: the "
+                        "folder's episodes.sqlite)")
     parser.add_argument("--results", type=Path, default=RESULTS, help="where the json and md go")
     args = parser.parse_args(argv)
     if not (args.run / "summary.json").is_file():
         print(f"error: {args.run}: no summary.json (run `python -m robot experiment --out {args.run}` first)",
               file=sys.stderr)
         return 2
-    config = run_config(args.run)
-    jpts = args.jpts.split(",") if args.jpts else list(json.loads((args.run / "summary.json").read_text())
-                                                       ["settings"]["jpts"])
+    if args.plans < 1 or args.draws < 1:
+        print("error: --plans and --draws must be >= 1", file=sys.stderr)
+        return 2
+    config = run_config(args.run, args.db)
+    jpts = args.jpts.split(",") if args.jpts else list(config.jpts)
+    unknown = [jpt for jpt in jpts if jpt not in config.jpts]
+    if unknown:
+        print(f"error: the run has no JPT {unknown} (it has {list(config.jpts)})", file=sys.stderr)
+        return 2
     results = [study(config, jpt, args.plans, args.draws) for jpt in jpts]
     args.results.mkdir(parents=True, exist_ok=True)
     stem = args.results / f"correction_variants_data_seed_{config.data_seed}"

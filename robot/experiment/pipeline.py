@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
 import torch
 from torch import Tensor
 from tqdm import tqdm
@@ -546,11 +547,7 @@ def summarize_runs(
     for name in config.jpts:
         per_method, runs = {}, {}
         for method in methods:
-            episodes = store.episodes(f"{name}/{method.name}")
-            episodes = episodes[(episodes["iteration"] < config.iterations) & (episodes["seed"] < config.seeds)]
-            # in plan order, not the store's (which depends on how workers interleaved): the anatomy's
-            # evenly spaced subsamples are then the same for every run with the same settings
-            episodes = episodes.sort_values(["seed", "iteration", "attempt"], kind="stable", ignore_index=True)
+            episodes = run_episodes(store, config, name, method.name)
             runs[method.name] = episodes
             per_method[method.name] = [seed_metrics(episodes[episodes["seed"] == s]) for s in range(config.seeds)]
         ranges = metric_ranges(config.iterations, config.max_attempts)
@@ -565,8 +562,7 @@ def summarize_runs(
                     summary[name][method.name][reduction_key(reference)] = summarize(reductions, REDUCTION_RANGE)
         summary[name]["certificate"] = models[name]["certificate"]
         summary[name]["leaves"] = models[name]["leaves"]
-        reference = runs["baseline"] if "baseline" in runs else runs[methods[0].name]
-        rejected = reference[~reference["passed"] & ~reference["corrected"]]
+        rejected = unconstrained_rejections(runs[anatomy_reference(config)])
         summary[name]["anatomy"] = {
             "stages": {m: stage_failures(e, config.seeds) for m, e in runs.items()},
             "pass_rates": {m: pass_rates(e) for m, e in runs.items()},
@@ -586,6 +582,27 @@ def summarize_runs(
         k: v for k, v in asdict(config).items() if k not in ("out", "progress", "plots", "db_url", "workers")
     }
     return summary
+
+
+def run_episodes(store: EpisodeStore, config: ExperimentConfig, jpt: str, method: str) -> pd.DataFrame:
+    """The episodes of ``jpt``/``method`` within the run's size (a store can hold more, from a longer run
+    that was resumed smaller), in plan order, not the store's (which depends on how workers interleaved):
+    the anatomy's evenly spaced subsamples are then the same for every run with the same settings."""
+    episodes = store.episodes(f"{jpt}/{method}")
+    episodes = episodes[(episodes["iteration"] < config.iterations) & (episodes["seed"] < config.seeds)]
+    return episodes.sort_values(["seed", "iteration", "attempt"], kind="stable", ignore_index=True)
+
+
+def anatomy_reference(config: ExperimentConfig) -> str:
+    """The method whose rejected unconstrained plans the single-cause anatomy diagnoses: the baseline where it
+    ran (every method shares its first attempts through the common random numbers), else the first method."""
+    names = [method.name for method in config.selected()]
+    return "baseline" if "baseline" in names else names[0]
+
+
+def unconstrained_rejections(episodes: pd.DataFrame) -> pd.DataFrame:
+    """The failed attempts of ``episodes`` that no correction drew."""
+    return episodes[~episodes["passed"] & ~episodes["corrected"]]
 
 
 def _test_in_parallel(judge: Judge, plans: Tensor, workers: int) -> Tensor:

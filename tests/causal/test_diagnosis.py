@@ -202,7 +202,8 @@ def test_random_grids_against_brute_force(seed, nx, nz):
 
 
 def _brute_force_span(edges: list[float], pi: list[float], best: float, cell: tuple[float, float]):
-    """The widest run of atoms at pi == best (within 1e-12) holding the cell's first such atom."""
+    """The widest run of atoms at pi == best (within 1e-12) holding the cell's first such atom (on these
+    deterministic circuits every such atom of the cell is in one run)."""
     good = [not math.isnan(p) and p >= best - 1e-12 for p in pi]
     seed = next(j for j in range(len(pi)) if good[j] and cell[0] <= edges[j] and edges[j + 1] <= cell[1])
     left, right = seed, seed
@@ -247,6 +248,66 @@ def test_best_pi_span_against_brute_force(seed, nx, nz):
             assert low <= cell_low < cell_high <= high  # deterministic circuit: the span holds the cell
 
 
+def test_best_pi_span_in_float32_holds_the_cell():
+    """In float32 pi on the atoms differs from the component's effect probability by a few units of
+    rounding; the span must still hold the cell (a 1e-12 tolerance had left it undefined)."""
+    from torch_causal_pc import Continuous, IntervalLeaf, ProductUnit, SumUnit
+    from torch_causal_pc.causal import CausalCircuit
+
+    def f(*values):
+        return torch.tensor(values, dtype=torch.float32)
+
+    x, z, y = Continuous("x"), Continuous("z"), Continuous("y")
+
+    def component(x_edges, x_probs, p):
+        return ProductUnit([IntervalLeaf(x, f(*x_edges), f(*x_probs)), IntervalLeaf(z, f(0, 1), f(1.0)),
+                            IntervalLeaf(y, f(0, 1, 2), f(1 - p, p))])
+
+    for p in (0.7, 0.9, 0.3, 0.61, 0.86, 0.33):
+        circuit = SumUnit([component((0, 0.5, 1), (0.3, 0.7), p), component((1, 2), (1.0,), 0.1)], f(0.3, 0.7))
+        cc = CausalCircuit(circuit, [x, z], y, effect_event={y: (1.0, math.inf)})
+        d = cc.diagnose(torch.tensor([[1.5, 0.5]], dtype=torch.float32))
+        assert d.region(0) == {"x": (0.5, 1.0)} and d.best_pi_region(0) == {"x": (0.0, 1.0)}, p
+
+
+def test_best_pi_span_on_a_non_deterministic_circuit_holds_the_chosen_atom():
+    """Where the recommended cell holds two runs at the best pi, the span is the run of the atom the cell was
+    chosen by (the densest), not the cell's first run."""
+    from torch_causal_pc import Continuous, ProductUnit, SumUnit, UniformLeaf
+    from torch_causal_pc.causal import CausalCircuit
+
+    from .models import SUCCESS, Y, effect_leaf
+
+    x, z = Continuous("x"), Continuous("z")
+    wide = ProductUnit([UniformLeaf(x, 0, 3), UniformLeaf(z, 0, 1), effect_leaf(0.5)])
+    middle = ProductUnit([UniformLeaf(x, 1, 2), UniformLeaf(z, 0, 1), effect_leaf(0.1)])
+    right = ProductUnit([UniformLeaf(x, 2, 3), UniformLeaf(z, 0, 1), effect_leaf(0.5)])
+    cc = CausalCircuit(SumUnit([wide, middle, right], [0.6, 0.3, 0.1]), [x, z], Y, effect_event=SUCCESS)
+    assert cc.cause_groups is None
+    d = cc.diagnose({"x": 1.5, "z": 0.5})
+    assert torch.allclose(d.profile["x"].values[0], as_tensor([0.5, 0.26, 0.5]), atol=1e-12)
+    # pi .5 on [0, 1) and [2, 3); the plan density is higher on [2, 3) (wide + right), where the best atom is
+    assert d.region(0) == {"x": (0.0, 3.0)} and d.best_pi_region(0) == {"x": (2.0, 3.0)}
+
+
+def test_best_pi_span_with_the_rest_out_of_support_uses_the_population_curve(confounded):
+    cc, _, _ = confounded
+    d = cc.diagnose({"x": 5.0, "z1": 0.5})  # x = 5 outside: z1's curve is the population level
+    assert not d.rest_in_support[0, 1]
+    profile = d.profile["z1"]
+    expected = _brute_force_span(profile.edges.tolist(), profile.values[0].tolist(),
+                                 float(d.recommended_probabilities[0, 1]), tuple(d.recommended_bounds[0, 1].tolist()))
+    assert tuple(d.best_pi_bounds[0, 1].tolist()) == expected
+
+
+def test_an_empty_batch_is_diagnosed(confounded):
+    cc, _, _ = confounded
+    for groups in (cc.cause_groups, None):  # the fast path, then the atom-by-atom one
+        cc._cache["groups"] = groups
+        d = cc.diagnose(torch.zeros(0, 2, dtype=torch.float64))
+        assert len(d) == 0 and d.best_pi_bounds.shape == (0, 2, 2) and d.to_dict()["plans"] == []
+
+
 def test_narrow_regions_print_distinct_ends():
     """Every interval of a report gets the digits that print its ends apart, the same for all of them (a
     span printed with fewer digits than the cell inside it would seem not to hold it)."""
@@ -255,3 +316,26 @@ def test_narrow_regions_print_distinct_ends():
     assert _digits([(0.25, 1.5), (3.379, 3.5142)]) == 4
     assert _digits([(3.5138, 3.5142), (3.379, 3.5142)]) == 5  # 4 digits print [3.514, 3.514)
     assert _digits([]) == 4
+    assert _digits([(3.5138, 3.5142), (3.51376, 3.5142), (3.5138, 3.51376)]) == 6  # a span end near the cell's
+
+
+def test_a_report_tells_a_narrow_cell_from_its_span():
+    import dataclasses
+
+    from torch_causal_pc import Continuous, ProductUnit, SumUnit, UniformLeaf
+    from torch_causal_pc.causal import CausalCircuit
+
+    from .models import SUCCESS, Y, effect_leaf
+
+    x, z = Continuous("x"), Continuous("z")
+    parts = [ProductUnit([UniformLeaf(x, low, high), UniformLeaf(z, 0, 1), effect_leaf(p)])
+             for low, high, p in ((3.51376, 3.5138, 0.9), (3.5138, 3.5142, 0.9), (3.5142, 5.0, 0.1))]
+    cc = CausalCircuit(SumUnit(parts, [0.01, 0.5, 0.49]), [x, z], Y, effect_event=SUCCESS)
+    d = cc.diagnose({"x": 4.0, "z": 0.5})
+    assert d.region(0) == {"x": (3.5138, 3.5142)} and d.best_pi_region(0) == {"x": (3.51376, 3.5142)}
+    text = str(d)  # 5 digits would print both as [3.5138, 3.5142)
+    assert "recommended region     [3.5138, 3.5142)" in text and "same P(success) on     [3.51376, 3.5142)" in text
+    wide = dataclasses.replace(d, recommended_bounds=torch.tensor([[[1.23456789012, 1.23456789013], [0, 1]]],
+                                                                  dtype=torch.float64))
+    header, row = [line for line in str(wide).splitlines() if "best cell" in line or line.startswith("  z ")]
+    assert header.index("pi(best)") < len(row) and row[header.index("pi(best)") - 1] == " "  # columns aligned

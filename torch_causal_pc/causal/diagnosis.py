@@ -12,8 +12,9 @@ x_i supports, so pi_i is the effect probability h_l of one component per cell an
 otherwise every atom is scored. The repair gain of x_i is pi_i(best cell) - pi_i(x_hat_i).
 
 The best cell is often narrow (a tail cell the fit leaves at a split threshold), while pi_i keeps its best
-value well beyond it: the best-pi span of x_i is the widest interval around the best cell on which pi_i equals
-its best value (within ``TIE``) and the plan density is positive, exact like pi_i itself
+value well beyond it: the best-pi span of x_i is the widest interval around the best cell's densest atom at
+the best value on which pi_i keeps that value (within ``tie``) and the plan density is positive, exact like
+pi_i itself (on a deterministic circuit it holds the whole cell)
 (``FailureDiagnosisResult.best_pi_bounds``, computed on first use by ``Profile.best_span``). It says where
 else the model expects the same success; the correction still centres on the best cell (docs/experiment.md
 measures both).
@@ -49,7 +50,7 @@ from ..errors import CausalQueryError, InvalidParameterError
 from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
-from .profile import TIE, Profile, ratio_profile
+from .profile import Profile, ratio_profile, tie
 from .support import group_ratio
 
 if TYPE_CHECKING:
@@ -111,7 +112,7 @@ def _best_by_atoms(
     ``weights [B, L]`` pick the component whose cell it is (the heaviest at that atom)."""
     score = torch.nan_to_num(pi, nan=-math.inf)
     best = score.amax(1, keepdim=True)
-    atom = torch.where(score >= best - TIE, density, -math.inf).argmax(1)
+    atom = torch.where(score >= best - tie(score.dtype), density, -math.inf).argmax(1)
     component = (weights * atoms.density[:, atom].T).argmax(1)
     cell_density, cell_bounds = cc.leaf_cells(atoms.column)
     if atoms.symbolic:
@@ -150,7 +151,8 @@ def _best_deterministic(
         pi = group_ratio(rest * h, rest, groups)[..., groups]
     score = torch.where(rest > 0, pi, -math.inf)
     best = score.amax(-1, keepdim=True)
-    component = torch.where(score >= best - TIE, rest * top_density.unsqueeze(1), -math.inf).argmax(-1)
+    component = torch.where(score >= best - tie(score.dtype), rest * top_density.unsqueeze(1),
+                            -math.inf).argmax(-1)
     defined = torch.isfinite(best.squeeze(-1))
     bounds = top_bounds.gather(1, component.unsqueeze(-1).expand(*component.shape, 2))
     value = pi.gather(-1, component.unsqueeze(-1)).squeeze(-1)
@@ -166,7 +168,7 @@ def _recommend(cc: CausalCircuit, atoms: list[Atoms], rest: Tensor, h: Tensor) -
     cells, values = [], []
     for a, weights in zip(atoms, rest, strict=True):
         parts = []
-        for start in range(0, weights.shape[0], CHUNK):
+        for start in range(0, max(weights.shape[0], 1), CHUNK):  # one empty chunk for no plans
             chunk = weights[start : start + CHUNK]
             pi, den = ratio_profile(chunk, a, h)
             parts.append(_best_by_atoms(cc, a, pi, den, chunk))
@@ -232,11 +234,12 @@ def diagnose(
     rho = torch.empty(len(causes), b, dtype=h.dtype)
     profiles: dict[str, Profile] = {}
     for i, (cause, a) in enumerate(zip(causes, atoms, strict=True)):
-        population = None
+        population = population_density = None
         if not bool(in_support[i].all()):
             population, _ = cc.backdoor(cause).atom_profile(h)
+            population_density = weights @ a.density
             pop_cell, pop_value = _best_by_atoms(
-                cc, a, population.unsqueeze(0), (weights @ a.density).unsqueeze(0), weights.unsqueeze(0)
+                cc, a, population.unsqueeze(0), population_density.unsqueeze(0), weights.unsqueeze(0)
             )
             cells[i] = torch.where(in_support[i].unsqueeze(1), cells[i], pop_cell)
             values[i] = torch.where(in_support[i], values[i], pop_value)
@@ -250,7 +253,7 @@ def diagnose(
         else:
             cdf = cc.cached(("cdf", a.column), lambda m=marginal: torch.cat([m.new_zeros(1), m.cumsum(0)]))
             rho[i] = _marginal_mass_around(a, cdf, plans[:, i], eps_values[i])
-        profiles[cause.name] = Profile(a, rest[i], h, population, ~in_support[i])
+        profiles[cause.name] = Profile(a, rest[i], h, population, ~in_support[i], population_density)
     observed, rho, rest_ok, bounds, best_pi = observed.T, rho.T, in_support.T, cells.transpose(0, 1), values.T
 
     order = [cc.mdvtree.order.index(c.name) for c in causes]
@@ -319,7 +322,7 @@ def _primary_gain(observed: Tensor, rho: Tensor, best: Tensor, rank: list[int]) 
     """``[B]`` the cause of largest repair gain (see :func:`repair_gain`), ties broken by the paper's order."""
     order = _paper_order(observed, rho, rank)
     gain = repair_gain(observed, best)
-    key = -(torch.nan_to_num(gain, nan=-2.0) / TIE).round().gather(1, order)  # gains within TIE are ties
+    key = -(torch.nan_to_num(gain, nan=-2.0) / tie(gain.dtype)).round().gather(1, order)  # within tie(): ties
     return order.gather(1, key.argsort(dim=1, stable=True))[:, :1].squeeze(1)
 
 

@@ -79,9 +79,10 @@ class FailureDiagnosisResult:
 
     @cached_property
     def best_pi_bounds(self) -> Tensor:
-        """``[B, C, 2]`` each cause's best-pi span: the widest interval [low, high) around its recommended
-        cell on which pi_i keeps the cell's value (within 1e-12) and is defined (the cell itself for a
-        symbolic cause; NaN where no cell is recommended). Computed on first use."""
+        """``[B, C, 2]`` each cause's best-pi span: the widest interval [low, high) on which pi_i keeps the
+        recommended value (within 1e-12 in float64) and is defined, around the atom the recommended cell was
+        chosen by (on a circuit deterministic on the causes the span holds the whole cell; the cell itself
+        for a symbolic cause; NaN where no cell is recommended). Computed on first use."""
         return torch.stack([
             self.profile[cause.name].best_span(self.recommended_bounds[:, i], self.recommended_probabilities[:, i])
             for i, cause in enumerate(self.causes)
@@ -217,9 +218,9 @@ class FailureDiagnosisResult:
     def _report(self) -> str:
         d = self.plan_dict(0, include_profiles=False)
         primary = int(self.primary_index[0])
-        shown = [self.region(i) for i in range(len(self.causes))] + [self.best_pi_region(primary)]
-        digits = _digits([bounds for region in shown if region is not None
-                          for bounds in region.values() if not isinstance(bounds, set)])
+        digits = _digits(self._pairs_to_tell_apart(primary))
+        texts = [self._region_text(self.region(i), digits) for i in range(len(self.causes))]
+        width = max(26, *(len(text) + 2 for text in texts))
         outside = "   (plan OUT OF SUPPORT: the correction redraws it)" if self.recommended_region is not None \
             else "   (plan OUT OF SUPPORT: no correction)"
         plan_probability = ("undefined: the plan lies outside the circuit's support" if d["out_of_support"]
@@ -236,7 +237,7 @@ class FailureDiagnosisResult:
             "",
             f"  primary-cause rule     {self.rule} (rho: {self.typicality})",
             "",
-            f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<26}{'pi(best)':>9}"
+            f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<{width}}{'pi(best)':>9}"
             f"{'gain':>9}",
         ]
         for i, c in enumerate(d["causes"]):
@@ -244,10 +245,23 @@ class FailureDiagnosisResult:
             note = "" if c["rest_in_support"] else " (rest out of support: population level)"
             lines.append(
                 f"  {c['cause']:<24}{_show(c['observed_value']):>12}{_fmt(self.probabilities[0, i]):>10}"
-                f"{_fmt(self.rho[0, i]):>10}  {self._region_text(self.region(i), digits):<26}"
+                f"{_fmt(self.rho[0, i]):>10}  {texts[i]:<{width}}"
                 f"{_fmt(self.recommended_probabilities[0, i]):>9}{_fmt(self.repair_gains[0, i]):>9}{mark}{note}"
             )
         return "\n".join(lines)
+
+    def _pairs_to_tell_apart(self, primary: int) -> list[tuple[float, float]]:
+        """The numbers the report must print apart: the two ends of every continuous cause's cell and of
+        the primary cause's span, and the span's ends from the cell's where they differ."""
+        pairs = []
+        for i, cause in enumerate(self.causes):
+            if not isinstance(cause, Symbolic) and not bool(torch.isnan(self.recommended_bounds[0, i]).any()):
+                pairs.append(tuple(self.recommended_bounds[0, i].tolist()))
+        if not isinstance(self.causes[primary], Symbolic):
+            cell, span = self.recommended_bounds[0, primary].tolist(), self.best_pi_bounds[0, primary].tolist()
+            if not any(math.isnan(v) for v in cell + span):
+                pairs += [tuple(span)] + [(a, b) for a, b in zip(cell, span, strict=True) if a != b]
+        return pairs
 
     @staticmethod
     def _region_text(region: dict[str, Any] | None, digits: int) -> str:
@@ -258,10 +272,10 @@ class FailureDiagnosisResult:
             f"[{value[0]:.{digits}g}, {value[1]:.{digits}g})"
 
 
-def _digits(intervals: list[tuple[float, float]]) -> int:
-    """The significant digits that print both ends of every interval apart: 4, more for narrow cells."""
+def _digits(pairs: list[tuple[float, float]]) -> int:
+    """The significant digits that print the two numbers of every pair apart: 4, more for narrow cells."""
     for digits in range(4, 18):
-        if all(f"{low:.{digits}g}" != f"{high:.{digits}g}" for low, high in intervals):
+        if all(f"{a:.{digits}g}" != f"{b:.{digits}g}" for a, b in pairs):
             return digits
     return 17
 

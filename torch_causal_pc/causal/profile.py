@@ -13,8 +13,15 @@ from torch import Tensor
 from ..core.variables import Symbolic, Variable
 from .atoms import Atoms
 
-TIE = 1e-12  # pi values within this are equal (the diagnosis' ties)
+TIE = 1e-12  # pi values within this are equal (the diagnosis' ties), in float64
 SPAN_CHUNK = 256  # plans whose best spans are computed at once
+
+
+def tie(dtype: torch.dtype) -> float:
+    """The tolerance within which pi values of ``dtype`` are equal: ``TIE``, or 16 units of the dtype's
+    rounding where that is coarser (float32: pi computed on atoms differs from a component's own effect
+    probability by a few units, ~1e-7)."""
+    return max(TIE, 16 * torch.finfo(dtype).eps)
 
 
 def ratio_profile(rest: Tensor, atoms: Atoms, h: Tensor, active: Tensor | None = None) -> tuple[Tensor, Tensor]:
@@ -39,6 +46,8 @@ class Profile:
         h: ``[L]`` each component's probability of the effect event.
         population_values: ``[J]`` the population-level P(E | do(cause in atom)), used where ``population``.
         population: ``[B]`` True where the rest of the plan lies outside the support.
+        population_density: ``[J]`` the cause's population density on each atom (the plan density where
+            ``population``), or None.
     """
 
     atoms: Atoms
@@ -46,6 +55,7 @@ class Profile:
     h: Tensor
     population_values: Tensor | None
     population: Tensor
+    population_density: Tensor | None = None
 
     @property
     def variable(self) -> Variable:
@@ -65,9 +75,10 @@ class Profile:
 
     def best_span(self, cells: Tensor, best: Tensor) -> Tensor:
         """``[B, 2]`` the widest interval around each plan's cell ``cells [B, 2]`` on which pi stays within
-        ``tie`` of ``best [B]`` (its best value) and is defined: the run of atoms holding the cell's first
-        such atom. The cell itself for a symbolic cause; NaN where the cell holds no such atom (or ``best`` is
-        NaN). Computed ``SPAN_CHUNK`` plans at a time over the components active in them, not stored."""
+        :func:`tie` of ``best [B]`` (its best value) and is defined: the run of atoms holding the cell's
+        densest such atom (the atom the diagnosis chose the cell by). The cell itself for a symbolic cause;
+        NaN where the cell holds no such atom (or ``best`` is NaN). Computed ``SPAN_CHUNK`` plans at a time
+        over the components active in them, not stored."""
         if isinstance(self.variable, Symbolic):
             return cells
         spans = [self._best_span(part, cells[part], best[part])
@@ -76,22 +87,26 @@ class Profile:
 
     def _best_span(self, part: slice, cells: Tensor, best: Tensor) -> Tensor:
         rest = self.rest[part]
-        pi, _ = ratio_profile(rest, self.atoms, self.h, active=(rest > 0).any(0))
+        pi, density = ratio_profile(rest, self.atoms, self.h, active=(rest > 0).any(0))
         if self.population_values is not None:
-            pi = torch.where(self.population[part].unsqueeze(1), self.population_values, pi)
+            fallback = self.population[part].unsqueeze(1)
+            pi = torch.where(fallback, self.population_values, pi)
+            if self.population_density is not None:
+                density = torch.where(fallback, self.population_density, density)
         edges, count = self.edges, self.atoms.num_atoms
-        good = pi >= (best - TIE).unsqueeze(1)  # False where pi or best is NaN
-        inside = (cells[:, :1] <= edges[:-1]) & (edges[1:] <= cells[:, 1:])
-        seed = (good & inside).to(torch.int8).argmax(1, keepdim=True)
+        good = pi >= (best - tie(pi.dtype)).unsqueeze(1)  # False where pi or best is NaN
+        candidate = good & (cells[:, :1] <= edges[:-1]) & (edges[1:] <= cells[:, 1:])
+        seed = torch.where(candidate, density, -math.inf).argmax(1, keepdim=True)
         index = torch.arange(count)
         left = torch.where(~good & (index < seed), index, -1).amax(1) + 1
         right = torch.where(~good & (index > seed), index, count).amin(1)
         span = torch.stack([edges[left], edges[right]], 1)
-        return torch.where((good & inside).any(1, keepdim=True), span, math.nan)
+        return torch.where(candidate.any(1, keepdim=True), span, math.nan)
 
     def __getitem__(self, plan: int) -> Profile:
         sl = slice(plan, plan + 1)
-        return Profile(self.atoms, self.rest[sl], self.h, self.population_values, self.population[sl])
+        return Profile(self.atoms, self.rest[sl], self.h, self.population_values, self.population[sl],
+                       self.population_density)
 
     def at(self, v, plan: int = 0) -> Tensor:
         """``[N]`` pi at values ``v`` (codes or names for a symbolic cause) for plan ``plan``."""

@@ -107,6 +107,7 @@ class UniformLeaf(IntervalLeaf):
     """Uniform density on ``[low, high)``: an :class:`IntervalLeaf` of one cell, saved and loaded as itself."""
 
     def __init__(self, variable: Continuous, low: float, high: float) -> None:
+        require_variable(variable, Continuous, "UniformLeaf")
         super().__init__(variable, [low, high], [1.0])
 
     @classmethod
@@ -117,6 +118,7 @@ class UniformLeaf(IntervalLeaf):
         Raises:
             InvalidParameterError: the tensors are not one cell's, naming the variable.
         """
+        require_variable(variable, Continuous, "UniformLeaf")
         shapes = {name: tuple(t.shape) for name, t in tensors.items()}
         if shapes != {"edges": (2,), "probs": (1,)}:
             raise InvalidParameterError(f"a UniformLeaf of {variable.name!r} stores edges [2] and probs [1], "
