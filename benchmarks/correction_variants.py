@@ -18,7 +18,9 @@ numbers); the run's tester judges them in the deployment world:
   p(C | x_i in span, success);
 * ``fresh``: a fresh sample of the planning distribution (what a blind retry draws).
 
-Pass rates are split by the primary cause's cell width (continuous primary causes: narrower than 5 mm or
+Beside each pass rate, the model's own prediction: the circuit's exact mean P(success | plan) over the
+sampler's distribution, averaged over the plans (what the model promised, what the tester granted). Pass
+rates are split by the primary cause's cell width (continuous primary causes: narrower than 5 mm or
 not; a symbolic primary cause is in neither column). It also reports the widths of cells and spans, and what
 moving the primary (and the best single) cause alone to the centre of its cell or of its span would have
 fixed. Run after an experiment::
@@ -78,14 +80,15 @@ def _generator(b: int) -> torch.Generator:
     return torch.Generator().manual_seed(SEED + b)
 
 
-def _draws(make, diagnosis, planning, circuit, b: int, draws: int) -> Tensor:  # noqa: ANN001 - samplers
-    """``[draws, D]`` plans of the sampler ``make(diagnosis, base)`` with ``base`` the planning distribution
-    (the circuit where the planning distribution has no mass there), plan ``b``'s generator."""
+def _draws(make, diagnosis, planning, circuit, causal, b: int, draws: int) -> tuple[Tensor, float]:  # noqa: ANN001
+    """``([draws, D] plans, predicted success)`` of the sampler ``make(diagnosis, base)`` with ``base`` the
+    planning distribution (the circuit where the planning distribution has no mass there), plan ``b``'s
+    generator; the prediction is the circuit's exact mean P(success | plan) over the sampler's distribution."""
     try:
         sampler = make(diagnosis, planning)
     except (CircuitError, ZeroProbabilityError):
         sampler = make(diagnosis, circuit)
-    return sampler.sample(draws, generator=_generator(b))
+    return sampler.sample(draws, generator=_generator(b)), sampler.expected_success(causal)
 
 
 def _inside(diagnosis, base) -> CausalSamplingCorrection:  # noqa: ANN001 - a single-plan diagnosis, circuit
@@ -109,6 +112,9 @@ class _SpanConditional:
     def sample(self, n: int, generator: torch.Generator) -> Tensor:
         return self.conditional.sample(n, generator)
 
+    def expected_success(self, causal) -> float:  # noqa: ANN001 - a CausalCircuit
+        return causal.expected_success(self.conditional)
+
 
 class _Fresh:
     """A fresh sample of the planning distribution, whatever the diagnosis."""
@@ -118,6 +124,9 @@ class _Fresh:
 
     def sample(self, n: int, generator: torch.Generator) -> Tensor:
         return self.base.sample(n, generator)
+
+    def expected_success(self, causal) -> float:  # noqa: ANN001 - a CausalCircuit
+        return causal.expected_success(self.base)
 
 
 SAMPLERS = {"cell": CausalSamplingCorrection, "cell, inside": _inside, "span": CausalSamplingCorrection,
@@ -186,10 +195,13 @@ def study(config: ExperimentConfig, jpt: str, plans_wanted: int, draws: int) -> 
     spans = dataclasses.replace(result, recommended_bounds=result.best_pi_bounds)
     for name, make in SAMPLERS.items():
         source = spans if name == "span" else result
-        drawn = torch.cat([_draws(make, source[b], diagnoser.planning, circuit, b, draws) for b in range(n)])
-        passed = passes(drawn[:, columns]).reshape(n, draws).double()
+        drawn, predicted = zip(*(_draws(make, source[b], diagnoser.planning, circuit, diagnoser.causal, b, draws)
+                                 for b in range(n)), strict=True)
+        passed = passes(torch.cat(drawn)[:, columns]).reshape(n, draws).double()
+        predicted = torch.tensor(predicted, dtype=torch.float64)
         out["corrections"][name] = {
             "pass_rate": float(passed.mean()),
+            "predicted": float(predicted.nanmean()) if bool((~predicted.isnan()).any()) else None,
             "stderr": float(passed.mean(1).std() / math.sqrt(n)) if n > 1 else None,
             "narrow_cell": _rate(passed[narrow]), "wider_cell": _rate(passed[wider]),
         }
@@ -204,11 +216,12 @@ def markdown(results: list[dict], folder: Path) -> str:
         if not r["plans"]:
             lines += ["No rejected unconstrained plan to study.", ""]
             continue
-        lines += ["| sampler | pass rate (+- s.e.) | narrow cell (< 5 mm) | wider cell |", "|---|---|---|---|"]
+        lines += ["| sampler | pass rate (+- s.e.) | narrow cell (< 5 mm) | wider cell | the model predicted |",
+                  "|---|---|---|---|---|"]
         for name, c in r["corrections"].items():
             stderr = "" if c["stderr"] is None else f" +- {c['stderr']:.3f}"
-            split = [f"{c[k]:.3f}" if c[k] is not None else "" for k in ("narrow_cell", "wider_cell")]
-            lines.append(f"| {name} | {c['pass_rate']:.3f}{stderr} | {split[0]} | {split[1]} |")
+            split = [f"{c[k]:.3f}" if c[k] is not None else "" for k in ("narrow_cell", "wider_cell", "predicted")]
+            lines.append(f"| {name} | {c['pass_rate']:.3f}{stderr} | {split[0]} | {split[1]} | {split[2]} |")
         lines += ["", f"Continuous primary causes with a narrow cell: {r['narrow_primary_share']:.0%} of the plans.",
                   "", "| cause | cell median (mm) | cells < 5 mm | span median (mm) | spans < 5 mm |",
                   "|---|---|---|---|---|"]

@@ -25,7 +25,7 @@ def test_the_study_compares_every_correction_on_a_finished_run(tmp_path, monkeyp
     (result,) = json.loads((tmp_path / "correction_variants_data_seed_0.json").read_text())["results"]
     assert result["jpt"] == "high" and 0 < result["plans"] <= 12 and result["draws"] == 2
     assert list(result["corrections"]) == ["cell", "cell, inside", "span", "span, conditional", "fresh"]
-    assert all(0 <= c["pass_rate"] <= 1 for c in result["corrections"].values())
+    assert all(0 <= c["pass_rate"] <= 1 and 0 <= c["predicted"] <= 1 for c in result["corrections"].values())
     for widths in result["widths_mm"].values():  # the JPT is deterministic on the causes: spans hold the cells
         assert widths["span_median"] >= widths["cell_median"] > 0
     assert all(0 <= m["fixed_by_primary"] <= m["fixed_by_best_single"] <= 1 for m in result["moves"].values())
