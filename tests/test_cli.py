@@ -236,6 +236,9 @@ def test_diagnose_certifies_then_reports_every_plan(pick_log, tmp_path, capsys):
     assert [line["diagnosis"]["out_of_support"] for line in lines] == [False, False, True]
     low, high = lines[0]["diagnosis"]["causes"][0]["recommended_region"]["x"]
     assert 0.5 <= low < high <= 1.0  # where x succeeds with the left arm
+    span_low, span_high = lines[0]["diagnosis"]["causes"][0]["best_pi_region"]["x"]
+    assert span_low <= low < high <= span_high  # the span holds the cell (the JPT is deterministic)
+    assert "same P(success) on" in printed
     assert lines[1]["diagnosis"]["causes"][1]["recommended_region"] == {"arm": ["LEFT"]}
     assert lines[0]["diagnosis"]["causes"][0]["recommended_probability"] > 0.9
 

@@ -149,8 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="certify a model on its causes and print the causal report of every plan of a CSV file",
         description="Load a model file, check its support determinism on the causes (a failed certificate "
         "stops: its interventional answers would not be exact), then diagnose every plan of the CSV file: per "
-        "cause P(success | do(cause = v), rest of the plan), the primary cause, its recommended region, and "
-        "whether the plan lies outside the training support.",
+        "cause P(success | do(cause = v), rest of the plan), the primary cause, its recommended region (the "
+        "densest cell at the best success probability) and the wider span on which that probability holds, "
+        "and whether the plan lies outside the training support.",
     )
     diagnose.add_argument("model", help="model file (saved by fit or torch_causal_pc.save)")
     diagnose.add_argument("plans", help="CSV file with a header row and a column per cause (others ignored)")
