@@ -175,13 +175,9 @@ class FailureDiagnosisResult:
                     "rho": _num(self.rho[plan, i]),
                     "eps": _num(self.eps[i]),
                     "rest_in_support": bool(self.rest_in_support[plan, i]),
-                    "recommended_region": None
-                    if region is None
-                    else {k: sorted(v) if isinstance(v, set) else list(v) for k, v in region.items()},
+                    "recommended_region": _region_json(region),
                     "recommended_probability": _num(self.recommended_probabilities[plan, i]),
-                    "best_pi_region": None
-                    if span is None
-                    else {k: sorted(v) if isinstance(v, set) else list(v) for k, v in span.items()},
+                    "best_pi_region": _region_json(span),
                     "repair_gain": _num(self.repair_gains[plan, i]),
                     **({"profile": self.profile[var.name].to_dict(plan)} if include_profiles else {}),
                 }
@@ -270,6 +266,13 @@ class FailureDiagnosisResult:
         (value,) = region.values()
         return "{" + ", ".join(sorted(value)) + "}" if isinstance(value, set) else \
             f"[{value[0]:.{digits}g}, {value[1]:.{digits}g})"
+
+
+def _region_json(region: dict[str, Any] | None) -> dict[str, list] | None:
+    """A region as JSON: ``{cause: [low, high]}`` or ``{cause: [values, sorted]}``; None stays None."""
+    if region is None:
+        return None
+    return {k: sorted(v) if isinstance(v, set) else list(v) for k, v in region.items()}
 
 
 def _digits(pairs: list[tuple[float, float]]) -> int:

@@ -68,10 +68,18 @@ class Profile:
     @cached_property
     def values(self) -> Tensor:
         """``[B, J]`` pi on each atom; NaN where the model has no support there (undefined)."""
-        pi, _ = ratio_profile(self.rest, self.atoms, self.h)
+        return self._curve(slice(None), active=None)[0]
+
+    def _curve(self, part: slice, active: Tensor | None) -> tuple[Tensor, Tensor]:
+        """``([b, J], [b, J])`` pi and the plan density on each atom for the plans ``part`` (the population
+        curve and density where ``population``), over the ``active`` components (all where None)."""
+        pi, density = ratio_profile(self.rest[part], self.atoms, self.h, active)
         if self.population_values is not None:
-            pi = torch.where(self.population.unsqueeze(1), self.population_values, pi)
-        return pi
+            fallback = self.population[part].unsqueeze(1)
+            pi = torch.where(fallback, self.population_values, pi)
+            if self.population_density is not None:
+                density = torch.where(fallback, self.population_density, density)
+        return pi, density
 
     def best_span(self, cells: Tensor, best: Tensor) -> Tensor:
         """``[B, 2]`` the widest interval around each plan's cell ``cells [B, 2]`` on which pi stays within
@@ -86,13 +94,7 @@ class Profile:
         return torch.cat(spans) if spans else cells
 
     def _best_span(self, part: slice, cells: Tensor, best: Tensor) -> Tensor:
-        rest = self.rest[part]
-        pi, density = ratio_profile(rest, self.atoms, self.h, active=(rest > 0).any(0))
-        if self.population_values is not None:
-            fallback = self.population[part].unsqueeze(1)
-            pi = torch.where(fallback, self.population_values, pi)
-            if self.population_density is not None:
-                density = torch.where(fallback, self.population_density, density)
+        pi, density = self._curve(part, active=(self.rest[part] > 0).any(0))
         edges, count = self.edges, self.atoms.num_atoms
         good = pi >= (best - tie(pi.dtype)).unsqueeze(1)  # False where pi or best is NaN
         candidate = good & (cells[:, :1] <= edges[:-1]) & (edges[1:] <= cells[:, 1:])
