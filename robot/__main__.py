@@ -60,6 +60,19 @@ def _refit_interval(text: str) -> int:
     return value
 
 
+def _prior_weight(text: str) -> float | str:
+    """``auto`` or a number in (0, 1] (the adaptive methods' prior weight)."""
+    if text == "auto":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be auto or a number in (0, 1], got {text!r}") from None
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be auto or a number in (0, 1], got {text!r}")
+    return value
+
+
 def _world(text: str) -> str:
     """A bundled world's name (one of ``available_worlds()``) or the path of an existing world file."""
     if text in available_worlds() or (text.lower().endswith(".json") and Path(text).is_file()):
@@ -168,6 +181,10 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--refit-targets", choices=REFIT_TARGETS, default="effect",
                      help="what an adaptive refit's splits separate: the effect (default: where plans pass "
                      "and fail) or all variables (the first fit's joint criterion)")
+    run.add_argument("--prior-weight", type=_prior_weight, default=1.0, metavar="auto|A0",
+                     help="weight of a training row in the adaptive methods' leaf priors: a number in (0, 1] "
+                     "(default 1: the training counts as they are) or auto (chosen from the deployment's "
+                     "verdicts by empirical Bayes)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
     run.add_argument("--data-seed", type=_non_negative, default=0, help="seed of the data collection")
     run.add_argument(
@@ -239,6 +256,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         correction=args.correction,
         refit_every=args.refit_every,
         refit_targets=args.refit_targets,
+        prior_weight=args.prior_weight,
         successes=args.successes,
         train_log=args.train_log,
         tau=args.tau,

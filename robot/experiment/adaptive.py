@@ -1,9 +1,9 @@
 """A planner that learns from the deployment's verdicts (the ``adaptive-*`` methods).
 
 It starts from the JPT fitted in the training world. Every verdict of its own attempts updates the success
-statistics of the JPT leaf that holds the tested plan, Beta-style: with ``n_l`` training rows of which
-``s_l`` successes (the leaf's fitted P(success | leaf) times its rows, pseudo-rows included) as the prior,
-and ``m_l`` deployment attempts of which ``k_l`` passed, the leaf's success probability becomes
+statistics of the JPT leaf that holds the tested plan, Beta-style: with ``n_l`` rows of which ``s_l``
+successes (the leaf's fitted P(success | leaf) times its rows, pseudo-rows included) as the prior, and
+``m_l`` deployment attempts of which ``k_l`` passed, the leaf's success probability becomes
 ``(s_l + k_l) / (n_l + m_l)``; its effect factor is rescaled to it (the two sides of the success event keep
 their shapes). The update works on the compiled table (the leaf is the table's component, its effect factor
 a row of the table's cells or symbolic probabilities), so no recompilation is needed. The planning
@@ -18,6 +18,16 @@ certified in full. The refit is a function the pipeline passes in; by default it
 effect alone (``ExperimentConfig.refit_targets``): the deployment attempts are the planner's own samples, so
 the joint criterion of all six variables splits where they are dense, and its leaves keep passing and
 failing plans together, which no reweighting of leaves can then separate.
+
+The prior weight ``a0`` (``prior_weight``; a power prior, Ibrahim & Chen, Statistical Science 2000) says how
+much a training row counts as evidence about the deployment world: the prior keeps its mean ``s_l / n_l``
+and holds ``a0 t_l + d_l`` rows, ``t_l`` of the leaf's rows from the training log and ``d_l`` from the
+deployment attempts the last refit saw (``d_l = 0`` before the first refit; shares of the leaf's rows, by
+routing them). ``a0 = 1``, the default, is the count prior above. ``"auto"`` chooses ``a0`` after every
+batch of verdicts by empirical Bayes: the value of ``PRIOR_WEIGHT_GRID`` under which the verdicts since the
+last refit are most likely (the product over leaves of their Beta-Bernoulli marginal likelihoods, which is
+also the product of each verdict's prediction from the verdicts before it), the largest one on ties. The
+training world then counts as far as the deployment's verdicts confirm it.
 
 The state after a chunk depends only on the attempts before it (the counts add, and a refit sees all of
 them), so a resumed run rebuilds it exactly from the stored episodes (:meth:`AdaptiveJpt.replay`).
@@ -53,26 +63,47 @@ class AdaptiveJpt:
             ``reverify(certified_diagnoser, certificate)``).
         refit: fits a new JPT with the run's settings on the training rows plus the deployment rows it is
             given (``[M, 6]``, planner frame, as tested).
+        prior_weight: ``a0`` in (0, 1], the weight of a training row in the leaves' prior, or ``"auto"``
+            (empirical Bayes; see the module docstring).
+
+    Raises:
+        ValueError: a ``prior_weight`` that is neither ``"auto"`` nor in (0, 1].
     """
 
-    def __init__(self, circuit: Any, training: Tensor, tau: float, build: Build, refit: Refit):
+    def __init__(self, circuit: Any, training: Tensor, tau: float, build: Build, refit: Refit,
+                 prior_weight: float | str = 1.0):
+        check_prior_weight(prior_weight)
         self.training, self.tau, self.build, self._refit = training, tau, build, refit
+        self.prior_weight = prior_weight
         self.deployed: list[Tensor] = []
         self.refits = 0
-        self._reset(circuit, len(training))
+        self._reset(circuit, training[:0])
 
-    def _reset(self, circuit: Any, rows: int) -> None:
-        """Start from ``circuit`` (fitted on ``rows`` rows), certified in full."""
+    def _reset(self, circuit: Any, deployed: Tensor) -> None:
+        """Start from ``circuit`` (fitted on the training rows plus ``deployed [M, 6]``), certified in full."""
         self.table = circuit.table
         self.planner, self.diagnoser = self.build(self.table)
         self.certified, self.certificate = self.diagnoser, self.diagnoser.verify()
         self._check(self.certificate)
         self.effect = self.table.variables[-1]
         self.slot = self.table.slot[len(self.table.variables) - 1]
-        self.prior_rows = self.table.log_weights.exp() * rows
-        self.prior_successes = success_shares(self.table, self.tau) * self.prior_rows
+        self.prior_rows = self.table.log_weights.exp() * (len(self.training) + len(deployed))
+        self.prior_share = success_shares(self.table, self.tau)
+        self.prior_training_share = self._training_share(deployed)
         self.rows = torch.zeros_like(self.prior_rows)
         self.successes = torch.zeros_like(self.prior_rows)
+        self.weight = 1.0
+
+    def _training_share(self, deployed: Tensor) -> Tensor:
+        """``[L]`` the share of each leaf's data rows that come from the training log (1 where there are no
+        deployed rows, or the leaf holds no row)."""
+        if not len(deployed):
+            return torch.ones_like(self.prior_rows)
+        size = self.table.num_components
+        training = torch.bincount(leaf_of(self.table, self.training), minlength=size).to(torch.float64)
+        recorded = torch.bincount(leaf_of(self.table, deployed), minlength=size).to(torch.float64)
+        held = training + recorded
+        return torch.where(held > 0, training / held.clamp_min(1.0), 1.0)
 
     @staticmethod
     def _check(certificate: Any) -> None:
@@ -91,10 +122,16 @@ class AdaptiveJpt:
         size = self.table.num_components
         self.rows += torch.bincount(leaf, minlength=size).to(torch.float64)
         self.successes += torch.bincount(leaf, weights=passed.to(torch.float64), minlength=size)
-        touched = torch.unique(leaf)
-        successes, rows_seen = self.prior_successes + self.successes, self.prior_rows + self.rows
-        share = successes[touched] / rows_seen[touched]
-        self.table = _with_success_shares(self.table, self.slot, self.effect, touched, share, self.tau)
+        training = self.prior_rows * self.prior_training_share
+        recorded = self.prior_rows - training
+        if self.prior_weight == "auto":
+            self.weight = empirical_bayes_weight(self.prior_share, training, recorded, self.rows, self.successes)
+        else:
+            self.weight = float(self.prior_weight)
+        prior = self.weight * training + recorded
+        seen = torch.nonzero(self.rows > 0)[:, 0]  # a new weight moves every leaf that has verdicts
+        share = (self.prior_share * prior + self.successes)[seen] / (prior + self.rows)[seen]
+        self.table = _with_success_shares(self.table, self.slot, self.effect, seen, share, self.tau)
         self.planner, self.diagnoser = self.build(self.table)
         self.certificate = self.diagnoser.reverify(self.certified, self.certificate)
         self._check(self.certificate)
@@ -110,7 +147,7 @@ class AdaptiveJpt:
         """Refit on the training rows and every deployment attempt so far."""
         self.refits += 1
         deployed = torch.cat(self.deployed) if self.deployed else self.training[:0]
-        self._reset(self._refit(deployed), len(self.training) + len(deployed))
+        self._reset(self._refit(deployed), deployed)
 
     def replay(self, chunks: list[Tensor], refit_at: list[bool]) -> None:
         """Rebuild the state of a run from its stored chunks, in order: ``chunks[c]`` the rows of chunk c's
@@ -132,6 +169,51 @@ class AdaptiveJpt:
 
     def verify(self) -> Any:
         return self.diagnoser.verify()
+
+
+PRIOR_WEIGHT_GRID = torch.logspace(0.0, -3.0, 31, dtype=torch.float64)  # a0 from 1 down to 1e-3, 10 per decade
+TIE = 1e-9  # relative: log-likelihoods this close are tied
+
+
+def check_prior_weight(prior_weight: float | str) -> None:
+    """Raise ValueError unless ``prior_weight`` is ``"auto"`` or a number in (0, 1]."""
+    if prior_weight == "auto":
+        return
+    if isinstance(prior_weight, str) or not 0.0 < float(prior_weight) <= 1.0:
+        raise ValueError(f"prior_weight must be 'auto' or a number in (0, 1], got {prior_weight!r}")
+
+
+def empirical_bayes_weight(share: Tensor, training: Tensor, recorded: Tensor, rows: Tensor,
+                           successes: Tensor) -> float:
+    """The power prior's ``a0`` in ``PRIOR_WEIGHT_GRID`` under which the verdicts are most likely.
+
+    Leaf ``l`` has the prior Beta(``share_l n_l``, ``(1 - share_l) n_l``) with ``n_l = a0 training_l +
+    recorded_l`` rows, and ``successes_l`` of its ``rows_l`` verdicts passed; their likelihood is
+    ``B(share_l n_l + successes_l, (1 - share_l) n_l + rows_l - successes_l) / B(share_l n_l, (1 - share_l)
+    n_l)``. Leaves whose prior puts all its mass on one side (``share`` 0 or 1) or holds no row, and leaves
+    without verdicts, do not depend on ``a0`` and are left out. Ties (no leaf with two verdicts, say) go to
+    the largest ``a0``.
+
+    Args:
+        share, training, recorded, rows, successes: ``[L]`` per leaf: the prior's P(success), its rows
+            from the training log and from recorded deployment attempts, the verdicts since then and how
+            many passed.
+    """
+    informative = (rows > 0) & (share > 0) & (share < 1) & (training + recorded > 0)
+    if not bool(informative.any()):
+        return float(PRIOR_WEIGHT_GRID[0])
+    p, t, d = share[informative], training[informative], recorded[informative]
+    m, k = rows[informative], successes[informative]
+    n = PRIOR_WEIGHT_GRID[:, None] * t + d  # [G, L']
+    alpha, beta = p * n, (1.0 - p) * n
+    log_likelihood = (_log_beta(alpha + k, beta + m - k) - _log_beta(alpha, beta)).sum(1)  # [G]
+    best = log_likelihood.max()
+    ties = log_likelihood >= best - TIE * max(1.0, abs(float(best)))  # rounding of lgamma is not a preference
+    return float(PRIOR_WEIGHT_GRID[int(torch.nonzero(ties)[0, 0])])
+
+
+def _log_beta(a: Tensor, b: Tensor) -> Tensor:
+    return torch.lgamma(a) + torch.lgamma(b) - torch.lgamma(a + b)
 
 
 def _with_success_shares(table: Any, slot: int, effect: Any, components: Tensor, share: Tensor, tau: float):

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError
+from robot.experiment.adaptive import check_prior_weight
 from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
 from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
@@ -33,12 +34,12 @@ TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
     "protocol", "effect", "rule", "typicality", "correct_when", "correction", "refit_every",
-    "refit_targets", "train_log_sha256", "worlds_sha256",
+    "refit_targets", "prior_weight", "train_log_sha256", "worlds_sha256",
 )
 REFIT_TARGETS = ("effect", "all")
 # what a store written before a setting existed ran with (its resume settings lack the key)
 SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all",
-                            "train_log_sha256": None, "worlds_sha256": None}
+                            "prior_weight": 1.0, "train_log_sha256": None, "worlds_sha256": None}
 UNRECORDED_IN_OLDER_STORES = ("worlds_sha256",)  # None there: not recorded, so not compared
 UNUSED_WITH_TRAIN_LOG = ("successes", "collect_batch")  # collection settings: None where a log replaces it
 
@@ -86,13 +87,15 @@ class ExperimentConfig:
     ``robot.experiment.planner.CORRECT_WHEN``) and how it is drawn (``correction``, ``CORRECTIONS``:
     ``cell``, the paper's, or ``verified``, which keeps what the verdict vouched for); how often adaptive methods refit
     (``refit_every`` iterations) and which variables their refits' splits are chosen for (``refit_targets``:
-    ``effect``, the default, or ``all``, the first fit's joint criterion); chunk and collection batch sizes;
+    ``effect``, the default, or ``all``, the first fit's joint criterion) and the weight of a training row in
+    their leaves' prior (``prior_weight``: a number in (0, 1], default 1, or ``"auto"``,
+    ``robot.experiment.adaptive``); chunk and collection batch sizes;
     where to write (``out``, ``db_url``); ``resume``, ``progress``, ``plots``, ``workers``.
 
     Raises:
         ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction or
-            refit_targets, a count below 1, a ``refit_every`` that is not a multiple of ``chunk_size`` or a
-            non-finite tau.
+            refit_targets, a prior_weight that is neither "auto" nor in (0, 1], a count below 1, a
+            ``refit_every`` that is not a multiple of ``chunk_size`` or a non-finite tau.
         EpisodeStoreError: a ``train_log`` that cannot be read.
     """
 
@@ -116,6 +119,7 @@ class ExperimentConfig:
     correction: str = "cell"
     refit_every: int = 1024
     refit_targets: str = "effect"
+    prior_weight: float | str = 1.0
     chunk_size: int = CHUNK_SIZE
     collect_batch: int = 256
     max_collect_attempts: int = 200_000
@@ -148,6 +152,10 @@ class ExperimentConfig:
                                      ("refit_targets", self.refit_targets, REFIT_TARGETS)):
             if value not in allowed:
                 raise ExperimentError(f"{name} must be one of {allowed}, got {value!r}")
+        try:
+            check_prior_weight(self.prior_weight)
+        except ValueError as error:
+            raise ExperimentError(str(error)) from error
         for name in ("iterations", "seeds", "successes", "max_attempts", "chunk_size", "collect_batch", "workers",
                      "refit_every"):
             if getattr(self, name) < 1:

@@ -634,7 +634,8 @@ def default_components(config: ExperimentConfig) -> Components:
             config.correction,
         ),
         transfer=transfer,
-        learner=lambda circuit, training, build, refit: AdaptiveJpt(circuit, training, config.tau, build, refit),
+        learner=lambda circuit, training, build, refit: AdaptiveJpt(circuit, training, config.tau, build, refit,
+                                                                    config.prior_weight),
     )
 
 

@@ -6,8 +6,10 @@ import math
 import pytest
 import torch
 from experiment_fakes import feasible
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from robot.experiment.adaptive import AdaptiveJpt
+from robot.experiment.adaptive import PRIOR_WEIGHT_GRID, AdaptiveJpt, empirical_bayes_weight
 from robot.experiment.loop import generator
 from robot.experiment.pipeline import uniform_plans
 from robot.experiment.planner import CausalDiagnoser, JptPlanner
@@ -141,3 +143,97 @@ def test_a_refit_for_the_effect_moves_the_planner_to_where_the_deployment_passes
         rates[targets] = float(passes(JptPlanner(refitted, TAU).sample(4000, generator(3))).double().mean())
     assert rates[None] > float(passes(drawn).double().mean())  # both learn something
     assert rates[("z",)] > rates[None] + 0.05
+
+
+def test_a_prior_weight_discounts_the_training_rows(circuit):
+    """With a0 = 0.1 every training row counts a tenth: the share becomes (a0 n p + k) / (a0 n + m)."""
+    learner = AdaptiveJpt(circuit, DATA, TAU, build, lambda deployed: fit(DATA, deployed), prior_weight=0.1)
+    before = success_shares(learner.table, TAU)
+    plans = PLANS[feasible(PLANS)][:60]
+    verdicts = torch.arange(60) % 3 == 0  # a third pass
+    learner.observe(torch.cat([plans, torch.where(verdicts, 0.9, 0.0).double()[:, None]], 1))
+    leaf = learner.table.routing.lookup(plans)
+    after = success_shares(learner.table, TAU)
+    for l in torch.unique(leaf).tolist():
+        n = 0.1 * float(learner.table.log_weights.exp()[l]) * len(DATA)
+        m, k = int((leaf == l).sum()), int(verdicts[leaf == l].sum())
+        assert float(after[l]) == pytest.approx((n * float(before[l]) + k) / (n + m), rel=1e-9)
+    assert learner.weight == 0.1
+
+
+def _prequential_log_likelihood(a0, share, training, rows, successes, order):
+    """Each verdict's log prediction from the verdicts of its leaf before it, one at a time."""
+    total = 0.0
+    for leaf in range(len(share)):
+        n = a0 * float(training[leaf])
+        s, seen = n * float(share[leaf]), n
+        for passed in order[leaf]:
+            p = s / seen
+            total += math.log(p if passed else 1.0 - p)
+            s, seen = s + passed, seen + 1
+    return total
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.floats(0.05, 0.95), st.integers(1, 60), st.integers(0, 8), st.floats(0, 1)),
+                min_size=1, max_size=6))
+def test_empirical_bayes_weight_maximises_the_verdicts_likelihood(leaves):
+    """Against brute force: the a0 of the grid whose one-verdict-at-a-time predictions are most likely."""
+    share = torch.tensor([p for p, *_ in leaves], dtype=torch.float64)
+    training = torch.tensor([float(n) for _, n, _, _ in leaves], dtype=torch.float64)
+    rows = torch.tensor([float(m) for _, _, m, _ in leaves], dtype=torch.float64)
+    successes = torch.tensor([float(round(m * q)) for _, _, m, q in leaves], dtype=torch.float64)
+    order = [[1] * int(k) + [0] * int(m - k) for m, k in zip(rows, successes, strict=True)]
+    chosen = empirical_bayes_weight(share, training, torch.zeros_like(share), rows, successes)
+    scores = [_prequential_log_likelihood(float(a0), share, training, rows, successes, order)
+              for a0 in PRIOR_WEIGHT_GRID]
+    best = max(scores)
+    assert chosen in [float(a0) for a0, score in zip(PRIOR_WEIGHT_GRID, scores, strict=True)
+                      if score >= best - 1e-9 * max(1.0, abs(best))]
+    if not bool((rows > 1).any()):  # no leaf with two verdicts: the likelihood does not depend on a0
+        assert chosen == 1.0
+
+
+def test_empirical_bayes_trusts_a_prior_the_verdicts_confirm_and_discounts_one_they_refute():
+    gen = torch.Generator().manual_seed(5)
+    share = torch.rand(200, generator=gen, dtype=torch.float64) * 0.8 + 0.1
+    training, rows = torch.full((200,), 40.0, dtype=torch.float64), torch.full((200,), 30.0, dtype=torch.float64)
+    confirmed = torch.binomial(rows, share, generator=gen)
+    refuted = torch.binomial(rows, 1.0 - share, generator=gen)  # the deployment flips every leaf
+    none = torch.zeros(200, dtype=torch.float64)
+    assert empirical_bayes_weight(share, training, none, rows, confirmed) >= 0.5
+    assert empirical_bayes_weight(share, training, none, rows, refuted) <= 0.05
+    # recorded deployment rows are not discounted: a prior made of them alone keeps its weight
+    assert empirical_bayes_weight(share, none, training, rows, refuted) == 1.0
+
+
+def test_auto_weight_learns_faster_from_a_refuting_deployment_and_replays(circuit):
+    """Deployment failures where the training world passed: the automatic weight discounts the prior, so
+    the failing leaves' shares drop further than with the full prior; a replay rebuilds the same state,
+    refits included, and after a refit the deployment rows it saw keep their full weight."""
+    plans = PLANS[feasible(PLANS)][:400]
+    failures = torch.cat([plans, torch.zeros(400, 1, dtype=torch.float64)], 1)
+    full, auto = adaptive(circuit), AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), "auto")
+    full.observe(failures)
+    auto.observe(failures)
+    leaf = torch.unique(auto.table.routing.lookup(plans))
+    assert auto.weight < 0.1
+    assert bool((success_shares(auto.table, TAU)[leaf] < success_shares(full.table, TAU)[leaf]).all())
+    assert auto.certificate.passed
+    auto.refit()
+    table = auto.table
+    held = torch.bincount(table.routing.lookup(DATA), minlength=table.num_components).double()
+    recorded = torch.bincount(table.routing.lookup(failures), minlength=table.num_components).double()
+    expected = torch.where(held + recorded > 0, held / (held + recorded).clamp_min(1), 1.0)
+    assert torch.equal(auto.prior_training_share, expected)
+    auto.observe(failures[:100])
+    replayed = AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), "auto")
+    replayed.replay([failures, failures[:100]], [False, True])
+    assert replayed.weight == auto.weight
+    assert torch.equal(success_shares(replayed.table, TAU), success_shares(auto.table, TAU))
+
+
+def test_a_prior_weight_outside_its_range_is_refused(circuit):
+    for weight in (0.0, 1.01, "sometimes", float("nan")):
+        with pytest.raises(ValueError, match="prior_weight must be 'auto' or a number in"):
+            AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), weight)

@@ -27,6 +27,8 @@ def test_help_and_usage_errors(capsys):
         (["experiment", "--out", "x", "--seeds", "0"], ">= 1"),
         (["experiment", "--out", "x", "--jpt", "medium"], "invalid choice"),
         (["experiment", "--out", "x", "--correct-when", "sometimes"], "invalid choice"),
+        (["experiment", "--out", "x", "--prior-weight", "0"], "must be auto or a number in"),
+        (["experiment", "--out", "x", "--prior-weight", "often"], "must be auto or a number in"),
         (["test-plans", "f.csv", "--world", "mars", "--out", "v.csv"], "invalid choice"),
     ):
         try:

@@ -167,12 +167,12 @@ def test_a_resumed_run_refuses_an_edited_world_file(tmp_path):
 
 
 def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp_path):
-    """A store written before ``correct_when``, ``correction`` and ``refit_targets`` existed ran the paper's
-    loop with the joint criterion's refits: it resumes with those values and is refused, naming the setting,
-    with others."""
+    """A store written before ``correct_when``, ``correction``, ``refit_targets`` and ``prior_weight`` existed
+    ran the paper's loop with the joint criterion's refits and the full prior: it resumes with those values
+    and is refused, naming the setting, with others."""
     experiment(config(tmp_path, jpts=("high",), iterations=16, seeds=1, refit_targets="all"), fake_components())
     store = open_store(config(tmp_path, jpts=("high",), refit_targets="all", resume=True))
-    newer = ("correct_when", "correction", "refit_targets")
+    newer = ("correct_when", "correction", "refit_targets", "prior_weight")
     older = {k: v for k, v in store.get_meta("settings").items() if k not in newer}
     store.set_meta("settings", older)
     store.close()
@@ -181,6 +181,9 @@ def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp
     with pytest.raises(ExperimentError, match="settings differ.*correction.*'cell', 'verified'"):
         experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
                           correction="verified", resume=True), fake_components())
+    with pytest.raises(ExperimentError, match="settings differ.*prior_weight.*1.0, 'auto'"):
+        experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
+                          prior_weight="auto", resume=True), fake_components())
     summary = experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
                                 resume=True), fake_components())
     assert summary["high"]["baseline"]["tester_calls"]["n_seeds"] == 1
@@ -200,6 +203,9 @@ def test_bad_settings():
         ExperimentConfig(out="x", refit_targets="causes")
     with pytest.raises(ExperimentError, match="correction must be one of"):
         ExperimentConfig(out="x", correction="nearest")
+    for weight in (0, 1.5, float("nan"), "half"):
+        with pytest.raises(ExperimentError, match="prior_weight must be 'auto' or a number in"):
+            ExperimentConfig(out="x", prior_weight=weight)
 
 
 def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
