@@ -44,7 +44,7 @@ import torch
 from torch import Tensor
 
 from robot.experiment.anatomy import evenly_spaced, plan_tensor
-from robot.experiment.config import ExperimentConfig, Protocol
+from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
 from robot.experiment.pipeline import (
     COLLECT_RUN,
@@ -62,18 +62,9 @@ from torch_causal_pc.errors import CircuitError, ZeroProbabilityError
 RESULTS = Path(__file__).resolve().parent / "results"
 RUN_KEYS = ("jpts", "methods", "iterations", "seeds", "successes", "data_seed", "max_attempts", "tau", "train_log",
             "train_world", "deploy_world", "effect", "rule", "typicality", "correct_when", "correction",
-            "collect_batch", "max_collect_attempts")
+            "collect_batch", "max_collect_attempts")  # the settings the results file records
 NARROW = 0.005  # m: a cell narrower than this counts as narrow
 SEED = 10_000  # plan b's draws use generator seed SEED + b, in every sampler
-
-
-def run_config(folder: Path, db_url: str | None = None) -> ExperimentConfig:
-    """The settings of the run in ``folder`` (its ``summary.json``), its store at ``db_url`` (default: the
-    folder's sqlite file)."""
-    settings = json.loads((folder / "summary.json").read_text())["settings"]
-    return ExperimentConfig(out=folder, protocol=Protocol(**settings["protocol"]), db_url=db_url,
-                            **{key: tuple(v) if isinstance(v, list) else v
-                               for key, v in ((key, settings[key]) for key in RUN_KEYS)})
 
 
 def _generator(b: int) -> torch.Generator:
@@ -253,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.plans < 1 or args.draws < 1:
         print("error: --plans and --draws must be >= 1", file=sys.stderr)
         return 2
-    config = run_config(args.run, args.db)
+    config = ExperimentConfig.of_run(args.run, args.db)
     jpts = args.jpts.split(",") if args.jpts else list(config.jpts)
     unknown = [jpt for jpt in jpts if jpt not in config.jpts]
     if unknown:

@@ -11,8 +11,9 @@ switch: ``paper-text`` (the pipeline the paper's text describes) makes none, ``p
 from __future__ import annotations
 
 import hashlib
+import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError
@@ -167,6 +168,27 @@ class ExperimentConfig:
             )
         if not math.isfinite(self.tau):
             raise ExperimentError(f"tau must be finite, got {self.tau}")
+
+    @classmethod
+    def of_run(cls, folder: str | Path, db_url: str | None = None) -> ExperimentConfig:
+        """The settings of the finished run in ``folder`` (its ``summary.json``), with its store at ``db_url``
+        (default: the folder's sqlite file); a setting the run's summary lacks (written before the setting
+        existed) takes what such runs ran with (``SETTINGS_OF_OLDER_STORES``), else its default.
+
+        Raises:
+            ExperimentError: ``folder`` holds no readable ``summary.json`` with settings.
+        """
+        folder = Path(folder)
+        try:
+            stored = json.loads((folder / "summary.json").read_text())["settings"]
+        except (OSError, ValueError, KeyError, TypeError) as error:
+            raise ExperimentError(f"{folder}: no finished run's summary.json with settings ({error})") from error
+        names = {f.name for f in fields(cls) if f.init} - {"out", "db_url"}
+        settings = {**{k: v for k, v in SETTINGS_OF_OLDER_STORES.items() if k in names}, **stored}
+        settings = {k: tuple(v) if isinstance(v, list) else v for k, v in settings.items() if k in names}
+        if isinstance(settings.get("protocol"), dict):
+            settings["protocol"] = Protocol(**settings["protocol"])
+        return cls(out=folder, db_url=db_url, **settings)
 
     @property
     def worlds_sha256(self) -> str:

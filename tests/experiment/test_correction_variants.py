@@ -32,7 +32,7 @@ def test_the_study_compares_every_correction_on_a_finished_run(tmp_path, monkeyp
     assert "| cell |" in (tmp_path / "correction_variants_data_seed_0.md").read_text()
     # a run whose reference method has no unconstrained rejection: nothing to study, said so
     monkeypatch.setattr(correction_variants, "unconstrained_rejections", lambda episodes: episodes.iloc[:0])
-    empty = correction_variants.study(correction_variants.run_config(run), "high", 12, 2)
+    empty = correction_variants.study(ExperimentConfig.of_run(run), "high", 12, 2)
     assert empty["plans"] == 0 and empty["corrections"] == {}
     assert "No rejected unconstrained plan" in correction_variants.markdown([empty], run)
     assert correction_variants.main([str(run), "--jpts", "degraded", "--results", str(tmp_path)]) == 2

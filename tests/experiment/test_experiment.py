@@ -347,3 +347,21 @@ def test_a_store_without_episodes_holds_no_run(tmp_path):
                    fake_components())
     summary = experiment(config(tmp_path / "run", jpts=("high",), iterations=16, seeds=1), fake_components())
     assert summary["settings"]["iterations"] == 16 and summary["collection"]["source"] == "uniform"
+
+
+def test_a_finished_runs_settings_are_read_back_from_its_summary(tmp_path):
+    """``ExperimentConfig.of_run``: the settings a run's summary records, an older summary's missing settings
+    as such runs ran, and a folder without a run refused, named."""
+    ran = config(tmp_path, jpts=("high",), iterations=16, seeds=1, prior_weight="auto", correction="verified")
+    experiment(ran, fake_components())
+    again = ExperimentConfig.of_run(tmp_path)
+    assert again.resume_settings() == ran.resume_settings()
+    assert (again.iterations, again.seeds, again.jpts, again.methods) == (16, 1, ("high",), ran.methods)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("prior_weight", "refit_targets"):
+        del summary["settings"][key]
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    older = ExperimentConfig.of_run(tmp_path, db_url="sqlite:///elsewhere.sqlite")
+    assert (older.prior_weight, older.refit_targets, older.url) == (1.0, "all", "sqlite:///elsewhere.sqlite")
+    with pytest.raises(ExperimentError, match=f"{tmp_path / 'none'}: no finished run's summary.json"):
+        ExperimentConfig.of_run(tmp_path / "none")
