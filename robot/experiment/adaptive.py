@@ -179,7 +179,11 @@ def check_prior_weight(prior_weight: float | str) -> None:
     """Raise ValueError unless ``prior_weight`` is ``"auto"`` or a number in (0, 1]."""
     if prior_weight == "auto":
         return
-    if isinstance(prior_weight, str) or not 0.0 < float(prior_weight) <= 1.0:
+    try:
+        valid = not isinstance(prior_weight, (str, bool)) and 0.0 < float(prior_weight) <= 1.0
+    except (TypeError, ValueError):
+        valid = False
+    if not valid:
         raise ValueError(f"prior_weight must be 'auto' or a number in (0, 1], got {prior_weight!r}")
 
 

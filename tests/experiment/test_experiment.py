@@ -203,7 +203,7 @@ def test_bad_settings():
         ExperimentConfig(out="x", refit_targets="causes")
     with pytest.raises(ExperimentError, match="correction must be one of"):
         ExperimentConfig(out="x", correction="nearest")
-    for weight in (0, 1.5, float("nan"), "half"):
+    for weight in (0, 1.5, float("nan"), "half", None, True):
         with pytest.raises(ExperimentError, match="prior_weight must be 'auto' or a number in"):
             ExperimentConfig(out="x", prior_weight=weight)
 
