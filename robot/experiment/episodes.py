@@ -181,6 +181,13 @@ class EpisodeStore:
             value = connection.execute(sa.select(META.c.value).where(META.c.key == key)).scalar_one_or_none()
         return default if value is None else json.loads(value)
 
+    def meta_items(self, prefix: str) -> dict[str, Any]:
+        """Every meta key that starts with ``prefix`` and its value."""
+        with self.engine.connect() as connection:
+            matching = META.c.key.startswith(prefix, autoescape=True)
+            found = connection.execute(sa.select(META.c.key, META.c.value).where(matching))
+            return {key: json.loads(value) for key, value in found}
+
     def set_meta(self, key: str, value: Any) -> None:
         with self.engine.begin() as connection:
             _put_meta(connection, key, value)

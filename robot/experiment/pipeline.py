@@ -80,7 +80,8 @@ class Components:
     the map of plans [B, 5] from world ``source``'s coordinates (the planner's) into ``target``'s;
     ``uniform(n, generator)`` draws the collection plans; ``learner(circuit, training rows [N, 6], build,
     refit)`` the learning planner of the adaptive methods (``build(circuit)`` gives its planner and
-    diagnoser, ``refit(deployment rows)`` a refit on the training rows plus them)."""
+    diagnoser, ``refit(deployment rows)`` a refit on the training rows plus them; its ``weight``, the prior
+    weight of its last update, is stored after every chunk)."""
 
     judge: Callable[[str, float], Judge]
     fit: Callable[..., Any]
@@ -366,6 +367,24 @@ def _chunks(config: ExperimentConfig, done: set[int]) -> Iterator[tuple[int, lis
             yield chunk, todo
 
 
+PRIOR_WEIGHT_META = "prior weight/"  # + "<jpt>/<method>/<seed>/<chunk>": an adaptive planner's a0 after a chunk
+
+
+def prior_weight_key(jpt: str, method: str, seed: int, chunk: int) -> str:
+    """The store's meta key of the prior weight an adaptive run held after chunk ``chunk``'s last update."""
+    return f"{PRIOR_WEIGHT_META}{jpt}/{method}/{seed}/{chunk}"
+
+
+def recorded_prior_weights(store: EpisodeStore, config: ExperimentConfig, jpt: str, method: str) -> list[list]:
+    """Per block of ``refit_every`` iterations (the anatomy's blocks), per seed: the prior weight the adaptive
+    run of ``jpt``/``method`` held after the chunk holding the block's last iteration (None where the store
+    does not say: stores of versions before it was recorded)."""
+    held = store.meta_items(f"{PRIOR_WEIGHT_META}{jpt}/{method}/")
+    return [[held.get(prior_weight_key(jpt, method, seed, (min(start + config.refit_every, config.iterations) - 1)
+                                       // config.chunk_size)) for seed in range(config.seeds)]
+            for start in range(0, config.iterations, config.refit_every)]
+
+
 def refits_before(chunk: int, config: ExperimentConfig) -> bool:
     """Whether an adaptive run refits before chunk ``chunk``: the chunk starts at a multiple of
     ``refit_every`` (itself a multiple of the chunk size)."""
@@ -498,7 +517,9 @@ def _run_task(state: dict, name: str, seed: int, chunks: tuple, history: dict) -
                 rows.extend(attempt_row(f"{name}/{method_name}", config.deploy_world, method_name, name, seed, a)
                             for a in run)
                 done += len(iterations)
-            store.add(rows)
+            held = {prior_weight_key(name, method_name, seed, chunk): float(specs[method_name].learner.weight)
+                    for method_name, _ in runs if specs[method_name].learner is not None}
+            store.add(rows, held)  # the weights in the same transaction as the chunk's episodes
     finally:
         store.close()
     return done
@@ -567,6 +588,8 @@ def summarize_runs(
             "stages": {m: stage_failures(e, config.seeds) for m, e in runs.items()},
             "pass_rates": {m: pass_rates(e) for m, e in runs.items()},
             "blocks": {m: blocks(e, config.seeds, config.iterations, config.refit_every) for m, e in runs.items()},
+            "prior_weights": {m.name: recorded_prior_weights(store, config, name, m.name)
+                              for m in methods if m.adapts},
             "predicted_correction_success": {
                 m.name: predicted_correction_success(models[name]["diagnoser"], runs[m.name], from_world)
                 for m in methods if m.diagnoses and not m.adapts

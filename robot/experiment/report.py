@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import math
+import statistics
 from pathlib import Path
 from typing import Any
 
@@ -76,14 +77,15 @@ def table(summary: dict[str, Any], name: str) -> str:
         lines.append(_row([f"Retry-attempt reduction vs {reference.label} (%)", *cells]))
     anatomy = runs.get("anatomy")
     if anatomy:
-        lines += ["", anatomy_tables(anatomy, methods)]
+        lines += ["", anatomy_tables(anatomy, methods, summary["settings"].get("prior_weight") == "auto")]
     return "\n".join(lines)
 
 
-def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
+def anatomy_tables(anatomy: dict[str, Any], methods: list, chosen_weights: bool = False) -> str:
     """The anatomy (``robot.experiment.anatomy``) as Markdown: failed attempts by stage and pass rates per
-    method, both per block of iterations where a run has several, and what one cause alone would have
-    fixed."""
+    method, both per block of iterations where a run has several, the prior weights the adaptive methods
+    chose (``chosen_weights``: the run chose them, ``--prior-weight auto``), and what one cause alone would
+    have fixed."""
     stages = sorted({s for m in methods for s in anatomy["stages"][m.name]},
                     key=lambda s: -max(anatomy["stages"][m.name].get(s, 0.0) for m in methods))
     lines = ["*Failed attempts by first failing stage (mean per seed)*", "",
@@ -109,6 +111,8 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list) -> str:
         lines.append(_row([label, *cells]))
     lines += lines_predicted
     lines += _block_table(anatomy.get("blocks", {}), methods)
+    if chosen_weights:
+        lines += _prior_weight_table(anatomy.get("prior_weights", {}), anatomy.get("blocks", {}), methods)
     single = anatomy.get("single_cause")
     if single:
         lines += ["", f"*One cause moved alone to the centre of its recommended cell, the rest kept "
@@ -142,6 +146,25 @@ def _block_table(by_method: dict[str, list], methods: list) -> list[str]:
             own = by_method[m.name][k]
             retry, corrected = (_percent(own["pass_rates"][kind]["pass_rate"]) for kind in ("retry", "corrected"))
             cells.append(f"{own['failed_per_seed']:.1f} ({retry} / {corrected})")
+        lines.append(_row([f"{first}-{last}", *cells]))
+    return lines
+
+
+def _prior_weight_table(by_method: dict[str, list], blocks: dict[str, list], methods: list) -> list[str]:
+    """The prior weight each adaptive method held at the end of each block as Markdown rows: median over
+    seeds [min, max] (nothing where no adaptive method ran)."""
+    adaptive = [m for m in methods if m.name in by_method]
+    if not adaptive:
+        return []
+    lines = ["", "*Prior weight a0 chosen by `--prior-weight auto`, as held at the end of each block: median "
+                 "over seeds [min, max]*", "",
+             _row(["Iterations", *(m.label for m in adaptive)]), _row(["---", *("---:" for _ in adaptive)])]
+    for k, block in enumerate(blocks[adaptive[0].name]):
+        first, last = block["iterations"]
+        cells = []
+        for m in adaptive:
+            held = [w for w in by_method[m.name][k] if w is not None]
+            cells.append(f"{statistics.median(held):.3g} [{min(held):.3g}, {max(held):.3g}]" if held else "n/a")
         lines.append(_row([f"{first}-{last}", *cells]))
     return lines
 

@@ -137,6 +137,7 @@ class FakeLearner:
         self.planner, self.diagnoser = build(circuit)
         self.refit_with, self.training = refit, training
         self.observed, self.refits, self.learned = 0, 0, False
+        self.weight = 1.0  # the prior weight of its last update (it has no prior to weigh)
 
     def observe_verdicts(self, plans: torch.Tensor, verdicts: Verdicts) -> None:
         self.observed += len(plans)

@@ -365,3 +365,31 @@ def test_a_finished_runs_settings_are_read_back_from_its_summary(tmp_path):
     assert (older.prior_weight, older.refit_targets, older.url) == (1.0, "all", "sqlite:///elsewhere.sqlite")
     with pytest.raises(ExperimentError, match=f"{tmp_path / 'none'}: no finished run's summary.json"):
         ExperimentConfig.of_run(tmp_path / "none")
+
+
+def test_the_prior_weights_auto_chose_are_stored_reported_and_rebuilt_on_resume(tmp_path):
+    """With ``--prior-weight auto`` the a0 each adaptive run held after every chunk goes into the store with
+    the chunk's episodes; the summary gives it per block and seed and tables.md a table of it. A run
+    interrupted at iteration 48 and resumed to 80 (its planner replayed from the store, a refit included)
+    records the same weights as the run that went through."""
+    from robot.experiment.adaptive import PRIOR_WEIGHT_GRID
+    from robot.experiment.pipeline import default_components
+
+    settings = dict(jpts=("high",), successes=300, seeds=2, refit_every=32, prior_weight="auto",
+                    methods=("baseline", "adaptive-baseline"))
+    parts, fakes = default_components(config(tmp_path, **settings)), fake_components()
+    parts.judge, parts.transfer, parts.uniform = fakes.judge, fakes.transfer, fakes.uniform  # the real JPTs
+    through = experiment(config(tmp_path / "through", iterations=80, **settings), parts)
+    experiment(config(tmp_path / "resumed", iterations=48, **settings), parts)
+    resumed = experiment(config(tmp_path / "resumed", iterations=80, resume=True, **settings), parts)
+    held = through["high"]["anatomy"]["prior_weights"]
+    assert set(held) == {"adaptive-baseline"}  # only the adaptive methods
+    assert len(held["adaptive-baseline"]) == 3 and all(len(block) == 2 for block in held["adaptive-baseline"])
+    grid = set(PRIOR_WEIGHT_GRID.tolist())
+    assert all(w in grid for block in held["adaptive-baseline"] for w in block)
+    assert resumed["high"]["anatomy"]["prior_weights"] == held
+    text = (tmp_path / "through" / "tables.md").read_text()
+    assert "*Prior weight a0 chosen by `--prior-weight auto`" in text and "| 64-79 |" in text
+    fixed = experiment(config(tmp_path / "fixed", iterations=32, **{**settings, "prior_weight": 0.1}), fakes)
+    assert fixed["high"]["anatomy"]["prior_weights"]["adaptive-baseline"] == [[1.0, 1.0]]  # the fake learner
+    assert "*Prior weight a0" not in (tmp_path / "fixed" / "tables.md").read_text()
