@@ -33,9 +33,7 @@ Writes ``benchmarks/results/correction_variants_data_seed_<N>.{json,md}`` (N the
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
@@ -43,6 +41,8 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from benchmarks.run_study import finished_run, study_parser, write_results
+from robot.errors import ExperimentError
 from robot.experiment.anatomy import evenly_spaced, plan_tensor
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
@@ -59,7 +59,6 @@ from torch_causal_pc.causal.correction import CausalSamplingCorrection
 from torch_causal_pc.core.variables import Symbolic
 from torch_causal_pc.errors import CircuitError, ZeroProbabilityError
 
-RESULTS = Path(__file__).resolve().parent / "results"
 RUN_KEYS = ("jpts", "methods", "iterations", "seeds", "successes", "data_seed", "max_attempts", "tau", "train_log",
             "train_world", "deploy_world", "effect", "rule", "typicality", "correct_when", "correction",
             "collect_batch", "max_collect_attempts")  # the settings the results file records
@@ -228,37 +227,22 @@ def markdown(results: list[dict], folder: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("run", type=Path, help="a finished experiment's output folder (summary.json, store)")
-    parser.add_argument("--jpts", default=None, help="comma-separated JPTs (default: the run's)")
+    parser = study_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--plans", type=int, default=600, help="rejected plans studied per JPT (default 600)")
     parser.add_argument("--draws", type=int, default=3, help="plans drawn per diagnosis and sampler (default 3)")
-    parser.add_argument("--db", default=None, help="the run's store, where it ran with --db (default: the "
-                        "folder's episodes.sqlite)")
-    parser.add_argument("--results", type=Path, default=RESULTS, help="where the json and md go")
     args = parser.parse_args(argv)
-    if not (args.run / "summary.json").is_file():
-        print(f"error: {args.run}: no summary.json (run `python -m robot experiment --out {args.run}` first)",
-              file=sys.stderr)
-        return 2
     if args.plans < 1 or args.draws < 1:
         print("error: --plans and --draws must be >= 1", file=sys.stderr)
         return 2
-    config = ExperimentConfig.of_run(args.run, args.db)
-    jpts = args.jpts.split(",") if args.jpts else list(config.jpts)
-    unknown = [jpt for jpt in jpts if jpt not in config.jpts]
-    if unknown:
-        print(f"error: the run has no JPT {unknown} (it has {list(config.jpts)})", file=sys.stderr)
+    try:
+        config, jpts = finished_run(args)
+    except ExperimentError as error:
+        print(f"error: {error}", file=sys.stderr)
         return 2
     results = [study(config, jpt, args.plans, args.draws) for jpt in jpts]
-    args.results.mkdir(parents=True, exist_ok=True)
-    stem = args.results / f"correction_variants_data_seed_{config.data_seed}"
-    stem.with_suffix(".json").write_text(json.dumps(
-        {"run": str(args.run), "settings": {k: getattr(config, k) for k in RUN_KEYS}, "results": results},
-        indent=1, default=str))
-    text = markdown(results, args.run)
-    stem.with_suffix(".md").write_text(text)
-    print(text)
+    write_results(args, "correction_variants", config,
+                  {"settings": {k: getattr(config, k) for k in RUN_KEYS}, "results": results},
+                  markdown(results, args.run))
     return 0
 
 

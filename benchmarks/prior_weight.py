@@ -20,14 +20,13 @@ put them elsewhere).
 
 from __future__ import annotations
 
-import argparse
-import json
 import sys
 from pathlib import Path
 
 import torch
 from torch import Tensor
 
+from benchmarks.run_study import finished_run, study_parser, write_results
 from robot.errors import ExperimentError
 from robot.experiment.adaptive import empirical_bayes_weight
 from robot.experiment.config import ExperimentConfig
@@ -35,7 +34,6 @@ from robot.experiment.episodes import EpisodeStore
 from robot.experiment.pipeline import COLLECT_RUN, default_components, fit_generator, run_episodes
 from robot.experiment.training import leaf_of, passed_rows, success_shares, training_data
 
-RESULTS = Path(__file__).resolve().parent / "results"
 WEIGHTS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.001)
 CLAMP = 1e-4
 
@@ -118,16 +116,11 @@ def markdown(results: list[dict], folder: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("run", type=Path, help="a finished experiment's output folder (summary.json, store)")
+    parser = study_parser(__doc__.split("\n\n")[0])
     parser.add_argument("--method", default=None, help="the adaptive method studied (default: the run's first)")
-    parser.add_argument("--jpts", default=None, help="comma-separated JPTs (default: the run's)")
-    parser.add_argument("--db", default=None, help="the run's store, where it ran with --db (default: the "
-                        "folder's episodes.sqlite)")
-    parser.add_argument("--results", type=Path, default=RESULTS, help="where the json and md go")
     args = parser.parse_args(argv)
     try:
-        config = ExperimentConfig.of_run(args.run, args.db)
+        config, jpts = finished_run(args)
     except ExperimentError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
@@ -136,18 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     if method not in adaptive:
         print(f"error: the run has no adaptive method {method!r} (it has {adaptive})", file=sys.stderr)
         return 2
-    jpts = args.jpts.split(",") if args.jpts else list(config.jpts)
-    unknown = [jpt for jpt in jpts if jpt not in config.jpts]
-    if unknown:
-        print(f"error: the run has no JPT {unknown} (it has {list(config.jpts)})", file=sys.stderr)
-        return 2
     results = [study(config, jpt, method) for jpt in jpts]
-    args.results.mkdir(parents=True, exist_ok=True)
-    stem = args.results / f"prior_weight_data_seed_{config.data_seed}"
-    stem.with_suffix(".json").write_text(json.dumps({"run": str(args.run), "results": results}, indent=1))
-    text = markdown(results, args.run)
-    stem.with_suffix(".md").write_text(text)
-    print(text)
+    write_results(args, "prior_weight", config, {"results": results}, markdown(results, args.run))
     return 0
 
 

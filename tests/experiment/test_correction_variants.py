@@ -9,7 +9,7 @@ from robot.experiment.config import ExperimentConfig
 from robot.experiment.pipeline import experiment
 
 
-def test_the_study_compares_every_correction_on_a_finished_run(tmp_path, monkeypatch):
+def test_the_study_compares_every_correction_on_a_finished_run(tmp_path, monkeypatch, capsys):
     from robot.experiment.planner import CausalDiagnoser, JptPlanner
     from robot.experiment.training import JPT_SETTINGS, fit_planner_jpt
 
@@ -35,9 +35,11 @@ def test_the_study_compares_every_correction_on_a_finished_run(tmp_path, monkeyp
     empty = correction_variants.study(ExperimentConfig.of_run(run), "high", 12, 2)
     assert empty["plans"] == 0 and empty["corrections"] == {}
     assert "No rejected unconstrained plan" in correction_variants.markdown([empty], run)
+    capsys.readouterr()
     assert correction_variants.main([str(run), "--jpts", "degraded", "--results", str(tmp_path)]) == 2
+    assert "the run has no JPT ['degraded'] (it has ['high'])" in capsys.readouterr().err
 
 
 def test_the_study_needs_a_finished_run(tmp_path, capsys):
     assert correction_variants.main([str(tmp_path)]) == 2
-    assert "no summary.json" in capsys.readouterr().err
+    assert "no finished run's summary.json" in capsys.readouterr().err
