@@ -20,10 +20,13 @@ the joint criterion of all six variables splits where they are dense, and its le
 failing plans together, which no reweighting of leaves can then separate.
 
 The prior weight ``a0`` (``prior_weight``; a power prior, Ibrahim & Chen, Statistical Science 2000) says how
-much a training row counts as evidence about the deployment world: the prior keeps its mean ``s_l / n_l``
-and holds ``a0 t_l + d_l`` rows, ``t_l`` of the leaf's rows from the training log and ``d_l`` from the
-deployment attempts the last refit saw (``d_l = 0`` before the first refit; shares of the leaf's rows, by
-routing them). ``a0 = 1``, the default, is the count prior above. ``"auto"`` chooses ``a0`` after every
+much a training row counts as evidence about the deployment world. Of a leaf's ``n_l`` rows, ``t_l`` come
+from the training log and ``d_l`` from the deployment attempts the last refit saw (``d_l = 0`` before the
+first refit; shares of the leaf's rows, by routing them); ``p^d_l`` of the latter passed, which leaves
+``p^t_l`` for the training rows (``n_l p_l = t_l p^t_l + d_l p^d_l``, ``p_l = s_l / n_l``; ``p^t_l = p_l``
+before the first refit; kept in [0, 1]). The prior holds ``a0 t_l + d_l`` rows of which ``a0 t_l p^t_l +
+d_l p^d_l`` successes: a training row counts ``a0`` times, a deployment row the refit saw fully, in the
+rows and in the successes. ``a0 = 1``, the default, is the count prior above. ``"auto"`` chooses ``a0`` after every
 batch of verdicts by empirical Bayes: the value of ``PRIOR_WEIGHT_GRID`` under which the verdicts since the
 last refit are most likely (the product over leaves of their Beta-Bernoulli marginal likelihoods, which is
 also the product of each verdict's prediction from the verdicts before it), the largest one on ties. The
@@ -90,6 +93,7 @@ class AdaptiveJpt:
         self.prior_rows = self.table.log_weights.exp() * (len(self.training) + len(deployed))
         self.prior_share = success_shares(self.table, self.tau)
         self.prior_training_share = self._training_share(deployed)
+        self.prior_excess = self._training_excess(deployed)
         self.rows = torch.zeros_like(self.prior_rows)
         self.successes = torch.zeros_like(self.prior_rows)
         self.weight = 1.0
@@ -104,6 +108,22 @@ class AdaptiveJpt:
         recorded = torch.bincount(leaf_of(self.table, deployed), minlength=size).to(torch.float64)
         held = training + recorded
         return torch.where(held > 0, training / held.clamp_min(1.0), 1.0)
+
+    def _training_excess(self, deployed: Tensor) -> Tensor:
+        """``[L]`` how many more successes each leaf's training rows hold than its share gives them:
+        ``t_l (p^t_l - p_l) = d_l (p_l - p^d_l)`` (see the module docstring), kept to what ``t_l`` rows can
+        hold; 0 where the leaf holds no deployed row."""
+        if not len(deployed):
+            return torch.zeros_like(self.prior_rows)
+        size = self.table.num_components
+        leaf = leaf_of(self.table, deployed)
+        count = torch.bincount(leaf, minlength=size).to(torch.float64)
+        passed = torch.bincount(leaf, weights=passed_rows(self.effect, deployed[:, -1], self.tau).to(torch.float64),
+                                minlength=size)
+        deployed_share = torch.where(count > 0, passed / count.clamp_min(1.0), self.prior_share)
+        training = self.prior_rows * self.prior_training_share
+        excess = (self.prior_rows - training) * (self.prior_share - deployed_share)
+        return torch.minimum(torch.maximum(excess, -training * self.prior_share), training * (1 - self.prior_share))
 
     @staticmethod
     def _check(certificate: Any) -> None:
@@ -125,12 +145,14 @@ class AdaptiveJpt:
         training = self.prior_rows * self.prior_training_share
         recorded = self.prior_rows - training
         if self.prior_weight == "auto":
-            self.weight = empirical_bayes_weight(self.prior_share, training, recorded, self.rows, self.successes)
+            self.weight = empirical_bayes_weight(self.prior_share, training, recorded, self.rows, self.successes,
+                                                 self.prior_excess)
         else:
             self.weight = float(self.prior_weight)
         prior = self.weight * training + recorded
+        prior_successes = self.prior_share * prior - (1.0 - self.weight) * self.prior_excess  # a0 = 1: s_l
         seen = torch.nonzero(self.rows > 0)[:, 0]  # a new weight moves every leaf that has verdicts
-        share = (self.prior_share * prior + self.successes)[seen] / (prior + self.rows)[seen]
+        share = (prior_successes + self.successes)[seen] / (prior + self.rows)[seen]
         self.table = _with_success_shares(self.table, self.slot, self.effect, seen, share, self.tau)
         self.planner, self.diagnoser = self.build(self.table)
         self.certificate = self.diagnoser.reverify(self.certified, self.certificate)
@@ -188,28 +210,33 @@ def check_prior_weight(prior_weight: float | str) -> None:
 
 
 def empirical_bayes_weight(share: Tensor, training: Tensor, recorded: Tensor, rows: Tensor,
-                           successes: Tensor) -> float:
+                           successes: Tensor, excess: Tensor | None = None) -> float:
     """The power prior's ``a0`` in ``PRIOR_WEIGHT_GRID`` under which the verdicts are most likely.
 
-    Leaf ``l`` has the prior Beta(``share_l n_l``, ``(1 - share_l) n_l``) with ``n_l = a0 training_l +
-    recorded_l`` rows, and ``successes_l`` of its ``rows_l`` verdicts passed; their likelihood is
-    ``B(share_l n_l + successes_l, (1 - share_l) n_l + rows_l - successes_l) / B(share_l n_l, (1 - share_l)
-    n_l)``. Leaves whose prior puts all its mass on one side (``share`` 0 or 1) or holds no row, and leaves
-    without verdicts, do not depend on ``a0`` and are left out. Ties (no leaf with two verdicts, say) go to
-    the largest ``a0``.
+    Leaf ``l`` has the prior Beta(``alpha_l``, ``n_l - alpha_l``) with ``n_l = a0 training_l + recorded_l``
+    rows and ``alpha_l = share_l n_l - (1 - a0) excess_l`` successes (the successes of ``a0`` times its
+    training rows and of its recorded rows; see the module docstring), and ``successes_l`` of its
+    ``rows_l`` verdicts passed; their likelihood is ``B(alpha_l + successes_l, n_l - alpha_l + rows_l -
+    successes_l) / B(alpha_l, n_l - alpha_l)``. Leaves whose prior puts all its mass on one side (``share``
+    0 or 1) or holds no row, and leaves without verdicts, do not depend on ``a0`` and are left out. Ties
+    (no leaf with two verdicts, say) go to the largest ``a0``.
 
     Args:
         share, training, recorded, rows, successes: ``[L]`` per leaf: the prior's P(success), its rows
             from the training log and from recorded deployment attempts, the verdicts since then and how
             many passed.
+        excess: ``[L]`` how many more successes the training rows hold than ``share`` gives them (None: 0,
+            as before any recorded row).
     """
     informative = (rows > 0) & (share > 0) & (share < 1) & (training + recorded > 0)
     if not bool(informative.any()):
         return float(PRIOR_WEIGHT_GRID[0])
     p, t, d = share[informative], training[informative], recorded[informative]
     m, k = rows[informative], successes[informative]
-    n = PRIOR_WEIGHT_GRID[:, None] * t + d  # [G, L']
-    alpha, beta = p * n, (1.0 - p) * n
+    e = torch.zeros_like(p) if excess is None else excess[informative]
+    a0 = PRIOR_WEIGHT_GRID[:, None]
+    n = a0 * t + d  # [G, L']
+    alpha, beta = p * n - (1.0 - a0) * e, (1.0 - p) * n + (1.0 - a0) * e
     log_likelihood = (_log_beta(alpha + k, beta + m - k) - _log_beta(alpha, beta)).sum(1)  # [G]
     best = log_likelihood.max()
     ties = log_likelihood >= best - TIE * max(1.0, abs(float(best)))  # rounding of lgamma is not a preference

@@ -161,12 +161,44 @@ def test_a_prior_weight_discounts_the_training_rows(circuit):
     assert learner.weight == 0.1
 
 
-def _prequential_log_likelihood(a0, share, training, rows, successes, order):
-    """Each verdict's log prediction from the verdicts of its leaf before it, one at a time."""
+def test_after_a_refit_a_training_row_counts_a0_times_in_the_successes_too(circuit):
+    """After a refit a leaf holds training and deployment rows; with a0 = 0.1 its prior is the power prior
+    (0.1 s_t + s_d) / (0.1 t + d) of its routed rows (up to the fit's pseudo-rows), not the mixed share with
+    fewer rows; with a0 = 1 it is the refit's own share with all its rows."""
+    plans = PLANS[feasible(PLANS)][:400]
+    deployed = torch.cat([plans, torch.where(torch.arange(400) % 2 == 0, 0.9, 0.0).double()[:, None]], 1)
+    later = torch.cat([PLANS[:300], torch.zeros(300, 1, dtype=torch.float64)], 1)
+    learners = {a0: AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), a0) for a0 in (0.1, 1.0)}
+    for learner in learners.values():
+        learner.observe(deployed)
+        learner.refit()
+        learner.observe(later)
+    table = learners[0.1].table
+    size = table.num_components
+
+    def counts(rows):
+        leaf = table.routing.lookup(rows)
+        return (torch.bincount(leaf, minlength=size).double(),
+                torch.bincount(leaf, weights=(rows[:, -1] >= TAU).double(), minlength=size))
+
+    (t, s_t), (d, s_d), (m, k) = counts(DATA), counts(deployed), counts(later)
+    both = (m > 0) & (d > 0) & (t > 0)
+    assert int(both.sum()) >= 10
+    power = (0.1 * s_t + s_d + k) / (0.1 * t + d + m)
+    assert float((success_shares(table, TAU) - power)[both].abs().max()) < 0.02
+    full = learners[1.0]
+    rows = full.prior_rows
+    expected = (full.prior_share * rows + k) / (rows + m)
+    assert torch.allclose(success_shares(full.table, TAU)[m > 0], expected[m > 0], rtol=1e-9, atol=0)
+
+
+def _prequential_log_likelihood(a0, training_share, training, deployed_share, recorded, order):
+    """Each verdict's log prediction from the verdicts of its leaf before it, one at a time: a leaf's prior
+    holds a0 times its training rows and its recorded rows, each with its own share of successes."""
     total = 0.0
-    for leaf in range(len(share)):
-        n = a0 * float(training[leaf])
-        s, seen = n * float(share[leaf]), n
+    for leaf in range(len(training)):
+        seen = a0 * float(training[leaf]) + float(recorded[leaf])
+        s = a0 * float(training[leaf] * training_share[leaf]) + float(recorded[leaf] * deployed_share[leaf])
         for passed in order[leaf]:
             p = s / seen
             total += math.log(p if passed else 1.0 - p)
@@ -175,23 +207,27 @@ def _prequential_log_likelihood(a0, share, training, rows, successes, order):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(st.floats(0.05, 0.95), st.integers(1, 60), st.integers(0, 8), st.floats(0, 1)),
-                min_size=1, max_size=6))
+@given(st.lists(st.tuples(st.floats(0.05, 0.95), st.integers(1, 60), st.floats(0.05, 0.95), st.integers(0, 40),
+                          st.integers(0, 8), st.floats(0, 1)), min_size=1, max_size=6))
 def test_empirical_bayes_weight_maximises_the_verdicts_likelihood(leaves):
-    """Against brute force: the a0 of the grid whose one-verdict-at-a-time predictions are most likely."""
-    share = torch.tensor([p for p, *_ in leaves], dtype=torch.float64)
-    training = torch.tensor([float(n) for _, n, _, _ in leaves], dtype=torch.float64)
-    rows = torch.tensor([float(m) for _, _, m, _ in leaves], dtype=torch.float64)
-    successes = torch.tensor([float(round(m * q)) for _, _, m, q in leaves], dtype=torch.float64)
+    """Against brute force: the a0 of the grid whose one-verdict-at-a-time predictions are most likely, with
+    leaves that hold training rows only and leaves that hold recorded deployment rows too."""
+    columns = [torch.tensor([float(leaf[j]) for leaf in leaves], dtype=torch.float64) for j in range(6)]
+    training_share, training, deployed_share, recorded, rows, quota = columns
+    successes = (rows * quota).round()
+    share = (training * training_share + recorded * deployed_share) / (training + recorded)
+    excess = recorded * (share - deployed_share)  # = training (training_share - share)
     order = [[1] * int(k) + [0] * int(m - k) for m, k in zip(rows, successes, strict=True)]
-    chosen = empirical_bayes_weight(share, training, torch.zeros_like(share), rows, successes)
-    scores = [_prequential_log_likelihood(float(a0), share, training, rows, successes, order)
+    chosen = empirical_bayes_weight(share, training, recorded, rows, successes, excess)
+    scores = [_prequential_log_likelihood(float(a0), training_share, training, deployed_share, recorded, order)
               for a0 in PRIOR_WEIGHT_GRID]
     best = max(scores)
     assert chosen in [float(a0) for a0, score in zip(PRIOR_WEIGHT_GRID, scores, strict=True)
                       if score >= best - 1e-9 * max(1.0, abs(best))]
     if not bool((rows > 1).any()):  # no leaf with two verdicts: the likelihood does not depend on a0
         assert chosen == 1.0
+    if not bool(recorded.any()):  # without recorded rows the excess is 0, and None says so
+        assert empirical_bayes_weight(share, training, recorded, rows, successes) == chosen
 
 
 def test_empirical_bayes_trusts_a_prior_the_verdicts_confirm_and_discounts_one_they_refute():
