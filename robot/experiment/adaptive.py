@@ -219,7 +219,7 @@ def empirical_bayes_weight(share: Tensor, training: Tensor, recorded: Tensor, ro
     ``rows_l`` verdicts passed; their likelihood is ``B(alpha_l + successes_l, n_l - alpha_l + rows_l -
     successes_l) / B(alpha_l, n_l - alpha_l)``. Leaves whose prior puts all its mass on one side (``share``
     0 or 1) or holds no row, and leaves without verdicts, do not depend on ``a0`` and are left out. Ties
-    (no leaf with two verdicts, say) go to the largest ``a0``.
+    (no leaf with two verdicts and no recorded rows, say) go to the largest ``a0``.
 
     Args:
         share, training, recorded, rows, successes: ``[L]`` per leaf: the prior's P(success), its rows

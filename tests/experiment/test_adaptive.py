@@ -224,10 +224,10 @@ def test_empirical_bayes_weight_maximises_the_verdicts_likelihood(leaves):
     best = max(scores)
     assert chosen in [float(a0) for a0, score in zip(PRIOR_WEIGHT_GRID, scores, strict=True)
                       if score >= best - 1e-9 * max(1.0, abs(best))]
-    if not bool((rows > 1).any()):  # no leaf with two verdicts: the likelihood does not depend on a0
-        assert chosen == 1.0
     if not bool(recorded.any()):  # without recorded rows the excess is 0, and None says so
         assert empirical_bayes_weight(share, training, recorded, rows, successes) == chosen
+        if not bool((rows > 1).any()):  # and with no leaf of two verdicts the likelihood does not depend on a0
+            assert chosen == 1.0
 
 
 def test_empirical_bayes_trusts_a_prior_the_verdicts_confirm_and_discounts_one_they_refute():
