@@ -28,7 +28,7 @@ from torch import Tensor
 
 from benchmarks.run_study import finished_run, study_parser, write_results
 from robot.errors import ExperimentError
-from robot.experiment.adaptive import empirical_bayes_weight
+from robot.experiment.adaptive import empirical_bayes_weight, posterior_shares
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
 from robot.experiment.pipeline import COLLECT_RUN, default_components, fit_generator, run_episodes
@@ -79,8 +79,7 @@ def study(config: ExperimentConfig, jpt: str, method: str) -> dict:
             auto = empirical_bayes_weight(share, rows_per_leaf, none, m, k)
             chosen.append(auto)
             for name, a0 in (*((str(w), w) for w in WEIGHTS), ("auto", auto)):
-                prior = a0 * rows_per_leaf
-                predicted[name].append(((prior * share + k) / (prior + m))[leaf[later]])
+                predicted[name].append(posterior_shares(share, rows_per_leaf, none, m, k, a0)[leaf[later]])
             outcomes.append(passed[later])
         verdicts = torch.cat(outcomes)
         splits.append({

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError, StoreInUseError, WorldFileError
+from robot.experiment.adaptive import check_prior_weight
 from robot.experiment.config import (
     CHUNK_SIZE,
     DEFAULT_ITERATIONS,
@@ -66,10 +67,9 @@ def _prior_weight(text: str) -> float | str:
         return text
     try:
         value = float(text)
+        check_prior_weight(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"must be auto or a number in (0, 1], got {text!r}") from None
-    if not 0.0 < value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be auto or a number in (0, 1], got {text!r}")
     return value
 
 

@@ -92,38 +92,31 @@ class AdaptiveJpt:
         self.slot = self.table.slot[len(self.table.variables) - 1]
         self.prior_rows = self.table.log_weights.exp() * (len(self.training) + len(deployed))
         self.prior_share = success_shares(self.table, self.tau)
-        self.prior_training_share = self._training_share(deployed)
-        self.prior_excess = self._training_excess(deployed)
+        self.prior_training_share, self.prior_excess = self._split_prior(deployed)
         self.rows = torch.zeros_like(self.prior_rows)
         self.successes = torch.zeros_like(self.prior_rows)
         self.weight = 1.0
 
-    def _training_share(self, deployed: Tensor) -> Tensor:
-        """``[L]`` the share of each leaf's data rows that come from the training log (1 where there are no
-        deployed rows, or the leaf holds no row)."""
+    def _split_prior(self, deployed: Tensor) -> tuple[Tensor, Tensor]:
+        """``([L], [L])`` per leaf: the share of its data rows that come from the training log (1 where there
+        are no deployed rows, or the leaf holds no row), and how many more successes its training rows hold
+        than its share gives them, ``t_l (p^t_l - p_l) = d_l (p_l - p^d_l)`` (see the module docstring),
+        kept to what ``t_l`` rows can hold (0 where the leaf holds no deployed row)."""
         if not len(deployed):
-            return torch.ones_like(self.prior_rows)
+            return torch.ones_like(self.prior_rows), torch.zeros_like(self.prior_rows)
         size = self.table.num_components
         training = torch.bincount(leaf_of(self.table, self.training), minlength=size).to(torch.float64)
-        recorded = torch.bincount(leaf_of(self.table, deployed), minlength=size).to(torch.float64)
-        held = training + recorded
-        return torch.where(held > 0, training / held.clamp_min(1.0), 1.0)
-
-    def _training_excess(self, deployed: Tensor) -> Tensor:
-        """``[L]`` how many more successes each leaf's training rows hold than its share gives them:
-        ``t_l (p^t_l - p_l) = d_l (p_l - p^d_l)`` (see the module docstring), kept to what ``t_l`` rows can
-        hold; 0 where the leaf holds no deployed row."""
-        if not len(deployed):
-            return torch.zeros_like(self.prior_rows)
-        size = self.table.num_components
         leaf = leaf_of(self.table, deployed)
-        count = torch.bincount(leaf, minlength=size).to(torch.float64)
+        recorded = torch.bincount(leaf, minlength=size).to(torch.float64)
         passed = torch.bincount(leaf, weights=passed_rows(self.effect, deployed[:, -1], self.tau).to(torch.float64),
                                 minlength=size)
-        deployed_share = torch.where(count > 0, passed / count.clamp_min(1.0), self.prior_share)
-        training = self.prior_rows * self.prior_training_share
-        excess = (self.prior_rows - training) * (self.prior_share - deployed_share)
-        return torch.minimum(torch.maximum(excess, -training * self.prior_share), training * (1 - self.prior_share))
+        held = training + recorded
+        training_share = torch.where(held > 0, training / held.clamp_min(1.0), 1.0)
+        deployed_share = torch.where(recorded > 0, passed / recorded.clamp_min(1.0), self.prior_share)
+        training_rows = self.prior_rows * training_share
+        excess = (self.prior_rows - training_rows) * (self.prior_share - deployed_share)
+        limits = -training_rows * self.prior_share, training_rows * (1 - self.prior_share)
+        return training_share, torch.minimum(torch.maximum(excess, limits[0]), limits[1])
 
     @staticmethod
     def _check(certificate: Any) -> None:
@@ -149,10 +142,9 @@ class AdaptiveJpt:
                                                  self.prior_excess)
         else:
             self.weight = float(self.prior_weight)
-        prior = self.weight * training + recorded
-        prior_successes = self.prior_share * prior - (1.0 - self.weight) * self.prior_excess  # a0 = 1: s_l
         seen = torch.nonzero(self.rows > 0)[:, 0]  # a new weight moves every leaf that has verdicts
-        share = (prior_successes + self.successes)[seen] / (prior + self.rows)[seen]
+        share = posterior_shares(self.prior_share, training, recorded, self.rows, self.successes, self.weight,
+                                 self.prior_excess)[seen]
         self.table = _with_success_shares(self.table, self.slot, self.effect, seen, share, self.tau)
         self.planner, self.diagnoser = self.build(self.table)
         self.certificate = self.diagnoser.reverify(self.certified, self.certificate)
@@ -207,6 +199,22 @@ def check_prior_weight(prior_weight: float | str) -> None:
         valid = False
     if not valid:
         raise ValueError(f"prior_weight must be 'auto' or a number in (0, 1], got {prior_weight!r}")
+
+
+def posterior_shares(share: Tensor, training: Tensor, recorded: Tensor, rows: Tensor, successes: Tensor,
+                     a0: float, excess: Tensor | None = None) -> Tensor:
+    """``[L]`` each leaf's P(success) after its verdicts under prior weight ``a0``: ``(a0 t p^t + d p^d + k) /
+    (a0 t + d + m)`` (see the module docstring; with ``a0 = 1``, ``(s + k) / (n + m)``).
+
+    Args:
+        share, training, recorded, rows, successes: ``[L]`` per leaf, as for :func:`empirical_bayes_weight`.
+        a0: the weight of a training row.
+        excess: ``[L]`` how many more successes the training rows hold than ``share`` gives them (None: 0,
+            as before any recorded row).
+    """
+    prior = a0 * training + recorded
+    prior_successes = share * prior - (1.0 - a0) * (0.0 if excess is None else excess)  # a0 = 1: s
+    return (prior_successes + successes) / (prior + rows)
 
 
 def empirical_bayes_weight(share: Tensor, training: Tensor, recorded: Tensor, rows: Tensor,

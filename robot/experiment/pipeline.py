@@ -380,9 +380,10 @@ def recorded_prior_weights(store: EpisodeStore, config: ExperimentConfig, jpt: s
     run of ``jpt``/``method`` held after the chunk holding the block's last iteration (None where the store
     does not say: stores of versions before it was recorded)."""
     held = store.meta_items(f"{PRIOR_WEIGHT_META}{jpt}/{method}/")
-    return [[held.get(prior_weight_key(jpt, method, seed, (min(start + config.refit_every, config.iterations) - 1)
-                                       // config.chunk_size)) for seed in range(config.seeds)]
-            for start in range(0, config.iterations, config.refit_every)]
+    last_chunks = [(min(start + config.refit_every, config.iterations) - 1) // config.chunk_size
+                   for start in range(0, config.iterations, config.refit_every)]
+    return [[held.get(prior_weight_key(jpt, method, seed, chunk)) for seed in range(config.seeds)]
+            for chunk in last_chunks]
 
 
 def refits_before(chunk: int, config: ExperimentConfig) -> bool:

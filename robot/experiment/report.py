@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import statistics
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -136,18 +137,15 @@ def _block_table(by_method: dict[str, list], methods: list) -> list[str]:
     """The per-block anatomy as Markdown rows (nothing where the run is a single block)."""
     if not by_method or len(next(iter(by_method.values()))) < 2:
         return []
-    lines = ["", "*By block of iterations (the adaptive methods' refit interval): failed attempts per seed; pass "
-                 "rate of unconstrained retries / of corrected attempts*", "",
-             _row(["Iterations", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
-    for k, block in enumerate(by_method[methods[0].name]):
-        first, last = block["iterations"]
-        cells = []
-        for m in methods:
-            own = by_method[m.name][k]
-            retry, corrected = (_percent(own["pass_rates"][kind]["pass_rate"]) for kind in ("retry", "corrected"))
-            cells.append(f"{own['failed_per_seed']:.1f} ({retry} / {corrected})")
-        lines.append(_row([f"{first}-{last}", *cells]))
-    return lines
+
+    def cell(method, k: int) -> str:
+        own = by_method[method.name][k]
+        retry, corrected = (_percent(own["pass_rates"][kind]["pass_rate"]) for kind in ("retry", "corrected"))
+        return f"{own['failed_per_seed']:.1f} ({retry} / {corrected})"
+
+    return _per_block("*By block of iterations (the adaptive methods' refit interval): failed attempts per seed; "
+                      "pass rate of unconstrained retries / of corrected attempts*",
+                      by_method[methods[0].name], methods, cell)
 
 
 def _prior_weight_table(by_method: dict[str, list], blocks: dict[str, list], methods: list) -> list[str]:
@@ -156,16 +154,23 @@ def _prior_weight_table(by_method: dict[str, list], blocks: dict[str, list], met
     adaptive = [m for m in methods if m.name in by_method]
     if not adaptive:
         return []
-    lines = ["", "*Prior weight a0 chosen by `--prior-weight auto`, as held at the end of each block: median "
-                 "over seeds [min, max]*", "",
-             _row(["Iterations", *(m.label for m in adaptive)]), _row(["---", *("---:" for _ in adaptive)])]
-    for k, block in enumerate(blocks[adaptive[0].name]):
+
+    def cell(method, k: int) -> str:
+        held = [w for w in by_method[method.name][k] if w is not None]
+        return f"{statistics.median(held):.3g} [{min(held):.3g}, {max(held):.3g}]" if held else "n/a"
+
+    return _per_block("*Prior weight a0 chosen by `--prior-weight auto`, as held at the end of each block: median "
+                      "over seeds [min, max]*", blocks[adaptive[0].name], adaptive, cell)
+
+
+def _per_block(caption: str, blocks: list[dict], methods: list, cell: Callable[[Any, int], str]) -> list[str]:
+    """A Markdown table after a blank line and ``caption``: a row per block of ``blocks`` (its iterations), a
+    column per method, ``cell(method, k)`` for block k."""
+    lines = ["", caption, "", _row(["Iterations", *(m.label for m in methods)]),
+             _row(["---", *("---:" for _ in methods)])]
+    for k, block in enumerate(blocks):
         first, last = block["iterations"]
-        cells = []
-        for m in adaptive:
-            held = [w for w in by_method[m.name][k] if w is not None]
-            cells.append(f"{statistics.median(held):.3g} [{min(held):.3g}, {max(held):.3g}]" if held else "n/a")
-        lines.append(_row([f"{first}-{last}", *cells]))
+        lines.append(_row([f"{first}-{last}", *(cell(m, k) for m in methods)]))
     return lines
 
 
