@@ -26,13 +26,11 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from benchmarks.run_study import finished_run, study_parser, write_results
+from benchmarks.run_study import finished_run, first_block, study_parser, write_results
 from robot.errors import ExperimentError
 from robot.experiment.adaptive import empirical_bayes_weight, posterior_shares
 from robot.experiment.config import ExperimentConfig
-from robot.experiment.episodes import EpisodeStore
-from robot.experiment.pipeline import COLLECT_RUN, default_components, fit_generator, run_episodes
-from robot.experiment.training import leaf_of, passed_rows, success_shares, training_data
+from robot.experiment.training import success_shares
 
 WEIGHTS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.001)
 CLAMP = 1e-4
@@ -46,25 +44,10 @@ def log_loss(predicted: Tensor, passed: Tensor) -> float:
 
 def study(config: ExperimentConfig, jpt: str, method: str) -> dict:
     """The study of ``method`` on ``jpt`` in the run of ``config`` (see the module docstring), JSON-ready."""
-    parts = default_components(config)
-    store = EpisodeStore(config.url)
-    try:
-        collected = store.episodes(COLLECT_RUN)
-        episodes = run_episodes(store, config, jpt, method)
-    finally:
-        store.close()
-    if config.protocol.successes_only:
-        collected = collected[collected["passed"]]
-    training = training_data(collected, config.effect)
-    table = parts.fit(training, jpt, fit_generator(config, jpt)).table
-    rows_per_leaf = table.log_weights.exp() * len(training)
+    first = first_block(config, jpt, method)
+    table, block, episodes, leaf, passed = first.table, first.block, first.episodes, first.leaf, first.passed
+    rows_per_leaf = table.log_weights.exp() * first.training_rows
     share = success_shares(table, config.tau)
-    block = min(config.refit_every, config.iterations)
-    episodes = episodes[episodes["iteration"] < block]
-    rows = training_data(episodes, config.effect)
-    rows[:, :5] = parts.transfer(config.deploy_world, config.train_world)(rows[:, :5])
-    leaf = leaf_of(table, rows)
-    passed = passed_rows(table.variables[-1], rows[:, -1], config.tau).double()
     iteration = torch.tensor(episodes["iteration"].to_numpy())
     seed = torch.tensor(episodes["seed"].to_numpy())
     size, none = table.num_components, torch.zeros_like(rows_per_leaf)

@@ -1,16 +1,24 @@
 """What the studies of a finished ``python -m robot experiment`` run share: their command line (the run's
-folder, ``--jpts``, ``--db``, ``--results``), the run's settings and the JPTs studied, and the results files
+folder, ``--jpts``, ``--db``, ``--results``), the run's settings and the JPTs studied, an adaptive method's
+attempts of the first refit block in the leaves of the first fit, and the results files
 (``<study>_data_seed_<N>.{json,md}``, N the run's data seed)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+from torch import Tensor
+
 from robot.errors import ExperimentError
 from robot.experiment.config import ExperimentConfig
+from robot.experiment.episodes import EpisodeStore
+from robot.experiment.pipeline import COLLECT_RUN, default_components, fit_generator, run_episodes
+from robot.experiment.training import leaf_of, passed_rows, training_data
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -38,6 +46,49 @@ def finished_run(args: argparse.Namespace) -> tuple[ExperimentConfig, list[str]]
     if unknown:
         raise ExperimentError(f"the run has no JPT {unknown} (it has {list(config.jpts)})")
     return config, jpts
+
+
+@dataclass(frozen=True)
+class FirstBlock:
+    """A method's attempts of a run's first refit block (iterations below ``block``), seeds pooled, in the
+    leaves of the first fit: the table an adaptive planner starts from and keeps until its first refit.
+
+    Attributes:
+        table: the first fit's leaf table (refitted from the run's training data with its settings).
+        training_rows: how many rows it was fitted on.
+        block: the block's length in iterations (``refit_every``, or the run's iterations if fewer).
+        episodes: the block's attempts (store rows), ``[N]`` of them.
+        leaf: ``[N]`` the leaf holding each attempt's plan (planner frame).
+        passed: ``[N]`` float64, 1 where the attempt passed.
+    """
+
+    table: Any
+    training_rows: int
+    block: int
+    episodes: pd.DataFrame
+    leaf: Tensor
+    passed: Tensor
+
+
+def first_block(config: ExperimentConfig, jpt: str, method: str) -> FirstBlock:
+    """The :class:`FirstBlock` of ``method`` on ``jpt`` in the run of ``config``."""
+    parts = default_components(config)
+    store = EpisodeStore(config.url)
+    try:
+        collected = store.episodes(COLLECT_RUN)
+        episodes = run_episodes(store, config, jpt, method)
+    finally:
+        store.close()
+    if config.protocol.successes_only:
+        collected = collected[collected["passed"]]
+    training = training_data(collected, config.effect)
+    table = parts.fit(training, jpt, fit_generator(config, jpt)).table
+    block = min(config.refit_every, config.iterations)
+    episodes = episodes[episodes["iteration"] < block]
+    rows = training_data(episodes, config.effect)
+    rows[:, :5] = parts.transfer(config.deploy_world, config.train_world)(rows[:, :5])
+    passed = passed_rows(table.variables[-1], rows[:, -1], config.tau).double()
+    return FirstBlock(table, len(training), block, episodes, leaf_of(table, rows), passed)
 
 
 def write_results(args: argparse.Namespace, study: str, config: ExperimentConfig, content: dict[str, Any],

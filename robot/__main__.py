@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError, StoreInUseError, WorldFileError
-from robot.experiment.adaptive import check_prior_weight
+from robot.experiment.adaptive import LEARN_FROM, check_prior_weight
 from robot.experiment.config import (
     CHUNK_SIZE,
     DEFAULT_ITERATIONS,
@@ -185,6 +185,9 @@ def parser() -> argparse.ArgumentParser:
                      help="weight of a training row in the adaptive methods' leaf priors: a number in (0, 1] "
                      "(default 1: the training counts as they are) or auto (chosen from the deployment's "
                      "verdicts by empirical Bayes)")
+    run.add_argument("--learn-from", choices=LEARN_FROM, default="all",
+                     help="which verdicts the adaptive methods learn from: all (default) or draws (only the "
+                     "planner's own draws: first attempts and unconstrained retries, not corrected attempts)")
     run.add_argument("--max-attempts", type=_positive, default=10, help="attempt cap per iteration")
     run.add_argument("--data-seed", type=_non_negative, default=0, help="seed of the data collection")
     run.add_argument(
@@ -257,6 +260,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         refit_every=args.refit_every,
         refit_targets=args.refit_targets,
         prior_weight=args.prior_weight,
+        learn_from=args.learn_from,
         successes=args.successes,
         train_log=args.train_log,
         tau=args.tau,

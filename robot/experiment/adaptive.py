@@ -32,6 +32,13 @@ last refit are most likely (the product over leaves of their Beta-Bernoulli marg
 also the product of each verdict's prediction from the verdicts before it), the largest one on ties. The
 training world then counts as far as the deployment's verdicts confirm it.
 
+Which verdicts a leaf learns from (``learn_from``): ``"all"``, the default, every attempt's; ``"draws"`` only
+those of the planner's own draws (first attempts and unconstrained retries), in the updates and in the refits.
+A leaf's P(success | leaf) is the pass rate of the planner's draws in it, and a JPT's leaf draws its causes
+independently; a corrected attempt is no such draw: it keeps what a verdict vouched for, or takes the cause
+the diagnosis named from its recommended region, so within a leaf it passes more often than a draw would
+and its verdict raises the leaf above what the planner's draws there get.
+
 The state after a chunk depends only on the attempts before it (the counts add, and a refit sees all of
 them), so a resumed run rebuilds it exactly from the stored episodes (:meth:`AdaptiveJpt.replay`).
 """
@@ -68,16 +75,21 @@ class AdaptiveJpt:
             given (``[M, 6]``, planner frame, as tested).
         prior_weight: ``a0`` in (0, 1], the weight of a training row in the leaves' prior, or ``"auto"``
             (empirical Bayes; see the module docstring).
+        learn_from: ``"all"`` (every verdict) or ``"draws"`` (only those of the planner's own draws; see the
+            module docstring).
 
     Raises:
-        ValueError: a ``prior_weight`` that is neither ``"auto"`` nor in (0, 1].
+        ValueError: a ``prior_weight`` that is neither ``"auto"`` nor in (0, 1], or a ``learn_from`` not in
+            ``LEARN_FROM``.
     """
 
     def __init__(self, circuit: Any, training: Tensor, tau: float, build: Build, refit: Refit,
-                 prior_weight: float | str = 1.0):
+                 prior_weight: float | str = 1.0, learn_from: str = "all"):
         check_prior_weight(prior_weight)
+        if learn_from not in LEARN_FROM:
+            raise ValueError(f"learn_from must be one of {LEARN_FROM}, got {learn_from!r}")
         self.training, self.tau, self.build, self._refit = training, tau, build, refit
-        self.prior_weight = prior_weight
+        self.prior_weight, self.learn_from = prior_weight, learn_from
         self.deployed: list[Tensor] = []
         self.refits = 0
         self._reset(circuit, training[:0])
@@ -124,9 +136,13 @@ class AdaptiveJpt:
             raise ExperimentError(f"the adapted JPT fails the support-determinism certificate:\n{certificate}")
 
     # -- learning ----------------------------------------------------------------------------------------
-    def observe(self, rows: Tensor) -> None:
+    def observe(self, rows: Tensor, drawn: Tensor | None = None) -> None:
         """Learn from tested plans ``rows [B, 6]`` (planner frame, the effect as the planner's
-        ``effect_column`` gives it): count them in their leaves and rebuild the planner and the diagnoser."""
+        ``effect_column`` gives it): count them in their leaves and rebuild the planner and the diagnoser.
+        ``drawn [B]`` (bool; None: all) marks the plans the planner drew itself; with ``learn_from="draws"``
+        only those count."""
+        if self.learn_from == "draws" and drawn is not None:
+            rows = rows[drawn]
         if not len(rows):
             return
         self.deployed.append(rows.clone())
@@ -150,12 +166,13 @@ class AdaptiveJpt:
         self.certificate = self.diagnoser.reverify(self.certified, self.certificate)
         self._check(self.certificate)
 
-    def observe_verdicts(self, plans: Tensor, verdicts: Verdicts) -> None:
-        """Learn from tested plans ``[B, 5]`` (planner frame) and their verdicts (see :meth:`observe`)."""
+    def observe_verdicts(self, plans: Tensor, verdicts: Verdicts, drawn: Tensor | None = None) -> None:
+        """Learn from tested plans ``[B, 5]`` (planner frame) and their verdicts; ``drawn [B]`` as for
+        :meth:`observe`."""
         passed = verdicts.passed.numpy()
         effect = "success" if isinstance(self.effect, Symbolic) else "z"
         values = effect_column(passed, completed(passed, verdicts.stage), verdicts.z.numpy(), effect)
-        self.observe(torch.cat([plans, torch.as_tensor(values, dtype=torch.float64)[:, None]], 1))
+        self.observe(torch.cat([plans, torch.as_tensor(values, dtype=torch.float64)[:, None]], 1), drawn)
 
     def refit(self) -> None:
         """Refit on the training rows and every deployment attempt so far."""
@@ -163,13 +180,15 @@ class AdaptiveJpt:
         deployed = torch.cat(self.deployed) if self.deployed else self.training[:0]
         self._reset(self._refit(deployed), deployed)
 
-    def replay(self, chunks: list[Tensor], refit_at: list[bool]) -> None:
+    def replay(self, chunks: list[Tensor], refit_at: list[bool], drawn: list[Tensor] | None = None) -> None:
         """Rebuild the state of a run from its stored chunks, in order: ``chunks[c]`` the rows of chunk c's
-        attempts; ``refit_at[c]``: the run refitted before chunk c."""
-        for rows, refit in zip(chunks, refit_at, strict=True):
+        attempts; ``refit_at[c]``: the run refitted before chunk c; ``drawn[c]`` which of chunk c's plans the
+        planner drew itself (None: all)."""
+        drawn = [None] * len(chunks) if drawn is None else drawn
+        for rows, refit, drawn_here in zip(chunks, refit_at, drawn, strict=True):
             if refit:
                 self.refit()
-            self.observe(rows)
+            self.observe(rows, drawn_here)
 
     # -- the loop's planner and diagnoser ---------------------------------------------------------------
     def sample(self, n: int, generator: torch.Generator) -> Tensor:
@@ -185,6 +204,7 @@ class AdaptiveJpt:
         return self.diagnoser.verify()
 
 
+LEARN_FROM = ("all", "draws")
 PRIOR_WEIGHT_GRID = torch.logspace(0.0, -3.0, 31, dtype=torch.float64)  # a0 from 1 down to 1e-3, 10 per decade
 TIE = 1e-9  # relative: log-likelihoods this close are tied
 

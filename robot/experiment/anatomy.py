@@ -1,6 +1,9 @@
 """Why each number is what it is: the anatomy of a run, per JPT.
 
 * ``stages``: per method, the failed attempts by first failing stage (mean per seed);
+* ``kinds``: per method, the failed attempts by kind of attempt (first attempts, unconstrained retries,
+  corrected attempts; mean per seed): a correction acts on the later attempts only, so their failures bound
+  what it can save, and a method whose planner learns from its own attempts may also change its first ones;
 * ``pass_rates``: per method, the pass rate of first attempts, of unconstrained retries (later attempts not
   drawn from a correction) and of corrected attempts, over all seeds (None where there are none);
 * ``blocks``: per method, the same per block of iterations (the adaptive methods' refit interval):
@@ -43,12 +46,24 @@ def stage_failures(episodes: pd.DataFrame, seeds: int) -> dict[str, float]:
     return {str(stage): float(count) / seeds for stage, count in counts.items()}
 
 
+def attempt_kinds(episodes: pd.DataFrame) -> dict[str, pd.Series]:
+    """Masks of the episode rows by kind: first attempts, unconstrained retries (later attempts the planner
+    drew itself) and corrected attempts."""
+    first = episodes["attempt"] == 1
+    return {"first": first, "retry": ~first & ~episodes["corrected"], "corrected": episodes["corrected"]}
+
+
+def kind_failures(episodes: pd.DataFrame, seeds: int) -> dict[str, float]:
+    """Failed attempts by kind of attempt (:func:`attempt_kinds`), mean per seed: what a correction can
+    change is the later attempts' share; the first attempts' failures are the planner's."""
+    failed = ~episodes["passed"]
+    return {kind: float((failed & mask).sum()) / seeds for kind, mask in attempt_kinds(episodes).items()}
+
+
 def pass_rates(episodes: pd.DataFrame) -> dict[str, dict[str, float | int | None]]:
     """Pass rate and count of first attempts, unconstrained retries and corrected attempts."""
-    first = episodes["attempt"] == 1
-    kinds = {"first": first, "retry": ~first & ~episodes["corrected"], "corrected": episodes["corrected"]}
     out: dict[str, dict[str, float | int | None]] = {}
-    for kind, mask in kinds.items():
+    for kind, mask in attempt_kinds(episodes).items():
         n = int(mask.sum())
         out[kind] = {"attempts": n, "pass_rate": float(episodes.loc[mask, "passed"].mean()) if n else None}
     return out

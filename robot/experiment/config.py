@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError
-from robot.experiment.adaptive import check_prior_weight
+from robot.experiment.adaptive import LEARN_FROM, check_prior_weight
 from robot.experiment.episodes import sqlite_url
 from robot.experiment.methods import METHODS
 from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
@@ -35,12 +35,13 @@ TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
     "protocol", "effect", "rule", "typicality", "correct_when", "correction", "refit_every",
-    "refit_targets", "prior_weight", "train_log_sha256", "worlds_sha256",
+    "refit_targets", "prior_weight", "learn_from", "train_log_sha256", "worlds_sha256",
 )
 REFIT_TARGETS = ("effect", "all")
 # what a store written before a setting existed ran with (its resume settings lack the key)
 SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all",
-                            "prior_weight": 1.0, "train_log_sha256": None, "worlds_sha256": None}
+                            "prior_weight": 1.0, "learn_from": "all", "train_log_sha256": None,
+                            "worlds_sha256": None}
 UNRECORDED_IN_OLDER_STORES = ("worlds_sha256",)  # None there: not recorded, so not compared
 UNUSED_WITH_TRAIN_LOG = ("successes", "collect_batch")  # collection settings: None where a log replaces it
 
@@ -90,12 +91,13 @@ class ExperimentConfig:
     (``refit_every`` iterations) and which variables their refits' splits are chosen for (``refit_targets``:
     ``effect``, the default, or ``all``, the first fit's joint criterion) and the weight of a training row in
     their leaves' prior (``prior_weight``: a number in (0, 1], default 1, or ``"auto"``,
-    ``robot.experiment.adaptive``); chunk and collection batch sizes;
+    ``robot.experiment.adaptive``) and which verdicts they learn from (``learn_from``: ``all``, the default,
+    or ``draws``, those of the planner's own draws, ``LEARN_FROM``); chunk and collection batch sizes;
     where to write (``out``, ``db_url``); ``resume``, ``progress``, ``plots``, ``workers``.
 
     Raises:
-        ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction or
-            refit_targets, a prior_weight that is neither "auto" nor in (0, 1], a count below 1, a
+        ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction,
+            refit_targets or learn_from, a prior_weight that is neither "auto" nor in (0, 1], a count below 1, a
             ``refit_every`` that is not a multiple of ``chunk_size`` or a non-finite tau.
         EpisodeStoreError: a ``train_log`` that cannot be read.
     """
@@ -121,6 +123,7 @@ class ExperimentConfig:
     refit_every: int = 1024
     refit_targets: str = "effect"
     prior_weight: float | str = 1.0
+    learn_from: str = "all"
     chunk_size: int = CHUNK_SIZE
     collect_batch: int = 256
     max_collect_attempts: int = 200_000
@@ -150,7 +153,8 @@ class ExperimentConfig:
                                      ("typicality", self.typicality, TYPICALITIES),
                                      ("correct_when", self.correct_when, CORRECT_WHEN),
                                      ("correction", self.correction, CORRECTIONS),
-                                     ("refit_targets", self.refit_targets, REFIT_TARGETS)):
+                                     ("refit_targets", self.refit_targets, REFIT_TARGETS),
+                                     ("learn_from", self.learn_from, LEARN_FROM)):
             if value not in allowed:
                 raise ExperimentError(f"{name} must be one of {allowed}, got {value!r}")
         try:

@@ -41,8 +41,9 @@ class Planner(Protocol):
 
 
 class Learner(Protocol):
-    def observe_verdicts(self, plans: Tensor, verdicts: Verdicts) -> None:
-        """Learn from tested plans ``[B, D]`` (planner coordinates) and their verdicts."""
+    def observe_verdicts(self, plans: Tensor, verdicts: Verdicts, drawn: Tensor) -> None:
+        """Learn from tested plans ``[B, D]`` (planner coordinates) and their verdicts; ``drawn [B]`` (bool)
+        marks the plans the planner drew itself (not drawn from a correction)."""
 
 
 @dataclass
@@ -280,7 +281,7 @@ class _ChunkRun:
         if self.spec.learner is None:
             return
         start = time.perf_counter()
-        self.spec.learner.observe_verdicts(drawn.plans, verdicts)
+        self.spec.learner.observe_verdicts(drawn.plans, verdicts, ~drawn.corrected)
         share = (time.perf_counter() - start) / len(drawn.rows)
         for attempt in self.attempts[-len(drawn.rows):]:
             attempt.learn_time_s = share

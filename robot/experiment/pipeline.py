@@ -26,6 +26,7 @@ from robot.errors import ExperimentError, WorldGeometryError
 from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.anatomy import (
     blocks,
+    kind_failures,
     pass_rates,
     plan_tensor,
     predicted_correction_success,
@@ -550,8 +551,10 @@ def _replay(learner, episodes, state: dict, config: ExperimentConfig, first_chun
     rows = training_data(episodes, config.effect)
     rows[:, :5] = state["from_world"](rows[:, :5])
     chunk_of = torch.tensor(episodes["iteration"].to_numpy()) // config.chunk_size
+    drawn = ~torch.tensor(episodes["corrected"].to_numpy(dtype=bool))
     learner.replay([rows[chunk_of == c] for c in range(first_chunk)],
-                   [refits_before(c, config) for c in range(first_chunk)])
+                   [refits_before(c, config) for c in range(first_chunk)],
+                   [drawn[chunk_of == c] for c in range(first_chunk)])
 
 
 def summarize_runs(
@@ -587,6 +590,7 @@ def summarize_runs(
         rejected = unconstrained_rejections(runs[anatomy_reference(config)])
         summary[name]["anatomy"] = {
             "stages": {m: stage_failures(e, config.seeds) for m, e in runs.items()},
+            "kinds": {m: kind_failures(e, config.seeds) for m, e in runs.items()},
             "pass_rates": {m: pass_rates(e) for m, e in runs.items()},
             "blocks": {m: blocks(e, config.seeds, config.iterations, config.refit_every) for m, e in runs.items()},
             "prior_weights": {m.name: recorded_prior_weights(store, config, name, m.name)
@@ -659,7 +663,7 @@ def default_components(config: ExperimentConfig) -> Components:
         ),
         transfer=transfer,
         learner=lambda circuit, training, build, refit: AdaptiveJpt(circuit, training, config.tau, build, refit,
-                                                                    config.prior_weight),
+                                                                    config.prior_weight, config.learn_from),
     )
 
 

@@ -82,16 +82,24 @@ def table(summary: dict[str, Any], name: str) -> str:
     return "\n".join(lines)
 
 
+KIND_LABELS = (("first", "First attempts"), ("retry", "Unconstrained retries"), ("corrected", "Corrected"))
+
+
 def anatomy_tables(anatomy: dict[str, Any], methods: list, chosen_weights: bool = False) -> str:
-    """The anatomy (``robot.experiment.anatomy``) as Markdown: failed attempts by stage and pass rates per
-    method, both per block of iterations where a run has several, the prior weights the adaptive methods
-    chose (``chosen_weights``: the run chose them, ``--prior-weight auto``), and what one cause alone would
-    have fixed."""
+    """The anatomy (``robot.experiment.anatomy``) as Markdown: failed attempts by stage and by kind of attempt,
+    and pass rates per method, the latter also per block of iterations where a run has several, the prior
+    weights the adaptive methods chose (``chosen_weights``: the run chose them, ``--prior-weight auto``), and
+    what one cause alone would have fixed."""
     stages = sorted({s for m in methods for s in anatomy["stages"][m.name]},
                     key=lambda s: -max(anatomy["stages"][m.name].get(s, 0.0) for m in methods))
     lines = ["*Failed attempts by first failing stage (mean per seed)*", "",
              _row(["Stage", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
     lines += [_row([s, *(f"{anatomy['stages'][m.name].get(s, 0.0):.1f}" for m in methods)]) for s in stages]
+    kinds = anatomy.get("kinds")
+    if kinds:  # summaries of versions before it was kept lack it
+        lines += ["", "*Failed attempts by kind of attempt (mean per seed)*", "",
+                  _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
+        lines += [_row([label, *(f"{kinds[m.name][kind]:.1f}" for m in methods)]) for kind, label in KIND_LABELS]
     lines += ["", "*Pass rate by kind of attempt (attempts)*", "",
               _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
     predicted = anatomy.get("predicted_correction_success", {})
@@ -104,7 +112,7 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list, chosen_weights: bool 
     if fresh is not None:  # the training JPT's planner: the methods that do not adapt
         cells = ["n/a" if m.adapts else _percent(fresh) for m in methods]
         lines_predicted.insert(0, _row(["Unconstrained, as the model predicted", *cells]))
-    for kind, label in (("first", "First attempts"), ("retry", "Unconstrained retries"), ("corrected", "Corrected")):
+    for kind, label in KIND_LABELS:
         cells = []
         for m in methods:
             rate = anatomy["pass_rates"][m.name][kind]

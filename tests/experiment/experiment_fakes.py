@@ -139,7 +139,7 @@ class FakeLearner:
         self.observed, self.refits, self.learned = 0, 0, False
         self.weight = 1.0  # the prior weight of its last update (it has no prior to weigh)
 
-    def observe_verdicts(self, plans: torch.Tensor, verdicts: Verdicts) -> None:
+    def observe_verdicts(self, plans: torch.Tensor, verdicts: Verdicts, drawn: torch.Tensor) -> None:
         self.observed += len(plans)
         self.learned |= bool(((plans[:, 3] >= FEASIBLE[3][1]) & ~verdicts.passed).any())
 
@@ -147,7 +147,7 @@ class FakeLearner:
         self.refits += 1
         self.refit_with(self.training[:0])
 
-    def replay(self, chunks, refit_at) -> None:
+    def replay(self, chunks, refit_at, drawn) -> None:
         for rows, refit in zip(chunks, refit_at, strict=True):
             if refit:
                 self.refit()

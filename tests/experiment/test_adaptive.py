@@ -273,3 +273,40 @@ def test_a_prior_weight_outside_its_range_is_refused(circuit):
     for weight in (0.0, 1.01, "sometimes", float("nan")):
         with pytest.raises(ValueError, match="prior_weight must be 'auto' or a number in"):
             AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), weight)
+
+
+def test_learning_from_draws_leaves_the_corrected_attempts_out_of_updates_refits_and_replays(circuit):
+    """``learn_from="draws"``: a verdict of a plan the planner did not draw (a corrected attempt) moves no
+    leaf and is no refit row; the state is the one learned from the draws alone, and a replay with the
+    stored marks rebuilds it. ``"all"`` learns from every verdict whatever the marks say."""
+    plans = PLANS[feasible(PLANS)][:200]
+    rows = torch.cat([plans, torch.zeros(200, 1, dtype=torch.float64)], 1)
+    drawn = torch.arange(200) % 3 != 0
+
+    def learner(learn_from):
+        return AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), "auto", learn_from)
+
+    marked, alone, every, unmarked = learner("draws"), learner("all"), learner("all"), learner("all")
+    marked.observe(rows[:100], drawn[:100])
+    alone.observe(rows[:100][drawn[:100]])
+    every.observe(rows[:100], drawn[:100])
+    unmarked.observe(rows[:100])
+    assert torch.equal(marked.rows, alone.rows) and marked.rows.sum() == int(drawn[:100].sum())
+    assert torch.equal(success_shares(marked.table, TAU), success_shares(alone.table, TAU))
+    assert marked.weight == alone.weight
+    assert torch.equal(every.rows, unmarked.rows) and every.rows.sum() == 100
+    assert torch.equal(success_shares(every.table, TAU), success_shares(unmarked.table, TAU))
+    assert not torch.equal(success_shares(marked.table, TAU), success_shares(every.table, TAU))
+    marked.refit()
+    assert torch.equal(torch.cat(marked.deployed), rows[:100][drawn[:100]])
+    marked.observe(rows[100:], drawn[100:])
+    replayed = learner("draws")
+    replayed.replay([rows[:100], rows[100:]], [False, True], [drawn[:100], drawn[100:]])
+    assert replayed.weight == marked.weight and torch.equal(replayed.rows, marked.rows)
+    assert torch.equal(success_shares(replayed.table, TAU), success_shares(marked.table, TAU))
+    assert marked.certificate.passed
+
+
+def test_an_unknown_learn_from_is_refused(circuit):
+    with pytest.raises(ValueError, match="learn_from must be one of"):
+        AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), 1.0, "corrections")

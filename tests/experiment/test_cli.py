@@ -29,6 +29,7 @@ def test_help_and_usage_errors(capsys):
         (["experiment", "--out", "x", "--correct-when", "sometimes"], "invalid choice"),
         (["experiment", "--out", "x", "--prior-weight", "0"], "must be auto or a number in"),
         (["experiment", "--out", "x", "--prior-weight", "often"], "must be auto or a number in"),
+        (["experiment", "--out", "x", "--learn-from", "corrections"], "invalid choice"),
         (["test-plans", "f.csv", "--world", "mars", "--out", "v.csv"], "invalid choice"),
     ):
         try:
@@ -62,6 +63,8 @@ def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
     assert "resumed to the stored run's size" not in capsys.readouterr().out
     assert main([*argv, "--resume", "--correct-when", "expected-better"]) == 1  # another setting
     assert "correct_when" in capsys.readouterr().err
+    assert main([*argv, "--resume", "--learn-from", "draws"]) == 1  # the option reaches the settings
+    assert "learn_from" in capsys.readouterr().err
     assert main([*argv[:4], "4", *argv[5:], "--resume"]) == 0  # fewer iterations: the stored run's size
     assert "resumed to the stored run's size (8 iterations, 2 seeds" in capsys.readouterr().out
 

@@ -76,7 +76,8 @@ def test_pipeline_writes_the_summary_tables_reports_and_plots(tmp_path):
 
 def test_the_anatomy_per_block_adds_up_to_the_run(tmp_path):
     """Blocks of the refit interval (40 iterations in blocks of 16: 0-15, 16-31, 32-39): their failed
-    attempts add up to each method's total, their attempts to its pass-rate counts; tables.md shows them."""
+    attempts add up to each method's total, their attempts to its pass-rate counts; so do the failures by
+    kind of attempt; tables.md shows both."""
     summary = experiment(config(tmp_path, jpts=("high",), refit_every=16), fake_components())
     anatomy = summary["high"]["anatomy"]
     for method in METHODS.names():
@@ -87,8 +88,17 @@ def test_the_anatomy_per_block_adds_up_to_the_run(tmp_path):
         for kind in ("first", "retry", "corrected"):
             assert sum(b["pass_rates"][kind]["attempts"] for b in blocks) == anatomy["pass_rates"][method][kind][
                 "attempts"]
+        # the failures by kind add up to the total and agree with the pass rates' counts
+        kinds, rates = anatomy["kinds"][method], anatomy["pass_rates"][method]
+        assert sum(kinds.values()) == pytest.approx(total)
+        for kind, failed in kinds.items():
+            rate = rates[kind]
+            assert failed == pytest.approx(0.0 if rate["pass_rate"] is None
+                                           else rate["attempts"] * (1 - rate["pass_rate"]) / 5)
+    assert anatomy["kinds"]["baseline"]["corrected"] == 0.0 < anatomy["kinds"]["causal"]["corrected"]
     text = (tmp_path / "tables.md").read_text()
     assert "*By block of iterations" in text and "| 32-39 |" in text
+    assert "*Failed attempts by kind of attempt (mean per seed)*" in text
 
 
 def test_interrupted_run_resumes_to_the_same_episodes(tmp_path):
@@ -167,12 +177,12 @@ def test_a_resumed_run_refuses_an_edited_world_file(tmp_path):
 
 
 def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp_path):
-    """A store written before ``correct_when``, ``correction``, ``refit_targets`` and ``prior_weight`` existed
-    ran the paper's loop with the joint criterion's refits and the full prior: it resumes with those values
-    and is refused, naming the setting, with others."""
+    """A store written before ``correct_when``, ``correction``, ``refit_targets``, ``prior_weight`` and
+    ``learn_from`` existed ran the paper's loop with the joint criterion's refits, the full prior and every
+    verdict learned: it resumes with those values and is refused, naming the setting, with others."""
     experiment(config(tmp_path, jpts=("high",), iterations=16, seeds=1, refit_targets="all"), fake_components())
     store = open_store(config(tmp_path, jpts=("high",), refit_targets="all", resume=True))
-    newer = ("correct_when", "correction", "refit_targets", "prior_weight")
+    newer = ("correct_when", "correction", "refit_targets", "prior_weight", "learn_from")
     older = {k: v for k, v in store.get_meta("settings").items() if k not in newer}
     store.set_meta("settings", older)
     store.close()
@@ -184,6 +194,9 @@ def test_a_store_older_than_a_setting_resumes_with_the_behaviour_it_ran_with(tmp
     with pytest.raises(ExperimentError, match="settings differ.*prior_weight.*1.0, 'auto'"):
         experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
                           prior_weight="auto", resume=True), fake_components())
+    with pytest.raises(ExperimentError, match="settings differ.*learn_from.*'all', 'draws'"):
+        experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
+                          learn_from="draws", resume=True), fake_components())
     summary = experiment(config(tmp_path, jpts=("high",), iterations=24, seeds=1, refit_targets="all",
                                 resume=True), fake_components())
     assert summary["high"]["baseline"]["tester_calls"]["n_seeds"] == 1
@@ -203,6 +216,8 @@ def test_bad_settings():
         ExperimentConfig(out="x", refit_targets="causes")
     with pytest.raises(ExperimentError, match="correction must be one of"):
         ExperimentConfig(out="x", correction="nearest")
+    with pytest.raises(ExperimentError, match="learn_from must be one of"):
+        ExperimentConfig(out="x", learn_from="corrections")
     for weight in (0, 1.5, float("nan"), "half", None, True):
         with pytest.raises(ExperimentError, match="prior_weight must be 'auto' or a number in"):
             ExperimentConfig(out="x", prior_weight=weight)
@@ -393,3 +408,39 @@ def test_the_prior_weights_auto_chose_are_stored_reported_and_rebuilt_on_resume(
     fixed = experiment(config(tmp_path / "fixed", iterations=32, **{**settings, "prior_weight": 0.1}), fakes)
     assert fixed["high"]["anatomy"]["prior_weights"]["adaptive-baseline"] == [[1.0, 1.0]]  # the fake learner
     assert "*Prior weight a0" not in (tmp_path / "fixed" / "tables.md").read_text()
+
+
+def test_learning_from_the_draws_alone_changes_only_the_correcting_methods_and_resumes(tmp_path):
+    """``learn_from="draws"`` with the real JPTs and the fake judge: adaptive-baseline, which never corrects,
+    runs the same episodes as with every verdict learned; adaptive-causal, whose corrected attempts are now
+    left out of its learning, runs others; and a run interrupted at iteration 48 and resumed to 80 (its
+    planner replayed from the store's marks, a refit included) gives the episodes of the run that went
+    through."""
+    from robot.experiment.pipeline import default_components
+
+    settings = dict(jpts=("high",), successes=300, seeds=2, refit_every=32, prior_weight="auto",
+                    correction="verified", methods=("adaptive-baseline", "adaptive-causal"))
+    fakes = fake_components()
+
+    def run(out, **more):
+        parts = default_components(config(out, **settings, **more))
+        parts.judge, parts.transfer, parts.uniform = fakes.judge, fakes.transfer, fakes.uniform  # the real JPTs
+        experiment(config(out, **settings, **more), parts)
+
+    def episodes(out, **more):
+        store = open_store(config(out, **settings, **more, resume=True))
+        frames = {m: store.episodes(f"high/{m}").drop(columns=TIMES).sort_values("plan_id").reset_index(drop=True)
+                  for m in settings["methods"]}
+        store.close()
+        return frames
+
+    run(tmp_path / "all", iterations=80)
+    run(tmp_path / "draws", iterations=80, learn_from="draws")
+    run(tmp_path / "resumed", iterations=48, learn_from="draws")
+    run(tmp_path / "resumed", iterations=80, learn_from="draws", resume=True)
+    every, draws = episodes(tmp_path / "all"), episodes(tmp_path / "draws", learn_from="draws")
+    assert every["adaptive-baseline"].drop(columns="run").equals(draws["adaptive-baseline"].drop(columns="run"))
+    assert bool(every["adaptive-causal"]["corrected"].any())
+    assert not every["adaptive-causal"].equals(draws["adaptive-causal"])
+    resumed = episodes(tmp_path / "resumed", learn_from="draws")
+    assert all(resumed[m].equals(draws[m]) for m in settings["methods"])

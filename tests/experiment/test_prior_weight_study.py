@@ -5,7 +5,7 @@ import math
 
 from experiment_fakes import fake_components
 
-from benchmarks import prior_weight
+from benchmarks import prior_weight, run_study
 from robot.experiment.adaptive import PRIOR_WEIGHT_GRID
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.pipeline import experiment
@@ -20,7 +20,7 @@ def test_the_study_scores_every_weight_on_a_finished_run(tmp_path, monkeypatch, 
     experiment(ExperimentConfig(out=run, jpts=("high",), successes=300, iterations=80, seeds=2, chunk_size=16,
                                 collect_batch=16, refit_every=64, progress=False, plots=False,
                                 methods=("baseline", "adaptive-baseline")), parts)
-    monkeypatch.setattr(prior_weight, "default_components", lambda config: parts)
+    monkeypatch.setattr(run_study, "default_components", lambda config: parts)
     assert prior_weight.main([str(run), "--results", str(tmp_path)]) == 0
     (result,) = json.loads((tmp_path / "prior_weight_data_seed_0.json").read_text())["results"]
     assert result["method"] == "adaptive-baseline" and result["block"] == 64
