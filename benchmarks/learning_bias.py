@@ -24,7 +24,7 @@ from pathlib import Path
 
 import torch
 
-from benchmarks.run_study import finished_run, first_block, study_parser, write_results
+from benchmarks.run_study import adaptive_methods, finished_run, first_block, study_parser, write_results
 from robot.errors import ExperimentError
 from robot.experiment.anatomy import attempt_kinds
 from robot.experiment.config import ExperimentConfig
@@ -86,12 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     args = study_parser(__doc__.split("\n\n")[0]).parse_args(argv)
     try:
         config, jpts = finished_run(args)
+        methods = adaptive_methods(config)
     except ExperimentError as error:
         print(f"error: {error}", file=sys.stderr)
-        return 2
-    methods = [m.name for m in config.selected() if m.adapts]
-    if not methods:
-        print(f"error: the run has no adaptive method (it has {list(config.methods)})", file=sys.stderr)
         return 2
     results = [study(config, jpt, method) for jpt in jpts for method in methods]
     write_results(args, "learning_bias", config, {"learn_from": config.learn_from, "results": results},

@@ -26,7 +26,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from benchmarks.run_study import finished_run, first_block, study_parser, write_results
+from benchmarks.run_study import adaptive_methods, finished_run, first_block, study_parser, write_results
 from robot.errors import ExperimentError
 from robot.experiment.adaptive import empirical_bayes_weight, posterior_shares
 from robot.experiment.config import ExperimentConfig
@@ -103,13 +103,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         config, jpts = finished_run(args)
+        method = adaptive_methods(config, args.method)[0]
     except ExperimentError as error:
         print(f"error: {error}", file=sys.stderr)
-        return 2
-    adaptive = [m.name for m in config.selected() if m.adapts]
-    method = args.method or (adaptive[0] if adaptive else None)
-    if method not in adaptive:
-        print(f"error: the run has no adaptive method {method!r} (it has {adaptive})", file=sys.stderr)
         return 2
     results = [study(config, jpt, method) for jpt in jpts]
     write_results(args, "prior_weight", config, {"results": results}, markdown(results, args.run))

@@ -48,6 +48,20 @@ def finished_run(args: argparse.Namespace) -> tuple[ExperimentConfig, list[str]]
     return config, jpts
 
 
+def adaptive_methods(config: ExperimentConfig, wanted: str | None = None) -> list[str]:
+    """The run's adaptive methods, in registry order, or ``[wanted]`` where it is one of them.
+
+    Raises:
+        ExperimentError: the run has no adaptive method, or not ``wanted`` (named).
+    """
+    adaptive = [m.name for m in config.selected() if m.adapts]
+    if wanted is not None and wanted not in adaptive:
+        raise ExperimentError(f"the run has no adaptive method {wanted!r} (it has {adaptive})")
+    if not adaptive:
+        raise ExperimentError(f"the run has no adaptive method (it has {list(config.methods)})")
+    return adaptive if wanted is None else [wanted]
+
+
 @dataclass(frozen=True)
 class FirstBlock:
     """A method's attempts of a run's first refit block (iterations below ``block``), seeds pooled, in the

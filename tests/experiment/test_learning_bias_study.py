@@ -43,6 +43,12 @@ def test_the_study_sets_each_kind_of_attempt_against_the_first_attempts_of_its_l
     capsys.readouterr()
     assert learning_bias.main([str(tmp_path / "none")]) == 2
     assert "no finished run's summary.json" in capsys.readouterr().err
+    plain = tmp_path / "plain"
+    experiment(ExperimentConfig(out=plain, jpts=("high",), successes=30, iterations=16, seeds=1, chunk_size=16,
+                                collect_batch=16, progress=False, plots=False, methods=("baseline",)), parts)
+    capsys.readouterr()
+    assert learning_bias.main([str(plain)]) == 2
+    assert "the run has no adaptive method (it has ['baseline'])" in capsys.readouterr().err
 
 
 def test_the_expected_passes_are_the_leaves_first_attempt_rates_times_the_kinds_attempts(monkeypatch):
