@@ -44,7 +44,7 @@ def test_the_study_sets_each_kind_of_attempt_against_the_first_attempts_of_its_l
     assert learning_bias.main([str(tmp_path / "none")]) == 2
     assert "no finished run's summary.json" in capsys.readouterr().err
     plain = tmp_path / "plain"
-    experiment(ExperimentConfig(out=plain, jpts=("high",), successes=30, iterations=16, seeds=1, chunk_size=16,
+    experiment(ExperimentConfig(out=plain, jpts=("high",), successes=300, iterations=16, seeds=1, chunk_size=16,
                                 collect_batch=16, progress=False, plots=False, methods=("baseline",)), parts)
     capsys.readouterr()
     assert learning_bias.main([str(plain)]) == 2
