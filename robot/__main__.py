@@ -17,7 +17,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from robot.errors import EpisodeStoreError, ExperimentError, StoreInUseError, WorldFileError
-from robot.experiment.adaptive import LEARN_FROM, check_prior_weight
+from robot.experiment.adaptive import LEARN_FROM, parse_prior_weight
 from robot.experiment.config import (
     CHUNK_SIZE,
     DEFAULT_ITERATIONS,
@@ -63,14 +63,10 @@ def _refit_interval(text: str) -> int:
 
 def _prior_weight(text: str) -> float | str:
     """``auto`` or a number in (0, 1] (the adaptive methods' prior weight)."""
-    if text == "auto":
-        return text
     try:
-        value = float(text)
-        check_prior_weight(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be auto or a number in (0, 1], got {text!r}") from None
-    return value
+        return parse_prior_weight(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def _world(text: str) -> str:

@@ -221,6 +221,20 @@ def check_prior_weight(prior_weight: float | str) -> None:
         raise ValueError(f"prior_weight must be 'auto' or a number in (0, 1], got {prior_weight!r}")
 
 
+def parse_prior_weight(text: str) -> float | str:
+    """The prior weight ``text`` names: ``"auto"`` or a number in (0, 1].
+
+    Raises:
+        ValueError: anything else (the message names ``text``).
+    """
+    try:
+        value: float | str = text if text == "auto" else float(text)
+        check_prior_weight(value)
+    except ValueError:
+        raise ValueError(f"must be auto or a number in (0, 1], got {text!r}") from None
+    return value
+
+
 def posterior_shares(share: Tensor, training: Tensor, recorded: Tensor, rows: Tensor, successes: Tensor,
                      a0: float, excess: Tensor | None = None) -> Tensor:
     """``[L]`` each leaf's P(success) after its verdicts under prior weight ``a0``: ``(a0 t p^t + d p^d + k) /
