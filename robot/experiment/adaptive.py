@@ -37,7 +37,9 @@ those of the planner's own draws (first attempts and unconstrained retries), in 
 A leaf's P(success | leaf) is the pass rate of the planner's draws in it, and a JPT's leaf draws its causes
 independently; a corrected attempt is no such draw: it keeps what a verdict vouched for, or takes the cause
 the diagnosis named from its recommended region, so within a leaf it passes more often than a draw would
-and its verdict raises the leaf above what the planner's draws there get.
+and its verdict raises the leaf above what the planner's draws there get. Measured, leaving those verdicts
+out costs the planner more than their bias does (``docs/experiment.md``, "Learning from the planner's draws
+alone"), hence the default.
 
 The state after a chunk depends only on the attempts before it (the counts add, and a refit sees all of
 them), so a resumed run rebuilds it exactly from the stored episodes (:meth:`AdaptiveJpt.replay`).
