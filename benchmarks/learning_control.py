@@ -26,8 +26,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from robot.__main__ import prior_weight_argument
 from robot.errors import ExperimentError
-from robot.experiment.adaptive import AdaptiveJpt, parse_prior_weight
+from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.pipeline import default_components, experiment
 from robot.experiment.workers import available_cores
@@ -61,13 +62,6 @@ def _share(text: str) -> float:
     return value
 
 
-def _prior_weight(text: str) -> float | str:
-    try:
-        return parse_prior_weight(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("out", type=Path, help="a new folder for the control run")
@@ -76,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--jpt", choices=("high", "degraded"), default="high")
     parser.add_argument("--data-seed", type=int, default=0)
-    parser.add_argument("--prior-weight", type=_prior_weight, default="auto")
+    parser.add_argument("--prior-weight", type=prior_weight_argument, default="auto")
     parser.add_argument("--mask-seed", type=int, default=0)
     parser.add_argument("--workers", type=int, default=available_cores())
     args = parser.parse_args(argv)

@@ -61,8 +61,9 @@ def _refit_interval(text: str) -> int:
     return value
 
 
-def _prior_weight(text: str) -> float | str:
-    """``auto`` or a number in (0, 1] (the adaptive methods' prior weight)."""
+def prior_weight_argument(text: str) -> float | str:
+    """``auto`` or a number in (0, 1] (the adaptive methods' prior weight), as an argparse type (the run
+    studies in ``benchmarks/`` take it too)."""
     try:
         return parse_prior_weight(text)
     except ValueError as error:
@@ -177,7 +178,7 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--refit-targets", choices=REFIT_TARGETS, default="effect",
                      help="what an adaptive refit's splits separate: the effect (default: where plans pass "
                      "and fail) or all variables (the first fit's joint criterion)")
-    run.add_argument("--prior-weight", type=_prior_weight, default=1.0, metavar="auto|A0",
+    run.add_argument("--prior-weight", type=prior_weight_argument, default=1.0, metavar="auto|A0",
                      help="weight of a training row in the adaptive methods' leaf priors: a number in (0, 1] "
                      "(default 1: the training counts as they are) or auto (chosen from the deployment's "
                      "verdicts by empirical Bayes)")
