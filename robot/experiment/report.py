@@ -95,11 +95,9 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list, chosen_weights: bool 
     lines = ["*Failed attempts by first failing stage (mean per seed)*", "",
              _row(["Stage", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
     lines += [_row([s, *(f"{anatomy['stages'][m.name].get(s, 0.0):.1f}" for m in methods)]) for s in stages]
-    kinds = anatomy.get("kinds")
-    if kinds:  # summaries of versions before it was kept lack it
-        lines += ["", "*Failed attempts by kind of attempt (mean per seed)*", "",
-                  _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
-        lines += [_row([label, *(f"{kinds[m.name][kind]:.1f}" for m in methods)]) for kind, label in KIND_LABELS]
+    lines += ["", "*Failed attempts by kind of attempt (mean per seed)*", "",
+              _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
+    lines += [_row([label, *(f"{anatomy['kinds'][m.name][kind]:.1f}" for m in methods)]) for kind, label in KIND_LABELS]
     lines += ["", "*Pass rate by kind of attempt (attempts)*", "",
               _row(["Attempt", *(m.label for m in methods)]), _row(["---", *("---:" for _ in methods)])]
     predicted = anatomy.get("predicted_correction_success", {})
