@@ -248,9 +248,18 @@ def posterior_shares(share: Tensor, training: Tensor, recorded: Tensor, rows: Te
         excess: ``[L]`` how many more successes the training rows hold than ``share`` gives them (None: 0,
             as before any recorded row).
     """
-    prior = a0 * training + recorded
-    prior_successes = share * prior - (1.0 - a0) * (0.0 if excess is None else excess)  # a0 = 1: s
+    prior_successes, prior = power_prior(share, training, recorded, a0, excess)
     return (prior_successes + successes) / (prior + rows)
+
+
+def power_prior(share: Tensor, training: Tensor, recorded: Tensor, a0: float | Tensor,
+                excess: Tensor | None = None) -> tuple[Tensor, Tensor]:
+    """``(successes, rows)`` of each leaf's prior under prior weight ``a0``: ``a0 t + d`` rows of which
+    ``a0 t p^t + d p^d = share (a0 t + d) - (1 - a0) excess`` successes (see the module docstring; with ``a0
+    = 1``, ``s`` of ``n``). Arguments as for :func:`posterior_shares`; ``a0`` may be ``[G, 1]``, a grid of
+    weights, which gives ``[G, L]``."""
+    rows = a0 * training + recorded
+    return share * rows - (1.0 - a0) * (0.0 if excess is None else excess), rows
 
 
 def empirical_bayes_weight(share: Tensor, training: Tensor, recorded: Tensor, rows: Tensor,
@@ -277,10 +286,10 @@ def empirical_bayes_weight(share: Tensor, training: Tensor, recorded: Tensor, ro
         return float(PRIOR_WEIGHT_GRID[0])
     p, t, d = share[informative], training[informative], recorded[informative]
     m, k = rows[informative], successes[informative]
-    e = torch.zeros_like(p) if excess is None else excess[informative]
+    e = None if excess is None else excess[informative]
     a0 = PRIOR_WEIGHT_GRID[:, None]
-    n = a0 * t + d  # [G, L']
-    alpha, beta = p * n - (1.0 - a0) * e, (1.0 - p) * n + (1.0 - a0) * e
+    alpha, n = power_prior(p, t, d, a0, e)  # [G, L']
+    beta = (1.0 - p) * n + (1.0 - a0) * (0.0 if e is None else e)
     log_likelihood = (_log_beta(alpha + k, beta + m - k) - _log_beta(alpha, beta)).sum(1)  # [G]
     best = log_likelihood.max()
     ties = log_likelihood >= best - TIE * max(1.0, abs(float(best)))  # rounding of lgamma is not a preference
