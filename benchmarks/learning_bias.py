@@ -46,9 +46,9 @@ def study(config: ExperimentConfig, jpt: str, method: str) -> dict:
     drawn, drawn_passed = per_leaf(masks["first"])
     out: dict = {"jpt": jpt, "method": method, "block": first.block, "leaves": size,
                  "first": {"attempts": int(drawn.sum()), "passed": int(drawn_passed.sum())}}
+    shared = drawn > 0  # the leaves with first attempts
     for kind in KINDS:
         attempts, passed = per_leaf(masks[kind])
-        shared = drawn > 0
         out[kind] = {
             "attempts": int(attempts.sum()),
             "in_leaves_with_first_attempts": int(attempts[shared].sum()),
