@@ -18,7 +18,12 @@
   moving one diagnosed cause alone (the others kept) to the centre of its recommended cell does, tested with
   the judge: per cause the share of plans it would have fixed, the share the best single cause would have
   fixed, and per primary-cause rule (``paper``, ``gain``) the share its named cause would have fixed and the
-  mean repair gain the model predicted for it.
+  mean repair gain the model predicted for it;
+* ``own_diagnoses``: per method that diagnoses, the same moves on its own diagnosed rejections as it stored
+  them (at most ``MAX_DIAGNOSED``, evenly spaced in plan order), i.e. on the circuit it held then, the updated
+  one for an adaptive method: per cause, the best single cause, the primary cause it named (the run's rule)
+  and the pass rate of the attempt that followed (what the method did instead); the same for the rejections
+  whose verdict vouched for part of the plan, where a verified correction keeps that part.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
-from robot.experiment.training import CAUSES, training_data
+from robot.experiment.training import CAUSES, plan_variables, training_data
 
 MAX_DIAGNOSED = 400
 MAX_PREDICTED = 200
@@ -122,15 +127,10 @@ def single_cause(diagnoser: Any, passes: Callable[[Tensor], Tensor], rejected: T
         return None
     rejected = rejected[evenly_spaced(len(rejected), MAX_DIAGNOSED)]
     found = moves(rejected)
-    valid, causes = found["valid"], found["causes"]
-    fixed = torch.zeros_like(valid)
-    fixed[valid] = passes(to_world(found["moved"][valid]))
+    causes = found["causes"]
+    fixed = moved_fixes(found["moved"], found["valid"], passes, to_world)
     rows = torch.arange(len(rejected))
-    out: dict[str, Any] = {
-        "plans": len(rejected),
-        "fixed_by_cause": {cause: float(fixed[:, i].double().mean()) for i, cause in enumerate(causes)},
-        "fixed_by_best_cause": float(fixed.any(1).double().mean()),
-    }
+    out: dict[str, Any] = {"plans": len(rejected), **_fix_shares(fixed, causes)}
     gains = found["gains"]
     for rule in RULES:
         primary = found[f"primary_{rule}"]
@@ -142,3 +142,93 @@ def single_cause(diagnoser: Any, passes: Callable[[Tensor], Tensor], rejected: T
             "named": {cause: float((primary == i).double().mean()) for i, cause in enumerate(causes)},
         }
     return out
+
+
+def moved_fixes(moved: Tensor, valid: Tensor, passes: Callable[[Tensor], Tensor],
+                to_world: Callable[[Tensor], Tensor]) -> Tensor:
+    """``[B, C]`` bool: whether plan b with cause i moved (``moved [B, C, 5]``, planner frame) passes the judge
+    (``passes``, deployment world); False where the move is not ``valid [B, C]`` (untested)."""
+    fixed = torch.zeros_like(valid)
+    if bool(valid.any()):
+        fixed[valid] = passes(to_world(moved[valid]))
+    return fixed
+
+
+def _fix_shares(fixed: Tensor, causes: list[str]) -> dict[str, Any]:
+    """Per cause the share of plans its move fixed (``fixed [B, C]``), and the share some single move fixed."""
+    return {"fixed_by_cause": {cause: _share(fixed[:, i]) for i, cause in enumerate(causes)},
+            "fixed_by_best_cause": _share(fixed.any(1))}
+
+
+def _share(hits: Tensor) -> float | None:
+    """The share of True (or the mean, ignoring NaN, of floats) in ``hits [B]``; None where it is empty."""
+    values = hits.double()
+    values = values[~torch.isnan(values)]
+    return float(values.mean()) if len(values) else None
+
+
+def stored_moves(diagnoses: pd.Series, plans: Tensor) -> dict[str, Any] | None:
+    """What moving one cause alone to the centre of its stored recommended cell does to each plan ``[B, 5]``
+    (planner frame) diagnosed as ``diagnoses`` (the diagnoser's JSON, ``Diagnosis.to_dict``): ``moved [B, C,
+    5]``, ``valid [B, C]`` (False where cause i had no recommended cell), ``primary [B]`` (index of the named
+    cause), ``vouched [B]`` (the verdict vouched for some of the plan's columns, not all) and ``causes``, the
+    C diagnosed causes; None where the stored diagnoses do not carry every cause's cell (another diagnoser)."""
+    parsed = [json.loads(text) for text in diagnoses]
+    if not parsed or any("causes" not in d for d in parsed):
+        return None
+    causes = [entry["cause"] for entry in parsed[0]["causes"]]
+    arm = plan_variables()[CAUSES.index("arm")]
+    moved = plans[:, None].repeat(1, len(causes), 1)
+    valid = torch.zeros(len(parsed), len(causes), dtype=torch.bool)
+    for b, diagnosis in enumerate(parsed):
+        for i, entry in enumerate(diagnosis["causes"]):
+            region = entry["recommended_region"]
+            if region is None:
+                continue
+            (cell,) = region.values()
+            column = CAUSES.index(entry["cause"])
+            moved[b, i, column] = arm.encode(cell[0]) if entry["cause"] == "arm" else (cell[0] + cell[1]) / 2
+            valid[b, i] = True
+    said = [d.get("implicated") for d in parsed]
+    return {
+        "causes": causes,
+        "moved": moved,
+        "valid": valid,
+        "primary": torch.tensor([causes.index(d["primary_cause"]) for d in parsed]),
+        "vouched": torch.tensor([names is not None and 0 < len(names) < len(CAUSES) for names in said]),
+    }
+
+
+def following_passed(episodes: pd.DataFrame, rows: pd.DataFrame) -> Tensor:
+    """``[B]`` float64: 1 where the attempt after each of ``rows`` (episode rows of ``episodes``) passed, 0
+    where it failed, NaN where there was none (the iteration's last attempt)."""
+    keys = ["seed", "iteration", "attempt"]
+    after = rows[keys].assign(attempt=rows["attempt"] + 1)
+    found = after.merge(episodes[[*keys, "passed"]], on=keys, how="left")["passed"]
+    return torch.tensor(found.astype(float).to_numpy(), dtype=torch.float64)
+
+
+def own_diagnoses(episodes: pd.DataFrame, passes: Callable[[Tensor], Tensor],
+                  from_world: Callable[[Tensor], Tensor], to_world: Callable[[Tensor], Tensor]
+                  ) -> dict[str, Any] | None:
+    """The single-cause anatomy of a method's own diagnosed rejections (``episodes``: its store rows, plan
+    order; ``passes(plans [N, 5]) -> [N]`` the judge in the deployment world), on the cells its diagnoses
+    stored; None where it stored none, or not in the diagnoser's format (:func:`stored_moves`)."""
+    diagnosed = episodes[episodes["diagnosis"].notna()]
+    diagnosed = diagnosed.iloc[evenly_spaced(len(diagnosed), MAX_DIAGNOSED)]
+    found = stored_moves(diagnosed["diagnosis"], from_world(plan_tensor(diagnosed)))
+    if found is None:
+        return None
+    causes, primary, vouched = found["causes"], found["primary"], found["vouched"]
+    fixed = moved_fixes(found["moved"], found["valid"], passes, to_world)
+    named = fixed[torch.arange(len(fixed)), primary]
+    followed = following_passed(episodes, diagnosed)
+    return {
+        "plans": len(diagnosed),
+        **_fix_shares(fixed, causes),
+        "fixed_by_named_cause": _share(named),
+        "named": {cause: _share(primary == i) for i, cause in enumerate(causes)},
+        "followed_pass_rate": _share(followed),
+        "vouched": {"share": _share(vouched), "fixed_by_best_cause": _share(fixed[vouched].any(1)),
+                    "fixed_by_named_cause": _share(named[vouched]), "followed_pass_rate": _share(followed[vouched])},
+    }

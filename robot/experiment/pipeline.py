@@ -27,6 +27,7 @@ from robot.experiment.adaptive import AdaptiveJpt
 from robot.experiment.anatomy import (
     blocks,
     kind_failures,
+    own_diagnoses,
     pass_rates,
     plan_tensor,
     predicted_correction_success,
@@ -569,6 +570,10 @@ def summarize_runs(
     judge = parts.judge(config.deploy_world, config.tau)
     to_world = parts.transfer(config.train_world, config.deploy_world)
     from_world = parts.transfer(config.deploy_world, config.train_world)
+
+    def passes(plans: Tensor) -> Tensor:
+        return _test_in_parallel(judge, plans, config.workers)
+
     for name in config.jpts:
         per_method, runs = {}, {}
         for method in methods:
@@ -600,10 +605,10 @@ def summarize_runs(
                 for m in methods if m.diagnoses and not m.adapts
             },
             "predicted_fresh_success": getattr(models[name]["diagnoser"], "predicted_fresh_success", None),
-            "single_cause": single_cause(
-                models[name]["diagnoser"], lambda plans: _test_in_parallel(judge, plans, config.workers),
-                from_world(plan_tensor(rejected)), to_world,
-            ),
+            "single_cause": single_cause(models[name]["diagnoser"], passes, from_world(plan_tensor(rejected)),
+                                         to_world),
+            "own_diagnoses": {m.name: own_diagnoses(runs[m.name], passes, from_world, to_world)
+                              for m in methods if m.diagnoses},
         }
     summary["collection"] = collection
     summary["settings"] = {

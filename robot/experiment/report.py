@@ -132,7 +132,36 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list, chosen_weights: bool 
             gain = "n/a" if named["mean_repair_gain"] is None else f"{named['mean_repair_gain']:.3f}"
             lines.append(_row([f"the primary cause, rule {rule} (mean predicted gain {gain})",
                                _percent(named["fixed_by_named_cause"])]))
+    lines += _own_diagnoses_table(anatomy.get("own_diagnoses", {}), methods)
     return "\n".join(lines)
+
+
+def _own_diagnoses_table(by_method: dict[str, dict | None], methods: list) -> list[str]:
+    """What one cause moved alone would have fixed on each diagnosing method's own diagnoses, against what
+    the attempt that followed them did (``robot.experiment.anatomy.own_diagnoses``)."""
+    shown = [m for m in methods if by_method.get(m.name)]
+    if not shown:
+        return []
+    own = {m.name: by_method[m.name] for m in shown}
+    plans = ", ".join(f"{m.label} {own[m.name]['plans']}" for m in shown)
+    causes = list(dict.fromkeys(c for m in shown for c in own[m.name]["fixed_by_cause"]))
+
+    def row(label: str, value: Callable[[dict], float | None]) -> str:
+        return _row([label, *(_percent(value(own[m.name])) for m in shown)])
+
+    return [
+        "", f"*One cause moved alone, on each method's own diagnoses (the circuit it held then; {plans} diagnosed "
+            "rejections): share of them fixed, and what the attempt that followed did*", "",
+        _row(["Moved cause", *(m.label for m in shown)]), _row(["---", *("---:" for _ in shown)]),
+        *(row(cause, lambda d, c=cause: d["fixed_by_cause"].get(c)) for cause in causes),
+        row("the best single cause", lambda d: d["fixed_by_best_cause"]),
+        row("the primary cause it named", lambda d: d["fixed_by_named_cause"]),
+        row("the attempt that followed (passed)", lambda d: d["followed_pass_rate"]),
+        row("rejections whose verdict vouched for part of the plan", lambda d: d["vouched"]["share"]),
+        row("there: the best single cause", lambda d: d["vouched"]["fixed_by_best_cause"]),
+        row("there: the primary cause it named", lambda d: d["vouched"]["fixed_by_named_cause"]),
+        row("there: the attempt that followed (passed)", lambda d: d["vouched"]["followed_pass_rate"]),
+    ]
 
 
 def _percent(share: float | None) -> str:

@@ -231,16 +231,16 @@ def test_a_crashing_tester_never_crashes_the_experiment(tmp_path):
     assert summary["high"]["causal"]["tester_calls"]["mean"] > 0
 
 
-def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
+def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path, monkeypatch):
     from robot.experiment.planner import CausalDiagnoser, JptPlanner
     from robot.experiment.training import JPT_SETTINGS, fit_planner_jpt
 
+    monkeypatch.setattr(robot.experiment.anatomy, "MAX_DIAGNOSED", 10_000)  # every diagnosis, below
     parts = fake_components()
     parts.fit = lambda data, name, gen: fit_planner_jpt(data, JPT_SETTINGS[name], gen)
     parts.planner, parts.diagnoser = JptPlanner, CausalDiagnoser
-    summary = experiment(
-        config(tmp_path, jpts=("high",), successes=300, iterations=32, seeds=2, plots=True), parts
-    )
+    settings = dict(jpts=("high",), successes=300, iterations=32, seeds=2, plots=True)
+    summary = experiment(config(tmp_path, **settings), parts)
     assert summary["high"]["certificate"]["passed"] is True
     assert summary["high"]["certificate"]["certificate"] == "support-determinism/v1"
     lines = [json.loads(line) for line in (tmp_path / "causal_report_high.jsonl").read_text().splitlines()]
@@ -252,6 +252,31 @@ def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path):
         for line in lines
     )
     assert (tmp_path / "pi_curves_high.png").exists()
+    # the single-cause anatomy of the causal method's own diagnoses, by hand from the causal report: the fake
+    # judge passes a plan iff counter_x > 1.35 and table_y < 0.1 (planner frame, the diagnoses' frame)
+    own = summary["high"]["anatomy"]["own_diagnoses"]["causal"]
+    assert own["plans"] == len(lines) > 0
+    causes = [entry["cause"] for entry in lines[0]["diagnosis"]["causes"]]
+    fixes = {cause: [] for cause in causes}
+    for line in lines:
+        plan = {entry["cause"]: entry["observed_value"] for entry in line["diagnosis"]["causes"]}
+        for entry in line["diagnosis"]["causes"]:
+            region = entry["recommended_region"]
+            moved = dict(plan, **{entry["cause"]: (region[entry["cause"]][0] + region[entry["cause"]][1]) / 2
+                                  if entry["cause"] != "arm" else region["arm"][0]}) if region else None
+            fixes[entry["cause"]].append(moved is not None and moved["counter_x"] > 1.35 and moved["table_y"] < 0.1)
+    assert own["fixed_by_cause"] == pytest.approx({c: sum(f) / len(lines) for c, f in fixes.items()})
+    assert own["fixed_by_best_cause"] == pytest.approx(sum(map(any, zip(*fixes.values()))) / len(lines))
+    named = [fixes[line["diagnosis"]["primary_cause"]][k] for k, line in enumerate(lines)]
+    assert own["fixed_by_named_cause"] == pytest.approx(sum(named) / len(lines))
+    store = open_store(config(tmp_path, **settings, resume=True))
+    passed = store.episodes("high/causal").set_index(["seed", "iteration", "attempt"])["passed"]
+    store.close()
+    followed = [passed.get((line["seed"], line["iteration"], line["attempt"] + 1)) for line in lines]
+    followed = [bool(f) for f in followed if f is not None]
+    assert own["followed_pass_rate"] == pytest.approx(sum(followed) / len(followed))
+    assert own["vouched"]["share"] == 0.0 and own["vouched"]["fixed_by_best_cause"] is None  # the fake says nothing
+    assert "*One cause moved alone, on each method's own diagnoses" in (tmp_path / "tables.md").read_text()
 
 
 def test_worker_processes_give_the_same_episodes_and_summary(tmp_path, monkeypatch):
