@@ -5,8 +5,10 @@ statistics of the JPT leaf that holds the tested plan, Beta-style: with ``n_l`` 
 successes (the leaf's fitted P(success | leaf) times its rows, pseudo-rows included) as the prior, and
 ``m_l`` deployment attempts of which ``k_l`` passed, the leaf's success probability becomes
 ``(s_l + k_l) / (n_l + m_l)``; its effect factor is rescaled to it (the two sides of the success event keep
-their shapes). The update works on the compiled table (the leaf is the table's component, its effect factor
-a row of the table's cells or symbolic probabilities), so no recompilation is needed. The planning
+their shapes; a leaf whose rows lie on one side only, as every leaf of a JPT fitted on successes alone,
+gets the other side as one uniform cell over the effect's range there: ``_with_new_sides``). The update
+works on the compiled table (the leaf is the table's component, its effect factor a row of the table's cells
+or symbolic probabilities), so no recompilation is needed. The planning
 distribution p(C | success) and, for the causal variant, the diagnosis are rebuilt on the updated table
 after every batch of verdicts (one tester call of the loop), and the support-determinism certificate is
 re-verified: the updated table's cause factors are checked bit-identical to the certified ones, which makes
@@ -55,7 +57,14 @@ import torch
 from torch import Tensor
 
 from robot.errors import ExperimentError
-from robot.experiment.training import completed, effect_column, leaf_of, passed_rows, success_shares
+from robot.experiment.training import (
+    UNDELIVERED_Z,
+    completed,
+    effect_column,
+    leaf_of,
+    passed_rows,
+    success_shares,
+)
 from robot.experiment.verdicts import Verdicts
 from torch_causal_pc import Symbolic
 from torch_causal_pc.compiled.cells import CellTable
@@ -163,10 +172,14 @@ class AdaptiveJpt:
         seen = torch.nonzero(self.rows > 0)[:, 0]  # a new weight moves every leaf that has verdicts
         share = posterior_shares(self.prior_share, training, recorded, self.rows, self.successes, self.weight,
                                  self.prior_excess)[seen]
-        self.table = _with_success_shares(self.table, self.slot, self.effect, seen, share, self.tau)
+        updated = _with_success_shares(self.table, self.slot, self.effect, seen, share, self.tau)
+        widened = updated.cells.edges.shape != self.table.cells.edges.shape
+        self.table = updated
         self.planner, self.diagnoser = self.build(self.table)
         self.certificate = self.diagnoser.reverify(self.certified, self.certificate)
         self._check(self.certificate)
+        if widened:  # the cells were padded, so reverify ran the full check; later updates compare with it
+            self.certified = self.diagnoser
 
     def observe_verdicts(self, plans: Tensor, verdicts: Verdicts, drawn: Tensor | None = None) -> None:
         """Learn from tested plans ``[B, 5]`` (planner frame) and their verdicts; ``drawn [B]`` as for
@@ -303,30 +316,95 @@ def _log_beta(a: Tensor, b: Tensor) -> Tensor:
 def _with_success_shares(table: Any, slot: int, effect: Any, components: Tensor, share: Tensor, tau: float):
     """A copy of leaf table ``table`` whose effect factors (``slot``) of ``components [K]`` give P(success) =
     ``share [K]``, each side of the success event keeping its shape (the cells of a continuous effect have an
-    edge at ``tau``)."""
+    edge at ``tau``). A continuous factor without the side its share now asks for (its rows all passed, or
+    all failed) gets it as one uniform cell over the effect's range on that side (:func:`_with_new_sides`)."""
     if isinstance(effect, Symbolic):
         probs = table.probs.clone()
         probs[slot, components, 0], probs[slot, components, 1] = 1.0 - share, share
         return dataclasses.replace(table, probs=probs)
     edges, cdf = table.cells.edges, table.cells.cdf.clone()
     rows_edges, rows_cdf = edges[slot, components], cdf[slot, components]  # [K, W]
-    failure = _interpolated(rows_edges, rows_cdf, tau)  # [K] the old P(z < tau), the cdf at tau
-    success = 1.0 - failure
+    failure = _interpolated(rows_edges, rows_cdf, torch.full((len(components), 1), tau, dtype=edges.dtype))[:, 0]
+    success = 1.0 - failure  # the old P(z < tau) (the cdf at tau) and P(z >= tau)
     below = rows_cdf * ((1.0 - share) / failure.clamp_min(1e-300)).unsqueeze(1)  # cdf at the edges <= tau
     scale = (share / success.clamp_min(1e-300)).unsqueeze(1)
     above = (1.0 - share).unsqueeze(1) + (rows_cdf - failure.unsqueeze(1)) * scale
     new = torch.where(rows_edges > tau, above, below)
     one_sided = (success <= 0) | (success >= 1)  # a component without one side: nothing to rescale
     cdf[slot, components] = torch.where(one_sided.unsqueeze(1), rows_cdf, new)
+    table = dataclasses.replace(table, cells=CellTable(edges, cdf))
+    grows = ((failure <= 0) & (share < 1)) | ((success <= 0) & (share > 0))  # a side it does not have
+    if not bool(grows.any()):
+        return table
+    return _with_new_sides(table, slot, effect, components[grows], share[grows], failure[grows] <= 0, tau)
+
+
+def _with_new_sides(table: Any, slot: int, effect: Any, components: Tensor, share: Tensor, lacks_failure: Tensor,
+                    tau: float):
+    """A copy of ``table`` whose one-sided effect factors (``slot``) of ``components [K]`` give P(success) =
+    ``share [K]`` with a side they lack: a failure side (``lacks_failure [K]``; the others lack the success
+    side) as one uniform cell on [min(``UNDELIVERED_Z``, the effect's lowest edge), tau), a success side on
+    [tau, the effect's highest edge), over every component. The side they have keeps its shape. Only P(z >=
+    tau) enters the planner and the diagnosis; the new side's shape matters only to queries on z itself.
+    Where a factor needs more cells than the table's width, every factor is padded (a repeated last edge:
+    no mass), which changes nothing else.
+
+    Raises:
+        ExperimentError: the effect's range has no room on the side a factor needs (every edge on one
+            side of tau).
+    """
+    edges, cdf = table.cells.edges, table.cells.cdf
+    low = min(UNDELIVERED_Z, float(edges[slot].min()))
+    high = float(edges[slot].max())
+    for lacking, empty, side in ((lacks_failure, low >= tau, f"below tau = {tau:g}"),
+                                 (~lacks_failure, high <= tau, f"at or above tau = {tau:g}")):
+        if empty and bool(lacking.any()):
+            raise ExperimentError(f"the effect {effect.name!r} has no range {side} for a leaf "
+                                  f"that now needs one (leaves {components[lacking].tolist()})")
+    rows_edges, rows_cdf = edges[slot, components], cdf[slot, components]  # [K, W]
+    low_, tau_, high_ = (torch.tensor(value, dtype=edges.dtype) for value in (low, tau, high))
+    cell = torch.stack([torch.where(lacks_failure, low_, tau_), torch.where(lacks_failure, tau_, high_)], 1)
+    points = torch.sort(torch.cat([rows_edges, cell], 1), dim=1).values  # [K, W + 2]
+    old = _interpolated(rows_edges, rows_cdf, points)
+    failure = _interpolated(rows_edges, rows_cdf, torch.full((len(components), 1), tau, dtype=edges.dtype))
+    uniform = ((points - cell[:, :1]) / (cell[:, 1:] - cell[:, :1])).clamp(0.0, 1.0)
+    kept_failure = torch.minimum(old, failure) / failure.clamp_min(1e-300)  # the side a factor has, as a cdf
+    kept_success = (old - failure).clamp_min(0.0) / (1.0 - failure).clamp_min(1e-300)
+    side = lacks_failure.unsqueeze(1)
+    new = ((1.0 - share).unsqueeze(1) * torch.where(side, uniform, kept_failure)
+           + share.unsqueeze(1) * torch.where(side, kept_success, uniform))
+    new_edges, new_cdf = _without_empty_cells(points, new.clamp(0.0, 1.0))
+    width = max(edges.shape[-1], new_edges.shape[-1])
+    edges, cdf = _padded(edges, width), _padded(cdf, width)
+    edges[slot, components], cdf[slot, components] = _padded(new_edges, width), _padded(new_cdf, width)
     return dataclasses.replace(table, cells=CellTable(edges, cdf))
 
 
-def _interpolated(edges: Tensor, cdf: Tensor, t: float) -> Tensor:
-    """``[K]`` the piecewise-linear cdfs ``(edges, cdf) [K, W]`` at ``t`` (``t`` is an edge of every row it
-    lies inside)."""
-    k = (edges <= t).sum(1).clamp(1, edges.shape[1] - 1)
-    e0, e1 = edges.gather(1, (k - 1)[:, None])[:, 0], edges.gather(1, k[:, None])[:, 0]
-    c0, c1 = cdf.gather(1, (k - 1)[:, None])[:, 0], cdf.gather(1, k[:, None])[:, 0]
+def _without_empty_cells(edges: Tensor, cdf: Tensor) -> tuple[Tensor, Tensor]:
+    """Rows ``[K, P]`` of sorted edges and their cdf without the points that repeat the one before (a cell of
+    no width and no mass), kept in order at the front and padded with each row's last point, as narrow as the
+    widest row allows."""
+    repeat = torch.zeros_like(edges, dtype=torch.bool)
+    repeat[:, 1:] = (edges[:, 1:] == edges[:, :-1]) & (cdf[:, 1:] == cdf[:, :-1])
+    order = torch.sort(repeat.to(torch.int8), dim=1, stable=True).indices  # the kept points first, in order
+    kept = (~repeat).sum(1)
+    take = torch.minimum(torch.arange(int(kept.max()))[None], (kept - 1)[:, None])
+    index = order.gather(1, take)
+    return edges.gather(1, index), cdf.gather(1, index)
+
+
+def _padded(values: Tensor, width: int) -> Tensor:
+    """``values [..., W]`` widened to ``width`` by repeating the last column (a copy)."""
+    extra = width - values.shape[-1]
+    return torch.cat([values, values[..., -1:].expand(*values.shape[:-1], extra)], -1) if extra else values.clone()
+
+
+def _interpolated(edges: Tensor, cdf: Tensor, x: Tensor) -> Tensor:
+    """``[K, P]`` the piecewise-linear cdfs ``(edges, cdf) [K, W]`` at ``x [K, P]`` (right-continuous at a
+    repeated edge)."""
+    k = (edges.unsqueeze(1) <= x.unsqueeze(2)).sum(2).clamp(1, edges.shape[1] - 1)  # [K, P]
+    e0, e1 = edges.gather(1, k - 1), edges.gather(1, k)
+    c0, c1 = cdf.gather(1, k - 1), cdf.gather(1, k)
     width = e1 - e0
-    frac = torch.where(width > 0, ((t - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
+    frac = torch.where(width > 0, ((x - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
     return c0 + frac * (c1 - c0)

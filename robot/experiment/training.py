@@ -73,12 +73,15 @@ def training_data(episodes: pd.DataFrame, effect: str = "z") -> Tensor:
     return torch.cat([plans, torch.tensor(values, dtype=torch.float64)[:, None]], dim=1)
 
 
+UNDELIVERED_Z = 0.0  # the effect z of an attempt that stopped at a geometric stage: the carton never arrived
+
+
 def effect_column(passed: np.ndarray, ran_to_end: np.ndarray, z: np.ndarray, effect: str) -> np.ndarray:
     """``[N]`` the effect of attempts: ``success`` -> 1.0 / 0.0 (the code of ``success`` / ``failure``);
-    ``z`` -> the final height where the attempt ran to its end, else 0."""
+    ``z`` -> the final height where the attempt ran to its end, else ``UNDELIVERED_Z``."""
     if effect == "success":
         return passed.astype(float)
-    return np.where(ran_to_end, np.nan_to_num(z, nan=0.0), 0.0)
+    return np.where(ran_to_end, np.nan_to_num(z, nan=UNDELIVERED_Z), UNDELIVERED_Z)
 
 
 @dataclass(frozen=True)

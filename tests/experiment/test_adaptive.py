@@ -1,6 +1,7 @@
 """The adaptive planner on the real JPT of the fake world: Beta updates of the leaves' success, re-certified
 tables, the planning distribution moving away from failures, refits and exact replays."""
 
+import dataclasses
 import math
 
 import pytest
@@ -310,3 +311,92 @@ def test_learning_from_draws_leaves_the_corrected_attempts_out_of_updates_refits
 def test_an_unknown_learn_from_is_refused(circuit):
     with pytest.raises(ValueError, match="learn_from must be one of"):
         AdaptiveJpt(circuit, DATA, TAU, build, lambda d: fit(DATA, d), 1.0, "corrections")
+
+
+def test_a_leaf_fitted_on_one_side_of_tau_learns_the_other():
+    """Fitted on successes alone (the published code's protocol, or a log of successes), every leaf's effect
+    lies above tau; a leaf's failures must still lower its P(success), which needs a failure side it never
+    had. The update counts the same way, and the planning distribution moves."""
+    rows = DATA[DATA[:, 5] >= TAU]
+    circuit = fit(rows)
+    assert bool((success_shares(circuit.table, TAU) == 1).all())  # one-sided: no failure side anywhere
+    learner = AdaptiveJpt(circuit, rows, TAU, build, lambda deployed: fit(rows, deployed))
+    plans = rows[:40, :5]
+    learner.observe(torch.cat([plans, torch.zeros(40, 1, dtype=torch.float64)], 1))
+    after = success_shares(learner.table, TAU)
+    leaf = learner.table.routing.lookup(plans)
+    leaves = jpt_leaves(circuit)
+    for l in torch.unique(leaf).tolist():
+        prior = leaves[l].weight * len(rows)
+        assert float(after[l]) == pytest.approx(prior / (prior + int((leaf == l).sum())), rel=1e-9)
+    untouched = torch.ones(len(leaves), dtype=torch.bool)
+    untouched[leaf] = False
+    assert bool((after[untouched] == 1).all())
+    assert learner.certificate.passed
+    p_before = JptPlanner(circuit, TAU).distribution.log_weights.exp()[torch.unique(leaf)].sum()
+    p_after = learner.planner.distribution.log_weights.exp()[torch.unique(leaf)].sum()
+    assert float(p_after) < float(p_before)
+    _check_effect_rows(learner, leaf, circuit)
+    # a leaf that only ever passes keeps its one side; more failures rescale the new side like any other
+    learner.observe(torch.cat([plans, torch.zeros(40, 1, dtype=torch.float64)], 1))
+    for l in torch.unique(leaf).tolist():
+        prior = leaves[l].weight * len(rows)
+        assert float(success_shares(learner.table, TAU)[l]) == pytest.approx(
+            prior / (prior + 2 * int((leaf == l).sum())), rel=1e-9)
+    _check_effect_rows(learner, leaf, circuit)
+
+
+def _check_effect_rows(learner, leaves, circuit):
+    """The updated effect factors of ``leaves`` are distributions: edges and cdf non-decreasing from 0 to 1,
+    a failure side on [0, tau) (undelivered attempts have z = 0) holding 1 - P(success), and their success
+    side the fitted one, rescaled."""
+    edges, cdf = learner.table.cells.edges[learner.slot], learner.table.cells.cdf[learner.slot]
+    fitted_edges, fitted_cdf = circuit.table.cells.edges[learner.slot], circuit.table.cells.cdf[learner.slot]
+    share = success_shares(learner.table, TAU)
+    for l in torch.unique(leaves).tolist():
+        assert bool((edges[l].diff() >= 0).all()) and bool((cdf[l].diff() >= -1e-15).all())
+        assert float(cdf[l, 0]) == 0.0 and float(cdf[l, -1]) == pytest.approx(1.0, abs=1e-12)
+        assert float(edges[l, 0]) == 0.0 and TAU in edges[l].tolist()
+        above = edges[l] > TAU
+        rescaled = 1 - share[l] + share[l] * torch.tensor(
+            [float(fitted_cdf[l][fitted_edges[l] <= e].max()) if bool((fitted_edges[l] <= e).any()) else 0.0
+             for e in edges[l][above].tolist()], dtype=torch.float64)
+        assert torch.allclose(cdf[l][above], rescaled, atol=1e-12)
+
+
+def test_a_new_side_that_needs_more_cells_pads_the_table_and_keeps_the_certificate_cheap(monkeypatch):
+    """Where an effect factor already fills the table's width, its new side widens every factor (a repeated
+    last edge), the causes keep their distributions, and later updates re-verify against the widened table
+    without the full check."""
+    from types import SimpleNamespace
+
+    from torch_causal_pc.compiled.cells import CellTable
+
+    rows = DATA[DATA[:, 5] >= TAU]
+    circuit = fit(rows)
+    table = circuit.table
+    slot = table.slot[5]
+    edges, cdf = table.cells.edges.clone(), table.cells.cdf.clone()
+    width = edges.shape[-1]
+    low, high = float(edges[slot, 0, 0]), float(edges[slot, 0, -1])  # leaf 0's one cell, split to fill the width
+    edges[slot, 0] = torch.linspace(low, high, width, dtype=torch.float64)
+    cdf[slot, 0] = torch.linspace(0.0, 1.0, width, dtype=torch.float64)
+    full = SimpleNamespace(table=dataclasses.replace(table, cells=CellTable(edges, cdf)))
+    learner = AdaptiveJpt(full, rows, TAU, build, lambda deployed: fit(rows, deployed))
+    plan = rows[:, :5][learner.table.routing.lookup(rows) == 0][:1]
+    learner.observe(torch.cat([plan, torch.zeros(1, 1, dtype=torch.float64)], 1))
+    assert learner.table.cells.edges.shape[-1] == width + 2
+    assert learner.certificate.passed
+    prior = jpt_leaves(circuit)[0].weight * len(rows)
+    assert float(success_shares(learner.table, TAU)[0]) == pytest.approx(prior / (prior + 1), rel=1e-9)
+    for column in range(4):  # the causes: the same cdf wherever the old table had an edge
+        s = table.slot[column]
+        old_edges, old_cdf = table.cells.edges[s], table.cells.cdf[s]
+        wide_edges, wide_cdf = learner.table.cells.edges[s], learner.table.cells.cdf[s]
+        assert torch.equal(wide_edges[:, :width], old_edges) and torch.equal(wide_cdf[:, :width], old_cdf)
+        assert torch.equal(wide_edges[:, width:], old_edges[:, -1:].expand(-1, 2))
+    full_checks = []
+    real_verify = CausalDiagnoser.verify
+    monkeypatch.setattr(CausalDiagnoser, "verify", lambda self: full_checks.append(1) or real_verify(self))
+    learner.observe(torch.cat([plan, torch.zeros(1, 1, dtype=torch.float64)], 1))
+    assert learner.certificate.passed and not full_checks
