@@ -400,3 +400,31 @@ def test_a_new_side_that_needs_more_cells_pads_the_table_and_keeps_the_certifica
     monkeypatch.setattr(CausalDiagnoser, "verify", lambda self: full_checks.append(1) or real_verify(self))
     learner.observe(torch.cat([plan, torch.zeros(1, 1, dtype=torch.float64)], 1))
     assert learner.certificate.passed and not full_checks
+
+
+def test_a_leaf_that_only_failed_learns_a_success_side(circuit):
+    """The mirror case: a leaf whose effect lies below tau gains a success side on [tau, the effect's highest
+    edge) at its first passing verdict."""
+    from types import SimpleNamespace
+
+    from torch_causal_pc.compiled.cells import CellTable
+
+    table = circuit.table
+    slot = table.slot[5]
+    edges, cdf = table.cells.edges.clone(), table.cells.cdf.clone()
+    edges[slot, 0] = torch.tensor([0.0, 0.01]).to(edges).repeat_interleave(
+        torch.tensor([1, edges.shape[-1] - 1]))
+    cdf[slot, 0] = torch.tensor([0.0, 1.0]).to(cdf).repeat_interleave(torch.tensor([1, cdf.shape[-1] - 1]))
+    failing = SimpleNamespace(table=dataclasses.replace(table, cells=CellTable(edges, cdf)))
+    learner = AdaptiveJpt(failing, DATA, TAU, build, lambda deployed: fit(DATA, deployed))
+    assert float(success_shares(learner.table, TAU)[0]) == 0.0
+    plan = DATA[learner.table.routing.lookup(DATA) == 0][:1, :5]
+    learner.observe(torch.cat([plan, torch.full((1, 1), 0.9, dtype=torch.float64)], 1))
+    prior = float(table.log_weights.exp()[0]) * len(DATA)
+    assert float(success_shares(learner.table, TAU)[0]) == pytest.approx(1 / (prior + 1), rel=1e-9)
+    row_edges, row_cdf = learner.table.cells.edges[slot, 0], learner.table.cells.cdf[slot, 0]
+    assert float(row_edges.max()) == float(edges[slot].max()) and TAU in row_edges.tolist()
+    assert bool((row_cdf.diff() >= 0).all()) and float(row_cdf[-1]) == pytest.approx(1.0, abs=1e-12)
+    # the failure side keeps its shape: the cdf at 0.005 is half the failure mass
+    mid = float(row_cdf[0] + (row_cdf[1] - row_cdf[0]) * 0.5)
+    assert mid == pytest.approx((1 - 1 / (prior + 1)) / 2, rel=1e-9)
