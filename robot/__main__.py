@@ -32,6 +32,7 @@ from robot.experiment.config import (
     ExperimentConfig,
     Protocol,
 )
+from robot.experiment.loop import CORRECT_AFTER
 from robot.experiment.methods import METHODS
 from robot.experiment.pipeline import experiment
 from robot.experiment.plan_file import check_plan_file
@@ -172,6 +173,10 @@ def parser() -> argparse.ArgumentParser:
                      help="how a correction is drawn: cell (the paper's: the primary cause around its "
                      "recommended cell) or verified (keep the plan parameters that the tester's passing "
                      "stages vouch for, redraw the others from the JPT given them)")
+    run.add_argument("--correct-after", choices=CORRECT_AFTER, default="drawn",
+                     help="which rejections a correcting method acts on: drawn (the paper's: only those of "
+                     "attempts it drew itself, so a correction is one-shot) or any (a corrected attempt's "
+                     "rejection is corrected again)")
     run.add_argument("--refit-every", type=_refit_interval, default=1024,
                      help="adaptive methods refit their JPT every this many iterations, a multiple of the chunk "
                      f"size {CHUNK_SIZE} (default 1024)")
@@ -254,6 +259,7 @@ def run_experiment(args: argparse.Namespace) -> int:
         typicality=args.typicality,
         correct_when=args.correct_when,
         correction=args.correction,
+        correct_after=args.correct_after,
         refit_every=args.refit_every,
         refit_targets=args.refit_targets,
         prior_weight=args.prior_weight,

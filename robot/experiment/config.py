@@ -19,6 +19,7 @@ from pathlib import Path
 from robot.errors import EpisodeStoreError, ExperimentError
 from robot.experiment.adaptive import LEARN_FROM, check_prior_weight
 from robot.experiment.episodes import sqlite_url
+from robot.experiment.loop import CORRECT_AFTER
 from robot.experiment.methods import METHODS
 from robot.experiment.planner import CORRECT_WHEN, CORRECTIONS
 from robot.experiment.training import EFFECTS, JPT_SETTINGS
@@ -34,12 +35,13 @@ RULES = ("paper", "gain")
 TYPICALITIES = ("density", "window")
 RESUME_KEYS = (
     "successes", "data_seed", "max_attempts", "tau", "chunk_size", "collect_batch", "train_world", "deploy_world",
-    "protocol", "effect", "rule", "typicality", "correct_when", "correction", "refit_every",
+    "protocol", "effect", "rule", "typicality", "correct_when", "correction", "correct_after", "refit_every",
     "refit_targets", "prior_weight", "learn_from", "train_log_sha256", "worlds_sha256",
 )
 REFIT_TARGETS = ("effect", "all")
 # what a store written before a setting existed ran with (its resume settings lack the key)
-SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "refit_targets": "all",
+SETTINGS_OF_OLDER_STORES = {"correct_when": "always", "correction": "cell", "correct_after": "drawn",
+                            "refit_targets": "all",
                             "prior_weight": 1.0, "learn_from": "all", "train_log_sha256": None,
                             "worlds_sha256": None}
 UNRECORDED_IN_OLDER_STORES = ("worlds_sha256",)  # None there: not recorded, so not compared
@@ -87,7 +89,9 @@ class ExperimentConfig:
     ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
     diagnosis' primary-cause ``rule`` and ``typicality``; when a correction is issued (``correct_when``,
     ``robot.experiment.planner.CORRECT_WHEN``) and how it is drawn (``correction``, ``CORRECTIONS``:
-    ``cell``, the paper's, or ``verified``, which keeps what the verdict vouched for); how often adaptive methods refit
+    ``cell``, the paper's, or ``verified``, which keeps what the verdict vouched for) and after which
+    rejections (``correct_after``, ``robot.experiment.loop.CORRECT_AFTER``: ``drawn``, the paper's one-shot
+    correction, or ``any``, a corrected attempt's rejection too); how often adaptive methods refit
     (``refit_every`` iterations) and which variables their refits' splits are chosen for (``refit_targets``:
     ``effect``, the default, or ``all``, the first fit's joint criterion) and the weight of a training row in
     their leaves' prior (``prior_weight``: a number in (0, 1], default 1, or ``"auto"``,
@@ -97,8 +101,8 @@ class ExperimentConfig:
 
     Raises:
         ExperimentError: an unknown JPT, method, effect, rule, typicality, correct_when, correction,
-            refit_targets or learn_from, a prior_weight that is neither "auto" nor in (0, 1], a count below 1, a
-            ``refit_every`` that is not a multiple of ``chunk_size`` or a non-finite tau.
+            correct_after, refit_targets or learn_from, a prior_weight that is neither "auto" nor in (0, 1], a
+            count below 1, a ``refit_every`` that is not a multiple of ``chunk_size`` or a non-finite tau.
         EpisodeStoreError: a ``train_log`` that cannot be read.
     """
 
@@ -120,6 +124,7 @@ class ExperimentConfig:
     typicality: str = "density"
     correct_when: str = "always"
     correction: str = "cell"
+    correct_after: str = "drawn"
     refit_every: int = 1024
     refit_targets: str = "effect"
     prior_weight: float | str = 1.0
@@ -153,6 +158,7 @@ class ExperimentConfig:
                                      ("typicality", self.typicality, TYPICALITIES),
                                      ("correct_when", self.correct_when, CORRECT_WHEN),
                                      ("correction", self.correction, CORRECTIONS),
+                                     ("correct_after", self.correct_after, CORRECT_AFTER),
                                      ("refit_targets", self.refit_targets, REFIT_TARGETS),
                                      ("learn_from", self.learn_from, LEARN_FROM)):
             if value not in allowed:

@@ -18,6 +18,13 @@ the attempts it learned from (``learn_time_s``).
 
 A run's ``prepare`` (the protocol's plan fixes, ``robot.experiment.protocol``) turns every drawn plan into
 the plan that is tested; the tested plan is what is diagnosed, learned from and stored.
+
+Which rejections a method acts on (``correct_after``, ``CORRECT_AFTER``): ``"drawn"``, the paper's loop,
+tells the method whether the rejected attempt was drawn from a correction, and the correcting methods act
+only on those they drew themselves, so that a correction is one-shot; ``"any"`` treats every rejection as
+that of a drawn attempt, so that a corrected attempt's rejection is acted on (diagnosed and corrected, or
+its vouched part kept) like any other. Its verdict vouches for its passing stages as much as a drawn
+attempt's does.
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ from torch import Tensor
 
 from robot.experiment.methods import Diagnoser, Diagnosis, Method
 from robot.experiment.verdicts import Judge, Verdicts, safe_test, vouched_columns
+
+CORRECT_AFTER = ("drawn", "any")  # which rejections a method is told are of attempts it drew (see above)
 
 
 class Planner(Protocol):
@@ -82,10 +91,13 @@ class LoopSpec:
     chunk_size: int = 256
     prepare: Callable[[Tensor], Tensor] = field(default=lambda plans: plans)
     learner: Learner | None = None
+    correct_after: str = "drawn"
 
     def __post_init__(self) -> None:
         if self.method.diagnoses and self.diagnoser is None:
             raise ValueError(f"the {self.method.name} method needs a diagnoser")
+        if self.correct_after not in CORRECT_AFTER:
+            raise ValueError(f"correct_after must be one of {CORRECT_AFTER}, got {self.correct_after!r}")
         if self.max_attempts < 1 or self.chunk_size < 1:
             raise ValueError(
                 f"max_attempts ({self.max_attempts}) and chunk_size ({self.chunk_size}) must be >= 1"
@@ -250,8 +262,9 @@ class _ChunkRun:
         for j, row in enumerate(drawn.rows):
             diagnosis = diagnoses[j]
             retried = not verdicts.passed[j] and k < spec.max_attempts
-            uses = retried and spec.method.acts_on(bool(drawn.corrected[j]))
-            if retried and verdicts.implicated is not None and spec.method.keeps_vouched(bool(drawn.corrected[j])):
+            corrected = bool(drawn.corrected[j]) and spec.correct_after == "drawn"  # as the method is told
+            uses = retried and spec.method.acts_on(corrected)
+            if retried and verdicts.implicated is not None and spec.method.keeps_vouched(corrected):
                 vouched = vouched_columns(verdicts.implicated[j])
                 if vouched is not None:
                     self.kept[row] = (drawn.plans[j].clone(), vouched)

@@ -15,7 +15,9 @@ planner learns from the verdicts:
   kept ones).
 - ``causal``: the rejection of an unconstrained attempt is diagnosed and, where the diagnosis finds the plan
   in the planner's support, the next attempt is drawn once from its correction. A corrected attempt's
-  rejection is not acted on (corrections do not refine each other): the attempt after it is unconstrained.
+  rejection is not acted on (corrections do not refine each other): the attempt after it is unconstrained,
+  unless the loop tells every method that each rejection is a drawn attempt's (``correct_after="any"``,
+  ``robot.experiment.loop``).
 - ``adaptive-baseline``: the baseline with a planner that learns from every verdict
   (``robot.experiment.adaptive``).
 - ``adaptive-resample-implicated``: resample-implicated on that learning planner.

@@ -500,7 +500,7 @@ def _run_task(state: dict, name: str, seed: int, chunks: tuple, history: dict) -
             planner = diagnoser = learner
         specs[method_name] = LoopSpec(
             method, seed, planner, state["judge"], diagnoser, state["to_world"], config.max_attempts,
-            config.chunk_size, state["prepare"], learner,
+            config.chunk_size, state["prepare"], learner, config.correct_after,
         )
     store, done = EpisodeStore(config.url), 0
     try:

@@ -65,6 +65,8 @@ def test_experiment_command_prints_both_tables(tmp_path, capsys, monkeypatch):
     assert "correct_when" in capsys.readouterr().err
     assert main([*argv, "--resume", "--learn-from", "draws"]) == 1  # the option reaches the settings
     assert "learn_from" in capsys.readouterr().err
+    assert main([*argv, "--resume", "--correct-after", "any"]) == 1
+    assert "correct_after" in capsys.readouterr().err
     assert main([*argv[:4], "4", *argv[5:], "--resume"]) == 0  # fewer iterations: the stored run's size
     assert "resumed to the stored run's size (8 iterations, 2 seeds" in capsys.readouterr().out
 

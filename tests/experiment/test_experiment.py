@@ -218,6 +218,8 @@ def test_bad_settings():
         ExperimentConfig(out="x", correction="nearest")
     with pytest.raises(ExperimentError, match="learn_from must be one of"):
         ExperimentConfig(out="x", learn_from="corrections")
+    with pytest.raises(ExperimentError, match="correct_after must be one of"):
+        ExperimentConfig(out="x", correct_after="corrected")
     for weight in (0, 1.5, float("nan"), "half", None, True):
         with pytest.raises(ExperimentError, match="prior_weight must be 'auto' or a number in"):
             ExperimentConfig(out="x", prior_weight=weight)

@@ -9,7 +9,7 @@ from robot.experiment.methods import METHODS
 from robot.experiment.verdicts import TESTER_ERROR, safe_test
 
 
-def spec(method, seed=0, judge=None, diagnoser=None, max_attempts=10, chunk_size=64):
+def spec(method, seed=0, judge=None, diagnoser=None, max_attempts=10, chunk_size=64, correct_after="drawn"):
     return LoopSpec(
         METHODS.get(method),
         seed,
@@ -19,6 +19,7 @@ def spec(method, seed=0, judge=None, diagnoser=None, max_attempts=10, chunk_size
         to_world=shifted,
         max_attempts=max_attempts,
         chunk_size=chunk_size,
+        correct_after=correct_after,
     )
 
 
@@ -29,11 +30,11 @@ def by_iteration(attempts):
     return out
 
 
-def assert_common_random_numbers(method):
+def assert_common_random_numbers(method, correct_after="drawn"):
     """The contract of every method: it sees the baseline's first candidate in every iteration, and each of
     its unconstrained attempts is the baseline's attempt of the same index."""
     base = by_iteration(run_chunk(spec("baseline"), 0, list(range(64))))
-    runs = by_iteration(run_chunk(spec(method), 0, list(range(64))))
+    runs = by_iteration(run_chunk(spec(method, correct_after=correct_after), 0, list(range(64))))
     assert base.keys() == runs.keys() == set(range(64))
     for i in range(64):
         assert torch.equal(base[i][0].plan, runs[i][0].plan)
@@ -42,9 +43,10 @@ def assert_common_random_numbers(method):
                 assert torch.equal(a.plan, base[i][a.attempt - 1].plan)
 
 
+@pytest.mark.parametrize("correct_after", ["drawn", "any"])
 @pytest.mark.parametrize("method", METHODS.names())
-def test_every_registered_method_draws_the_common_random_numbers(method):
-    assert_common_random_numbers(method)
+def test_every_registered_method_draws_the_common_random_numbers(method, correct_after):
+    assert_common_random_numbers(method, correct_after)
 
 
 def test_the_registered_methods():
@@ -84,6 +86,32 @@ def test_corrections_are_one_shot_and_never_chain():
                     torch.tensor(previous.diagnosis["plan"], dtype=torch.float64), previous.plan - SHIFT
                 )
     assert all(not d.out_of_support for d in diagnoser.corrected_from)
+
+
+def test_correcting_after_any_rejection_corrects_a_corrected_attempts_rejection_too():
+    """With ``correct_after="any"`` a corrected attempt's rejection is diagnosed and corrected like any other
+    (every diagnosable rejection is followed by a correction drawn from its own diagnosis), and the
+    resample-implicated methods keep what such a verdict vouched for; ``"drawn"`` is the one-shot loop."""
+    attempts = run_chunk(spec("causal", correct_after="any"), 0, list(range(64)))
+    chained = 0
+    for runs in by_iteration(attempts).values():
+        for previous, current in zip(runs, runs[1:], strict=False):
+            assert current.corrected == (not previous.out_of_support)
+            assert previous.diagnosis is not None
+            assert torch.allclose(torch.tensor(previous.diagnosis["plan"], dtype=torch.float64),
+                                  previous.plan - SHIFT)
+            chained += previous.corrected and current.corrected
+    assert chained > 0
+    judge = TellingJudge()
+    kept_after_kept = 0
+    for attempts in by_iteration(run_chunk(spec("resample-implicated", judge=judge, correct_after="any"), 0,
+                                           list(range(64)))).values():
+        for before, a in zip(attempts, attempts[1:]):
+            assert a.corrected  # the fake verdict vouches for part of every rejected plan
+            kept_after_kept += before.corrected
+    assert kept_after_kept > 0
+    with pytest.raises(ValueError, match="correct_after must be one of"):
+        spec("causal", correct_after="sometimes")
 
 
 def test_out_of_support_rejections_get_no_correction_and_are_flagged():
