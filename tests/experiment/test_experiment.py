@@ -471,3 +471,32 @@ def test_learning_from_the_draws_alone_changes_only_the_correcting_methods_and_r
     assert not every["adaptive-causal"].equals(draws["adaptive-causal"])
     resumed = episodes(tmp_path / "resumed", learn_from="draws")
     assert all(resumed[m].equals(draws[m]) for m in settings["methods"])
+
+
+def test_stored_diagnoses_give_each_causes_move_the_named_cause_and_what_was_vouched():
+    """``stored_moves`` reads the diagnoser's JSON: each cause to its cell's centre (the arm to its value),
+    no move where a cause has no cell, the named cause, and whether the verdict vouched for some columns."""
+    from robot.experiment.anatomy import stored_moves
+
+    def cause(name, region):
+        return {"cause": name, "recommended_region": region}
+
+    diagnoses = pd.Series([
+        json.dumps({"primary_cause": "table_y", "implicated": ["table_x", "table_y"], "causes": [
+            cause("counter_x", {"counter_x": [1.4, 1.6]}), cause("table_y", {"table_y": [-0.4, 0.0]}),
+            cause("arm", {"arm": ["left"]})]}),
+        json.dumps({"primary_cause": "arm", "implicated": ["counter_x", "counter_y", "table_x", "table_y", "arm"],
+                    "causes": [cause("counter_x", None), cause("table_y", {"table_y": [0.1, 0.3]}),
+                               cause("arm", {"arm": ["right"]})]}),
+    ])
+    plans = torch.tensor([[1.3, 0.1, 3.5, 0.2, 1.0], [1.7, -0.2, 3.3, -0.1, 0.0]], dtype=torch.float64)
+    found = stored_moves(diagnoses, plans)
+    assert found["causes"] == ["counter_x", "table_y", "arm"]
+    assert found["primary"].tolist() == [1, 2] and found["vouched"].tolist() == [True, False]
+    assert found["valid"].tolist() == [[True, True, True], [False, True, True]]
+    moved = found["moved"]
+    assert moved[0, 0].tolist() == pytest.approx([1.5, 0.1, 3.5, 0.2, 1.0])
+    assert moved[0, 1].tolist() == pytest.approx([1.3, 0.1, 3.5, -0.2, 1.0])
+    assert moved[0, 2].tolist() == pytest.approx([1.3, 0.1, 3.5, 0.2, 0.0])  # left is code 0
+    assert moved[1, 2].tolist() == pytest.approx([1.7, -0.2, 3.3, -0.1, 1.0])
+    assert stored_moves(pd.Series([json.dumps({"primary_cause": 0})]), plans[:1]) is None  # another format
