@@ -336,24 +336,25 @@ def _with_success_shares(table: Any, slot: int, effect: Any, components: Tensor,
     grows = ((failure <= 0) & (share < 1)) | ((success <= 0) & (share > 0))  # a side it does not have
     if not bool(grows.any()):
         return table
-    return _with_new_sides(table, slot, effect, components[grows], share[grows], failure[grows] <= 0, tau)
+    return _with_new_sides(table, slot, effect, components[grows], share[grows], failure[grows], tau)
 
 
-def _with_new_sides(table: Any, slot: int, effect: Any, components: Tensor, share: Tensor, lacks_failure: Tensor,
+def _with_new_sides(table: Any, slot: int, effect: Any, components: Tensor, share: Tensor, failure: Tensor,
                     tau: float):
-    """A copy of ``table`` whose one-sided effect factors (``slot``) of ``components [K]`` give P(success) =
-    ``share [K]`` with a side they lack: a failure side (``lacks_failure [K]``; the others lack the success
-    side) as one uniform cell on [min(``UNDELIVERED_Z``, the effect's lowest edge), tau), a success side on
-    [tau, the effect's highest edge), over every component. The side they have keeps its shape. Only P(z >=
-    tau) enters the planner and the diagnosis; the new side's shape matters only to queries on z itself.
-    Where a factor needs more cells than the table's width, every factor is padded (a repeated last edge:
-    no mass), which changes nothing else.
+    """A copy of ``table`` whose one-sided effect factors (``slot``) of ``components [K]`` (their P(z < tau)
+    ``failure [K]``, 0 or 1) give P(success) = ``share [K]`` with the side they lack: a failure side (where
+    ``failure`` is 0) as one uniform cell on [min(``UNDELIVERED_Z``, the effect's lowest edge), tau), a
+    success side on [tau, the effect's highest edge), over every component. The side they have keeps its
+    shape. Only P(z >= tau) enters the planner and the diagnosis; the new side's shape matters only to
+    queries on z itself. Where a factor needs more cells than the table's width, every factor is padded (a
+    repeated last edge: no mass), which changes nothing else.
 
     Raises:
         ExperimentError: the effect's range has no room on the side a factor needs (every edge on one
             side of tau).
     """
     edges, cdf = table.cells.edges, table.cells.cdf
+    lacks_failure = failure <= 0
     low = min(UNDELIVERED_Z, float(edges[slot].min()))
     high = float(edges[slot].max())
     for lacking, empty, side in ((lacks_failure, low >= tau, f"below tau = {tau:g}"),
@@ -366,7 +367,7 @@ def _with_new_sides(table: Any, slot: int, effect: Any, components: Tensor, shar
     cell = torch.stack([torch.where(lacks_failure, low_, tau_), torch.where(lacks_failure, tau_, high_)], 1)
     points = torch.sort(torch.cat([rows_edges, cell], 1), dim=1).values  # [K, W + 2]
     old = _interpolated(rows_edges, rows_cdf, points)
-    failure = _interpolated(rows_edges, rows_cdf, torch.full((len(components), 1), tau, dtype=edges.dtype))
+    failure = failure.unsqueeze(1)
     uniform = ((points - cell[:, :1]) / (cell[:, 1:] - cell[:, :1])).clamp(0.0, 1.0)
     kept_failure = torch.minimum(old, failure) / failure.clamp_min(1e-300)  # the side a factor has, as a cdf
     kept_success = (old - failure).clamp_min(0.0) / (1.0 - failure).clamp_min(1e-300)
