@@ -94,14 +94,15 @@ def predicted_correction_success(diagnoser: Any, episodes: pd.DataFrame,
     if predict is None or not len(diagnosed):
         return None
     diagnosed = diagnosed.iloc[evenly_spaced(len(diagnosed), MAX_PREDICTED)]
-    values = np.array(predict(from_world(plan_tensor(diagnosed)), _implicated(diagnosed["diagnosis"])), dtype=float)
+    parsed = [json.loads(text) for text in diagnosed["diagnosis"]]
+    values = np.array(predict(from_world(plan_tensor(diagnosed)), _implicated(parsed)), dtype=float)
     return float(np.nanmean(values)) if np.isfinite(values).any() else None
 
 
-def _implicated(diagnoses: pd.Series) -> Tensor | None:
-    """``[N, 5]`` what each stored diagnosis' verdict implicated (its ``implicated`` cause names; every cause
-    where a row does not say), or None where no row says."""
-    said = [json.loads(text).get("implicated") for text in diagnoses]
+def _implicated(diagnoses: list[dict[str, Any]]) -> Tensor | None:
+    """``[N, 5]`` what each stored diagnosis (parsed) says its verdict implicated (its ``implicated`` cause
+    names; every cause where a row does not say), or None where no row says."""
+    said = [diagnosis.get("implicated") for diagnosis in diagnoses]
     if all(names is None for names in said):
         return None
     return torch.tensor([[names is None or cause in names for cause in CAUSES] for names in said])
@@ -189,13 +190,14 @@ def stored_moves(diagnoses: pd.Series, plans: Tensor) -> dict[str, Any] | None:
             column = CAUSES.index(entry["cause"])
             moved[b, i, column] = arm.encode(cell[0]) if entry["cause"] == "arm" else (cell[0] + cell[1]) / 2
             valid[b, i] = True
-    said = [d.get("implicated") for d in parsed]
+    implicated = _implicated(parsed)  # vouched: some columns implicated, not all (as ``vouched_columns``)
     return {
         "causes": causes,
         "moved": moved,
         "valid": valid,
         "primary": torch.tensor([causes.index(d["primary_cause"]) for d in parsed]),
-        "vouched": torch.tensor([names is not None and 0 < len(names) < len(CAUSES) for names in said]),
+        "vouched": (torch.zeros(len(parsed), dtype=torch.bool) if implicated is None
+                    else implicated.any(1) & ~implicated.all(1)),
     }
 
 
