@@ -324,7 +324,8 @@ def _with_success_shares(table: Any, slot: int, effect: Any, components: Tensor,
         return dataclasses.replace(table, probs=probs)
     edges, cdf = table.cells.edges, table.cells.cdf.clone()
     rows_edges, rows_cdf = edges[slot, components], cdf[slot, components]  # [K, W]
-    failure = _interpolated(rows_edges, rows_cdf, torch.full((len(components), 1), tau, dtype=edges.dtype))[:, 0]
+    failure = table.cells.cdf_at(torch.full_like(components, slot), components,
+                                 torch.full((len(components),), tau, dtype=edges.dtype))
     success = 1.0 - failure  # the old P(z < tau) (the cdf at tau) and P(z >= tau)
     below = rows_cdf * ((1.0 - share) / failure.clamp_min(1e-300)).unsqueeze(1)  # cdf at the edges <= tau
     scale = (share / success.clamp_min(1e-300)).unsqueeze(1)
@@ -362,11 +363,12 @@ def _with_new_sides(table: Any, slot: int, effect: Any, components: Tensor, shar
         if empty and bool(lacking.any()):
             raise ExperimentError(f"the effect {effect.name!r} has no range {side} for a leaf "
                                   f"that now needs one (leaves {components[lacking].tolist()})")
-    rows_edges, rows_cdf = edges[slot, components], cdf[slot, components]  # [K, W]
+    rows_edges = edges[slot, components]  # [K, W]
     low_, tau_, high_ = (torch.tensor(value, dtype=edges.dtype) for value in (low, tau, high))
     cell = torch.stack([torch.where(lacks_failure, low_, tau_), torch.where(lacks_failure, tau_, high_)], 1)
     points = torch.sort(torch.cat([rows_edges, cell], 1), dim=1).values  # [K, W + 2]
-    old = _interpolated(rows_edges, rows_cdf, points)
+    old = table.cells.cdf_at(torch.full_like(points, slot, dtype=torch.long).flatten(),
+                             components.repeat_interleave(points.shape[1]), points.flatten()).reshape(points.shape)
     failure = failure.unsqueeze(1)
     uniform = ((points - cell[:, :1]) / (cell[:, 1:] - cell[:, :1])).clamp(0.0, 1.0)
     kept_failure = torch.minimum(old, failure) / failure.clamp_min(1e-300)  # the side a factor has, as a cdf
@@ -399,13 +401,3 @@ def _padded(values: Tensor, width: int) -> Tensor:
     extra = width - values.shape[-1]
     return torch.cat([values, values[..., -1:].expand(*values.shape[:-1], extra)], -1) if extra else values.clone()
 
-
-def _interpolated(edges: Tensor, cdf: Tensor, x: Tensor) -> Tensor:
-    """``[K, P]`` the piecewise-linear cdfs ``(edges, cdf) [K, W]`` at ``x [K, P]`` (right-continuous at a
-    repeated edge)."""
-    k = (edges.unsqueeze(1) <= x.unsqueeze(2)).sum(2).clamp(1, edges.shape[1] - 1)  # [K, P]
-    e0, e1 = edges.gather(1, k - 1), edges.gather(1, k)
-    c0, c1 = cdf.gather(1, k - 1), cdf.gather(1, k)
-    width = e1 - e0
-    frac = torch.where(width > 0, ((x - e0) / torch.where(width > 0, width, 1.0)).clamp(0, 1), 1.0)
-    return c0 + frac * (c1 - c0)
