@@ -20,7 +20,7 @@ from .backdoor import BackdoorAdjustment
 from .diagnosis import diagnose, plan_success
 from .diagnosis_result import FailureDiagnosisResult
 from .expectation import check_replacements, expected_success, group_success, support_runs
-from .inputs import as_plans, as_values, effect_masses
+from .inputs import as_plans, as_suspects, as_values, effect_masses
 from .interventional import interventional_circuit
 from .ranking import ate_norm
 from .support import factor_groups, joint_overlap, require_group_determinism
@@ -389,6 +389,7 @@ class CausalCircuit:
         eps: Mapping[str | Variable, float] | None = None,
         rule: str = "paper",
         typicality: str = "density",
+        suspects: Any = None,
     ) -> FailureDiagnosisResult:
         """Diagnosis of rejected plans: per cause, interventional success probabilities, the primary cause,
         its corrective region, and whether the plan lies outside the training support.
@@ -403,23 +404,29 @@ class CausalCircuit:
                 primary cause; see :mod:`.diagnosis`.
             typicality: what rho is: ``"density"`` (P(p(X) <= p(x)), scale-free) or ``"window"`` (the
                 paper's mass within eps).
+            suspects: the causes the primary cause is chosen among (None: every cause): a collection of causes
+                (names or variables) for every plan, or a ``[B, C]`` bool mask in ``causes`` order, at least
+                one per plan (e.g. the causes a tester's verdict implicates). Every cause is still scored.
 
         Returns:
             A :class:`FailureDiagnosisResult` over the ``B`` plans. A plan whose causes have density zero is
             flagged ``out_of_support`` (its P(success | plan) is undefined, NaN); its primary cause is one whose
-            value the circuit does not support, with a recommended region inside the support.
+            value the circuit does not support (among the suspects, where they allow one), with a recommended
+            region inside the support.
 
         Raises:
-            VariableError: a plan missing a cause (names the plan).
-            CausalQueryError: no effect event, an unknown rule / typicality, or
-                ``eps`` naming a variable that is not a continuous cause.
+            VariableError: a plan missing a cause (names the plan), or a suspect that is not a cause.
+            CausalQueryError: no effect event, an unknown rule / typicality,
+                ``eps`` naming a variable that is not a continuous cause, or ``suspects`` that leave a plan
+                without a suspect (names the plan) or a mask of another shape.
             InvalidParameterError: an ``eps`` that is NaN, infinite, zero or negative (names the cause).
             InvalidDataError, ShapeError, VariableError: a malformed plan (names the cause and row).
         """
         self._refresh()
         rows = as_plans(self.causes, plans, self._cause_columns, len(self.variables))
         event = self.effect_event if effect_event is None else effect_event
-        return diagnose(self, rows, self.effect_masses(event), _describe(event), eps, rule, typicality)
+        among = as_suspects(self.causes, suspects, rows.shape[0])
+        return diagnose(self, rows, self.effect_masses(event), _describe(event), eps, rule, typicality, among)
 
     def __repr__(self) -> str:
         return f"CausalCircuit(causes={[c.name for c in self.causes]}, effect={self.effect.name!r})"

@@ -33,7 +33,9 @@ Either is 0 exactly where x_hat_i lies outside the support of its population mar
 
 The primary cause (``RULES``) is, by the paper's rule ``"paper"``, the cause of lowest pi_i(x_hat_i)
 (undefined counts lowest), ties broken by the lowest rho_i, then by md-vtree order; by ``"gain"``, the cause
-of largest repair gain (undefined pi at x_hat_i counts as 0), ties broken by the paper's order.
+of largest repair gain (undefined pi at x_hat_i counts as 0), ties broken by the paper's order. Where
+``suspects`` restricts it (e.g. to the causes a tester's verdict implicates: the checks that depend on the
+others passed), the rule chooses among a plan's suspects only; every cause is still scored.
 """
 
 from __future__ import annotations
@@ -209,9 +211,12 @@ def diagnose(
     eps: Mapping[str | Variable, float] | None = None,
     rule: str = "paper",
     typicality: str = "density",
+    suspects: Tensor | None = None,
 ) -> FailureDiagnosisResult:
     """Diagnosis of ``plans [B, C]`` (causes in ``cc.causes`` order) for effect masses ``h [L]``; ``rule`` and
-    ``typicality`` as in the module docstring (``eps`` applies to the ``"window"`` typicality)."""
+    ``typicality`` as in the module docstring (``eps`` applies to the ``"window"`` typicality); ``suspects
+    [B, C]`` bool (None: every cause), the causes each plan's primary cause is chosen among, at least one
+    per plan (:func:`primary_causes`)."""
     if rule not in RULES:
         raise CausalQueryError(f"rule must be one of {RULES}, got {rule!r}")
     if typicality not in TYPICALITY:
@@ -257,7 +262,7 @@ def diagnose(
     observed, rho, rest_ok, bounds, best_pi = observed.T, rho.T, in_support.T, cells.transpose(0, 1), values.T
 
     order = [cc.mdvtree.order.index(c.name) for c in causes]
-    primary = _primary_paper(observed, rho, order) if rule == "paper" else _primary_gain(observed, rho, best_pi, order)
+    primary = primary_causes(observed, rho, best_pi, rule, order, suspects)
     return FailureDiagnosisResult(
         causes=causes,
         effect_event=event,
@@ -273,6 +278,7 @@ def diagnose(
         profile=profiles,
         rule=rule,
         typicality=typicality,
+        suspects=suspects,
     )
 
 
@@ -304,6 +310,36 @@ def checked_eps(causes: tuple[Variable, ...], eps: Mapping[str | Variable, float
     return out
 
 
+def primary_causes(probabilities: Tensor, rho: Tensor, recommended_probabilities: Tensor, rule: str,
+                   order: list[int], suspects: Tensor | None = None) -> Tensor:
+    """``[B]`` each plan's primary cause by ``rule`` (``RULES``, see the module docstring) from its diagnosis'
+    ``probabilities``, ``rho`` and ``recommended_probabilities`` (``[B, C]``, as in
+    :class:`FailureDiagnosisResult`), ``order`` the causes' md-vtree ranks ``[C]`` (the last tie-break), and
+    ``suspects [B, C]`` bool (None: every cause): the causes it may be, the rule's best among them.
+
+    Raises:
+        CausalQueryError: an unknown rule, ``suspects`` not ``[B, C]`` bool, or a plan without a suspect
+            (names the first such plan).
+    """
+    if rule not in RULES:
+        raise CausalQueryError(f"rule must be one of {RULES}, got {rule!r}")
+    if suspects is not None:
+        if suspects.dtype != torch.bool or suspects.shape != probabilities.shape:
+            raise CausalQueryError(f"suspects must be a bool tensor of shape {list(probabilities.shape)} (plans x "
+                                   f"causes), got {suspects.dtype} of shape {list(suspects.shape)}")
+        empty = ~suspects.any(1)
+        if bool(empty.any()):
+            raise CausalQueryError(f"plan {int(empty.nonzero()[0, 0])} has no suspect cause; give it at least one")
+    ranked = _paper_order(probabilities, rho, order)
+    if rule == "gain":
+        gain = repair_gain(probabilities, recommended_probabilities)
+        key = -(torch.nan_to_num(gain, nan=-2.0) / tie(gain.dtype)).round().gather(1, ranked)  # within tie(): ties
+        ranked = ranked.gather(1, key.argsort(dim=1, stable=True))
+    if suspects is not None:  # the best-ranked suspect: the suspects first, each group in rank order
+        ranked = ranked.gather(1, (~suspects).gather(1, ranked).to(torch.int8).argsort(dim=1, stable=True))
+    return ranked[:, 0]
+
+
 def _paper_order(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:
     """``[B, C]`` the causes of each plan by the paper's rule: lowest pi at the observed value first
     (undefined counts lowest), ties broken by the lowest rho, then by md-vtree order."""
@@ -311,19 +347,6 @@ def _paper_order(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:
     for key in (rho, torch.nan_to_num(observed, nan=-1.0)):
         order = order.gather(1, key.gather(1, order).argsort(dim=1, stable=True))
     return order
-
-
-def _primary_paper(observed: Tensor, rho: Tensor, rank: list[int]) -> Tensor:
-    """``[B]`` the primary cause by the paper's rule."""
-    return _paper_order(observed, rho, rank)[:, 0]
-
-
-def _primary_gain(observed: Tensor, rho: Tensor, best: Tensor, rank: list[int]) -> Tensor:
-    """``[B]`` the cause of largest repair gain (see :func:`repair_gain`), ties broken by the paper's order."""
-    order = _paper_order(observed, rho, rank)
-    gain = repair_gain(observed, best)
-    key = -(torch.nan_to_num(gain, nan=-2.0) / tie(gain.dtype)).round().gather(1, order)  # within tie(): ties
-    return order.gather(1, key.argsort(dim=1, stable=True))[:, :1].squeeze(1)
 
 
 def repair_gain(observed: Tensor, best: Tensor) -> Tensor:

@@ -35,6 +35,7 @@ class FailureDiagnosisResult:
         profile: per cause name, its :class:`Profile` (the pi_i curves).
         rule: how the primary cause was chosen (``"paper"`` or ``"gain"``, see :mod:`.diagnosis`).
         typicality: what rho is (``"density"`` or ``"window"``, see :mod:`.diagnosis`).
+        suspects: ``[B, C]`` bool, the causes each plan's primary cause was chosen among (None: all of them).
     """
 
     causes: tuple[Variable, ...]
@@ -51,6 +52,7 @@ class FailureDiagnosisResult:
     profile: dict[str, Profile]
     rule: str = "paper"
     typicality: str = "density"
+    suspects: Tensor | None = None
 
     def __len__(self) -> int:
         return self.plans.shape[0]
@@ -75,6 +77,7 @@ class FailureDiagnosisResult:
             {k: p[plan % len(self)] for k, p in self.profile.items()},
             self.rule,
             self.typicality,
+            None if self.suspects is None else self.suspects[sl],
         )
 
     @cached_property
@@ -189,8 +192,15 @@ class FailureDiagnosisResult:
             "plan_probability": _num(self.plan_probability[plan]),
             "primary_cause": self.causes[primary].name,
             "out_of_support": bool(self.out_of_support_mask[plan]),
+            **({} if self.suspects is None else {"suspects": self.suspect_names(plan)}),
             "causes": per_cause,
         }
+
+    def suspect_names(self, plan: int = 0) -> list[str]:
+        """The names of the causes plan ``plan``'s primary cause was chosen among (every cause where
+        ``suspects`` is None)."""
+        return [cause.name for i, cause in enumerate(self.causes)
+                if self.suspects is None or bool(self.suspects[plan, i])]
 
     def to_dict(self, include_profiles: bool = True) -> dict[str, Any]:
         """JSON-ready: ``{"effect_event", "plans": [one dict per plan]}``."""
@@ -231,7 +241,8 @@ class FailureDiagnosisResult:
             f"  P(success | do(rec))   {_fmt(self.recommended_probability)}",
             f"  same P(success) on     {self._region_text(self.best_pi_region(primary), digits)}",
             "",
-            f"  primary-cause rule     {self.rule} (rho: {self.typicality})",
+            f"  primary-cause rule     {self.rule} (rho: {self.typicality})"
+            + ("" if self.suspects is None else f", among {', '.join(self.suspect_names())}"),
             "",
             f"  {'cause':<24}{'observed':>12}{'pi(obs)':>10}{'rho':>10}  {'best cell':<{width}}{'pi(best)':>9}"
             f"{'gain':>9}",

@@ -132,3 +132,36 @@ def effect_masses(table: LeafTable, effect: int, event: Any) -> Tensor:
         low, high = parsed.low[0, :, effect].unsqueeze(1), parsed.high[0, :, effect].unsqueeze(1)
         mass = continuous_mass(table, slot, component, low, high)
     return (mass * parsed.active[0].unsqueeze(1)).sum(0).clamp(0, 1)
+
+
+def as_suspects(causes: tuple[Variable, ...], suspects: Any, plans: int) -> Tensor | None:
+    """``[plans, C]`` bool: the causes each plan's primary cause may be, from ``suspects``: None (every cause),
+    a ``[plans, C]`` bool tensor or array in ``causes`` order, or a collection of causes (names or variables)
+    for every plan.
+
+    Raises:
+        VariableError: a name that is not a cause.
+        CausalQueryError: a mask of another shape or type, an empty collection, or a plan without a suspect.
+    """
+    if suspects is None:
+        return None
+    if isinstance(suspects, (Tensor, np.ndarray)):
+        mask = torch.as_tensor(suspects)
+        if mask.dtype != torch.bool or mask.shape != (plans, len(causes)):
+            raise CausalQueryError(f"suspects must be a bool mask of shape [{plans}, {len(causes)}] (plans x causes "
+                                   f"{[c.name for c in causes]}), got {mask.dtype} of shape {list(mask.shape)}")
+    else:
+        items = [suspects] if isinstance(suspects, (str, Variable)) else list(suspects)
+        names = {c.name: i for i, c in enumerate(causes)}
+        mask = torch.zeros(plans, len(causes), dtype=torch.bool)
+        for item in items:
+            name = item.name if isinstance(item, Variable) else item
+            if name not in names:
+                raise VariableError(f"suspect {name!r} is not a cause; the causes are {list(names)}")
+            mask[:, names[name]] = True
+        if not items:
+            raise CausalQueryError("suspects names no cause; give at least one (or None for every cause)")
+    empty = ~mask.any(1)
+    if bool(empty.any()):
+        raise CausalQueryError(f"plan {int(empty.nonzero()[0, 0])} has no suspect cause; give it at least one")
+    return mask
