@@ -21,14 +21,17 @@
   mean repair gain the model predicted for it;
 * ``own_diagnoses``: per method that diagnoses, the same moves on its own diagnosed rejections as it stored
   them (at most ``MAX_DIAGNOSED``, evenly spaced in plan order), i.e. on the circuit it held then, the updated
-  one for an adaptive method: per cause, the best single cause, the primary cause it named (the run's rule)
-  and the pass rate of the attempt that followed (what the method did instead); the same for the rejections
-  whose verdict vouched for part of the plan, where a verified correction keeps that part.
+  one for an adaptive method: per cause, the best single cause, the primary cause it named (the run's rule),
+  the cause each rule names among the causes the verdict implicated (``primary_causes`` on the stored
+  scores, ties in pi and rho broken by the stored cause order) and the pass rate of the attempt that
+  followed (what the method did instead); the same for the rejections whose verdict vouched for part of the
+  plan, where a verified correction keeps that part.
 """
 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -38,6 +41,7 @@ import torch
 from torch import Tensor
 
 from robot.experiment.training import CAUSES, plan_variables, training_data
+from torch_causal_pc.causal.diagnosis import primary_causes
 
 MAX_DIAGNOSED = 400
 MAX_PREDICTED = 200
@@ -172,8 +176,10 @@ def stored_moves(diagnoses: pd.Series, plans: Tensor) -> dict[str, Any] | None:
     """What moving one cause alone to the centre of its stored recommended cell does to each plan ``[B, 5]``
     (planner frame) diagnosed as ``diagnoses`` (the diagnoser's JSON, ``Diagnosis.to_dict``): ``moved [B, C,
     5]``, ``valid [B, C]`` (False where cause i had no recommended cell), ``primary [B]`` (index of the named
-    cause), ``vouched [B]`` (the verdict vouched for some of the plan's columns, not all) and ``causes``, the
-    C diagnosed causes; None where the stored diagnoses do not carry every cause's cell (another diagnoser)."""
+    cause), ``among_implicated`` (per rule ``[B]``: the cause it names among those the verdict implicated,
+    every cause where it implicated none of them or did not say), ``vouched [B]`` (the verdict vouched for
+    some of the plan's columns, not all) and ``causes``, the C diagnosed causes; None where the stored
+    diagnoses do not carry every cause's cell (another diagnoser)."""
     parsed = [json.loads(text) for text in diagnoses]
     if not parsed or any("causes" not in d for d in parsed):
         return None
@@ -191,11 +197,20 @@ def stored_moves(diagnoses: pd.Series, plans: Tensor) -> dict[str, Any] | None:
             moved[b, i, column] = arm.encode(cell[0]) if entry["cause"] == "arm" else (cell[0] + cell[1]) / 2
             valid[b, i] = True
     implicated = _implicated(parsed)  # vouched: some columns implicated, not all (as ``vouched_columns``)
+    suspects = (torch.ones_like(valid) if implicated is None
+                else implicated[:, [CAUSES.index(cause) for cause in causes]])
+    suspects[~suspects.any(1)] = True
+    scores = {key: torch.tensor([[math.nan if entry[key] is None else entry[key] for entry in d["causes"]]
+                                 for d in parsed], dtype=torch.float64)
+              for key in ("probability", "rho", "recommended_probability")}
     return {
         "causes": causes,
         "moved": moved,
         "valid": valid,
         "primary": torch.tensor([causes.index(d["primary_cause"]) for d in parsed]),
+        "among_implicated": {rule: primary_causes(scores["probability"], scores["rho"],
+                                                  scores["recommended_probability"], rule,
+                                                  list(range(len(causes))), suspects) for rule in RULES},
         "vouched": (torch.zeros(len(parsed), dtype=torch.bool) if implicated is None
                     else implicated.any(1) & ~implicated.all(1)),
     }
@@ -223,14 +238,19 @@ def own_diagnoses(episodes: pd.DataFrame, passes: Callable[[Tensor], Tensor],
         return None
     causes, primary, vouched = found["causes"], found["primary"], found["vouched"]
     fixed = moved_fixes(found["moved"], found["valid"], passes, to_world)
-    named = fixed[torch.arange(len(fixed)), primary]
+    rows = torch.arange(len(fixed))
+    named = fixed[rows, primary]
+    among = {rule: fixed[rows, index] for rule, index in found["among_implicated"].items()}
     followed = following_passed(episodes, diagnosed)
     return {
         "plans": len(diagnosed),
         **_fix_shares(fixed, causes),
         "fixed_by_named_cause": _share(named),
+        "fixed_among_implicated": {rule: _share(hits) for rule, hits in among.items()},
         "named": {cause: _share(primary == i) for i, cause in enumerate(causes)},
         "followed_pass_rate": _share(followed),
         "vouched": {"share": _share(vouched), "fixed_by_best_cause": _share(fixed[vouched].any(1)),
-                    "fixed_by_named_cause": _share(named[vouched]), "followed_pass_rate": _share(followed[vouched])},
+                    "fixed_by_named_cause": _share(named[vouched]),
+                    "fixed_among_implicated": {rule: _share(hits[vouched]) for rule, hits in among.items()},
+                    "followed_pass_rate": _share(followed[vouched])},
     }

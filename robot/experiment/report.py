@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from robot.experiment.anatomy import RULES
 from robot.experiment.config import ExperimentConfig
 from robot.experiment.episodes import EpisodeStore
 from robot.experiment.methods import METHODS, reduction_key
@@ -127,7 +128,7 @@ def anatomy_tables(anatomy: dict[str, Any], methods: list, chosen_weights: bool 
                   _row(["Moved cause", "Fixed"]), _row(["---", "---:"])]
         lines += [_row([c, _percent(share)]) for c, share in single["fixed_by_cause"].items()]
         lines.append(_row(["the best single cause", _percent(single["fixed_by_best_cause"])]))
-        for rule in ("paper", "gain"):
+        for rule in RULES:
             named = single[rule]
             gain = "n/a" if named["mean_repair_gain"] is None else f"{named['mean_repair_gain']:.3f}"
             lines.append(_row([f"the primary cause, rule {rule} (mean predicted gain {gain})",
@@ -156,12 +157,21 @@ def _own_diagnoses_table(by_method: dict[str, dict | None], methods: list) -> li
         *(row(cause, lambda d, c=cause: d["fixed_by_cause"].get(c)) for cause in causes),
         row("the best single cause", lambda d: d["fixed_by_best_cause"]),
         row("the primary cause it named", lambda d: d["fixed_by_named_cause"]),
+        *(row(f"the cause rule {rule} names among the implicated", lambda d, r=rule: _among(d, r)) for rule in RULES),
         row("the attempt that followed (passed)", lambda d: d["followed_pass_rate"]),
         row("rejections whose verdict vouched for part of the plan", lambda d: d["vouched"]["share"]),
         row("there: the best single cause", lambda d: d["vouched"]["fixed_by_best_cause"]),
         row("there: the primary cause it named", lambda d: d["vouched"]["fixed_by_named_cause"]),
+        *(row(f"there: the cause rule {rule} names among the implicated", lambda d, r=rule: _among(d["vouched"], r))
+          for rule in RULES),
         row("there: the attempt that followed (passed)", lambda d: d["vouched"]["followed_pass_rate"]),
     ]
+
+
+def _among(shares: dict, rule: str) -> float | None:
+    """The share fixed by the cause ``rule`` names among the implicated (None in summaries written before
+    it was measured)."""
+    return shares.get("fixed_among_implicated", {}).get(rule)
 
 
 def _percent(share: float | None) -> str:

@@ -271,6 +271,8 @@ def test_pipeline_with_the_real_jpt_and_causal_diagnosis(tmp_path, monkeypatch):
     assert own["fixed_by_best_cause"] == pytest.approx(sum(map(any, zip(*fixes.values()))) / len(lines))
     named = [fixes[line["diagnosis"]["primary_cause"]][k] for k, line in enumerate(lines)]
     assert own["fixed_by_named_cause"] == pytest.approx(sum(named) / len(lines))
+    # the fake judge implicates nothing, so the paper rule among the implicated is the run's (paper) rule
+    assert own["fixed_among_implicated"]["paper"] == own["fixed_by_named_cause"]
     store = open_store(config(tmp_path, **settings, resume=True))
     passed = store.episodes("high/causal").set_index(["seed", "iteration", "attempt"])["passed"]
     store.close()
@@ -475,24 +477,31 @@ def test_learning_from_the_draws_alone_changes_only_the_correcting_methods_and_r
 
 def test_stored_diagnoses_give_each_causes_move_the_named_cause_and_what_was_vouched():
     """``stored_moves`` reads the diagnoser's JSON: each cause to its cell's centre (the arm to its value),
-    no move where a cause has no cell, the named cause, and whether the verdict vouched for some columns."""
+    no move where a cause has no cell, the named cause, the cause each rule names among the implicated ones
+    (from the stored scores), and whether the verdict vouched for some columns."""
     from robot.experiment.anatomy import stored_moves
 
-    def cause(name, region):
-        return {"cause": name, "recommended_region": region}
+    def cause(name, region, rho, recommended):
+        return {"cause": name, "recommended_region": region, "probability": 0.2, "rho": rho,
+                "recommended_probability": recommended}
 
     diagnoses = pd.Series([
         json.dumps({"primary_cause": "table_y", "implicated": ["table_x", "table_y"], "causes": [
-            cause("counter_x", {"counter_x": [1.4, 1.6]}), cause("table_y", {"table_y": [-0.4, 0.0]}),
-            cause("arm", {"arm": ["left"]})]}),
+            cause("counter_x", {"counter_x": [1.4, 1.6]}, 0.05, 0.9), cause("table_y", {"table_y": [-0.4, 0.0]},
+                                                                            0.5, 0.3),
+            cause("arm", {"arm": ["left"]}, 0.3, 0.6)]}),
         json.dumps({"primary_cause": "arm", "implicated": ["counter_x", "counter_y", "table_x", "table_y", "arm"],
-                    "causes": [cause("counter_x", None), cause("table_y", {"table_y": [0.1, 0.3]}),
-                               cause("arm", {"arm": ["right"]})]}),
+                    "causes": [cause("counter_x", None, 0.5, None), cause("table_y", {"table_y": [0.1, 0.3]}, 0.4, 0.9),
+                               cause("arm", {"arm": ["right"]}, 0.1, 0.3)]}),
     ])
     plans = torch.tensor([[1.3, 0.1, 3.5, 0.2, 1.0], [1.7, -0.2, 3.3, -0.1, 0.0]], dtype=torch.float64)
     found = stored_moves(diagnoses, plans)
     assert found["causes"] == ["counter_x", "table_y", "arm"]
     assert found["primary"].tolist() == [1, 2] and found["vouched"].tolist() == [True, False]
+    # plan 0: only table_y of the three is implicated (the rules alone would name counter_x); plan 1: all are,
+    # paper names the least typical (arm), gain the largest gain (table_y; counter_x has no cell)
+    assert {rule: index.tolist() for rule, index in found["among_implicated"].items()} == {"paper": [1, 2],
+                                                                                          "gain": [1, 1]}
     assert found["valid"].tolist() == [[True, True, True], [False, True, True]]
     moved = found["moved"]
     assert moved[0, 0].tolist() == pytest.approx([1.5, 0.1, 3.5, 0.2, 1.0])
