@@ -23,7 +23,7 @@ from torch_causal_pc.causal.correction import support_range
 
 MIDPOINT_STEP = 0.05  # m: how far the paper's published correction moves the primary cause at most
 CORRECT_WHEN = ("always", "expected-better")  # when a diagnoser issues the correction of a diagnosis
-CORRECTIONS = ("cell", "verified")  # how a correction is drawn (see CausalDiagnoser)
+CORRECTIONS = ("cell", "verified", "named")  # how a correction is drawn (see CausalDiagnoser)
 
 
 class JptPlanner:
@@ -83,6 +83,16 @@ class CausalDiagnoser:
       implicated ones drawn from the planning distribution given them, p(C_R | C_K = c_K, success)
       (``PartialResampling``); elsewhere (the verdict says nothing, or implicates every column; or the kept
       values have no successful plan) the ``"cell"`` correction.
+    * ``"named"``: the diagnosis names its primary cause among the diagnosed causes the verdict implicates
+      (``CausalCircuit.diagnose``'s ``suspects``; every diagnosed cause where it implicates none of them or
+      says nothing), and where the verdict vouched for part of the plan that cause alone is moved: drawn
+      uniformly on its recommended cell (the recommended value if symbolic), the rest of the plan kept, what
+      the tester passed and what it did not; elsewhere (no vouched part, a plan out of support, or no
+      recommended cell) the ``"cell"`` correction. The verdict says which parameters are to blame, the
+      circuit which of them and where to: measured on the adaptive methods' own diagnoses (anatomy
+      ``own_diagnoses``, 5,000 iterations, rejections with a vouched part), moving the cause the paper's rule
+      names among the implicated fixed 64-72% of the degraded planner's rejections, where the verified
+      correction that followed passed 47-54%; on the high-quality planner 67-70% against 75-85%.
 
     ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``);
     ``causes`` are the diagnosed causes.
@@ -137,8 +147,14 @@ class CausalDiagnoser:
 
     def diagnose(self, plans: Tensor, implicated: Tensor | None = None) -> list[Diagnosis]:
         """One diagnosis per rejected plan ``[B, 5]``; ``implicated [B, 5]`` (optional) what each verdict
-        implicates (``Verdicts.implicated``)."""
-        batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality)
+        implicates (``Verdicts.implicated``), among which the ``"named"`` correction's diagnosis names the
+        primary cause."""
+        suspects = None
+        if self.correction == "named" and implicated is not None:
+            suspects = implicated[:, self.diagnosed].clone()
+            suspects[~suspects.any(1)] = True  # nothing diagnosed is implicated: every cause
+        batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality,
+                                     suspects=suspects)
         return [Diagnosis(batch, k, plans[k], None if implicated is None else implicated[k])
                 for k in range(len(plans))]
 
@@ -150,6 +166,12 @@ class CausalDiagnoser:
         resampling = self._resampling(diagnosis)
         if resampling is not None:
             return resampling.sample(1, generator=generator)[0, self.columns]
+        move = self._named_move(diagnosis)
+        if move is not None:
+            column, (low, high) = move
+            plan = diagnosis.plan.to(torch.float64).clone()
+            plan[column] = low + float(torch.rand(1, generator=generator, dtype=torch.float64)) * (high - low)
+            return plan
         if self.midpoint:
             return self._midpoint(diagnosis, generator)
         return self.sampler(diagnosis).sample(1, generator=generator)[0, self.columns]
@@ -173,12 +195,29 @@ class CausalDiagnoser:
         except ZeroProbabilityError:  # no successful plan keeps the vouched values
             return None
 
+    def _named_move(self, diagnosis: Diagnosis) -> tuple[int, tuple[float, float]] | None:
+        """The ``"named"`` correction of ``diagnosis``: the plan column of its primary cause and the range
+        ``(low, high)`` it is drawn from (its recommended cell; ``(code, code)`` for a symbolic cause), or
+        None where it does not apply (see the class)."""
+        if self.correction != "named" or diagnosis.vouched is None or diagnosis.out_of_support:
+            return None
+        batch, b = diagnosis.batch, diagnosis.index
+        primary = int(batch.primary_index[b])
+        low, high = batch.recommended_bounds[b, primary].tolist()
+        if math.isnan(low):
+            return None
+        return self.diagnosed[primary], (low, low) if isinstance(batch.causes[primary], Symbolic) else (low, high)
+
+    def _keeps_vouched(self, diagnosis: Diagnosis) -> bool:
+        """The correction of ``diagnosis`` keeps what its verdict vouched for (a verified or named one)."""
+        return self._resampling(diagnosis) is not None or self._named_move(diagnosis) is not None
+
     def _declines(self, diagnosis: Diagnosis) -> bool:
         """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, a cell
         correction whose predicted success is not above a fresh sample's (NaN, no correction to draw, is
-        declined too). A verified correction is never declined: what it keeps, the tester has just passed,
-        which the circuit's predictions cannot see (see the class)."""
-        return (self.correct_when == "expected-better" and self._resampling(diagnosis) is None
+        declined too). A verified or named correction is never declined: what it keeps, the tester has just
+        passed, which the circuit's predictions cannot see (see the class)."""
+        return (self.correct_when == "expected-better" and not self._keeps_vouched(diagnosis)
                 and not self.predicted_correction_success(diagnosis) > self.predicted_fresh_success)
 
     @property
@@ -192,11 +231,15 @@ class CausalDiagnoser:
     def predicted_correction_success(self, diagnosis: Diagnosis) -> float:
         """The circuit's predicted success of the correction of ``diagnosis`` as it is drawn: the mean of
         P(success | plan) over the correction's distribution, exactly (``expected_success`` of the verified
-        correction's conditional, of the cell correction's sampler, or of the circuit with the midpoint
-        correction's value); NaN where none can be drawn. Cached by the cell correction's key."""
+        correction's conditional, of pi over the named correction's cell given the rest of the plan, of the
+        cell correction's sampler, or of the circuit with the midpoint correction's value); NaN where none can
+        be drawn. Cached by the cell correction's key."""
         resampling = self._resampling(diagnosis)
         if resampling is not None:
             return resampling.expected_success(self.causal)
+        move = self._named_move(diagnosis)
+        if move is not None:
+            return _mean_over_cell(diagnosis, *move[1])
         if self.midpoint:
             cause, value = self._midpoint_value(diagnosis)
             return self.causal.expected_success(self.circuit, replace={cause: value})
@@ -296,3 +339,16 @@ class CausalDiagnoser:
             probability = self.causal.interventional_probability(self.effect_event, do={variable: values})
             out[variable.name] = (values, probability, names)
         return out
+
+
+def _mean_over_cell(diagnosis: Diagnosis, low: float, high: float) -> float:
+    """The mean of the primary cause's pi (given the rest of the plan) over ``[low, high)`` under a uniform
+    draw, exactly from its step function (undefined pi counts as failure; for a symbolic cause, ``low = high``,
+    pi at that value)."""
+    result = diagnosis.result
+    profile = result.profile[result.primary_cause.name]
+    if high <= low:
+        return float(profile.at(int(low))[0].nan_to_num(0.0))
+    edges, pi = profile.edges, profile.values[0].nan_to_num(0.0)
+    overlap = (edges[1:].clamp(max=high) - edges[:-1].clamp(min=low)).clamp_min(0.0)
+    return float((pi * overlap).sum() / (high - low))

@@ -65,7 +65,7 @@ def table(summary: dict[str, Any], name: str) -> str:
     lines = [
         f"**{TITLES[name]}** (precision {setting.precision}, min_samples_leaf {setting.min_samples_leaf}, "
         f"training noise sigma {setting.noise} m; {summary['settings']['iterations']} iterations, "
-        f"mean [95% CI] over {n_seeds} seeds)",
+        + (f"mean [95% CI] over {n_seeds} seeds)" if n_seeds > 1 else "one seed, so no interval)"),
         "",
         _row(["Metric", *(method.label for method in methods)]),
         _row(["---", *("---:" for _ in methods)]),

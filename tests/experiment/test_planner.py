@@ -180,3 +180,50 @@ def test_the_verified_correction_keeps_what_the_verdict_vouched_for(circuit):
     assert abs(gated.predicted_correction_success(diagnosis) - sampled.mean) < 4 * sampled.stderr + 1e-9
     with pytest.raises(ValueError, match="correction must be one of"):
         CausalDiagnoser(circuit, TAU, correction="nearest")
+
+
+def test_the_named_correction_moves_the_implicated_cause_it_names_alone(circuit):
+    """``correction="named"``: the diagnosis names its primary cause among the implicated causes, and where
+    the verdict vouched for part of the plan that cause alone is drawn on its recommended cell, the rest of the
+    plan kept; its predicted success is the exact mean of P(success | plan) over those draws. Where the verdict
+    vouches for nothing, or the plan is out of support, it is the cell correction; the gate never declines it."""
+    named = CausalDiagnoser(circuit, TAU, rule="gain", correction="named")
+    cell = CausalDiagnoser(circuit, TAU, rule="gain")
+    plans = uniform_plans(400, generator(3))
+    only_table = plans[(plans[:, 0] > 1.45) & (plans[:, 3] > 0.2)][:40]  # feasible but for table_y
+    table_side = torch.tensor([False, False, True, True, False]).expand(len(only_table), 5)
+    diagnoses = named.diagnose(only_table, table_side)
+    unrestricted = cell.diagnose(only_table)
+    assert {d.result.primary_cause.name for d in diagnoses} <= {"table_x", "table_y"}
+    by_paper = {d.result.primary_cause.name for d in CausalDiagnoser(circuit, TAU).diagnose(only_table)}
+    assert by_paper - {"table_x", "table_y"}  # the paper's rule alone names others: the restriction bites
+    assert {d.result.primary_cause.name for d in CausalDiagnoser(circuit, TAU, correction="named").diagnose(
+        only_table, table_side)} <= {"table_x", "table_y"}
+    assert diagnoses[0].to_dict()["suspects"] == ["table_x", "table_y"]
+    corrected = torch.stack([named.correct(d, generator(4, k)) for k, d in enumerate(diagnoses)])
+    for k, d in enumerate(diagnoses):
+        column = CAUSES.index(d.result.primary_cause.name)
+        others = [c for c in range(5) if c != column]
+        assert torch.equal(corrected[k, others], only_table[k, others])
+        low, high = d.result.recommended_bounds[0, d.result.primary_index[0]].tolist()
+        assert low <= float(corrected[k, column]) < high
+    assert feasible(corrected).double().mean() > 0.9  # table_y into the cell the model finds feasible
+    # the prediction is exact: the mean of P(success | plan) over many draws of one correction agrees
+    d = diagnoses[0]
+    draws = torch.stack([named.correct(d, generator(5, k)) for k in range(4000)])
+    rows = torch.zeros(len(draws), 6, dtype=torch.float64)
+    rows[:, named.columns] = draws
+    p = named.causal.success_probability(rows).nan_to_num(0.0)
+    assert abs(named.predicted_correction_success(d) - float(p.mean())) < 4 * float(p.std()) / math.sqrt(len(p)) + 1e-9
+    gated = CausalDiagnoser(circuit, TAU, rule="gain", correct_when="expected-better", correction="named")
+    for k, d in enumerate(gated.diagnose(only_table, table_side)):  # backed by the verdict: never declined
+        assert torch.equal(gated.correct(d, generator(4, k)), corrected[k])
+    for implicated in (None, torch.zeros(len(only_table), 5, dtype=torch.bool),
+                       torch.ones(len(only_table), 5, dtype=torch.bool)):  # no vouched part: the cell correction
+        for k, (a, b) in enumerate(zip(named.diagnose(only_table, implicated), unrestricted, strict=True)):
+            assert int(a.result.primary_index[0]) == int(b.result.primary_index[0])
+            assert torch.equal(named.correct(a, generator(4, k)), cell.correct(b, generator(4, k)))
+    outside = only_table[:1].clone()
+    outside[0, 0] = 100.0  # counter_x far outside the support
+    (far,) = named.diagnose(outside, table_side[:1])
+    assert far.out_of_support and not torch.equal(named.correct(far, generator(4, 0))[[0, 1, 4]], outside[0, [0, 1, 4]])
