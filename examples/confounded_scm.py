@@ -1,5 +1,6 @@
 """A confounded structural causal model, learned as a JPT: truth, observational and interventional answers
-side by side, then the certificate, the cause ranking, a failure diagnosis and a corrected next attempt.
+side by side, then the certificate, the cause ranking, a failure diagnosis, a corrected next attempt, and the
+primary cause named among the causes a tester implicates (``suspects``).
 
     z ~ N(0, 1)                  (confounder, also a plan parameter)
     x = 0.6 z + N(0, 0.8^2)      (cause)
@@ -72,6 +73,11 @@ def main() -> None:
     print(rows.numpy().round(3))
     success = cc.diagnose(rows).plan_probability  # full rows are accepted as plans
     print("P(success | corrected plan):", success.numpy().round(3))
+
+    # a tester whose check of x passed implicates z alone: the primary cause is then named among the suspects
+    among = cc.diagnose({"x": -1.2, "z": -0.8}, suspects=["z"])
+    print(f"\nnamed among {among.suspect_names()}: {among.primary_cause.name}, recommended region "
+          f"{among.recommended_region}, P(success | do(rec)) = {among.recommended_probability:.3f}")
 
 
 if __name__ == "__main__":

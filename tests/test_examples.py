@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
 EXPECTED = {  # a line fragment each script must print
     "compose_circuit.py": "round trip exact: True",
-    "confounded_scm.py": "primary cause",
+    "confounded_scm.py": "named among ['z']: z",
     "test_pr2_plans.py": "500 sampled plans:",
 }
 
