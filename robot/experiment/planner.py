@@ -89,10 +89,11 @@ class CausalDiagnoser:
       uniformly on its recommended cell (the recommended value if symbolic), the rest of the plan kept, what
       the tester passed and what it did not; elsewhere (no vouched part, a plan out of support, or no
       recommended cell) the ``"cell"`` correction. The verdict says which parameters are to blame, the
-      circuit which of them and where to: measured on the adaptive methods' own diagnoses (anatomy
-      ``own_diagnoses``, 5,000 iterations, rejections with a vouched part), moving the cause the paper's rule
-      names among the implicated fixed 64-72% of the degraded planner's rejections, where the verified
-      correction that followed passed 47-54%; on the high-quality planner 67-70% against 75-85%.
+      circuit which of them and where to: measured on adaptive-causal's own diagnoses (anatomy
+      ``own_diagnoses``, 5,000 iterations, three training logs, rejections with a vouched part), moving the
+      cause the paper's rule names among the implicated fixed 72-76% of the degraded planner's rejections,
+      where the verified correction that followed passed 50-55%; on the high-quality planner 65-68% (77-79%
+      with the gain rule) against 84-89% (docs/experiment.md).
 
     ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``);
     ``causes`` are the diagnosed causes.
