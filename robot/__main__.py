@@ -172,9 +172,10 @@ def parser() -> argparse.ArgumentParser:
     run.add_argument("--correction", choices=CORRECTIONS, default="cell",
                      help="how a correction is drawn: cell (the paper's: the primary cause around its "
                      "recommended cell), verified (keep the plan parameters that the tester's passing "
-                     "stages vouch for, redraw the others from the JPT given them) or named (name the primary "
+                     "stages vouch for, redraw the others from the JPT given them), named (name the primary "
                      "cause among the parameters the tester implicates and move it alone into its "
-                     "recommended cell)")
+                     "recommended cell) or predicted (whichever of verified and named the JPT predicts to "
+                     "pass more often)")
     run.add_argument("--correct-after", choices=CORRECT_AFTER, default="drawn",
                      help="which rejections a correcting method acts on: drawn (the paper's: only those of "
                      "attempts it drew itself, so a correction is one-shot) or any (a corrected attempt's "

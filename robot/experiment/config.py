@@ -89,8 +89,9 @@ class ExperimentConfig:
     ``tau`` (m); the worlds (names or paths); the ``protocol``; the planner's ``effect`` (``EFFECTS``); the
     diagnosis' primary-cause ``rule`` and ``typicality``; when a correction is issued (``correct_when``,
     ``robot.experiment.planner.CORRECT_WHEN``) and how it is drawn (``correction``, ``CORRECTIONS``:
-    ``cell``, the paper's; ``verified``, which keeps what the verdict vouched for; or ``named``, which moves
-    the cause named among those the verdict implicates alone) and after which
+    ``cell``, the paper's; ``verified``, which keeps what the verdict vouched for; ``named``, which moves
+    the cause named among those the verdict implicates alone; or ``predicted``, whichever of the two the
+    circuit predicts to pass more often) and after which
     rejections (``correct_after``, ``robot.experiment.loop.CORRECT_AFTER``: ``drawn``, the paper's one-shot
     correction, or ``any``, a corrected attempt's rejection too); how often adaptive methods refit
     (``refit_every`` iterations) and which variables their refits' splits are chosen for (``refit_targets``:

@@ -23,7 +23,9 @@ from torch_causal_pc.causal.correction import support_range
 
 MIDPOINT_STEP = 0.05  # m: how far the paper's published correction moves the primary cause at most
 CORRECT_WHEN = ("always", "expected-better")  # when a diagnoser issues the correction of a diagnosis
-CORRECTIONS = ("cell", "verified", "named")  # how a correction is drawn (see CausalDiagnoser)
+CORRECTIONS = ("cell", "verified", "named", "predicted")  # how a correction is drawn (see CausalDiagnoser)
+KEPT = {"verified": ("verified",), "named": ("named",), "predicted": ("verified", "named")}  # the corrections
+# that keep what a verdict vouched for, which each setting offers
 
 
 class JptPlanner:
@@ -48,6 +50,8 @@ class Diagnosis:
         self.batch, self.index, self.plan, self.implicated = batch, index, plan, implicated
         self.out_of_support = bool(batch.out_of_support_mask[index])
         self.resampling: tuple[Any, Any] | None = None  # (diagnoser, its verified correction), made once
+        self.kept: tuple[Any, str | None, float | None] | None = None  # (diagnoser, its kept correction, the
+        # prediction it was chosen by or None), chosen once
 
     @property
     def vouched(self) -> list[int] | None:
@@ -94,6 +98,12 @@ class CausalDiagnoser:
       cause the paper's rule names among the implicated fixed 72-76% of the degraded planner's rejections,
       where the verified correction that followed passed 50-55%; on the high-quality planner 65-68% (77-79%
       with the gain rule) against 84-89% (docs/experiment.md).
+    * ``"predicted"``: where the verdict vouched for part of the plan, whichever of the verified and the
+      named correction the circuit predicts to pass more often (:meth:`predicted_correction_success`, exact
+      for both; the verified one on a tie), the diagnosis naming its cause among the implicated as for
+      ``"named"``; elsewhere the cell correction. Both keep what the tester passed, so what the circuit
+      cannot see of the verdict's evidence it misses in both predictions alike (unlike the gate's comparison
+      with a fresh sample, below).
 
     ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``);
     ``causes`` are the diagnosed causes.
@@ -124,6 +134,7 @@ class CausalDiagnoser:
         self.circuit, self.tau = circuit, tau
         self.rule, self.typicality, self.midpoint, self.correct_when = rule, typicality, midpoint, correct_when
         self.correction = correction
+        self.keeping = KEPT.get(correction, ())
         names = [v.name for v in circuit.variables]
         self.columns = [names.index(name) for name in CAUSES]
         self.effect_event = success_event(circuit, tau)
@@ -151,7 +162,7 @@ class CausalDiagnoser:
         implicates (``Verdicts.implicated``), among which the ``"named"`` correction's diagnosis names the
         primary cause."""
         suspects = None
-        if self.correction == "named" and implicated is not None:
+        if "named" in self.keeping and implicated is not None:
             suspects = implicated[:, self.diagnosed].clone()
             suspects[~suspects.any(1)] = True  # nothing diagnosed is implicated: every cause
         batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality,
@@ -164,12 +175,11 @@ class CausalDiagnoser:
         (the correction is not expected to beat a fresh sample)."""
         if self._declines(diagnosis):
             return None
-        resampling = self._resampling(diagnosis)
-        if resampling is not None:
-            return resampling.sample(1, generator=generator)[0, self.columns]
-        move = self._named_move(diagnosis)
-        if move is not None:
-            column, (low, high) = move
+        kept = self._kept(diagnosis)
+        if kept == "verified":
+            return self._resampling(diagnosis).sample(1, generator=generator)[0, self.columns]
+        if kept == "named":
+            column, (low, high) = self._named_move(diagnosis)
             plan = diagnosis.plan.to(torch.float64).clone()
             plan[column] = low + float(torch.rand(1, generator=generator, dtype=torch.float64)) * (high - low)
             return plan
@@ -186,7 +196,7 @@ class CausalDiagnoser:
         return diagnosis.resampling[1]
 
     def _new_resampling(self, diagnosis: Diagnosis) -> PartialResampling | None:
-        vouched = diagnosis.vouched if self.correction == "verified" else None
+        vouched = diagnosis.vouched if "verified" in self.keeping else None
         if vouched is None:
             return None
         row = torch.zeros(len(self.circuit.variables), dtype=torch.float64)
@@ -200,7 +210,7 @@ class CausalDiagnoser:
         """The ``"named"`` correction of ``diagnosis``: the plan column of its primary cause and the range
         ``(low, high)`` it is drawn from (its recommended cell; ``(code, code)`` for a symbolic cause), or
         None where it does not apply (see the class)."""
-        if self.correction != "named" or diagnosis.vouched is None or diagnosis.out_of_support:
+        if "named" not in self.keeping or diagnosis.vouched is None or diagnosis.out_of_support:
             return None
         batch, b = diagnosis.batch, diagnosis.index
         primary = int(batch.primary_index[b])
@@ -209,9 +219,29 @@ class CausalDiagnoser:
             return None
         return self.diagnosed[primary], (low, low) if isinstance(batch.causes[primary], Symbolic) else (low, high)
 
+    def _kept(self, diagnosis: Diagnosis) -> str | None:
+        """The correction of ``diagnosis`` that keeps what its verdict vouched for: ``"verified"``,
+        ``"named"`` or None (none applies); where the setting offers both, the one of higher predicted success
+        (the verified one on a tie). Chosen once per diagnosis and diagnoser."""
+        if diagnosis.kept is None or diagnosis.kept[0] is not self:
+            offered = [kind for kind, made in (("verified", self._resampling(diagnosis)),
+                                               ("named", self._named_move(diagnosis))) if made is not None]
+            predictions = {kind: self._kept_prediction(diagnosis, kind) for kind in offered} if len(offered) > 1 \
+                else {}
+            choice = max(offered, key=lambda kind: predictions.get(kind, 0.0)) if offered else None
+            diagnosis.kept = (self, choice, predictions.get(choice))
+        return diagnosis.kept[1]
+
+    def _kept_prediction(self, diagnosis: Diagnosis, kind: str) -> float:
+        """The exact predicted success of the ``kind`` correction of ``diagnosis`` (see
+        :meth:`predicted_correction_success`)."""
+        if kind == "verified":
+            return self._resampling(diagnosis).expected_success(self.causal)
+        return _mean_over_cell(diagnosis, *self._named_move(diagnosis)[1])
+
     def _keeps_vouched(self, diagnosis: Diagnosis) -> bool:
         """The correction of ``diagnosis`` keeps what its verdict vouched for (a verified or named one)."""
-        return self._resampling(diagnosis) is not None or self._named_move(diagnosis) is not None
+        return self._kept(diagnosis) is not None
 
     def _declines(self, diagnosis: Diagnosis) -> bool:
         """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, a cell
@@ -235,12 +265,10 @@ class CausalDiagnoser:
         correction's conditional, of pi over the named correction's cell given the rest of the plan, of the
         cell correction's sampler, or of the circuit with the midpoint correction's value); NaN where none can
         be drawn. Cached by the cell correction's key."""
-        resampling = self._resampling(diagnosis)
-        if resampling is not None:
-            return resampling.expected_success(self.causal)
-        move = self._named_move(diagnosis)
-        if move is not None:
-            return _mean_over_cell(diagnosis, *move[1])
+        kept = self._kept(diagnosis)
+        if kept is not None:
+            known = diagnosis.kept[2]
+            return self._kept_prediction(diagnosis, kept) if known is None else known
         if self.midpoint:
             cause, value = self._midpoint_value(diagnosis)
             return self.causal.expected_success(self.circuit, replace={cause: value})

@@ -227,3 +227,31 @@ def test_the_named_correction_moves_the_implicated_cause_it_names_alone(circuit)
     outside[0, 0] = 100.0  # counter_x far outside the support
     (far,) = named.diagnose(outside, table_side[:1])
     assert far.out_of_support and not torch.equal(named.correct(far, generator(4, 0))[[0, 1, 4]], outside[0, [0, 1, 4]])
+
+
+def test_the_predicted_correction_issues_the_kept_correction_the_circuit_expects_more_of(circuit):
+    """``correction="predicted"``: where the verdict vouched for part of the plan, the verified or the named
+    correction, whichever has the higher exact prediction (verified on a tie), drawn as that correction
+    draws it; its prediction is that maximum; elsewhere the cell correction."""
+    predicted = CausalDiagnoser(circuit, TAU, correction="predicted")
+    verified = CausalDiagnoser(circuit, TAU, correction="verified")
+    named = CausalDiagnoser(circuit, TAU, correction="named")
+    cell = CausalDiagnoser(circuit, TAU)
+    plans = uniform_plans(600, generator(7))
+    rejected = plans[~feasible(plans)][:60]
+    implicated = torch.zeros(len(rejected), 5, dtype=torch.bool)
+    implicated[:, 2:4] = True  # the table side
+    implicated[::3] = torch.tensor([True, True, False, False, True])  # the counter side and the arm
+    choices = []
+    for k, (p, v, n) in enumerate(zip(predicted.diagnose(rejected, implicated), verified.diagnose(rejected, implicated),
+                                      named.diagnose(rejected, implicated), strict=True)):
+        by_verified, by_named = verified.predicted_correction_success(v), named.predicted_correction_success(n)
+        choice = "named" if by_named > by_verified else "verified"
+        choices.append(choice)
+        assert predicted.predicted_correction_success(p) == max(by_verified, by_named)
+        expected = (named.correct(n, generator(8, k)) if choice == "named" else verified.correct(v, generator(8, k)))
+        assert torch.equal(predicted.correct(p, generator(8, k)), expected)
+        assert p.to_dict()["primary_cause"] == n.to_dict()["primary_cause"]  # named among the implicated
+    assert set(choices) == {"named", "verified"}  # both are chosen somewhere
+    for k, (p, c) in enumerate(zip(predicted.diagnose(rejected), cell.diagnose(rejected), strict=True)):
+        assert torch.equal(predicted.correct(p, generator(8, k)), cell.correct(c, generator(8, k)))  # no verdict
