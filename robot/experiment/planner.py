@@ -97,7 +97,9 @@ class CausalDiagnoser:
       ``own_diagnoses``, 5,000 iterations, three training logs, rejections with a vouched part), moving the
       cause the paper's rule names among the implicated fixed 72-76% of the degraded planner's rejections,
       where the verified correction that followed passed 50-55%; on the high-quality planner 65-68% (77-79%
-      with the gain rule) against 84-89% (docs/experiment.md).
+      with the gain rule) against 84-89%. In the loop (5,000 iterations, adaptive-causal, gated) it fails
+      19-24% fewer attempts than the verdict alone on the degraded planner, and with the gain rule 3-7% fewer
+      on the high-quality one (docs/experiment.md).
     * ``"predicted"``: where the verdict vouched for part of the plan, whichever of the verified and the
       named correction the circuit predicts to pass more often (:meth:`predicted_correction_success`, exact
       for both; the verified one on a tie), the diagnosis naming its cause among the implicated as for
