@@ -241,16 +241,12 @@ class CausalDiagnoser:
             return self._resampling(diagnosis).expected_success(self.causal)
         return _mean_over_cell(diagnosis, *self._named_move(diagnosis)[1])
 
-    def _keeps_vouched(self, diagnosis: Diagnosis) -> bool:
-        """The correction of ``diagnosis`` keeps what its verdict vouched for (a verified or named one)."""
-        return self._kept(diagnosis) is not None
-
     def _declines(self, diagnosis: Diagnosis) -> bool:
         """``correct_when`` declines the correction of ``diagnosis``: with ``"expected-better"``, a cell
         correction whose predicted success is not above a fresh sample's (NaN, no correction to draw, is
         declined too). A verified or named correction is never declined: what it keeps, the tester has just
         passed, which the circuit's predictions cannot see (see the class)."""
-        return (self.correct_when == "expected-better" and not self._keeps_vouched(diagnosis)
+        return (self.correct_when == "expected-better" and self._kept(diagnosis) is None
                 and not self.predicted_correction_success(diagnosis) > self.predicted_fresh_success)
 
     @property
