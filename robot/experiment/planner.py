@@ -105,7 +105,9 @@ class CausalDiagnoser:
       for both; the verified one on a tie), the diagnosis naming its cause among the implicated as for
       ``"named"``; elsewhere the cell correction. Both keep what the tester passed, so what the circuit
       cannot see of the verdict's evidence it misses in both predictions alike (unlike the gate's comparison
-      with a fresh sample, below).
+      with a fresh sample, below). Measured with the gain rule, gated, on three training logs: adaptive-causal
+      fails 5.7-7.5% (high-quality) and 21.5-27.8% (degraded) fewer attempts than the verdict alone, more
+      than with the verified correction or the named one of the same rule (docs/experiment.md).
 
     ``rule`` and ``typicality`` choose the primary cause (see ``torch_causal_pc.causal.diagnosis``);
     ``causes`` are the diagnosed causes.
