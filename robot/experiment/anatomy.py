@@ -40,6 +40,7 @@ import pandas as pd
 import torch
 from torch import Tensor
 
+from robot.experiment.planner import implicated_suspects
 from robot.experiment.training import CAUSES, plan_variables, training_data
 from torch_causal_pc.causal.diagnosis import primary_causes
 
@@ -197,9 +198,7 @@ def stored_moves(diagnoses: pd.Series, plans: Tensor) -> dict[str, Any] | None:
             moved[b, i, column] = arm.encode(cell[0]) if entry["cause"] == "arm" else (cell[0] + cell[1]) / 2
             valid[b, i] = True
     implicated = _implicated(parsed)  # vouched: some columns implicated, not all (as ``vouched_columns``)
-    suspects = (torch.ones_like(valid) if implicated is None
-                else implicated[:, [CAUSES.index(cause) for cause in causes]])
-    suspects[~suspects.any(1)] = True
+    suspects = implicated_suspects(implicated, [CAUSES.index(cause) for cause in causes])
     scores = {key: torch.tensor([[math.nan if entry[key] is None else entry[key] for entry in d["causes"]]
                                  for d in parsed], dtype=torch.float64)
               for key in ("probability", "rho", "recommended_probability")}

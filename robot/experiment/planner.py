@@ -28,6 +28,17 @@ KEPT = {"verified": ("verified",), "named": ("named",), "predicted": ("verified"
 # that keep what a verdict vouched for, which each setting offers
 
 
+def implicated_suspects(implicated: Tensor | None, diagnosed: list[int]) -> Tensor | None:
+    """``[B, C]`` bool: the diagnosed causes (plan columns ``diagnosed``) each verdict implicates
+    (``implicated [B, 5]``), every diagnosed cause where it implicates none of them; None where the verdicts
+    do not say (``implicated`` None)."""
+    if implicated is None:
+        return None
+    suspects = implicated[:, diagnosed].clone()
+    suspects[~suspects.any(1)] = True
+    return suspects
+
+
 class JptPlanner:
     """Samples plans ``[n, 5]`` from p(C | success) of a circuit over :func:`plan_variables`."""
 
@@ -165,10 +176,7 @@ class CausalDiagnoser:
         """One diagnosis per rejected plan ``[B, 5]``; ``implicated [B, 5]`` (optional) what each verdict
         implicates (``Verdicts.implicated``), among which the ``"named"`` correction's diagnosis names the
         primary cause."""
-        suspects = None
-        if "named" in self.keeping and implicated is not None:
-            suspects = implicated[:, self.diagnosed].clone()
-            suspects[~suspects.any(1)] = True  # nothing diagnosed is implicated: every cause
+        suspects = implicated_suspects(implicated, self.diagnosed) if "named" in self.keeping else None
         batch = self.causal.diagnose(plans[:, self.diagnosed], rule=self.rule, typicality=self.typicality,
                                      suspects=suspects)
         return [Diagnosis(batch, k, plans[k], None if implicated is None else implicated[k])

@@ -52,6 +52,7 @@ from ..errors import CausalQueryError, InvalidParameterError
 from .atoms import Atoms
 from .backdoor import _normalised_exp
 from .diagnosis_result import FailureDiagnosisResult
+from .inputs import check_suspects
 from .profile import Profile, ratio_profile, tie
 from .support import group_ratio
 
@@ -324,12 +325,7 @@ def primary_causes(probabilities: Tensor, rho: Tensor, recommended_probabilities
     if rule not in RULES:
         raise CausalQueryError(f"rule must be one of {RULES}, got {rule!r}")
     if suspects is not None:
-        if suspects.dtype != torch.bool or suspects.shape != probabilities.shape:
-            raise CausalQueryError(f"suspects must be a bool tensor of shape {list(probabilities.shape)} (plans x "
-                                   f"causes), got {suspects.dtype} of shape {list(suspects.shape)}")
-        empty = ~suspects.any(1)
-        if bool(empty.any()):
-            raise CausalQueryError(f"plan {int(empty.nonzero()[0, 0])} has no suspect cause; give it at least one")
+        check_suspects(suspects, tuple(probabilities.shape))
     ranked = _paper_order(probabilities, rho, order)
     if rule == "gain":
         gain = repair_gain(probabilities, recommended_probabilities)

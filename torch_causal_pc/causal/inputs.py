@@ -141,15 +141,13 @@ def as_suspects(causes: tuple[Variable, ...], suspects: Any, plans: int) -> Tens
 
     Raises:
         VariableError: a name that is not a cause.
-        CausalQueryError: a mask of another shape or type, an empty collection, or a plan without a suspect.
+        CausalQueryError: a mask of another shape or type, an empty collection, or a plan without a suspect
+            (:func:`check_suspects`).
     """
     if suspects is None:
         return None
     if isinstance(suspects, (Tensor, np.ndarray)):
         mask = torch.as_tensor(suspects)
-        if mask.dtype != torch.bool or mask.shape != (plans, len(causes)):
-            raise CausalQueryError(f"suspects must be a bool mask of shape [{plans}, {len(causes)}] (plans x causes "
-                                   f"{[c.name for c in causes]}), got {mask.dtype} of shape {list(mask.shape)}")
     else:
         items = [suspects] if isinstance(suspects, (str, Variable)) else list(suspects)
         names = {c.name: i for i, c in enumerate(causes)}
@@ -161,7 +159,21 @@ def as_suspects(causes: tuple[Variable, ...], suspects: Any, plans: int) -> Tens
             mask[:, names[name]] = True
         if not items:
             raise CausalQueryError("suspects names no cause; give at least one (or None for every cause)")
+    check_suspects(mask, (plans, len(causes)), [c.name for c in causes])
+    return mask
+
+
+def check_suspects(mask: Tensor, shape: tuple[int, int], causes: list[str] | None = None) -> None:
+    """Checks a suspect mask: bool, of ``shape`` (plans x causes, named ``causes`` in the message where given),
+    at least one suspect per plan.
+
+    Raises:
+        CausalQueryError: a mask of another type or shape, or a plan without a suspect (names the plan).
+    """
+    if mask.dtype != torch.bool or tuple(mask.shape) != tuple(shape):
+        named = "" if causes is None else f" {causes}"
+        raise CausalQueryError(f"suspects must be a bool mask of shape {list(shape)} (plans x causes{named}), "
+                               f"got {mask.dtype} of shape {list(mask.shape)}")
     empty = ~mask.any(1)
     if bool(empty.any()):
         raise CausalQueryError(f"plan {int(empty.nonzero()[0, 0])} has no suspect cause; give it at least one")
-    return mask
